@@ -1,0 +1,6 @@
+# clients: log importers and the phone adapter (clients/import), the replay client, the dashboard.
+foreach(part import)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
+    add_subdirectory(${part})
+  endif()
+endforeach()

@@ -1,0 +1,46 @@
+#pragma once
+// The stochastic model: a priori sigmas per sensor slot, defaults from the paper's Table 1
+// (spec section 2). The prefilter picks the sigmas used for each epoch from this model and the
+// situation; device profiles override it.
+#include <array>
+
+#include "engine/epoch.hpp"
+
+namespace wikaf::engine {
+
+struct GnssReceiverProfile {
+  double default_accuracy_m = 3.0;  ///< horizontal 1-sigma (DRMS) when the fix reports none, m
+  double min_accuracy_m = 0.5;      ///< floor on the horizontal 1-sigma, m
+  double white_sigma_m = 0.3;       ///< per-axis white part of the error (relative accuracy), m
+  double bias_tau_s = 40.0;         ///< correlation time of the slowly varying part, s
+};
+
+struct CompassProfile {
+  double sigma_walking_rad = 0.0;   ///< 1-sigma azimuth noise while walking, rad
+  double sigma_static_rad = 0.0;    ///< 1-sigma azimuth noise standing still, rad
+  double lag_s = 0.0;               ///< low-pass time constant of the instrument, s
+  double offset_sigma_rad = 0.0;    ///< a priori 1-sigma of the mounting offset, rad
+};
+
+struct BarometerProfile {
+  double sigma_m = 0.3;             ///< 1-sigma height noise of one reading, m
+};
+
+struct StepProfile {
+  double step_length_m = 0.72;      ///< default step length when the device gives none, m
+  double step_length_sigma_m = 0.05;///< 1-sigma of a single step's length, m
+  double scale_sigma = 0.10;        ///< a priori 1-sigma of the step-length scale factor
+};
+
+struct StochasticModel {
+  std::array<GnssReceiverProfile, kSensorSlots> gnss{};
+  std::array<CompassProfile, kSensorSlots> compass{};
+  std::array<BarometerProfile, kSensorSlots> barometer{};
+  StepProfile steps{};
+};
+
+/// The paper's instruments (Table 1): eTrex + DRM III GNSS, HMR 3000 + DRM III compass,
+/// PTB 220 + DRM III barometer, DRM III step counter.
+StochasticModel paper_table1_model();
+
+}  // namespace wikaf::engine

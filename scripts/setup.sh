@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Installs every build and test dependency from Debian 12's packages, then configures and builds.
+# Usage: scripts/setup.sh [Release|Debug|RelWithDebInfo]   (build tree: build/)
+# Idempotent: packages already present are skipped by apt; the build is incremental.
+set -euo pipefail
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+build_type=${1:-RelWithDebInfo}
+
+packages=(
+  build-essential cmake pkg-config ca-certificates git
+  libeigen3-dev libgeographiclib-dev libclips-dev
+  libcpp-httplib-dev nlohmann-json3-dev libsqlite3-dev
+  libboost-dev libboost-system-dev
+  libgtest-dev libgmock-dev
+)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" -ne 0 ]; then echo "setup: need root to install: ${missing[*]}" >&2; exit 1; fi
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+jobs=$(nproc 2>/dev/null || echo 2)
+cmake -S "$here" -B "$here/build" -DCMAKE_BUILD_TYPE="$build_type" >/dev/null
+cmake --build "$here/build" -j"$jobs"

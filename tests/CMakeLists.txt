@@ -1,0 +1,9 @@
+# Tests: one GoogleTest executable per area, registered with CTest. Each area folder owns its
+# CMakeLists.txt; an area is built when its folder has one.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+foreach(area engine clips clients server)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
+    add_subdirectory(${area})
+  endif()
+endforeach()
