@@ -1,0 +1,160 @@
+#include "engine/evaluation.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+
+#include "engine/smoother.hpp"
+
+namespace wikaf::engine {
+
+namespace {
+
+// Wilson-Hilferty approximation of the chi-square quantile (good to ~0.1 % for dof >= 10).
+double chi2_quantile_wh(double dof, double z) {
+  const double a = 2.0 / (9.0 * dof);
+  const double c = 1.0 - a + z * std::sqrt(a);
+  return dof * c * c * c;
+}
+
+const ReadingOutcome* find_reading(const Estimate& e, const std::string& name) {
+  for (const ReadingOutcome& r : e.readings)
+    if (r.reading == name) return &r;
+  return nullptr;
+}
+
+void count(ReadingCounts& c, bool outlier, const ReadingOutcome* r) {
+  if (!r) return;
+  const bool gated = r->update && *r->update == UpdateStatus::gated;
+  if (outlier) {
+    ++c.outliers;
+    if (r->verdict != Verdict::accept || gated) ++c.outliers_caught;
+  } else {
+    ++c.clean;
+    if (r->verdict == Verdict::reject || gated) ++c.clean_rejected;
+  }
+}
+
+}  // namespace
+
+double horizontal_error_m(const Estimate& e, const SimTruth& t) {
+  return std::hypot(e.y_east_m - t.y_east_m, e.x_north_m - t.x_north_m);
+}
+
+ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& prefilter, const ScenarioEvalOptions& opt) {
+  ScenarioEvaluation ev;
+  ev.model = opt.session.motion_model;
+  ev.prefilter = prefilter.name();
+  ev.seeds = opt.seeds;
+  const size_t nsec = scenario.sections.size();
+  std::vector<double> sec_sum(nsec, 0.0), sec_sum_s(nsec, 0.0);
+  std::vector<int> sec_n(nsec, 0);
+  std::vector<double> nees_sum;
+  std::vector<int> nees_n;
+  double walk_sum = 0, walk_sum_s = 0, sigma_sum = 0;
+  long walk_n = 0;
+  const std::vector<double> corners = corner_distances_m(scenario);
+  double corner_sum = 0;
+  int corner_n = 0;
+
+  for (int k = 0; k < opt.seeds; ++k) {
+    SimulationOptions so = opt.simulation;
+    so.seed = opt.first_seed + static_cast<std::uint64_t>(k);
+    const std::vector<SimEpoch> walk = simulate(scenario, so);
+    SessionOptions sopt = opt.session;
+    sopt.keep_history = true;
+    sopt.origin = scenario.origin;
+    Session session(sopt, prefilter);
+    std::vector<Estimate> est;
+    est.reserve(walk.size());
+    for (const SimEpoch& se : walk) est.push_back(session.process(se.epoch));
+    ev.resets += session.resets();
+    const std::vector<SmoothedState> smoothed = rts_smooth(session.history(), session.layout());
+    std::map<double, const SmoothedState*> by_time;
+    for (const SmoothedState& s : smoothed) by_time[s.t_s] = &s;
+    const StateLayout& L = session.layout();
+    if (nees_sum.size() < walk.size()) nees_sum.resize(walk.size(), 0.0), nees_n.resize(walk.size(), 0);
+    std::vector<double> corner_max(corners.size(), 0.0);
+
+    for (size_t i = 0; i < walk.size(); ++i) {
+      const Estimate& e = est[i];
+      const SimTruth& t = walk[i].truth;
+      if (!e.valid) continue;
+      const double err = horizontal_error_m(e, t);
+      double err_s = err;
+      auto it = by_time.find(e.t_s);
+      if (it != by_time.end()) err_s = std::hypot(it->second->x(L.y) - t.y_east_m, it->second->x(L.x) - t.x_north_m);
+      walk_sum += err * err;
+      walk_sum_s += err_s * err_s;
+      sigma_sum += e.sigma_m;
+      ++walk_n;
+      for (size_t s = 0; s < nsec; ++s) {
+        if (t.distance_m >= scenario.sections[s].from_m && t.distance_m <= scenario.sections[s].to_m) {
+          sec_sum[s] += err * err;
+          sec_sum_s[s] += err_s * err_s;
+          ++sec_n[s];
+        }
+      }
+      // NEES of the horizontal position (2 dof).
+      const double dy = e.y_east_m - t.y_east_m, dx = e.x_north_m - t.x_north_m;
+      const double det = e.cov_yy_m2 * e.cov_xx_m2 - e.cov_yx_m2 * e.cov_yx_m2;
+      if (det > 0) {
+        nees_sum[i] += (e.cov_xx_m2 * dy * dy - 2 * e.cov_yx_m2 * dy * dx + e.cov_yy_m2 * dx * dx) / det;
+        ++nees_n[i];
+      }
+      for (size_t c = 0; c < corners.size(); ++c) {
+        if (t.distance_m < corners[c] || t.distance_m > corners[c] + opt.corner_window_m) continue;
+        double y0, x0, h;
+        int leg;
+        route_point(scenario, corners[c] + 1e-6, y0, x0, h, leg);
+        const double cross = std::abs((e.y_east_m - y0) * std::cos(h) - (e.x_north_m - x0) * std::sin(h));
+        corner_max[c] = std::max(corner_max[c], cross);
+      }
+      for (int r = 0; r < kSensorSlots; ++r) {
+        if (!t.gnss_delivered[r]) continue;
+        count(ev.gnss, t.gnss_outlier_m[r] >= opt.gnss_jump_threshold_m,
+              find_reading(e, "gnss[" + std::to_string(r) + "]"));
+      }
+      for (int c = 0; c < kSensorSlots; ++c) {
+        count(ev.compass, std::abs(t.compass_disturbance_rad[c]) >= opt.compass_disturbance_threshold_rad,
+              find_reading(e, "compass[" + std::to_string(c) + "]"));
+      }
+    }
+    for (double m : corner_max) {
+      corner_sum += m;
+      ev.corner_cross_track_max_m = std::max(ev.corner_cross_track_max_m, m);
+      ++corner_n;
+    }
+  }
+  for (size_t s = 0; s < nsec; ++s) {
+    SectionResult r;
+    r.name = scenario.sections[s].name;
+    r.paper_gnss = scenario.sections[s].paper_gnss;
+    r.paper_rms_m = scenario.sections[s].paper_rms_m;
+    r.samples = sec_n[s];
+    r.rms_m = sec_n[s] ? std::sqrt(sec_sum[s] / sec_n[s]) : NAN;
+    r.smoothed_rms_m = sec_n[s] ? std::sqrt(sec_sum_s[s] / sec_n[s]) : NAN;
+    ev.sections.push_back(r);
+  }
+  ev.walk_rms_m = walk_n ? std::sqrt(walk_sum / walk_n) : NAN;
+  ev.walk_smoothed_rms_m = walk_n ? std::sqrt(walk_sum_s / walk_n) : NAN;
+  ev.mean_sigma_m = walk_n ? sigma_sum / walk_n : NAN;
+  const double dof = 2.0 * opt.seeds;
+  ev.nees_band_low = chi2_quantile_wh(dof, -1.959964) / opt.seeds;
+  ev.nees_band_high = chi2_quantile_wh(dof, 1.959964) / opt.seeds;
+  double anees_sum = 0;
+  int anees_n = 0, in_band = 0;
+  for (size_t i = 0; i < nees_sum.size(); ++i) {
+    if (nees_n[i] != opt.seeds) continue;
+    const double a = nees_sum[i] / nees_n[i];
+    anees_sum += a;
+    ++anees_n;
+    if (a >= ev.nees_band_low && a <= ev.nees_band_high) ++in_band;
+  }
+  ev.anees = anees_n ? anees_sum / anees_n : NAN;
+  ev.fraction_epochs_in_band = anees_n ? static_cast<double>(in_band) / anees_n : NAN;
+  ev.corner_cross_track_mean_m = corner_n ? corner_sum / corner_n : NAN;
+  return ev;
+}
+
+}  // namespace wikaf::engine

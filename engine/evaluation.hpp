@@ -1,0 +1,62 @@
+#pragma once
+// Evaluation of the engine on simulated scenarios: per report section r.m.s. of the filtered (and
+// smoothed) track, filter consistency (NEES), overshoot after turns, and how the readings that the
+// simulator disturbed on purpose were judged. Pure computation.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "engine/prefilter.hpp"
+#include "engine/session.hpp"
+#include "engine/simulator.hpp"
+
+namespace wikaf::engine {
+
+struct ScenarioEvalOptions {
+  int seeds = 20;
+  std::uint64_t first_seed = 1;
+  SessionOptions session{};
+  SimulationOptions simulation{};
+  double corner_window_m = 20.0;       ///< overshoot: look this far past each turn
+  double gnss_jump_threshold_m = 15.0; ///< injected jumps at least this large count as outliers
+  double compass_disturbance_threshold_rad = 15.0 * kRadPerGon;
+};
+
+struct SectionResult {
+  std::string name;
+  std::string paper_gnss;
+  double paper_rms_m = 0.0;
+  double rms_m = 0.0;                  ///< live filter, horizontal r.m.s. over all seeds
+  double smoothed_rms_m = 0.0;         ///< RTS smoother
+  int samples = 0;
+};
+
+struct ReadingCounts {
+  long outliers = 0, outliers_caught = 0;  ///< caught = rejected, down-weighted or gated
+  long clean = 0, clean_rejected = 0;      ///< rejected = prefilter rejection or gated
+};
+
+struct ScenarioEvaluation {
+  MotionModelKind model = MotionModelKind::causal;
+  std::string prefilter;
+  int seeds = 0;
+  std::vector<SectionResult> sections;
+  double walk_rms_m = 0.0;
+  double walk_smoothed_rms_m = 0.0;
+  double mean_sigma_m = 0.0;           ///< mean reported 1-sigma radius
+  double anees = 0.0;                  ///< mean over epochs of the per-epoch NEES averaged over seeds (2 dof)
+  double nees_band_low = 0.0, nees_band_high = 0.0;  ///< 95 % band of the per-epoch average
+  double fraction_epochs_in_band = 0.0;
+  double corner_cross_track_mean_m = 0.0;  ///< mean over turns and seeds of the max cross-track error
+  double corner_cross_track_max_m = 0.0;
+  int resets = 0;
+  ReadingCounts gnss, compass;
+};
+
+ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& prefilter,
+                                     const ScenarioEvalOptions& options);
+
+/// Horizontal error of an estimate against the truth, m.
+double horizontal_error_m(const Estimate& e, const SimTruth& t);
+
+}  // namespace wikaf::engine

@@ -1,0 +1,178 @@
+#pragma once
+// Floor tracker, one per session (spec section 5): the height against a reference pressure set at
+// an anchor / known floor, both barometers fused by their sigmas in a small Kalman filter
+// (state: height, vertical speed), the floor from the building's level heights (or a default
+// floor height) with hysteresis and a dwell time against noise, floor transitions as events with
+// their time, re-zeroing against slow weather drift while the floor is known and stable, and the
+// floor's probability.
+//
+// Floors follow Apple's and IMDF's sense: ordinal 0 = ground, negative below; a logical level.
+// Heights: height_m is relative to the datum of the level heights (floor 0 at 0 m when the default
+// floor height applies). Before any known floor the height is relative to the first reading.
+//
+// Pressure -> height: each barometer keeps its own reference pressure (absolute pressure differs
+// between devices); its height is reference height + dh(reference pressure, pressure) + a per-
+// sensor offset, dh from the chosen standard formula or from the building's characteristic.
+//
+// Robustness rules:
+//  - the floor only changes when a "floor-capable" reading (sigma <= max_transition_sigma_m; the
+//    paper's PTB 220, a phone barometer) was fused within capable_timeout_s: the poor barometer
+//    (DRM III, sigma 1 m) moves the height but never a floor by itself;
+//  - a change needs the height beyond the current floor's band (midpoints between level heights)
+//    by hysteresis_m for min_dwell_s without interruption;
+//  - re-zeroing: while the floor is known, the height within rezero_gate_m of the floor's level
+//    height, the vertical speed small, and no transition for rezero_settle_s, the height is pulled
+//    to the level height with time constant rezero_tau_standing_s / rezero_tau_walking_s. This
+//    absorbs weather drift (0.5 hPa/h = 4 m/h) and small errors of assumed floor heights.
+//  - a poor barometer's offset is aligned to the fused height while a capable one is present, so
+//    it continues without a jump if the good one drops out.
+#include <array>
+#include <optional>
+#include <span>
+#include <vector>
+
+#include "engine/barometer.hpp"
+#include "engine/characteristic.hpp"
+#include "engine/epoch.hpp"
+#include "engine/prefilter.hpp"
+
+namespace wikaf::engine {
+
+/// One level of a building: its ordinal (0 = ground, negative below) and its height, m.
+struct LevelHeight {
+  int ordinal = 0;
+  double height_m = 0.0;  ///< height of the walking surface above the building's datum, m
+};
+
+struct FloorTrackerOptions {
+  /// Floor height where the building's levels are unknown, m. 3.0 m is the common assumption
+  /// for an unknown building (OpenStreetMap's "about 3 m per level"; typical 2.7-3.5 m); with
+  /// hysteresis_m below a 1-floor change is found for real floor heights of about 2.1-3.9 m and a
+  /// 2-floor change for 2.6-3.4 m per floor; re-zeroing corrects the assumption on every floor.
+  double default_floor_height_m = 3.0;
+  /// The building's level heights, where known (any order; unknown ordinals in between are
+  /// interpolated, beyond the table extrapolated with default_floor_height_m).
+  std::vector<LevelHeight> levels;
+  /// A fitted building characteristic to use instead of the standard formula (its heights are in
+  /// the datum of `levels`).
+  std::optional<Characteristic> characteristic;
+  HeightFormula formula = HeightFormula::central_european;  ///< standard formula otherwise
+  AirState air{};                         ///< air for the formula (temperature, humidity, latitude)
+  bool use_reading_temperature = false;   ///< use PressureReading::temperature_c when present
+                                          ///< (a phone's is the device's, not the air's)
+
+  double hysteresis_m = 0.6;          ///< beyond the floor's band by this much to change floor, m
+  double min_dwell_s = 2.0;           ///< ... continuously for this long, s
+  double max_transition_sigma_m = 0.6;///< readings with a larger sigma cannot move a floor, m
+  double capable_timeout_s = 5.0;     ///< a capable reading must be this recent to change floor, s
+  /// Default 1-sigma per barometer slot when the decision's sigma is not positive, m.
+  std::array<double, kSensorSlots> default_sigma_m{0.3, 1.0};
+
+  double vertical_accel_psd_m2ps3 = 0.05;  ///< process noise of the vertical speed, m^2/s^3
+  double initial_height_sigma_m = 0.3;     ///< height sigma at the first reading / an anchor, m
+  double initial_speed_sigma_mps = 0.3;    ///< vertical speed sigma at the start, m/s
+  double max_gap_s = 60.0;                 ///< longer gaps restart the speed estimate, s
+
+  double rezero_gate_m = 1.0;              ///< re-zero only within this of the level height, m
+  double rezero_max_speed_mps = 0.15;      ///< ... and below this vertical speed, m/s
+  double rezero_settle_s = 10.0;           ///< ... and this long after the last transition, s
+  double rezero_tau_standing_s = 30.0;     ///< time constant when standing still, s
+  double rezero_tau_walking_s = 300.0;     ///< time constant when walking, s
+  double align_tau_s = 60.0;               ///< poor barometer's alignment to the fused height, s
+
+  /// Model part of the floor probability: drift since the last re-zero or anchor, m per s, and
+  /// per floor away from the anchor when default floor heights are assumed, m.
+  double drift_sigma_mps = 1.2e-3;         ///< about 0.5 hPa/h
+  double default_level_sigma_m = 0.3;
+
+  std::optional<int> initial_floor;        ///< floor at the first reading if no anchor comes
+};
+
+/// A floor change.
+struct FloorTransition {
+  double t_s = 0.0;           ///< when the height crossed the boundary between the floors, s
+  double detected_t_s = 0.0;  ///< when the change was confirmed (after the dwell), s
+  std::optional<int> from_floor;  ///< nullopt when the floor was unknown before an anchor
+  int to_floor = 0;
+  bool by_anchor = false;     ///< set by a known floor rather than detected from pressure
+};
+
+/// One update's input. `pressure` is not owned (e.g. an Epoch's pressure vector).
+struct FloorTrackerInput {
+  double t_s = 0.0;                              ///< time, s (monotonic per session)
+  std::span<const PressureReading> pressure;     ///< at most one per barometer
+  /// The prefilter's decisions, indexed by barometer slot (PressureReading::sensor): rejected
+  /// readings are skipped, sigma (metres of height) weights the rest.
+  std::array<ReadingDecision, kSensorSlots> decisions{};
+  bool standstill = false;                       ///< the walker stands still (faster re-zeroing)
+  std::optional<int> known_floor;                ///< an anchor / known floor at this time
+};
+
+struct FloorEstimate {
+  bool valid = false;              ///< false until a barometer reading has been fused
+  std::optional<int> floor;        ///< nullopt while no floor is known
+  double probability = 0.0;        ///< probability of being on `floor` (0 if unknown)
+  double height_m = 0.0;           ///< fused height (see the header comment for the datum), m
+  double height_sigma_m = 0.0;     ///< its 1-sigma (filter only, without the model part), m
+  double vertical_speed_mps = 0.0; ///< fused vertical speed, m/s
+  std::optional<FloorTransition> transition;  ///< a floor change in this update
+};
+
+class FloorTracker {
+ public:
+  explicit FloorTracker(FloorTrackerOptions options = {});
+
+  /// Fuses one epoch's pressure readings and returns the estimate.
+  FloorEstimate update(const FloorTrackerInput& input);
+
+  /// The last estimate (without a transition).
+  FloorEstimate estimate() const;
+
+  /// Height of a level in this building (table, interpolation or default floor height), m.
+  double level_height_m(int ordinal) const;
+  /// The floor whose band (between the midpoints to its neighbours) contains the height.
+  int floor_at_height(double height_m) const;
+
+  /// Reference pressure of a barometer slot (the pressure that reads as its reference height),
+  /// hPa; nullopt before its first reading.
+  std::optional<double> reference_pressure_hpa(int sensor) const;
+
+  const FloorTrackerOptions& options() const { return options_; }
+
+ private:
+  struct SensorState {
+    bool initialised = false;
+    double reference_pressure_hpa = 0.0;
+    double reference_height_m = 0.0;
+    double offset_m = 0.0;
+  };
+
+  double sensor_height_m(int sensor, const PressureReading& r) const;
+  double band_low_m(int floor) const;
+  double band_high_m(int floor) const;
+  void predict(double t_s);
+  void measure(double height_m, double sigma_m);
+  void apply_anchor(int floor, double t_s);
+  double floor_probability(int floor) const;
+
+  FloorTrackerOptions options_;
+  std::vector<LevelHeight> sorted_levels_;
+  std::array<SensorState, kSensorSlots> sensors_{};
+
+  bool initialised_ = false;
+  double t_s_ = 0.0;
+  double h_m_ = 0.0, v_mps_ = 0.0;
+  double p_hh_ = 0.0, p_hv_ = 0.0, p_vv_ = 0.0;
+
+  std::optional<int> floor_;
+  int anchor_floor_ = 0;
+  double last_zero_t_s_ = 0.0;
+  double stable_since_t_s_ = 0.0;
+  std::optional<double> last_capable_t_s_;
+  std::optional<double> candidate_since_t_s_;
+  std::optional<double> exit_t_s_;      ///< when the height left the current floor's band
+  double previous_h_m_ = 0.0;
+  double previous_t_s_ = 0.0;
+};
+
+}  // namespace wikaf::engine

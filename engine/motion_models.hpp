@@ -1,0 +1,67 @@
+#pragma once
+// The paper's two pedestrian motion models (spec section 4) as process models: f(x,u), its
+// Jacobian F and the process noise Q(dt). Both act on the kinematic states and leave the augmented
+// states to augmented_transition() (shared by both models).
+#include <array>
+
+#include "engine/state.hpp"
+
+namespace wikaf::engine {
+
+struct MotionNoiseOptions {
+  double tangential_accel_sigma_mps2 = 0.35;   ///< white tangential acceleration
+  double radial_jerk_sigma_mps3 = 1.5;         ///< model (a): white radial jerk
+  double heading_rate_sigma_rad_s = 0.01;      ///< model (b): unmodelled heading change
+  double standstill_speed_mps = 0.2;           ///< model (a): v0 in the turn rate a_r v/(v^2+v0^2)
+};
+
+/// Model (a), Wang's kinematic uniform circular motion:
+///   Y+ = Y + v sin(a) dt + a_r cos(a) dt^2/2,  X+ = X + v cos(a) dt - a_r sin(a) dt^2/2,
+///   alpha+ = alpha + omega dt,  v+ = v,  a_r+ = a_r.
+/// The turn rate a_r / v is singular at standstill; it is regularised as
+/// omega = a_r v / (v^2 + v0^2), which equals a_r / v for v >> v0 and goes to 0 with v.
+class CircularMotionModel {
+ public:
+  CircularMotionModel(const StateLayout& layout, const MotionNoiseOptions& noise) : s_(layout), n_(noise) {}
+  StateVector f(const StateVector& x, double dt_s) const;
+  StateMatrix jacobian(const StateVector& x, double dt_s) const;
+  StateMatrix process_noise(const StateVector& x, double dt_s) const;
+  double turn_rate_rad_s(double v_mps, double ar_mps2) const;
+
+ private:
+  StateLayout s_;
+  MotionNoiseOptions n_;
+};
+
+/// Model (b), Eichhorn's causally modified circular motion, control u = compass turn (rad):
+///   Y+ = Y + L sin(psi), X+ = X + L cos(psi), alpha+ = alpha + u, v+ = v,
+///   L = v dt sinc(u/2), psi = alpha + u/2  (equal to the paper's form, safe at u = 0).
+class CausalMotionModel {
+ public:
+  CausalMotionModel(const StateLayout& layout, const MotionNoiseOptions& noise) : s_(layout), n_(noise) {}
+  StateVector f(const StateVector& x, double dt_s, double u_rad) const;
+  StateMatrix jacobian(const StateVector& x, double dt_s, double u_rad) const;
+  StateVector control_jacobian(const StateVector& x, double dt_s, double u_rad) const;  ///< G_u
+  /// Q = G_t q_t G_t' + G_u sigma_u^2 G_u' + heading noise.
+  StateMatrix process_noise(const StateVector& x, double dt_s, double u_rad, double u_sigma_rad) const;
+
+ private:
+  StateLayout s_;
+  MotionNoiseOptions n_;
+};
+
+/// Noise of the augmented states for one prediction step.
+struct AugmentedNoise {
+  std::array<double, 2> gnss_bias_sigma_m{2.0, 5.0};  ///< stationary 1-sigma per axis, per receiver
+  std::array<double, 2> gnss_bias_tau_s{40.0, 20.0};  ///< correlation time per receiver
+  double offset_drift_rad2_per_s = 1e-7;              ///< random walk of the compass offsets
+  double scale_drift_per_s = 1e-5;                    ///< random walk (variance per s) of the step scale
+};
+
+/// Applies the Gauss-Markov GNSS errors and the random walks of offsets and scale to x, F and Q.
+/// The GNSS error variance is also raised to its stationary level when the receiver's class got
+/// worse (the stationary sigma grew), so that P never claims more than the receiver can give.
+void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, double dt_s, StateVector& x,
+                          StateMatrix& F, StateMatrix& Q, const StateMatrix& P_prior);
+
+}  // namespace wikaf::engine

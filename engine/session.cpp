@@ -1,0 +1,433 @@
+#include "engine/session.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace wikaf::engine {
+
+const char* to_string(EstimateMode m) {
+  switch (m) {
+    case EstimateMode::uninitialised: return "uninitialised";
+    case EstimateMode::fused: return "fused";
+    case EstimateMode::dead_reckoning: return "dead_reckoning";
+    case EstimateMode::standstill: return "standstill";
+  }
+  return "?";
+}
+
+namespace {
+
+std::string slot_name(const char* kind, int slot) { return std::string(kind) + "[" + std::to_string(slot) + "]"; }
+
+void add_flag(Estimate& est, const char* code) {
+  if (std::find(est.flags.begin(), est.flags.end(), code) == est.flags.end()) est.flags.emplace_back(code);
+}
+
+MeasurementMatrix diag(std::initializer_list<double> variances) {
+  const int m = static_cast<int>(variances.size());
+  MeasurementMatrix R = MeasurementMatrix::Zero(m, m);
+  int i = 0;
+  for (double v : variances) R(i, i) = v, ++i;
+  return R;
+}
+
+MeasurementVector vec(std::initializer_list<double> values) {
+  MeasurementVector z(static_cast<int>(values.size()));
+  int i = 0;
+  for (double v : values) z(i++) = v;
+  return z;
+}
+
+const CompassReading* find_compass(const Epoch& e, int slot) {
+  for (const CompassReading& c : e.compass)
+    if (c.sensor == slot) return &c;
+  return nullptr;
+}
+
+}  // namespace
+
+Session::Session(SessionOptions options, const Prefilter& prefilter)
+    : opt_(std::move(options)), prefilter_(prefilter), layout_(StateLayout::for_model(opt_.motion_model)), ekf_(opt_.ekf) {
+  if (opt_.origin) frame_.emplace(opt_.origin->lat_deg, opt_.origin->lon_deg, opt_.origin->height_m);
+  for (int r = 0; r < kSensorSlots; ++r) {
+    const GnssReceiverProfile& p = opt_.stochastic.gnss[r];
+    const double total = p.default_accuracy_m / std::sqrt(2.0);
+    aug_noise_.gnss_bias_sigma_m[r] = std::sqrt(std::max(total * total - p.white_sigma_m * p.white_sigma_m, 0.01));
+    aug_noise_.gnss_bias_tau_s[r] = p.bias_tau_s;
+  }
+  if (!opt_.estimate_step_scale) aug_noise_.scale_drift_per_s = 0.0;
+}
+
+Session::PredictionStep Session::predict_step(double dt, double u, double u_sigma) const {
+  PredictionStep step;
+  const StateVector& x = ekf_.x();
+  if (opt_.motion_model == MotionModelKind::circular) {
+    const CircularMotionModel m(layout_, opt_.motion_noise);
+    step.x = m.f(x, dt);
+    step.F = m.jacobian(x, dt);
+    step.Q = m.process_noise(x, dt);
+  } else {
+    const CausalMotionModel m(layout_, opt_.motion_noise);
+    step.x = m.f(x, dt, u);
+    step.F = m.jacobian(x, dt, u);
+    step.Q = m.process_noise(x, dt, u, u_sigma);
+  }
+  augmented_transition(layout_, aug_noise_, dt, step.x, step.F, step.Q, ekf_.P());
+  return step;
+}
+
+Prediction Session::make_prediction(const StateVector& x, const StateMatrix& P) const {
+  Prediction p;
+  p.valid = true;
+  p.y_east_m = x(layout_.y);
+  p.x_north_m = x(layout_.x);
+  p.cov_yy_m2 = P(layout_.y, layout_.y);
+  p.cov_yx_m2 = P(layout_.y, layout_.x);
+  p.cov_xx_m2 = P(layout_.x, layout_.x);
+  p.heading_rad = x(layout_.alpha);
+  p.heading_sigma_rad = std::sqrt(P(layout_.alpha, layout_.alpha));
+  p.speed_mps = x(layout_.v);
+  p.speed_sigma_mps = std::sqrt(P(layout_.v, layout_.v));
+  for (int c = 0; c < kSensorSlots; ++c) {
+    p.compass_offset_rad[c] = x(layout_.offset[c]);
+    p.compass_offset_sigma_rad[c] = std::sqrt(P(layout_.offset[c], layout_.offset[c]));
+  }
+  return p;
+}
+
+void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes, const PrefilterOutput& verdicts,
+                         Estimate& est) {
+  double y = 0, x = 0, var = 0;
+  bool have = false;
+  if (epoch.anchor) {
+    const LocalPoint p = frame_->to_local(epoch.anchor->lat_deg, epoch.anchor->lon_deg);
+    y = p.y_east_m, x = p.x_north_m;
+    var = 0.5 * epoch.anchor->sigma_m * epoch.anchor->sigma_m;
+    have = true;
+  } else {
+    double best = INFINITY;
+    for (const LocalFix& f : fixes) {
+      const ReadingDecision& d = verdicts.gnss[f.receiver];
+      if (d.verdict == Verdict::reject || !(d.sigma < best)) continue;
+      best = d.sigma;
+      y = f.y_east_m, x = f.x_north_m, var = d.sigma * d.sigma;
+      have = true;
+    }
+  }
+  if (!have) return;
+  const StateLayout& s = layout_;
+  StateVector x0 = StateVector::Zero(s.size);
+  StateMatrix P0 = StateMatrix::Zero(s.size, s.size);
+  x0(s.y) = y, x0(s.x) = x;
+  P0(s.y, s.y) = var, P0(s.x, s.x) = var;
+  // Heading from the first accepted compass, else unknown (a quarter turn 1-sigma).
+  P0(s.alpha, s.alpha) = (kPi / 2) * (kPi / 2);
+  for (int c = 0; c < kSensorSlots; ++c) {
+    const CompassReading* r = find_compass(epoch, c);
+    if (r && verdicts.compass[c].verdict != Verdict::reject) {
+      x0(s.alpha) = r->azimuth_rad;
+      P0(s.alpha, s.alpha) = opt_.initial_heading_sigma_rad * opt_.initial_heading_sigma_rad;
+      break;
+    }
+  }
+  P0(s.v, s.v) = opt_.initial_speed_sigma_mps * opt_.initial_speed_sigma_mps;
+  if (s.ar >= 0) P0(s.ar, s.ar) = 0.25;
+  for (int r = 0; r < kSensorSlots; ++r) {
+    const double b2 = aug_noise_.gnss_bias_sigma_m[r] * aug_noise_.gnss_bias_sigma_m[r];
+    P0(s.bias_e[r], s.bias_e[r]) = b2;
+    P0(s.bias_n[r], s.bias_n[r]) = b2;
+  }
+  // The first fix's own error is its bias: correlate position and that receiver's bias.
+  if (!epoch.anchor) {
+    for (const LocalFix& f : fixes) {
+      if (verdicts.gnss[f.receiver].verdict == Verdict::reject || f.y_east_m != y || f.x_north_m != x) continue;
+      // The fix's error is its receiver's slowly varying part plus white noise: the position starts
+      // with the fix's variance and is anti-correlated with that receiver's error state.
+      const int r = f.receiver;
+      const double w = opt_.stochastic.gnss[r].white_sigma_m;
+      const double b2 = std::max(var - w * w, 0.01);
+      aug_noise_.gnss_bias_sigma_m[r] = std::sqrt(b2);
+      P0(s.bias_e[r], s.bias_e[r]) = P0(s.bias_n[r], s.bias_n[r]) = b2;
+      P0(s.y, s.bias_e[r]) = P0(s.bias_e[r], s.y) = -b2;
+      P0(s.x, s.bias_n[r]) = P0(s.bias_n[r], s.x) = -b2;
+      P0(s.y, s.y) = P0(s.x, s.x) = std::max(var, b2 + 1e-4);
+      break;
+    }
+  }
+  for (int c = 0; c < kSensorSlots; ++c) {
+    const double o = opt_.stochastic.compass[c].offset_sigma_rad;
+    P0(s.offset[c], s.offset[c]) = std::max(o * o, 1e-8);
+  }
+  x0(s.scale) = 1.0;
+  const double sc = opt_.estimate_step_scale ? opt_.stochastic.steps.scale_sigma : 1e-6;
+  P0(s.scale, s.scale) = sc * sc;
+  ekf_.reset(s, x0, P0);
+  ++segment_;
+  last_position_update_t_s_ = epoch.t_s;
+  add_flag(est, "FILTER_INITIALISED");
+  if (opt_.keep_history) {
+    FilterStep st;
+    st.t_s = epoch.t_s;
+    st.segment = segment_;
+    st.x_pred = st.x_filt = x0;
+    st.P_pred = st.P_filt = ekf_.P();
+    st.F = StateMatrix::Identity(s.size, s.size);
+    history_.push_back(std::move(st));
+  }
+}
+
+Estimate Session::process(const Epoch& epoch) {
+  Estimate est;
+  est.t_s = epoch.t_s;
+  est.seq = epoch.seq;
+  if (!std::isfinite(epoch.t_s)) {
+    add_flag(est, "TIME_INVALID");
+    fill_estimate(est);
+    return est;
+  }
+  if (last_t_s_ && epoch.t_s < *last_t_s_) {
+    add_flag(est, "TIME_BACKWARDS");
+    fill_estimate(est);
+    return est;
+  }
+  const double dt = last_t_s_ ? epoch.t_s - *last_t_s_ : 0.0;
+
+  // Local frame: configured origin, else the first anchor, else the first fix.
+  if (!frame_) {
+    if (epoch.anchor) frame_.emplace(epoch.anchor->lat_deg, epoch.anchor->lon_deg, 0.0);
+    else if (!epoch.gnss.empty()) frame_.emplace(epoch.gnss.front().lat_deg, epoch.gnss.front().lon_deg, 0.0);
+  }
+  std::vector<LocalFix> fixes;
+  if (frame_) {
+    fixes.reserve(epoch.gnss.size());
+    for (const GnssFix& g : epoch.gnss) {
+      if (g.receiver < 0 || g.receiver >= kSensorSlots || !std::isfinite(g.lat_deg) || !std::isfinite(g.lon_deg)) continue;
+      const LocalPoint p = frame_->to_local(g.lat_deg, g.lon_deg);
+      const double acc = g.accuracy_m && std::isfinite(*g.accuracy_m) && *g.accuracy_m > 0
+                             ? *g.accuracy_m
+                             : opt_.stochastic.gnss[g.receiver].default_accuracy_m;
+      fixes.push_back({g.receiver, p.y_east_m, p.x_north_m, acc});
+    }
+  }
+
+  // Tentative prediction (control compass assumed usable) for the prefilter.
+  const bool causal = opt_.motion_model == MotionModelKind::causal;
+  const CompassReading* control = causal ? find_compass(epoch, opt_.control_compass) : nullptr;
+  const double u_sigma = std::sqrt(2.0) * opt_.stochastic.compass[opt_.control_compass].sigma_walking_rad;
+  double u = 0.0;
+  if (control && last_control_azimuth_rad_) u = wrap_angle_rad(control->azimuth_rad - *last_control_azimuth_rad_);
+  const bool u_known = control && last_control_azimuth_rad_;
+  std::optional<PredictionStep> step;
+  Prediction prediction;
+  if (ekf_.initialised() && dt > 0) {
+    step = predict_step(dt, u, u_known ? u_sigma : opt_.unknown_turn_sigma_rad);
+    prediction = make_prediction(step->x, step->F * ekf_.P() * step->F.transpose() + step->Q);
+  } else if (ekf_.initialised()) {
+    prediction = make_prediction(ekf_.x(), ekf_.P());
+  }
+
+  const PrefilterInput in{epoch, fixes, prediction, know_, opt_.stochastic, dt};
+  PrefilterOutput verdicts = prefilter_.assess(in);
+  est.situation = verdicts.situation;
+  est.flags = verdicts.flags;
+  est.reasons = verdicts.reasons;
+
+  // Finalise the prediction: without an accepted control reading the turn is unknown.
+  StateMatrix F_total;
+  const bool was_initialised = ekf_.initialised();
+  if (was_initialised && dt > 0) {
+    const bool control_ok = control && verdicts.compass[opt_.control_compass].verdict != Verdict::reject;
+    if (causal && (!control_ok || !u_known)) step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad);
+    if (!ekf_.predict(step->x, step->F, step->Q)) {
+      ekf_.clear();
+      ++resets_;
+      add_flag(est, "FILTER_RESET");
+    }
+    F_total = step->F;
+    if (causal && control_ok) {
+      est.readings.push_back({slot_name("compass", opt_.control_compass), verdicts.compass[opt_.control_compass].verdict,
+                              verdicts.compass[opt_.control_compass].sigma, u_known, std::nullopt, 0.0});
+    }
+  }
+  const StateVector x_pred = ekf_.initialised() ? ekf_.x() : StateVector();
+  const StateMatrix P_pred = ekf_.initialised() ? ekf_.P() : StateMatrix();
+
+  if (!ekf_.initialised() && frame_) initialise(epoch, fixes, verdicts, est);
+  const bool fresh = ekf_.initialised() && !was_initialised;
+
+  if (ekf_.initialised() && !fresh) {
+    const double gate = opt_.gate_probability > 0 ? opt_.gate_probability : 0.0;
+    // Anchor: a known point.
+    if (epoch.anchor && std::isfinite(epoch.anchor->sigma_m) && epoch.anchor->sigma_m > 0) {
+      const LocalPoint p = frame_->to_local(epoch.anchor->lat_deg, epoch.anchor->lon_deg);
+      const double v = 0.5 * epoch.anchor->sigma_m * epoch.anchor->sigma_m;
+      const UpdateResult r = ekf_.update(AnchorMeasurement(layout_), vec({p.y_east_m, p.x_north_m}), diag({v, v}), 0.0);
+      est.readings.push_back({"anchor", Verdict::accept, epoch.anchor->sigma_m, r.status == UpdateStatus::applied,
+                              r.status, r.test_statistic});
+      if (r.status == UpdateStatus::applied) last_position_update_t_s_ = epoch.t_s;
+    }
+    // GNSS fixes.
+    for (const LocalFix& f : fixes) {
+      const int rcv = f.receiver;
+      const ReadingDecision& d = verdicts.gnss[rcv];
+      ReadingOutcome out{slot_name("gnss", rcv), d.verdict, d.sigma, false, std::nullopt, 0.0};
+      if (d.verdict != Verdict::reject && d.sigma > 0) {
+        const GnssReceiverProfile& prof = opt_.stochastic.gnss[rcv];
+        const double sigma0 = std::max(f.accuracy_m, prof.min_accuracy_m) / std::sqrt(2.0);
+        const double k = std::max(d.sigma / sigma0, 1e-3);
+        const double white2 = (k * prof.white_sigma_m) * (k * prof.white_sigma_m);
+        aug_noise_.gnss_bias_sigma_m[rcv] = std::sqrt(std::max(sigma0 * sigma0 - prof.white_sigma_m * prof.white_sigma_m, 0.01));
+        const GnssPositionMeasurement model(layout_, rcv);
+        const MeasurementVector z = vec({f.y_east_m, f.x_north_m});
+        const MeasurementMatrix R = diag({white2, white2});
+        double gate_rcv = gate > 0 ? chi2_quantile(2, gate) : 0.0;
+        UpdateResult r = ekf_.update(model, z, R, gate_rcv);
+        if (r.status == UpdateStatus::gated &&
+            know_.consecutive_gnss_rejections[rcv] + 1 >= opt_.gap_escape_rejections) {
+          // Time-gap escape: the filter has refused this receiver too long; re-open the position
+          // so that a consistent stream of fixes cannot be locked out.
+          const double add = r.innovation.squaredNorm();
+          ekf_.inflate(layout_.y, add);
+          ekf_.inflate(layout_.x, add);
+          r = ekf_.update(model, z, R, gate_rcv);
+          add_flag(est, "GNSS_GATE_ESCAPE");
+          est.reasons.push_back({"GNSS_GATE_ESCAPE", "filter.gap_escape", out.reading,
+                                 "the filter had refused this receiver's fixes several times in a row; the position "
+                                 "was re-opened so that the walk follows the fixes again"});
+        }
+        out.update = r.status;
+        out.test_statistic = r.test_statistic;
+        out.used = r.status == UpdateStatus::applied;
+        if (out.used) {
+          last_position_update_t_s_ = epoch.t_s;
+          know_.consecutive_gnss_rejections[rcv] = 0;
+          know_.last_accepted_fix[rcv] = {true, epoch.t_s, f.y_east_m, f.x_north_m};
+        } else {
+          ++know_.consecutive_gnss_rejections[rcv];
+          if (r.status == UpdateStatus::gated) {
+            add_flag(est, "GNSS_GATED");
+            est.reasons.push_back({"GNSS_GATED", "filter.innovation_gate", out.reading,
+                                   "the fix lies too far from where the walk predicts us (innovation test " +
+                                       std::to_string(r.test_statistic).substr(0, 6) + " > " +
+                                       std::to_string(gate_rcv).substr(0, 6) + ")"});
+          }
+        }
+      } else {
+        ++know_.consecutive_gnss_rejections[rcv];
+      }
+      know_.last_fix[rcv] = {true, epoch.t_s, f.y_east_m, f.x_north_m};
+      est.readings.push_back(std::move(out));
+    }
+    // Compass observations (model (b): all but the control compass).
+    for (const CompassReading& c : epoch.compass) {
+      if (c.sensor < 0 || c.sensor >= kSensorSlots) continue;
+      if (causal && c.sensor == opt_.control_compass) continue;
+      const ReadingDecision& d = verdicts.compass[c.sensor];
+      ReadingOutcome out{slot_name("compass", c.sensor), d.verdict, d.sigma, false, std::nullopt, 0.0};
+      if (d.verdict != Verdict::reject && d.sigma > 0 && std::isfinite(c.azimuth_rad)) {
+        const UpdateResult r = ekf_.update(CompassMeasurement(layout_, c.sensor), vec({c.azimuth_rad}),
+                                           diag({d.sigma * d.sigma}), gate > 0 ? chi2_quantile(1, gate) : 0.0);
+        out.update = r.status;
+        out.test_statistic = r.test_statistic;
+        out.used = r.status == UpdateStatus::applied;
+        if (r.status == UpdateStatus::gated) add_flag(est, "COMPASS_GATED");
+      }
+      est.readings.push_back(std::move(out));
+    }
+    // Steps: speed, or standstill.
+    if (epoch.steps && know_.last_step_count && dt > 0) {
+      const ReadingDecision& d = verdicts.steps;
+      ReadingOutcome out{"steps", d.verdict, d.sigma, false, std::nullopt, 0.0};
+      if (d.verdict != Verdict::reject) {
+        UpdateResult r;
+        if (verdicts.situation.standstill) {
+          const double sv = opt_.standstill_speed_sigma_mps;
+          if (layout_.ar >= 0)
+            r = ekf_.update(StandstillMeasurement(layout_), vec({0.0, 0.0}), diag({sv * sv, 0.05 * 0.05}), 0.0);
+          else
+            r = ekf_.update(StandstillMeasurement(layout_), vec({0.0}), diag({sv * sv}), 0.0);
+        } else if (d.sigma > 0) {
+          const double n = static_cast<double>(epoch.steps->count - *know_.last_step_count);
+          const double len = epoch.steps->step_length_m && *epoch.steps->step_length_m > 0
+                                 ? *epoch.steps->step_length_m
+                                 : opt_.stochastic.steps.step_length_m;
+          r = ekf_.update(StepSpeedMeasurement(layout_), vec({n * len / dt}), diag({d.sigma * d.sigma}),
+                          gate > 0 ? chi2_quantile(1, gate) : 0.0);
+        }
+        out.update = r.status;
+        out.test_statistic = r.test_statistic;
+        out.used = r.status == UpdateStatus::applied;
+      }
+      est.readings.push_back(std::move(out));
+    }
+    if (!ekf_.healthy()) {
+      ekf_.clear();
+      ++resets_;
+      add_flag(est, "FILTER_RESET");
+      est.reasons.push_back({"FILTER_RESET", "filter.health", "epoch",
+                             "the filter's covariance broke down; it starts again from the next fix"});
+    }
+  }
+
+  if (opt_.keep_history && ekf_.initialised() && !fresh && dt > 0) {
+    FilterStep st;
+    st.t_s = epoch.t_s;
+    st.segment = segment_;
+    st.x_pred = x_pred;
+    st.P_pred = P_pred;
+    st.F = F_total;
+    st.x_filt = ekf_.x();
+    st.P_filt = ekf_.P();
+    history_.push_back(std::move(st));
+  }
+
+  // Per-session knowledge for the next epoch.
+  if (control && verdicts.compass[opt_.control_compass].verdict != Verdict::reject) last_control_azimuth_rad_ = control->azimuth_rad;
+  for (const CompassReading& c : epoch.compass)
+    if (c.sensor >= 0 && c.sensor < kSensorSlots) know_.last_compass_rad[c.sensor] = c.azimuth_rad;
+  for (const PressureReading& p : epoch.pressure)
+    if (p.sensor >= 0 && p.sensor < kSensorSlots) know_.last_pressure_hpa[p.sensor] = p.pressure_hpa;
+  if (epoch.steps) {
+    if (!know_.last_step_count || epoch.steps->count != *know_.last_step_count) know_.last_step_t_s = epoch.t_s;
+    know_.last_step_count = epoch.steps->count;
+  }
+  know_.last_epoch_t_s = epoch.t_s;
+  ++know_.epochs_seen;
+  last_t_s_ = epoch.t_s;
+
+  fill_estimate(est);
+  if (est.valid) {
+    if (verdicts.situation.standstill) est.mode = EstimateMode::standstill;
+    else if (epoch.t_s - last_position_update_t_s_ <= opt_.fused_window_s) est.mode = EstimateMode::fused;
+    else est.mode = EstimateMode::dead_reckoning;
+    if (est.mode == EstimateMode::dead_reckoning) add_flag(est, "DEAD_RECKONING");
+  }
+  return est;
+}
+
+void Session::fill_estimate(Estimate& est) const {
+  if (!ekf_.initialised() || !frame_) {
+    est.valid = false;
+    est.mode = EstimateMode::uninitialised;
+    return;
+  }
+  const StateVector& x = ekf_.x();
+  const StateMatrix& P = ekf_.P();
+  const StateLayout& s = layout_;
+  est.valid = true;
+  est.y_east_m = x(s.y);
+  est.x_north_m = x(s.x);
+  const GeoPoint g = frame_->to_geo(est.y_east_m, est.x_north_m);
+  est.lat_deg = g.lat_deg;
+  est.lon_deg = g.lon_deg;
+  est.cov_yy_m2 = P(s.y, s.y);
+  est.cov_yx_m2 = P(s.y, s.x);
+  est.cov_xx_m2 = P(s.x, s.x);
+  est.sigma_m = std::sqrt(est.cov_yy_m2 + est.cov_xx_m2);
+  est.heading_rad = x(s.alpha);
+  est.heading_sigma_rad = std::sqrt(P(s.alpha, s.alpha));
+  est.speed_mps = x(s.v);
+  est.speed_sigma_mps = std::sqrt(P(s.v, s.v));
+}
+
+}  // namespace wikaf::engine

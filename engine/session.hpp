@@ -1,0 +1,123 @@
+#pragma once
+// One walker's positioning session: the per-epoch pipeline
+//   project GNSS -> predict -> prefilter -> EKF updates (anchor, GNSS, compass, steps) -> estimate.
+// Pure computation: no I/O, no clocks, no threads; time comes in the epochs.
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "engine/ekf.hpp"
+#include "engine/epoch.hpp"
+#include "engine/local_frame.hpp"
+#include "engine/motion_models.hpp"
+#include "engine/prefilter.hpp"
+#include "engine/state.hpp"
+#include "engine/stochastic_model.hpp"
+#include "engine/units.hpp"
+
+namespace wikaf::engine {
+
+struct SessionOptions {
+  MotionModelKind motion_model = MotionModelKind::causal;
+  StochasticModel stochastic = paper_table1_model();
+  MotionNoiseOptions motion_noise{};
+  EkfOptions ekf{};
+  int control_compass = 0;             ///< model (b): compass whose turn is the control input
+  double unknown_turn_sigma_rad = 0.5; ///< model (b): turn sigma when the control compass is missing
+  double gate_probability = 0.999;     ///< chi-square innovation gate (0 = no gate)
+  int gap_escape_rejections = 5;       ///< gated fixes in a row before the position is re-opened
+  double fused_window_s = 3.0;         ///< "fused" while a position update is this recent
+  double initial_speed_sigma_mps = 1.0;
+  double initial_heading_sigma_rad = gon_to_rad(30.0);  ///< heading from a compass at start
+  double standstill_speed_sigma_mps = 0.02;
+  bool estimate_step_scale = true;     ///< learn the step-length scale (else held at 1)
+  bool keep_history = false;           ///< keep what the RTS smoother needs
+  std::optional<GeoPoint> origin;      ///< local frame origin (default: first anchor or fix)
+};
+
+enum class EstimateMode { uninitialised, fused, dead_reckoning, standstill };
+const char* to_string(EstimateMode m);
+
+/// What happened to one reading: the prefilter's verdict, then the filter's gate.
+struct ReadingOutcome {
+  std::string reading;                 ///< "gnss[0]", "compass[1]", "steps", "anchor"
+  Verdict verdict = Verdict::accept;
+  double sigma = 0.0;
+  bool used = false;                   ///< entered the filter (as update or control)
+  std::optional<UpdateStatus> update;  ///< the filter's answer, if an update was tried
+  double test_statistic = 0.0;
+};
+
+struct Estimate {
+  double t_s = 0.0;
+  std::int64_t seq = -1;
+  bool valid = false;                  ///< false until the filter has a position
+  double lat_deg = 0.0, lon_deg = 0.0;
+  double y_east_m = 0.0, x_north_m = 0.0;
+  double cov_yy_m2 = 0.0, cov_yx_m2 = 0.0, cov_xx_m2 = 0.0;
+  double sigma_m = 0.0;                ///< 1-sigma horizontal radius (DRMS), m
+  double heading_rad = 0.0, heading_sigma_rad = 0.0;
+  double speed_mps = 0.0, speed_sigma_mps = 0.0;
+  std::optional<double> height_m;      ///< relative height from the barometers, m
+  std::optional<int> floor;
+  double floor_probability = 0.0;
+  EstimateMode mode = EstimateMode::uninitialised;
+  Situation situation{};
+  std::vector<std::string> flags;      ///< stable quality codes
+  std::vector<ReadingOutcome> readings;
+  std::vector<Reason> reasons;         ///< the explanation
+};
+
+/// One filter step kept for the RTS smoother.
+struct FilterStep {
+  double t_s = 0.0;
+  int segment = 0;                     ///< increases at every (re)initialisation
+  StateVector x_pred, x_filt;
+  StateMatrix P_pred, P_filt;
+  StateMatrix F;                       ///< transition Jacobian from the previous step
+};
+
+class Session {
+ public:
+  Session(SessionOptions options, const Prefilter& prefilter);
+
+  /// Processes one epoch. Epochs must come in time order; an epoch older than the last one is
+  /// answered with flag TIME_BACKWARDS and changes nothing.
+  Estimate process(const Epoch& epoch);
+
+  const SessionOptions& options() const { return opt_; }
+  const StateLayout& layout() const { return layout_; }
+  const Ekf& filter() const { return ekf_; }
+  const SessionKnowledge& knowledge() const { return know_; }
+  const std::optional<LocalFrame>& frame() const { return frame_; }
+  const std::vector<FilterStep>& history() const { return history_; }
+  int resets() const { return resets_; }
+
+ private:
+  struct PredictionStep {
+    StateVector x;
+    StateMatrix F, Q;
+  };
+  PredictionStep predict_step(double dt_s, double u_rad, double u_sigma_rad) const;
+  void initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes, const PrefilterOutput& verdicts,
+                  Estimate& est);
+  void fill_estimate(Estimate& est) const;
+  Prediction make_prediction(const StateVector& x, const StateMatrix& P) const;
+
+  SessionOptions opt_;
+  const Prefilter& prefilter_;
+  StateLayout layout_;
+  Ekf ekf_;
+  std::optional<LocalFrame> frame_;
+  SessionKnowledge know_;
+  std::optional<double> last_control_azimuth_rad_;
+  std::optional<double> last_t_s_;
+  double last_position_update_t_s_ = -1e300;
+  AugmentedNoise aug_noise_;
+  std::vector<FilterStep> history_;
+  int segment_ = 0;
+  int resets_ = 0;
+};
+
+}  // namespace wikaf::engine

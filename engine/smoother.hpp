@@ -1,0 +1,19 @@
+#pragma once
+// Rauch-Tung-Striebel smoother over a stored walk (Session history with keep_history = true).
+// Segments (between filter re-initialisations) are smoothed independently.
+#include <vector>
+
+#include "engine/session.hpp"
+
+namespace wikaf::engine {
+
+struct SmoothedState {
+  double t_s = 0.0;
+  StateVector x;
+  StateMatrix P;
+};
+
+/// One smoothed state per history step, in the same order.
+std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& history, const StateLayout& layout);
+
+}  // namespace wikaf::engine

@@ -1,0 +1,37 @@
+#pragma once
+// The filter state: named indices (never bare numbers), fixed maximum size (no heap).
+// Kinematic part per motion model, then the augmented states shared by both models:
+//   model (a) circular:  [Y, X, alpha, v_t, a_r | b_e0, b_n0, b_e1, b_n1 | off_0, off_1 | scale]
+//   model (b) causal:    [Y, X, alpha, v_t      | b_e0, b_n0, b_e1, b_n1 | off_0, off_1 | scale]
+// Y east, X north (m); alpha heading of travel, rad from north clockwise; v_t tangential speed
+// (m/s); a_r radial acceleration (m/s^2, positive = turning clockwise); b_* the time-correlated
+// GNSS error of receiver 0/1 (m); off_* the compass mounting offsets (rad); scale the step-length
+// scale factor (true step length / nominal).
+#include <Eigen/Core>
+
+namespace wikaf::engine {
+
+inline constexpr int kMaxStates = 12;
+using StateVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxStates, 1>;
+using StateMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxStates>;
+
+enum class MotionModelKind {
+  circular,  ///< model (a): Wang's kinematic uniform circular motion, 5 kinematic states
+  causal,    ///< model (b): Eichhorn's causally modified circular motion, compass turn as control
+};
+const char* to_string(MotionModelKind k);
+
+struct StateLayout {
+  int y = 0, x = 1, alpha = 2, v = 3;
+  int ar = -1;                         ///< radial acceleration, model (a) only
+  int bias_e[2] = {-1, -1};            ///< GNSS error east per receiver
+  int bias_n[2] = {-1, -1};            ///< GNSS error north per receiver
+  int offset[2] = {-1, -1};            ///< compass mounting offset per compass
+  int scale = -1;                      ///< step-length scale
+  int size = 0;
+  int kinematic_size = 0;
+
+  static StateLayout for_model(MotionModelKind kind);
+};
+
+}  // namespace wikaf::engine

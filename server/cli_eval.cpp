@@ -1,0 +1,138 @@
+// wikaf eval: the engine on simulated scenarios (many seeds, both motion models) beside the
+// paper's Table 2; recorded logs are evaluated by cli_eval_logs.
+#include <cmath>
+#include <cstdio>
+#include <string>
+
+#include "engine/evaluation.hpp"
+#include "server/cli_args.hpp"
+#include "server/files.hpp"
+#include "server/json_codec.hpp"
+#include "server/prefilters.hpp"
+
+namespace wikaf::app {
+
+int cmd_eval_logs(const std::vector<std::string>& logs, Args& args);
+
+static const char* kEvalHelp =
+    "usage: wikaf eval [--scenario FILE] [--seeds N] [--first-seed N] [--model both|causal|circular]\n"
+    "                  [--prefilter NAME] [--rules DIR] [--compare-prefilter NAME]\n"
+    "       wikaf eval [options] LOG...   (recorded GetSensorData logs; see 'wikaf eval --help-logs')\n"
+    "Runs the scenario (default: $WIKAF_SCENARIO or the shared vienna-tg2) over N seeds (default 20) and\n"
+    "prints per report section the r.m.s. of the filtered track beside the paper's value, for each motion\n"
+    "model; the filter's consistency (average NEES, 2 dof, with its 95 % band); the overshoot after turns\n"
+    "(max cross-track error within 20 m after each turn); and how injected outliers were judged.\n"
+    "Exit status 0 when every section is at or below the paper's value for the better model and the\n"
+    "average NEES lies inside its band; 3 otherwise.\n";
+
+namespace {
+
+void print_table(const engine::Scenario& sc, const std::vector<engine::ScenarioEvaluation>& evs) {
+  std::printf("%-24s %-10s %7s", "section", "GNSS", "paper");
+  for (const auto& e : evs) std::printf("  %11s %9s", (std::string(engine::to_string(e.model)) + " live").c_str(), "smoothed");
+  std::printf("\n");
+  for (size_t s = 0; s < sc.sections.size(); ++s) {
+    std::printf("%-24s %-10s %5.2f m", sc.sections[s].name.c_str(), sc.sections[s].paper_gnss.c_str(),
+                sc.sections[s].paper_rms_m);
+    for (const auto& e : evs) std::printf("  %9.2f m %7.2f m", e.sections[s].rms_m, e.sections[s].smoothed_rms_m);
+    std::printf("\n");
+  }
+  std::printf("%-24s %-10s %7s", "whole walk", "", "");
+  for (const auto& e : evs) std::printf("  %9.2f m %7.2f m", e.walk_rms_m, e.walk_smoothed_rms_m);
+  std::printf("\n\n");
+  for (const auto& e : evs) {
+    std::printf("%-8s prefilter %-12s NEES avg %.2f (95 %% band %.2f..%.2f, %.0f %% of epochs inside); mean 1-sigma %.2f m; "
+                "resets %d\n",
+                engine::to_string(e.model), e.prefilter.c_str(), e.anees, e.nees_band_low, e.nees_band_high,
+                100.0 * e.fraction_epochs_in_band, e.mean_sigma_m, e.resets);
+    std::printf("%-8s corners: max cross-track error within 20 m after each turn: mean %.2f m, worst %.2f m\n",
+                engine::to_string(e.model), e.corner_cross_track_mean_m, e.corner_cross_track_max_m);
+    auto pct = [](long a, long b) { return b ? 100.0 * a / b : NAN; };
+    std::printf("%-8s GNSS jumps >= 15 m caught %ld/%ld (%.1f %%), clean fixes rejected %ld/%ld (%.2f %%); "
+                "compass disturbances >= 15 gon caught %ld/%ld (%.1f %%), clean readings rejected %.2f %%\n",
+                engine::to_string(e.model), e.gnss.outliers_caught, e.gnss.outliers, pct(e.gnss.outliers_caught, e.gnss.outliers),
+                e.gnss.clean_rejected, e.gnss.clean, pct(e.gnss.clean_rejected, e.gnss.clean), e.compass.outliers_caught,
+                e.compass.outliers, pct(e.compass.outliers_caught, e.compass.outliers),
+                pct(e.compass.clean_rejected, e.compass.clean));
+  }
+}
+
+}  // namespace
+
+int cmd_eval(int argc, char** argv) {
+  Args args(argc, argv,
+            {"scenario", "seeds", "first-seed", "model", "prefilter", "rules", "out-dir", "rate-hz", "report"},
+            {"help", "help-logs", "no-outliers", "no-disturbances", "drop-satless"});
+  if (args.flag("help")) {
+    std::fputs(kEvalHelp, stdout);
+    return 0;
+  }
+  long long seeds = 20, first_seed = 1;
+  if (args.error() || !args.integer("seeds", seeds) || !args.integer("first-seed", first_seed)) {
+    std::fprintf(stderr, "wikaf eval: %s\n%s", args.error()->c_str(), kEvalHelp);
+    return 2;
+  }
+  if (!args.positional().empty() || args.flag("help-logs")) return cmd_eval_logs(args.positional(), args);
+  if (seeds < 1 || seeds > 100000) {
+    std::fprintf(stderr, "wikaf eval: --seeds must be 1..100000\n");
+    return 2;
+  }
+  const std::string path = args.value_or("scenario", default_scenario_path());
+  const auto text = read_file(path);
+  if (!text) {
+    std::fprintf(stderr, "wikaf eval: cannot read scenario '%s'\n", path.c_str());
+    return 1;
+  }
+  engine::Scenario scenario;
+  if (auto err = decode_scenario(*text, scenario)) {
+    std::fprintf(stderr, "wikaf eval: %s: %s\n", path.c_str(), err->text().c_str());
+    return 1;
+  }
+  std::string error;
+  auto prefilter = make_prefilter(args.value_or("prefilter", default_prefilter_name()), args.value_or("rules", ""), error);
+  if (!prefilter) {
+    std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+    return 1;
+  }
+  std::vector<engine::MotionModelKind> models;
+  const std::string m = args.value_or("model", "both");
+  if (m == "both") models = {engine::MotionModelKind::circular, engine::MotionModelKind::causal};
+  else {
+    engine::MotionModelKind k;
+    if (!parse_motion_model(m, k, error)) {
+      std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+      return 2;
+    }
+    models = {k};
+  }
+  std::vector<engine::ScenarioEvaluation> evs;
+  for (engine::MotionModelKind k : models) {
+    engine::ScenarioEvalOptions o;
+    o.seeds = static_cast<int>(seeds);
+    o.first_seed = static_cast<std::uint64_t>(first_seed);
+    o.session.motion_model = k;
+    o.simulation.gnss_outliers = !args.flag("no-outliers");
+    o.simulation.magnetic_disturbances = !args.flag("no-disturbances");
+    evs.push_back(engine::evaluate_scenario(scenario, *prefilter, o));
+  }
+  std::printf("%s: %lld seeds from %lld, %.0f m walk; horizontal r.m.s. of the track per report section\n\n",
+              scenario.name.c_str(), seeds, first_seed, engine::route_length_m(scenario));
+  print_table(scenario, evs);
+
+  // Verdict: every section at or below the paper for the better model (lower walk r.m.s.), NEES in band.
+  size_t best = 0;
+  for (size_t i = 1; i < evs.size(); ++i)
+    if (evs[i].walk_rms_m < evs[best].walk_rms_m) best = i;
+  bool sections_ok = true;
+  for (const auto& s : evs[best].sections) sections_ok = sections_ok && s.rms_m <= s.paper_rms_m;
+  const bool nees_ok = evs[best].anees >= evs[best].nees_band_low && evs[best].anees <= evs[best].nees_band_high;
+  std::printf("\nbetter model: %s; every section at or below the paper: %s; average NEES inside its band: %s\n",
+              engine::to_string(evs[best].model), sections_ok ? "yes" : "NO", nees_ok ? "yes" : "NO");
+  if (evs.size() == 2) {
+    std::printf("corner overshoot, causal vs circular: %.2f m vs %.2f m (mean of the max cross-track error)\n",
+                evs[1].corner_cross_track_mean_m, evs[0].corner_cross_track_mean_m);
+  }
+  return sections_ok && nees_ok ? 0 : 3;
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,38 @@
+#pragma once
+// JSON codecs of the wire formats (the only files that include nlohmann_json): scenarios, epochs
+// (human units at the boundary: degrees or gon, hPa), estimates and simulated truth.
+// Decoding validates: every error names the field, e.g. "gnss[0].lat_deg: must be within [-90, 90]".
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "engine/epoch.hpp"
+#include "engine/session.hpp"
+#include "engine/simulator.hpp"
+
+namespace wikaf::app {
+
+struct DecodeError {
+  std::string field;    ///< JSON path of the offending value ("" for the document)
+  std::string message;  ///< what is wrong
+  bool out_of_range = false;  ///< well-formed but out of range (HTTP 422) rather than malformed (400)
+  std::string text() const { return field.empty() ? message : field + ": " + message; }
+};
+
+/// Parses a scenario file's text (the form of shared/data/vienna-tg2/scenario.json).
+std::optional<DecodeError> decode_scenario(const std::string& text, engine::Scenario& out);
+
+/// Parses one epoch object's text.
+std::optional<DecodeError> decode_epoch(const std::string& text, engine::Epoch& out);
+
+/// Parses epochs from a JSON array, a single object, or JSON lines (one object per line; for
+/// lines of the form {"epoch": {...}, "truth": {...}} the epoch is taken). Stops at the first error;
+/// `line` in the error's field says where.
+std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<engine::Epoch>& out);
+
+std::string encode_epoch(const engine::Epoch& e);
+std::string encode_truth(const engine::SimTruth& t);
+/// One estimate as a JSON object; with_explanation adds the readings' verdicts and the reasons.
+std::string encode_estimate(const engine::Estimate& e, bool with_explanation);
+
+}  // namespace wikaf::app
