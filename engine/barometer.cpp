@@ -19,9 +19,11 @@ double vapour_pressure_hpa(double temperature_c, double relative_humidity_pct) {
   return relative_humidity_pct / 100.0 * saturation_vapour_pressure_hpa(temperature_c);
 }
 
-double virtual_temperature_k(double temperature_c, double vapour_pressure_hpa, double pressure_hpa) {
+double virtual_temperature_k(double temperature_c, double vapour_pressure_hpa,
+                             double pressure_hpa) {
   constexpr double kOneMinusEpsilon = 1.0 - 0.622;  // 1 - M_water / M_dry air
-  return (temperature_c + kZeroCelsiusK) / (1.0 - kOneMinusEpsilon * vapour_pressure_hpa / pressure_hpa);
+  return (temperature_c + kZeroCelsiusK) /
+         (1.0 - kOneMinusEpsilon * vapour_pressure_hpa / pressure_hpa);
 }
 
 double normal_gravity_mps2(double latitude_deg, double height_m) {
@@ -66,9 +68,12 @@ double height_difference_central_european_m(double p_from_hpa, double p_to_hpa,
 
 const char* to_string(HeightFormula f) {
   switch (f) {
-    case HeightFormula::hypsometric: return "hypsometric";
-    case HeightFormula::jordan: return "jordan";
-    case HeightFormula::central_european: return "central_european";
+    case HeightFormula::hypsometric:
+      return "hypsometric";
+    case HeightFormula::jordan:
+      return "jordan";
+    case HeightFormula::central_european:
+      return "central_european";
   }
   return "unknown";
 }
@@ -76,8 +81,10 @@ const char* to_string(HeightFormula f) {
 double height_difference_m(HeightFormula formula, double p_from_hpa, double p_to_hpa,
                            const AirState& air) {
   switch (formula) {
-    case HeightFormula::hypsometric: return height_difference_hypsometric_m(p_from_hpa, p_to_hpa, air);
-    case HeightFormula::jordan: return height_difference_jordan_m(p_from_hpa, p_to_hpa, air);
+    case HeightFormula::hypsometric:
+      return height_difference_hypsometric_m(p_from_hpa, p_to_hpa, air);
+    case HeightFormula::jordan:
+      return height_difference_jordan_m(p_from_hpa, p_to_hpa, air);
     case HeightFormula::central_european:
       return height_difference_central_european_m(p_from_hpa, p_to_hpa, air.temperature_c);
   }

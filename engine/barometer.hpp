@@ -18,9 +18,11 @@
 //    reduced by the free-air gradient 3.086e-6 s^-2 to the mean height. Worked example: 3.8856 m.
 //    The spec's 3.887 m is the same formula with standard gravity 9.80665 m/s^2 (i.e. geopotential
 //    metres: 3.8866 m); the two differ by 1.0 mm, within the 1 cm required.
-//  - Jordan: h = 18400 m log10(P/p) (1 + 0.003665 t)(1 + 0.377 e/p)(1 + 0.00265 cos 2 phi)(1 + 2H/r),
-//    r = 6 370 km, H the mean height of the two stations above sea level (default 0). Worked example
-//    3.8835 m with H = 0 (3.8838 m with H = 282 m, the standard-atmosphere height of 980 hPa).
+//  - Jordan: h = 18400 m log10(P/p) (1 + 0.003665 t)(1 + 0.377 e/p)(1 + 0.00265 cos 2 phi)(1 +
+//  2H/r),
+//    r = 6 370 km, H the mean height of the two stations above sea level (default 0). Worked
+//    example 3.8835 m with H = 0 (3.8838 m with H = 282 m, the standard-atmosphere height of 980
+//    hPa).
 //  - Central-European: h = 18464 m (1 + 0.003665 t) log10(P/p). Worked example 3.8854 m.
 //  - the paper's building characteristic dp = 0.1148 dh + 0.012 gives (0.45 - 0.012)/0.1148 =
 //    3.8153 m (see engine/characteristic.hpp).
@@ -28,16 +30,16 @@ namespace wikaf::engine {
 
 /// The air between the two stations, as the exact formulas need it.
 struct AirState {
-  double temperature_c = 15.0;           ///< mean air temperature, degrees Celsius
-  double relative_humidity_pct = 50.0;   ///< mean relative humidity, percent (0..100)
-  double latitude_deg = 45.0;            ///< geodetic latitude, degrees
-  double mean_height_m = 0.0;            ///< mean height above sea level of the two stations, m
+  double temperature_c = 15.0;          ///< mean air temperature, degrees Celsius
+  double relative_humidity_pct = 50.0;  ///< mean relative humidity, percent (0..100)
+  double latitude_deg = 45.0;           ///< geodetic latitude, degrees
+  double mean_height_m = 0.0;           ///< mean height above sea level of the two stations, m
 };
 
-inline constexpr double kDryAirGasConstantJPerKgK = 287.05;   ///< R_d
-inline constexpr double kStandardGravityMps2 = 9.80665;       ///< g_0
+inline constexpr double kDryAirGasConstantJPerKgK = 287.05;  ///< R_d
+inline constexpr double kStandardGravityMps2 = 9.80665;      ///< g_0
 inline constexpr double kZeroCelsiusK = 273.15;
-inline constexpr double kJordanEarthRadiusM = 6370000.0;      ///< r in Jordan's formula
+inline constexpr double kJordanEarthRadiusM = 6370000.0;  ///< r in Jordan's formula
 
 /// Saturation vapour pressure over water, hPa (Magnus formula, Sonntag 1990 coefficients).
 double saturation_vapour_pressure_hpa(double temperature_c);
@@ -48,7 +50,8 @@ double vapour_pressure_hpa(double temperature_c, double relative_humidity_pct);
 /// Virtual temperature, kelvin: T / (1 - 0.378 e/p).
 double virtual_temperature_k(double temperature_c, double vapour_pressure_hpa, double pressure_hpa);
 
-/// WGS84 normal gravity (Somigliana) at the latitude, minus the free-air gradient times height, m/s^2.
+/// WGS84 normal gravity (Somigliana) at the latitude, minus the free-air gradient times height,
+/// m/s^2.
 double normal_gravity_mps2(double latitude_deg, double height_m = 0.0);
 
 /// (1) Hypsometric formula with virtual temperature, h_to - h_from in metres. If

@@ -20,9 +20,8 @@ struct Level {
 // Groups points into levels by height (sorted, a new level when the gap exceeds the tolerance).
 std::vector<Level> group_levels(std::span<const CharacteristicPoint> points, double tolerance_m) {
   std::vector<CharacteristicPoint> sorted(points.begin(), points.end());
-  std::sort(sorted.begin(), sorted.end(), [](const auto& l, const auto& r) {
-    return l.height_change_m < r.height_change_m;
-  });
+  std::sort(sorted.begin(), sorted.end(),
+            [](const auto& l, const auto& r) { return l.height_change_m < r.height_change_m; });
   std::vector<Level> levels;
   double last_h = -kInf;
   for (const auto& p : sorted) {
@@ -112,8 +111,7 @@ FitOutcome fit_model(std::span<const CharacteristicPoint> points, Characteristic
       }
     }
     // Linear-in-coefficients models are solved by one step; the hyperbola iterates.
-    converged = model != CharacteristicModel::hyperbolic ||
-                step.norm() <= 1e-12 * (1.0 + x.norm());
+    converged = model != CharacteristicModel::hyperbolic || step.norm() <= 1e-12 * (1.0 + x.norm());
   }
   if (!converged) {
     out.note = "hyperbolic fit did not converge";
@@ -167,22 +165,32 @@ CharacteristicResult failure(CharacteristicError e, std::string message) {
 
 const char* to_string(CharacteristicModel m) {
   switch (m) {
-    case CharacteristicModel::linear: return "linear";
-    case CharacteristicModel::parabolic: return "parabolic";
-    case CharacteristicModel::hyperbolic: return "hyperbolic";
+    case CharacteristicModel::linear:
+      return "linear";
+    case CharacteristicModel::parabolic:
+      return "parabolic";
+    case CharacteristicModel::hyperbolic:
+      return "hyperbolic";
   }
   return "unknown";
 }
 
 const char* to_string(CharacteristicError e) {
   switch (e) {
-    case CharacteristicError::none: return "none";
-    case CharacteristicError::invalid_reading: return "invalid_reading";
-    case CharacteristicError::too_few_readings: return "too_few_readings";
-    case CharacteristicError::one_level_only: return "one_level_only";
-    case CharacteristicError::non_monotonic: return "non_monotonic";
-    case CharacteristicError::slope_not_significant: return "slope_not_significant";
-    case CharacteristicError::singular: return "singular";
+    case CharacteristicError::none:
+      return "none";
+    case CharacteristicError::invalid_reading:
+      return "invalid_reading";
+    case CharacteristicError::too_few_readings:
+      return "too_few_readings";
+    case CharacteristicError::one_level_only:
+      return "one_level_only";
+    case CharacteristicError::non_monotonic:
+      return "non_monotonic";
+    case CharacteristicError::slope_not_significant:
+      return "slope_not_significant";
+    case CharacteristicError::singular:
+      return "singular";
   }
   return "unknown";
 }
@@ -280,12 +288,12 @@ CharacteristicResult fit_characteristic(std::span<const CharacteristicPoint> poi
   }
   for (std::size_t i = 1; i < levels.size(); ++i) {
     if (!(levels[i].mean_pressure_change_hpa > levels[i - 1].mean_pressure_change_hpa)) {
-      return failure(CharacteristicError::non_monotonic,
-                     "pressure is not monotonic in height: the level at " +
-                         std::to_string(levels[i].height_change_m) + " m has a mean pressure drop of " +
-                         std::to_string(levels[i].mean_pressure_change_hpa) + " hPa, not above the " +
-                         std::to_string(levels[i - 1].mean_pressure_change_hpa) +
-                         " hPa of the level below");
+      return failure(
+          CharacteristicError::non_monotonic,
+          "pressure is not monotonic in height: the level at " +
+              std::to_string(levels[i].height_change_m) + " m has a mean pressure drop of " +
+              std::to_string(levels[i].mean_pressure_change_hpa) + " hPa, not above the " +
+              std::to_string(levels[i - 1].mean_pressure_change_hpa) + " hPa of the level below");
     }
   }
 
@@ -347,8 +355,8 @@ CharacteristicResult fit_characteristic(std::span<const CharacteristicPoint> poi
   }
 
   if (!options.keep_offset && !significant(chosen, kOffset)) {
-    const FitOutcome f = fit_model(points, chosen.model, false, level_count, options,
-                                   chosen.coefficients);
+    const FitOutcome f =
+        fit_model(points, chosen.model, false, level_count, options, chosen.coefficients);
     if (f.ok && (f.characteristic.model == CharacteristicModel::linear ||
                  significant(f.characteristic, kCurvature))) {
       chosen = f.characteristic;
@@ -378,7 +386,8 @@ CharacteristicResult fit_characteristic(std::span<const CalibrationReading> read
   double h_ref = 0.0, p_ref = 0.0;
   const std::vector<CharacteristicPoint> points =
       characteristic_points(readings, options, &h_ref, &p_ref);
-  CharacteristicResult r = fit_characteristic(std::span<const CharacteristicPoint>(points), options);
+  CharacteristicResult r =
+      fit_characteristic(std::span<const CharacteristicPoint>(points), options);
   r.fit.characteristic.reference_height_m = h_ref;
   r.fit.characteristic.reference_pressure_hpa = p_ref;
   return r;

@@ -38,8 +38,8 @@ const char* to_string(CharacteristicModel m);
 
 /// One calibration reading: the known height of the level it was taken on and the pressure.
 struct CalibrationReading {
-  double height_m = 0.0;       ///< known height of the level (any common datum), m
-  double pressure_hpa = 0.0;   ///< pressure read there, hPa
+  double height_m = 0.0;      ///< known height of the level (any common datum), m
+  double pressure_hpa = 0.0;  ///< pressure read there, hPa
 };
 
 /// One observation of the characteristic: height change and pressure drop against the reference.
@@ -54,7 +54,7 @@ enum CharacteristicCoefficient : int { kOffset = 0, kSlope = 1, kCurvature = 2 }
 /// A fitted characteristic (one model) and its statistics.
 struct Characteristic {
   CharacteristicModel model = CharacteristicModel::linear;
-  bool has_offset = true;                  ///< false: b was insignificant and fixed to 0
+  bool has_offset = true;  ///< false: b was insignificant and fixed to 0
   /// [b hPa, a hPa/m, c (hPa/m^2 parabolic, 1/m hyperbolic)]; absent terms are 0.
   Eigen::Vector3d coefficients = Eigen::Vector3d::Zero();
   /// Covariance of the coefficients (a posteriori, s0^2 Qxx), same order; rows/columns of absent
@@ -62,13 +62,13 @@ struct Characteristic {
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   /// t = coefficient / its standard deviation; 0 for absent terms, +-inf if the residuals vanish.
   Eigen::Vector3d t_values = Eigen::Vector3d::Zero();
-  double t_critical = 0.0;          ///< two-sided Student-t quantile at alpha with dof
-  double residual_rms_hpa = 0.0;    ///< sqrt(sum v^2 / n), hPa
-  double sigma0_hpa = 0.0;          ///< a posteriori standard deviation of one reading, sqrt(v'v / dof)
-  int degrees_of_freedom = 0;       ///< n - number of estimated coefficients
+  double t_critical = 0.0;        ///< two-sided Student-t quantile at alpha with dof
+  double residual_rms_hpa = 0.0;  ///< sqrt(sum v^2 / n), hPa
+  double sigma0_hpa = 0.0;     ///< a posteriori standard deviation of one reading, sqrt(v'v / dof)
+  int degrees_of_freedom = 0;  ///< n - number of estimated coefficients
   int readings = 0;
   int levels = 0;
-  double reference_height_m = 0.0;  ///< h_ref of the campaign (when fitted from readings)
+  double reference_height_m = 0.0;      ///< h_ref of the campaign (when fitted from readings)
   double reference_pressure_hpa = 0.0;  ///< p_ref of the campaign (0 when fitted from points)
 
   double offset_hpa() const { return coefficients[kOffset]; }
@@ -115,14 +115,14 @@ struct CharacteristicOptions {
 /// Fit statistics of one candidate model (for reporting why a model was or was not chosen).
 struct CandidateFit {
   Characteristic characteristic;
-  bool fitted = false;         ///< false when the candidate could not be fitted (too few levels...)
-  bool accepted = false;       ///< its highest-order term passed the t-test
-  std::string note;            ///< why not fitted / not accepted
+  bool fitted = false;    ///< false when the candidate could not be fitted (too few levels...)
+  bool accepted = false;  ///< its highest-order term passed the t-test
+  std::string note;       ///< why not fitted / not accepted
 };
 
 struct CharacteristicFit {
-  Characteristic characteristic;        ///< the chosen model
-  std::vector<CandidateFit> candidates; ///< linear, parabolic, hyperbolic, in that order
+  Characteristic characteristic;         ///< the chosen model
+  std::vector<CandidateFit> candidates;  ///< linear, parabolic, hyperbolic, in that order
 };
 
 /// Result of a fit: error == none and the fit, or an error code and a message for a person.

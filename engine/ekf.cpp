@@ -113,6 +113,13 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
   return res;
 }
 
+bool Ekf::constrain(int index, double lo, double hi) {
+  if (index < 0 || index >= x_.size()) return false;
+  if (x_(index) < lo) return x_(index) = lo, true;
+  if (x_(index) > hi) return x_(index) = hi, true;
+  return false;
+}
+
 void Ekf::inflate(int index, double add_variance) {
   if (index >= 0 && index < P_.rows() && std::isfinite(add_variance) && add_variance > 0.0) P_(index, index) += add_variance;
 }

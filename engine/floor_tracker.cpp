@@ -58,9 +58,29 @@ int FloorTracker::floor_at_height(double height_m) const {
   return n;
 }
 
-std::optional<double> FloorTracker::reference_pressure_hpa(int sensor) const {
+std::optional<double> FloorTracker::pressure_for_height_hpa(int sensor, double height_m) const {
   if (sensor < 0 || sensor >= kSensorSlots || !sensors_[sensor].initialised) return std::nullopt;
-  return sensors_[sensor].reference_pressure_hpa;
+  if (!std::isfinite(height_m)) return std::nullopt;
+  // Newton on the (monotonic, nearly linear) pressure -> height relation of this barometer.
+  PressureReading r;
+  r.sensor = sensor;
+  r.pressure_hpa = sensors_[sensor].reference_pressure_hpa;
+  constexpr double kStepHpa = 0.01;
+  for (int i = 0; i < 30; ++i) {
+    const double f = sensor_height_m(sensor, r) - height_m;
+    if (std::abs(f) < 1e-6) break;
+    PressureReading r2 = r;
+    r2.pressure_hpa += kStepHpa;
+    const double slope = (sensor_height_m(sensor, r2) - sensor_height_m(sensor, r)) / kStepHpa;
+    if (!(slope < 0.0) || !std::isfinite(slope)) return std::nullopt;
+    r.pressure_hpa -= f / slope;
+    if (!(r.pressure_hpa > 0.0)) return std::nullopt;
+  }
+  return r.pressure_hpa;
+}
+
+std::optional<double> FloorTracker::reference_pressure_hpa(int sensor) const {
+  return pressure_for_height_hpa(sensor, floor_ ? level_height_m(*floor_) : h_m_);
 }
 
 double FloorTracker::sensor_height_m(int sensor, const PressureReading& r) const {
@@ -169,8 +189,8 @@ FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
     bool duplicate = false;
     for (int i = 0; i < n_accepted; ++i) duplicate |= accepted[i].sensor == r.sensor;
     if (duplicate || n_accepted >= kSensorSlots) continue;
-    const double sigma = d.sigma > 0.0 && std::isfinite(d.sigma) ? d.sigma
-                                                                  : options_.default_sigma_m[r.sensor];
+    const double sigma =
+        d.sigma > 0.0 && std::isfinite(d.sigma) ? d.sigma : options_.default_sigma_m[r.sensor];
     accepted[n_accepted++] = {r.sensor, &r, sigma};
   }
 
@@ -182,11 +202,12 @@ FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
 
   if (!initialised_) {
     if (n_accepted == 0) {
-      FloorEstimate e = estimate();
-      return e;
+      if (input.known_floor) pending_floor_ = input.known_floor;
+      return estimate();
     }
-    const std::optional<int> start_floor =
-        input.known_floor ? input.known_floor : options_.initial_floor;
+    const std::optional<int> known = input.known_floor ? input.known_floor : pending_floor_;
+    pending_floor_.reset();
+    const std::optional<int> start_floor = known ? known : options_.initial_floor;
     h_m_ = start_floor ? level_height_m(*start_floor) : 0.0;
     v_mps_ = 0.0;
     p_hh_ = options_.initial_height_sigma_m * options_.initial_height_sigma_m;
@@ -201,7 +222,7 @@ FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
     if (start_floor) {
       floor_ = start_floor;
       anchor_floor_ = *start_floor;
-      if (input.known_floor) transition = FloorTransition{t_s, t_s, std::nullopt, *start_floor, true};
+      if (known) transition = FloorTransition{t_s, t_s, std::nullopt, *start_floor, true};
     }
   } else {
     predict(t_s);

@@ -46,9 +46,12 @@ struct LevelHeight {
 
 struct FloorTrackerOptions {
   /// Floor height where the building's levels are unknown, m. 3.0 m is the common assumption
-  /// for an unknown building (OpenStreetMap's "about 3 m per level"; typical 2.7-3.5 m); with
-  /// hysteresis_m below a 1-floor change is found for real floor heights of about 2.1-3.9 m and a
-  /// 2-floor change for 2.6-3.4 m per floor; re-zeroing corrects the assumption on every floor.
+  /// for an unknown building (OpenStreetMap's "about 3 m per level"). Because a change is only
+  /// committed hysteresis_m beyond a band edge, an uninterrupted climb of k floors of real height
+  /// H ends on floor k for (k - 1/2) D + hyst < k H < (k + 1/2) D + hyst; simulated with 0.15 m
+  /// noise: k = 1 for H = 2.1-4.9 m, k = 2 for 2.6-3.9 m, k = 3 for 2.7-3.6 m, k = 5 for
+  /// 2.9-3.3 m. Re-zeroing on each floor (within rezero_gate_m) removes the accumulated mismatch
+  /// whenever the walker stays on a floor. Give the building's levels where the heights differ.
   double default_floor_height_m = 3.0;
   /// The building's level heights, where known (any order; unknown ordinals in between are
   /// interpolated, beyond the table extrapolated with default_floor_height_m).
@@ -57,14 +60,14 @@ struct FloorTrackerOptions {
   /// the datum of `levels`).
   std::optional<Characteristic> characteristic;
   HeightFormula formula = HeightFormula::central_european;  ///< standard formula otherwise
-  AirState air{};                         ///< air for the formula (temperature, humidity, latitude)
-  bool use_reading_temperature = false;   ///< use PressureReading::temperature_c when present
-                                          ///< (a phone's is the device's, not the air's)
+  AirState air{};                        ///< air for the formula (temperature, humidity, latitude)
+  bool use_reading_temperature = false;  ///< use PressureReading::temperature_c when present
+                                         ///< (a phone's is the device's, not the air's)
 
-  double hysteresis_m = 0.6;          ///< beyond the floor's band by this much to change floor, m
-  double min_dwell_s = 2.0;           ///< ... continuously for this long, s
-  double max_transition_sigma_m = 0.6;///< readings with a larger sigma cannot move a floor, m
-  double capable_timeout_s = 5.0;     ///< a capable reading must be this recent to change floor, s
+  double hysteresis_m = 0.6;            ///< beyond the floor's band by this much to change floor, m
+  double min_dwell_s = 2.0;             ///< ... continuously for this long, s
+  double max_transition_sigma_m = 0.6;  ///< readings with a larger sigma cannot move a floor, m
+  double capable_timeout_s = 5.0;  ///< a capable reading must be this recent to change floor, s
   /// Default 1-sigma per barometer slot when the decision's sigma is not positive, m.
   std::array<double, kSensorSlots> default_sigma_m{0.3, 1.0};
 
@@ -73,48 +76,48 @@ struct FloorTrackerOptions {
   double initial_speed_sigma_mps = 0.3;    ///< vertical speed sigma at the start, m/s
   double max_gap_s = 60.0;                 ///< longer gaps restart the speed estimate, s
 
-  double rezero_gate_m = 1.0;              ///< re-zero only within this of the level height, m
-  double rezero_max_speed_mps = 0.15;      ///< ... and below this vertical speed, m/s
-  double rezero_settle_s = 10.0;           ///< ... and this long after the last transition, s
-  double rezero_tau_standing_s = 30.0;     ///< time constant when standing still, s
-  double rezero_tau_walking_s = 300.0;     ///< time constant when walking, s
-  double align_tau_s = 60.0;               ///< poor barometer's alignment to the fused height, s
+  double rezero_gate_m = 1.0;           ///< re-zero only within this of the level height, m
+  double rezero_max_speed_mps = 0.15;   ///< ... and below this vertical speed, m/s
+  double rezero_settle_s = 10.0;        ///< ... and this long after the last transition, s
+  double rezero_tau_standing_s = 30.0;  ///< time constant when standing still, s
+  double rezero_tau_walking_s = 120.0;  ///< time constant when walking, s
+  double align_tau_s = 60.0;            ///< poor barometer's alignment to the fused height, s
 
   /// Model part of the floor probability: drift since the last re-zero or anchor, m per s, and
   /// per floor away from the anchor when default floor heights are assumed, m.
-  double drift_sigma_mps = 1.2e-3;         ///< about 0.5 hPa/h
+  double drift_sigma_mps = 1.2e-3;  ///< about 0.5 hPa/h
   double default_level_sigma_m = 0.3;
 
-  std::optional<int> initial_floor;        ///< floor at the first reading if no anchor comes
+  std::optional<int> initial_floor;  ///< floor at the first reading if no anchor comes
 };
 
 /// A floor change.
 struct FloorTransition {
-  double t_s = 0.0;           ///< when the height crossed the boundary between the floors, s
-  double detected_t_s = 0.0;  ///< when the change was confirmed (after the dwell), s
+  double t_s = 0.0;               ///< when the height crossed the boundary between the floors, s
+  double detected_t_s = 0.0;      ///< when the change was confirmed (after the dwell), s
   std::optional<int> from_floor;  ///< nullopt when the floor was unknown before an anchor
   int to_floor = 0;
-  bool by_anchor = false;     ///< set by a known floor rather than detected from pressure
+  bool by_anchor = false;  ///< set by a known floor rather than detected from pressure
 };
 
 /// One update's input. `pressure` is not owned (e.g. an Epoch's pressure vector).
 struct FloorTrackerInput {
-  double t_s = 0.0;                              ///< time, s (monotonic per session)
-  std::span<const PressureReading> pressure;     ///< at most one per barometer
+  double t_s = 0.0;                           ///< time, s (monotonic per session)
+  std::span<const PressureReading> pressure;  ///< at most one per barometer
   /// The prefilter's decisions, indexed by barometer slot (PressureReading::sensor): rejected
   /// readings are skipped, sigma (metres of height) weights the rest.
   std::array<ReadingDecision, kSensorSlots> decisions{};
-  bool standstill = false;                       ///< the walker stands still (faster re-zeroing)
-  std::optional<int> known_floor;                ///< an anchor / known floor at this time
+  bool standstill = false;         ///< the walker stands still (faster re-zeroing)
+  std::optional<int> known_floor;  ///< an anchor / known floor at this time
 };
 
 struct FloorEstimate {
-  bool valid = false;              ///< false until a barometer reading has been fused
-  std::optional<int> floor;        ///< nullopt while no floor is known
-  double probability = 0.0;        ///< probability of being on `floor` (0 if unknown)
-  double height_m = 0.0;           ///< fused height (see the header comment for the datum), m
-  double height_sigma_m = 0.0;     ///< its 1-sigma (filter only, without the model part), m
-  double vertical_speed_mps = 0.0; ///< fused vertical speed, m/s
+  bool valid = false;               ///< false until a barometer reading has been fused
+  std::optional<int> floor;         ///< nullopt while no floor is known
+  double probability = 0.0;         ///< probability of being on `floor` (0 if unknown)
+  double height_m = 0.0;            ///< fused height (see the header comment for the datum), m
+  double height_sigma_m = 0.0;      ///< its 1-sigma (filter only, without the model part), m
+  double vertical_speed_mps = 0.0;  ///< fused vertical speed, m/s
   std::optional<FloorTransition> transition;  ///< a floor change in this update
 };
 
@@ -133,9 +136,14 @@ class FloorTracker {
   /// The floor whose band (between the midpoints to its neighbours) contains the height.
   int floor_at_height(double height_m) const;
 
-  /// Reference pressure of a barometer slot (the pressure that reads as its reference height),
-  /// hPa; nullopt before its first reading.
+  /// Reference pressure of a barometer slot: the pressure this barometer reads on the current
+  /// floor's level (or at the current height while no floor is known), with its reference and
+  /// re-zeroing applied, hPa; nullopt before its first reading. For the prefilter's context
+  /// (SessionKnowledge::reference_pressure_hpa).
   std::optional<double> reference_pressure_hpa(int sensor) const;
+  /// The pressure at which a barometer slot reads the given height, hPa; nullopt before its first
+  /// reading.
+  std::optional<double> pressure_for_height_hpa(int sensor, double height_m) const;
 
   const FloorTrackerOptions& options() const { return options_; }
 
@@ -165,12 +173,13 @@ class FloorTracker {
   double p_hh_ = 0.0, p_hv_ = 0.0, p_vv_ = 0.0;
 
   std::optional<int> floor_;
+  std::optional<int> pending_floor_;  ///< a known floor that came before the first reading
   int anchor_floor_ = 0;
   double last_zero_t_s_ = 0.0;
   double stable_since_t_s_ = 0.0;
   std::optional<double> last_capable_t_s_;
   std::optional<double> candidate_since_t_s_;
-  std::optional<double> exit_t_s_;      ///< when the height left the current floor's band
+  std::optional<double> exit_t_s_;  ///< when the height left the current floor's band
   double previous_h_m_ = 0.0;
   double previous_t_s_ = 0.0;
 };

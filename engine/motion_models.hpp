@@ -10,9 +10,11 @@ namespace wikaf::engine {
 
 struct MotionNoiseOptions {
   double tangential_accel_sigma_mps2 = 0.35;   ///< white tangential acceleration
-  double radial_jerk_sigma_mps3 = 1.5;         ///< model (a): white radial jerk
+  double radial_jerk_sigma_mps3 = 0.8;         ///< model (a): white radial jerk
   double heading_rate_sigma_rad_s = 0.01;      ///< model (b): unmodelled heading change
   double standstill_speed_mps = 0.2;           ///< model (a): v0 in the turn rate a_r v/(v^2+v0^2)
+  double radial_accel_max_mps2 = 3.0;          ///< model (a): |a_r| bound of a walking person
+  double speed_max_mps = 8.0;                  ///< bound on |v_t| of a person on foot
 };
 
 /// Model (a), Wang's kinematic uniform circular motion:

@@ -73,7 +73,8 @@ PrefilterOutput default_decisions(const PrefilterInput& in) {
   for (const CompassReading& c : in.epoch.compass) {
     if (c.sensor < 0 || c.sensor >= kSensorSlots) continue;
     const CompassProfile& p = m.compass[c.sensor];
-    out.compass[c.sensor] = {Verdict::accept, out.situation.standstill ? p.sigma_static_rad : p.sigma_walking_rad};
+    const double base = out.situation.standstill ? p.sigma_static_rad : p.sigma_walking_rad;
+    out.compass[c.sensor] = {Verdict::accept, std::hypot(base, in.context.compass_lag_error_rad[c.sensor])};
   }
   for (auto& d : out.pressure) d.verdict = Verdict::reject;
   for (const PressureReading& p : in.epoch.pressure) {

@@ -78,6 +78,10 @@ struct SessionKnowledge {
   std::array<int, kSensorSlots> consecutive_gnss_rejections{};
   std::array<std::optional<double>, kSensorSlots> last_compass_rad{};
   std::array<std::optional<double>, kSensorSlots> last_pressure_hpa{};
+  /// Expected error of each low-pass compass after recent turns, rad: the turns the fast compass
+  /// saw (beyond its noise), decaying with the slow compass's time constant. Set by the session
+  /// for the current epoch before the prefilter runs.
+  std::array<double, kSensorSlots> compass_lag_error_rad{};
   std::optional<double> reference_pressure_hpa;          ///< floor tracker's reference
   std::optional<std::int64_t> last_step_count;
   double last_step_t_s = 0.0;

@@ -210,6 +210,23 @@ Estimate Session::process(const Epoch& epoch) {
     }
   }
 
+  // Lag of the slow compasses: turns seen by the fastest compass (beyond its noise) decay with
+  // each slow compass's time constant.
+  {
+    int fast = -1;
+    for (int c = 0; c < kSensorSlots; ++c)
+      if (opt_.stochastic.compass[c].lag_s <= 0 && find_compass(epoch, c)) fast = c;
+    double turn_rad = 0.0;
+    if (fast >= 0 && know_.last_compass_rad[fast]) {
+      const double noise = 3.0 * std::sqrt(2.0) * opt_.stochastic.compass[fast].sigma_walking_rad;
+      turn_rad = std::max(std::abs(wrap_angle_rad(find_compass(epoch, fast)->azimuth_rad - *know_.last_compass_rad[fast])) - noise, 0.0);
+    }
+    for (int c = 0; c < kSensorSlots; ++c) {
+      const double lag_s = opt_.stochastic.compass[c].lag_s;
+      know_.compass_lag_error_rad[c] = lag_s > 0 && dt > 0 ? std::exp(-dt / lag_s) * (know_.compass_lag_error_rad[c] + turn_rad) : 0.0;
+    }
+  }
+
   // Tentative prediction (control compass assumed usable) for the prefilter.
   const bool causal = opt_.motion_model == MotionModelKind::causal;
   const CompassReading* control = causal ? find_compass(epoch, opt_.control_compass) : nullptr;
@@ -282,8 +299,20 @@ Estimate Session::process(const Epoch& epoch) {
         const MeasurementMatrix R = diag({white2, white2});
         double gate_rcv = gate > 0 ? chi2_quantile(2, gate) : 0.0;
         UpdateResult r = ekf_.update(model, z, R, gate_rcv);
-        if (r.status == UpdateStatus::gated &&
-            know_.consecutive_gnss_rejections[rcv] + 1 >= opt_.gap_escape_rejections) {
+        if (r.status == UpdateStatus::gated) {
+          // Does this refused fix agree with the receiver's previous refused one? A multipath jump
+          // does not last; a stream of fixes that agree with each other means the filter is wrong.
+          // Compared by innovation: a filter that has drifted sees the same offset again and again.
+          const double gap_s = epoch.t_s - last_gated_t_s_[rcv];
+          const double tolerance_m = 3.0 * std::sqrt(2.0) * std::sqrt(white2) + 0.3 * gap_s + 1.0;
+          const bool agrees = consistent_gated_[rcv] > 0 && gap_s <= 30.0 &&
+                              std::hypot(r.innovation(0) - last_gated_innovation_m_[rcv][0],
+                                         r.innovation(1) - last_gated_innovation_m_[rcv][1]) <= tolerance_m;
+          consistent_gated_[rcv] = agrees ? consistent_gated_[rcv] + 1 : 1;
+          last_gated_innovation_m_[rcv] = {r.innovation(0), r.innovation(1)};
+          last_gated_t_s_[rcv] = epoch.t_s;
+        }
+        if (r.status == UpdateStatus::gated && consistent_gated_[rcv] >= opt_.gap_escape_rejections) {
           // Time-gap escape: the filter has refused this receiver too long; re-open the position
           // so that a consistent stream of fixes cannot be locked out.
           const double add = r.innovation.squaredNorm();
@@ -299,6 +328,7 @@ Estimate Session::process(const Epoch& epoch) {
         out.test_statistic = r.test_statistic;
         out.used = r.status == UpdateStatus::applied;
         if (out.used) {
+          consistent_gated_[rcv] = 0;
           last_position_update_t_s_ = epoch.t_s;
           know_.consecutive_gnss_rejections[rcv] = 0;
           know_.last_accepted_fix[rcv] = {true, epoch.t_s, f.y_east_m, f.x_north_m};
@@ -360,6 +390,12 @@ Estimate Session::process(const Epoch& epoch) {
       }
       est.readings.push_back(std::move(out));
     }
+    // Physical bounds of a person on foot (the aliasing of a_r / v into whole turns, and
+    // runaway speeds, cannot then arise).
+    const MotionNoiseOptions& mn = opt_.motion_noise;
+    if (layout_.ar >= 0) ekf_.constrain(layout_.ar, -mn.radial_accel_max_mps2, mn.radial_accel_max_mps2);
+    ekf_.constrain(layout_.v, -0.5, mn.speed_max_mps);
+    ekf_.constrain(layout_.scale, 0.5, 2.0);
     if (!ekf_.healthy()) {
       ekf_.clear();
       ++resets_;

@@ -26,7 +26,8 @@ struct SessionOptions {
   int control_compass = 0;             ///< model (b): compass whose turn is the control input
   double unknown_turn_sigma_rad = 0.5; ///< model (b): turn sigma when the control compass is missing
   double gate_probability = 0.999;     ///< chi-square innovation gate (0 = no gate)
-  int gap_escape_rejections = 5;       ///< gated fixes in a row before the position is re-opened
+  int gap_escape_rejections = 5;       ///< mutually consistent gated fixes in a row before the
+                                       ///< position is re-opened (the time-gap escape)
   double fused_window_s = 3.0;         ///< "fused" while a position update is this recent
   double initial_speed_sigma_mps = 1.0;
   double initial_heading_sigma_rad = gon_to_rad(30.0);  ///< heading from a compass at start
@@ -112,6 +113,10 @@ class Session {
   std::optional<LocalFrame> frame_;
   SessionKnowledge know_;
   std::optional<double> last_control_azimuth_rad_;
+  /// Per receiver: gated fixes in a row that agree with each other (a stream that insists).
+  std::array<int, kSensorSlots> consistent_gated_{};
+  std::array<std::array<double, 2>, kSensorSlots> last_gated_innovation_m_{};
+  std::array<double, kSensorSlots> last_gated_t_s_{};
   std::optional<double> last_t_s_;
   double last_position_update_t_s_ = -1e300;
   AugmentedNoise aug_noise_;

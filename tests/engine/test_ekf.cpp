@@ -1,0 +1,111 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "engine/ekf.hpp"
+#include "engine/units.hpp"
+
+using namespace wikaf::engine;
+
+namespace {
+
+Ekf make_filter(double pos_var = 4.0) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
+  StateVector x = StateVector::Zero(s.size);
+  x(s.scale) = 1.0;
+  StateMatrix P = StateMatrix::Identity(s.size, s.size) * 0.01;
+  P(s.y, s.y) = P(s.x, s.x) = pos_var;
+  Ekf f;
+  f.reset(s, x, P);
+  return f;
+}
+
+MeasurementVector z2(double a, double b) {
+  MeasurementVector z(2);
+  z << a, b;
+  return z;
+}
+
+MeasurementMatrix r2(double v) { return MeasurementMatrix::Identity(2, 2) * v; }
+
+}  // namespace
+
+TEST(Ekf, ChiSquareTableFromSpec) {
+  EXPECT_DOUBLE_EQ(chi2_quantile(2, 0.999), 13.816);
+  EXPECT_DOUBLE_EQ(chi2_quantile(1, 0.95), 3.841);
+  EXPECT_DOUBLE_EQ(chi2_quantile(3, 0.99), 11.345);
+}
+
+TEST(Ekf, UpdateMovesTowardsMeasurementAndShrinksCovariance) {
+  Ekf f = make_filter(4.0);
+  const StateLayout& s = f.layout();
+  const AnchorMeasurement m(s);
+  const UpdateResult r = f.update(m, z2(2.0, 0.0), r2(4.0), chi2_quantile(2, 0.999));
+  ASSERT_EQ(r.status, UpdateStatus::applied);
+  EXPECT_NEAR(f.x()(s.y), 1.0, 1e-12);  // equal weights
+  EXPECT_NEAR(f.P()(s.y, s.y), 2.0, 1e-12);
+  EXPECT_NEAR(r.test_statistic, 4.0 / 8.0, 1e-12);
+}
+
+TEST(Ekf, GateRejectsOutlierAndLeavesStateUnchanged) {
+  Ekf f = make_filter(1.0);
+  const StateVector before = f.x();
+  const UpdateResult r = f.update(AnchorMeasurement(f.layout()), z2(30.0, 0.0), r2(1.0), chi2_quantile(2, 0.999));
+  EXPECT_EQ(r.status, UpdateStatus::gated);
+  EXPECT_NEAR(r.test_statistic, 900.0 / 2.0, 1e-9);
+  EXPECT_EQ(f.x(), before);
+}
+
+TEST(Ekf, RejectsNonFiniteInputs) {
+  Ekf f = make_filter();
+  const StateVector before = f.x();
+  const AnchorMeasurement m(f.layout());
+  EXPECT_EQ(f.update(m, z2(NAN, 0.0), r2(1.0), 0.0).status, UpdateStatus::invalid_input);
+  EXPECT_EQ(f.update(m, z2(INFINITY, 0.0), r2(1.0), 0.0).status, UpdateStatus::invalid_input);
+  EXPECT_EQ(f.update(m, z2(1.0, 0.0), r2(NAN), 0.0).status, UpdateStatus::invalid_input);
+  EXPECT_EQ(f.update(m, z2(1.0, 0.0), r2(-1.0), 0.0).status, UpdateStatus::invalid_input);
+  EXPECT_EQ(f.x(), before);
+  EXPECT_TRUE(f.healthy());
+  StateMatrix F = StateMatrix::Identity(f.layout().size, f.layout().size);
+  StateVector xp = f.x();
+  xp(0) = NAN;
+  EXPECT_FALSE(f.predict(xp, F, StateMatrix::Zero(F.rows(), F.cols())));
+  EXPECT_TRUE(f.healthy());
+}
+
+TEST(Ekf, ZeroMeasurementNoiseIsFlooredNotSingular) {
+  Ekf f = make_filter();
+  const UpdateResult r = f.update(AnchorMeasurement(f.layout()), z2(1.0, 1.0), r2(0.0), 0.0);
+  EXPECT_EQ(r.status, UpdateStatus::applied);
+  EXPECT_TRUE(f.healthy());
+  EXPECT_GT(f.P()(0, 0), 0.0);
+}
+
+TEST(Ekf, HeadingInnovationIsWrapped) {
+  Ekf f = make_filter();
+  const StateLayout& s = f.layout();
+  StateVector x = f.x();
+  x(s.alpha) = 3.1;
+  StateMatrix P = f.P();
+  P(s.alpha, s.alpha) = 0.01;
+  f.reset(s, x, P);
+  MeasurementVector z(1);
+  z << -3.1;  // 0.083 rad away across the wrap, not 6.2
+  const UpdateResult r = f.update(CompassMeasurement(s, 0), z, MeasurementMatrix::Identity(1, 1) * 0.01, 6.635);
+  ASSERT_EQ(r.status, UpdateStatus::applied);
+  EXPECT_NEAR(r.innovation(0), 2 * kPi - 6.2, 1e-12);
+  EXPECT_GT(std::abs(f.x()(s.alpha)), 3.1);  // moved towards pi, stays wrapped
+  EXPECT_LE(std::abs(f.x()(s.alpha)), kPi);
+}
+
+TEST(Ekf, DivergedPositionIsUnhealthy) {
+  Ekf f = make_filter(2e8);
+  EXPECT_FALSE(f.healthy());
+}
+
+TEST(Ekf, ConstrainClampsState) {
+  Ekf f = make_filter();
+  EXPECT_TRUE(f.constrain(f.layout().v, 0.5, 2.0));
+  EXPECT_DOUBLE_EQ(f.x()(f.layout().v), 0.5);
+  EXPECT_FALSE(f.constrain(f.layout().v, 0.0, 2.0));
+}

@@ -1,0 +1,36 @@
+#include <gtest/gtest.h>
+
+#include "engine/evaluation.hpp"
+#include "test_support.hpp"
+
+using namespace wikaf::engine;
+using wikaf::engine::testing::l_walk;
+
+// Filter consistency: on walks whose sensors follow the filter's own noise model, the average
+// NEES of the position (2 dof) lies inside the 95 % band of its chi-square distribution.
+TEST(Evaluation, CausalFilterIsConsistentOnSimulatedWalks) {
+  ScenarioEvalOptions o;
+  o.seeds = 20;
+  o.session.motion_model = MotionModelKind::causal;
+  PassThroughPrefilter pf;
+  const ScenarioEvaluation ev = evaluate_scenario(l_walk(), pf, o);
+  EXPECT_GT(ev.anees, ev.nees_band_low);
+  EXPECT_LT(ev.anees, ev.nees_band_high);
+  EXPECT_EQ(ev.resets, 0);
+  ASSERT_EQ(ev.sections.size(), 1u);
+  EXPECT_LT(ev.sections[0].rms_m, 6.0);
+  EXPECT_LT(ev.sections[0].smoothed_rms_m, ev.sections[0].rms_m);
+}
+
+// The paper expected model (b) to damp the overshoot of model (a) at corners.
+TEST(Evaluation, CausalModelOvershootsLessAtCorners) {
+  PassThroughPrefilter pf;
+  ScenarioEvalOptions o;
+  o.seeds = 10;
+  o.session.motion_model = MotionModelKind::circular;
+  const ScenarioEvaluation a = evaluate_scenario(l_walk(), pf, o);
+  o.session.motion_model = MotionModelKind::causal;
+  const ScenarioEvaluation b = evaluate_scenario(l_walk(), pf, o);
+  EXPECT_LT(b.corner_cross_track_mean_m, a.corner_cross_track_mean_m);
+  EXPECT_GT(a.corner_cross_track_mean_m, 0.0);
+}

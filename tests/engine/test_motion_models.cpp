@@ -1,0 +1,123 @@
+#include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+
+#include "engine/motion_models.hpp"
+#include "test_support.hpp"
+
+using namespace wikaf::engine;
+using wikaf::engine::testing::numeric_jacobian;
+
+namespace {
+
+StateVector state(const StateLayout& s, double alpha, double v, double ar) {
+  StateVector x = StateVector::Zero(s.size);
+  x(s.y) = 3.0, x(s.x) = -2.0, x(s.alpha) = alpha, x(s.v) = v;
+  if (s.ar >= 0) x(s.ar) = ar;
+  x(s.scale) = 1.0;
+  return x;
+}
+
+void expect_matrix_near(const StateMatrix& a, const StateMatrix& b, double tol) {
+  ASSERT_EQ(a.rows(), b.rows());
+  for (int i = 0; i < a.rows(); ++i)
+    for (int j = 0; j < a.cols(); ++j) EXPECT_NEAR(a(i, j), b(i, j), tol) << "element (" << i << "," << j << ")";
+}
+
+}  // namespace
+
+TEST(CircularMotionModel, JacobianMatchesNumericWhileWalkingAndTurning) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::circular);
+  const CircularMotionModel m(s, {});
+  for (double alpha : {0.3, -2.9, 3.1}) {
+    for (double ar : {0.0, 0.8, -1.5}) {
+      const StateVector x = state(s, alpha, 1.3, ar);
+      const auto f = [&](const StateVector& xx) { return m.f(xx, 1.0); };
+      expect_matrix_near(m.jacobian(x, 1.0), numeric_jacobian(f, x, s.alpha), 1e-6);
+    }
+  }
+}
+
+TEST(CircularMotionModel, StandingStillIsFiniteAndItsJacobianMatches) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::circular);
+  const CircularMotionModel m(s, {});
+  for (double v : {0.0, 1e-9, -0.05}) {
+    const StateVector x = state(s, 1.0, v, 0.7);
+    const StateVector next = m.f(x, 1.0);
+    ASSERT_TRUE(next.allFinite());
+    // Standing still: a radial acceleration cannot spin the heading (turn rate -> 0 with v).
+    EXPECT_NEAR(wrap_angle_rad(next(s.alpha) - x(s.alpha)), 0.7 * v / (v * v + 0.04), 1e-12);
+    const auto f = [&](const StateVector& xx) { return m.f(xx, 1.0); };
+    expect_matrix_near(m.jacobian(x, 1.0), numeric_jacobian(f, x, s.alpha), 1e-6);
+  }
+  // Far from standstill the regularised turn rate is a_r / v.
+  EXPECT_NEAR(m.turn_rate_rad_s(1.3, 0.5), 0.5 / 1.3, 0.5 / 1.3 * 0.03);
+}
+
+TEST(CircularMotionModel, PaperEquationsForStraightWalk) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::circular);
+  const CircularMotionModel m(s, {});
+  const StateVector x = state(s, kPi / 2, 1.2, 0.0);  // walking east
+  const StateVector n = m.f(x, 2.0);
+  EXPECT_NEAR(n(s.y), 3.0 + 2.4, 1e-12);
+  EXPECT_NEAR(n(s.x), -2.0, 1e-12);
+}
+
+TEST(CausalMotionModel, JacobiansMatchNumericIncludingZeroTurn) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
+  const CausalMotionModel m(s, {});
+  for (double u : {0.0, 1e-7, -3e-5, 0.2, -1.4}) {
+    const StateVector x = state(s, 2.0, 1.3, 0.0);
+    const auto f = [&](const StateVector& xx) { return m.f(xx, 1.0, u); };
+    expect_matrix_near(m.jacobian(x, 1.0, u), numeric_jacobian(f, x, s.alpha), 1e-6);
+    // Control Jacobian G_u against numeric differentiation in u.
+    const double h = 1e-6;
+    StateVector d = m.f(x, 1.0, u + h) - m.f(x, 1.0, u - h);
+    d(s.alpha) = wrap_angle_rad(d(s.alpha));
+    const StateVector g = m.control_jacobian(x, 1.0, u);
+    for (int i = 0; i < s.size; ++i) EXPECT_NEAR(g(i), d(i) / (2 * h), 1e-6) << "row " << i << " u=" << u;
+  }
+}
+
+TEST(CausalMotionModel, SincFormEqualsThePapersFormula) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
+  const CausalMotionModel m(s, {});
+  const double a = 0.7, v = 1.4, dt = 1.0, u = 0.35;
+  const StateVector n = m.f(state(s, a, v, 0.0), dt, u);
+  // Paper: Y+ = Y + v dt / u [cos(a)(1 - cos u) + sin(a) sin u], X+ = X + v dt / u [-sin(a)(1 - cos u) + cos(a) sin u]
+  EXPECT_NEAR(n(s.y), 3.0 + v * dt / u * (std::cos(a) * (1 - std::cos(u)) + std::sin(a) * std::sin(u)), 1e-12);
+  EXPECT_NEAR(n(s.x), -2.0 + v * dt / u * (-std::sin(a) * (1 - std::cos(u)) + std::cos(a) * std::sin(u)), 1e-12);
+  // Equal compass readings (u = 0) are no special case: a straight step.
+  const StateVector z = m.f(state(s, a, v, 0.0), dt, 0.0);
+  EXPECT_NEAR(z(s.y), 3.0 + v * std::sin(a), 1e-12);
+  EXPECT_NEAR(z(s.x), -2.0 + v * std::cos(a), 1e-12);
+}
+
+TEST(MotionModels, ProcessNoiseIsSymmetricPositiveSemidefinite) {
+  for (MotionModelKind k : {MotionModelKind::circular, MotionModelKind::causal}) {
+    const StateLayout s = StateLayout::for_model(k);
+    const StateVector x = state(s, 0.4, 1.1, 0.3);
+    const StateMatrix Q = k == MotionModelKind::circular ? CircularMotionModel(s, {}).process_noise(x, 1.0)
+                                                         : CausalMotionModel(s, {}).process_noise(x, 1.0, 0.1, 0.05);
+    EXPECT_LT((Q - Q.transpose()).norm(), 1e-15);
+    const Eigen::MatrixXd Qd = Q;
+    Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Qd);
+    EXPECT_GE(es.eigenvalues().minCoeff(), -1e-15);
+  }
+}
+
+TEST(AugmentedStates, GaussMarkovDecayAndStationaryRaise) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
+  StateVector x = StateVector::Zero(s.size);
+  x(s.bias_e[0]) = 2.0;
+  StateMatrix F = StateMatrix::Identity(s.size, s.size), Q = StateMatrix::Zero(s.size, s.size);
+  StateMatrix P = StateMatrix::Identity(s.size, s.size) * 0.01;
+  AugmentedNoise n;
+  n.gnss_bias_sigma_m = {3.0, 5.0};
+  n.gnss_bias_tau_s = {40.0, 20.0};
+  augmented_transition(s, n, 1.0, x, F, Q, P);
+  EXPECT_NEAR(x(s.bias_e[0]), 2.0 * std::exp(-1.0 / 40.0), 1e-12);
+  EXPECT_NEAR(F(s.bias_e[0], s.bias_e[0]), std::exp(-1.0 / 40.0), 1e-12);
+  // The class got worse (stationary 3 m but P says 0.1 m): variance raised to the stationary level.
+  EXPECT_NEAR(F(s.bias_e[0], s.bias_e[0]) * F(s.bias_e[0], s.bias_e[0]) * 0.01 + Q(s.bias_e[0], s.bias_e[0]), 9.0, 1e-9);
+}

@@ -1,0 +1,198 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "engine/evaluation.hpp"
+#include "engine/session.hpp"
+#include "engine/smoother.hpp"
+#include "engine/random.hpp"
+#include "test_support.hpp"
+
+using namespace wikaf::engine;
+using wikaf::engine::testing::l_walk;
+
+namespace {
+
+Epoch fix_epoch(double t, const LocalFrame& frame, double y, double x, std::int64_t steps) {
+  Epoch e;
+  e.t_s = t;
+  const GeoPoint g = frame.to_geo(y, x);
+  GnssFix f;
+  f.lat_deg = g.lat_deg, f.lon_deg = g.lon_deg, f.accuracy_m = 2.0;
+  e.gnss.push_back(f);
+  e.compass.push_back({0, 0.0, {}});
+  e.compass.push_back({1, 0.0, {}});
+  e.steps = StepReading{steps, std::nullopt};
+  return e;
+}
+
+}  // namespace
+
+TEST(Session, UninitialisedUntilAPositionArrives) {
+  PassThroughPrefilter pf;
+  Session s({}, pf);
+  Epoch e;
+  e.t_s = 0;
+  e.compass.push_back({0, 0.3, {}});
+  const Estimate est = s.process(e);
+  EXPECT_FALSE(est.valid);
+  EXPECT_EQ(est.mode, EstimateMode::uninitialised);
+}
+
+TEST(Session, TimeGoingBackwardsChangesNothing) {
+  PassThroughPrefilter pf;
+  SessionOptions o;
+  o.origin = GeoPoint{48.2, 16.37, 0};
+  Session s(o, pf);
+  const LocalFrame frame(48.2, 16.37, 0);
+  s.process(fix_epoch(10, frame, 0, 0, 0));
+  const StateVector before = s.filter().x();
+  const Estimate est = s.process(fix_epoch(9, frame, 50, 50, 3));
+  EXPECT_NE(std::find(est.flags.begin(), est.flags.end(), "TIME_BACKWARDS"), est.flags.end());
+  EXPECT_EQ(s.filter().x(), before);
+}
+
+TEST(Session, StandingStillHoldsPositionAndSaysSo) {
+  for (MotionModelKind k : {MotionModelKind::circular, MotionModelKind::causal}) {
+    PassThroughPrefilter pf;
+    SessionOptions o;
+    o.motion_model = k;
+    o.origin = GeoPoint{48.2, 16.37, 0};
+    Session s(o, pf);
+    const LocalFrame frame(48.2, 16.37, 0);
+    Estimate est;
+    for (int t = 0; t < 30; ++t) {
+      Epoch e = fix_epoch(t, frame, 0, 0, 5);
+      if (t > 3) e.gnss.clear();  // no GNSS: dead reckoning on a standing walker
+      est = s.process(e);
+      ASSERT_TRUE(s.filter().healthy()) << to_string(k) << " t=" << t;
+    }
+    EXPECT_EQ(est.mode, EstimateMode::standstill);
+    EXPECT_NEAR(est.speed_mps, 0.0, 0.05);
+    EXPECT_LT(std::hypot(est.y_east_m, est.x_north_m), 1.0) << to_string(k);
+  }
+}
+
+TEST(Session, DeadReckoningThroughAGapAndBackToFused) {
+  const Scenario sc = l_walk();
+  SimulationOptions so;
+  so.seed = 7;
+  const auto walk = simulate(sc, so);
+  PassThroughPrefilter pf;
+  SessionOptions o;
+  o.origin = sc.origin;
+  Session s(o, pf);
+  bool saw_dr = false;
+  double max_gap_error = 0;
+  Estimate last;
+  for (const SimEpoch& se : walk) {
+    last = s.process(se.epoch);
+    ASSERT_TRUE(last.valid);
+    if (se.truth.gnss_class == GnssClass::none && se.truth.distance_m > 150) {
+      saw_dr = saw_dr || last.mode == EstimateMode::dead_reckoning;
+      max_gap_error = std::max(max_gap_error, horizontal_error_m(last, se.truth));
+    }
+  }
+  EXPECT_TRUE(saw_dr);
+  EXPECT_LT(max_gap_error, 8.0);  // 40 m without GNSS
+  EXPECT_EQ(last.mode, EstimateMode::fused);
+  EXPECT_LT(horizontal_error_m(last, walk.back().truth), 5.0);
+}
+
+TEST(Session, GapEscapeFollowsAConsistentStreamOfFixes) {
+  // The filter is told it is somewhere else with confidence (a wrong anchor); then every fix
+  // says 60 m east. The gate refuses the first few, then the escape re-opens the position.
+  PassThroughPrefilter pf;
+  SessionOptions o;
+  o.origin = GeoPoint{48.2, 16.37, 0};
+  Session s(o, pf);
+  const LocalFrame frame(48.2, 16.37, 0);
+  Epoch first = fix_epoch(0, frame, 0, 0, 0);
+  first.gnss.clear();
+  first.anchor = Anchor{48.2, 16.37, std::nullopt, 0.5};
+  s.process(first);
+  bool escaped = false;
+  Estimate est;
+  for (int t = 1; t <= 15; ++t) {
+    est = s.process(fix_epoch(t, frame, 60, 0, 0));
+    escaped = escaped || std::find(est.flags.begin(), est.flags.end(), "GNSS_GATE_ESCAPE") != est.flags.end();
+  }
+  EXPECT_TRUE(escaped);
+  EXPECT_NEAR(est.y_east_m, 60.0, 3.0);
+}
+
+TEST(Session, IsolatedJumpsDoNotTriggerTheEscape) {
+  PassThroughPrefilter pf;
+  SessionOptions o;
+  o.origin = GeoPoint{48.2, 16.37, 0};
+  Session s(o, pf);
+  const LocalFrame frame(48.2, 16.37, 0);
+  Estimate est;
+  for (int t = 0; t < 60; ++t) {
+    // Every other fix jumps 40 m in a different direction.
+    const double a = t * 2.4;
+    const bool jump = t > 5 && t % 2 == 0;
+    est = s.process(fix_epoch(t, frame, jump ? 40 * std::sin(a) : 0.0, jump ? 40 * std::cos(a) : 0.0, 0));
+    EXPECT_EQ(std::find(est.flags.begin(), est.flags.end(), "GNSS_GATE_ESCAPE"), est.flags.end()) << "t=" << t;
+  }
+  EXPECT_LT(std::hypot(est.y_east_m, est.x_north_m), 2.0);
+}
+
+TEST(Session, AdversarialInputsNeverBreakTheFilter) {
+  Rng rng(99);
+  for (MotionModelKind k : {MotionModelKind::circular, MotionModelKind::causal}) {
+    PassThroughPrefilter pf;
+    SessionOptions o;
+    o.motion_model = k;
+    o.origin = GeoPoint{48.2, 16.37, 0};
+    Session s(o, pf);
+    const LocalFrame frame(48.2, 16.37, 0);
+    double t = 0;
+    for (int i = 0; i < 2000; ++i) {
+      t += rng.uniform() < 0.1 ? rng.uniform(0, 600) : rng.uniform(0, 2);
+      Epoch e = fix_epoch(t, frame, rng.normal(0, 1) * std::pow(10, rng.uniform(0, 5)), rng.normal(0, 1000), i * 2);
+      e.gnss[0].accuracy_m = std::pow(10, rng.uniform(-3, 4));
+      e.compass[0].azimuth_rad = rng.uniform(-10, 10);
+      if (rng.uniform() < 0.2) e.steps->count = static_cast<std::int64_t>(rng.uniform(0, 1e6));
+      const Estimate est = s.process(e);
+      if (est.valid) {
+        ASSERT_TRUE(std::isfinite(est.y_east_m) && std::isfinite(est.sigma_m)) << i;
+        ASSERT_GT(est.cov_yy_m2, 0.0);
+        ASSERT_GT(est.cov_xx_m2, 0.0);
+      }
+      if (s.filter().initialised()) {
+        ASSERT_TRUE(s.filter().healthy()) << i;
+      }
+    }
+  }
+}
+
+TEST(Smoother, SmoothedTrackIsBetterThanTheLiveFilter) {
+  const Scenario sc = l_walk();
+  double live2 = 0, smooth2 = 0;
+  int n = 0;
+  for (std::uint64_t seed = 1; seed <= 5; ++seed) {
+    SimulationOptions so;
+    so.seed = seed;
+    const auto walk = simulate(sc, so);
+    PassThroughPrefilter pf;
+    SessionOptions o;
+    o.origin = sc.origin;
+    o.keep_history = true;
+    Session s(o, pf);
+    std::vector<Estimate> est;
+    for (const SimEpoch& se : walk) est.push_back(s.process(se.epoch));
+    const auto sm = rts_smooth(s.history(), s.layout());
+    ASSERT_EQ(sm.size(), s.history().size());
+    ASSERT_EQ(sm.size(), walk.size());
+    const StateLayout& L = s.layout();
+    for (size_t i = 0; i < walk.size(); ++i) {
+      live2 += std::pow(horizontal_error_m(est[i], walk[i].truth), 2);
+      smooth2 += std::pow(sm[i].x(L.y) - walk[i].truth.y_east_m, 2) + std::pow(sm[i].x(L.x) - walk[i].truth.x_north_m, 2);
+      ++n;
+    }
+    // The last smoothed state is the last filtered one.
+    EXPECT_EQ(sm.back().x, s.filter().x());
+  }
+  EXPECT_LT(std::sqrt(smooth2 / n), 0.95 * std::sqrt(live2 / n));
+}
