@@ -47,7 +47,11 @@ const CompassReading* find_compass(const Epoch& e, int slot) {
 }  // namespace
 
 Session::Session(SessionOptions options, const Prefilter& prefilter)
-    : opt_(std::move(options)), prefilter_(prefilter), layout_(StateLayout::for_model(opt_.motion_model)), ekf_(opt_.ekf) {
+    : opt_(std::move(options)),
+      prefilter_(prefilter),
+      layout_(StateLayout::for_model(opt_.motion_model)),
+      ekf_(opt_.ekf),
+      floor_tracker_(opt_.floor) {
   if (opt_.origin) frame_.emplace(opt_.origin->lat_deg, opt_.origin->lon_deg, opt_.origin->height_m);
   for (int r = 0; r < kSensorSlots; ++r) {
     const GnssReceiverProfile& p = opt_.stochastic.gnss[r];
@@ -415,6 +419,28 @@ Estimate Session::process(const Epoch& epoch) {
     st.x_filt = ekf_.x();
     st.P_filt = ekf_.P();
     history_.push_back(std::move(st));
+  }
+
+  // Height and floor from the barometers.
+  if (opt_.track_floor) {
+    FloorTrackerInput fin;
+    fin.t_s = epoch.t_s;
+    fin.pressure = epoch.pressure;
+    fin.decisions = verdicts.pressure;
+    fin.standstill = verdicts.situation.standstill;
+    if (epoch.anchor && epoch.anchor->floor) fin.known_floor = *epoch.anchor->floor;
+    const FloorEstimate fe = floor_tracker_.update(fin);
+    if (fe.valid) {
+      est.height_m = fe.height_m;
+      est.floor = fe.floor;
+      est.floor_probability = fe.floor ? fe.probability : 0.0;
+    }
+    if (fe.transition && !fe.transition->by_anchor) {
+      add_flag(est, "FLOOR_CHANGE");
+      est.reasons.push_back({"FLOOR_CHANGE", "floor_tracker.transition", "pressure",
+                             "the barometric height crossed to floor " + std::to_string(fe.transition->to_floor)});
+    }
+    know_.reference_pressure_hpa = floor_tracker_.reference_pressure_hpa(0);
   }
 
   // Per-session knowledge for the next epoch.

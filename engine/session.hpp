@@ -9,6 +9,7 @@
 
 #include "engine/ekf.hpp"
 #include "engine/epoch.hpp"
+#include "engine/floor_tracker.hpp"
 #include "engine/local_frame.hpp"
 #include "engine/motion_models.hpp"
 #include "engine/prefilter.hpp"
@@ -35,6 +36,8 @@ struct SessionOptions {
   bool estimate_step_scale = true;     ///< learn the step-length scale (else held at 1)
   bool keep_history = false;           ///< keep what the RTS smoother needs
   std::optional<GeoPoint> origin;      ///< local frame origin (default: first anchor or fix)
+  bool track_floor = true;             ///< run the barometric floor tracker
+  FloorTrackerOptions floor{};         ///< building levels, characteristic, default floor height
 };
 
 enum class EstimateMode { uninitialised, fused, dead_reckoning, standstill };
@@ -93,6 +96,7 @@ class Session {
   const SessionKnowledge& knowledge() const { return know_; }
   const std::optional<LocalFrame>& frame() const { return frame_; }
   const std::vector<FilterStep>& history() const { return history_; }
+  const FloorTracker& floor_tracker() const { return floor_tracker_; }
   int resets() const { return resets_; }
 
  private:
@@ -120,6 +124,7 @@ class Session {
   std::optional<double> last_t_s_;
   double last_position_update_t_s_ = -1e300;
   AugmentedNoise aug_noise_;
+  FloorTracker floor_tracker_;
   std::vector<FilterStep> history_;
   int segment_ = 0;
   int resets_ = 0;

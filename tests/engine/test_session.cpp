@@ -196,3 +196,33 @@ TEST(Smoother, SmoothedTrackIsBetterThanTheLiveFilter) {
   }
   EXPECT_LT(std::sqrt(smooth2 / n), 0.95 * std::sqrt(live2 / n));
 }
+
+TEST(Session, EstimateCarriesFloorFromTheBarometers) {
+  PassThroughPrefilter pf;
+  SessionOptions o;
+  o.origin = GeoPoint{48.2, 16.37, 0};
+  Session s(o, pf);
+  const LocalFrame frame(48.2, 16.37, 0);
+  Rng rng(3);
+  bool changed = false;
+  Estimate est;
+  for (int t = 0; t < 120; ++t) {
+    Epoch e = fix_epoch(t, frame, 0, 0, t);
+    if (t == 0) e.anchor = Anchor{48.2, 16.37, 0, 1.0};
+    // Up one 3.5 m floor between t = 40 and 50 s: about 0.41 hPa less at this altitude.
+    const double height_m = t < 40 ? 0.0 : (t < 50 ? 0.35 * (t - 40) : 3.5);
+    e.pressure.push_back({0, 1000.0 - 0.1176 * height_m + rng.normal(0, 0.0235), std::nullopt});
+    est = s.process(e);
+    changed = changed || std::find(est.flags.begin(), est.flags.end(), "FLOOR_CHANGE") != est.flags.end();
+    if (t == 30) {
+      ASSERT_TRUE(est.floor.has_value());
+      EXPECT_EQ(*est.floor, 0);
+    }
+  }
+  EXPECT_TRUE(changed);
+  ASSERT_TRUE(est.floor.has_value());
+  EXPECT_EQ(*est.floor, 1);
+  ASSERT_TRUE(est.height_m.has_value());
+  EXPECT_NEAR(*est.height_m, 3.5, 0.8);
+  EXPECT_GT(est.floor_probability, 0.5);
+}
