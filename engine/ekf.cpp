@@ -48,7 +48,7 @@ bool Ekf::predict(const StateVector& x_pred, const StateMatrix& F, const StateMa
   P = 0.5 * (P + P.transpose());
   if (!x_pred.allFinite() || !P.allFinite()) return false;
   x_ = x_pred;
-  x_(layout_.alpha) = wrap_angle_rad(x_(layout_.alpha));
+  layout_.wrap_angles(x_);
   P_ = P;
   return true;
 }
@@ -99,7 +99,7 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
   const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxMeasurementDim> K =
       llt.solve(H * P_).transpose();
   StateVector x = x_ + K * d;
-  x(layout_.alpha) = wrap_angle_rad(x(layout_.alpha));
+  layout_.wrap_angles(x);
   const StateMatrix I_KH = StateMatrix::Identity(layout_.size, layout_.size) - K * H;
   StateMatrix P = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();  // Joseph form
   P = 0.5 * (P + P.transpose());

@@ -24,12 +24,13 @@ MeasurementJacobian GnssPositionMeasurement::jacobian(const StateVector&) const 
 
 MeasurementVector CompassMeasurement::h(const StateVector& x) const {
   MeasurementVector z(1);
-  z << wrap_angle_rad(x(s_.alpha) + x(s_.offset[c_]));
+  const int a = s_.lowpass[c_] >= 0 ? s_.lowpass[c_] : s_.alpha;
+  z << wrap_angle_rad(x(a) + x(s_.offset[c_]));
   return z;
 }
 MeasurementJacobian CompassMeasurement::jacobian(const StateVector&) const {
   MeasurementJacobian H = zero_jacobian(1, s_.size);
-  H(0, s_.alpha) = 1.0;
+  H(0, s_.lowpass[c_] >= 0 ? s_.lowpass[c_] : s_.alpha) = 1.0;
   H(0, s_.offset[c_]) = 1.0;
   return H;
 }

@@ -37,7 +37,8 @@ class GnssPositionMeasurement final : public MeasurementModel {
   int r_;
 };
 
-/// Compass c: z = alpha + offset(c) (the reading of a compass mounted with a fixed offset).
+/// Compass c: z = alpha + offset(c) (the reading of a compass mounted with a fixed offset); for a
+/// sluggish compass with a low-pass state, z = lp(c) + offset(c).
 class CompassMeasurement final : public MeasurementModel {
  public:
   CompassMeasurement(const StateLayout& s, int compass) : s_(s), c_(compass) {}

@@ -114,6 +114,24 @@ StateMatrix CausalMotionModel::process_noise(const StateVector& x, double dt, do
   return Q;
 }
 
+void lowpass_transition(const StateLayout& s, const std::array<double, 2>& lag_s, double dt, StateVector& x,
+                        StateMatrix& F, StateMatrix& Q) {
+  for (int c = 0; c < 2; ++c) {
+    const int l = s.lowpass[c];
+    if (l < 0) continue;
+    const double g = lag_s[c] > 0 ? 1.0 - std::exp(-dt / lag_s[c]) : 1.0;
+    x(l) = wrap_angle_rad(x(l) + g * wrap_angle_rad(x(s.alpha) - x(l)));
+    F.row(l) = g * F.row(s.alpha);
+    F(l, l) += 1.0 - g;
+    const double q_aa = Q(s.alpha, s.alpha);
+    Q.row(l) = g * Q.row(s.alpha);
+    Q.col(l) = g * Q.col(s.alpha);
+    // Plus a little of its own: the instrument is not exactly a first-order low-pass (this also
+    // keeps P well conditioned for the smoother).
+    Q(l, l) = g * g * q_aa + 2.5e-5 * dt;
+  }
+}
+
 void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, double dt, StateVector& x,
                           StateMatrix& F, StateMatrix& Q, const StateMatrix& P_prior) {
   for (int r = 0; r < 2; ++r) {

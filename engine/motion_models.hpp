@@ -52,6 +52,13 @@ class CausalMotionModel {
   MotionNoiseOptions n_;
 };
 
+/// The low-pass output of each sluggish compass follows the predicted heading:
+///   lp+ = lp + g wrap(alpha+ - lp),  g = 1 - exp(-dt / lag_s),
+/// applied to x (already holding alpha+), F and Q after the kinematic model (alpha+'s row and its
+/// process noise carry over to lp+ with the factor g).
+void lowpass_transition(const StateLayout& s, const std::array<double, 2>& lag_s, double dt_s, StateVector& x,
+                        StateMatrix& F, StateMatrix& Q);
+
 /// Noise of the augmented states for one prediction step.
 struct AugmentedNoise {
   std::array<double, 2> gnss_bias_sigma_m{2.0, 5.0};  ///< stationary 1-sigma per axis, per receiver

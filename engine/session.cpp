@@ -49,7 +49,8 @@ const CompassReading* find_compass(const Epoch& e, int slot) {
 Session::Session(SessionOptions options, const Prefilter& prefilter)
     : opt_(std::move(options)),
       prefilter_(prefilter),
-      layout_(StateLayout::for_model(opt_.motion_model)),
+      layout_(StateLayout::for_model(opt_.motion_model, {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
+                                                         opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag})),
       ekf_(opt_.ekf),
       floor_tracker_(opt_.floor) {
   if (opt_.origin) frame_.emplace(opt_.origin->lat_deg, opt_.origin->lon_deg, opt_.origin->height_m);
@@ -76,6 +77,8 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
     step.F = m.jacobian(x, dt, u);
     step.Q = m.process_noise(x, dt, u, u_sigma);
   }
+  lowpass_transition(layout_, {opt_.stochastic.compass[0].lag_s, opt_.stochastic.compass[1].lag_s}, dt, step.x, step.F,
+                     step.Q);
   augmented_transition(layout_, aug_noise_, dt, step.x, step.F, step.Q, ekf_.P());
   return step;
 }
@@ -162,6 +165,13 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
     const double o = opt_.stochastic.compass[c].offset_sigma_rad;
     P0(s.offset[c], s.offset[c]) = std::max(o * o, 1e-8);
   }
+  for (int c = 0; c < kSensorSlots; ++c) {
+    const int l = s.lowpass[c];
+    if (l < 0) continue;
+    x0(l) = x0(s.alpha);
+    P0(l, l) = P0(s.alpha, s.alpha) + 1e-4;
+    P0(l, s.alpha) = P0(s.alpha, l) = P0(s.alpha, s.alpha);
+  }
   x0(s.scale) = 1.0;
   const double sc = opt_.estimate_step_scale ? opt_.stochastic.steps.scale_sigma : 1e-6;
   P0(s.scale, s.scale) = sc * sc;
@@ -227,7 +237,10 @@ Estimate Session::process(const Epoch& epoch) {
     }
     for (int c = 0; c < kSensorSlots; ++c) {
       const double lag_s = opt_.stochastic.compass[c].lag_s;
-      know_.compass_lag_error_rad[c] = lag_s > 0 && dt > 0 ? std::exp(-dt / lag_s) * (know_.compass_lag_error_rad[c] + turn_rad) : 0.0;
+      // A compass whose low-pass is a filter state needs no extra sigma for its lag.
+      const bool modelled = layout_.lowpass[c] >= 0;
+      know_.compass_lag_error_rad[c] =
+          lag_s > 0 && dt > 0 && !modelled ? std::exp(-dt / lag_s) * (know_.compass_lag_error_rad[c] + turn_rad) : 0.0;
     }
   }
 

@@ -34,6 +34,7 @@ struct SessionOptions {
   double initial_heading_sigma_rad = gon_to_rad(30.0);  ///< heading from a compass at start
   double standstill_speed_sigma_mps = 0.02;
   bool estimate_step_scale = true;     ///< learn the step-length scale (else held at 1)
+  bool model_compass_lag = true;       ///< a low-pass state for each compass with lag_s > 0
   bool keep_history = false;           ///< keep what the RTS smoother needs
   std::optional<GeoPoint> origin;      ///< local frame origin (default: first anchor or fix)
   bool track_floor = true;             ///< run the barometric floor tracker

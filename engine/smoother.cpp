@@ -24,9 +24,9 @@ std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const St
     }
     const StateMatrix C = llt.solve(next.F * cur.P_filt).transpose();
     StateVector dx = out[k + 1].x - next.x_pred;
-    dx(s.alpha) = wrap_angle_rad(dx(s.alpha));
+    s.wrap_angles(dx);
     StateVector x = cur.x_filt + C * dx;
-    x(s.alpha) = wrap_angle_rad(x(s.alpha));
+    s.wrap_angles(x);
     StateMatrix P = cur.P_filt + C * (out[k + 1].P - next.P_pred) * C.transpose();
     P = 0.5 * (P + P.transpose());
     out[k] = {cur.t_s, x, P};

@@ -1,12 +1,20 @@
 #include "engine/state.hpp"
 
+#include "engine/units.hpp"
+
 namespace wikaf::engine {
+
+void StateLayout::wrap_angles(StateVector& x) const {
+  x(alpha) = wrap_angle_rad(x(alpha));
+  for (int c = 0; c < 2; ++c)
+    if (lowpass[c] >= 0) x(lowpass[c]) = wrap_angle_rad(x(lowpass[c]));
+}
 
 const char* to_string(MotionModelKind k) {
   return k == MotionModelKind::circular ? "circular" : "causal";
 }
 
-StateLayout StateLayout::for_model(MotionModelKind kind) {
+StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass) {
   StateLayout s;
   int next = 4;
   if (kind == MotionModelKind::circular) s.ar = next++;
@@ -17,6 +25,8 @@ StateLayout StateLayout::for_model(MotionModelKind kind) {
   }
   for (int c = 0; c < 2; ++c) s.offset[c] = next++;
   s.scale = next++;
+  for (int c = 0; c < 2; ++c)
+    if (compass_lowpass[c]) s.lowpass[c] = next++;
   s.size = next;
   return s;
 }

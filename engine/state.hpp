@@ -3,15 +3,18 @@
 // Kinematic part per motion model, then the augmented states shared by both models:
 //   model (a) circular:  [Y, X, alpha, v_t, a_r | b_e0, b_n0, b_e1, b_n1 | off_0, off_1 | scale]
 //   model (b) causal:    [Y, X, alpha, v_t      | b_e0, b_n0, b_e1, b_n1 | off_0, off_1 | scale]
+//   then, per compass with a low-pass (a sluggish instrument such as the DRM III): [lp_c]
 // Y east, X north (m); alpha heading of travel, rad from north clockwise; v_t tangential speed
 // (m/s); a_r radial acceleration (m/s^2, positive = turning clockwise); b_* the time-correlated
 // GNSS error of receiver 0/1 (m); off_* the compass mounting offsets (rad); scale the step-length
-// scale factor (true step length / nominal).
+// scale factor (true step length / nominal); lp_c the output of compass c's low-pass filter
+// (the heading it currently shows, before its mounting offset), rad.
 #include <Eigen/Core>
+#include <array>
 
 namespace wikaf::engine {
 
-inline constexpr int kMaxStates = 12;
+inline constexpr int kMaxStates = 14;
 using StateVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxStates, 1>;
 using StateMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxStates>;
 
@@ -28,10 +31,15 @@ struct StateLayout {
   int bias_n[2] = {-1, -1};            ///< GNSS error north per receiver
   int offset[2] = {-1, -1};            ///< compass mounting offset per compass
   int scale = -1;                      ///< step-length scale
+  int lowpass[2] = {-1, -1};           ///< low-pass output per sluggish compass
   int size = 0;
   int kinematic_size = 0;
 
-  static StateLayout for_model(MotionModelKind kind);
+  /// compass_lowpass[c]: give compass c a low-pass state (its lag is modelled, not ignored).
+  static StateLayout for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass = {false, false});
+  bool is_angle(int index) const { return index == alpha || index == lowpass[0] || index == lowpass[1]; }
+  /// Wraps every angle state to (-pi, pi].
+  void wrap_angles(StateVector& x) const;
 };
 
 }  // namespace wikaf::engine

@@ -22,15 +22,20 @@ TEST(Evaluation, CausalFilterIsConsistentOnSimulatedWalks) {
   EXPECT_LT(ev.sections[0].smoothed_rms_m, ev.sections[0].rms_m);
 }
 
-// The paper expected model (b) to damp the overshoot of model (a) at corners.
+// The paper expected model (b) to damp the overshoot of model (a) at corners. The turns lie in
+// GNSS gaps, so that the motion model alone carries the walk around them.
 TEST(Evaluation, CausalModelOvershootsLessAtCorners) {
+  Scenario sc = l_walk();
+  sc.route[0].gnss = {{105, GnssClass::good}, {120, GnssClass::none}};
+  sc.route[1].gnss = {{25, GnssClass::none}, {55, GnssClass::good}, {80, GnssClass::none}};
+  sc.route[2].gnss = {{25, GnssClass::none}, {60, GnssClass::good}};
   PassThroughPrefilter pf;
   ScenarioEvalOptions o;
   o.seeds = 10;
   o.session.motion_model = MotionModelKind::circular;
-  const ScenarioEvaluation a = evaluate_scenario(l_walk(), pf, o);
+  const ScenarioEvaluation a = evaluate_scenario(sc, pf, o);
   o.session.motion_model = MotionModelKind::causal;
-  const ScenarioEvaluation b = evaluate_scenario(l_walk(), pf, o);
+  const ScenarioEvaluation b = evaluate_scenario(sc, pf, o);
   EXPECT_LT(b.corner_cross_track_mean_m, a.corner_cross_track_mean_m);
   EXPECT_GT(a.corner_cross_track_mean_m, 0.0);
 }

@@ -121,3 +121,32 @@ TEST(AugmentedStates, GaussMarkovDecayAndStationaryRaise) {
   // The class got worse (stationary 3 m but P says 0.1 m): variance raised to the stationary level.
   EXPECT_NEAR(F(s.bias_e[0], s.bias_e[0]) * F(s.bias_e[0], s.bias_e[0]) * 0.01 + Q(s.bias_e[0], s.bias_e[0]), 9.0, 1e-9);
 }
+
+TEST(LowpassTransition, SluggishCompassStateFollowsHeadingAndItsJacobianMatches) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal, {false, true});
+  ASSERT_GE(s.lowpass[1], 0);
+  EXPECT_EQ(s.lowpass[0], -1);
+  const CausalMotionModel m(s, {});
+  const std::array<double, 2> lag{0.0, 2.0};
+  StateVector x = state(s, 3.0, 1.3, 0.0);
+  x(s.lowpass[1]) = -3.0;  // across the wrap from alpha
+  const double u = 0.4;
+  const auto f = [&](const StateVector& xx) {
+    StateVector out = m.f(xx, 1.0, u);
+    StateMatrix F = StateMatrix::Identity(s.size, s.size), Q = StateMatrix::Zero(s.size, s.size);
+    lowpass_transition(s, lag, 1.0, out, F, Q);
+    return out;
+  };
+  StateVector out = m.f(x, 1.0, u);
+  StateMatrix F = m.jacobian(x, 1.0, u), Q = m.process_noise(x, 1.0, u, 0.1);
+  const double q_aa = Q(s.alpha, s.alpha);
+  lowpass_transition(s, lag, 1.0, out, F, Q);
+  const double g = 1.0 - std::exp(-0.5);
+  EXPECT_NEAR(out(s.lowpass[1]), wrap_angle_rad(-3.0 + g * wrap_angle_rad(wrap_angle_rad(3.4) + 3.0)), 1e-12);
+  // Jacobian row of the low-pass state, numerically (wrap-aware).
+  const StateMatrix J = numeric_jacobian(f, x, s.alpha);
+  for (int j = 0; j < s.size; ++j) EXPECT_NEAR(F(s.lowpass[1], j), J(s.lowpass[1], j), 1e-6) << j;
+  // The heading's process noise reaches the low-pass state with the factor g.
+  EXPECT_NEAR(Q(s.lowpass[1], s.alpha), g * q_aa, 1e-12);
+  EXPECT_NEAR(Q(s.lowpass[1], s.lowpass[1]), g * g * q_aa + 2.5e-5, 1e-12);
+}
