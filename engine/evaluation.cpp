@@ -69,7 +69,7 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     est.reserve(walk.size());
     for (const SimEpoch& se : walk) est.push_back(session.process(se.epoch));
     ev.resets += session.resets();
-    const std::vector<SmoothedState> smoothed = rts_smooth(session.history(), session.layout());
+    const std::vector<SmoothedState> smoothed = rts_smooth(session.history(), session.layout(), session.state_bounds());
     std::map<double, const SmoothedState*> by_time;
     for (const SmoothedState& s : smoothed) by_time[s.t_s] = &s;
     const StateLayout& L = session.layout();

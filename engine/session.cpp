@@ -122,6 +122,8 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
     }
   }
   if (!have) return;
+  init_fix_receiver_ = -1;
+  init_compass_ = -1;
   const StateLayout& s = layout_;
   StateVector x0 = StateVector::Zero(s.size);
   StateMatrix P0 = StateMatrix::Zero(s.size, s.size);
@@ -134,6 +136,7 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
     if (r && verdicts.compass[c].verdict != Verdict::reject) {
       x0(s.alpha) = r->azimuth_rad;
       P0(s.alpha, s.alpha) = opt_.initial_heading_sigma_rad * opt_.initial_heading_sigma_rad;
+      init_compass_ = c;
       break;
     }
   }
@@ -158,6 +161,7 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
       P0(s.y, s.bias_e[r]) = P0(s.bias_e[r], s.y) = -b2;
       P0(s.x, s.bias_n[r]) = P0(s.bias_n[r], s.x) = -b2;
       P0(s.y, s.y) = P0(s.x, s.x) = std::max(var, b2 + 1e-4);
+      init_fix_receiver_ = r;
       break;
     }
   }
@@ -288,11 +292,15 @@ Estimate Session::process(const Epoch& epoch) {
 
   if (!ekf_.initialised() && frame_) initialise(epoch, fixes, verdicts, est);
   const bool fresh = ekf_.initialised() && !was_initialised;
+  // In the epoch that initialises the filter, the readings that set the start are not used twice.
+  const int skip_fix = fresh ? init_fix_receiver_ : -1;
+  const int skip_compass = fresh ? init_compass_ : -1;
+  const bool skip_anchor = fresh && epoch.anchor.has_value();
 
-  if (ekf_.initialised() && !fresh) {
+  if (ekf_.initialised()) {
     const double gate = opt_.gate_probability > 0 ? opt_.gate_probability : 0.0;
     // Anchor: a known point.
-    if (epoch.anchor && std::isfinite(epoch.anchor->sigma_m) && epoch.anchor->sigma_m > 0) {
+    if (!skip_anchor && epoch.anchor && std::isfinite(epoch.anchor->sigma_m) && epoch.anchor->sigma_m > 0) {
       const LocalPoint p = frame_->to_local(epoch.anchor->lat_deg, epoch.anchor->lon_deg);
       const double v = 0.5 * epoch.anchor->sigma_m * epoch.anchor->sigma_m;
       const UpdateResult r = ekf_.update(AnchorMeasurement(layout_), vec({p.y_east_m, p.x_north_m}), diag({v, v}), 0.0);
@@ -303,6 +311,7 @@ Estimate Session::process(const Epoch& epoch) {
     // GNSS fixes.
     for (const LocalFix& f : fixes) {
       const int rcv = f.receiver;
+      if (rcv == skip_fix) continue;
       const ReadingDecision& d = verdicts.gnss[rcv];
       ReadingOutcome out{slot_name("gnss", rcv), d.verdict, d.sigma, false, std::nullopt, 0.0};
       if (d.verdict != Verdict::reject && d.sigma > 0) {
@@ -368,7 +377,7 @@ Estimate Session::process(const Epoch& epoch) {
     // Compass observations (model (b): all but the control compass).
     for (const CompassReading& c : epoch.compass) {
       if (c.sensor < 0 || c.sensor >= kSensorSlots) continue;
-      if (causal && c.sensor == opt_.control_compass) continue;
+      if ((causal && c.sensor == opt_.control_compass) || c.sensor == skip_compass) continue;
       const ReadingDecision& d = verdicts.compass[c.sensor];
       ReadingOutcome out{slot_name("compass", c.sensor), d.verdict, d.sigma, false, std::nullopt, 0.0};
       if (d.verdict != Verdict::reject && d.sigma > 0 && std::isfinite(c.azimuth_rad)) {
@@ -409,10 +418,7 @@ Estimate Session::process(const Epoch& epoch) {
     }
     // Physical bounds of a person on foot (the aliasing of a_r / v into whole turns, and
     // runaway speeds, cannot then arise).
-    const MotionNoiseOptions& mn = opt_.motion_noise;
-    if (layout_.ar >= 0) ekf_.constrain(layout_.ar, -mn.radial_accel_max_mps2, mn.radial_accel_max_mps2);
-    ekf_.constrain(layout_.v, -0.5, mn.speed_max_mps);
-    ekf_.constrain(layout_.scale, 0.5, 2.0);
+    for (const StateBound& b : state_bounds()) ekf_.constrain(b.index, b.low, b.high);
     if (!ekf_.healthy()) {
       ekf_.clear();
       ++resets_;
@@ -422,6 +428,10 @@ Estimate Session::process(const Epoch& epoch) {
     }
   }
 
+  if (opt_.keep_history && fresh && ekf_.initialised() && !history_.empty()) {
+    history_.back().x_filt = ekf_.x();  // the start, with this epoch's other readings applied
+    history_.back().P_filt = ekf_.P();
+  }
   if (opt_.keep_history && ekf_.initialised() && !fresh && dt > 0) {
     FilterStep st;
     st.t_s = epoch.t_s;
@@ -478,6 +488,13 @@ Estimate Session::process(const Epoch& epoch) {
     if (est.mode == EstimateMode::dead_reckoning) add_flag(est, "DEAD_RECKONING");
   }
   return est;
+}
+
+std::vector<StateBound> Session::state_bounds() const {
+  const MotionNoiseOptions& mn = opt_.motion_noise;
+  std::vector<StateBound> b = {{layout_.v, -0.5, mn.speed_max_mps}, {layout_.scale, 0.5, 2.0}};
+  if (layout_.ar >= 0) b.push_back({layout_.ar, -mn.radial_accel_max_mps2, mn.radial_accel_max_mps2});
+  return b;
 }
 
 void Session::fill_estimate(Estimate& est) const {

@@ -99,6 +99,8 @@ class Session {
   const std::vector<FilterStep>& history() const { return history_; }
   const FloorTracker& floor_tracker() const { return floor_tracker_; }
   int resets() const { return resets_; }
+  /// Physical bounds of the states (radial acceleration, speed, step scale).
+  std::vector<StateBound> state_bounds() const;
 
  private:
   struct PredictionStep {
@@ -118,6 +120,8 @@ class Session {
   std::optional<LocalFrame> frame_;
   SessionKnowledge know_;
   std::optional<double> last_control_azimuth_rad_;
+  int init_fix_receiver_ = -1;   ///< the fix that initialised the filter in this epoch (not reused)
+  int init_compass_ = -1;        ///< the compass that gave the initial heading in this epoch
   /// Per receiver: gated fixes in a row that agree with each other (a stream that insists).
   std::array<int, kSensorSlots> consistent_gated_{};
   std::array<std::array<double, 2>, kSensorSlots> last_gated_innovation_m_{};

@@ -1,10 +1,12 @@
 #include "engine/smoother.hpp"
 
 #include <Eigen/Cholesky>
+#include <algorithm>
 
 namespace wikaf::engine {
 
-std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const StateLayout& s) {
+std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const StateLayout& s,
+                                      const std::vector<StateBound>& bounds) {
   std::vector<SmoothedState> out(h.size());
   if (h.empty()) return out;
   const int n = static_cast<int>(h.size());
@@ -27,6 +29,7 @@ std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const St
     s.wrap_angles(dx);
     StateVector x = cur.x_filt + C * dx;
     s.wrap_angles(x);
+    for (const StateBound& b : bounds) x(b.index) = std::clamp(x(b.index), b.low, b.high);
     StateMatrix P = cur.P_filt + C * (out[k + 1].P - next.P_pred) * C.transpose();
     P = 0.5 * (P + P.transpose());
     out[k] = {cur.t_s, x, P};

@@ -14,6 +14,8 @@ struct SmoothedState {
 };
 
 /// One smoothed state per history step, in the same order.
-std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& history, const StateLayout& layout);
+/// `bounds` (Session::state_bounds()) are applied to each smoothed state, as the filter does.
+std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& history, const StateLayout& layout,
+                                      const std::vector<StateBound>& bounds = {});
 
 }  // namespace wikaf::engine

@@ -18,6 +18,12 @@ inline constexpr int kMaxStates = 14;
 using StateVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxStates, 1>;
 using StateMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxStates>;
 
+/// A physical bound on one state (a person on foot), applied by the filter and the smoother.
+struct StateBound {
+  int index = -1;
+  double low = 0.0, high = 0.0;
+};
+
 enum class MotionModelKind {
   circular,  ///< model (a): Wang's kinematic uniform circular motion, 5 kinematic states
   causal,    ///< model (b): Eichhorn's causally modified circular motion, compass turn as control
