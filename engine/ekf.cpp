@@ -44,7 +44,7 @@ bool Ekf::check(const StateVector& x, const StateMatrix& P) const {
 bool Ekf::healthy() const { return initialised_ && check(x_, P_); }
 
 bool Ekf::predict(const StateVector& x_pred, const StateMatrix& F, const StateMatrix& Q) {
-  StateMatrix P = F * P_ * F.transpose() + Q;
+  StateMatrix P = sandwich_product(F, P_) + Q;
   P = 0.5 * (P + P.transpose());
   if (!x_pred.allFinite() || !P.allFinite()) return false;
   x_ = x_pred;
@@ -78,7 +78,8 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
   for (int i = 0; i < m; ++i) {
     if (model.is_angle(i)) d(i) = wrap_angle_rad(d(i));
   }
-  const MeasurementMatrix S = H * P_ * H.transpose() + R;
+  const MeasurementJacobian HP = H.lazyProduct(P_);
+  const MeasurementMatrix S = HP.lazyProduct(H.transpose()) + R;
   const Eigen::LLT<MeasurementMatrix> llt(S);
   res.innovation = d;
   if (llt.info() != Eigen::Success) {
@@ -96,12 +97,15 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
     return res;
   }
   // K = P H' S^-1, computed as (S^-1 H P)'.
-  const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxMeasurementDim> K =
-      llt.solve(H * P_).transpose();
+  using GainMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxMeasurementDim>;
+  const GainMatrix K = llt.solve(HP).transpose();
   StateVector x = x_ + K * d;
   layout_.wrap_angles(x);
-  const StateMatrix I_KH = StateMatrix::Identity(layout_.size, layout_.size) - K * H;
-  StateMatrix P = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();  // Joseph form
+  // Joseph form (I - KH) P (I - KH)' + K R K', expanded: P - K(HP) - (K(HP))' + K S K' with
+  // S = HPH' + R. Algebraically identical and valid for any gain, at O(m n^2) instead of O(n^3).
+  const StateMatrix KHP = K.lazyProduct(HP);
+  const GainMatrix KS = K.lazyProduct(S);
+  StateMatrix P = P_ - KHP - KHP.transpose() + KS.lazyProduct(K.transpose());
   P = 0.5 * (P + P.transpose());
   if (!check(x, P)) {
     res.status = UpdateStatus::unhealthy;

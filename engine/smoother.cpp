@@ -24,13 +24,14 @@ std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const St
       out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
       continue;
     }
-    const StateMatrix C = llt.solve(next.F * cur.P_filt).transpose();
+    const StateMatrix C = llt.solve(next.F.lazyProduct(cur.P_filt)).transpose();
     StateVector dx = out[k + 1].x - next.x_pred;
     s.wrap_angles(dx);
     StateVector x = cur.x_filt + C * dx;
     s.wrap_angles(x);
     for (const StateBound& b : bounds) x(b.index) = std::clamp(x(b.index), b.low, b.high);
-    StateMatrix P = cur.P_filt + C * (out[k + 1].P - next.P_pred) * C.transpose();
+    const StateMatrix dP = out[k + 1].P - next.P_pred;
+    StateMatrix P = cur.P_filt + C.lazyProduct(dP).lazyProduct(C.transpose());
     P = 0.5 * (P + P.transpose());
     out[k] = {cur.t_s, x, P};
   }

@@ -4,6 +4,27 @@
 
 namespace wikaf::engine {
 
+StateMatrix sandwich_product(const StateMatrix& F, const StateMatrix& P) {
+  const int n = static_cast<int>(F.rows());
+  int nz[kMaxStates][kMaxStates];
+  int count[kMaxStates];
+  for (int i = 0; i < n; ++i) {
+    count[i] = 0;
+    for (int k = 0; k < n; ++k)
+      if (F(i, k) != 0.0) nz[i][count[i]++] = k;
+  }
+  // A = P F' column by column (P symmetric): A(:, i) = sum_k F(i, k) P(:, k).
+  StateMatrix A = StateMatrix::Zero(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int t = 0; t < count[i]; ++t) A.col(i) += F(i, nz[i][t]) * P.col(nz[i][t]);
+  // F P F' = F A = (A' F')', and it is symmetric: out(:, i) = sum_k F(i, k) A'(:, k).
+  const StateMatrix At = A.transpose();
+  StateMatrix out = StateMatrix::Zero(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int t = 0; t < count[i]; ++t) out.col(i) += F(i, nz[i][t]) * At.col(nz[i][t]);
+  return out;
+}
+
 void StateLayout::wrap_angles(StateVector& x) const {
   x(alpha) = wrap_angle_rad(x(alpha));
   for (int c = 0; c < 2; ++c)

@@ -18,6 +18,10 @@ inline constexpr int kMaxStates = 14;
 using StateVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxStates, 1>;
 using StateMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxStates>;
 
+/// F P F' for a transition matrix that is mostly identity: computed by F's nonzero pattern
+/// (a few kinematic rows are dense, the rest diagonal), about a sixth of the dense cost.
+StateMatrix sandwich_product(const StateMatrix& F, const StateMatrix& P);
+
 /// A physical bound on one state (a person on foot), applied by the filter and the smoother.
 struct StateBound {
   int index = -1;

@@ -109,3 +109,16 @@ TEST(Ekf, ConstrainClampsState) {
   EXPECT_DOUBLE_EQ(f.x()(f.layout().v), 0.5);
   EXPECT_FALSE(f.constrain(f.layout().v, 0.0, 2.0));
 }
+
+TEST(SandwichProduct, EqualsTheDenseProduct) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::circular, {false, true});
+  StateMatrix F = StateMatrix::Identity(s.size, s.size);
+  F.block(0, 0, 5, 5) = StateMatrix::Random(5, 5);
+  F(s.bias_e[0], s.bias_e[0]) = 0.97;
+  F.row(s.lowpass[1]) = 0.4 * F.row(s.alpha);
+  F(s.lowpass[1], s.lowpass[1]) += 0.6;
+  const StateMatrix R = StateMatrix::Random(s.size, s.size);
+  const StateMatrix P = R * R.transpose() + StateMatrix::Identity(s.size, s.size);
+  const StateMatrix dense = F * P * F.transpose();
+  EXPECT_LT((sandwich_product(F, P) - dense).cwiseAbs().maxCoeff(), 1e-12 * dense.cwiseAbs().maxCoeff());
+}
