@@ -77,17 +77,8 @@ int cmd_eval(int argc, char** argv) {
     std::fprintf(stderr, "wikaf eval: --seeds must be 1..100000\n");
     return 2;
   }
-  const std::string path = args.value_or("scenario", default_scenario_path());
-  const auto text = read_file(path);
-  if (!text) {
-    std::fprintf(stderr, "wikaf eval: cannot read scenario '%s'\n", path.c_str());
-    return 1;
-  }
   engine::Scenario scenario;
-  if (auto err = decode_scenario(*text, scenario)) {
-    std::fprintf(stderr, "wikaf eval: %s: %s\n", path.c_str(), err->text().c_str());
-    return 1;
-  }
+  if (!load_scenario(args.value_or("scenario", default_scenario_path()), "wikaf eval", scenario)) return 1;
   std::string error;
   auto prefilter = make_prefilter(args.value_or("prefilter", default_prefilter_name()), args.value_or("rules", ""), error);
   if (!prefilter) {

@@ -21,6 +21,19 @@ std::string default_scenario_path() {
   return WIKAF_DEFAULT_SCENARIO;
 }
 
+bool load_scenario(const std::string& path, const char* command, engine::Scenario& out) {
+  const auto text = read_file(path);
+  if (!text) {
+    std::fprintf(stderr, "%s: cannot read scenario '%s'\n", command, path.c_str());
+    return false;
+  }
+  if (auto err = decode_scenario(*text, out)) {
+    std::fprintf(stderr, "%s: %s: %s\n", command, path.c_str(), err->text().c_str());
+    return false;
+  }
+  return true;
+}
+
 static const char* kSimulateHelp =
     "usage: wikaf simulate [--scenario FILE] [--seed N] [--out FILE] [--no-outliers] [--no-disturbances]\n"
     "                      [--estimate [--model causal|circular] [--prefilter NAME] [--explain]]\n"
@@ -40,17 +53,8 @@ int cmd_simulate(int argc, char** argv) {
     std::fprintf(stderr, "wikaf simulate: %s\n%s", args.error()->c_str(), kSimulateHelp);
     return 2;
   }
-  const std::string path = args.value_or("scenario", default_scenario_path());
-  const auto text = read_file(path);
-  if (!text) {
-    std::fprintf(stderr, "wikaf simulate: cannot read scenario '%s'\n", path.c_str());
-    return 1;
-  }
   engine::Scenario scenario;
-  if (auto err = decode_scenario(*text, scenario)) {
-    std::fprintf(stderr, "wikaf simulate: %s: %s\n", path.c_str(), err->text().c_str());
-    return 1;
-  }
+  if (!load_scenario(args.value_or("scenario", default_scenario_path()), "wikaf simulate", scenario)) return 1;
   engine::SimulationOptions so;
   so.seed = static_cast<std::uint64_t>(seed);
   so.gnss_outliers = !args.flag("no-outliers");

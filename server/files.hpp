@@ -19,3 +19,14 @@ inline std::optional<std::string> read_file(const std::string& path) {
 std::string default_scenario_path();
 
 }  // namespace wikaf::app
+
+namespace wikaf::engine {
+struct Scenario;
+}
+
+namespace wikaf::app {
+
+/// Reads and decodes a scenario file; on failure prints "<command>: <why>" to stderr and returns false.
+bool load_scenario(const std::string& path, const char* command, engine::Scenario& out);
+
+}  // namespace wikaf::app
