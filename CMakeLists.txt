@@ -11,8 +11,13 @@ endif()
 
 option(WIKAF_BUILD_TESTS "Build the test suite" ON)
 option(WIKAF_WITH_CLIPS "Build the CLIPS knowledge-base prefilter" ON)
+option(WIKAF_FUZZ "Build libFuzzer fuzz targets with ASan/UBSan (needs clang)" OFF)
 
 add_compile_options(-Wall -Wextra -Wpedantic)
+if(WIKAF_FUZZ)
+  add_compile_options(-fsanitize=address,undefined,fuzzer-no-link -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # Where the built-in knowledge base lives when running from the build tree.
 set(WIKAF_SOURCE_RULES_DIR "${CMAKE_CURRENT_SOURCE_DIR}/rules")

@@ -133,18 +133,16 @@ void lowpass_transition(const StateLayout& s, const std::array<double, 2>& lag_s
 }
 
 void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, double dt, StateVector& x,
-                          StateMatrix& F, StateMatrix& Q, const StateMatrix& P_prior) {
+                          StateMatrix& F, StateMatrix& Q) {
   for (int r = 0; r < 2; ++r) {
     const double tau = std::max(noise.gnss_bias_tau_s[r], 1e-3);
     const double phi = std::exp(-dt / tau);
     const double var = noise.gnss_bias_sigma_m[r] * noise.gnss_bias_sigma_m[r];
+    const double var_before = noise.previous_gnss_bias_sigma_m[r] * noise.previous_gnss_bias_sigma_m[r];
     for (int idx : {s.bias_e[r], s.bias_n[r]}) {
       x(idx) *= phi;
       F(idx, idx) = phi;
-      const double predicted = phi * phi * P_prior(idx, idx);
-      const double q_gm = (1.0 - phi * phi) * var;
-      // Raise to the stationary level at once if the receiver's class got worse.
-      Q(idx, idx) += std::max(q_gm, var - predicted);
+      Q(idx, idx) += (1.0 - phi * phi) * var + std::max(var - var_before, 0.0);
     }
   }
   for (int c = 0; c < 2; ++c) Q(s.offset[c], s.offset[c]) += noise.offset_drift_rad2_per_s * dt;

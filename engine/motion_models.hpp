@@ -63,14 +63,17 @@ void lowpass_transition(const StateLayout& s, const std::array<double, 2>& lag_s
 struct AugmentedNoise {
   std::array<double, 2> gnss_bias_sigma_m{2.0, 5.0};  ///< stationary 1-sigma per axis, per receiver
   std::array<double, 2> gnss_bias_tau_s{40.0, 20.0};  ///< correlation time per receiver
+  /// The stationary sigma of the previous step: when it grew (the receiver's class got worse),
+  /// the error variance is raised by the difference.
+  std::array<double, 2> previous_gnss_bias_sigma_m{2.0, 5.0};
   double offset_drift_rad2_per_s = 1e-7;              ///< random walk of the compass offsets
   double scale_drift_per_s = 1e-5;                    ///< random walk (variance per s) of the step scale
 };
 
 /// Applies the Gauss-Markov GNSS errors and the random walks of offsets and scale to x, F and Q.
-/// The GNSS error variance is also raised to its stationary level when the receiver's class got
-/// worse (the stationary sigma grew), so that P never claims more than the receiver can give.
+/// When a receiver's stationary sigma grew since the previous step (its class got worse), the
+/// error variance is raised by the difference, so that P never claims more than it can give.
 void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, double dt_s, StateVector& x,
-                          StateMatrix& F, StateMatrix& Q, const StateMatrix& P_prior);
+                          StateMatrix& F, StateMatrix& Q);
 
 }  // namespace wikaf::engine

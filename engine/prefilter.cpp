@@ -41,7 +41,7 @@ PrefilterOutput default_decisions(const PrefilterInput& in) {
   for (const LocalFix& f : in.gnss_local) {
     if (f.receiver < 0 || f.receiver >= kSensorSlots) continue;
     const GnssReceiverProfile& p = m.gnss[f.receiver];
-    const double accuracy_m = std::max(f.accuracy_m, p.min_accuracy_m);
+    const double accuracy_m = std::max(f.accuracy_m * p.accuracy_scale, p.min_accuracy_m);
     out.gnss[f.receiver] = {Verdict::accept, accuracy_m / std::sqrt(2.0)};
     best_accuracy_m = std::min(best_accuracy_m, accuracy_m);
   }
@@ -54,7 +54,9 @@ PrefilterOutput default_decisions(const PrefilterInput& in) {
   double steps_in_epoch = 0.0;
   if (in.epoch.steps && in.context.last_step_count) {
     steps_in_epoch = static_cast<double>(in.epoch.steps->count - *in.context.last_step_count);
-    out.situation.standstill = steps_in_epoch == 0.0 && in.dt_s > 0.0;
+    // Standing still: no step for standstill_after_s (at 2 Hz a walker's epoch often has no step).
+    out.situation.standstill = steps_in_epoch == 0.0 && in.dt_s > 0.0 &&
+                               in.epoch.t_s - in.context.last_step_t_s >= m.steps.standstill_after_s;
   }
   out.situation.gait = out.situation.standstill ? Gait::standing : Gait::walking;
   if (in.dt_s > 0.0) {

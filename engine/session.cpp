@@ -60,6 +60,7 @@ Session::Session(SessionOptions options, const Prefilter& prefilter)
     aug_noise_.gnss_bias_sigma_m[r] = std::sqrt(std::max(total * total - p.white_sigma_m * p.white_sigma_m, 0.01));
     aug_noise_.gnss_bias_tau_s[r] = p.bias_tau_s;
   }
+  aug_noise_.previous_gnss_bias_sigma_m = aug_noise_.gnss_bias_sigma_m;
   if (!opt_.estimate_step_scale) aug_noise_.scale_drift_per_s = 0.0;
 }
 
@@ -79,7 +80,7 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
   }
   lowpass_transition(layout_, {opt_.stochastic.compass[0].lag_s, opt_.stochastic.compass[1].lag_s}, dt, step.x, step.F,
                      step.Q);
-  augmented_transition(layout_, aug_noise_, dt, step.x, step.F, step.Q, ekf_.P());
+  augmented_transition(layout_, aug_noise_, dt, step.x, step.F, step.Q);
   return step;
 }
 
@@ -156,7 +157,7 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
       const int r = f.receiver;
       const double w = opt_.stochastic.gnss[r].white_sigma_m;
       const double b2 = std::max(var - w * w, 0.01);
-      aug_noise_.gnss_bias_sigma_m[r] = std::sqrt(b2);
+      aug_noise_.gnss_bias_sigma_m[r] = aug_noise_.previous_gnss_bias_sigma_m[r] = std::sqrt(b2);
       P0(s.bias_e[r], s.bias_e[r]) = P0(s.bias_n[r], s.bias_n[r]) = b2;
       P0(s.y, s.bias_e[r]) = P0(s.bias_e[r], s.y) = -b2;
       P0(s.x, s.bias_n[r]) = P0(s.bias_n[r], s.x) = -b2;
@@ -281,6 +282,7 @@ Estimate Session::process(const Epoch& epoch) {
       ++resets_;
       add_flag(est, "FILTER_RESET");
     }
+    aug_noise_.previous_gnss_bias_sigma_m = aug_noise_.gnss_bias_sigma_m;
     F_total = step->F;
     if (causal && control_ok) {
       est.readings.push_back({slot_name("compass", opt_.control_compass), verdicts.compass[opt_.control_compass].verdict,
@@ -316,7 +318,7 @@ Estimate Session::process(const Epoch& epoch) {
       ReadingOutcome out{slot_name("gnss", rcv), d.verdict, d.sigma, false, std::nullopt, 0.0};
       if (d.verdict != Verdict::reject && d.sigma > 0) {
         const GnssReceiverProfile& prof = opt_.stochastic.gnss[rcv];
-        const double sigma0 = std::max(f.accuracy_m, prof.min_accuracy_m) / std::sqrt(2.0);
+        const double sigma0 = std::max(f.accuracy_m * prof.accuracy_scale, prof.min_accuracy_m) / std::sqrt(2.0);
         const double k = std::max(d.sigma / sigma0, 1e-3);
         const double white2 = (k * prof.white_sigma_m) * (k * prof.white_sigma_m);
         aug_noise_.gnss_bias_sigma_m[rcv] = std::sqrt(std::max(sigma0 * sigma0 - prof.white_sigma_m * prof.white_sigma_m, 0.01));
@@ -466,8 +468,13 @@ Estimate Session::process(const Epoch& epoch) {
     know_.reference_pressure_hpa = floor_tracker_.reference_pressure_hpa(0);
   }
 
-  // Per-session knowledge for the next epoch.
-  if (control && verdicts.compass[opt_.control_compass].verdict != Verdict::reject) last_control_azimuth_rad_ = control->azimuth_rad;
+  // Per-session knowledge for the next epoch. The control turn is formed from two consecutive
+  // accepted readings only: over a gap the other compass (or GNSS) has already moved the heading,
+  // and a turn spanning the gap would be counted twice.
+  if (control && verdicts.compass[opt_.control_compass].verdict != Verdict::reject)
+    last_control_azimuth_rad_ = control->azimuth_rad;
+  else
+    last_control_azimuth_rad_.reset();
   for (const CompassReading& c : epoch.compass)
     if (c.sensor >= 0 && c.sensor < kSensorSlots) know_.last_compass_rad[c.sensor] = c.azimuth_rad;
   for (const PressureReading& p : epoch.pressure)

@@ -119,7 +119,7 @@ class Session {
   Ekf ekf_;
   std::optional<LocalFrame> frame_;
   SessionKnowledge know_;
-  std::optional<double> last_control_azimuth_rad_;
+  std::optional<double> last_control_azimuth_rad_;  ///< the control compass in the previous epoch
   int init_fix_receiver_ = -1;   ///< the fix that initialised the filter in this epoch (not reused)
   int init_compass_ = -1;        ///< the compass that gave the initial heading in this epoch
   /// Per receiver: gated fixes in a row that agree with each other (a stream that insists).

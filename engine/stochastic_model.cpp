@@ -18,7 +18,7 @@ StochasticModel paper_table1_model() {
                   .lag_s = 2.0, .offset_sigma_rad = gon_to_rad(5.0)};
   m.barometer[0] = {.sigma_m = 0.25};  // PTB 220: 0.11-0.33 m
   m.barometer[1] = {.sigma_m = 1.0};   // DRM III: 1.0 m
-  m.steps = {.step_length_m = 0.72, .step_length_sigma_m = 0.05, .scale_sigma = 0.10};
+  m.steps = {.step_length_m = 0.72, .step_length_sigma_m = 0.05, .scale_sigma = 0.10, .standstill_after_s = 1.5};
   return m;
 }
 

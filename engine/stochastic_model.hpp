@@ -13,6 +13,8 @@ struct GnssReceiverProfile {
   double min_accuracy_m = 0.5;      ///< floor on the horizontal 1-sigma, m
   double white_sigma_m = 0.3;       ///< per-axis white part of the error (relative accuracy), m
   double bias_tau_s = 40.0;         ///< correlation time of the slowly varying part, s
+  double accuracy_scale = 1.0;      ///< reported accuracy x this = the 1-sigma used (a device whose
+                                    ///< reports are optimistic, e.g. a phone indoors, gets > 1)
 };
 
 struct CompassProfile {
@@ -30,6 +32,7 @@ struct StepProfile {
   double step_length_m = 0.72;      ///< default step length when the device gives none, m
   double step_length_sigma_m = 0.05;///< 1-sigma of a single step's length, m
   double scale_sigma = 0.10;        ///< a priori 1-sigma of the step-length scale factor
+  double standstill_after_s = 1.5;  ///< no step for this long means standing still, s
 };
 
 struct StochasticModel {

@@ -115,11 +115,17 @@ TEST(AugmentedStates, GaussMarkovDecayAndStationaryRaise) {
   AugmentedNoise n;
   n.gnss_bias_sigma_m = {3.0, 5.0};
   n.gnss_bias_tau_s = {40.0, 20.0};
-  augmented_transition(s, n, 1.0, x, F, Q, P);
+  n.previous_gnss_bias_sigma_m = {0.1, 5.0};
+  augmented_transition(s, n, 1.0, x, F, Q);
   EXPECT_NEAR(x(s.bias_e[0]), 2.0 * std::exp(-1.0 / 40.0), 1e-12);
   EXPECT_NEAR(F(s.bias_e[0], s.bias_e[0]), std::exp(-1.0 / 40.0), 1e-12);
-  // The class got worse (stationary 3 m but P says 0.1 m): variance raised to the stationary level.
-  EXPECT_NEAR(F(s.bias_e[0], s.bias_e[0]) * F(s.bias_e[0], s.bias_e[0]) * 0.01 + Q(s.bias_e[0], s.bias_e[0]), 9.0, 1e-9);
+  // Receiver 0's class got worse (stationary sigma 0.1 m -> 3 m): Gauss-Markov noise plus the
+  // difference of the stationary variances.
+  const double phi2 = std::exp(-2.0 / 40.0);
+  EXPECT_NEAR(Q(s.bias_e[0], s.bias_e[0]), (1 - phi2) * 9.0 + (9.0 - 0.01), 1e-12);
+  // Receiver 1 unchanged: only the Gauss-Markov noise, whatever P was (no reset after updates).
+  EXPECT_NEAR(Q(s.bias_n[1], s.bias_n[1]), (1 - std::exp(-2.0 / 20.0)) * 25.0, 1e-12);
+  (void)P;
 }
 
 TEST(LowpassTransition, SluggishCompassStateFollowsHeadingAndItsJacobianMatches) {

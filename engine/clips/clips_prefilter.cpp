@@ -1,0 +1,1002 @@
+// The CLIPS bridge: the only file that includes clips.h (see clips_prefilter.hpp).
+#include "engine/clips/clips_prefilter.hpp"
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <unordered_map>
+#include <utility>
+#include <vector>
+
+#include "engine/units.hpp"
+
+extern "C" {
+#include <clips/clips.h>
+}
+
+namespace wikaf::clips {
+
+namespace {
+
+using engine::PrefilterInput;
+using engine::PrefilterOutput;
+using engine::Verdict;
+
+constexpr const char* kCaptureRouter = "wikaf-capture";
+constexpr const char* kSourceRouter = "wikaf-rule-source";
+constexpr int kSlots = engine::kSensorSlots;
+
+std::atomic<std::uint64_t> g_next_generation{1};
+std::atomic<std::uint64_t> g_live_environments{0};
+
+std::string read_text(const std::filesystem::path& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw RuleBaseError({LoadError{path.string(), 0, "cannot open the file"}});
+  std::ostringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+std::string fnv1a_hex(const std::vector<std::pair<std::string, std::string>>& sources) {
+  std::uint64_t h = 1469598103934665603ull;
+  auto mix = [&h](const std::string& s) {
+    for (unsigned char c : s) {
+      h ^= c;
+      h *= 1099511628211ull;
+    }
+    h ^= 0xff;
+    h *= 1099511628211ull;
+  };
+  for (const auto& [name, text] : sources) {
+    mix(name);
+    mix(text);
+  }
+  char buf[17];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+  return buf;
+}
+
+std::string trim(std::string s) {
+  while (!s.empty() && (s.back() == '\n' || s.back() == '\r' || s.back() == ' ')) s.pop_back();
+  std::size_t i = 0;
+  while (i < s.size() && (s[i] == '\n' || s[i] == '\r' || s[i] == ' ')) ++i;
+  return s.substr(i);
+}
+
+}  // namespace
+
+// ---- errors -----------------------------------------------------------------------------------
+
+std::string LoadError::to_string() const {
+  std::string s = file.empty() ? std::string("rule base") : file;
+  if (line > 0) s += ":" + std::to_string(line);
+  return s + ": " + message;
+}
+
+namespace {
+std::string join_errors(const std::vector<LoadError>& errors) {
+  std::string s;
+  for (const LoadError& e : errors) {
+    if (!s.empty()) s += "\n";
+    s += e.to_string();
+  }
+  return s;
+}
+}  // namespace
+
+RuleBaseError::RuleBaseError(std::vector<LoadError> errors)
+    : std::runtime_error("the rule base does not load:\n" + join_errors(errors)), errors_(std::move(errors)) {}
+
+std::string LoadResult::error_text() const { return join_errors(errors); }
+
+std::vector<std::filesystem::path> rule_files(const std::filesystem::path& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) throw RuleBaseError({LoadError{dir.string(), 0, "not a directory"}});
+  std::vector<fs::path> files;
+  const fs::path order = dir / "load-order.txt";
+  if (fs::exists(order, ec)) {
+    std::istringstream in(read_text(order));
+    std::string line;
+    long line_no = 0;
+    std::vector<LoadError> errors;
+    while (std::getline(in, line)) {
+      ++line_no;
+      if (auto hash = line.find('#'); hash != std::string::npos) line.erase(hash);
+      line = trim(line);
+      if (line.empty()) continue;
+      const fs::path p = dir / line;
+      if (!fs::is_regular_file(p, ec)) {
+        errors.push_back({order.string(), line_no, "lists '" + line + "', which does not exist"});
+        continue;
+      }
+      files.push_back(p);
+    }
+    if (!errors.empty()) throw RuleBaseError(errors);
+  } else {
+    for (const auto& entry : fs::directory_iterator(dir, ec)) {
+      if (entry.is_regular_file() && entry.path().extension() == ".clp") files.push_back(entry.path());
+    }
+    std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
+      const bool ta = a.filename() == "templates.clp", tb = b.filename() == "templates.clp";
+      if (ta != tb) return ta;
+      return a.filename() < b.filename();
+    });
+  }
+  if (files.empty()) throw RuleBaseError({LoadError{dir.string(), 0, "no .clp files"}});
+  return files;
+}
+
+// ---- the rule base (shared by all threads) ----------------------------------------------------
+
+struct ClipsPrefilter::Impl {
+  std::vector<std::filesystem::path> files;
+  std::vector<std::pair<std::string, std::string>> sources;  // path as loaded, text
+  std::string version;
+  std::uint64_t generation = 0;
+  Options options;
+  mutable std::atomic<std::uint64_t> runtime_errors{0};
+  mutable std::atomic<std::uint64_t> environments{0};
+};
+
+namespace {
+
+// ---- one CLIPS environment --------------------------------------------------------------------
+
+struct Tmpl {
+  void* ptr = nullptr;
+  std::unordered_map<std::string, int> index;  // slot name -> 0-based field index
+};
+
+class Env {
+ public:
+  /// Builds an environment from the rule base's texts; on failure returns null and fills errors.
+  static std::unique_ptr<Env> create(const ClipsPrefilter::Impl& rb, std::vector<LoadError>& errors);
+  ~Env() {
+    if (env_) DestroyEnvironment(env_);
+    --g_live_environments;
+  }
+  Env(const Env&) = delete;
+  Env& operator=(const Env&) = delete;
+
+  /// Runs the rules on one epoch and merges their answer into `out` (the a priori decisions).
+  /// Returns false (and the error text) on a runtime error.
+  bool run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options,
+           std::string& error);
+
+ private:
+  Env() { ++g_live_environments; }
+
+  // router and parser callbacks
+  static int router_query(void* env, const char* logical_name);
+  static int router_print(void* env, const char* logical_name, const char* text);
+  static void parser_error(void* env, const char* file, const char* warning, const char* error, long line);
+
+  bool resolve(std::vector<LoadError>& errors);
+  bool resolve_template(Tmpl& t, const char* name, std::vector<LoadError>& errors);
+  int slot(const Tmpl& t, const std::string& name, std::vector<LoadError>& errors) const;
+  void* symbol(const char* name);
+  void mark_baseline();
+  void clear_epoch_facts();
+
+  // fact writing (fields are written by index, as EnvPutFactSlot does after its name lookup)
+  void put_number(struct fact* f, int i, double v) {
+    f->theProposition.theFields[i].type = FLOAT;
+    f->theProposition.theFields[i].value = EnvAddDouble(env_, v);
+  }
+  void put_integer(struct fact* f, int i, long long v) {
+    f->theProposition.theFields[i].type = INTEGER;
+    f->theProposition.theFields[i].value = EnvAddLong(env_, v);
+  }
+  void put_symbol(struct fact* f, int i, void* sym) {
+    f->theProposition.theFields[i].type = SYMBOL;
+    f->theProposition.theFields[i].value = sym;
+  }
+  void put_bool(struct fact* f, int i, bool b) { put_symbol(f, i, b ? sym_yes_ : sym_no_); }
+  void put_optional(struct fact* f, int i, const std::optional<double>& v) {
+    if (v && std::isfinite(*v)) put_number(f, i, *v);
+    else put_symbol(f, i, sym_nil_);
+  }
+  bool assert_fact(struct fact* f);
+
+  std::string symbol_slot(struct fact* f, int i) const;
+  double number_slot(struct fact* f, int i, double fallback) const;
+  long long integer_slot(struct fact* f, int i, long long fallback) const;
+
+  void* env_ = nullptr;
+  std::string captured_;                 // werror / wwarning output since the last clear
+  std::vector<LoadError>* load_errors_ = nullptr;
+  std::string current_file_;
+
+  Tmpl epoch_, gnss_fix_, compass_reading_, pressure_reading_;
+  Tmpl context_, prediction_, situation_, verdict_, flag_, reason_;
+  void *sym_yes_ = nullptr, *sym_no_ = nullptr, *sym_nil_ = nullptr;
+  std::unordered_map<std::string, void*> symbols_;
+
+  // epoch slots
+  int e_id_ = 0, e_t_ = 0, e_dt_ = 0;
+  std::array<std::array<int, 3>, kSlots> e_g_{};  // present y x
+  std::array<std::array<int, 2>, kSlots> e_c_{};  // present az
+  std::array<std::array<int, 2>, kSlots> e_b_{};  // present p
+  int e_steps_ = 0, e_steps_count_ = 0, e_steps_delta_ = 0, e_cadence_ = 0, e_step_length_ = 0, e_steps_sigma_ = 0,
+      e_step_d_ = 0;
+  // gnss-fix
+  int gf_r_ = 0, gf_acc_ = 0, gf_sigma_ = 0, gf_sats_ = 0, gf_hdop_ = 0, gf_speed_ = 0, gf_course_ = 0, gf_rej_ = 0,
+      gf_la_ = 0, gf_la_prev_ = 0, gf_steps_diff_ = 0, gf_la_age_ = 0, gf_la_d_ = 0, gf_rel_sigma_ = 0, gf_lf_d_ = 0, gf_innov_t_ = 0, gf_innov_d_ = 0;
+  int e_gp_d_ = 0, e_gp_t_ = 0, e_cp_diff_ = 0, e_cp_sigma_ = 0, e_cp_z_ = 0;
+  // compass-reading, pressure-reading
+  int cr_s_ = 0, cr_h_ = 0, cr_sigma_ = 0, cr_field_ = 0, cr_moved_ = 0, cr_e_pred_ = 0, cr_z_pred_ = 0, cr_off_sigma_ = 0,
+      cr_course_r_ = 0, cr_course_speed_ = 0, cr_e_course_ = 0, cr_lag_error_ = 0;
+  int pr_s_ = 0, pr_sigma_ = 0, pr_change_ = 0;
+  // context slots
+  int x_profile_ = 0, x_epochs_ = 0, x_last_t_ = 0, x_pref_ = 0, x_lsteps_ = 0, x_step_sigma_ = 0;
+  // prediction slots
+  int p_valid_ = 0, p_y_ = 0, p_x_ = 0, p_cyy_ = 0, p_cyx_ = 0, p_cxx_ = 0, p_heading_ = 0,
+      p_heading_sigma_ = 0, p_speed_ = 0, p_speed_sigma_ = 0;
+  // situation slots
+  int s_class_ = 0, s_magnetic_ = 0, s_standstill_ = 0, s_gait_ = 0;
+  // verdict, flag, reason slots
+  int v_sensor_ = 0, v_slot_ = 0, v_verdict_ = 0, v_sigma_ = 0, v_escape_ = 0, v_code_ = 0, v_rule_ = 0, v_text_ = 0;
+  int f_code_ = 0, f_rule_ = 0, f_reading_ = 0, f_text_ = 0;
+  int r_code_ = 0, r_rule_ = 0, r_reading_ = 0, r_text_ = 0;
+
+  long long baseline_index_ = 0;  // facts up to this index are the rule base's own (deffacts)
+  std::size_t baseline_count_ = 0;
+  std::vector<void*> scratch_;
+};
+
+int Env::router_query(void* env, const char* logical_name) {
+  (void)env;
+  static constexpr const char* kNames[] = {"werror", "wwarning", "wdisplay", "wdialog", "wtrace", "stdout", "t"};
+  for (const char* n : kNames) {
+    if (std::strcmp(logical_name, n) == 0) return TRUE;
+  }
+  return FALSE;
+}
+
+int Env::router_print(void* env, const char* logical_name, const char* text) {
+  auto* self = static_cast<Env*>(GetEnvironmentContext(env));
+  // Errors and warnings are kept for the caller; anything else a rule prints is dropped (a
+  // prefilter in a server never writes to stdout).
+  if (self && (std::strcmp(logical_name, "werror") == 0 || std::strcmp(logical_name, "wwarning") == 0)) {
+    if (self->captured_.size() < 16384) self->captured_ += text;
+  }
+  return TRUE;
+}
+
+void Env::parser_error(void* env, const char* file, const char* warning, const char* error, long line) {
+  (void)warning;
+  auto* self = static_cast<Env*>(GetEnvironmentContext(env));
+  if (!self || !self->load_errors_ || !error || !*error) return;
+  self->load_errors_->push_back({file && *file ? std::string(file) : self->current_file_, line, trim(error)});
+}
+
+std::unique_ptr<Env> Env::create(const ClipsPrefilter::Impl& rb, std::vector<LoadError>& errors) {
+  std::unique_ptr<Env> e(new Env());
+  e->env_ = CreateEnvironment();
+  if (!e->env_) {
+    errors.push_back({"", 0, "CLIPS could not create an environment (out of memory?)"});
+    return nullptr;
+  }
+  SetEnvironmentContext(e->env_, e.get());
+  EnvSetFactDuplication(e->env_, TRUE);  // every epoch's facts are new; skip CLIPS's duplicate search
+  EnvAddRouter(e->env_, const_cast<char*>(kCaptureRouter), 40, router_query, router_print, nullptr, nullptr,
+               nullptr);
+  EnvSetParserErrorCallback(e->env_, parser_error);
+  e->load_errors_ = &errors;
+  const std::size_t errors_before = errors.size();
+  for (const auto& [path, text] : rb.sources) {
+    e->current_file_ = path;
+    e->captured_.clear();
+    const std::size_t before = errors.size();
+    OpenStringSource(e->env_, kSourceRouter, text.c_str(), 0);
+    EnvSetParsingFileName(e->env_, path.c_str());
+    const int ok = LoadConstructsFromLogicalName(e->env_, kSourceRouter);
+    CloseStringSource(e->env_, kSourceRouter);
+    EnvSetParsingFileName(e->env_, nullptr);
+    if (!ok && errors.size() == before) {
+      errors.push_back({path, 0, e->captured_.empty() ? "CLIPS reported an error" : trim(e->captured_)});
+    }
+  }
+  e->load_errors_ = nullptr;
+  e->current_file_.clear();
+  if (errors.size() != errors_before) return nullptr;
+  e->captured_.clear();
+  EnvReset(e->env_);  // asserts the deffacts (the sigma table)
+  if (!e->captured_.empty()) {
+    errors.push_back({"", 0, "error while asserting the rule base's deffacts: " + trim(e->captured_)});
+    return nullptr;
+  }
+  if (!e->resolve(errors)) return nullptr;
+  e->mark_baseline();
+  return e;
+}
+
+bool Env::resolve_template(Tmpl& t, const char* name, std::vector<LoadError>& errors) {
+  t.ptr = EnvFindDeftemplate(env_, name);
+  if (!t.ptr) {
+    errors.push_back({"templates.clp", 0, std::string("the rule base defines no deftemplate '") + name + "'"});
+    return false;
+  }
+  int i = 0;
+  for (auto* s = static_cast<struct deftemplate*>(t.ptr)->slotList; s; s = s->next, ++i) {
+    t.index[ValueToString(s->slotName)] = i;
+  }
+  return true;
+}
+
+int Env::slot(const Tmpl& t, const std::string& name, std::vector<LoadError>& errors) const {
+  auto it = t.index.find(name);
+  if (it == t.index.end()) {
+    errors.push_back({"templates.clp", 0,
+                      std::string("deftemplate '") +
+                          EnvGetDeftemplateName(env_, t.ptr) + "' lacks the slot '" + name + "'"});
+    return 0;
+  }
+  return it->second;
+}
+
+void* Env::symbol(const char* name) {
+  auto it = symbols_.find(name);
+  if (it != symbols_.end()) return it->second;
+  void* s = EnvAddSymbol(env_, name);
+  IncrementSymbolCount(s);  // keep it alive for the environment's lifetime
+  symbols_.emplace(name, s);
+  return s;
+}
+
+bool Env::resolve(std::vector<LoadError>& errors) {
+  const std::size_t before = errors.size();
+  bool ok = true;
+  for (auto [t, name] : {std::pair{&epoch_, "epoch"}, {&gnss_fix_, "gnss-fix"}, {&compass_reading_, "compass-reading"},
+                         {&pressure_reading_, "pressure-reading"}, {&context_, "context"},
+                         {&prediction_, "prediction"}, {&situation_, "situation"}, {&verdict_, "verdict"},
+                         {&flag_, "flag"}, {&reason_, "reason"}}) {
+    ok = resolve_template(*t, name, errors) && ok;
+  }
+  if (!ok) return false;
+
+  e_id_ = slot(epoch_, "id", errors);
+  e_t_ = slot(epoch_, "t", errors);
+  e_dt_ = slot(epoch_, "dt", errors);
+  for (int s = 0; s < kSlots; ++s) {
+    const std::string n = std::to_string(s);
+    e_g_[s] = {slot(epoch_, "g" + n, errors), slot(epoch_, "g" + n + "-y", errors), slot(epoch_, "g" + n + "-x", errors)};
+    e_c_[s] = {slot(epoch_, "c" + n, errors), slot(epoch_, "c" + n + "-az", errors)};
+    e_b_[s] = {slot(epoch_, "b" + n, errors), slot(epoch_, "b" + n + "-p", errors)};
+  }
+  e_steps_ = slot(epoch_, "steps", errors);
+  e_steps_count_ = slot(epoch_, "steps-count", errors);
+  e_steps_delta_ = slot(epoch_, "steps-delta", errors);
+  e_cadence_ = slot(epoch_, "cadence", errors);
+  e_step_length_ = slot(epoch_, "step-length", errors);
+  e_steps_sigma_ = slot(epoch_, "steps-sigma", errors);
+  e_step_d_ = slot(epoch_, "step-d", errors);
+
+  gf_r_ = slot(gnss_fix_, "r", errors);
+  gf_acc_ = slot(gnss_fix_, "acc", errors);
+  gf_sigma_ = slot(gnss_fix_, "sigma", errors);
+  gf_sats_ = slot(gnss_fix_, "sats", errors);
+  gf_hdop_ = slot(gnss_fix_, "hdop", errors);
+  gf_speed_ = slot(gnss_fix_, "speed", errors);
+  gf_course_ = slot(gnss_fix_, "course", errors);
+  gf_rej_ = slot(gnss_fix_, "rej", errors);
+  gf_la_ = slot(gnss_fix_, "la", errors);
+  gf_la_age_ = slot(gnss_fix_, "la-age", errors);
+  gf_la_prev_ = slot(gnss_fix_, "la-prev", errors);
+  gf_steps_diff_ = slot(gnss_fix_, "steps-diff", errors);
+  gf_la_d_ = slot(gnss_fix_, "la-d", errors);
+  gf_rel_sigma_ = slot(gnss_fix_, "rel-sigma", errors);
+  gf_lf_d_ = slot(gnss_fix_, "lf-d", errors);
+  gf_innov_t_ = slot(gnss_fix_, "innov-t", errors);
+  gf_innov_d_ = slot(gnss_fix_, "innov-d", errors);
+  e_gp_d_ = slot(epoch_, "g-pair-d", errors);
+  e_gp_t_ = slot(epoch_, "g-pair-t", errors);
+  e_cp_diff_ = slot(epoch_, "c-pair-diff", errors);
+  e_cp_sigma_ = slot(epoch_, "c-pair-sigma", errors);
+  e_cp_z_ = slot(epoch_, "c-pair-z", errors);
+  cr_s_ = slot(compass_reading_, "s", errors);
+  cr_h_ = slot(compass_reading_, "h", errors);
+  cr_sigma_ = slot(compass_reading_, "sigma", errors);
+  cr_field_ = slot(compass_reading_, "field", errors);
+  cr_moved_ = slot(compass_reading_, "moved", errors);
+  cr_e_pred_ = slot(compass_reading_, "e-pred", errors);
+  cr_z_pred_ = slot(compass_reading_, "z-pred", errors);
+  cr_off_sigma_ = slot(compass_reading_, "off-sigma", errors);
+  cr_course_r_ = slot(compass_reading_, "course-r", errors);
+  cr_course_speed_ = slot(compass_reading_, "course-speed", errors);
+  cr_e_course_ = slot(compass_reading_, "e-course", errors);
+  cr_lag_error_ = slot(compass_reading_, "lag-error", errors);
+  pr_s_ = slot(pressure_reading_, "s", errors);
+  pr_sigma_ = slot(pressure_reading_, "sigma", errors);
+  pr_change_ = slot(pressure_reading_, "change", errors);
+
+  x_profile_ = slot(context_, "profile", errors);
+  x_epochs_ = slot(context_, "epochs-seen", errors);
+  x_last_t_ = slot(context_, "last-t", errors);
+  x_pref_ = slot(context_, "p-ref", errors);
+  x_lsteps_ = slot(context_, "lsteps", errors);
+  x_step_sigma_ = slot(context_, "step-sigma", errors);
+  p_valid_ = slot(prediction_, "valid", errors);
+  p_y_ = slot(prediction_, "y", errors);
+  p_x_ = slot(prediction_, "x", errors);
+  p_cyy_ = slot(prediction_, "cyy", errors);
+  p_cyx_ = slot(prediction_, "cyx", errors);
+  p_cxx_ = slot(prediction_, "cxx", errors);
+  p_heading_ = slot(prediction_, "heading", errors);
+  p_heading_sigma_ = slot(prediction_, "heading-sigma", errors);
+  p_speed_ = slot(prediction_, "speed", errors);
+  p_speed_sigma_ = slot(prediction_, "speed-sigma", errors);
+  s_class_ = slot(situation_, "gnss-class", errors);
+  s_magnetic_ = slot(situation_, "magnetic", errors);
+  s_standstill_ = slot(situation_, "standstill", errors);
+  s_gait_ = slot(situation_, "gait", errors);
+  v_sensor_ = slot(verdict_, "sensor", errors);
+  v_slot_ = slot(verdict_, "slot", errors);
+  v_verdict_ = slot(verdict_, "verdict", errors);
+  v_sigma_ = slot(verdict_, "sigma", errors);
+  v_escape_ = slot(verdict_, "escape", errors);
+  v_code_ = slot(verdict_, "code", errors);
+  v_rule_ = slot(verdict_, "rule", errors);
+  v_text_ = slot(verdict_, "text", errors);
+  f_code_ = slot(flag_, "code", errors);
+  f_rule_ = slot(flag_, "rule", errors);
+  f_reading_ = slot(flag_, "reading", errors);
+  f_text_ = slot(flag_, "text", errors);
+  r_code_ = slot(reason_, "code", errors);
+  r_rule_ = slot(reason_, "rule", errors);
+  r_reading_ = slot(reason_, "reading", errors);
+  r_text_ = slot(reason_, "text", errors);
+
+  sym_yes_ = symbol("yes");
+  sym_no_ = symbol("no");
+  sym_nil_ = symbol("nil");
+  return errors.size() == before;
+}
+
+void Env::mark_baseline() {
+  baseline_index_ = 0;
+  baseline_count_ = 0;
+  for (void* f = EnvGetNextFact(env_, nullptr); f; f = EnvGetNextFact(env_, f)) {
+    baseline_index_ = std::max(baseline_index_, EnvFactIndex(env_, f));
+    ++baseline_count_;
+  }
+}
+
+void Env::clear_epoch_facts() {
+  scratch_.clear();
+  std::size_t kept = 0;
+  for (void* f = EnvGetNextFact(env_, nullptr); f; f = EnvGetNextFact(env_, f)) {
+    if (EnvFactIndex(env_, f) > baseline_index_) scratch_.push_back(f);
+    else ++kept;
+  }
+  if (kept != baseline_count_) {
+    // A rule retracted or modified one of the rule base's own facts: start from a clean reset.
+    EnvReset(env_);
+    mark_baseline();
+    return;
+  }
+  EnvIncrementGCLocks(env_);  // one garbage cleanup for all the retractions
+  for (void* f : scratch_) EnvRetract(env_, f);
+  EnvDecrementGCLocks(env_);
+}
+
+bool Env::assert_fact(struct fact* f) {
+  EnvAssignFactSlotDefaults(env_, f);
+  return EnvAssert(env_, f) != nullptr;
+}
+
+std::string Env::symbol_slot(struct fact* f, int i) const {
+  const auto& field = f->theProposition.theFields[i];
+  if (field.type == SYMBOL || field.type == STRING || field.type == INSTANCE_NAME) return ValueToString(field.value);
+  if (field.type == INTEGER) return std::to_string(ValueToLong(field.value));
+  if (field.type == FLOAT) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%g", ValueToDouble(field.value));
+    return buf;
+  }
+  return "";
+}
+
+double Env::number_slot(struct fact* f, int i, double fallback) const {
+  const auto& field = f->theProposition.theFields[i];
+  if (field.type == FLOAT) return ValueToDouble(field.value);
+  if (field.type == INTEGER) return static_cast<double>(ValueToLong(field.value));
+  return fallback;
+}
+
+long long Env::integer_slot(struct fact* f, int i, long long fallback) const {
+  const auto& field = f->theProposition.theFields[i];
+  if (field.type == INTEGER) return ValueToLong(field.value);
+  if (field.type == FLOAT) return std::llround(ValueToDouble(field.value));
+  return fallback;
+}
+
+Verdict parse_verdict(const std::string& s, bool& ok) {
+  ok = true;
+  if (s == "accept") return Verdict::accept;
+  if (s == "downweight") return Verdict::downweight;
+  if (s == "reject") return Verdict::reject;
+  ok = false;
+  return Verdict::accept;
+}
+
+int severity(Verdict v) { return v == Verdict::reject ? 2 : v == Verdict::downweight ? 1 : 0; }
+
+std::string reading_name(const std::string& sensor, long long slot) {
+  if (sensor == "steps") return "steps";
+  return sensor + "[" + std::to_string(slot) + "]";
+}
+
+bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options,
+              std::string& error) {
+  captured_.clear();
+  const engine::Epoch& ep = in.epoch;
+  const engine::SessionKnowledge& cx = in.context;
+  const engine::Prediction& pr = in.prediction;
+  const engine::StochasticModel& m = in.model;
+
+  // --- geometry of the readings (the rules judge it) ------------------------------------------
+  std::array<bool, kSlots> g_present{}, c_present{}, b_present{};
+  std::array<const engine::LocalFix*, kSlots> g_local{};
+  std::array<const engine::GnssFix*, kSlots> g_raw{};
+  for (const engine::LocalFix& lf : in.gnss_local) {
+    if (lf.receiver < 0 || lf.receiver >= kSlots || g_present[lf.receiver]) continue;
+    g_present[lf.receiver] = true;
+    g_local[lf.receiver] = &lf;
+    // The raw fix of the same receiver (at most one per receiver; the session may skip fixes it
+    // cannot project, so gnss_local and epoch.gnss need not line up index by index).
+    for (const engine::GnssFix& g : ep.gnss) {
+      if (g.receiver == lf.receiver) {
+        g_raw[lf.receiver] = &g;
+        break;
+      }
+    }
+  }
+  std::array<const engine::CompassReading*, kSlots> c_raw{};
+  for (const engine::CompassReading& c : ep.compass) {
+    if (c.sensor < 0 || c.sensor >= kSlots || c_present[c.sensor]) continue;
+    c_present[c.sensor] = true;
+    c_raw[c.sensor] = &c;
+  }
+  std::array<const engine::PressureReading*, kSlots> b_raw{};
+  for (const engine::PressureReading& p : ep.pressure) {
+    if (p.sensor < 0 || p.sensor >= kSlots || b_present[p.sensor]) continue;
+    b_present[p.sensor] = true;
+    b_raw[p.sensor] = &p;
+  }
+
+  // CLIPS cleans its garbage after every top-level assert; one cleanup for all the facts instead.
+  EnvIncrementGCLocks(env_);
+  struct GcUnlock {
+    void* env;
+    bool locked = true;
+    void release() {
+      if (locked) EnvDecrementGCLocks(env);
+      locked = false;
+    }
+    ~GcUnlock() { release(); }
+  } gc{env_};
+
+  // --- epoch (the paper's Epoche) --------------------------------------------------------------
+  struct fact* f = EnvCreateFact(env_, epoch_.ptr);
+  put_integer(f, e_id_, ep.seq);
+  put_number(f, e_t_, ep.t_s);
+  put_number(f, e_dt_, in.dt_s);
+  for (int s = 0; s < kSlots; ++s) {
+    put_bool(f, e_g_[s][0], g_present[s]);
+    if (g_present[s]) {
+      put_number(f, e_g_[s][1], g_local[s]->y_east_m);
+      put_number(f, e_g_[s][2], g_local[s]->x_north_m);
+    }
+    put_bool(f, e_c_[s][0], c_present[s]);
+    if (c_present[s]) put_number(f, e_c_[s][1], c_raw[s]->azimuth_rad);
+    put_bool(f, e_b_[s][0], b_present[s]);
+    if (b_present[s]) put_number(f, e_b_[s][1], b_raw[s]->pressure_hpa);
+  }
+  put_bool(f, e_steps_, ep.steps.has_value());
+  const double step_length_m =
+      ep.steps && ep.steps->step_length_m ? *ep.steps->step_length_m : m.steps.step_length_m;
+  std::optional<double> step_d_m;  // distance of this epoch's steps
+  if (ep.steps) {
+    put_integer(f, e_steps_count_, ep.steps->count);
+    if (cx.last_step_count) {
+      const std::int64_t delta = ep.steps->count - *cx.last_step_count;
+      put_integer(f, e_steps_delta_, delta);
+      step_d_m = static_cast<double>(delta) * step_length_m;
+      put_number(f, e_step_d_, *step_d_m);
+      if (in.dt_s > 0.0) put_number(f, e_cadence_, static_cast<double>(delta) / in.dt_s);
+    }
+  }
+  put_number(f, e_step_length_, step_length_m);
+  put_number(f, e_steps_sigma_, out.steps.sigma);
+  if (g_present[0] && g_present[1]) {
+    const double dy = g_local[0]->y_east_m - g_local[1]->y_east_m, dx = g_local[0]->x_north_m - g_local[1]->x_north_m;
+    const double var = out.gnss[0].sigma * out.gnss[0].sigma + out.gnss[1].sigma * out.gnss[1].sigma;
+    put_number(f, e_gp_d_, std::hypot(dy, dx));
+    put_number(f, e_gp_t_, var > 0.0 ? (dy * dy + dx * dx) / var : 0.0);
+  }
+  std::array<double, kSlots> heading{};  // compass headings corrected by the learned offsets
+  for (int s = 0; s < kSlots; ++s)
+    if (c_present[s]) heading[s] = engine::wrap_angle_rad(c_raw[s]->azimuth_rad - pr.compass_offset_rad[s]);
+  if (c_present[0] && c_present[1]) {
+    const double diff = engine::wrap_angle_rad(heading[0] - heading[1]);
+    const double s0 = out.compass[0].sigma, s1 = out.compass[1].sigma;
+    const double o0 = pr.compass_offset_sigma_rad[0], o1 = pr.compass_offset_sigma_rad[1];
+    const double l0 = cx.compass_lag_error_rad[0], l1 = cx.compass_lag_error_rad[1];
+    const double sigma = std::sqrt(s0 * s0 + s1 * s1 + o0 * o0 + o1 * o1 + l0 * l0 + l1 * l1);
+    put_number(f, e_cp_diff_, diff);
+    put_number(f, e_cp_sigma_, sigma);
+    put_number(f, e_cp_z_, sigma > 0.0 ? std::abs(diff) / sigma : 0.0);
+  }
+  if (!assert_fact(f)) {
+    error = "could not assert the epoch fact";
+    clear_epoch_facts();
+    return false;
+  }
+
+  // --- GNSS --------------------------------------------------------------------------------------
+  for (int r = 0; r < kSlots; ++r) {
+    if (!g_present[r]) continue;
+    const engine::LocalFix& lf = *g_local[r];
+    const engine::GnssFix* raw = g_raw[r];
+    const double acc = std::max(lf.accuracy_m, m.gnss[r].min_accuracy_m);
+    const double sigma = out.gnss[r].sigma;
+    f = EnvCreateFact(env_, gnss_fix_.ptr);
+    put_integer(f, gf_r_, r);
+    put_number(f, gf_acc_, acc);
+    put_number(f, gf_sigma_, sigma);
+    if (raw && raw->satellites) put_integer(f, gf_sats_, *raw->satellites);
+    if (raw) {
+      put_optional(f, gf_hdop_, raw->hdop);
+      put_optional(f, gf_speed_, raw->speed_mps);
+      put_optional(f, gf_course_, raw->course_rad);
+    }
+    put_integer(f, gf_rej_, cx.consecutive_gnss_rejections[r]);
+    const auto& la = cx.last_accepted_fix[r];
+    put_bool(f, gf_la_, la.valid);
+    if (la.valid) {
+      const double age = ep.t_s - la.t_s;
+      const double w = m.gnss[r].white_sigma_m;
+      const double decorrelated = std::min(1.0, 2.0 * std::max(age, 0.0) / std::max(m.gnss[r].bias_tau_s, 1.0));
+      put_number(f, gf_la_age_, age);
+      const bool prev = cx.epochs_seen > 0 && la.t_s == cx.last_epoch_t_s;
+      put_bool(f, gf_la_prev_, prev);
+      if (prev && step_d_m)
+        put_number(f, gf_steps_diff_, std::abs(*step_d_m - std::hypot(lf.y_east_m - la.y_east_m, lf.x_north_m - la.x_north_m)));
+      put_number(f, gf_la_d_, std::hypot(lf.y_east_m - la.y_east_m, lf.x_north_m - la.x_north_m));
+      put_number(f, gf_rel_sigma_, std::sqrt(2.0 * w * w + 0.5 * acc * acc * decorrelated));
+    }
+    const auto& last = cx.last_fix[r];
+    if (last.valid) put_number(f, gf_lf_d_, std::hypot(lf.y_east_m - last.y_east_m, lf.x_north_m - last.x_north_m));
+    if (pr.valid) {
+      const double a = pr.cov_yy_m2 + sigma * sigma, b = pr.cov_yx_m2, c = pr.cov_xx_m2 + sigma * sigma;
+      const double det = a * c - b * b;
+      const double vy = lf.y_east_m - pr.y_east_m, vx = lf.x_north_m - pr.x_north_m;
+      put_number(f, gf_innov_t_, det > 0.0 ? (c * vy * vy - 2.0 * b * vy * vx + a * vx * vx) / det : 0.0);
+      put_number(f, gf_innov_d_, std::hypot(vy, vx));
+    }
+    if (!assert_fact(f)) {
+      error = "could not assert a gnss-fix fact";
+      clear_epoch_facts();
+      return false;
+    }
+  }
+  // --- compasses -----------------------------------------------------------------------------------
+  int course_r = -1;  // the receiver with the best accuracy that reports speed and course
+  for (int r = 0; r < kSlots; ++r) {
+    if (!g_present[r] || !g_raw[r] || !g_raw[r]->course_rad || !g_raw[r]->speed_mps) continue;
+    if (course_r < 0 || g_local[r]->accuracy_m < g_local[course_r]->accuracy_m) course_r = r;
+  }
+  for (int s = 0; s < kSlots; ++s) {
+    if (!c_present[s]) continue;
+    const engine::CompassReading& c = *c_raw[s];
+    const double sigma = out.compass[s].sigma;
+    const double off_sigma = pr.compass_offset_sigma_rad[s];
+    f = EnvCreateFact(env_, compass_reading_.ptr);
+    put_integer(f, cr_s_, s);
+    put_number(f, cr_h_, heading[s]);
+    put_number(f, cr_sigma_, sigma);
+    put_optional(f, cr_field_, c.field_ut);
+    if (cx.last_compass_rad[s]) put_number(f, cr_moved_, std::abs(engine::wrap_angle_rad(c.azimuth_rad - *cx.last_compass_rad[s])));
+    const double lag = cx.compass_lag_error_rad[s];
+    put_number(f, cr_lag_error_, lag);
+    if (pr.valid) {
+      const double e = engine::wrap_angle_rad(heading[s] - pr.heading_rad);
+      const double tot = std::sqrt(sigma * sigma + pr.heading_sigma_rad * pr.heading_sigma_rad + off_sigma * off_sigma +
+                                   lag * lag);
+      put_number(f, cr_e_pred_, e);
+      put_number(f, cr_z_pred_, tot > 0.0 ? std::abs(e) / tot : 0.0);
+    }
+    put_number(f, cr_off_sigma_, off_sigma);
+    if (course_r >= 0) {
+      put_integer(f, cr_course_r_, course_r);
+      put_number(f, cr_course_speed_, *g_raw[course_r]->speed_mps);
+      put_number(f, cr_e_course_, std::abs(engine::wrap_angle_rad(heading[s] - *g_raw[course_r]->course_rad)));
+    }
+    if (!assert_fact(f)) {
+      error = "could not assert a compass-reading fact";
+      clear_epoch_facts();
+      return false;
+    }
+  }
+  // --- barometers ----------------------------------------------------------------------------------
+  for (int s = 0; s < kSlots; ++s) {
+    if (!b_present[s]) continue;
+    f = EnvCreateFact(env_, pressure_reading_.ptr);
+    put_integer(f, pr_s_, s);
+    put_number(f, pr_sigma_, out.pressure[s].sigma);
+    if (cx.last_pressure_hpa[s]) put_number(f, pr_change_, b_raw[s]->pressure_hpa - *cx.last_pressure_hpa[s]);
+    if (!assert_fact(f)) {
+      error = "could not assert a pressure-reading fact";
+      clear_epoch_facts();
+      return false;
+    }
+  }
+
+  // --- context -------------------------------------------------------------------------------------
+  f = EnvCreateFact(env_, context_.ptr);
+  put_symbol(f, x_profile_, symbol(options.profile.c_str()));
+  put_integer(f, x_epochs_, cx.epochs_seen);
+  if (cx.epochs_seen > 0) put_number(f, x_last_t_, cx.last_epoch_t_s);
+  put_optional(f, x_pref_, cx.reference_pressure_hpa);
+  if (cx.last_step_count) put_integer(f, x_lsteps_, *cx.last_step_count);
+  put_number(f, x_step_sigma_, m.steps.step_length_sigma_m);
+  if (!assert_fact(f)) {
+    error = "could not assert the context fact";
+    clear_epoch_facts();
+    return false;
+  }
+
+  // --- prediction ----------------------------------------------------------------------------------
+  f = EnvCreateFact(env_, prediction_.ptr);
+  put_bool(f, p_valid_, pr.valid);
+  if (pr.valid) {
+    put_number(f, p_y_, pr.y_east_m);
+    put_number(f, p_x_, pr.x_north_m);
+    put_number(f, p_cyy_, pr.cov_yy_m2);
+    put_number(f, p_cyx_, pr.cov_yx_m2);
+    put_number(f, p_cxx_, pr.cov_xx_m2);
+    put_number(f, p_heading_, pr.heading_rad);
+    put_number(f, p_heading_sigma_, pr.heading_sigma_rad);
+    put_number(f, p_speed_, pr.speed_mps);
+    put_number(f, p_speed_sigma_, pr.speed_sigma_mps);
+  }
+  if (!assert_fact(f)) {
+    error = "could not assert the prediction fact";
+    clear_epoch_facts();
+    return false;
+  }
+
+  // --- a priori situation ----------------------------------------------------------------------
+  f = EnvCreateFact(env_, situation_.ptr);
+  put_symbol(f, s_class_, symbol(engine::to_string(out.situation.gnss_class)));
+  put_bool(f, s_magnetic_, out.situation.magnetic_disturbance);
+  put_bool(f, s_standstill_, out.situation.standstill);
+  put_symbol(f, s_gait_, symbol(engine::to_string(out.situation.gait)));
+  if (!assert_fact(f)) {
+    error = "could not assert the situation fact";
+    clear_epoch_facts();
+    return false;
+  }
+
+  // --- inference -------------------------------------------------------------------------------
+  gc.release();
+  const long long fired = EnvRun(env_, options.max_rule_firings);
+  bool failed = false;
+  if (GetEvaluationError(env_) || GetHaltExecution(env_) || !captured_.empty()) {
+    error = captured_.empty() ? "a rule raised an evaluation error" : trim(captured_);
+    SetEvaluationError(env_, FALSE);
+    SetHaltExecution(env_, FALSE);
+    failed = true;
+  } else if (options.max_rule_firings > 0 && fired >= options.max_rule_firings) {
+    error = "the rules fired " + std::to_string(fired) + " times on one epoch (a loop?)";
+    failed = true;
+  }
+
+  // --- read the answer back --------------------------------------------------------------------
+  if (!failed) {
+    struct Acc {
+      int severity = -1;
+      double sigma = 0.0;      // largest sigma of the accept/downweight verdicts
+      bool escaped = false;
+      Verdict escape_verdict = Verdict::accept;
+      double escape_sigma = 0.0;
+    };
+    std::array<Acc, kSlots> acc_gnss{}, acc_compass{}, acc_pressure{};
+    Acc acc_steps;
+    std::vector<std::string>& flags = out.flags;
+    const auto add_flag = [&flags](const std::string& code) {
+      if (!code.empty() && std::find(flags.begin(), flags.end(), code) == flags.end()) flags.push_back(code);
+    };
+    struct fact* situation = nullptr;
+    for (void* vf = EnvGetNextFact(env_, nullptr); vf; vf = EnvGetNextFact(env_, vf)) {
+      auto* fact = static_cast<struct fact*>(vf);
+      if (fact->factIndex <= baseline_index_) continue;
+      void* t = fact->whichDeftemplate;
+      if (t == verdict_.ptr) {
+        const std::string sensor = symbol_slot(fact, v_sensor_);
+        const long long idx = integer_slot(fact, v_slot_, 0);
+        bool ok = false;
+        const Verdict v = parse_verdict(symbol_slot(fact, v_verdict_), ok);
+        const std::string code = symbol_slot(fact, v_code_);
+        const std::string rule = symbol_slot(fact, v_rule_);
+        if (!ok) {
+          error = "rule " + rule + " asserted a verdict that is not accept/downweight/reject";
+          failed = true;
+          break;
+        }
+        Acc* acc = nullptr;
+        if (sensor == "steps") acc = &acc_steps;
+        else if (idx >= 0 && idx < kSlots) {
+          if (sensor == "gnss") acc = &acc_gnss[idx];
+          else if (sensor == "compass") acc = &acc_compass[idx];
+          else if (sensor == "pressure") acc = &acc_pressure[idx];
+        }
+        if (!acc) {
+          error = "rule " + rule + " asserted a verdict on an unknown reading " + reading_name(sensor, idx);
+          failed = true;
+          break;
+        }
+        const double sigma = number_slot(fact, v_sigma_, 0.0);
+        if (symbol_slot(fact, v_escape_) == "yes") {
+          acc->escaped = true;
+          if (severity(v) >= severity(acc->escape_verdict)) acc->escape_verdict = v == Verdict::reject ? Verdict::downweight : v;
+          acc->escape_sigma = std::max(acc->escape_sigma, sigma);
+        } else {
+          acc->severity = std::max(acc->severity, severity(v));
+          if (v != Verdict::reject) acc->sigma = std::max(acc->sigma, sigma);
+        }
+        if (v != Verdict::accept || acc->escaped) add_flag(code);
+        out.reasons.push_back({code, rule, reading_name(sensor, idx), symbol_slot(fact, v_text_)});
+      } else if (t == flag_.ptr) {
+        const std::string code = symbol_slot(fact, f_code_);
+        add_flag(code);
+        out.reasons.push_back({code, symbol_slot(fact, f_rule_), symbol_slot(fact, f_reading_),
+                               symbol_slot(fact, f_text_)});
+      } else if (t == reason_.ptr) {
+        out.reasons.push_back({symbol_slot(fact, r_code_), symbol_slot(fact, r_rule_),
+                               symbol_slot(fact, r_reading_), symbol_slot(fact, r_text_)});
+      } else if (t == situation_.ptr) {
+        situation = fact;
+      }
+    }
+    if (!failed) {
+      const auto apply = [](const Acc& a, engine::ReadingDecision& d, bool present) {
+        if (!present) return;  // the a priori decision (reject: no reading) stands
+        if (a.escaped) {
+          d.verdict = a.escape_verdict;
+          d.sigma = std::max(d.sigma, a.escape_sigma);
+          return;
+        }
+        if (a.severity < 0) return;
+        d.verdict = a.severity == 2 ? Verdict::reject : a.severity == 1 ? Verdict::downweight : Verdict::accept;
+        if (a.sigma > 0.0) d.sigma = a.sigma;
+      };
+      for (int s = 0; s < kSlots; ++s) {
+        apply(acc_gnss[s], out.gnss[s], g_present[s]);
+        apply(acc_compass[s], out.compass[s], c_present[s]);
+        apply(acc_pressure[s], out.pressure[s], b_present[s]);
+      }
+      apply(acc_steps, out.steps, ep.steps.has_value() && in.dt_s > 0.0);
+      if (situation) {
+        const std::string c = symbol_slot(situation, s_class_);
+        if (c == "very_good") out.situation.gnss_class = engine::GnssClass::very_good;
+        else if (c == "good") out.situation.gnss_class = engine::GnssClass::good;
+        else if (c == "little") out.situation.gnss_class = engine::GnssClass::little;
+        else if (c == "none") out.situation.gnss_class = engine::GnssClass::none;
+        out.situation.magnetic_disturbance = symbol_slot(situation, s_magnetic_) == "yes";
+        out.situation.standstill = symbol_slot(situation, s_standstill_) == "yes";
+        const std::string g = symbol_slot(situation, s_gait_);
+        if (g == "standing") out.situation.gait = engine::Gait::standing;
+        else if (g == "walking") out.situation.gait = engine::Gait::walking;
+        else if (g == "running") out.situation.gait = engine::Gait::running;
+      }
+    }
+  }
+  clear_epoch_facts();
+  return !failed;
+}
+
+// ---- the per-thread pool ----------------------------------------------------------------------
+
+struct CacheEntry {
+  std::uint64_t generation = 0;
+  std::weak_ptr<const ClipsPrefilter::Impl> owner;
+  std::unique_ptr<Env> env;
+};
+
+thread_local std::vector<CacheEntry> t_environments;
+
+Env* cached_environment(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
+  // Drop the environments of rule bases that no longer exist (swapped out): a few atomic loads.
+  if (t_environments.size() > 1)
+    std::erase_if(t_environments, [](const CacheEntry& e) { return e.owner.expired(); });
+  for (CacheEntry& e : t_environments) {
+    if (e.generation == rb->generation) return e.env.get();
+  }
+  return nullptr;
+}
+
+void cache_environment(const std::shared_ptr<const ClipsPrefilter::Impl>& rb, std::unique_ptr<Env> env) {
+  // Drop the environments of rule bases that no longer exist (swapped out) before adding one.
+  std::erase_if(t_environments, [](const CacheEntry& e) { return e.owner.expired(); });
+  t_environments.push_back({rb->generation, rb, std::move(env)});
+  ++rb->environments;
+}
+
+Env& environment_for(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
+  if (Env* e = cached_environment(rb)) return *e;
+  std::vector<LoadError> errors;
+  std::unique_ptr<Env> env = Env::create(*rb, errors);
+  // The same texts loaded once already; failing now means the process is out of memory.
+  if (!env) throw RuleBaseError(errors);
+  Env* raw = env.get();
+  cache_environment(rb, std::move(env));
+  return *raw;
+}
+
+}  // namespace
+
+// ---- ClipsPrefilter ---------------------------------------------------------------------------
+
+ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir) : ClipsPrefilter(dir, Options{}) {}
+
+ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir, Options options)
+    : impl_(std::make_shared<Impl>()) {
+  impl_->options = std::move(options);
+  impl_->files = rule_files(dir);
+  for (const auto& p : impl_->files) impl_->sources.emplace_back(p.string(), read_text(p));
+  impl_->version = fnv1a_hex(impl_->sources);
+  impl_->generation = g_next_generation.fetch_add(1);
+  std::vector<LoadError> errors;
+  std::unique_ptr<Env> env = Env::create(*impl_, errors);
+  if (!env) throw RuleBaseError(errors);
+  cache_environment(impl_, std::move(env));  // the loading thread keeps the checked environment
+}
+
+ClipsPrefilter::~ClipsPrefilter() = default;
+
+LoadResult ClipsPrefilter::load(const std::filesystem::path& dir, Options options) {
+  LoadResult r;
+  try {
+    r.prefilter = std::make_shared<const ClipsPrefilter>(dir, std::move(options));
+  } catch (const RuleBaseError& e) {
+    r.errors = e.errors();
+  }
+  return r;
+}
+
+engine::PrefilterOutput ClipsPrefilter::assess(const engine::PrefilterInput& in) const {
+  PrefilterOutput out = engine::default_decisions(in);
+  const PrefilterOutput apriori = out;
+  std::string error;
+  Env& env = environment_for(impl_);
+  if (!env.run(in, out, impl_->options, error)) {
+    ++impl_->runtime_errors;
+    out = apriori;
+    out.flags.push_back("RULE_ERROR");
+    out.reasons.push_back({"RULE_ERROR", "clips-bridge", "epoch",
+                           "The knowledge base failed on this epoch, so its readings were passed on "
+                           "unchecked: " + error});
+  }
+  return out;
+}
+
+std::string ClipsPrefilter::name() const { return "clips " + impl_->version; }
+const std::string& ClipsPrefilter::version() const { return impl_->version; }
+std::uint64_t ClipsPrefilter::generation() const { return impl_->generation; }
+const std::vector<std::filesystem::path>& ClipsPrefilter::files() const { return impl_->files; }
+const ClipsPrefilter::Options& ClipsPrefilter::options() const { return impl_->options; }
+std::uint64_t ClipsPrefilter::runtime_error_count() const { return impl_->runtime_errors.load(); }
+std::uint64_t ClipsPrefilter::environments_created() const { return impl_->environments.load(); }
+std::uint64_t ClipsPrefilter::live_environments() { return g_live_environments.load(); }
+
+}  // namespace wikaf::clips

@@ -1,0 +1,110 @@
+;;; compass.clp - the two compasses: field-strength anomalies, their mutual consistency after their
+;;; learned mounting offsets (a magnetic disturbance shows as disagreement: compass A, the HMR 3000,
+;;; reacts at once; compass B, the DRM III, late and low-pass filtered), each compass against the
+;;; prediction's heading, and against the GNSS course when walking fast under good GNSS.
+;;;
+;;; The corrected heading of compass s is wrap(azimuth_s - offset_s), offset_s the filter's learned
+;;; mounting offset (prediction off0 / off1). Tests use Baarda's k = 3.29 (alpha0 = 0.1 %) to reject
+;;; and the two-sided 99 % value 2.576 to down-weight.
+;;;
+;;; None of these rules depends on what was accepted before (only on this epoch and the
+;;; prediction), and the test against the prediction only down-weights, so no compass rule can lock
+;;; a user out; a disturbed compass is used again as soon as the two agree.
+
+(defglobal
+  ?*compass-k-reject* = 3.29
+  ?*compass-k-down* = 2.576
+  ?*compass-field-nominal-ut* = 48.0   ; total field in central Europe (Vienna about 48 uT)
+  ?*compass-field-tolerance-ut* = 10.0 ; a car or lamp post changes it by more
+  ?*compass-field-min-ut* = (- ?*compass-field-nominal-ut* ?*compass-field-tolerance-ut*)
+  ?*compass-field-max-ut* = (+ ?*compass-field-nominal-ut* ?*compass-field-tolerance-ut*)
+  ?*compass-course-speed-mps* = 1.2    ; walking fast enough for a usable GNSS course
+  ?*compass-course-speed-sigma-mps* = 0.15 ; course sigma = this / speed, rad
+  ?*compass-course-min-rad* = 0.1571)  ; 10 gon: a smaller difference is never an outlier (pre-test)
+
+;;; ---- field strength ----------------------------------------------------------------------------
+
+(defrule compass-field-anomaly
+  (compass-reading (s ?c) (field ?f&:(numberp ?f)&:(or (< ?f ?*compass-field-min-ut*) (> ?f ?*compass-field-max-ut*))))
+  =>
+  (assert (verdict (sensor compass) (slot ?c) (verdict reject) (code COMPASS_FIELD_ANOMALY)
+                   (rule compass-field-anomaly)
+                   (text (str-cat (compass-name ?c) " measures a magnetic field of " (f1 ?f) " uT where "
+                                  "about " (f1 ?*compass-field-nominal-ut*) " uT are expected: something "
+                                  "magnetic is near (car, lamp post, keys); not used.")))))
+
+;;; ---- the two compasses against each other -------------------------------------------------------
+
+(deffunction compass-a-is-off (?z0 ?z1 ?m0 ?m1)
+  "TRUE if compass A rather than B is the one that left the common heading"
+  ;; with a prediction: the one further from the predicted heading
+  (if (and (numberp ?z0) (numberp ?z1)) then (return (> ?z0 ?z1)))
+  ;; without: the HMR reacts at once, so the one that moved more since the last epoch
+  (if (and (numberp ?m0) (numberp ?m1)) then (return (> ?m0 ?m1)))
+  ;; nothing to go by: the fast HMR is the usual suspect
+  TRUE)
+
+(defrule compass-pair-inconsistent
+  (epoch (c-pair-diff ?diff) (c-pair-sigma ?sd) (c-pair-z ?z&:(numberp ?z)&:(> ?z ?*compass-k-down*)))
+  (compass-reading (s 0) (sigma ?s0) (z-pred ?z0) (moved ?m0))
+  (compass-reading (s 1) (sigma ?s1) (z-pred ?z1) (moved ?m1))
+  =>
+  (bind ?a-off (compass-a-is-off ?z0 ?z1 ?m0 ?m1))
+  (bind ?what (str-cat "The two compasses disagree by " (f1 (gon (abs ?diff))) " gon after their "
+                       "mounting offsets, more than their noise allows (" (f1 (gon (* ?*compass-k-down* ?sd)))
+                       " gon)"))
+  (if (<= ?z ?*compass-k-reject*) then
+    ;; moderate disagreement: down-weight the one that left the common heading
+    (bind ?bad (if ?a-off then 0 else 1))
+    (bind ?s (if ?a-off then ?s0 else ?s1))
+    (assert (verdict (sensor compass) (slot ?bad) (verdict downweight) (sigma (* 2.0 ?s))
+                     (code COMPASS_PAIR_INCONSISTENT) (rule compass-pair-inconsistent)
+                     (text (str-cat ?what "; " (compass-name ?bad) " is the likelier one to be off: "
+                                    "used with twice its uncertainty."))))
+   else
+    (if ?a-off then
+      ;; the HMR reacts at once to a disturbance, the DRM hardly: A is disturbed, B may follow late
+      (assert (verdict (sensor compass) (slot 0) (verdict reject) (code COMPASS_DISTURBED)
+                       (rule compass-pair-inconsistent)
+                       (text (str-cat ?what ". " (compass-name 0) " reacts at once to magnetic "
+                                      "disturbances and is the one off: not used."))))
+      (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* 2.0 ?s1))
+                       (code COMPASS_PAIR_INCONSISTENT) (rule compass-pair-inconsistent)
+                       (text (str-cat ?what ". " (compass-name 1) " reacts late to a disturbance and "
+                                      "may be affected too: used with twice its uncertainty."))))
+     else
+      ;; B is off: it lags behind a turn or has caught a lasting disturbance late
+      (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* 3.0 ?s1))
+                       (code COMPASS_LAGGING) (rule compass-pair-inconsistent)
+                       (text (str-cat ?what ". " (compass-name 1) " is the one off: it lags behind "
+                                      "turns and reacts late to disturbances; used with three times "
+                                      "its uncertainty.")))))))
+
+;;; ---- each compass against the prediction's heading (down-weight only) --------------------------
+
+(defrule compass-innovation
+  (compass-reading (s ?c) (sigma ?s) (e-pred ?e) (z-pred ?z&:(numberp ?z)&:(> ?z ?*compass-k-down*)))
+  =>
+  (bind ?f (max 2.0 (/ ?z ?*compass-k-down*)))
+  (assert (verdict (sensor compass) (slot ?c) (verdict downweight) (sigma (* ?f ?s))
+                   (code COMPASS_INNOVATION) (rule compass-innovation)
+                   (text (str-cat (compass-name ?c) " is " (f1 (gon (abs ?e))) " gon off the predicted "
+                                  "heading: used with a " (f1 ?f) " times larger uncertainty.")))))
+
+;;; ---- against the GNSS course when walking fast under good GNSS ----------------------------------
+;;; Runs after the GNSS rules (salience -10) so that a doubtful fix's course is not used.
+
+(defrule compass-gnss-course
+  (declare (salience -10))
+  (compass-reading (s ?c) (sigma ?s) (off-sigma ?os) (course-r ?r)
+                   (course-speed ?v&:(numberp ?v)&:(>= ?v ?*compass-course-speed-mps*))
+                   (e-course ?e&:(> ?e ?*compass-course-min-rad*)))
+  (situation (gnss-class very_good|good))
+  (test (> ?e (* ?*compass-k-reject* (sqrt (+ (* ?s ?s) (* ?os ?os) (** (/ ?*compass-course-speed-sigma-mps* ?v) 2))))))
+  (not (verdict (sensor gnss) (slot ?r) (verdict reject|downweight)))
+  =>
+  (assert (verdict (sensor compass) (slot ?c) (verdict downweight) (sigma (* 3.0 ?s))
+                   (code COMPASS_GNSS_COURSE) (rule compass-gnss-course)
+                   (text (str-cat (compass-name ?c) " is " (f1 (gon ?e)) " gon off the course of "
+                                  (receiver-name ?r) " while you walk at " (f1 ?v) " m/s: used with "
+                                  "three times its uncertainty.")))))

@@ -1,0 +1,82 @@
+;;; situation.clp - the situation of the epoch: GNSS availability class (very_good / good / little /
+;;; none), magnetic disturbance, standstill and gait. The bridge asserts the a priori situation
+;;; (class from the best reported accuracy, standstill from an unchanged step count, running from a
+;;; cadence over 2.6 steps/s); these rules correct it with what the other rules found.
+
+(defglobal
+  ?*situation-very-good-m* = 1.8      ; best usable accuracy for "very good", m
+  ?*situation-good-m* = 3.5           ; for "good", m
+  ?*situation-run-mps* = 2.8          ; GNSS speed that means running
+  ?*situation-run-acc-m* = 5.0)
+
+(deffunction gnss-fix-usable (?r)
+  "TRUE if receiver ?r's fix is not rejected (or its rejection was escaped)"
+  (if (any-factp ((?v verdict)) (and (eq ?v:sensor gnss) (= ?v:slot ?r) (eq ?v:escape yes))) then
+    (return TRUE))
+  (not (any-factp ((?v verdict)) (and (eq ?v:sensor gnss) (= ?v:slot ?r) (eq ?v:verdict reject)))))
+
+(deffunction gnss-fix-low-quality (?r)
+  (any-factp ((?v verdict))
+    (and (eq ?v:sensor gnss) (= ?v:slot ?r)
+         (member$ ?v:code (create$ GNSS_NO_SATELLITES GNSS_FEW_SATELLITES GNSS_HDOP_HIGH GAP_ESCAPE)))))
+
+(deffunction gnss-class-now ()
+  "the availability class from the usable fixes of this epoch"
+  (bind ?best none)
+  (do-for-all-facts ((?f gnss-fix)) (gnss-fix-usable ?f:r)
+    (bind ?c (if (gnss-fix-low-quality ?f:r) then little
+              else (if (<= ?f:acc ?*situation-very-good-m*) then very_good
+              else (if (<= ?f:acc ?*situation-good-m*) then good else little))))
+    (if (or (eq ?best none)
+            (and (eq ?best little) (neq ?c little))
+            (and (eq ?best good) (eq ?c very_good))) then
+      (bind ?best ?c)))
+  ?best)
+
+(deftemplate situation-gnss-class-done)
+
+(deffunction class-words (?c) (if (eq ?c very_good) then "very good" else ?c))
+
+(defrule situation-gnss-class
+  "after the GNSS verdicts: the class from the fixes that are still usable"
+  (declare (salience -40))
+  (verdict (sensor gnss) (verdict reject|downweight))
+  (not (situation-gnss-class-done))
+  ?s <- (situation (gnss-class ?old))
+  =>
+  (assert (situation-gnss-class-done))
+  (bind ?new (gnss-class-now))
+  (if (neq ?new ?old) then
+    (modify ?s (gnss-class ?new))
+    (assert (flag (code (sym-cat GNSS_CLASS_ (upcase ?new))) (rule situation-gnss-class)
+                  (text (str-cat "GNSS availability is " (class-words ?new) " (not " (class-words ?old)
+                                 ") once the doubtful fixes are set aside."))))))
+
+(defrule situation-magnetic-disturbance
+  (declare (salience -40))
+  ?s <- (situation (magnetic no))
+  (verdict (sensor compass) (slot ?c) (code COMPASS_DISTURBED|COMPASS_FIELD_ANOMALY))
+  =>
+  (modify ?s (magnetic yes))
+  (assert (flag (code MAGNETIC_DISTURBANCE) (rule situation-magnetic-disturbance) (reading "compass")
+                (text (str-cat "A magnetic disturbance is near (seen by " (compass-name ?c) "): "
+                               "headings are less certain.")))))
+
+(defrule situation-running-gnss
+  "a good fix shows running speed although the cadence did not"
+  (declare (salience 50))
+  ?s <- (situation (gait walking))
+  (gnss-fix (speed ?v&:(numberp ?v)&:(>= ?v ?*situation-run-mps*)) (acc ?a&:(<= ?a ?*situation-run-acc-m*)))
+  =>
+  (modify ?s (gait running))
+  (assert (flag (code RUNNING) (rule situation-running-gnss)
+                (text (str-cat "GNSS shows " (f1 ?v) " m/s: you are running, so steps are longer and "
+                               "headings noisier.")))))
+
+(defrule situation-standstill
+  (declare (salience 40))
+  (situation (standstill yes))
+  (not (flag (code STANDSTILL)))
+  =>
+  (assert (flag (code STANDSTILL) (rule situation-standstill) (reading "steps")
+                (text "No steps were counted: you are standing still."))))

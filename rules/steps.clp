@@ -1,0 +1,64 @@
+;;; steps.clp - the step counter: counter resets, cadence plausibility, steps missed while GNSS
+;;; shows walking (too little hip swing), and the step distance against the GNSS distance.
+;;; The steps reading is the speed derived from the steps of this epoch; its sigma is in m/s.
+;;; No rule here depends on an accepted past value (only on the previous count), so none can lock
+;;; a user out: the next epoch is judged afresh.
+
+(defglobal
+  ?*steps-max-cadence-hz* = 4.0      ; nobody makes more steps per second
+  ?*steps-moving-mps* = 1.0          ; GNSS speed that means "walking"
+  ?*steps-moving-acc-m* = 5.0        ; only fixes at least this good tell that
+  ?*steps-quantisation* = 0.41       ; steps: count quantisation, 1 sigma
+  ?*steps-scale-sigma* = 0.10        ; step-length scale uncertainty
+  ?*steps-k* = 3.29
+  ?*steps-mismatch-min-m* = 1.0)     ; a smaller difference is never a mismatch (pre-test)
+
+(defrule steps-counter-reset
+  (epoch (steps yes) (steps-delta ?n&:(integerp ?n)&:(< ?n 0)))
+  =>
+  (assert (verdict (sensor steps) (verdict reject) (code STEPS_COUNTER_RESET) (rule steps-counter-reset)
+                   (text (str-cat "The step counter went back by " (abs ?n) " steps (restarted?): "
+                                  "this epoch's steps are not used.")))))
+
+(defrule steps-cadence-implausible
+  (epoch (steps yes) (dt ?dt) (steps-delta ?n) (cadence ?c&:(numberp ?c)&:(> ?c ?*steps-max-cadence-hz*)))
+  =>
+  (assert (verdict (sensor steps) (verdict reject) (code STEPS_CADENCE_IMPLAUSIBLE)
+                   (rule steps-cadence-implausible)
+                   (text (str-cat "The step counter counted " ?n " steps in " (f1 ?dt) " s, "
+                                  (f1 ?c) " per second: more than a person can make; not used.")))))
+
+(defrule steps-missed
+  "no steps although a good GNSS fix shows walking: the counter misses steps (too little hip swing)"
+  (declare (salience 50))
+  ?s <- (situation (standstill yes))
+  (epoch (steps yes) (steps-delta 0) (dt ?dt&:(> ?dt 0.0)))
+  (gnss-fix (r ?r) (speed ?v&:(numberp ?v)&:(>= ?v ?*steps-moving-mps*)) (acc ?a&:(<= ?a ?*steps-moving-acc-m*))
+            (sats ?n&:(or (not (integerp ?n)) (>= ?n 4))))
+  =>
+  (modify ?s (standstill no) (gait walking))
+  (assert (verdict (sensor steps) (verdict reject) (code STEPS_MISSED) (rule steps-missed)
+                   (text (str-cat "No steps were counted although " (receiver-name ?r) " shows you walking "
+                                  "at " (f1 ?v) " m/s: the step counter misses steps (too little hip "
+                                  "swing?), so it is not used and you are not taken as standing still.")))))
+
+(defrule steps-gnss-distance
+  "the distance of this epoch's steps against the distance from the fix accepted one epoch ago"
+  (declare (salience -10))
+  (epoch (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-delta ?n&:(integerp ?n)&:(> ?n 0)) (step-length ?L)
+         (steps-sigma ?ss) (step-d ?sd))
+  (gnss-fix (r ?r) (la-prev yes) (la-d ?dg) (rel-sigma ?rs)
+            (steps-diff ?diff&:(numberp ?diff)&:(> ?diff ?*steps-mismatch-min-m*)))
+  (situation (gnss-class very_good|good))
+  (context (step-sigma ?sl))
+  (test (> ?diff
+           (* ?*steps-k* (sqrt (+ (* ?rs ?rs) (** (* ?*steps-quantisation* ?L) 2) (* ?n ?sl ?sl)
+                                  (** (* ?*steps-scale-sigma* ?n ?L) 2))))))
+  (not (verdict (sensor gnss) (slot ?r) (verdict reject|downweight)))
+  =>
+  (bind ?ds (* ?n ?L))
+  (assert (verdict (sensor steps) (verdict downweight) (sigma (* 3.0 ?ss)) (code STEPS_GNSS_MISMATCH)
+                   (rule steps-gnss-distance)
+                   (text (str-cat ?n " steps make " (f1 ?ds) " m, but " (receiver-name ?r) " moved "
+                                  (f1 ?dg) " m: the step length does not fit; steps used with three "
+                                  "times their uncertainty.")))))

@@ -1,0 +1,20 @@
+# The knowledge base's tests: scenario files of every rule file run through the real ClipsPrefilter,
+# load errors, concurrency, the time-gap escape. Built only with the CLIPS prefilter.
+if(NOT TARGET wikaf_clips)
+  return()
+endif()
+find_package(nlohmann_json 3 REQUIRED)
+
+file(GLOB WIKAF_CLIPS_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+# The scenario runner of `wikaf rules check` is compiled in directly, so that these tests do not
+# depend on the rest of the server library.
+add_executable(wikaf_clips_tests ${WIKAF_CLIPS_TEST_SOURCES} ${PROJECT_SOURCE_DIR}/server/rules_check.cpp)
+target_link_libraries(wikaf_clips_tests PRIVATE wikaf_clips nlohmann_json::nlohmann_json GTest::gtest_main)
+target_compile_definitions(wikaf_clips_tests PRIVATE WIKAF_HAVE_CLIPS=1
+                           WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")
+gtest_discover_tests(wikaf_clips_tests DISCOVERY_TIMEOUT 60)
+
+# Benchmark (not a test): median and p99 microseconds per full epoch.
+add_executable(wikaf_bench_prefilter bench_prefilter.cpp)
+target_link_libraries(wikaf_bench_prefilter PRIVATE wikaf_clips)
+target_compile_definitions(wikaf_bench_prefilter PRIVATE WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")

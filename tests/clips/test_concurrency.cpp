@@ -1,0 +1,73 @@
+// Many sessions on several threads give exactly the results of the same sessions run one by one;
+// environments are pooled per thread, not created per session.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <thread>
+
+#include "clips_test_support.hpp"
+
+namespace wikaf::clips {
+namespace {
+
+TEST(ClipsConcurrency, ThreadsGiveTheResultsOfRunningOneByOne) {
+  constexpr int kSessions = 48;
+  constexpr int kThreads = 4;
+  const ClipsPrefilter pf(testing::rules_dir());
+  std::vector<std::vector<std::string>> one_by_one(kSessions), parallel(kSessions);
+  for (int s = 0; s < kSessions; ++s) one_by_one[s] = testing::SimulatedSession(1000 + s, 80).run(pf);
+
+  std::atomic<int> next{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&] {
+      for (int s; (s = next.fetch_add(1)) < kSessions;) parallel[s] = testing::SimulatedSession(1000 + s, 80).run(pf);
+    });
+  }
+  for (auto& t : threads) t.join();
+
+  std::size_t flagged = 0;
+  for (int s = 0; s < kSessions; ++s) {
+    ASSERT_EQ(parallel[s].size(), one_by_one[s].size());
+    for (std::size_t k = 0; k < one_by_one[s].size(); ++k) {
+      ASSERT_EQ(parallel[s][k], one_by_one[s][k]) << "session " << s << " epoch " << k;
+      if (one_by_one[s][k].find('|') != std::string::npos) ++flagged;
+    }
+  }
+  EXPECT_GT(flagged, 100u);  // the sessions do exercise the rules
+  // One environment for this thread plus at most one per worker thread, never one per session.
+  EXPECT_LE(pf.environments_created(), static_cast<std::uint64_t>(kThreads + 1));
+  EXPECT_EQ(pf.runtime_error_count(), 0u);
+}
+
+TEST(ClipsConcurrency, TwoRuleBasesOnOneThreadKeepTheirOwnEnvironments) {
+  const ClipsPrefilter a(testing::rules_dir());
+  const ClipsPrefilter b(testing::rules_dir(), ClipsOptions{"noisy-compass", 10000});
+  const auto ra = testing::SimulatedSession(7, 30).run(a);
+  const auto rb = testing::SimulatedSession(7, 30).run(b);
+  const auto ra2 = testing::SimulatedSession(7, 30).run(a);
+  EXPECT_EQ(ra, ra2);
+  EXPECT_NE(ra, rb);  // the profile changes the compass sigmas
+  EXPECT_EQ(a.environments_created(), 1u);
+}
+
+TEST(ClipsConcurrency, ASwappedOutRuleBaseFreesItsEnvironments) {
+  testing::source_prefilter();  // this thread's environment of the shared rule base exists already
+  const std::uint64_t live_before = ClipsPrefilter::live_environments();
+  std::uint64_t created = 0;
+  std::shared_ptr<const ClipsPrefilter> current;
+  for (int i = 0; i < 5; ++i) {
+    current = std::make_shared<const ClipsPrefilter>(testing::rules_dir());  // a swap
+    std::thread([&] { testing::SimulatedSession(3, 5).run(*current); }).join();
+    created += current->environments_created();
+    // This thread's environment of the swapped-out rule base went at the first use of the new
+    // one; the worker's when the worker ended: never more than the current one's.
+    testing::SimulatedSession(3, 2).run(*current);
+    EXPECT_EQ(ClipsPrefilter::live_environments(), live_before + 1);
+  }
+  EXPECT_EQ(created, 10u);  // the loading thread and one worker, each time
+  current.reset();
+}
+
+}  // namespace
+}  // namespace wikaf::clips

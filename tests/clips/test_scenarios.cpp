@@ -1,0 +1,116 @@
+// The scenario tests of every rule file (rules/tests/*.json), run through the real ClipsPrefilter.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <map>
+
+#include "clips_test_support.hpp"
+
+namespace wikaf::clips {
+namespace {
+
+using testing::rules_dir;
+
+void run_file(const std::string& name) {
+  std::map<std::string, std::shared_ptr<const ClipsPrefilter>> by_profile;
+  const app::PrefilterForProfile pick = [&](const std::string& profile) -> const engine::Prefilter& {
+    if (profile == "default") return testing::source_prefilter();
+    auto& p = by_profile[profile];
+    if (!p) p = std::make_shared<const ClipsPrefilter>(rules_dir(), ClipsOptions{profile, 10000});
+    return *p;
+  };
+  const auto results = app::run_scenario_file(rules_dir() / "tests" / name, pick);
+  ASSERT_FALSE(results.empty());
+  for (const auto& r : results) {
+    std::string why;
+    for (const auto& f : r.failures) why += "\n  " + f;
+    EXPECT_TRUE(r.passed) << name << ": " << r.name << why;
+  }
+}
+
+TEST(RuleScenarios, Templates) { run_file("templates.json"); }
+TEST(RuleScenarios, Gnss) { run_file("gnss.json"); }
+TEST(RuleScenarios, Compass) { run_file("compass.json"); }
+TEST(RuleScenarios, Steps) { run_file("steps.json"); }
+TEST(RuleScenarios, Barometer) { run_file("barometer.json"); }
+TEST(RuleScenarios, Situation) { run_file("situation.json"); }
+TEST(RuleScenarios, Sigmas) { run_file("sigmas.json"); }
+
+TEST(RuleCheck, TheSourceRuleBasePassesItsOwnCheck) {
+  const app::RuleCheckReport report = app::check_rule_base(rules_dir());
+  EXPECT_TRUE(report.ok()) << report.to_text();
+  EXPECT_TRUE(report.untested_files.empty());
+  EXPECT_GE(report.scenarios.size(), 40u);
+  EXPECT_EQ(report.files.front(), "templates.clp");
+  if (std::getenv("WIKAF_RULES_VERBOSE")) std::cout << report.to_text(true);
+}
+
+TEST(RuleCheck, AScenarioCanFail) {
+  // The runner must be able to fail: a scenario expecting the wrong verdict.
+  const nlohmann::json expect = {{"gnss", {{"0", {{"verdict", "reject"}, {"code", "GNSS_JUMP"}}}}}, {"flags", {"NOPE"}}};
+  app::ScenarioInput in;
+  in.epoch.t_s = 10;
+  in.dt_s = 1;
+  in.epoch.gnss.push_back({});
+  in.gnss_local.push_back({0, 0.0, 0.0, 2.5});
+  const auto failures = app::check_expectations(expect, testing::source_prefilter().assess(in.input()));
+  EXPECT_GE(failures.size(), 3u);  // verdict, code, flag (+ the "got" listing)
+}
+
+TEST(RuleCheck, AWrongExpectationInAScenarioFileFails) {
+  // Every scenario of gnss.json with its expected verdicts turned around must fail.
+  std::ifstream in(rules_dir() / "tests" / "gnss.json");
+  nlohmann::json doc = nlohmann::json::parse(in);
+  for (auto& sc : doc["scenarios"]) {
+    for (auto& [slot, e] : sc["expect"]["gnss"].items()) {
+      if (e.contains("verdict")) e["verdict"] = e["verdict"] == "reject" ? "accept" : "reject";
+    }
+  }
+  const auto file = std::filesystem::temp_directory_path() / ("wikaf-wrong-" + std::to_string(::getpid()) + ".json");
+  std::ofstream(file) << doc.dump();
+  const auto results = app::run_scenario_file(file, [](const std::string&) -> const engine::Prefilter& {
+    return testing::source_prefilter();
+  });
+  std::filesystem::remove(file);
+  ASSERT_EQ(results.size(), doc["scenarios"].size());
+  for (const auto& r : results) {
+    if (r.name == "clean fixes are accepted" || !r.failures.empty()) continue;
+    ADD_FAILURE() << "passed with a wrong expectation: " << r.name;
+  }
+}
+
+TEST(ClipsPrefilter, RawFixesAreMatchedByReceiverNotByIndex) {
+  // The session skips fixes it cannot project: gnss_local need not line up with epoch.gnss.
+  app::ScenarioInput in;
+  in.epoch.t_s = 10;
+  in.dt_s = 1;
+  engine::GnssFix skipped, b;
+  skipped.receiver = 0;
+  skipped.satellites = 9;
+  b.receiver = 1;
+  b.satellites = 0;
+  in.epoch.gnss = {skipped, b};
+  in.gnss_local = {{1, 0.0, 0.0, 6.0}};
+  const engine::PrefilterOutput out = testing::source_prefilter().assess(in.input());
+  EXPECT_EQ(out.gnss[1].verdict, engine::Verdict::downweight);
+  EXPECT_NE(std::find(out.flags.begin(), out.flags.end(), "GNSS_NO_SATELLITES"), out.flags.end());
+}
+
+TEST(ClipsPrefilter, ReportsVersionFilesAndName) {
+  const ClipsPrefilter& pf = testing::source_prefilter();
+  EXPECT_EQ(pf.version().size(), 16u);
+  EXPECT_EQ(pf.name(), "clips " + pf.version());
+  ASSERT_EQ(pf.files().size(), 7u);
+  EXPECT_EQ(pf.files()[0].filename(), "templates.clp");
+  EXPECT_EQ(pf.files()[6].filename(), "sigmas.clp");
+  // Loading the same texts again gives the same version but a new generation.
+  const ClipsPrefilter again(rules_dir());
+  EXPECT_EQ(again.version(), pf.version());
+  EXPECT_NE(again.generation(), pf.generation());
+}
+
+}  // namespace
+}  // namespace wikaf::clips
