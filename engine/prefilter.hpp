@@ -65,6 +65,11 @@ struct Prediction {
   double speed_sigma_mps = 0.0;
   std::array<double, kSensorSlots> compass_offset_rad{};   ///< learned mounting offsets
   std::array<double, kSensorSlots> compass_offset_sigma_rad{};
+  /// What each compass should read now according to the filter (heading, or for a sluggish
+  /// compass its low-pass state, plus the mounting offset), and the 1-sigma of that prediction
+  /// (without the reading's own noise): the innovation test of a compass reading.
+  std::array<double, kSensorSlots> compass_predicted_rad{};
+  std::array<double, kSensorSlots> compass_predicted_sigma_rad{};
 };
 
 /// Per-session knowledge kept by the C++ session and handed to the prefilter with each epoch.
@@ -91,7 +96,9 @@ struct SessionKnowledge {
 
 struct PrefilterInput {
   const Epoch& epoch;
-  const std::vector<LocalFix>& gnss_local;  ///< epoch.gnss projected, same order
+  /// epoch.gnss projected; fixes that cannot be projected (no frame yet, non-finite, bad slot) are
+  /// left out, so match them to epoch.gnss by receiver, not by position.
+  const std::vector<LocalFix>& gnss_local;
   const Prediction& prediction;
   const SessionKnowledge& context;
   const StochasticModel& model;

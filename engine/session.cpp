@@ -99,6 +99,10 @@ Prediction Session::make_prediction(const StateVector& x, const StateMatrix& P) 
   for (int c = 0; c < kSensorSlots; ++c) {
     p.compass_offset_rad[c] = x(layout_.offset[c]);
     p.compass_offset_sigma_rad[c] = std::sqrt(P(layout_.offset[c], layout_.offset[c]));
+    const int a = layout_.lowpass[c] >= 0 ? layout_.lowpass[c] : layout_.alpha;
+    const int o = layout_.offset[c];
+    p.compass_predicted_rad[c] = wrap_angle_rad(x(a) + x(o));
+    p.compass_predicted_sigma_rad[c] = std::sqrt(std::max(P(a, a) + 2 * P(a, o) + P(o, o), 0.0));
   }
   return p;
 }
