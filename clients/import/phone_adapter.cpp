@@ -269,6 +269,10 @@ AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) 
   const bool anchored = options.start_at_anchor && out.start_landmark.has_value();
   double t_first = anchored ? out.start_landmark->t_s : log.first_t_s;
   double t_last = log.last_t_s;
+  if (!(t_last - t_first <= options.max_duration_s)) {  // also catches NaN
+    t_last = t_first + options.max_duration_s;
+    out.truncated = true;
+  }
   std::vector<double> times;
   if (anchored) times.push_back(t_first);
   {

@@ -109,6 +109,9 @@ struct AdapterOptions {
   double epoch_rate_hz = 2.0;          ///< epochs at t = k / rate (AppTimestamp seconds)
   bool start_at_anchor = true;         ///< first epoch at the first landmark (else at log start)
   double anchor_sigma_m = 0.5;         ///< 1-sigma of the start anchor
+  /// Epochs cover at most this much of the log (a log's AppTimestamp counts from the recording's
+  /// start; a span beyond this is a corrupt timestamp, not a walk), s.
+  double max_duration_s = 86400.0;
   bool drop_no_satellite_fixes = false;///< drop GNSS fixes with SatInUse = 0 (default: keep, marked)
   bool drop_stale_fixes = true;        ///< drop fixes whose UTC - AppTs is below the median by...
   double stale_fix_tolerance_s = 2.0;  ///< ...more than this
@@ -130,6 +133,7 @@ struct AdaptedLog {
   std::size_t gnss_no_satellite_fixes = 0;     ///< of the fixes in the log, SatInUse = 0
   std::size_t gnss_stale_dropped = 0;
   std::size_t gnss_superseded = 0;             ///< a later fix in the same epoch won
+  bool truncated = false;                      ///< the log spanned more than max_duration_s
 };
 
 /// Builds the epochs of a log (see the file comment for what goes where).

@@ -264,3 +264,19 @@ TEST(PhoneAdapter, StaleFixDetection) {
   EXPECT_FALSE(stale[3]);
   EXPECT_EQ(std::count(stale.begin(), stale.end(), true), 1);
 }
+
+// Found by fuzzing: one sample with an absurd AppTimestamp (1.6e10 s) made the adapter plan
+// 3e10 epochs. The epochs now end at max_duration_s and the result says it was truncated.
+TEST(PhoneAdapter, CorruptTimestampDoesNotExplodeTheEpochs) {
+  const std::string text =
+      "% LogFile created by the GetSensorData App\n"
+      "ACCE;0.010;65093.540;0.12;9.71;1.02;3\n"
+      "PRES;16000005093.550;1001.25;3\n"
+      "PRES;0.5;65094.0;1001.25;3\n";
+  const wikaf::import::SensorLog log = wikaf::import::parse_getsensordata(text);
+  wikaf::import::AdapterOptions options;
+  options.max_duration_s = 600.0;
+  const wikaf::import::AdaptedLog a = wikaf::import::adapt_phone_log(log, options);
+  EXPECT_LE(a.epochs.size(), static_cast<size_t>(600.0 * options.epoch_rate_hz) + 2);
+  EXPECT_TRUE(a.truncated || log.last_t_s < 600.0);
+}
