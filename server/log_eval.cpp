@@ -250,7 +250,7 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
   res.resets = session.resets();
 
   // Rows from the first landmark to the last (one epoch beyond it, so that it is interpolated).
-  const std::vector<engine::SmoothedState> smooth = engine::rts_smooth(session.history(), L);
+  const std::vector<engine::SmoothedState> smooth = engine::rts_smooth(session.history(), L, session.state_bounds());
   std::size_t hist_i = 0;
   for (std::size_t k = 0; k < estimates.size(); ++k) {
     const engine::Estimate& est = estimates[k];
