@@ -279,8 +279,15 @@ Estimate Session::process(const Epoch& epoch) {
   StateMatrix F_total;
   const bool was_initialised = ekf_.initialised();
   if (was_initialised && dt > 0) {
-    const bool control_ok = control && verdicts.compass[opt_.control_compass].verdict != Verdict::reject;
-    if (causal && (!control_ok || !u_known)) step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad);
+    const ReadingDecision& cd = verdicts.compass[opt_.control_compass];
+    const bool control_ok = control && cd.verdict != Verdict::reject;
+    if (causal && (!control_ok || !u_known)) {
+      step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad);
+    } else if (causal && cd.sigma > 0 && std::abs(std::sqrt(2.0) * cd.sigma - u_sigma) > 1e-12) {
+      // The prefilter chose this reading's sigma (down-weighted, or standing still): the turn,
+      // a difference of two readings, carries about sqrt(2) times it.
+      step = predict_step(dt, u, std::sqrt(2.0) * cd.sigma);
+    }
     if (!ekf_.predict(step->x, step->F, step->Q)) {
       ekf_.clear();
       ++resets_;
@@ -288,9 +295,9 @@ Estimate Session::process(const Epoch& epoch) {
     }
     aug_noise_.previous_gnss_bias_sigma_m = aug_noise_.gnss_bias_sigma_m;
     F_total = step->F;
-    if (causal && control_ok) {
-      est.readings.push_back({slot_name("compass", opt_.control_compass), verdicts.compass[opt_.control_compass].verdict,
-                              verdicts.compass[opt_.control_compass].sigma, u_known, std::nullopt, 0.0});
+    if (causal && control) {  // the control reading, used as the turn or not
+      est.readings.push_back({slot_name("compass", opt_.control_compass), cd.verdict, cd.sigma, control_ok && u_known,
+                              std::nullopt, 0.0});
     }
   }
   const StateVector x_pred = ekf_.initialised() ? ekf_.x() : StateVector();
