@@ -34,24 +34,32 @@
                    (text (str-cat (barometer-name 1) " reads " (f1 ?p) " hPa, which is not an air "
                                   "pressure on the ground: sensor fault, not used.")))))
 
-(defrule baro-spike
-  "a change faster than a lift, which the other barometer (if it can tell) does not see"
-  (epoch (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*)))
-  (pressure-reading (s ?s) (sigma ?sig) (change ?c&:(numberp ?c)&:(or (> ?c ?*baro-spike-min-hpa*) (< ?c (- 0 ?*baro-spike-min-hpa*)))))
-  (test (> (/ (abs ?c) ?*baro-hpa-per-m*) (baro-allowed-m ?dt ?sig)))
-  (not (pressure-reading (s ~?s) (sigma ?sig2)
-                         (change ?c2&:(numberp ?c2)&:(> (/ (abs ?c2) ?*baro-hpa-per-m*) (baro-allowed-m ?dt ?sig2)))))
-  =>
+(deffunction baro-spike-p (?c ?dt ?sigma) "TRUE if a change of ?c hPa in ?dt s is faster than a lift"
+  (and (numberp ?c) (> (abs ?c) ?*baro-spike-min-hpa*)
+       (> (/ (abs ?c) ?*baro-hpa-per-m*) (baro-allowed-m ?dt ?sigma))))
+
+(deffunction baro-spike-verdict (?s ?c ?dt)
   (assert (verdict (sensor pressure) (slot ?s) (verdict reject) (code BARO_SPIKE) (rule baro-spike)
                    (text (str-cat (barometer-name ?s) " changed by " (f2 ?c) " hPa in " (f1 ?dt)
                                   " s, that is " (f1 (/ (abs ?c) ?*baro-hpa-per-m*)) " m of height: "
                                   "a spike (door, wind, touch), not used.")))))
 
+(defrule baro-spike
+  "a change faster than a lift, which the other barometer (if it can tell) does not see"
+  (epoch (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*))
+         (b0-sigma ?s0) (b0-change ?c0) (b1-sigma ?s1) (b1-change ?c1))
+  (test (or (and (numberp ?c0) (> (abs ?c0) ?*baro-spike-min-hpa*))
+            (and (numberp ?c1) (> (abs ?c1) ?*baro-spike-min-hpa*))))
+  =>
+  (bind ?k0 (baro-spike-p ?c0 ?dt ?s0))
+  (bind ?k1 (baro-spike-p ?c1 ?dt ?s1))
+  (if (and ?k0 (not ?k1)) then (baro-spike-verdict 0 ?c0 ?dt))
+  (if (and ?k1 (not ?k0)) then (baro-spike-verdict 1 ?c1 ?dt)))
+
 (defrule baro-pair-inconsistent
   "the two barometers' changes since the last epoch disagree: down-weight the one that moved more"
-  (epoch (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*)))
-  (pressure-reading (s 0) (sigma ?s0) (change ?d0&:(numberp ?d0)))
-  (pressure-reading (s 1) (sigma ?s1) (change ?d1&:(numberp ?d1)))
+  (epoch (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*))
+         (b0-sigma ?s0) (b0-change ?d0&:(numberp ?d0)) (b1-sigma ?s1) (b1-change ?d1&:(numberp ?d1)))
   (test (> (abs (- ?d0 ?d1)) ?*baro-pair-min-hpa*))
   (test (> (/ (abs (- ?d0 ?d1)) ?*baro-hpa-per-m*) (* ?*baro-k* (sqrt (* 2.0 (+ (* ?s0 ?s0) (* ?s1 ?s1)))))))
   =>

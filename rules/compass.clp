@@ -5,7 +5,8 @@
 ;;;
 ;;; The corrected heading of compass s is wrap(azimuth_s - offset_s), offset_s the filter's learned
 ;;; mounting offset (prediction off0 / off1). Tests use Baarda's k = 3.29 (alpha0 = 0.1 %) to reject
-;;; and the two-sided 99 % value 2.576 to down-weight.
+;;; and the two-sided 95 % value 1.960 to down-weight (a soft action: the reading stays in use with a
+;;; larger sigma; on vienna-tg2 2.576 caught 50 % of the disturbed readings, 1.960 62 %, model (a)).
 ;;;
 ;;; None of these rules depends on what was accepted before (only on this epoch and the
 ;;; prediction), and the test against the prediction only down-weights, so no compass rule can lock
@@ -13,7 +14,7 @@
 
 (defglobal
   ?*compass-k-reject* = 3.29
-  ?*compass-k-down* = 2.576
+  ?*compass-k-down* = 1.960            ; down-weighting is soft: the 95 % two-sided value
   ?*compass-field-nominal-ut* = 48.0   ; total field in central Europe (Vienna about 48 uT)
   ?*compass-field-tolerance-ut* = 10.0 ; a car or lamp post changes it by more
   ?*compass-field-min-ut* = (- ?*compass-field-nominal-ut* ?*compass-field-tolerance-ut*)
@@ -37,48 +38,76 @@
 
 (deffunction compass-a-is-off (?z0 ?z1 ?m0 ?m1)
   "TRUE if compass A rather than B is the one that left the common heading"
-  ;; with a prediction: the one further from the predicted heading
-  (if (and (numberp ?z0) (numberp ?z1)) then (return (> ?z0 ?z1)))
+  ;; with a prediction that one of them contradicts: the one further from its predicted reading
+  (if (and (numberp ?z0) (numberp ?z1) (> (max ?z0 ?z1) ?*compass-k-down*)) then (return (> ?z0 ?z1)))
   ;; without: the HMR reacts at once, so the one that moved more since the last epoch
   (if (and (numberp ?m0) (numberp ?m1)) then (return (> ?m0 ?m1)))
   ;; nothing to go by: the fast HMR is the usual suspect
   TRUE)
 
+;;; Both compasses sense the same field: a disturbance enters compass A fully and compass B through
+;;; its low-pass, exactly as a real turn does. In an epoch of its own, a disagreement therefore says
+;;; "a sudden change of heading or of the field", not which: no reading is rejected on the pair
+;;; alone (a rejected control reading of model (b) loses a real turn). Compass A is rejected only
+;;; when its own predicted reading contradicts it too (with model (a) that prediction comes from GNSS
+;;; and the past; with model (b) it contains this reading's turn and never does), or by its field.
+
 (defrule compass-pair-inconsistent
   (epoch (c-pair-diff ?diff) (c-pair-sigma ?sd) (c-pair-z ?z&:(numberp ?z)&:(> ?z ?*compass-k-down*)))
-  (compass-reading (s 0) (sigma ?s0) (z-pred ?z0) (moved ?m0))
+  (compass-reading (s 0) (sigma ?s0) (e-pred ?e0) (z-pred ?z0) (moved ?m0))
   (compass-reading (s 1) (sigma ?s1) (z-pred ?z1) (moved ?m1))
   =>
   (bind ?a-off (compass-a-is-off ?z0 ?z1 ?m0 ?m1))
+  (bind ?f (if (> ?z ?*compass-k-reject*) then 3.0 else 2.0))
   (bind ?what (str-cat "The two compasses disagree by " (f1 (gon (abs ?diff))) " gon after their "
                        "mounting offsets, more than their noise allows (" (f1 (gon (* ?*compass-k-down* ?sd)))
                        " gon)"))
-  (if (<= ?z ?*compass-k-reject*) then
-    ;; moderate disagreement: down-weight the one that left the common heading
-    (bind ?bad (if ?a-off then 0 else 1))
-    (bind ?s (if ?a-off then ?s0 else ?s1))
-    (assert (verdict (sensor compass) (slot ?bad) (verdict downweight) (sigma (* 2.0 ?s))
+  (if (and ?a-off (> ?z ?*compass-k-reject*) (numberp ?z0) (> ?z0 ?*compass-k-reject*)) then
+    ;; compass A left both compass B and its own predicted reading (with model (a) the prediction
+    ;; comes from GNSS and the past, not from this reading): A is disturbed, B may follow late
+    (assert (verdict (sensor compass) (slot 0) (verdict reject) (code COMPASS_DISTURBED)
+                     (rule compass-pair-inconsistent)
+                     (text (str-cat ?what ", and " (compass-name 0) " is " (f1 (gon (abs ?e0))) " gon off "
+                                    "what the filter predicts it reads: it is disturbed, not used."))))
+    (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* 2.0 ?s1))
                      (code COMPASS_PAIR_INCONSISTENT) (rule compass-pair-inconsistent)
-                     (text (str-cat ?what "; " (compass-name ?bad) " is the likelier one to be off: "
+                     (text (str-cat ?what ". " (compass-name 1) " reacts late to a disturbance and "
+                                    "may be affected too: used with twice its uncertainty."))))
+   else (if ?a-off then
+    ;; compass A moved first: a turn, or the onset of a magnetic disturbance, which B follows late
+    (assert (verdict (sensor compass) (slot 0) (verdict downweight) (sigma (* ?f ?s0))
+                     (code COMPASS_PAIR_INCONSISTENT) (rule compass-pair-inconsistent)
+                     (text (str-cat ?what ". " (compass-name 0) " reacts at once to a turn and to a magnetic "
+                                    "disturbance alike, and moved first: used with " (f1 ?f) " times its "
+                                    "uncertainty until the two agree again."))))
+    (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* 2.0 ?s1))
+                     (code COMPASS_PAIR_INCONSISTENT) (rule compass-pair-inconsistent)
+                     (text (str-cat ?what ". " (compass-name 1) " follows turns and disturbances late: "
                                     "used with twice its uncertainty."))))
    else
-    (if ?a-off then
-      ;; the HMR reacts at once to a disturbance, the DRM hardly: A is disturbed, B may follow late
-      (assert (verdict (sensor compass) (slot 0) (verdict reject) (code COMPASS_DISTURBED)
-                       (rule compass-pair-inconsistent)
-                       (text (str-cat ?what ". " (compass-name 0) " reacts at once to magnetic "
-                                      "disturbances and is the one off: not used."))))
-      (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* 2.0 ?s1))
-                       (code COMPASS_PAIR_INCONSISTENT) (rule compass-pair-inconsistent)
-                       (text (str-cat ?what ". " (compass-name 1) " reacts late to a disturbance and "
-                                      "may be affected too: used with twice its uncertainty."))))
-     else
-      ;; B is off: it lags behind a turn or has caught a lasting disturbance late
-      (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* 3.0 ?s1))
-                       (code COMPASS_LAGGING) (rule compass-pair-inconsistent)
-                       (text (str-cat ?what ". " (compass-name 1) " is the one off: it lags behind "
-                                      "turns and reacts late to disturbances; used with three times "
-                                      "its uncertainty.")))))))
+    ;; B is off: it lags behind a turn or still carries a disturbance A has already left
+    (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* 3.0 ?s1))
+                     (code COMPASS_LAGGING) (rule compass-pair-inconsistent)
+                     (text (str-cat ?what ". " (compass-name 1) " is the one off: it lags behind "
+                                    "turns and lets go of disturbances late; used with three times "
+                                    "its uncertainty.")))))))
+
+;;; A sudden change of compass A's reading, beyond what its noise explains between two epochs, is
+;;; a turn or the onset or end of a magnetic disturbance (half-sine biases of 15-60 gon over 2-8 s on
+;;; vienna-tg2): in this epoch nothing inside the compasses tells them apart, so compass A is used
+;;; with a larger uncertainty. Compass B is left alone here (it is judged by the pair test): on
+;;; vienna-tg2, down-weighting it as well made dead reckoning without GNSS worse with model (b), where
+;;; it is the only heading observation.
+
+(defrule compass-sudden-change
+  (compass-reading (s 0) (sigma ?s0) (moved ?m&:(numberp ?m)&:(> ?m (* ?*compass-k-down* 1.4142 ?s0))))
+  (situation (standstill no))
+  =>
+  (assert (verdict (sensor compass) (slot 0) (verdict downweight) (sigma (* 2.0 ?s0))
+                   (code COMPASS_SUDDEN_CHANGE) (rule compass-sudden-change)
+                   (text (str-cat (compass-name 0) " changed by " (f1 (gon ?m)) " gon since the last "
+                                  "epoch, more than its noise explains: a turn or a magnetic disturbance; "
+                                  "used with twice its uncertainty.")))))
 
 ;;; ---- each compass against the prediction's heading (down-weight only) --------------------------
 

@@ -148,14 +148,17 @@
 
 ;;; ---- innovation test against the prediction: v' (P + R)^-1 v against chi2(2) -----------------
 
-(defrule gnss-innovation-reject
+(defrule gnss-innovation-far
+  "far beyond 99.9 %: left to the filter's own gate, which also knows the receiver's slowly varying
+   error (its bias state) and re-opens for a stream of fixes that agree with each other; a reject
+   here would bypass both (on vienna-tg2 it rejected good eTrex fixes under very good GNSS)"
   (gnss-fix (r ?r) (innov-t ?T&:(numberp ?T)&:(> ?T ?*gnss-chi2-2-999*)) (innov-d ?d))
   =>
-  (assert (verdict (sensor gnss) (slot ?r) (verdict reject) (code GNSS_INNOVATION)
-                   (rule gnss-innovation-reject)
-                   (text (str-cat (receiver-name ?r) " is " (f1 ?d) " m from the predicted position, "
-                                  "far more than both uncertainties allow (test value " (f1 ?T) " > "
-                                  ?*gnss-chi2-2-999* "): not used.")))))
+  (assert (reason (code GNSS_INNOVATION) (rule gnss-innovation-far) (reading (str-cat "gnss[" ?r "]"))
+                  (text (str-cat (receiver-name ?r) " is " (f1 ?d) " m from the predicted position, "
+                                 "far more than both uncertainties allow (test value " (f1 ?T) " > "
+                                 ?*gnss-chi2-2-999* "): the filter's innovation gate decides whether "
+                                 "it is used.")))))
 
 (defrule gnss-innovation-downweight
   (gnss-fix (r ?r) (sigma ?s) (innov-d ?d)

@@ -84,21 +84,26 @@
                    (text (str-cat (compass-name ?c) ": " (f1 (gon ?sig)) " gon uncertainty while " ?g
                                   " (sigma table, profile " ?rp ").")))))
 
+(deffunction sigma-pressure-apply (?p ?b ?s)
+  "the sigma table's row for barometer ?b (a priori height sigma ?s) under profile ?p"
+  (if (any-factp ((?v verdict)) (and (eq ?v:sensor pressure) (= ?v:slot ?b))) then (return))
+  (do-for-fact ((?e sigma-entry))
+      (and (eq ?e:sensor pressure) (or (= ?e:slot ?b) (= ?e:slot -1)) (eq ?e:situation any)
+           (sigma-row-applies ?e:profile ?p pressure ?b any)
+           (<> (max ?e:sigma (* ?e:factor ?s)) ?s))
+    (bind ?sig (max ?e:sigma (* ?e:factor ?s)))
+    (assert (verdict (sensor pressure) (slot ?b) (verdict accept) (sigma ?sig) (code SIGMA_SITUATION)
+                     (rule sigma-pressure)
+                     (text (str-cat (barometer-name ?b) ": " (f2 ?sig) " m height uncertainty (sigma table, "
+                                    "profile " ?e:profile ")."))))))
+
 (defrule sigma-pressure
   (declare (salience -80))
   (context (profile ?p&~default))
-  (pressure-reading (s ?b) (sigma ?s))
-  (sigma-entry (profile ?rp) (sensor pressure) (slot ?sl&:(or (= ?sl ?b) (= ?sl -1))) (situation any)
-               (sigma ?ts) (factor ?tf))
-  (test (sigma-row-applies ?rp ?p pressure ?b any))
-  (test (<> (max ?ts (* ?tf ?s)) ?s))
-  (not (verdict (sensor pressure) (slot ?b)))
+  (epoch (b0 ?h0) (b0-sigma ?s0) (b1 ?h1) (b1-sigma ?s1))
   =>
-  (bind ?sig (max ?ts (* ?tf ?s)))
-  (assert (verdict (sensor pressure) (slot ?b) (verdict accept) (sigma ?sig) (code SIGMA_SITUATION)
-                   (rule sigma-pressure)
-                   (text (str-cat (barometer-name ?b) ": " (f2 ?sig) " m height uncertainty (sigma table, "
-                                  "profile " ?rp ").")))))
+  (if (eq ?h0 yes) then (sigma-pressure-apply ?p 0 ?s0))
+  (if (eq ?h1 yes) then (sigma-pressure-apply ?p 1 ?s1)))
 
 (defrule sigma-gnss-class
   "little GNSS availability (streets, multipath): every usable fix gets a larger sigma"

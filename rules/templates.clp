@@ -5,8 +5,8 @@
 ;;; the session knows about its past), one `prediction` fact (the Kalman filter's prediction with
 ;;; its covariance) and one `situation` fact holding the a priori situation. Rules answer with
 ;;; `verdict`, `flag` and `reason` facts and may `modify` the situation. Per reading, it also
-;;; asserts `gnss-fix`, `compass-reading` and `pressure-reading`; what concerns both sensors of a
-;;; kind (their distance, their disagreement) is in the epoch.
+;;; asserts `gnss-fix` and `compass-reading`; what concerns both sensors of a kind (their distance,
+;;; their disagreement) and the barometers (two numbers each) are in the epoch.
 ;;;
 ;;; Units are SI throughout: metres, seconds, radians (azimuths from north, clockwise), hPa.
 ;;; Sensor slot 0 is instrument A of the paper's Table 1 (eTrex GNSS, HMR 3000 compass,
@@ -27,9 +27,10 @@
   ;; compass A (HMR 3000, fast) and B (DRM III, low-pass): azimuth from north, rad
   (slot c0 (default no)) (slot c0-az (default 0.0))
   (slot c1 (default no)) (slot c1-az (default 0.0))
-  ;; barometer A (PTB 220) and B (DRM III): pressure, hPa
-  (slot b0 (default no)) (slot b0-p (default 0.0))
-  (slot b1 (default no)) (slot b1-p (default 0.0))
+  ;; barometer A (PTB 220) and B (DRM III): pressure (hPa), its a priori height sigma (m), and the
+  ;; change since the last pressure the session saw (hPa, nil: none)
+  (slot b0 (default no)) (slot b0-p (default 0.0)) (slot b0-sigma (default 0.0)) (slot b0-change (default nil))
+  (slot b1 (default no)) (slot b1-p (default 0.0)) (slot b1-sigma (default 0.0)) (slot b1-change (default nil))
   ;; step counter: cumulative count, steps since the previous epoch (nil: unknown), cadence
   ;; (steps/s, nil: unknown), step length (m), a priori sigma of the speed from steps (m/s)
   (slot steps (default no)) (slot steps-count (default 0)) (slot steps-delta (default nil))
@@ -63,17 +64,15 @@
   (slot sigma)                                ; a priori sigma, rad
   (slot field (default nil))                  ; total field strength, uT (nil: not given)
   (slot moved (default nil))                  ; |change| since the last reading, rad (nil: none)
-  (slot e-pred (default nil))                 ; heading - predicted heading, wrapped, rad (nil: none)
-  (slot z-pred (default nil))                 ; |e-pred| / sqrt(sigma^2 + heading^2 + offset^2 + lag^2)
+  ;; against the filter's predicted reading of this compass (its low-pass state and offset
+  ;; included; with model (b) the control compass's own turn is in it), else the predicted heading:
+  (slot e-pred (default nil))                 ; reading - predicted reading, wrapped, rad (nil: none)
+  (slot z-pred (default nil))                 ; |e-pred| / sqrt(sigma^2 + prediction sigma^2 + lag^2)
   (slot lag-error (default 0.0))              ; expected lag error of a low-pass compass after turns, rad
   (slot off-sigma (default 0.0))              ; sigma of the learned offset, rad
   ;; against the course of the receiver (course-r) with the best accuracy that reports a course:
   (slot course-r (default nil)) (slot course-speed (default nil)) ; its speed, m/s
   (slot e-course (default 0.0)))              ; |heading - course|, wrapped, rad
-
-(deftemplate pressure-reading "one per barometer with a reading in this epoch"
-  (slot s) (slot sigma)                       ; slot; a priori height sigma, m
-  (slot change (default nil)))                ; pressure - last pressure, hPa (nil: none)
 
 (deftemplate context "what the session knows about its past (kept by the C++ session)"
   (slot profile (default default))            ; device profile, selects rows of the sigma table

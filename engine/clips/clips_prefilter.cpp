@@ -215,7 +215,7 @@ class Env {
   std::vector<LoadError>* load_errors_ = nullptr;
   std::string current_file_;
 
-  Tmpl epoch_, gnss_fix_, compass_reading_, pressure_reading_;
+  Tmpl epoch_, gnss_fix_, compass_reading_;
   Tmpl context_, prediction_, situation_, verdict_, flag_, reason_;
   void *sym_yes_ = nullptr, *sym_no_ = nullptr, *sym_nil_ = nullptr;
   std::unordered_map<std::string, void*> symbols_;
@@ -224,17 +224,16 @@ class Env {
   int e_id_ = 0, e_t_ = 0, e_dt_ = 0;
   std::array<std::array<int, 3>, kSlots> e_g_{};  // present y x
   std::array<std::array<int, 2>, kSlots> e_c_{};  // present az
-  std::array<std::array<int, 2>, kSlots> e_b_{};  // present p
+  std::array<std::array<int, 4>, kSlots> e_b_{};  // present p sigma change
   int e_steps_ = 0, e_steps_count_ = 0, e_steps_delta_ = 0, e_cadence_ = 0, e_step_length_ = 0, e_steps_sigma_ = 0,
       e_step_d_ = 0;
   // gnss-fix
   int gf_r_ = 0, gf_acc_ = 0, gf_sigma_ = 0, gf_sats_ = 0, gf_hdop_ = 0, gf_speed_ = 0, gf_course_ = 0, gf_rej_ = 0,
       gf_la_ = 0, gf_la_prev_ = 0, gf_steps_diff_ = 0, gf_la_age_ = 0, gf_la_d_ = 0, gf_rel_sigma_ = 0, gf_lf_d_ = 0, gf_innov_t_ = 0, gf_innov_d_ = 0;
   int e_gp_d_ = 0, e_gp_t_ = 0, e_cp_diff_ = 0, e_cp_sigma_ = 0, e_cp_z_ = 0;
-  // compass-reading, pressure-reading
+  // compass-reading
   int cr_s_ = 0, cr_h_ = 0, cr_sigma_ = 0, cr_field_ = 0, cr_moved_ = 0, cr_e_pred_ = 0, cr_z_pred_ = 0, cr_off_sigma_ = 0,
       cr_course_r_ = 0, cr_course_speed_ = 0, cr_e_course_ = 0, cr_lag_error_ = 0;
-  int pr_s_ = 0, pr_sigma_ = 0, pr_change_ = 0;
   // context slots
   int x_profile_ = 0, x_epochs_ = 0, x_last_t_ = 0, x_pref_ = 0, x_lsteps_ = 0, x_step_sigma_ = 0;
   // prediction slots
@@ -356,7 +355,7 @@ bool Env::resolve(std::vector<LoadError>& errors) {
   const std::size_t before = errors.size();
   bool ok = true;
   for (auto [t, name] : {std::pair{&epoch_, "epoch"}, {&gnss_fix_, "gnss-fix"}, {&compass_reading_, "compass-reading"},
-                         {&pressure_reading_, "pressure-reading"}, {&context_, "context"},
+                         {&context_, "context"},
                          {&prediction_, "prediction"}, {&situation_, "situation"}, {&verdict_, "verdict"},
                          {&flag_, "flag"}, {&reason_, "reason"}}) {
     ok = resolve_template(*t, name, errors) && ok;
@@ -370,7 +369,8 @@ bool Env::resolve(std::vector<LoadError>& errors) {
     const std::string n = std::to_string(s);
     e_g_[s] = {slot(epoch_, "g" + n, errors), slot(epoch_, "g" + n + "-y", errors), slot(epoch_, "g" + n + "-x", errors)};
     e_c_[s] = {slot(epoch_, "c" + n, errors), slot(epoch_, "c" + n + "-az", errors)};
-    e_b_[s] = {slot(epoch_, "b" + n, errors), slot(epoch_, "b" + n + "-p", errors)};
+    e_b_[s] = {slot(epoch_, "b" + n, errors), slot(epoch_, "b" + n + "-p", errors),
+               slot(epoch_, "b" + n + "-sigma", errors), slot(epoch_, "b" + n + "-change", errors)};
   }
   e_steps_ = slot(epoch_, "steps", errors);
   e_steps_count_ = slot(epoch_, "steps-count", errors);
@@ -414,9 +414,6 @@ bool Env::resolve(std::vector<LoadError>& errors) {
   cr_course_speed_ = slot(compass_reading_, "course-speed", errors);
   cr_e_course_ = slot(compass_reading_, "e-course", errors);
   cr_lag_error_ = slot(compass_reading_, "lag-error", errors);
-  pr_s_ = slot(pressure_reading_, "s", errors);
-  pr_sigma_ = slot(pressure_reading_, "sigma", errors);
-  pr_change_ = slot(pressure_reading_, "change", errors);
 
   x_profile_ = slot(context_, "profile", errors);
   x_epochs_ = slot(context_, "epochs-seen", errors);
@@ -599,7 +596,11 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
     put_bool(f, e_c_[s][0], c_present[s]);
     if (c_present[s]) put_number(f, e_c_[s][1], c_raw[s]->azimuth_rad);
     put_bool(f, e_b_[s][0], b_present[s]);
-    if (b_present[s]) put_number(f, e_b_[s][1], b_raw[s]->pressure_hpa);
+    if (b_present[s]) {
+      put_number(f, e_b_[s][1], b_raw[s]->pressure_hpa);
+      put_number(f, e_b_[s][2], out.pressure[s].sigma);
+      if (cx.last_pressure_hpa[s]) put_number(f, e_b_[s][3], b_raw[s]->pressure_hpa - *cx.last_pressure_hpa[s]);
+    }
   }
   put_bool(f, e_steps_, ep.steps.has_value());
   const double step_length_m =
@@ -709,9 +710,17 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
     const double lag = cx.compass_lag_error_rad[s];
     put_number(f, cr_lag_error_, lag);
     if (pr.valid) {
-      const double e = engine::wrap_angle_rad(heading[s] - pr.heading_rad);
-      const double tot = std::sqrt(sigma * sigma + pr.heading_sigma_rad * pr.heading_sigma_rad + off_sigma * off_sigma +
-                                   lag * lag);
+      // Against what the filter predicts this compass reads (its low-pass, offset and their
+      // correlations included) when the session gives it; else against the predicted heading.
+      const double ps = pr.compass_predicted_sigma_rad[s];
+      double e, tot;
+      if (ps > 0.0) {
+        e = engine::wrap_angle_rad(c.azimuth_rad - pr.compass_predicted_rad[s]);
+        tot = std::sqrt(sigma * sigma + ps * ps + lag * lag);
+      } else {
+        e = engine::wrap_angle_rad(heading[s] - pr.heading_rad);
+        tot = std::sqrt(sigma * sigma + pr.heading_sigma_rad * pr.heading_sigma_rad + off_sigma * off_sigma + lag * lag);
+      }
       put_number(f, cr_e_pred_, e);
       put_number(f, cr_z_pred_, tot > 0.0 ? std::abs(e) / tot : 0.0);
     }
@@ -727,20 +736,6 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
       return false;
     }
   }
-  // --- barometers ----------------------------------------------------------------------------------
-  for (int s = 0; s < kSlots; ++s) {
-    if (!b_present[s]) continue;
-    f = EnvCreateFact(env_, pressure_reading_.ptr);
-    put_integer(f, pr_s_, s);
-    put_number(f, pr_sigma_, out.pressure[s].sigma);
-    if (cx.last_pressure_hpa[s]) put_number(f, pr_change_, b_raw[s]->pressure_hpa - *cx.last_pressure_hpa[s]);
-    if (!assert_fact(f)) {
-      error = "could not assert a pressure-reading fact";
-      clear_epoch_facts();
-      return false;
-    }
-  }
-
   // --- context -------------------------------------------------------------------------------------
   f = EnvCreateFact(env_, context_.ptr);
   put_symbol(f, x_profile_, symbol(options.profile.c_str()));

@@ -93,7 +93,7 @@ TEST_F(BrokenRuleBase, NotADirectoryIsAnError) {
 }
 
 TEST_F(BrokenRuleBase, RulesCheckReportsTheParseError) {
-  append("barometer.clp", "\n(defrule baro-broken (pressure-reading (s ?s)) => (assert (verdict (sensor pressure) (slot ?s)))\n");
+  append("barometer.clp", "\n(defrule baro-broken (epoch (b0 yes)) => (assert (verdict (sensor pressure) (slot 0)))\n");
   const app::RuleCheckReport report = app::check_rule_base(dir_, {testing::rules_dir() / "tests"});
   EXPECT_FALSE(report.ok());
   EXPECT_FALSE(report.loaded);
