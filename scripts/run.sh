@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# The run command: installs what is needed (Debian 12, as root), builds, and runs the main job.
-# Until the networked service lands, the main job is a simulated walk of the vienna-tg2 scenario,
-# printed as estimates with a summary. Extra arguments go to `wikaf simulate`.
+# The run command: installs what is needed (Debian 12, as root), builds, and starts the service on
+# the embedded default: SQLite file ($WIKAF_DB, default ./wikaf.db), the built-in knowledge base,
+# REST on 127.0.0.1:8080 and WebSocket on 8081. It prints where it listens and, on the first start,
+# the bootstrap admin key. Extra arguments go to `wikaf serve` (see `wikaf serve --help`).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 "$here/scripts/setup.sh" RelWithDebInfo
-exec "$here/build/server/wikaf" simulate --estimate "$@"
+exec "$here/build/server/wikaf" serve "$@"

@@ -8,12 +8,16 @@ namespace wikaf::app {
 int cmd_simulate(int argc, char** argv);
 int cmd_eval(int argc, char** argv);
 int cmd_rules(int argc, char** argv);
+int cmd_serve(int argc, char** argv);
+int cmd_keys(int argc, char** argv);
 
 const std::vector<Subcommand>& subcommands() {
   static const std::vector<Subcommand> all = {
       {"simulate", "run a scenario through the simulator and write epochs with truth (JSON lines)", cmd_simulate},
       {"eval", "evaluate the engine on simulated scenarios or recorded logs", cmd_eval},
       {"rules", "check a knowledge base: load it and run its scenario tests", cmd_rules},
+      {"serve", "run the networked service: REST API v1, WebSocket stream, SQLite storage", cmd_serve},
+      {"keys", "manage the service's API keys (create, list, revoke)", cmd_keys},
   };
   return all;
 }

@@ -1,0 +1,201 @@
+openapi: 3.1.0
+info:
+  title: WiKaF positioning service
+  version: 1.0.0
+  description: |
+    Map-free pedestrian positioning: sessions of raw sensor epochs in, estimates out.
+    Keys come in the `Authorization: Bearer <key>` header only (never in URLs). Roles: device keys
+    reach their own user's sessions, operator keys read every session, admin keys do everything
+    (keys, deletion). Errors are RFC 9457 problem details (application/problem+json) with a stable
+    `code`. The WebSocket stream (own port, same keys and sessions) is described in
+    server/ws_server.hpp.
+servers:
+  - url: http://127.0.0.1:8080
+security:
+  - bearer: []
+paths:
+  /livez:
+    get:
+      summary: The process is alive
+      security: []
+      responses:
+        "200": {description: alive, content: {application/json: {schema: {$ref: "#/components/schemas/Status"}}}}
+  /readyz:
+    get:
+      summary: Ready to serve (database reachable, prefilter loaded)
+      security: []
+      responses:
+        "200": {description: ready, content: {application/json: {schema: {$ref: "#/components/schemas/Readiness"}}}}
+        "503": {description: not ready, content: {application/json: {schema: {$ref: "#/components/schemas/Readiness"}}}}
+  /metrics:
+    get:
+      summary: Prometheus metrics (text format 0.0.4; no per-user labels)
+      security: []
+      responses:
+        "200": {description: metrics, content: {text/plain: {schema: {type: string}}}}
+  /v1/sessions:
+    post:
+      summary: Open a session (device keys for their own user; admins for any user)
+      requestBody:
+        required: true
+        content: {application/json: {schema: {$ref: "#/components/schemas/SessionSetup"}}}
+      responses:
+        "201":
+          description: opened
+          headers: {Location: {schema: {type: string}}}
+          content: {application/json: {schema: {$ref: "#/components/schemas/Session"}}}
+        "400": {$ref: "#/components/responses/Problem"}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "415": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+        "429": {$ref: "#/components/responses/RateLimited"}
+    get:
+      summary: List sessions (operators, admins)
+      parameters:
+        - {name: user, in: query, schema: {type: string}}
+        - {name: state, in: query, schema: {type: string, enum: [open, closed]}}
+        - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 1000, default: 100}}
+        - {name: cursor, in: query, schema: {type: string}, description: next_cursor of the previous page}
+      responses:
+        "200": {description: a page, content: {application/json: {schema: {$ref: "#/components/schemas/SessionList"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+  /v1/sessions/{id}:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: string}}
+    get:
+      summary: A session (its owner, operators, admins)
+      responses:
+        "200": {description: the session, content: {application/json: {schema: {$ref: "#/components/schemas/Session"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+    delete:
+      summary: Close a session (its owner, admins); its track stays
+      responses:
+        "200": {description: closed, content: {application/json: {schema: {$ref: "#/components/schemas/Session"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+        "409": {$ref: "#/components/responses/Problem"}
+  /v1/sessions/{id}/data:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: string}}
+    delete:
+      summary: Delete a session and all its stored epochs and estimates (admins)
+      responses:
+        "204": {description: deleted}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+  /v1/sessions/{id}/epochs:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: string}}
+    post:
+      summary: Submit a batch of epochs; one estimate per epoch, answered after the commit
+      description: |
+        The batch is validated as a whole before anything is processed. An epoch whose `seq` is
+        already stored is answered again from storage, not processed twice. A new epoch older
+        than the session's last one is refused (409 time_backwards); so is a new `seq` that does
+        not increase (409 seq_out_of_order).
+      parameters:
+        - {name: explain, in: query, schema: {type: boolean, default: false}, description: add the prefilter's explanation}
+      requestBody:
+        required: true
+        content:
+          application/json: {schema: {type: array, maxItems: 10000, items: {$ref: "#/components/schemas/Epoch"}}}
+          application/x-ndjson: {schema: {type: string, description: one Epoch object per line}}
+      responses:
+        "200": {description: estimates, content: {application/json: {schema: {$ref: "#/components/schemas/EstimateBatch"}}}}
+        "400": {$ref: "#/components/responses/Problem"}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+        "409": {$ref: "#/components/responses/Problem"}
+        "413": {$ref: "#/components/responses/Problem"}
+        "415": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+        "429": {$ref: "#/components/responses/RateLimited"}
+  /v1/sessions/{id}/track:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: string}}
+    get:
+      summary: The session's estimates by time range, paged; or exported
+      parameters:
+        - {name: from, in: query, schema: {type: number}, description: first t_s (inclusive)}
+        - {name: to, in: query, schema: {type: number}, description: last t_s (inclusive)}
+        - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 10000, default: 1000}}
+        - {name: cursor, in: query, schema: {type: string}}
+        - {name: explain, in: query, schema: {type: boolean, default: false}}
+        - {name: format, in: query, schema: {type: string, enum: [json, geojson, gpx, csv], default: json}}
+      responses:
+        "200":
+          description: a page (json) or the whole range (exports)
+          content:
+            application/json: {schema: {$ref: "#/components/schemas/TrackPage"}}
+            application/geo+json: {schema: {type: object, description: "RFC 7946 FeatureCollection: Points [lon, lat] with t_s, time, sigma_m, mode, floor in properties, and a LineString"}}
+            application/gpx+xml: {schema: {type: string, description: GPX 1.1}}
+            text/csv: {schema: {type: string}}
+        "400": {$ref: "#/components/responses/Problem"}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+  /v1/keys:
+    post:
+      summary: Create a key (admins); the key is shown in this answer only
+      requestBody:
+        required: true
+        content: {application/json: {schema: {$ref: "#/components/schemas/KeyRequest"}}}
+      responses:
+        "201": {description: created, content: {application/json: {schema: {$ref: "#/components/schemas/Key"}}}}
+        "400": {$ref: "#/components/responses/Problem"}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+    get:
+      summary: List keys (admins; never the keys themselves)
+      responses:
+        "200": {description: keys, content: {application/json: {schema: {$ref: "#/components/schemas/KeyList"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+  /v1/keys/{id}:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: string}}
+    delete:
+      summary: Revoke a key (admins)
+      responses:
+        "204": {description: revoked}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+        "409": {$ref: "#/components/responses/Problem"}
+components:
+  securitySchemes:
+    bearer: {type: http, scheme: bearer, description: "wk_ followed by 64 hex digits"}
+  responses:
+    Problem:
+      description: RFC 9457 problem details
+      content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
+    RateLimited:
+      description: too many requests for this key
+      headers: {Retry-After: {schema: {type: integer}, description: seconds}}
+      content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
+  schemas:
+    Status: {$ref: "messages.schema.json#/$defs/Status"}
+    Readiness: {$ref: "messages.schema.json#/$defs/Readiness"}
+    Problem: {$ref: "messages.schema.json#/$defs/Problem"}
+    GeoPoint: {$ref: "messages.schema.json#/$defs/GeoPoint"}
+    Anchor: {$ref: "messages.schema.json#/$defs/Anchor"}
+    SessionSetup: {$ref: "messages.schema.json#/$defs/SessionSetup"}
+    Session: {$ref: "messages.schema.json#/$defs/Session"}
+    SessionList: {$ref: "messages.schema.json#/$defs/SessionList"}
+    Epoch: {$ref: "messages.schema.json#/$defs/Epoch"}
+    Estimate: {$ref: "messages.schema.json#/$defs/Estimate"}
+    EstimateBatch: {$ref: "messages.schema.json#/$defs/EstimateBatch"}
+    TrackPage: {$ref: "messages.schema.json#/$defs/TrackPage"}
+    KeyRequest: {$ref: "messages.schema.json#/$defs/KeyRequest"}
+    Key: {$ref: "messages.schema.json#/$defs/Key"}
+    KeyList: {$ref: "messages.schema.json#/$defs/KeyList"}

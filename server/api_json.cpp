@@ -1,0 +1,436 @@
+#include "server/api_json.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+namespace wikaf::app {
+namespace {
+
+using json = nlohmann::json;
+
+std::string iso_time(double unix_s) {
+  const auto secs = static_cast<std::time_t>(std::floor(unix_s));
+  const int ms = static_cast<int>(std::lround((unix_s - std::floor(unix_s)) * 1000.0)) % 1000;
+  std::tm tm{};
+  gmtime_r(&secs, &tm);
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
+  return buf;
+}
+
+std::string xml_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    switch (c) {
+      case '<': o += "&lt;"; break;
+      case '>': o += "&gt;"; break;
+      case '&': o += "&amp;"; break;
+      case '"': o += "&quot;"; break;
+      default: o.push_back(c);
+    }
+  }
+  return o;
+}
+
+std::optional<DecodeError> number_in(const json& j, const char* name, const std::string& at, double lo, double hi,
+                                     double& out) {
+  const json& v = j.at(name);
+  if (!v.is_number()) return DecodeError{at + name, "must be a number", false};
+  out = v.get<double>();
+  if (!std::isfinite(out) || out < lo || out > hi) {
+    std::ostringstream m;
+    m << "must be within [" << lo << ", " << hi << "]";
+    return DecodeError{at + name, m.str(), true};
+  }
+  return std::nullopt;
+}
+
+std::optional<DecodeError> only_members(const json& j, const std::string& at, std::initializer_list<const char*> known) {
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    bool ok = false;
+    for (const char* k : known) ok = ok || it.key() == k;
+    if (!ok) return DecodeError{at + it.key(), "unknown member", false};
+  }
+  return std::nullopt;
+}
+
+json setup_json(const SessionSetup& s) {
+  json j = {{"device_profile", s.device_profile}, {"motion_model", s.motion_model}};
+  if (!s.user.empty()) j["user"] = s.user;
+  if (s.origin) j["origin"] = {{"lat_deg", s.origin->lat_deg}, {"lon_deg", s.origin->lon_deg}, {"height_m", s.origin->height_m}};
+  if (s.anchor) {
+    j["anchor"] = {{"lat_deg", s.anchor->lat_deg}, {"lon_deg", s.anchor->lon_deg}, {"sigma_m", s.anchor->sigma_m}};
+    if (s.anchor->floor) j["anchor"]["floor"] = *s.anchor->floor;
+  }
+  if (s.t0_unix_s) j["t0_unix_s"] = *s.t0_unix_s;
+  return j;
+}
+
+json session_json(const SessionRecord& r) {
+  json j = {{"id", r.id},
+            {"user", r.user},
+            {"device_profile", r.device_profile},
+            {"motion_model", r.motion_model},
+            {"state", r.state},
+            {"created", iso_time(r.created_unix_s)},
+            {"updated", iso_time(r.updated_unix_s)},
+            {"epochs", r.epochs}};
+  if (r.last_seq >= 0) j["last_seq"] = r.last_seq;
+  if (r.last_t_s) j["last_t_s"] = *r.last_t_s;
+  if (r.closed_unix_s) j["closed"] = iso_time(*r.closed_unix_s);
+  if (!r.close_reason.empty()) j["close_reason"] = r.close_reason;
+  const json setup = json::parse(r.setup_json, nullptr, false);
+  if (setup.is_object()) {
+    if (setup.contains("origin")) j["origin"] = setup["origin"];
+    if (setup.contains("anchor")) j["anchor"] = setup["anchor"];
+    if (setup.contains("t0_unix_s")) j["t0_unix_s"] = setup["t0_unix_s"];
+  }
+  return j;
+}
+
+double t0_of(const SessionRecord& s, bool& has) {
+  const json setup = json::parse(s.setup_json, nullptr, false);
+  has = setup.is_object() && setup.contains("t0_unix_s") && setup["t0_unix_s"].is_number();
+  return has ? setup["t0_unix_s"].get<double>() : 0.0;
+}
+
+}  // namespace
+
+std::optional<DecodeError> decode_session_setup(const std::string& text, SessionSetup& s) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded()) return DecodeError{"", "not valid JSON", false};
+  if (!j.is_object()) return DecodeError{"", "must be a JSON object", false};
+  if (auto e = only_members(j, "", {"user", "device_profile", "motion_model", "origin", "anchor", "t0_unix_s"})) return e;
+  if (j.contains("user")) {
+    if (!j["user"].is_string()) return DecodeError{"user", "must be a string", false};
+    s.user = j["user"].get<std::string>();
+    if (s.user.empty() || s.user.size() > 128) return DecodeError{"user", "must have 1..128 characters", true};
+  }
+  if (j.contains("device_profile")) {
+    if (!j["device_profile"].is_string()) return DecodeError{"device_profile", "must be a string", false};
+    s.device_profile = j["device_profile"].get<std::string>();
+    if (s.device_profile != "paper-table1")
+      return DecodeError{"device_profile", "unknown profile (known: paper-table1)", true};
+  }
+  if (j.contains("motion_model")) {
+    if (!j["motion_model"].is_string()) return DecodeError{"motion_model", "must be a string", false};
+    const std::string m = j["motion_model"].get<std::string>();
+    if (m == "causal" || m == "b")
+      s.motion_model = "causal";
+    else if (m == "circular" || m == "a")
+      s.motion_model = "circular";
+    else
+      return DecodeError{"motion_model", "must be causal or circular", true};
+  }
+  if (j.contains("origin")) {
+    const json& o = j["origin"];
+    if (!o.is_object()) return DecodeError{"origin", "must be an object", false};
+    if (auto e = only_members(o, "origin.", {"lat_deg", "lon_deg", "height_m"})) return e;
+    if (!o.contains("lat_deg") || !o.contains("lon_deg")) return DecodeError{"origin", "needs lat_deg and lon_deg", false};
+    engine::GeoPoint g;
+    if (auto e = number_in(o, "lat_deg", "origin.", -90, 90, g.lat_deg)) return e;
+    if (auto e = number_in(o, "lon_deg", "origin.", -180, 180, g.lon_deg)) return e;
+    if (o.contains("height_m"))
+      if (auto e = number_in(o, "height_m", "origin.", -1000, 10000, g.height_m)) return e;
+    s.origin = g;
+  }
+  if (j.contains("anchor")) {
+    const json& o = j["anchor"];
+    if (!o.is_object()) return DecodeError{"anchor", "must be an object", false};
+    if (auto e = only_members(o, "anchor.", {"lat_deg", "lon_deg", "floor", "sigma_m"})) return e;
+    if (!o.contains("lat_deg") || !o.contains("lon_deg")) return DecodeError{"anchor", "needs lat_deg and lon_deg", false};
+    engine::Anchor a;
+    if (auto e = number_in(o, "lat_deg", "anchor.", -90, 90, a.lat_deg)) return e;
+    if (auto e = number_in(o, "lon_deg", "anchor.", -180, 180, a.lon_deg)) return e;
+    if (o.contains("sigma_m"))
+      if (auto e = number_in(o, "sigma_m", "anchor.", 0.01, 1000, a.sigma_m)) return e;
+    if (o.contains("floor")) {
+      if (!o["floor"].is_number_integer()) return DecodeError{"anchor.floor", "must be an integer", false};
+      a.floor = o["floor"].get<int>();
+      if (*a.floor < -20 || *a.floor > 200) return DecodeError{"anchor.floor", "must be within [-20, 200]", true};
+    }
+    s.anchor = a;
+  }
+  if (j.contains("t0_unix_s")) {
+    double t0 = 0;
+    if (auto e = number_in(j, "t0_unix_s", "", 0, 1e11, t0)) return e;
+    s.t0_unix_s = t0;
+  }
+  return std::nullopt;
+}
+
+std::string encode_session_setup(const SessionSetup& s) { return setup_json(s).dump(); }
+
+std::string encode_session(const SessionRecord& r) { return session_json(r).dump(); }
+
+std::string encode_session_list(const std::vector<SessionRecord>& items, const std::string& next_cursor) {
+  json arr = json::array();
+  for (const auto& r : items) arr.push_back(session_json(r));
+  json j = {{"items", arr}};
+  if (!next_cursor.empty()) j["next_cursor"] = next_cursor;
+  return j.dump();
+}
+
+std::string encode_problem(int status, const std::string& code, const std::string& title, const std::string& detail,
+                           const std::vector<std::pair<std::string, std::string>>& errors) {
+  json j = {{"type", "https://wikaf.example/problems/" + code},
+            {"title", title},
+            {"status", status},
+            {"code", code},
+            {"detail", detail}};
+  if (!errors.empty()) {
+    json arr = json::array();
+    for (const auto& [f, m] : errors) arr.push_back({{"field", f}, {"message", m}});
+    j["errors"] = arr;
+  }
+  return j.dump();
+}
+
+bool split_epoch_batch(const std::string& text, std::vector<std::string>& out) {
+  const std::size_t first = text.find_first_not_of(" \t\r\n");
+  if (first == std::string::npos) return false;
+  if (text[first] == '[') {
+    const json j = json::parse(text, nullptr, false);
+    if (!j.is_array()) return false;
+    for (const json& e : j) out.push_back(e.dump());
+    return true;
+  }
+  std::istringstream in(text);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.find_first_not_of(" \t") == std::string::npos) continue;
+    out.push_back(line);
+  }
+  return true;
+}
+
+std::string strip_explanation(const std::string& estimate_json) {
+  json j = json::parse(estimate_json, nullptr, false);
+  if (!j.is_object() || !j.contains("explanation")) return estimate_json;
+  j.erase("explanation");
+  return j.dump();
+}
+
+std::string encode_estimate_batch(const std::string& session_id, const std::vector<std::string>& items,
+                                  std::size_t processed, std::size_t replayed) {
+  std::string out = "{\"session_id\":" + json(session_id).dump() + ",\"processed\":" + std::to_string(processed) +
+                    ",\"replayed\":" + std::to_string(replayed) + ",\"estimates\":[";
+  for (std::size_t i = 0; i < items.size(); ++i) {
+    if (i) out.push_back(',');
+    out += items[i];
+  }
+  out += "]}";
+  return out;
+}
+
+std::string encode_track_page(const std::string& session_id, const std::vector<TrackItem>& items,
+                              const std::string& next_cursor) {
+  std::string out = "{\"session_id\":" + json(session_id).dump() + ",\"items\":[";
+  for (std::size_t i = 0; i < items.size(); ++i) {
+    if (i) out.push_back(',');
+    out += items[i].estimate_json;
+  }
+  out += "]";
+  if (!next_cursor.empty()) out += ",\"next_cursor\":" + json(next_cursor).dump();
+  out += "}";
+  return out;
+}
+
+std::string export_geojson(const SessionRecord& s, const std::vector<TrackItem>& items) {
+  bool has_t0 = false;
+  const double t0 = t0_of(s, has_t0);
+  json features = json::array();
+  json line = json::array();
+  for (const TrackItem& it : items) {
+    const json e = json::parse(it.estimate_json, nullptr, false);
+    if (!e.is_object() || !e.value("valid", false)) continue;
+    const double lon = e["lon_deg"].get<double>(), lat = e["lat_deg"].get<double>();
+    json props = {{"t_s", e["t_s"]}, {"sigma_m", e["sigma_m"]}, {"mode", e["mode"]}};
+    if (it.seq >= 0) props["seq"] = it.seq;
+    if (has_t0) props["time"] = iso_time(t0 + e["t_s"].get<double>());
+    if (e.contains("floor")) props["floor"] = e["floor"], props["floor_probability"] = e["floor_probability"];
+    if (e.contains("height_m")) props["height_m"] = e["height_m"];
+    props["heading_deg"] = e["heading_deg"];
+    props["speed_mps"] = e["speed_mps"];
+    props["flags"] = e["flags"];
+    features.push_back({{"type", "Feature"}, {"geometry", {{"type", "Point"}, {"coordinates", {lon, lat}}}},
+                        {"properties", props}});
+    line.push_back({lon, lat});
+  }
+  if (line.size() >= 2)
+    features.push_back({{"type", "Feature"},
+                        {"geometry", {{"type", "LineString"}, {"coordinates", line}}},
+                        {"properties", {{"session_id", s.id}, {"kind", "track"}}}});
+  return json({{"type", "FeatureCollection"}, {"features", features}}).dump();
+}
+
+std::string export_gpx(const SessionRecord& s, const std::vector<TrackItem>& items) {
+  bool has_t0 = false;
+  const double t0 = t0_of(s, has_t0);
+  std::ostringstream o;
+  o.precision(9);
+  o << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
+       "<gpx version=\"1.1\" creator=\"wikaf\" xmlns=\"http://www.topografix.com/GPX/1/1\">\n"
+       "  <trk>\n    <name>"
+    << xml_escape(s.id) << "</name>\n    <trkseg>\n";
+  for (const TrackItem& it : items) {
+    const json e = json::parse(it.estimate_json, nullptr, false);
+    if (!e.is_object() || !e.value("valid", false)) continue;
+    o << "      <trkpt lat=\"" << e["lat_deg"].get<double>() << "\" lon=\"" << e["lon_deg"].get<double>() << "\">";
+    if (e.contains("height_m")) o << "<ele>" << e["height_m"].get<double>() << "</ele>";
+    if (has_t0) o << "<time>" << iso_time(t0 + e["t_s"].get<double>()) << "</time>";
+    o << "<desc>t_s=" << e["t_s"].get<double>() << " sigma_m=" << e["sigma_m"].get<double>()
+      << " mode=" << e["mode"].get<std::string>() << "</desc></trkpt>\n";
+  }
+  o << "    </trkseg>\n  </trk>\n</gpx>\n";
+  return o.str();
+}
+
+std::string export_csv(const std::vector<TrackItem>& items) {
+  std::ostringstream o;
+  o.precision(10);
+  o << "seq,t_s,lat_deg,lon_deg,sigma_m,heading_deg,speed_mps,height_m,floor,mode,flags\n";
+  for (const TrackItem& it : items) {
+    const json e = json::parse(it.estimate_json, nullptr, false);
+    if (!e.is_object() || !e.value("valid", false)) continue;
+    std::string flags;
+    for (const auto& f : e["flags"]) flags += (flags.empty() ? "" : ";") + f.get<std::string>();
+    o << (it.seq >= 0 ? std::to_string(it.seq) : "") << ',' << e["t_s"].get<double>() << ','
+      << e["lat_deg"].get<double>() << ',' << e["lon_deg"].get<double>() << ',' << e["sigma_m"].get<double>() << ','
+      << e["heading_deg"].get<double>() << ',' << e["speed_mps"].get<double>() << ',';
+    if (e.contains("height_m")) o << e["height_m"].get<double>();
+    o << ',';
+    if (e.contains("floor")) o << e["floor"].get<int>();
+    o << ',' << e["mode"].get<std::string>() << ',' << flags << '\n';
+  }
+  return o.str();
+}
+
+std::optional<DecodeError> decode_key_request(const std::string& text, std::string& role, std::string& user,
+                                              std::string& label) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded()) return DecodeError{"", "not valid JSON", false};
+  if (!j.is_object()) return DecodeError{"", "must be a JSON object", false};
+  if (auto e = only_members(j, "", {"role", "user", "label"})) return e;
+  if (!j.contains("role") || !j["role"].is_string()) return DecodeError{"role", "must be a string", false};
+  role = j["role"].get<std::string>();
+  if (role != "device" && role != "operator" && role != "admin")
+    return DecodeError{"role", "must be device, operator or admin", true};
+  if (j.contains("user")) {
+    if (!j["user"].is_string()) return DecodeError{"user", "must be a string", false};
+    user = j["user"].get<std::string>();
+  }
+  if (user.empty() || user.size() > 128) return DecodeError{"user", "must have 1..128 characters", !j.contains("user") ? false : true};
+  if (j.contains("label")) {
+    if (!j["label"].is_string()) return DecodeError{"label", "must be a string", false};
+    label = j["label"].get<std::string>();
+  }
+  return std::nullopt;
+}
+
+std::string encode_key(const KeyRecord& k, const std::string& secret) {
+  json j = {{"id", k.id}, {"role", k.role}, {"user", k.user}, {"label", k.label}, {"created", iso_time(k.created_unix_s)},
+            {"revoked", k.revoked_unix_s.has_value()}};
+  if (k.revoked_unix_s) j["revoked_at"] = iso_time(*k.revoked_unix_s);
+  if (!secret.empty()) j["key"] = secret;
+  return j.dump();
+}
+
+std::string encode_key_list(const std::vector<KeyRecord>& keys) {
+  json arr = json::array();
+  for (const auto& k : keys) arr.push_back(json::parse(encode_key(k)));
+  return json({{"items", arr}}).dump();
+}
+
+bool apply_config_file(ServiceConfig& config, const std::string& text, std::string& error) {
+  const json j = json::parse(text, nullptr, false);
+  if (!j.is_object()) {
+    error = "the configuration file must hold a JSON object";
+    return false;
+  }
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    std::string value;
+    if (it->is_string())
+      value = it->get<std::string>();
+    else if (it->is_boolean())
+      value = it->get<bool>() ? "true" : "false";
+    else if (it->is_number_integer())
+      value = std::to_string(it->get<long long>());
+    else if (it->is_number())
+      value = json(it->get<double>()).dump();
+    else {
+      error = it.key() + ": must be a string, number or boolean";
+      return false;
+    }
+    if (!apply_setting(config, it.key(), value, error)) return false;
+  }
+  return true;
+}
+
+std::string encode_config_masked(const ServiceConfig& c) {
+  json j = {{"listen", c.listen_host + ":" + std::to_string(c.listen_port)},
+            {"ws_port", c.ws_enabled ? json(c.ws_port) : json("off")},
+            {"db", c.db_path},
+            {"prefilter", c.prefilter},
+            {"rules", c.rules_dir},
+            {"synchronous", c.synchronous_full ? "full" : "normal"},
+            {"http_threads", c.http_threads},
+            {"keep_alive_max", c.keep_alive_max_count},
+            {"listen_backlog", c.listen_backlog},
+            {"keep_alive_timeout_s", c.keep_alive_timeout_s},
+            {"read_timeout_s", c.read_timeout_s},
+            {"write_timeout_s", c.write_timeout_s},
+            {"max_body_bytes", c.max_body_bytes},
+            {"max_batch_epochs", c.max_batch_epochs},
+            {"idle_timeout_s", c.idle_timeout_s},
+            {"rate_per_s", c.rate_per_s},
+            {"rate_burst", c.rate_burst},
+            {"admin_key", c.admin_key.empty() ? "" : "***"},
+            {"log_level", c.log_level}};
+  return j.dump();
+}
+
+std::string encode_log_line(const std::string& level, const std::string& event, const std::vector<LogField>& fields) {
+  const double now =
+      std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  json j = {{"ts", iso_time(now)}, {"level", level}, {"event", event}};
+  for (const LogField& f : fields) {
+    if (f.is_json)
+      j[f.key] = json::parse(f.text, nullptr, false);
+    else if (f.is_number && std::floor(f.number) == f.number && std::fabs(f.number) < 9e15)
+      j[f.key] = static_cast<long long>(f.number);
+    else
+      j[f.key] = f.is_number ? json(f.number) : json(f.text);
+  }
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
+std::string json_string_member(const std::string& text, const std::string& name) {
+  const json j = json::parse(text, nullptr, false);
+  if (!j.is_object() || !j.contains(name) || !j[name].is_string()) return "";
+  return j[name].get<std::string>();
+}
+
+std::string json_member(const std::string& text, const std::string& name) {
+  const json j = json::parse(text, nullptr, false);
+  if (!j.is_object() || !j.contains(name)) return "";
+  return j[name].dump();
+}
+
+bool json_is_object(const std::string& text) { return json::parse(text, nullptr, false).is_object(); }
+
+std::string json_quote(const std::string& text) { return json(text).dump(-1, ' ', false, json::error_handler_t::replace); }
+
+bool json_equal(const std::string& a, const std::string& b) {
+  const json ja = json::parse(a, nullptr, false), jb = json::parse(b, nullptr, false);
+  return !ja.is_discarded() && ja == jb;
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,97 @@
+#pragma once
+// JSON of the service's own messages (the API's second JSON file beside json_codec.cpp, and with it
+// the only nlohmann_json users): session objects, problem bodies (RFC 9457), key objects, track
+// pages and exports (GeoJSON RFC 7946, GPX 1.1, CSV), the configuration file and log lines.
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "engine/epoch.hpp"
+#include "engine/local_frame.hpp"
+#include "server/json_codec.hpp"
+#include "server/service_config.hpp"
+#include "server/storage.hpp"
+
+namespace wikaf::app {
+
+/// What a client gives when opening a session (POST /v1/sessions), stored as setup_json.
+struct SessionSetup {
+  std::string user;                          ///< "" = the key's user
+  std::string device_profile = "paper-table1";
+  std::string motion_model = "causal";       ///< "causal" | "circular"
+  std::optional<engine::GeoPoint> origin;    ///< local frame origin (default: first anchor or fix)
+  std::optional<engine::Anchor> anchor;      ///< known start point, applied to the first epoch
+  std::optional<double> t0_unix_s;           ///< wall-clock time of t_s = 0 (for GPX/GeoJSON times)
+};
+
+std::optional<DecodeError> decode_session_setup(const std::string& text, SessionSetup& out);
+std::string encode_session_setup(const SessionSetup& s);
+
+std::string encode_session(const SessionRecord& r);
+std::string encode_session_list(const std::vector<SessionRecord>& items, const std::string& next_cursor);
+
+/// RFC 9457 problem details with a stable `code`; errors (field, message) added as `errors`.
+std::string encode_problem(int status, const std::string& code, const std::string& title, const std::string& detail,
+                           const std::vector<std::pair<std::string, std::string>>& errors = {});
+
+/// Splits a batch (JSON array or JSON lines) into one text per epoch: array elements re-serialised
+/// compactly, lines as received. False if the text is not a batch.
+bool split_epoch_batch(const std::string& text, std::vector<std::string>& out);
+/// The estimate JSON without its "explanation" member.
+std::string strip_explanation(const std::string& estimate_json);
+/// {"session_id":..., "estimates":[...], "processed":n, "replayed":m}; items are JSON texts.
+std::string encode_estimate_batch(const std::string& session_id, const std::vector<std::string>& items,
+                                  std::size_t processed, std::size_t replayed);
+
+struct TrackItem {
+  std::int64_t n = 0;
+  std::int64_t seq = -1;
+  std::string estimate_json;
+};
+std::string encode_track_page(const std::string& session_id, const std::vector<TrackItem>& items,
+                              const std::string& next_cursor);
+/// Exports of the valid estimates. t0_unix_s (session setup) gives wall-clock times.
+std::string export_geojson(const SessionRecord& s, const std::vector<TrackItem>& items);
+std::string export_gpx(const SessionRecord& s, const std::vector<TrackItem>& items);
+std::string export_csv(const std::vector<TrackItem>& items);
+
+/// Key requests (POST /v1/keys): role, user, label.
+std::optional<DecodeError> decode_key_request(const std::string& text, std::string& role, std::string& user,
+                                              std::string& label);
+/// A key object; secret (the key itself) is shown only once, at creation.
+std::string encode_key(const KeyRecord& k, const std::string& secret = "");
+std::string encode_key_list(const std::vector<KeyRecord>& keys);
+
+/// The optional JSON configuration file: an object with setting_names() members.
+bool apply_config_file(ServiceConfig& config, const std::string& text, std::string& error);
+/// The configuration as one JSON object, secrets masked.
+std::string encode_config_masked(const ServiceConfig& config);
+
+struct LogField {
+  std::string key;
+  std::string text;
+  double number = 0.0;
+  bool is_number = false;
+  bool is_json = false;  ///< text is a JSON value to embed as is
+  static LogField str(std::string k, std::string v) { return {std::move(k), std::move(v), 0.0, false, false}; }
+  static LogField num(std::string k, double v) { return {std::move(k), "", v, true, false}; }
+  static LogField raw(std::string k, std::string json_text) { return {std::move(k), std::move(json_text), 0.0, false, true}; }
+};
+/// One structured log line: {"ts":..., "level":..., "event":..., fields...}.
+std::string encode_log_line(const std::string& level, const std::string& event, const std::vector<LogField>& fields);
+
+/// Minimal JSON helpers for the tests and the WebSocket front end.
+/// The member `name` of a JSON object text as a string ("" if absent or not a string).
+std::string json_string_member(const std::string& text, const std::string& name);
+/// The member `name` of a JSON object text, re-serialised ("" if absent or the text is not JSON).
+std::string json_member(const std::string& text, const std::string& name);
+/// Whether text is a JSON object.
+bool json_is_object(const std::string& text);
+/// text as a JSON string literal (quoted, escaped).
+std::string json_quote(const std::string& text);
+/// Whether two JSON texts hold equal values.
+bool json_equal(const std::string& a, const std::string& b);
+
+}  // namespace wikaf::app

@@ -1,0 +1,250 @@
+// cpp-httplib behind HttpServer / http_call: the only file that includes httplib.h.
+#include "server/http_server.hpp"
+
+#include <httplib.h>
+#include <sys/socket.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <mutex>
+#include <regex>
+#include <thread>
+#include <chrono>
+
+namespace wikaf::app {
+namespace {
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return s;
+}
+
+void split_seconds(double s, time_t& sec, time_t& usec) {
+  sec = static_cast<time_t>(std::floor(s));
+  usec = static_cast<time_t>(std::lround((s - std::floor(s)) * 1e6));
+}
+
+struct CompiledRoute {
+  std::string method, pattern;
+  std::regex regex;
+  std::vector<std::string> names;
+  HttpHandler handler;
+};
+
+CompiledRoute compile(const std::string& method, const std::string& pattern, HttpHandler handler) {
+  CompiledRoute r{method, pattern, {}, {}, std::move(handler)};
+  std::string re;
+  for (std::size_t i = 0; i < pattern.size(); ++i) {
+    if (pattern[i] == '{') {
+      const std::size_t end = pattern.find('}', i);
+      r.names.push_back(pattern.substr(i + 1, end - i - 1));
+      re += "([^/]+)";
+      i = end;
+    } else if (std::isalnum(static_cast<unsigned char>(pattern[i])) || pattern[i] == '/' || pattern[i] == '_' ||
+               pattern[i] == '-') {
+      re.push_back(pattern[i]);
+    } else {
+      re += std::string("\\") + pattern[i];
+    }
+  }
+  r.regex = std::regex(re);
+  return r;
+}
+
+HttpRequest convert(const httplib::Request& in) {
+  HttpRequest r;
+  r.method = in.method;
+  r.path = in.path;
+  for (const auto& [k, v] : in.params) r.query.emplace(k, v);
+  for (const auto& [k, v] : in.headers) r.headers.emplace(lower(k), v);
+  r.body = in.body;
+  r.remote_addr = in.remote_addr;
+  return r;
+}
+
+void apply(const HttpResponse& from, httplib::Response& to) {
+  to.status = from.status;
+  for (const auto& [k, v] : from.headers) to.set_header(k, v);
+  to.set_content(from.body, from.content_type);
+}
+
+}  // namespace
+
+std::string HttpRequest::header(const std::string& lower_name) const {
+  auto it = headers.find(lower_name);
+  return it == headers.end() ? std::string() : it->second;
+}
+
+std::optional<std::string> HttpRequest::query_value(const std::string& name) const {
+  auto it = query.find(name);
+  if (it == query.end()) return std::nullopt;
+  return it->second;
+}
+
+std::string HttpClientResponse::header(const std::string& name) const {
+  const std::string want = lower(name);
+  for (const auto& [k, v] : headers)
+    if (lower(k) == want) return v;
+  return "";
+}
+
+struct HttpServer::Impl {
+  HttpServerOptions options;
+  httplib::Server server;
+  std::vector<CompiledRoute> routes;
+  std::function<HttpResponse(const HttpRequest&, int)> fallback;
+  std::thread thread;
+  int port = -1;
+  socket_t listen_socket = INVALID_SOCKET;
+
+  void dispatch(const httplib::Request& in, httplib::Response& out) {
+    HttpRequest req = convert(in);
+    std::smatch m;
+    std::vector<std::string> allowed;
+    for (const CompiledRoute& r : routes) {
+      if (!std::regex_match(req.path, m, r.regex)) continue;
+      if (r.method != req.method) {
+        allowed.push_back(r.method);
+        continue;
+      }
+      req.route = r.pattern;
+      for (std::size_t i = 0; i < r.names.size(); ++i) req.params[r.names[i]] = m[i + 1].str();
+      apply(r.handler(req), out);
+      return;
+    }
+    HttpResponse res;
+    if (!allowed.empty()) {
+      std::string allow;
+      for (const auto& a : allowed) allow += (allow.empty() ? "" : ", ") + a;
+      res = fallback ? fallback(req, 405) : HttpResponse{405, "text/plain", "method not allowed", {}};
+      res.headers.emplace_back("Allow", allow);
+    } else {
+      res = fallback ? fallback(req, 404) : HttpResponse{404, "text/plain", "not found", {}};
+    }
+    apply(res, out);
+  }
+};
+
+HttpServer::HttpServer(HttpServerOptions options) : impl_(std::make_unique<Impl>()) {
+  impl_->options = std::move(options);
+  const HttpServerOptions& o = impl_->options;
+  httplib::Server& s = impl_->server;
+  const int threads = std::max(1, o.threads);
+  s.new_task_queue = [threads] { return new httplib::ThreadPool(static_cast<std::size_t>(threads)); };
+  s.set_keep_alive_max_count(static_cast<std::size_t>(std::max(1, o.keep_alive_max_count)));
+  time_t sec = 0, usec = 0;
+  split_seconds(o.keep_alive_timeout_s, sec, usec);
+  s.set_keep_alive_timeout(sec);
+  split_seconds(o.read_timeout_s, sec, usec);
+  s.set_read_timeout(sec, usec);
+  split_seconds(o.write_timeout_s, sec, usec);
+  s.set_write_timeout(sec, usec);
+  s.set_payload_max_length(o.max_body_bytes);
+  Impl* impl = impl_.get();
+  // The server socket passes through here before bind/listen: keep it to raise the backlog.
+  s.set_socket_options([impl](socket_t sock) {
+    int yes = 1;
+    ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+    impl->listen_socket = sock;
+  });
+  auto handler = [impl](const httplib::Request& in, httplib::Response& out) { impl->dispatch(in, out); };
+  s.Get(".*", handler);
+  s.Post(".*", handler);
+  s.Put(".*", handler);
+  s.Patch(".*", handler);
+  s.Delete(".*", handler);
+  // Errors raised by the transport itself (413 payload too large, 400 bad request line, ...):
+  // only fill in a body when there is none yet.
+  s.set_error_handler(httplib::Server::HandlerWithResponse(
+      [impl](const httplib::Request& in, httplib::Response& out) {
+        if (!out.body.empty() || !impl->fallback) return httplib::Server::HandlerResponse::Unhandled;
+        apply(impl->fallback(convert(in), out.status), out);
+        return httplib::Server::HandlerResponse::Handled;
+      }));
+  s.set_exception_handler([impl](const httplib::Request& in, httplib::Response& out, std::exception_ptr) {
+    out.status = 500;
+    if (impl->fallback) apply(impl->fallback(convert(in), 500), out);
+  });
+}
+
+HttpServer::~HttpServer() { stop(); }
+
+void HttpServer::route(const std::string& method, const std::string& pattern, HttpHandler handler) {
+  impl_->routes.push_back(compile(method, pattern, std::move(handler)));
+}
+
+void HttpServer::set_fallback(std::function<HttpResponse(const HttpRequest&, int)> fallback) {
+  impl_->fallback = std::move(fallback);
+}
+
+int HttpServer::bind(std::string& error) {
+  const auto& o = impl_->options;
+  if (o.port == 0) {
+    impl_->port = impl_->server.bind_to_any_port(o.host);
+  } else {
+    impl_->port = impl_->server.bind_to_port(o.host, o.port) ? o.port : -1;
+  }
+  if (impl_->port < 0) {
+    error = "cannot listen on " + o.host + ":" + std::to_string(o.port);
+    return -1;
+  }
+  // cpp-httplib 0.11 listens with a backlog of 5; listening again on the socket raises it.
+  if (impl_->listen_socket != INVALID_SOCKET && o.listen_backlog > 5) ::listen(impl_->listen_socket, o.listen_backlog);
+  return impl_->port;
+}
+
+void HttpServer::start() {
+  impl_->thread = std::thread([this] { impl_->server.listen_after_bind(); });
+  // cpp-httplib's stop() is a no-op until the accept loop runs: wait for it, so that a stop()
+  // right after start() cannot be lost.
+  for (int i = 0; i < 5000 && !impl_->server.is_running(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+}
+
+void HttpServer::run() { impl_->server.listen_after_bind(); }
+
+void HttpServer::stop() {
+  if (!impl_) return;
+  impl_->server.stop();
+  if (impl_->thread.joinable()) impl_->thread.join();
+}
+
+int HttpServer::port() const { return impl_->port; }
+
+std::vector<std::pair<std::string, std::string>> HttpServer::routes() const {
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& r : impl_->routes) out.emplace_back(r.method, r.pattern);
+  return out;
+}
+
+HttpClientResponse http_call(const std::string& host, int port, const std::string& method, const std::string& path,
+                             const std::string& body, const std::string& content_type,
+                             const std::vector<std::pair<std::string, std::string>>& headers, double timeout_s) {
+  httplib::Client client(host, port);
+  time_t sec = 0, usec = 0;
+  split_seconds(timeout_s, sec, usec);
+  client.set_connection_timeout(sec, usec);
+  client.set_read_timeout(sec, usec);
+  client.set_write_timeout(sec, usec);
+  httplib::Request req;
+  req.method = method;
+  req.path = path;
+  for (const auto& [k, v] : headers) req.headers.emplace(k, v);
+  if (!body.empty() || method == "POST" || method == "PUT" || method == "PATCH") {
+    req.body = body;
+    if (!content_type.empty()) req.headers.emplace("Content-Type", content_type);
+  }
+  HttpClientResponse out;
+  auto result = client.send(req);
+  if (!result) {
+    out.error = httplib::to_string(result.error());
+    return out;
+  }
+  out.status = result->status;
+  out.body = result->body;
+  for (const auto& [k, v] : result->headers) out.headers.emplace(k, v);
+  out.content_type = out.header("Content-Type");
+  return out;
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,53 @@
+#include "server/metrics.hpp"
+
+#include <sstream>
+
+namespace wikaf::app {
+
+void Metrics::observe_request(const std::string& route, const std::string& method, int status, double duration_s) {
+  const std::string status_class = std::to_string(status / 100) + "xx";
+  const std::string labels = "route=\"" + route + "\",method=\"" + method + "\",status_class=\"" + status_class + "\"";
+  std::lock_guard lock(mutex_);
+  ++requests_[labels];
+  Histogram& h = latency_["route=\"" + route + "\""];
+  for (std::size_t i = 0; i < kLatencyBuckets_s.size(); ++i)
+    if (duration_s <= kLatencyBuckets_s[i]) ++h.buckets[i];
+  ++h.count;
+  h.sum_s += duration_s;
+}
+
+void Metrics::set_gauge(const std::string& name, const std::string& help, std::function<double()> read) {
+  std::lock_guard lock(mutex_);
+  gauges_[name] = Gauge{help, std::move(read)};
+}
+
+std::string Metrics::render() const {
+  std::ostringstream o;
+  o << "# HELP wikaf_epochs_processed_total Epochs run through the engine and stored.\n"
+    << "# TYPE wikaf_epochs_processed_total counter\nwikaf_epochs_processed_total " << epochs_processed_.load() << "\n"
+    << "# HELP wikaf_epochs_replayed_total Resent epochs answered from storage.\n"
+    << "# TYPE wikaf_epochs_replayed_total counter\nwikaf_epochs_replayed_total " << epochs_replayed_.load() << "\n"
+    << "# HELP wikaf_rate_limited_total Requests refused with 429.\n"
+    << "# TYPE wikaf_rate_limited_total counter\nwikaf_rate_limited_total " << rate_limited_.load() << "\n"
+    << "# HELP wikaf_ws_messages_total WebSocket messages received.\n"
+    << "# TYPE wikaf_ws_messages_total counter\nwikaf_ws_messages_total " << ws_messages_.load() << "\n";
+  std::lock_guard lock(mutex_);
+  for (const auto& [name, g] : gauges_)
+    o << "# HELP " << name << " " << g.help << "\n# TYPE " << name << " gauge\n" << name << " " << g.read() << "\n";
+  o << "# HELP wikaf_http_requests_total HTTP requests by route, method and status class.\n"
+    << "# TYPE wikaf_http_requests_total counter\n";
+  for (const auto& [labels, n] : requests_) o << "wikaf_http_requests_total{" << labels << "} " << n << "\n";
+  o << "# HELP wikaf_http_request_duration_seconds HTTP request latency by route.\n"
+    << "# TYPE wikaf_http_request_duration_seconds histogram\n";
+  for (const auto& [labels, h] : latency_) {
+    for (std::size_t i = 0; i < kLatencyBuckets_s.size(); ++i)
+      o << "wikaf_http_request_duration_seconds_bucket{" << labels << ",le=\"" << kLatencyBuckets_s[i] << "\"} "
+        << h.buckets[i] << "\n";
+    o << "wikaf_http_request_duration_seconds_bucket{" << labels << ",le=\"+Inf\"} " << h.count << "\n";
+    o << "wikaf_http_request_duration_seconds_sum{" << labels << "} " << h.sum_s << "\n";
+    o << "wikaf_http_request_duration_seconds_count{" << labels << "} " << h.count << "\n";
+  }
+  return o.str();
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,436 @@
+// SQLite behind the Storage interface: the only file that includes sqlite3.h.
+#include "server/storage.hpp"
+
+#include <sqlite3.h>
+
+#include <condition_variable>
+#include <deque>
+#include <future>
+#include <map>
+#include <mutex>
+#include <thread>
+
+namespace wikaf::app {
+namespace {
+
+/// A prepared statement with RAII finalisation and typed binding.
+class Statement {
+ public:
+  Statement(sqlite3* db, const char* sql) : db_(db) {
+    if (sqlite3_prepare_v2(db, sql, -1, &stmt_, nullptr) != SQLITE_OK) stmt_ = nullptr;
+  }
+  ~Statement() { sqlite3_finalize(stmt_); }
+  Statement(const Statement&) = delete;
+  Statement& operator=(const Statement&) = delete;
+  bool ok() const { return stmt_ != nullptr; }
+  const char* error() const { return sqlite3_errmsg(db_); }
+  Statement& bind(int i, const std::string& s) {
+    sqlite3_bind_text(stmt_, i, s.data(), static_cast<int>(s.size()), SQLITE_TRANSIENT);
+    return *this;
+  }
+  Statement& bind(int i, std::int64_t v) {
+    sqlite3_bind_int64(stmt_, i, v);
+    return *this;
+  }
+  Statement& bind(int i, int v) { return bind(i, static_cast<std::int64_t>(v)); }
+  Statement& bind(int i, double v) {
+    sqlite3_bind_double(stmt_, i, v);
+    return *this;
+  }
+  Statement& bind(int i, std::optional<double> v) {
+    if (v) return bind(i, *v);
+    sqlite3_bind_null(stmt_, i);
+    return *this;
+  }
+  Statement& bind_null(int i) {
+    sqlite3_bind_null(stmt_, i);
+    return *this;
+  }
+  /// SQLITE_ROW, SQLITE_DONE or an error code.
+  int step() { return sqlite3_step(stmt_); }
+  void reset() {
+    sqlite3_reset(stmt_);
+    sqlite3_clear_bindings(stmt_);
+  }
+  std::string text(int col) const {
+    const unsigned char* p = sqlite3_column_text(stmt_, col);
+    return p ? std::string(reinterpret_cast<const char*>(p), static_cast<std::size_t>(sqlite3_column_bytes(stmt_, col)))
+             : std::string();
+  }
+  std::int64_t integer(int col) const { return sqlite3_column_int64(stmt_, col); }
+  double real(int col) const { return sqlite3_column_double(stmt_, col); }
+  bool null(int col) const { return sqlite3_column_type(stmt_, col) == SQLITE_NULL; }
+  std::optional<double> opt_real(int col) const {
+    return null(col) ? std::nullopt : std::optional<double>(real(col));
+  }
+
+ private:
+  sqlite3* db_;
+  sqlite3_stmt* stmt_ = nullptr;
+};
+
+bool exec(sqlite3* db, const std::string& sql, std::string& error) {
+  char* msg = nullptr;
+  if (sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &msg) != SQLITE_OK) {
+    error = msg ? msg : sqlite3_errmsg(db);
+    sqlite3_free(msg);
+    return false;
+  }
+  return true;
+}
+
+sqlite3* open_connection(const std::string& path, bool full, std::string& error) {
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX, nullptr) !=
+      SQLITE_OK) {
+    error = "cannot open database '" + path + "': " + (db ? sqlite3_errmsg(db) : "out of memory");
+    sqlite3_close(db);
+    return nullptr;
+  }
+  sqlite3_busy_timeout(db, 5000);
+  if (!exec(db,
+            std::string("PRAGMA journal_mode=WAL; PRAGMA foreign_keys=ON; PRAGMA synchronous=") +
+                (full ? "FULL" : "NORMAL") + ";",
+            error)) {
+    error = "database '" + path + "': " + error;
+    sqlite3_close(db);
+    return nullptr;
+  }
+  return db;
+}
+
+constexpr const char* kSessionColumns =
+    "id, user_name, key_id, device_profile, motion_model, setup_json, state, close_reason, created_unix_s, "
+    "updated_unix_s, closed_unix_s, epochs, last_seq, last_t_s";
+
+SessionRecord read_session(const Statement& s) {
+  SessionRecord r;
+  r.id = s.text(0);
+  r.user = s.text(1);
+  r.key_id = s.text(2);
+  r.device_profile = s.text(3);
+  r.motion_model = s.text(4);
+  r.setup_json = s.text(5);
+  r.state = s.text(6);
+  r.close_reason = s.text(7);
+  r.created_unix_s = s.real(8);
+  r.updated_unix_s = s.real(9);
+  r.closed_unix_s = s.opt_real(10);
+  r.epochs = s.integer(11);
+  r.last_seq = s.integer(12);
+  r.last_t_s = s.opt_real(13);
+  return r;
+}
+
+constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s";
+
+EpochRecord read_epoch(const Statement& s) {
+  EpochRecord e;
+  e.n = s.integer(0);
+  e.seq = s.null(1) ? -1 : s.integer(1);
+  e.t_s = s.real(2);
+  e.raw_json = s.text(3);
+  e.estimate_json = s.text(4);
+  e.received_unix_s = s.real(5);
+  return e;
+}
+
+constexpr const char* kKeyColumns = "id, hash_hex, role, user_name, label, created_unix_s, revoked_unix_s";
+
+KeyRecord read_key(const Statement& s) {
+  KeyRecord k;
+  k.id = s.text(0);
+  k.hash_hex = s.text(1);
+  k.role = s.text(2);
+  k.user = s.text(3);
+  k.label = s.text(4);
+  k.created_unix_s = s.real(5);
+  k.revoked_unix_s = s.opt_real(6);
+  return k;
+}
+
+}  // namespace
+
+struct Storage::Impl {
+  StorageOptions options;
+  sqlite3* writer_db = nullptr;
+  sqlite3* reader_db = nullptr;
+  std::mutex reader_mutex;
+
+  struct Pending {
+    WriteBatch batch;
+    std::promise<std::string> done;
+  };
+  std::mutex queue_mutex;
+  std::condition_variable queue_cv;
+  std::deque<std::unique_ptr<Pending>> queue;
+  bool stopping = false;
+  WriterStats stats;
+  std::thread writer;
+
+  ~Impl() {
+    {
+      std::lock_guard lock(queue_mutex);
+      stopping = true;
+    }
+    queue_cv.notify_all();
+    if (writer.joinable()) writer.join();
+    sqlite3_close(reader_db);
+    sqlite3_close(writer_db);
+  }
+
+  bool migrate(std::string& error) {
+    if (!exec(writer_db,
+              "CREATE TABLE IF NOT EXISTS schema_migrations (version INTEGER PRIMARY KEY, name TEXT NOT NULL, "
+              "applied_unix_s REAL NOT NULL DEFAULT (strftime('%s','now')))",
+              error))
+      return false;
+    for (const Migration& m : embedded_migrations()) {
+      Statement check(writer_db, "SELECT 1 FROM schema_migrations WHERE version = ?");
+      check.bind(1, m.version);
+      if (check.step() == SQLITE_ROW) continue;
+      std::string sql = std::string("BEGIN IMMEDIATE;\n") + m.sql + "\nINSERT INTO schema_migrations (version, name) VALUES (" +
+                        std::to_string(m.version) + ", '" + m.name + "');\nCOMMIT;";
+      if (!exec(writer_db, sql, error)) {
+        std::string ignored;
+        exec(writer_db, "ROLLBACK", ignored);
+        error = std::string("migration ") + m.name + ": " + error;
+        return false;
+      }
+    }
+    return true;
+  }
+
+  /// Applies one batch inside the current transaction; "" or the error.
+  std::string apply(const WriteBatch& b) {
+    for (const SessionRecord& r : b.insert_sessions) {
+      Statement s(writer_db,
+                  "INSERT INTO sessions (id, user_name, key_id, device_profile, motion_model, setup_json, state, "
+                  "close_reason, created_unix_s, updated_unix_s, closed_unix_s, epochs, last_seq, last_t_s) "
+                  "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+      s.bind(1, r.id).bind(2, r.user).bind(3, r.key_id).bind(4, r.device_profile).bind(5, r.motion_model);
+      s.bind(6, r.setup_json).bind(7, r.state).bind(8, r.close_reason).bind(9, r.created_unix_s);
+      s.bind(10, r.updated_unix_s).bind(11, r.closed_unix_s).bind(12, r.epochs).bind(13, r.last_seq);
+      s.bind(14, r.last_t_s);
+      if (s.step() != SQLITE_DONE) return std::string("insert session: ") + s.error();
+    }
+    if (!b.insert_epochs.empty()) {
+      Statement s(writer_db,
+                  "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s) "
+                  "VALUES (?,?,?,?,?,?,?)");
+      if (!s.ok()) return std::string("insert epoch: ") + s.error();
+      for (const auto& [id, e] : b.insert_epochs) {
+        s.bind(1, id).bind(2, e.n);
+        if (e.seq >= 0)
+          s.bind(3, e.seq);
+        else
+          s.bind_null(3);
+        s.bind(4, e.t_s).bind(5, e.raw_json).bind(6, e.estimate_json).bind(7, e.received_unix_s);
+        if (s.step() != SQLITE_DONE) return std::string("insert epoch: ") + s.error();
+        s.reset();
+      }
+    }
+    for (const SessionRecord& r : b.update_progress) {
+      Statement s(writer_db,
+                  "UPDATE sessions SET epochs = ?, last_seq = ?, last_t_s = ?, updated_unix_s = ? WHERE id = ?");
+      s.bind(1, r.epochs).bind(2, r.last_seq).bind(3, r.last_t_s).bind(4, r.updated_unix_s).bind(5, r.id);
+      if (s.step() != SQLITE_DONE) return std::string("update session: ") + s.error();
+    }
+    for (const auto& c : b.close_sessions) {
+      Statement s(writer_db,
+                  "UPDATE sessions SET state = 'closed', close_reason = ?, closed_unix_s = ?, updated_unix_s = ? "
+                  "WHERE id = ? AND state = 'open'");
+      s.bind(1, c.reason).bind(2, c.at_unix_s).bind(3, c.at_unix_s).bind(4, c.id);
+      if (s.step() != SQLITE_DONE) return std::string("close session: ") + s.error();
+    }
+    for (const std::string& id : b.delete_sessions) {
+      Statement e(writer_db, "DELETE FROM epochs WHERE session_id = ?");
+      e.bind(1, id);
+      if (e.step() != SQLITE_DONE) return std::string("delete epochs: ") + e.error();
+      Statement s(writer_db, "DELETE FROM sessions WHERE id = ?");
+      s.bind(1, id);
+      if (s.step() != SQLITE_DONE) return std::string("delete session: ") + s.error();
+    }
+    for (const KeyRecord& k : b.insert_keys) {
+      Statement s(writer_db,
+                  "INSERT INTO api_keys (id, hash_hex, role, user_name, label, created_unix_s, revoked_unix_s) "
+                  "VALUES (?,?,?,?,?,?,?)");
+      s.bind(1, k.id).bind(2, k.hash_hex).bind(3, k.role).bind(4, k.user).bind(5, k.label);
+      s.bind(6, k.created_unix_s).bind(7, k.revoked_unix_s);
+      if (s.step() != SQLITE_DONE) return std::string("insert key: ") + s.error();
+    }
+    for (const auto& r : b.revoke_keys) {
+      Statement s(writer_db, "UPDATE api_keys SET revoked_unix_s = ? WHERE id = ? AND revoked_unix_s IS NULL");
+      s.bind(1, r.at_unix_s).bind(2, r.id);
+      if (s.step() != SQLITE_DONE) return std::string("revoke key: ") + s.error();
+    }
+    return "";
+  }
+
+  void writer_loop() {
+    for (;;) {
+      std::vector<std::unique_ptr<Pending>> group;
+      {
+        std::unique_lock lock(queue_mutex);
+        queue_cv.wait(lock, [&] { return stopping || !queue.empty(); });
+        if (queue.empty()) return;  // stopping and drained
+        while (!queue.empty() && static_cast<int>(group.size()) < options.max_group) {
+          group.push_back(std::move(queue.front()));
+          queue.pop_front();
+        }
+      }
+      std::vector<std::string> results(group.size());
+      std::string error;
+      if (!exec(writer_db, "BEGIN IMMEDIATE", error)) {
+        for (auto& p : group) p->done.set_value("begin: " + error);
+        continue;
+      }
+      for (std::size_t i = 0; i < group.size(); ++i) {
+        std::string ignored;
+        exec(writer_db, "SAVEPOINT batch", ignored);
+        results[i] = apply(group[i]->batch);
+        if (results[i].empty())
+          exec(writer_db, "RELEASE batch", ignored);
+        else
+          exec(writer_db, "ROLLBACK TO batch; RELEASE batch", ignored);
+      }
+      if (!exec(writer_db, "COMMIT", error)) {
+        std::string ignored;
+        exec(writer_db, "ROLLBACK", ignored);
+        for (auto& r : results)
+          if (r.empty()) r = "commit: " + error;
+      }
+      {
+        std::lock_guard lock(queue_mutex);
+        ++stats.commits;
+        stats.batches += group.size();
+      }
+      for (std::size_t i = 0; i < group.size(); ++i) group[i]->done.set_value(results[i]);
+    }
+  }
+};
+
+Storage::Storage(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Storage::~Storage() = default;
+
+std::unique_ptr<Storage> Storage::open(const StorageOptions& options, std::string& error) {
+  auto impl = std::make_unique<Impl>();
+  impl->options = options;
+  impl->writer_db = open_connection(options.path, options.synchronous_full, error);
+  if (!impl->writer_db) return nullptr;
+  if (!impl->migrate(error)) return nullptr;
+  impl->reader_db = open_connection(options.path, options.synchronous_full, error);
+  if (!impl->reader_db) return nullptr;
+  Impl* raw = impl.get();
+  impl->writer = std::thread([raw] { raw->writer_loop(); });
+  return std::unique_ptr<Storage>(new Storage(std::move(impl)));
+}
+
+std::string Storage::write(WriteBatch batch) {
+  auto pending = std::make_unique<Impl::Pending>();
+  pending->batch = std::move(batch);
+  auto done = pending->done.get_future();
+  {
+    std::lock_guard lock(impl_->queue_mutex);
+    if (impl_->stopping) return "storage is shutting down";
+    impl_->queue.push_back(std::move(pending));
+  }
+  impl_->queue_cv.notify_one();
+  return done.get();
+}
+
+WriterStats Storage::writer_stats() {
+  std::lock_guard lock(impl_->queue_mutex);
+  return impl_->stats;
+}
+
+int Storage::schema_version() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT COALESCE(MAX(version), 0) FROM schema_migrations");
+  return s.step() == SQLITE_ROW ? static_cast<int>(s.integer(0)) : 0;
+}
+
+bool Storage::ping() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT COUNT(*) FROM sessions WHERE 0");
+  return s.ok() && s.step() == SQLITE_ROW;
+}
+
+std::optional<SessionRecord> Storage::session(const std::string& id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE id = ?").c_str());
+  s.bind(1, id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return read_session(s);
+}
+
+std::vector<SessionRecord> Storage::sessions(const std::string& user, const std::string& state,
+                                             const std::string& after_id, int limit) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kSessionColumns +
+               " FROM sessions WHERE (?1 = '' OR user_name = ?1) AND (?2 = '' OR state = ?2) AND id > ?3 "
+               "ORDER BY id LIMIT ?4")
+                  .c_str());
+  s.bind(1, user).bind(2, state).bind(3, after_id).bind(4, limit);
+  std::vector<SessionRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_session(s));
+  return out;
+}
+
+std::vector<SessionRecord> Storage::open_sessions() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE state = 'open' ORDER BY id").c_str());
+  std::vector<SessionRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_session(s));
+  return out;
+}
+
+std::vector<EpochRecord> Storage::epochs(const std::string& session_id, std::int64_t after_n,
+                                         std::optional<double> from_t_s, std::optional<double> to_t_s,
+                                         std::int64_t limit) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kEpochColumns +
+               " FROM epochs WHERE session_id = ?1 AND n > ?2 AND (?3 IS NULL OR t_s >= ?3) AND (?4 IS NULL OR t_s <= ?4) "
+               "ORDER BY n LIMIT ?5")
+                  .c_str());
+  s.bind(1, session_id).bind(2, after_n).bind(3, from_t_s).bind(4, to_t_s).bind(5, limit);
+  std::vector<EpochRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_epoch(s));
+  return out;
+}
+
+std::optional<EpochRecord> Storage::epoch_by_seq(const std::string& session_id, std::int64_t seq) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kEpochColumns + " FROM epochs WHERE session_id = ? AND seq = ?").c_str());
+  s.bind(1, session_id).bind(2, seq);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return read_epoch(s);
+}
+
+std::optional<KeyRecord> Storage::key_by_hash(const std::string& hash_hex) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kKeyColumns + " FROM api_keys WHERE hash_hex = ?").c_str());
+  s.bind(1, hash_hex);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return read_key(s);
+}
+
+std::vector<KeyRecord> Storage::keys() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kKeyColumns + " FROM api_keys ORDER BY created_unix_s, id").c_str());
+  std::vector<KeyRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_key(s));
+  return out;
+}
+
+int Storage::active_admin_keys() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT COUNT(*) FROM api_keys WHERE role = 'admin' AND revoked_unix_s IS NULL");
+  return s.step() == SQLITE_ROW ? static_cast<int>(s.integer(0)) : 0;
+}
+
+}  // namespace wikaf::app

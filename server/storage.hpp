@@ -1,0 +1,132 @@
+#pragma once
+// Persistent storage of the service: sessions, their epochs (raw JSON as received, estimate JSON)
+// and API keys, in SQLite (WAL mode). The only file that includes sqlite3.h is storage.cpp.
+//
+// Writes go through one writer thread that groups whatever is queued into one transaction (group
+// commit); each submitted WriteBatch is atomic (a savepoint inside the group) and write() returns
+// only after the COMMIT, so a caller acknowledges nothing that is not on disk. Reads use their own
+// connection (WAL: readers do not block the writer).
+//
+// Schema: numbered migrations schema/migrations/NNNN_name.sql, embedded into the binary at build
+// time (server/embed_migrations.cmake) and applied in order at open; the applied versions are
+// kept in table schema_migrations.
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace wikaf::app {
+
+struct Migration {
+  int version = 0;
+  const char* name = "";
+  const char* sql = "";
+};
+/// The migrations compiled into this binary, in version order.
+const std::vector<Migration>& embedded_migrations();
+
+struct SessionRecord {
+  std::string id;
+  std::string user;
+  std::string key_id;           ///< the key that opened it
+  std::string device_profile;
+  std::string motion_model;     ///< "causal" | "circular"
+  std::string setup_json;       ///< origin / anchor / time base as given at open (api_json)
+  std::string state = "open";   ///< "open" | "closed"
+  std::string close_reason;     ///< "client" | "idle" | "admin" (when closed)
+  double created_unix_s = 0.0;
+  double updated_unix_s = 0.0;
+  std::optional<double> closed_unix_s;
+  std::int64_t epochs = 0;      ///< epochs stored
+  std::int64_t last_seq = -1;
+  std::optional<double> last_t_s;
+};
+
+struct EpochRecord {
+  std::int64_t n = 0;           ///< 1, 2, ... processing order
+  std::int64_t seq = -1;        ///< -1 = none given
+  double t_s = 0.0;
+  std::string raw_json;
+  std::string estimate_json;    ///< with the explanation
+  double received_unix_s = 0.0;
+};
+
+struct KeyRecord {
+  std::string id;
+  std::string hash_hex;
+  std::string role;             ///< "device" | "operator" | "admin"
+  std::string user;
+  std::string label;
+  double created_unix_s = 0.0;
+  std::optional<double> revoked_unix_s;
+};
+
+/// One atomic unit of writes.
+struct WriteBatch {
+  std::vector<SessionRecord> insert_sessions;
+  /// Progress (epochs, last_seq, last_t_s, updated_unix_s) of existing sessions.
+  std::vector<SessionRecord> update_progress;
+  std::vector<std::pair<std::string, EpochRecord>> insert_epochs;  ///< (session id, epoch)
+  struct Close {
+    std::string id, reason;
+    double at_unix_s = 0.0;
+  };
+  std::vector<Close> close_sessions;        ///< only sessions still open are changed
+  std::vector<std::string> delete_sessions; ///< the session and all its epochs
+  std::vector<KeyRecord> insert_keys;
+  struct Revoke {
+    std::string id;
+    double at_unix_s = 0.0;
+  };
+  std::vector<Revoke> revoke_keys;
+};
+
+struct StorageOptions {
+  std::string path = "wikaf.db";
+  bool synchronous_full = true;  ///< FULL survives power loss; NORMAL survives process crashes
+  int max_group = 256;           ///< write batches per group commit at most
+};
+
+struct WriterStats {
+  std::uint64_t commits = 0;
+  std::uint64_t batches = 0;
+};
+
+class Storage {
+ public:
+  /// Opens (creating if needed) and migrates the database; null with error on failure.
+  static std::unique_ptr<Storage> open(const StorageOptions& options, std::string& error);
+  ~Storage();
+  Storage(const Storage&) = delete;
+  Storage& operator=(const Storage&) = delete;
+
+  /// Commits the batch (grouped with others); returns "" once committed, else the error.
+  std::string write(WriteBatch batch);
+
+  int schema_version();
+  bool ping();  ///< the database answers a query
+  WriterStats writer_stats();
+
+  std::optional<SessionRecord> session(const std::string& id);
+  /// Sessions ordered by id, after the given id; user and state filters optional ("" = any).
+  std::vector<SessionRecord> sessions(const std::string& user, const std::string& state, const std::string& after_id,
+                                      int limit);
+  std::vector<SessionRecord> open_sessions();
+
+  /// A session's epochs with n > after_n and t_s in [from, to], by n.
+  std::vector<EpochRecord> epochs(const std::string& session_id, std::int64_t after_n, std::optional<double> from_t_s,
+                                  std::optional<double> to_t_s, std::int64_t limit);
+  std::optional<EpochRecord> epoch_by_seq(const std::string& session_id, std::int64_t seq);
+
+  std::optional<KeyRecord> key_by_hash(const std::string& hash_hex);
+  std::vector<KeyRecord> keys();
+  int active_admin_keys();
+
+ private:
+  struct Impl;
+  explicit Storage(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace wikaf::app

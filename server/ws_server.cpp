@@ -1,0 +1,355 @@
+// Boost.Beast behind WsServer / WsClient: the only file that includes Beast.
+#include "server/ws_server.hpp"
+
+#include <boost/asio/connect.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/strand.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+
+#include <atomic>
+#include <deque>
+#include <list>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "server/api_json.hpp"
+#include "server/json_codec.hpp"
+#include "server/keys.hpp"
+#include "server/log.hpp"
+
+namespace wikaf::app {
+namespace {
+
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+namespace net = boost::asio;
+using tcp = net::ip::tcp;
+
+std::string error_message(int status, const std::string& code, const std::string& detail) {
+  return "{\"type\":\"error\",\"status\":" + std::to_string(status) + ",\"code\":" + json_quote(code) +
+         ",\"detail\":" + json_quote(detail) + "}";
+}
+
+}  // namespace
+
+class WsConnection;
+
+struct WsServer::Impl : std::enable_shared_from_this<WsServer::Impl> {
+  WsServerOptions options;
+  Storage& storage;
+  SessionManager& sessions;
+  Metrics& metrics;
+  net::io_context ioc;
+  tcp::acceptor acceptor{ioc};
+  std::vector<std::thread> threads;
+  std::atomic<std::size_t> open_connections{0};
+  int port = -1;
+  std::mutex subscribers_mutex;
+  std::list<std::weak_ptr<WsConnection>> subscribers;
+
+  Impl(WsServerOptions o, Storage& st, SessionManager& se, Metrics& m)
+      : options(std::move(o)), storage(st), sessions(se), metrics(m) {}
+  void do_accept();
+};
+
+class WsConnection : public std::enable_shared_from_this<WsConnection> {
+ public:
+  WsConnection(tcp::socket socket, std::shared_ptr<WsServer::Impl> server)
+      : ws_(std::move(socket)), server_(std::move(server)) {
+    ++server_->open_connections;
+  }
+  ~WsConnection() { --server_->open_connections; }
+
+  void run() {
+    beast::get_lowest_layer(ws_).expires_after(std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(server_->options.handshake_timeout_s)));
+    http::async_read(beast::get_lowest_layer(ws_), buffer_, request_,
+                     beast::bind_front_handler(&WsConnection::on_upgrade_request, shared_from_this()));
+  }
+
+  /// Queues a message; safe from any thread.
+  void send(std::string text) {
+    net::post(ws_.get_executor(), [self = shared_from_this(), text = std::move(text)]() mutable {
+      self->queue_.push_back(std::move(text));
+      if (self->queue_.size() == 1) self->do_write();
+    });
+  }
+
+  bool subscribed() const { return subscribed_; }
+
+ private:
+  void on_upgrade_request(beast::error_code ec, std::size_t) {
+    if (ec || !websocket::is_upgrade(request_)) return;
+    const auto auth = request_[http::field::authorization];
+    if (auth.starts_with("Bearer ")) {
+      principal_ = verify_key(server_->storage, std::string(auth.substr(7)));
+      if (!principal_) {  // a wrong key in the upgrade: refuse the handshake
+        auto res = std::make_shared<http::response<http::string_body>>(http::status::unauthorized, request_.version());
+        res->set(http::field::content_type, "application/problem+json");
+        res->body() = encode_problem(401, "invalid_key", "Unauthorized", "the key is unknown or revoked");
+        res->prepare_payload();
+        http::async_write(beast::get_lowest_layer(ws_), *res,
+                          [self = shared_from_this(), res](beast::error_code, std::size_t) {});
+        return;
+      }
+    }
+    beast::get_lowest_layer(ws_).expires_never();
+    websocket::stream_base::timeout t = websocket::stream_base::timeout::suggested(beast::role_type::server);
+    t.idle_timeout = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(server_->options.idle_timeout_s));
+    ws_.set_option(t);
+    ws_.read_message_max(server_->options.max_message_bytes);
+    ws_.async_accept(request_, beast::bind_front_handler(&WsConnection::on_accept, shared_from_this()));
+  }
+
+  void on_accept(beast::error_code ec) {
+    if (ec) return;
+    if (principal_) send("{\"type\":\"ready\",\"role\":" + json_quote(principal_->role) + "}");
+    do_read();
+  }
+
+  void do_read() {
+    buffer_.clear();
+    ws_.async_read(buffer_, beast::bind_front_handler(&WsConnection::on_read, shared_from_this()));
+  }
+
+  void on_read(beast::error_code ec, std::size_t) {
+    if (ec) return;  // closed, timed out or too large
+    server_->metrics.add_ws_message();
+    const std::string text = beast::buffers_to_string(buffer_.data());
+    send(handle(text));
+    do_read();
+  }
+
+  std::string handle(const std::string& text) {
+    if (!json_is_object(text)) return error_message(400, "malformed", "a message is one JSON object");
+    const std::string type = json_string_member(text, "type");
+    if (type == "auth") {
+      principal_ = verify_key(server_->storage, json_string_member(text, "key"));
+      if (!principal_) return error_message(401, "invalid_key", "the key is unknown or revoked");
+      return "{\"type\":\"ready\",\"role\":" + json_quote(principal_->role) + "}";
+    }
+    if (!principal_) return error_message(401, "unauthenticated", "send {\"type\":\"auth\",\"key\":...} first");
+    if (type == "subscribe") {
+      if (!principal_->is("operator") && !principal_->is("admin"))
+        return error_message(403, "forbidden", "only operator and admin keys may subscribe");
+      if (!subscribed_) {
+        subscribed_ = true;
+        std::lock_guard lock(server_->subscribers_mutex);
+        server_->subscribers.push_back(weak_from_this());
+      }
+      return "{\"type\":\"subscribed\"}";
+    }
+    if (type == "attach") {
+      const std::string id = json_string_member(text, "session_id");
+      auto rec = server_->storage.session(id);
+      if (!rec) return error_message(404, "session_not_found", "no session " + id);
+      if (principal_->is("operator")) return error_message(403, "forbidden", "operator keys are read-only");
+      if (principal_->is("device") && rec->user != principal_->user)
+        return error_message(403, "not_owner", "session " + id + " belongs to another user");
+      if (rec->state != "open") return error_message(409, "session_closed", "session " + id + " is closed");
+      session_id_ = id;
+      explain_ = json_member(text, "explain") == "true";
+      return "{\"type\":\"attached\",\"session_id\":" + json_quote(id) + "}";
+    }
+    std::string epoch_text;
+    if (type == "epoch")
+      epoch_text = json_member(text, "epoch");
+    else if (type.empty())
+      epoch_text = text;
+    else
+      return error_message(400, "malformed", "unknown message type '" + type + "'");
+    if (session_id_.empty()) return error_message(409, "not_attached", "attach to a session first");
+    std::vector<engine::Epoch> decoded;
+    if (epoch_text.empty()) return error_message(400, "malformed", "epoch: missing");
+    if (auto e = decode_epochs(epoch_text, decoded))
+      return error_message(e->out_of_range ? 422 : 400, e->out_of_range ? "out_of_range" : "malformed", e->text());
+    if (decoded.size() != 1) return error_message(400, "malformed", "one epoch per message");
+    std::vector<std::string> raws;
+    split_epoch_batch(epoch_text, raws);
+    std::vector<EpochInput> inputs{EpochInput{std::move(decoded[0]), raws.empty() ? epoch_text : raws[0]}};
+    SubmitResult r = server_->sessions.submit(session_id_, inputs, explain_);
+    switch (r.error) {
+      case SubmitError::none: break;
+      case SubmitError::not_found: return error_message(404, "session_not_found", r.detail);
+      case SubmitError::closed: return error_message(409, "session_closed", r.detail);
+      case SubmitError::time_backwards: return error_message(409, "time_backwards", r.detail);
+      case SubmitError::seq_out_of_order: return error_message(409, "seq_out_of_order", r.detail);
+      case SubmitError::storage: return error_message(503, "storage_unavailable", r.detail);
+    }
+    server_->metrics.add_epochs_processed(r.processed);
+    server_->metrics.add_epochs_replayed(r.replayed);
+    return "{\"type\":\"estimate\",\"session_id\":" + json_quote(session_id_) +
+           ",\"replayed\":" + (r.replayed ? "true" : "false") + ",\"estimate\":" + r.estimates.at(0) + "}";
+  }
+
+  void do_write() {
+    ws_.text(true);
+    ws_.async_write(net::buffer(queue_.front()), beast::bind_front_handler(&WsConnection::on_write, shared_from_this()));
+  }
+
+  void on_write(beast::error_code ec, std::size_t) {
+    if (ec) return;
+    queue_.pop_front();
+    if (!queue_.empty()) do_write();
+  }
+
+  websocket::stream<beast::tcp_stream> ws_;
+  std::shared_ptr<WsServer::Impl> server_;
+  beast::flat_buffer buffer_;
+  http::request<http::string_body> request_;
+  std::deque<std::string> queue_;
+  std::optional<Principal> principal_;
+  std::string session_id_;
+  bool explain_ = false;
+  bool subscribed_ = false;
+};
+
+void WsServer::Impl::do_accept() {
+  acceptor.async_accept(net::make_strand(ioc), [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
+    if (ec) {
+      if (ec == net::error::operation_aborted) return;
+    } else {
+      std::make_shared<WsConnection>(std::move(socket), self)->run();
+    }
+    if (self->acceptor.is_open()) self->do_accept();
+  });
+}
+
+WsServer::WsServer(WsServerOptions options, Storage& storage, SessionManager& sessions, Metrics& metrics)
+    : impl_(std::make_shared<Impl>(std::move(options), storage, sessions, metrics)) {}
+
+WsServer::~WsServer() { stop(); }
+
+int WsServer::bind(std::string& error) {
+  beast::error_code ec;
+  const auto address = net::ip::make_address(impl_->options.host, ec);
+  if (ec) {
+    error = "WebSocket: bad address '" + impl_->options.host + "'";
+    return -1;
+  }
+  tcp::endpoint endpoint(address, static_cast<unsigned short>(impl_->options.port));
+  impl_->acceptor.open(endpoint.protocol(), ec);
+  if (!ec) impl_->acceptor.set_option(net::socket_base::reuse_address(true), ec);
+  if (!ec) impl_->acceptor.bind(endpoint, ec);
+  if (!ec) impl_->acceptor.listen(net::socket_base::max_listen_connections, ec);
+  if (ec) {
+    error = "cannot listen (WebSocket) on " + impl_->options.host + ":" + std::to_string(impl_->options.port) + ": " +
+            ec.message();
+    return -1;
+  }
+  impl_->port = impl_->acceptor.local_endpoint().port();
+  return impl_->port;
+}
+
+void WsServer::start() {
+  impl_->do_accept();
+  for (int i = 0; i < std::max(1, impl_->options.threads); ++i)
+    impl_->threads.emplace_back([impl = impl_] { impl->ioc.run(); });
+}
+
+void WsServer::stop() {
+  if (!impl_) return;
+  beast::error_code ec;
+  net::post(impl_->acceptor.get_executor(), [impl = impl_] {
+    beast::error_code ignored;
+    impl->acceptor.close(ignored);
+  });
+  impl_->ioc.stop();
+  for (auto& t : impl_->threads)
+    if (t.joinable()) t.join();
+  impl_->threads.clear();
+  {
+    std::lock_guard lock(impl_->subscribers_mutex);
+    impl_->subscribers.clear();
+  }
+}
+
+int WsServer::port() const { return impl_->port; }
+std::size_t WsServer::connections() const { return impl_->open_connections.load(); }
+
+void WsServer::publish(const std::string& session_id, const std::string& user, const std::string& estimate_json) {
+  const std::string msg = "{\"type\":\"live\",\"session_id\":" + json_quote(session_id) + ",\"user\":" +
+                          json_quote(user) + ",\"estimate\":" + estimate_json + "}";
+  std::lock_guard lock(impl_->subscribers_mutex);
+  for (auto it = impl_->subscribers.begin(); it != impl_->subscribers.end();) {
+    if (auto c = it->lock()) {
+      c->send(msg);
+      ++it;
+    } else {
+      it = impl_->subscribers.erase(it);
+    }
+  }
+}
+
+struct WsClient::Impl {
+  net::io_context ioc;
+  websocket::stream<tcp::socket> ws{ioc};
+  bool open = false;
+};
+
+WsClient::WsClient() : impl_(std::make_unique<Impl>()) {}
+WsClient::~WsClient() { close(); }
+
+bool WsClient::connect(const std::string& host, int port, const std::string& path, const std::string& bearer,
+                       std::string& error) {
+  try {
+    tcp::resolver resolver(impl_->ioc);
+    auto results = resolver.resolve(host, std::to_string(port));
+    net::connect(impl_->ws.next_layer(), results.begin(), results.end());
+    if (!bearer.empty())
+      impl_->ws.set_option(websocket::stream_base::decorator(
+          [bearer](websocket::request_type& req) { req.set(http::field::authorization, "Bearer " + bearer); }));
+    impl_->ws.handshake(host + ":" + std::to_string(port), path);
+    impl_->open = true;
+    return true;
+  } catch (const std::exception& e) {
+    error = e.what();
+    return false;
+  }
+}
+
+bool WsClient::send(const std::string& text, std::string& error) {
+  beast::error_code ec;
+  impl_->ws.text(true);
+  impl_->ws.write(net::buffer(text), ec);
+  if (ec) error = ec.message();
+  return !ec;
+}
+
+bool WsClient::receive(std::string& text, double timeout_s, std::string& error) {
+  // A blocking read with a deadline: run the async read on the client's own io_context.
+  beast::flat_buffer buffer;
+  beast::error_code result = net::error::would_block;
+  impl_->ws.async_read(buffer, [&](beast::error_code ec, std::size_t) { result = ec; });
+  impl_->ioc.restart();
+  impl_->ioc.run_for(std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(timeout_s)));
+  if (result == net::error::would_block) {
+    beast::error_code ignored;
+    impl_->ws.next_layer().cancel(ignored);
+    impl_->ioc.restart();
+    impl_->ioc.run();
+    error = "timeout";
+    impl_->open = false;
+    return false;
+  }
+  if (result) {
+    error = result.message();
+    return false;
+  }
+  text = beast::buffers_to_string(buffer.data());
+  return true;
+}
+
+void WsClient::close() {
+  if (!impl_ || !impl_->open) return;
+  impl_->open = false;
+  beast::error_code ec;
+  impl_->ws.close(websocket::close_code::normal, ec);
+}
+
+}  // namespace wikaf::app

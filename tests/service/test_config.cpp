@@ -1,0 +1,77 @@
+// Configuration of `wikaf serve`: file, environment, flags; secrets masked when printed.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+
+#include "server/api_json.hpp"
+#include "server/service_config.hpp"
+#include "service_test_util.hpp"
+
+namespace wikaf::app {
+namespace {
+
+TEST(ServiceConfig, FileThenEnvironmentThenSettings) {
+  ServiceConfig c;
+  EXPECT_EQ(c.listen_host, "127.0.0.1");
+  EXPECT_EQ(c.listen_port, 8080);
+  EXPECT_EQ(c.db_path, "wikaf.db");
+  std::string error;
+  ASSERT_TRUE(apply_config_file(c, R"({"listen": "0.0.0.0:9000", "ws_port": "off", "db": "/tmp/x.db",
+                                      "http_threads": 3, "read_timeout_s": 2.5, "admin_key": "wk_secret_secret_secret"})",
+                                error))
+      << error;
+  EXPECT_EQ(c.listen_host, "0.0.0.0");
+  EXPECT_EQ(c.listen_port, 9000);
+  EXPECT_FALSE(c.ws_enabled);
+  EXPECT_EQ(c.http_threads, 3);
+  EXPECT_DOUBLE_EQ(c.read_timeout_s, 2.5);
+  ::setenv("WIKAF_DB", "/tmp/env.db", 1);
+  ::setenv("WIKAF_LISTEN", ":0", 1);
+  ASSERT_TRUE(apply_environment(c, error)) << error;
+  ::unsetenv("WIKAF_DB");
+  ::unsetenv("WIKAF_LISTEN");
+  EXPECT_EQ(c.db_path, "/tmp/env.db");
+  EXPECT_EQ(c.listen_host, "0.0.0.0");
+  EXPECT_EQ(c.listen_port, 0);
+  ASSERT_TRUE(apply_setting(c, "ws_port", "0", error));
+  EXPECT_TRUE(c.ws_enabled);
+  const std::string printed = encode_config_masked(c);
+  EXPECT_EQ(printed.find("wk_secret"), std::string::npos) << printed;
+  EXPECT_NE(printed.find("\"admin_key\":\"***\""), std::string::npos) << printed;
+  EXPECT_FALSE(apply_setting(c, "listen", "host:99999", error));
+  EXPECT_FALSE(apply_setting(c, "http_threads", "zero", error));
+  EXPECT_FALSE(apply_setting(c, "colour", "red", error));
+  EXPECT_NE(error.find("colour"), std::string::npos);
+  EXPECT_FALSE(apply_config_file(c, "[1,2]", error));
+  EXPECT_FALSE(apply_config_file(c, R"({"max_batch_epochs": {"a": 1}})", error));
+}
+
+TEST(KeysCommand, CreateListRevoke) {
+  TempDir dir;
+  const std::string db = dir.file("keys.db");
+  auto run = [&](const std::string& args, std::string& out) {
+    FILE* p = popen((std::string(WIKAF_BINARY) + " keys " + args + " --db " + db + " 2>&1").c_str(), "r");
+    char buf[512];
+    out.clear();
+    while (p && fgets(buf, sizeof buf, p)) out += buf;
+    return p ? pclose(p) : -1;
+  };
+  std::string out;
+  ASSERT_EQ(run("create --role device --user alice --label phone", out), 0) << out;
+  const auto at = out.find("id ");
+  ASSERT_NE(at, std::string::npos) << out;
+  const std::string id = out.substr(at + 3, out.find(' ', at + 3) - at - 3);
+  const std::string key = out.substr(out.find("key wk_") + 4, 67);
+  ASSERT_EQ(run("list", out), 0);
+  EXPECT_NE(out.find(id), std::string::npos);
+  EXPECT_NE(out.find("active"), std::string::npos);
+  EXPECT_EQ(out.find(key), std::string::npos) << "list never shows keys";
+  ASSERT_EQ(run("revoke " + id, out), 0) << out;
+  ASSERT_EQ(run("list", out), 0);
+  EXPECT_NE(out.find("revoked"), std::string::npos);
+  EXPECT_NE(run("revoke " + id, out), 0);
+  EXPECT_NE(run("create --role king --user x", out), 0);
+}
+
+}  // namespace
+}  // namespace wikaf::app

@@ -1,0 +1,127 @@
+// Unit tests of the service's building blocks: SHA-256, keys, storage (migrations, group commit).
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <thread>
+
+#include "server/crypto.hpp"
+#include "server/keys.hpp"
+#include "server/storage.hpp"
+#include "service_test_util.hpp"
+
+namespace wikaf::app {
+namespace {
+
+TEST(Sha256, KnownVectors) {
+  EXPECT_EQ(sha256_hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+  EXPECT_EQ(sha256_hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+  EXPECT_EQ(sha256_hex("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq"),
+            "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1");
+  EXPECT_EQ(sha256_hex(std::string(1000000, 'a')), "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0");
+  // Lengths around the padding boundary (55, 56, 63, 64 bytes) must not crash and must differ.
+  EXPECT_NE(sha256_hex(std::string(55, 'x')), sha256_hex(std::string(56, 'x')));
+  EXPECT_NE(sha256_hex(std::string(63, 'x')), sha256_hex(std::string(64, 'x')));
+}
+
+TEST(Crypto, ConstantTimeEqualAndRandom) {
+  EXPECT_TRUE(constant_time_equal("abc", "abc"));
+  EXPECT_FALSE(constant_time_equal("abc", "abd"));
+  EXPECT_FALSE(constant_time_equal("abc", "abcd"));
+  EXPECT_EQ(random_bytes(32).size(), 32u);
+  EXPECT_NE(random_bytes(16), random_bytes(16));
+}
+
+TEST(Storage, MigratesAndReopens) {
+  TempDir dir;
+  std::string error;
+  {
+    auto s = Storage::open({dir.file("a.db"), true, 16}, error);
+    ASSERT_TRUE(s) << error;
+    EXPECT_EQ(s->schema_version(), embedded_migrations().back().version);
+    EXPECT_TRUE(s->ping());
+  }
+  auto s = Storage::open({dir.file("a.db"), true, 16}, error);  // migrations are not applied twice
+  ASSERT_TRUE(s) << error;
+  EXPECT_EQ(s->schema_version(), embedded_migrations().back().version);
+}
+
+TEST(Storage, EmbeddedMigrationsMatchTheSchemaFolder) {
+  std::vector<std::string> files;
+  for (const auto& e : std::filesystem::directory_iterator(WIKAF_MIGRATIONS_DIR))
+    if (e.path().extension() == ".sql") files.push_back(e.path().stem().string());
+  std::sort(files.begin(), files.end());
+  ASSERT_EQ(files.size(), embedded_migrations().size());
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    EXPECT_EQ(files[i], embedded_migrations()[i].name);
+    EXPECT_EQ(embedded_migrations()[i].version, static_cast<int>(i + 1)) << "migrations are numbered 0001, 0002, ...";
+  }
+}
+
+TEST(Storage, GroupCommitsConcurrentWritersAtomically) {
+  TempDir dir;
+  std::string error;
+  auto s = Storage::open({dir.file("g.db"), false, 256}, error);
+  ASSERT_TRUE(s) << error;
+  SessionRecord r;
+  r.id = "s1";
+  r.user = "u";
+  r.key_id = "k";
+  r.device_profile = "paper-table1";
+  r.motion_model = "causal";
+  r.setup_json = "{}";
+  WriteBatch b;
+  b.insert_sessions.push_back(r);
+  ASSERT_EQ(s->write(b), "");
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] {
+      for (int i = 0; i < 50; ++i) {
+        WriteBatch w;
+        EpochRecord e;
+        e.n = t * 1000 + i + 1;
+        e.seq = e.n;
+        e.t_s = e.n;
+        e.raw_json = "{}";
+        e.estimate_json = "{}";
+        w.insert_epochs.emplace_back("s1", e);
+        EXPECT_EQ(s->write(w), "");
+      }
+    });
+  for (auto& t : threads) t.join();
+  EXPECT_EQ(s->epochs("s1", 0, std::nullopt, std::nullopt, 1000).size(), 200u);
+  EXPECT_LE(s->writer_stats().commits, 201u);
+  // A failing batch (duplicate key) rolls back entirely and does not affect its group.
+  WriteBatch bad;
+  EpochRecord e;
+  e.n = 9999;
+  e.seq = 9999;
+  e.raw_json = e.estimate_json = "{}";
+  bad.insert_epochs.emplace_back("s1", e);
+  e.n = 1;  // exists
+  bad.insert_epochs.emplace_back("s1", e);
+  EXPECT_NE(s->write(bad), "");
+  EXPECT_FALSE(s->epoch_by_seq("s1", 9999));
+}
+
+TEST(Keys, VerifiedByHashAndRevocable) {
+  TempDir dir;
+  std::string error;
+  auto s = Storage::open({dir.file("k.db"), false, 16}, error);
+  ASSERT_TRUE(s) << error;
+  const std::string boot = ensure_bootstrap_admin(*s, "", error);
+  ASSERT_EQ(error, "");
+  ASSERT_EQ(boot.size(), 3u + 64u);
+  EXPECT_EQ(ensure_bootstrap_admin(*s, "", error), "") << "printed once only";
+  auto p = verify_key(*s, boot);
+  ASSERT_TRUE(p);
+  EXPECT_EQ(p->role, "admin");
+  EXPECT_FALSE(verify_key(*s, boot + "x"));
+  for (const KeyRecord& k : s->keys()) EXPECT_EQ(k.hash_hex.find(boot), std::string::npos);
+  WriteBatch b;
+  b.revoke_keys.push_back({p->key_id, 1.0});
+  ASSERT_EQ(s->write(b), "");
+  EXPECT_FALSE(verify_key(*s, boot));
+}
+
+}  // namespace
+}  // namespace wikaf::app

@@ -1,0 +1,239 @@
+// End to end: the real `wikaf serve` binary on 127.0.0.1:0 and a temporary database. A simulated
+// walk goes in over HTTP batches; the estimates must equal the in-process engine's. The server is
+// SIGKILLed mid-walk (with a batch in flight), restarted on the same database, and the walk goes
+// on: no acknowledged epoch may be missing and every estimate still equals the engine's.
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstring>
+#include <future>
+#include <map>
+#include <thread>
+
+#include "server/ws_server.hpp"
+#include "service_test_util.hpp"
+
+extern char** environ;
+
+namespace wikaf::app {
+namespace {
+
+/// A `wikaf serve` child process; its stdout is read for the port.
+class ServerProcess {
+ public:
+  ServerProcess(const std::string& db, const std::string& log, bool with_admin_key = true, bool with_ws = false) {
+    int out[2];
+    if (pipe(out) != 0) return;
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_adddup2(&fa, out[1], 1);
+    posix_spawn_file_actions_addclose(&fa, out[0]);
+    posix_spawn_file_actions_addopen(&fa, 2, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    std::vector<std::string> args = {WIKAF_BINARY, "serve", "--listen", "127.0.0.1:0", "--ws-port", with_ws ? "0" : "off",
+                                     "--db", db, "--prefilter", "pass-through", "--log-level", "info"};
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    std::vector<std::string> env_text;
+    if (with_admin_key) env_text.push_back(std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey);
+    for (char** e = environ; *e; ++e)
+      if (std::strncmp(*e, "WIKAF_", 6) != 0) env_text.emplace_back(*e);
+    std::vector<char*> envp;
+    for (auto& e : env_text) envp.push_back(e.data());
+    envp.push_back(nullptr);
+    if (posix_spawn(&pid_, WIKAF_BINARY, &fa, nullptr, argv.data(), envp.data()) != 0) pid_ = -1;
+    posix_spawn_file_actions_destroy(&fa);
+    close(out[1]);
+    out_ = out[0];
+    // Read until the "listening" line (at most 10 s).
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+    std::string text;
+    while (pid_ > 0 && std::chrono::steady_clock::now() < deadline) {
+      pollfd p{out_, POLLIN, 0};
+      if (poll(&p, 1, 100) <= 0) continue;
+      char buf[512];
+      const ssize_t n = read(out_, buf, sizeof buf);
+      if (n <= 0) break;
+      text.append(buf, static_cast<std::size_t>(n));
+      const auto at = text.find("listening on http://127.0.0.1:");
+      if (at != std::string::npos && text.find('\n', at) != std::string::npos) {
+        port_ = std::atoi(text.c_str() + at + std::strlen("listening on http://127.0.0.1:"));
+        const auto ws = text.find("websocket on ws://127.0.0.1:");
+        if (with_ws && (ws == std::string::npos || text.find('\n', ws) == std::string::npos)) continue;
+        if (with_ws) ws_port_ = std::atoi(text.c_str() + ws + std::strlen("websocket on ws://127.0.0.1:"));
+        break;
+      }
+    }
+    stdout_ = text;
+  }
+  ~ServerProcess() {
+    if (pid_ > 0) kill_now(SIGKILL);
+    if (out_ >= 0) close(out_);
+  }
+  int port() const { return port_; }
+  int ws_port() const { return ws_port_; }
+  const std::string& output() const { return stdout_; }
+  /// Sends the signal and waits; returns the wait status.
+  int kill_now(int sig) {
+    int status = 0;
+    if (pid_ <= 0) return -1;
+    kill(pid_, sig);
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return status;
+  }
+
+ private:
+  pid_t pid_ = -1;
+  int out_ = -1;
+  int port_ = 0;
+  int ws_port_ = 0;
+  std::string stdout_;
+};
+
+std::vector<json> estimates_in(const HttpClientResponse& r) {
+  const json j = json::parse(r.body, nullptr, false);
+  return j.is_object() ? j.value("estimates", std::vector<json>{}) : std::vector<json>{};
+}
+
+TEST(EndToEnd, SigkillMidWalkLosesNoAcknowledgedEpoch) {
+  TempDir dir;
+  const std::string db = dir.file("e2e.db"), log = dir.file("server.log");
+  const auto epochs = walk_epochs_json(11);
+  const auto reference = reference_estimates(epochs);
+  const std::size_t n = epochs.size(), batch = 20;
+  ASSERT_GT(n, 120u);
+  std::map<std::int64_t, json> acknowledged;  // seq -> estimate
+  Api api;
+  std::string alice, id;
+  std::size_t next = 0;
+  {
+    ServerProcess server(db, log);
+    ASSERT_GT(server.port(), 0) << "server did not start: " << server.output();
+    EXPECT_EQ(server.output().find("bootstrap admin key"), std::string::npos) << "WIKAF_ADMIN_KEY given";
+    api.port = server.port();
+    alice = api.make_key("device", "alice");
+    id = api.open_session(alice);
+    ASSERT_FALSE(id.empty());
+    for (; next < n / 2; next += batch) {
+      auto r = api.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, next, next + batch));
+      ASSERT_EQ(r.status, 200) << r.body;
+      const auto got = estimates_in(r);
+      ASSERT_EQ(got.size(), std::min(batch, n - next));
+      for (std::size_t i = 0; i < got.size(); ++i) {
+        EXPECT_EQ(got[i], json::parse(reference[next + i])) << "epoch " << next + i;
+        acknowledged[static_cast<std::int64_t>(next + i)] = got[i];
+      }
+    }
+    // A batch in flight when the server is killed: it counts only if it was answered.
+    auto in_flight = std::async(std::launch::async, [&] {
+      return api.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, next, next + batch), "application/json");
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    const int status = server.kill_now(SIGKILL);
+    EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL);
+    const auto r = in_flight.get();
+    if (r.status == 200) {
+      const auto got = estimates_in(r);
+      for (std::size_t i = 0; i < got.size(); ++i) acknowledged[static_cast<std::int64_t>(next + i)] = got[i];
+    }
+  }
+  ServerProcess server(db, log);
+  ASSERT_GT(server.port(), 0) << "server did not restart: " << server.output();
+  api.port = server.port();
+  // Every acknowledged epoch is there, with the same estimate.
+  auto track = api.call("GET", "/v1/sessions/" + id + "/track?limit=10000", alice);
+  ASSERT_EQ(track.status, 200) << track.body;
+  std::map<std::int64_t, json> stored;
+  const json first_track = json::parse(track.body);
+  for (const json& e : first_track["items"]) stored[e.value("seq", -1)] = e;
+  EXPECT_GE(stored.size(), acknowledged.size()) << "committed but unanswered epochs may be more, never fewer";
+  for (const auto& [seq, est] : acknowledged) {
+    ASSERT_TRUE(stored.count(seq)) << "acknowledged epoch " << seq << " is missing after SIGKILL";
+    EXPECT_EQ(stored[seq], est) << "epoch " << seq;
+  }
+  // The walk goes on from the batch that was in flight (resent: answered again, not processed twice).
+  for (; next < n; next += batch) {
+    auto r = api.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, next, next + batch));
+    ASSERT_EQ(r.status, 200) << r.body;
+    const auto got = estimates_in(r);
+    ASSERT_EQ(got.size(), std::min(batch, n - next));
+    for (std::size_t i = 0; i < got.size(); ++i)
+      EXPECT_EQ(got[i], json::parse(reference[next + i])) << "epoch " << next + i << " after the restart";
+  }
+  track = api.call("GET", "/v1/sessions/" + id + "/track?limit=10000", alice);
+  const json items = json::parse(track.body)["items"];
+  ASSERT_EQ(items.size(), n) << "each epoch stored exactly once";
+  for (std::size_t i = 0; i < n; ++i) EXPECT_EQ(items[i], json::parse(reference[i])) << "epoch " << i;
+  // A clean stop on SIGTERM.
+  const int status = server.kill_now(SIGTERM);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+}
+
+TEST(EndToEnd, WalkOverWebSocketEqualsTheInProcessEngine) {
+  TempDir dir;
+  ServerProcess server(dir.file("ws.db"), dir.file("server.log"), true, true);
+  ASSERT_GT(server.port(), 0) << server.output();
+  ASSERT_GT(server.ws_port(), 0) << server.output();
+  Api api{server.port()};
+  const std::string alice = api.make_key("device", "alice");
+  const std::string id = api.open_session(alice);
+  const auto epochs = walk_epochs_json(5);
+  const auto reference = reference_estimates(epochs);
+  WsClient ws;
+  std::string error, text;
+  ASSERT_TRUE(ws.connect("127.0.0.1", server.ws_port(), "/v1/ws", "", error)) << error;
+  ASSERT_TRUE(ws.send("{\"type\":\"auth\",\"key\":\"" + alice + "\"}", error));
+  ASSERT_TRUE(ws.receive(text, 5, error)) << error;
+  ASSERT_TRUE(ws.send("{\"type\":\"attach\",\"session_id\":\"" + id + "\"}", error));
+  ASSERT_TRUE(ws.receive(text, 5, error)) << error;
+  ASSERT_EQ(json::parse(text).value("type", ""), "attached") << text;
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    ASSERT_TRUE(ws.send(epochs[i], error)) << error;
+    ASSERT_TRUE(ws.receive(text, 5, error)) << error;
+    const json answer = json::parse(text);
+    ASSERT_EQ(answer.value("type", ""), "estimate") << text;
+    EXPECT_EQ(answer["estimate"], json::parse(reference[i])) << "epoch " << i;
+  }
+  ws.close();
+  const json s = json::parse(api.call("GET", "/v1/sessions/" + id, alice).body);
+  EXPECT_EQ(s.value("epochs", 0), static_cast<int>(epochs.size()));
+  EXPECT_EQ(server.kill_now(SIGTERM), 0);
+}
+
+TEST(EndToEnd, FirstStartPrintsTheBootstrapAdminKeyOnce) {
+  TempDir dir;
+  const std::string db = dir.file("boot.db"), log = dir.file("server.log");
+  std::string key;
+  {
+    ServerProcess first(db, log, false);
+    ASSERT_GT(first.port(), 0) << first.output();
+    const auto at = first.output().find("bootstrap admin key (shown once, keep it): wk_");
+    ASSERT_NE(at, std::string::npos) << first.output();
+    key = first.output().substr(first.output().find("wk_", at), 67);
+    Api api{first.port()};
+    EXPECT_EQ(api.call("GET", "/v1/keys", key).status, 200);
+    EXPECT_EQ(first.kill_now(SIGTERM), 0);
+  }
+  ServerProcess second(db, log, false);
+  ASSERT_GT(second.port(), 0) << second.output();
+  EXPECT_EQ(second.output().find("bootstrap"), std::string::npos) << "printed once only";
+  EXPECT_EQ(Api{second.port()}.call("GET", "/v1/keys", key).status, 200);
+  // The key never appears in the logs.
+  std::string logged;
+  if (FILE* f = std::fopen(log.c_str(), "r")) {
+    char buf[4096];
+    std::size_t n;
+    while ((n = std::fread(buf, 1, sizeof buf, f)) > 0) logged.append(buf, n);
+    std::fclose(f);
+  }
+  EXPECT_EQ(logged.find(key), std::string::npos);
+}
+
+}  // namespace
+}  // namespace wikaf::app

@@ -1,0 +1,461 @@
+// Hermetic integration tests of the REST API v1: an in-process service on 127.0.0.1, port 0,
+// with a temporary database.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <set>
+#include <thread>
+
+#include "server/rest_api.hpp"
+#include "service_test_util.hpp"
+
+namespace wikaf::app {
+namespace {
+
+class RestApiTest : public ::testing::Test {
+ protected:
+  void SetUp() override { start(test_config(dir_)); }
+  void start(const ServiceConfig& config) {
+    std::string error;
+    service_ = Service::start(config, error);
+    ASSERT_TRUE(service_) << error;
+    api_.port = service_->http_port();
+  }
+  void restart(ServiceConfig config) {
+    service_.reset();
+    start(config);
+  }
+  void expect_problem(const HttpClientResponse& r, int status, const std::string& code) {
+    EXPECT_EQ(r.status, status) << r.body;
+    EXPECT_EQ(r.content_type, "application/problem+json") << r.body;
+    const json j = body_json(r);
+    EXPECT_EQ(j.value("code", ""), code) << r.body;
+    EXPECT_EQ(j.value("status", 0), status);
+    EXPECT_TRUE(j.contains("title") && j.contains("detail") && j.contains("type")) << r.body;
+    EXPECT_SCHEMA(r.body, "Problem");
+  }
+  std::vector<std::string> estimates_of(const HttpClientResponse& r) {
+    std::vector<std::string> out;
+    const json j = body_json(r);
+    for (const json& e : j.value("estimates", json::array())) out.push_back(e.dump());
+    return out;
+  }
+
+  TempDir dir_;
+  std::unique_ptr<Service> service_;
+  Api api_;
+};
+
+TEST_F(RestApiTest, HealthAndMetrics) {
+  auto r = api_.call("GET", "/livez");
+  EXPECT_EQ(r.status, 200);
+  EXPECT_SCHEMA(r.body, "Status");
+  r = api_.call("GET", "/readyz");
+  EXPECT_EQ(r.status, 200);
+  EXPECT_SCHEMA(r.body, "Readiness");
+  EXPECT_EQ(body_json(r).value("database", ""), "ok");
+  EXPECT_EQ(body_json(r).value("prefilter", ""), "pass-through");
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 0, 5)).status, 200);
+  r = api_.call("GET", "/metrics");
+  ASSERT_EQ(r.status, 200);
+  EXPECT_NE(r.content_type.find("text/plain"), std::string::npos);
+  EXPECT_NE(r.body.find("wikaf_epochs_processed_total 5\n"), std::string::npos) << r.body;
+  EXPECT_NE(r.body.find("wikaf_sessions_open 1\n"), std::string::npos);
+  EXPECT_NE(r.body.find("wikaf_http_requests_total{route=\"/v1/sessions/{id}/epochs\",method=\"POST\",status_class=\"2xx\"} 1"),
+            std::string::npos)
+      << r.body;
+  EXPECT_NE(r.body.find("# TYPE wikaf_http_request_duration_seconds histogram"), std::string::npos);
+  EXPECT_NE(r.body.find("wikaf_http_request_duration_seconds_bucket{route=\"/v1/sessions\",le=\"+Inf\"} 1"),
+            std::string::npos);
+  EXPECT_EQ(r.body.find("alice"), std::string::npos) << "no per-user labels";
+  EXPECT_EQ(r.body.find(id), std::string::npos) << "no per-session labels";
+}
+
+TEST_F(RestApiTest, WalkInBatchesEqualsTheInProcessEngine) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  const auto reference = reference_estimates(epochs);
+  ASSERT_GT(epochs.size(), 100u);
+  std::vector<std::string> got;
+  for (std::size_t i = 0; i < epochs.size(); i += 25) {
+    auto r = api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, i, i + 25));
+    ASSERT_EQ(r.status, 200) << r.body;
+    EXPECT_SCHEMA(r.body, "EstimateBatch");
+    for (auto& e : estimates_of(r)) got.push_back(e);
+  }
+  ASSERT_EQ(got.size(), reference.size());
+  for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(json_equal(got[i], reference[i])) << "epoch " << i;
+  const auto session = api_.call("GET", "/v1/sessions/" + id, alice);
+  EXPECT_SCHEMA(session.body, "Session");
+  auto s = body_json(session);
+  EXPECT_EQ(s.value("epochs", 0), static_cast<int>(epochs.size()));
+  EXPECT_EQ(s.value("last_seq", -1), static_cast<int>(epochs.size() - 1));
+  EXPECT_EQ(s.value("state", ""), "open");
+}
+
+TEST_F(RestApiTest, SessionsRunInParallelEachInOrder) {
+  const std::string alice = api_.make_key("device", "alice");
+  const auto epochs = walk_epochs_json();
+  const auto reference = reference_estimates(epochs);
+  constexpr int kSessions = 4;
+  std::vector<std::string> ids;
+  for (int i = 0; i < kSessions; ++i) ids.push_back(api_.open_session(alice));
+  std::vector<std::vector<std::string>> got(kSessions);
+  std::vector<std::thread> threads;
+  for (int s = 0; s < kSessions; ++s)
+    threads.emplace_back([&, s] {
+      for (std::size_t i = 0; i < epochs.size(); i += 10) {
+        auto r = api_.call("POST", "/v1/sessions/" + ids[s] + "/epochs", alice, json_array(epochs, i, i + 10));
+        if (r.status != 200) {
+          ADD_FAILURE() << "status " << r.status << " " << r.error << " " << r.body;
+          return;
+        }
+        const json answer = json::parse(r.body);
+        for (const json& e : answer["estimates"]) got[s].push_back(e.dump());
+      }
+    });
+  for (auto& t : threads) t.join();
+  for (int s = 0; s < kSessions; ++s) {
+    ASSERT_EQ(got[s].size(), reference.size()) << "session " << s;
+    for (std::size_t i = 0; i < reference.size(); ++i) EXPECT_TRUE(json_equal(got[s][i], reference[i])) << s << " " << i;
+  }
+  // Two clients racing on one session with the same batches: every epoch is processed once, in order.
+  const std::string shared = api_.open_session(alice);
+  std::vector<std::thread> racers;
+  for (int c = 0; c < 2; ++c)
+    racers.emplace_back([&] {
+      for (std::size_t i = 0; i < epochs.size(); i += 10)
+        api_.call("POST", "/v1/sessions/" + shared + "/epochs", alice, json_array(epochs, i, i + 10));
+    });
+  for (auto& t : racers) t.join();
+  const json track = body_json(api_.call("GET", "/v1/sessions/" + shared + "/track?limit=10000", alice));
+  ASSERT_EQ(track["items"].size(), reference.size());
+  for (std::size_t i = 0; i < reference.size(); ++i) EXPECT_EQ(track["items"][i], json::parse(reference[i])) << i;
+}
+
+TEST_F(RestApiTest, JsonLinesExplainAndResentSequenceNumbers) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  std::string lines;
+  for (int i = 0; i < 10; ++i) lines += epochs[i] + "\n";
+  auto r = api_.call("POST", "/v1/sessions/" + id + "/epochs?explain=true", alice, lines, "application/x-ndjson");
+  ASSERT_EQ(r.status, 200) << r.body;
+  EXPECT_SCHEMA(r.body, "EstimateBatch");
+  auto first = estimates_of(r);
+  ASSERT_EQ(first.size(), 10u);
+  EXPECT_TRUE(json::parse(first[3]).contains("explanation"));
+  EXPECT_EQ(body_json(r).value("processed", 0), 10);
+  // Resend 5..14: 5..9 are answered from storage (the same answers), 10..14 are new.
+  r = api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 5, 15));
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json j = body_json(r);
+  EXPECT_EQ(j.value("processed", 0), 5);
+  EXPECT_EQ(j.value("replayed", 0), 5);
+  auto second = estimates_of(r);
+  ASSERT_EQ(second.size(), 10u);
+  json stripped = json::parse(first[7]);
+  stripped.erase("explanation");
+  EXPECT_EQ(json::parse(second[2]), stripped);
+  EXPECT_FALSE(json::parse(second[2]).contains("explanation"));
+  EXPECT_EQ(body_json(api_.call("GET", "/v1/sessions/" + id, alice)).value("epochs", 0), 15);
+  const auto reference = reference_estimates(std::vector<std::string>(epochs.begin(), epochs.begin() + 15));
+  EXPECT_TRUE(json_equal(second[9], reference[14]));
+}
+
+TEST_F(RestApiTest, TimeBackwardsAndBadSequencesAreRefusedWholeBatch) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 0, 10)).status, 200);
+  // A new epoch (seq 100) with a time before the last one: 409, and the batch's other epochs are not stored.
+  json back = json::parse(epochs[3]);
+  back["seq"] = 100;
+  std::string batch = "[" + epochs[10] + "," + back.dump() + "]";
+  auto r = api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, batch);
+  expect_problem(r, 409, "time_backwards");
+  EXPECT_NE(body_json(r).value("detail", "").find("epoch 1"), std::string::npos) << r.body;
+  // Within one batch too.
+  batch = "[" + epochs[11] + "," + epochs[10] + "]";
+  expect_problem(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, batch), 409, "time_backwards");
+  // A seq below the last one that was never stored.
+  json gap = json::parse(epochs[10]);
+  gap["seq"] = 0;
+  json fresh = json::parse(epochs[10]);
+  fresh["seq"] = 5000;
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, "[" + fresh.dump() + "]").status, 200);
+  json old = json::parse(epochs[11]);
+  old["seq"] = 4000;
+  expect_problem(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, "[" + old.dump() + "]"), 409,
+                 "seq_out_of_order");
+  EXPECT_EQ(body_json(api_.call("GET", "/v1/sessions/" + id, alice)).value("epochs", 0), 11);
+}
+
+TEST_F(RestApiTest, ValidationLimitsAndMediaTypes) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const std::string path = "/v1/sessions/" + id + "/epochs";
+  const auto epochs = walk_epochs_json();
+  expect_problem(api_.call("POST", path, alice, "[{\"t_s\": 1,"), 400, "malformed");
+  expect_problem(api_.call("POST", path, alice, "[{\"t_s\": 1, \"bogus\": 2}]"), 400, "malformed");
+  // One out-of-range epoch refuses the whole batch (nothing processed).
+  json bad = json::parse(epochs[2]);
+  bad["gnss"] = json::array({{{"receiver", 0}, {"lat_deg", 95.0}, {"lon_deg", 16.0}}});
+  auto r = api_.call("POST", path, alice, "[" + epochs[0] + "," + epochs[1] + "," + bad.dump() + "]");
+  expect_problem(r, 422, "out_of_range");
+  EXPECT_NE(body_json(r).value("detail", "").find("lat_deg"), std::string::npos) << r.body;
+  ASSERT_TRUE(body_json(r).contains("errors"));
+  json neg = json::parse(epochs[2]);
+  neg["gnss"] = json::array({{{"receiver", 0}, {"lat_deg", 48.2}, {"lon_deg", 16.37}, {"accuracy_m", -1.0}}});
+  expect_problem(api_.call("POST", path, alice, "[" + neg.dump() + "]"), 422, "out_of_range");
+  EXPECT_EQ(body_json(api_.call("GET", "/v1/sessions/" + id, alice)).value("epochs", -1), 0);
+  expect_problem(api_.call("POST", path, alice, json_array(epochs, 0, 3), "text/plain"), 415, "unsupported_media_type");
+  expect_problem(api_.call("POST", "/v1/sessions", alice, "{}", "application/xml"), 415, "unsupported_media_type");
+  // Batch limit (200 in the test configuration) and body limit (512 KiB).
+  std::vector<std::string> many;
+  for (int i = 0; i < 201; ++i) {
+    json e = {{"t_s", i}, {"seq", i}};
+    many.push_back(e.dump());
+  }
+  expect_problem(api_.call("POST", path, alice, json_array(many, 0, many.size())), 413, "batch_too_large");
+  expect_problem(api_.call("POST", path, alice, "[" + std::string(600 * 1024, ' ') + "]"), 413, "body_too_large");
+  // Session options.
+  expect_problem(api_.call("POST", "/v1/sessions", alice, "{\"motion_model\":\"teleport\"}"), 422, "out_of_range");
+  expect_problem(api_.call("POST", "/v1/sessions", alice, "{\"origin\":{\"lat_deg\":91,\"lon_deg\":0}}"), 422,
+                 "out_of_range");
+  expect_problem(api_.call("POST", "/v1/sessions", alice, "{\"colour\":\"red\"}"), 400, "malformed");
+  expect_problem(api_.call("POST", "/v1/sessions", alice, "{\"user\":\"bob\"}"), 403, "forbidden_user");
+  // Unknown routes and methods; keys in URLs.
+  expect_problem(api_.call("GET", "/v2/nothing", alice), 404, "not_found");
+  r = api_.call("PATCH", "/v1/sessions/" + id, alice, "{}");
+  expect_problem(r, 405, "method_not_allowed");
+  EXPECT_NE(r.header("Allow").find("GET"), std::string::npos);
+  expect_problem(api_.call("GET", "/v1/sessions/" + id + "?key=" + alice), 400, "key_in_url");
+  expect_problem(api_.call("GET", "/v1/sessions/s_nope", alice), 404, "session_not_found");
+  expect_problem(api_.call("GET", "/v1/sessions/" + id + "/track?limit=0", alice), 422, "out_of_range");
+  expect_problem(api_.call("GET", "/v1/sessions/" + id + "/track?from=abc", alice), 400, "malformed");
+  expect_problem(api_.call("GET", "/v1/sessions/" + id + "/track?format=kml", alice), 422, "out_of_range");
+}
+
+TEST_F(RestApiTest, TrackPagingAndExports) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice, ",\"t0_unix_s\":1700000000");
+  const auto epochs = walk_epochs_json();
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 0, 60)).status, 200);
+  const auto reference = reference_estimates(std::vector<std::string>(epochs.begin(), epochs.begin() + 60));
+  std::vector<json> all;
+  std::string cursor;
+  int pages = 0;
+  do {
+    auto r = api_.call("GET", "/v1/sessions/" + id + "/track?limit=25" + (cursor.empty() ? "" : "&cursor=" + cursor), alice);
+    ASSERT_EQ(r.status, 200) << r.body;
+    EXPECT_SCHEMA(r.body, "TrackPage");
+    const json j = body_json(r);
+    for (const json& e : j["items"]) all.push_back(e);
+    cursor = j.value("next_cursor", "");
+    ++pages;
+  } while (!cursor.empty() && pages < 10);
+  ASSERT_EQ(all.size(), 60u);
+  EXPECT_EQ(pages, 3);
+  for (std::size_t i = 0; i < all.size(); ++i) EXPECT_EQ(all[i], json::parse(reference[i])) << i;
+  // Time range.
+  const json range = body_json(api_.call("GET", "/v1/sessions/" + id + "/track?from=10&to=19.5", alice));
+  ASSERT_EQ(range["items"].size(), 10u);
+  EXPECT_EQ(range["items"][0].value("t_s", 0.0), 10.0);
+  // GeoJSON: RFC 7946 order lon, lat; times in properties.
+  auto r = api_.call("GET", "/v1/sessions/" + id + "/track?format=geojson", alice);
+  ASSERT_EQ(r.status, 200);
+  EXPECT_EQ(r.content_type, "application/geo+json");
+  const json g = body_json(r);
+  EXPECT_EQ(g.value("type", ""), "FeatureCollection");
+  const json& f = g["features"][10];
+  const json est = all[static_cast<std::size_t>(f["properties"].value("seq", 0))];
+  EXPECT_EQ(f["geometry"]["coordinates"][0].get<double>(), est.value("lon_deg", 0.0));
+  EXPECT_EQ(f["geometry"]["coordinates"][1].get<double>(), est.value("lat_deg", 0.0));
+  EXPECT_TRUE(f["properties"].contains("t_s"));
+  EXPECT_EQ(f["properties"].value("time", "").substr(0, 10), "2023-11-14");
+  EXPECT_EQ(g["features"].back()["geometry"].value("type", ""), "LineString");
+  // GPX 1.1 and CSV.
+  r = api_.call("GET", "/v1/sessions/" + id + "/track?format=gpx", alice);
+  ASSERT_EQ(r.status, 200);
+  EXPECT_NE(r.body.find("<gpx version=\"1.1\""), std::string::npos);
+  EXPECT_NE(r.body.find("xmlns=\"http://www.topografix.com/GPX/1/1\""), std::string::npos);
+  EXPECT_NE(r.body.find("<trkpt lat=\"48.2"), std::string::npos);
+  EXPECT_NE(r.body.find("<time>2023-11-14T"), std::string::npos);
+  r = api_.call("GET", "/v1/sessions/" + id + "/track?format=csv", alice);
+  ASSERT_EQ(r.status, 200);
+  EXPECT_EQ(r.content_type.substr(0, 8), "text/csv");
+  EXPECT_EQ(r.body.substr(0, r.body.find('\n')), "seq,t_s,lat_deg,lon_deg,sigma_m,heading_deg,speed_mps,height_m,floor,mode,flags");
+  EXPECT_GE(std::count(r.body.begin(), r.body.end(), '\n'), 50);
+  // explain=true on the track keeps the stored explanation.
+  const json ex = body_json(api_.call("GET", "/v1/sessions/" + id + "/track?limit=1&explain=true", alice));
+  EXPECT_TRUE(ex["items"][0].contains("explanation"));
+}
+
+TEST_F(RestApiTest, CloseDeleteAndList) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string op = api_.make_key("operator", "olga");
+  const std::string a = api_.open_session(alice), b = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + a + "/epochs", alice, json_array(epochs, 0, 3)).status, 200);
+  auto r = api_.call("DELETE", "/v1/sessions/" + a, alice);
+  ASSERT_EQ(r.status, 200) << r.body;
+  EXPECT_SCHEMA(r.body, "Session");
+  EXPECT_EQ(body_json(r).value("state", ""), "closed");
+  EXPECT_EQ(body_json(r).value("close_reason", ""), "client");
+  expect_problem(api_.call("DELETE", "/v1/sessions/" + a, alice), 409, "session_closed");
+  expect_problem(api_.call("POST", "/v1/sessions/" + a + "/epochs", alice, json_array(epochs, 3, 5)), 409,
+                 "session_closed");
+  EXPECT_EQ(body_json(api_.call("GET", "/v1/sessions/" + a + "/track", alice))["items"].size(), 3u);
+  // The operator lists, with filters and paging.
+  const auto listed = api_.call("GET", "/v1/sessions", op);
+  EXPECT_SCHEMA(listed.body, "SessionList");
+  const json all = body_json(listed);
+  EXPECT_EQ(all["items"].size(), 2u);
+  EXPECT_EQ(body_json(api_.call("GET", "/v1/sessions?state=open", op))["items"].size(), 1u);
+  const json page = body_json(api_.call("GET", "/v1/sessions?limit=1", op));
+  ASSERT_EQ(page["items"].size(), 1u);
+  const json page2 = body_json(api_.call("GET", "/v1/sessions?limit=1&cursor=" + page.value("next_cursor", ""), op));
+  ASSERT_EQ(page2["items"].size(), 1u);
+  EXPECT_NE(page["items"][0].value("id", ""), page2["items"][0].value("id", ""));
+  // The admin deletes a session's data.
+  EXPECT_EQ(api_.call("DELETE", "/v1/sessions/" + b + "/data", kTestAdminKey).status, 204);
+  expect_problem(api_.call("GET", "/v1/sessions/" + b, alice), 404, "session_not_found");
+  EXPECT_EQ(body_json(api_.call("GET", "/readyz")).value("status", ""), "ready");
+}
+
+TEST_F(RestApiTest, KeysAreManagedByAdminsAndNeverShownAgain) {
+  auto r = api_.call("POST", "/v1/keys", kTestAdminKey, "{\"role\":\"device\",\"user\":\"dora\",\"label\":\"phone\"}");
+  ASSERT_EQ(r.status, 201);
+  EXPECT_SCHEMA(r.body, "Key");
+  const json k = body_json(r);
+  const std::string secret = k.value("key", ""), id = k.value("id", "");
+  ASSERT_EQ(secret.rfind("wk_", 0), 0u);
+  EXPECT_EQ(api_.call("GET", "/livez", secret).status, 200);
+  r = api_.call("GET", "/v1/keys", kTestAdminKey);
+  ASSERT_EQ(r.status, 200);
+  EXPECT_SCHEMA(r.body, "KeyList");
+  EXPECT_EQ(r.body.find(secret), std::string::npos) << "secrets are shown once only";
+  EXPECT_EQ(r.body.find("hash"), std::string::npos);
+  EXPECT_NE(r.body.find(id), std::string::npos);
+  EXPECT_EQ(api_.call("POST", "/v1/sessions", secret, "{}").status, 201);
+  expect_problem(api_.call("POST", "/v1/keys", kTestAdminKey, "{\"role\":\"god\",\"user\":\"x\"}"), 422, "out_of_range");
+  EXPECT_EQ(api_.call("DELETE", "/v1/keys/" + id, kTestAdminKey).status, 204);
+  expect_problem(api_.call("DELETE", "/v1/keys/" + id, kTestAdminKey), 409, "key_revoked");
+  expect_problem(api_.call("DELETE", "/v1/keys/k_nope", kTestAdminKey), 404, "key_not_found");
+  expect_problem(api_.call("POST", "/v1/sessions", secret, "{}"), 401, "invalid_key");
+  expect_problem(api_.call("GET", "/v1/keys", "wk_made_up"), 401, "invalid_key");
+  r = api_.call("GET", "/v1/keys");
+  expect_problem(r, 401, "unauthenticated");
+  EXPECT_EQ(r.header("WWW-Authenticate").substr(0, 6), "Bearer");
+}
+
+TEST_F(RestApiTest, RoleMatrix) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string bob = api_.make_key("device", "bob");
+  const std::string op = api_.make_key("operator", "olga");
+  const std::string admin = kTestAdminKey;
+  const auto epochs = walk_epochs_json();
+  std::size_t next_epoch = 0;
+  // Each row: a route, how to call it on a fresh session of alice's, and the expected status for
+  // no key, bob's device key, the operator key, the admin key (and alice's own, for reference).
+  struct Row {
+    std::string method, route;
+    int none, other_device, op, admin, own;
+  };
+  const std::vector<Row> rows = {
+      {"GET", "/livez", 200, 200, 200, 200, 200},
+      {"GET", "/readyz", 200, 200, 200, 200, 200},
+      {"GET", "/metrics", 200, 200, 200, 200, 200},
+      {"POST", "/v1/sessions", 401, 201, 403, 201, 201},
+      {"GET", "/v1/sessions", 401, 403, 200, 200, 403},
+      {"GET", "/v1/sessions/{id}", 401, 403, 200, 200, 200},
+      {"DELETE", "/v1/sessions/{id}", 401, 403, 403, 200, 200},
+      {"DELETE", "/v1/sessions/{id}/data", 401, 403, 403, 204, 403},
+      {"POST", "/v1/sessions/{id}/epochs", 401, 403, 403, 200, 200},
+      {"GET", "/v1/sessions/{id}/track", 401, 403, 200, 200, 200},
+      {"POST", "/v1/keys", 401, 403, 403, 201, 403},
+      {"GET", "/v1/keys", 401, 403, 403, 200, 403},
+      {"DELETE", "/v1/keys/{id}", 401, 403, 403, 204, 403},
+  };
+  std::set<std::pair<std::string, std::string>> covered;
+  for (const Row& row : rows) {
+    covered.emplace(row.method, row.route);
+    const std::vector<std::pair<std::string, int>> callers = {
+        {"", row.none}, {bob, row.other_device}, {op, row.op}, {admin, row.admin}, {alice, row.own}};
+    for (std::size_t c = 0; c < callers.size(); ++c) {
+      const auto& [key, expected] = callers[c];
+      std::string path = row.route;
+      if (path.find("/v1/sessions/{id}") == 0) path.replace(13, 4, api_.open_session(alice));
+      if (path.find("/v1/keys/{id}") == 0) {
+        auto k = body_json(api_.call("POST", "/v1/keys", admin, "{\"role\":\"device\",\"user\":\"zed\"}"));
+        path.replace(9, 4, k.value("id", ""));
+      }
+      std::string body;
+      if (row.method == "POST" && row.route == "/v1/sessions") body = "{}";
+      if (row.route == "/v1/keys" && row.method == "POST") body = "{\"role\":\"device\",\"user\":\"yan\"}";
+      if (row.route.ends_with("/epochs")) body = json_array(epochs, next_epoch, next_epoch + 1);
+      auto r = api_.call(row.method, path, key, body);
+      EXPECT_EQ(r.status, expected) << row.method << " " << row.route << " caller " << c << ": " << r.body;
+    }
+  }
+  // Every route of the API is in the matrix.
+  for (const auto& route : RestApi::route_table()) EXPECT_TRUE(covered.count(route)) << route.first << " " << route.second;
+}
+
+TEST_F(RestApiTest, RateLimitPerKeyWithRetryAfter) {
+  ServiceConfig c = test_config(dir_);
+  c.rate_per_s = 0.5;
+  c.rate_burst = 3;
+  restart(c);
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string bob = api_.make_key("device", "bob");
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(api_.call("POST", "/v1/sessions", alice, "{}").status, 201);
+  auto r = api_.call("POST", "/v1/sessions", alice, "{}");
+  expect_problem(r, 429, "rate_limited");
+  EXPECT_EQ(r.header("Retry-After"), "2");
+  EXPECT_EQ(api_.call("POST", "/v1/sessions", bob, "{}").status, 201) << "buckets are per key";
+  EXPECT_EQ(api_.call("GET", "/livez").status, 200) << "health checks are not limited";
+}
+
+TEST_F(RestApiTest, IdleSessionsExpireToClosed) {
+  ServiceConfig c = test_config(dir_);
+  c.idle_timeout_s = 0.2;
+  restart(c);
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  json s;
+  for (int i = 0; i < 30; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    s = body_json(api_.call("GET", "/v1/sessions/" + id, alice));
+    if (s.value("state", "") == "closed") break;
+  }
+  EXPECT_EQ(s.value("state", ""), "closed");
+  EXPECT_EQ(s.value("close_reason", ""), "idle");
+}
+
+TEST_F(RestApiTest, RestartResumesOpenSessionsByReplay) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const std::string closed = api_.open_session(alice);
+  ASSERT_EQ(api_.call("DELETE", "/v1/sessions/" + closed, alice).status, 200);
+  const auto epochs = walk_epochs_json();
+  const auto reference = reference_estimates(epochs);
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 0, 50)).status, 200);
+  restart(test_config(dir_));
+  EXPECT_EQ(service_->resumed_sessions(), 1);
+  EXPECT_EQ(service_->resumed_epochs(), 50);
+  auto r = api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 45, epochs.size()));
+  ASSERT_EQ(r.status, 200) << r.body;
+  const auto got = estimates_of(r);
+  ASSERT_EQ(got.size(), epochs.size() - 45);
+  for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(json_equal(got[i], reference[45 + i])) << "epoch " << 45 + i;
+  EXPECT_EQ(body_json(r).value("replayed", 0), 5);
+}
+
+}  // namespace
+}  // namespace wikaf::app

@@ -1,0 +1,106 @@
+// The WebSocket front end (Boost.Beast, own port): the same sessions and keys as the REST API.
+#include <gtest/gtest.h>
+
+#include "server/ws_server.hpp"
+#include "service_test_util.hpp"
+
+namespace wikaf::app {
+namespace {
+
+class WebSocketTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string error;
+    service_ = Service::start(test_config(dir_), error);
+    ASSERT_TRUE(service_) << error;
+    api_.port = service_->http_port();
+    ASSERT_GT(service_->ws_port(), 0);
+  }
+  json receive(WsClient& c) {
+    std::string text, error;
+    EXPECT_TRUE(c.receive(text, 5.0, error)) << error;
+    json j = json::parse(text, nullptr, false);
+    EXPECT_FALSE(j.is_discarded()) << text;
+    return j;
+  }
+  json exchange(WsClient& c, const std::string& message) {
+    std::string error;
+    EXPECT_TRUE(c.send(message, error)) << error;
+    return receive(c);
+  }
+  TempDir dir_;
+  std::unique_ptr<Service> service_;
+  Api api_;
+};
+
+TEST_F(WebSocketTest, StreamsAWalkWithLiveOperatorFeed) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string op = api_.make_key("operator", "olga");
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  const auto reference = reference_estimates(epochs);
+  std::string error;
+  // The operator subscribes, with the key in the first message.
+  WsClient watcher;
+  ASSERT_TRUE(watcher.connect("127.0.0.1", service_->ws_port(), "/v1/ws", "", error)) << error;
+  EXPECT_EQ(exchange(watcher, "{\"type\":\"subscribe\"}").value("code", ""), "unauthenticated");
+  EXPECT_EQ(exchange(watcher, "{\"type\":\"auth\",\"key\":\"" + op + "\"}").value("role", ""), "operator");
+  EXPECT_EQ(exchange(watcher, "{\"type\":\"subscribe\"}").value("type", ""), "subscribed");
+  // The device, with the key in the upgrade's Authorization header.
+  WsClient device;
+  ASSERT_TRUE(device.connect("127.0.0.1", service_->ws_port(), "/v1/ws", alice, error)) << error;
+  EXPECT_EQ(receive(device).value("type", ""), "ready");
+  EXPECT_EQ(exchange(device, epochs[0]).value("code", ""), "not_attached");
+  EXPECT_EQ(exchange(device, "{\"type\":\"attach\",\"session_id\":\"" + id + "\"}").value("type", ""), "attached");
+  for (std::size_t i = 0; i < 40; ++i) {
+    const std::string msg = i % 2 ? epochs[i] : "{\"type\":\"epoch\",\"epoch\":" + epochs[i] + "}";
+    const json a = exchange(device, msg);
+    ASSERT_EQ(a.value("type", ""), "estimate") << a.dump();
+    EXPECT_EQ(a["estimate"], json::parse(reference[i])) << "epoch " << i;
+  }
+  // Resent: answered again, not processed twice; time backwards refused.
+  json again = exchange(device, epochs[5]);
+  EXPECT_TRUE(again.value("replayed", false));
+  EXPECT_EQ(again["estimate"], json::parse(reference[5]));
+  json back = json::parse(epochs[3]);
+  back["seq"] = 1000;
+  json refused = exchange(device, back.dump());
+  EXPECT_EQ(refused.value("status", 0), 409);
+  EXPECT_EQ(refused.value("code", ""), "time_backwards");
+  json bad = json::parse(epochs[41]);
+  bad["gnss"] = json::array({{{"receiver", 0}, {"lat_deg", 95.0}, {"lon_deg", 16.0}}});
+  EXPECT_EQ(exchange(device, bad.dump()).value("status", 0), 422);
+  // The operator saw every new estimate, in order.
+  for (std::size_t i = 0; i < 40; ++i) {
+    const json live = receive(watcher);
+    ASSERT_EQ(live.value("type", ""), "live");
+    EXPECT_EQ(live.value("session_id", ""), id);
+    EXPECT_EQ(live["estimate"], json::parse(reference[i]));
+  }
+  // The WebSocket epochs are in the same store as the REST ones.
+  EXPECT_EQ(json::parse(api_.call("GET", "/v1/sessions/" + id, alice).body).value("epochs", 0), 40);
+}
+
+TEST_F(WebSocketTest, KeysAndRolesAreEnforced) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string bob = api_.make_key("device", "bob");
+  const std::string op = api_.make_key("operator", "olga");
+  const std::string id = api_.open_session(alice);
+  std::string error;
+  WsClient wrong;
+  EXPECT_FALSE(wrong.connect("127.0.0.1", service_->ws_port(), "/v1/ws", "wk_wrong", error)) << "bad key in the upgrade";
+  WsClient b;
+  ASSERT_TRUE(b.connect("127.0.0.1", service_->ws_port(), "/v1/ws", bob, error)) << error;
+  receive(b);
+  EXPECT_EQ(exchange(b, "{\"type\":\"attach\",\"session_id\":\"" + id + "\"}").value("code", ""), "not_owner");
+  EXPECT_EQ(exchange(b, "{\"type\":\"subscribe\"}").value("status", 0), 403);
+  EXPECT_EQ(exchange(b, "{\"type\":\"attach\",\"session_id\":\"s_none\"}").value("status", 0), 404);
+  WsClient o;
+  ASSERT_TRUE(o.connect("127.0.0.1", service_->ws_port(), "/v1/ws", op, error)) << error;
+  receive(o);
+  EXPECT_EQ(exchange(o, "{\"type\":\"attach\",\"session_id\":\"" + id + "\"}").value("status", 0), 403);
+  EXPECT_EQ(exchange(o, "not json").value("status", 0), 400);
+}
+
+}  // namespace
+}  // namespace wikaf::app
