@@ -130,6 +130,7 @@ paths:
         - {name: cursor, in: query, schema: {type: string}}
         - {name: explain, in: query, schema: {type: boolean, default: false}}
         - {name: format, in: query, schema: {type: string, enum: [json, geojson, gpx, csv], default: json}}
+        - {name: smoothed, in: query, schema: {type: boolean, default: false}, description: "the RTS-smoothed track, recomputed from the stored epochs (flag SMOOTHED on each item)"}
       responses:
         "200":
           description: a page (json) or the whole range (exports)

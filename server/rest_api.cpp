@@ -347,8 +347,25 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     for (const auto& e : epochs)
       items.push_back(TrackItem{e.n, e.seq, explain ? e.estimate_json : strip_explanation(e.estimate_json)});
   };
+  // ?smoothed=true: the RTS-smoothed track, recomputed from the stored epochs.
+  std::optional<std::vector<EpochRecord>> smoothed;
+  if (truthy(req.query_value("smoothed"))) {
+    std::string error;
+    smoothed = sessions_.smoothed_track(*rec, error);
+    if (!smoothed) return problem(500, "internal", error);
+  }
+  auto stored = [&](std::int64_t after, std::int64_t max) {
+    if (!smoothed) return storage_.epochs(rec->id, after, from, to, max);
+    std::vector<EpochRecord> page;
+    for (const EpochRecord& e : *smoothed) {
+      if (e.n <= after || (from && e.t_s < *from) || (to && e.t_s > *to)) continue;
+      page.push_back(e);
+      if (static_cast<std::int64_t>(page.size()) == max) break;
+    }
+    return page;
+  };
   if (format == "json") {
-    auto epochs = storage_.epochs(rec->id, cursor, from, to, limit);
+    auto epochs = stored(cursor, limit);
     std::vector<TrackItem> items;
     to_items(epochs, items);
     const std::string next =
@@ -359,7 +376,7 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     return problem(422, "out_of_range", "format must be json, geojson, gpx or csv", {{"format", "unknown format"}});
   std::vector<TrackItem> items;  // exports: the whole range
   for (std::int64_t after = cursor;;) {
-    auto page = storage_.epochs(rec->id, after, from, to, 5000);
+    auto page = stored(after, 5000);
     if (page.empty()) break;
     after = page.back().n;
     to_items(page, items);

@@ -1,5 +1,9 @@
 #include "server/session_manager.hpp"
 
+#include <cmath>
+
+#include "engine/smoother.hpp"
+
 #include <chrono>
 #include <cstdio>
 
@@ -107,6 +111,59 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
     }
   }
   return live;
+}
+
+std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const SessionRecord& record,
+                                                                       std::string& error) const {
+  SessionSetup setup;
+  engine::SessionOptions options;
+  if (!session_options_from(record, setup, options, error)) return std::nullopt;
+  options.keep_history = true;
+  engine::Session session(options, *prefilter_);
+  std::vector<EpochRecord> records;
+  std::vector<engine::Estimate> estimates;
+  for (std::int64_t after = 0;;) {
+    const auto page = storage_.epochs(record.id, after, std::nullopt, std::nullopt, 2000);
+    if (page.empty()) break;
+    for (const EpochRecord& e : page) {
+      std::vector<engine::Epoch> decoded;
+      if (auto err = decode_epochs(e.raw_json, decoded); err || decoded.size() != 1) {
+        error = "session " + record.id + " epoch " + std::to_string(e.n) + ": stored epoch does not decode";
+        return std::nullopt;
+      }
+      if (e.n == 1 && setup.anchor && !decoded[0].anchor) decoded[0].anchor = setup.anchor;
+      estimates.push_back(session.process(decoded[0]));
+      records.push_back(e);
+      after = e.n;
+    }
+  }
+  const std::vector<engine::SmoothedState> smooth =
+      engine::rts_smooth(session.history(), session.layout(), session.state_bounds());
+  const engine::StateLayout& L = session.layout();
+  std::size_t h = 0;
+  for (std::size_t i = 0; i < records.size(); ++i) {
+    engine::Estimate est = estimates[i];
+    while (h < smooth.size() && smooth[h].t_s < est.t_s) ++h;
+    if (est.valid && h < smooth.size() && smooth[h].t_s == est.t_s && session.frame()) {
+      const engine::SmoothedState& s = smooth[h];
+      est.y_east_m = s.x(L.y);
+      est.x_north_m = s.x(L.x);
+      const engine::GeoPoint g = session.frame()->to_geo(est.y_east_m, est.x_north_m);
+      est.lat_deg = g.lat_deg;
+      est.lon_deg = g.lon_deg;
+      est.cov_yy_m2 = s.P(L.y, L.y);
+      est.cov_yx_m2 = s.P(L.y, L.x);
+      est.cov_xx_m2 = s.P(L.x, L.x);
+      est.sigma_m = std::sqrt(est.cov_yy_m2 + est.cov_xx_m2);
+      est.heading_rad = s.x(L.alpha);
+      est.heading_sigma_rad = std::sqrt(s.P(L.alpha, L.alpha));
+      est.speed_mps = s.x(L.v);
+      est.speed_sigma_mps = std::sqrt(s.P(L.v, L.v));
+    }
+    est.flags.push_back("SMOOTHED");
+    records[i].estimate_json = encode_estimate(est, false);
+  }
+  return records;
 }
 
 int SessionManager::resume(std::string& error, std::int64_t* epochs_replayed) {

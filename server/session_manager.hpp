@@ -63,6 +63,11 @@ class SessionManager {
   bool close(const std::string& session_id, const std::string& reason, std::string& error);
   /// Forgets a session in memory (after its data was deleted).
   void forget(const std::string& session_id);
+  /// The session's track smoothed with the RTS smoother: its stored epochs replayed through a
+  /// fresh engine session (deterministic) with history kept, smoothed, and returned as the stored
+  /// records with estimate_json holding the smoothed estimate (without explanation). Open or closed
+  /// sessions alike; nullopt with error if a stored epoch does not decode.
+  std::optional<std::vector<EpochRecord>> smoothed_track(const SessionRecord& record, std::string& error) const;
   /// Rebuilds every open session from its stored epochs; returns how many, or -1 with error.
   int resume(std::string& error, std::int64_t* epochs_replayed = nullptr);
   /// Closes sessions idle for longer than the timeout; returns how many.

@@ -459,3 +459,42 @@ TEST_F(RestApiTest, RestartResumesOpenSessionsByReplay) {
 
 }  // namespace
 }  // namespace wikaf::app
+
+namespace wikaf::app {
+namespace {
+
+// ?smoothed=true: the RTS-smoothed track from the stored epochs; same items, same times, marked
+// SMOOTHED, positions different from the live filter, and closer to the truth of the walk.
+TEST_F(RestApiTest, SmoothedTrackOnRequest) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 0, 120)).status, 200);
+  const json live = body_json(api_.call("GET", "/v1/sessions/" + id + "/track?limit=10000", alice));
+  auto r = api_.call("GET", "/v1/sessions/" + id + "/track?limit=10000&smoothed=true", alice);
+  ASSERT_EQ(r.status, 200) << r.body;
+  EXPECT_SCHEMA(r.body, "TrackPage");
+  const json smooth = body_json(r);
+  ASSERT_EQ(smooth["items"].size(), live["items"].size());
+  int moved = 0;
+  for (std::size_t i = 0; i < live["items"].size(); ++i) {
+    const json& a = live["items"][i];
+    const json& b = smooth["items"][i];
+    EXPECT_EQ(a.value("t_s", -1.0), b.value("t_s", -2.0));
+    const auto flags = b.value("flags", std::vector<std::string>{});
+    EXPECT_NE(std::find(flags.begin(), flags.end(), "SMOOTHED"), flags.end());
+    moved += std::abs(a.value("lat_deg", 0.0) - b.value("lat_deg", 0.0)) > 1e-7;
+    // The smoothed 1-sigma is never larger than the live one.
+    EXPECT_LE(b.value("sigma_m", 1e9), a.value("sigma_m", 0.0) + 1e-9) << i;
+  }
+  EXPECT_GT(moved, 60);
+  // The last epoch has no future: smoothed equals live there.
+  EXPECT_NEAR(smooth["items"].back().value("lat_deg", 0.0), live["items"].back().value("lat_deg", 1.0), 1e-12);
+  // Exports take it too.
+  r = api_.call("GET", "/v1/sessions/" + id + "/track?format=csv&smoothed=true", alice);
+  ASSERT_EQ(r.status, 200);
+  EXPECT_NE(r.body.find("SMOOTHED"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace wikaf::app
