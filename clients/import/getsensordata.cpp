@@ -101,6 +101,16 @@ class LineParser {
     out = *v;
     return true;
   }
+  /// An AppTimestamp: seconds since the recording started, so within [-1e7, 1e9] s (a corrupt
+  /// value outside would make the epoch grid explode).
+  bool app_time(std::size_t i, double& out) {
+    if (!num(i, out)) return false;
+    if (out < -1e7 || out > 1e9) {
+      issue("field " + std::to_string(i) + " is not a plausible AppTimestamp: '" + std::string(f_[i]) + "'");
+      return false;
+    }
+    return true;
+  }
   bool integer(std::size_t i, int& out) {
     auto v = parse_integer(f_[i]);
     if (!v) {
@@ -140,7 +150,7 @@ class LineParser {
     if (!need(6)) return;
     Sample s;
     auto& v = vec(s);
-    if (!num(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, v[0]) || !num(4, v[1]) ||
+    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, v[0]) || !num(4, v[1]) ||
         !num(5, v[2]) || !opt_integer(6, s.accuracy)) {
       return;
     }
@@ -151,7 +161,7 @@ class LineParser {
   void ahrs() {
     if (!need(6)) return;
     AhrsSample s;
-    if (!num(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, s.pitch_x_deg) ||
+    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, s.pitch_x_deg) ||
         !num(4, s.roll_y_deg) || !num(5, s.yaw_z_deg)) {
       return;
     }
@@ -168,7 +178,7 @@ class LineParser {
   void pressure() {
     if (!need(4)) return;
     PressureSample s;
-    if (!num(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, s.pressure_hpa) ||
+    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, s.pressure_hpa) ||
         !opt_integer(4, s.accuracy)) {
       return;
     }
@@ -186,7 +196,7 @@ class LineParser {
     }
     rest = trim(rest);
     GnssSample s;
-    if (!num(1, s.app_t_s) || !num(2, s.utc_s) || !num(3, s.lat_deg) || !num(4, s.lon_deg) ||
+    if (!app_time(1, s.app_t_s) || !num(2, s.utc_s) || !num(3, s.lat_deg) || !num(4, s.lon_deg) ||
         !num(5, s.altitude_m) || !num(6, s.bearing_deg) || !num(7, s.accuracy_m) ||
         !num(8, s.speed_mps) || !integer(9, s.satellites_in_view) ||
         !integer(10, s.satellites_in_use)) {
@@ -209,7 +219,7 @@ class LineParser {
   void posi() {
     if (!need(6)) return;
     Landmark m;
-    if (!num(1, m.t_s) || !integer(2, m.counter) || !num(3, m.lat_deg) || !num(4, m.lon_deg) ||
+    if (!app_time(1, m.t_s) || !integer(2, m.counter) || !num(3, m.lat_deg) || !num(4, m.lon_deg) ||
         !integer(5, m.floor)) {
       return;
     }

@@ -275,11 +275,12 @@ AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) 
   }
   std::vector<double> times;
   if (anchored) times.push_back(t_first);
-  {
-    double k0 = std::ceil(t_first * rate - 1e-9);
-    for (double k = k0;; k += 1.0) {
-      double t = k / rate;
-      if (t > t_last + 1e-9) break;
+  if (std::isfinite(t_first) && std::isfinite(t_last)) {
+    // An integer count (a double k += 1 stops moving at large magnitudes).
+    const double k0 = std::ceil(t_first * rate - 1e-9);
+    const auto count = static_cast<std::int64_t>(std::floor((t_last + 1e-9) * rate - k0)) + 1;
+    for (std::int64_t i = 0; i < count; ++i) {
+      const double t = (k0 + static_cast<double>(i)) / rate;
       if (!times.empty() && t <= times.back() + 1e-9) continue;
       times.push_back(t);
     }

@@ -187,3 +187,16 @@ TEST(GetSensorData, LoadsFromFileAndReportsMissingFile) {
   EXPECT_FALSE(missing);
   EXPECT_NE(error.find("cannot open"), std::string::npos);
 }
+
+// Found by fuzzing: an AppTimestamp of about 4e100 made the adapter's epoch loop spin forever
+// (k += 1 no longer changes k). Such a line is now malformed, with a reason.
+TEST(GetSensorData, ImplausibleAppTimestampIsAMalformedLine) {
+  const auto log = wikaf::import::parse_getsensordata(
+      "GYRO;-4444444444444444444444444444444444444444444444444444444444444444444444444444444444444444440;1.0;0;0;0;3\n"
+      "GYRO;0.5;1.0;0;0;0;3\n");
+  EXPECT_EQ(log.malformed_lines, 1u);
+  ASSERT_EQ(log.gyro.size(), 1u);
+  EXPECT_DOUBLE_EQ(log.first_t_s, 0.5);
+  ASSERT_FALSE(log.issues.empty());
+  EXPECT_NE(log.issues[0].message.find("AppTimestamp"), std::string::npos);
+}
