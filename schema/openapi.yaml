@@ -173,6 +173,71 @@ paths:
         "403": {$ref: "#/components/responses/Problem"}
         "404": {$ref: "#/components/responses/Problem"}
         "409": {$ref: "#/components/responses/Problem"}
+  /v1/buildings:
+    post:
+      summary: Create a building with its levels (admins)
+      requestBody:
+        required: true
+        content: {application/json: {schema: {$ref: "#/components/schemas/BuildingRequest"}}}
+      responses:
+        "201":
+          description: created
+          headers: {Location: {schema: {type: string}}}
+          content: {application/json: {schema: {$ref: "#/components/schemas/Building"}}}
+        "400": {$ref: "#/components/responses/Problem"}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "415": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+    get:
+      summary: List buildings (operators, admins)
+      responses:
+        "200": {description: buildings, content: {application/json: {schema: {$ref: "#/components/schemas/BuildingList"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+  /v1/buildings/{id}:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: string}}
+    get:
+      summary: A building with its levels and its active characteristic (operators, admins)
+      responses:
+        "200": {description: the building, content: {application/json: {schema: {$ref: "#/components/schemas/Building"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+  /v1/buildings/{id}/calibrations:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: string}}
+    post:
+      summary: Upload a calibration campaign (admins); the fitted characteristic becomes active
+      description: |
+        Readings on known levels (by ordinal) or heights. The building characteristic is fitted by
+        least squares (linear, parabolic, hyperbolic; each term t-tested). On success the campaign
+        and the characteristic are stored and the characteristic becomes the building's active one.
+        When the data cannot support a fit the answer is 422 with the fit's code (one_level_only,
+        too_few_readings, non_monotonic, invalid_reading, slope_not_significant, singular), nothing
+        is stored and the previous characteristic stays active.
+      requestBody:
+        required: true
+        content: {application/json: {schema: {$ref: "#/components/schemas/CalibrationRequest"}}}
+      responses:
+        "201": {description: fitted and active, content: {application/json: {schema: {$ref: "#/components/schemas/Characteristic"}}}}
+        "400": {$ref: "#/components/responses/Problem"}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+        "415": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+  /v1/buildings/{id}/characteristics:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: string}}
+    get:
+      summary: The building's characteristics, newest first, with the active one marked (operators, admins)
+      responses:
+        "200": {description: history, content: {application/json: {schema: {$ref: "#/components/schemas/CharacteristicList"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
 components:
   securitySchemes:
     bearer: {type: http, scheme: bearer, description: "wk_ followed by 64 hex digits"}
@@ -200,3 +265,11 @@ components:
     KeyRequest: {$ref: "messages.schema.json#/$defs/KeyRequest"}
     Key: {$ref: "messages.schema.json#/$defs/Key"}
     KeyList: {$ref: "messages.schema.json#/$defs/KeyList"}
+    Level: {$ref: "messages.schema.json#/$defs/Level"}
+    BuildingRequest: {$ref: "messages.schema.json#/$defs/BuildingRequest"}
+    Building: {$ref: "messages.schema.json#/$defs/Building"}
+    BuildingList: {$ref: "messages.schema.json#/$defs/BuildingList"}
+    CalibrationReading: {$ref: "messages.schema.json#/$defs/CalibrationReading"}
+    CalibrationRequest: {$ref: "messages.schema.json#/$defs/CalibrationRequest"}
+    Characteristic: {$ref: "messages.schema.json#/$defs/Characteristic"}
+    CharacteristicList: {$ref: "messages.schema.json#/$defs/CharacteristicList"}

@@ -1,9 +1,11 @@
 #include "server/api_json.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <limits>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -60,6 +62,125 @@ std::optional<DecodeError> only_members(const json& j, const std::string& at, st
   return std::nullopt;
 }
 
+json vector3_json(const Eigen::Vector3d& v) { return json::array({v[0], v[1], v[2]}); }
+
+json matrix3_json(const Eigen::Matrix3d& m) {
+  json rows = json::array();
+  for (int r = 0; r < 3; ++r) rows.push_back(json::array({m(r, 0), m(r, 1), m(r, 2)}));
+  return rows;
+}
+
+/// A number of a vector/matrix as stored; null (an infinite t-value serialised) reads as +inf.
+bool number_of(const json& v, double& out) {
+  if (v.is_null()) {
+    out = std::numeric_limits<double>::infinity();
+    return true;
+  }
+  if (!v.is_number()) return false;
+  out = v.get<double>();
+  return true;
+}
+
+bool vector3_from(const json& j, Eigen::Vector3d& out) {
+  if (!j.is_array() || j.size() != 3) return false;
+  for (int i = 0; i < 3; ++i)
+    if (!number_of(j[static_cast<std::size_t>(i)], out[i])) return false;
+  return true;
+}
+
+bool matrix3_from(const json& j, Eigen::Matrix3d& out) {
+  if (!j.is_array() || j.size() != 3) return false;
+  for (int r = 0; r < 3; ++r) {
+    const json& row = j[static_cast<std::size_t>(r)];
+    if (!row.is_array() || row.size() != 3) return false;
+    for (int c = 0; c < 3; ++c)
+      if (!number_of(row[static_cast<std::size_t>(c)], out(r, c))) return false;
+  }
+  return true;
+}
+
+bool model_from(const std::string& name, engine::CharacteristicModel& out) {
+  for (auto m : {engine::CharacteristicModel::linear, engine::CharacteristicModel::parabolic,
+                 engine::CharacteristicModel::hyperbolic})
+    if (name == engine::to_string(m)) {
+      out = m;
+      return true;
+    }
+  return false;
+}
+
+/// The engine characteristic as kept in a session's setup (everything the floor tracker uses).
+json engine_characteristic_json(const engine::Characteristic& c) {
+  return {{"model", engine::to_string(c.model)},
+          {"has_offset", c.has_offset},
+          {"coefficients", vector3_json(c.coefficients)},
+          {"covariance", matrix3_json(c.covariance)},
+          {"t_values", vector3_json(c.t_values)},
+          {"t_critical", c.t_critical},
+          {"residual_rms_hpa", c.residual_rms_hpa},
+          {"sigma0_hpa", c.sigma0_hpa},
+          {"degrees_of_freedom", c.degrees_of_freedom},
+          {"readings", c.readings},
+          {"levels", c.levels},
+          {"reference_height_m", c.reference_height_m},
+          {"reference_pressure_hpa", c.reference_pressure_hpa}};
+}
+
+bool engine_characteristic_from(const json& j, engine::Characteristic& c) {
+  if (!j.is_object() || !j.contains("model") || !j["model"].is_string() || !model_from(j["model"], c.model)) return false;
+  if (!j.contains("coefficients") || !vector3_from(j["coefficients"], c.coefficients)) return false;
+  if (j.contains("covariance") && !matrix3_from(j["covariance"], c.covariance)) return false;
+  if (j.contains("t_values") && !vector3_from(j["t_values"], c.t_values)) return false;
+  c.has_offset = j.value("has_offset", true);
+  c.t_critical = j.value("t_critical", 0.0);
+  c.residual_rms_hpa = j.value("residual_rms_hpa", 0.0);
+  c.sigma0_hpa = j.value("sigma0_hpa", 0.0);
+  c.degrees_of_freedom = j.value("degrees_of_freedom", 0);
+  c.readings = j.value("readings", 0);
+  c.levels = j.value("levels", 0);
+  c.reference_height_m = j.value("reference_height_m", 0.0);
+  c.reference_pressure_hpa = j.value("reference_pressure_hpa", 0.0);
+  return true;
+}
+
+json level_json(const LevelRecord& l) {
+  json j = {{"ordinal", l.ordinal}, {"height_m", l.height_m}};
+  if (!l.name.empty()) j["name"] = l.name;
+  return j;
+}
+
+json building_json(const BuildingRecord& b) {
+  json levels = json::array();
+  for (const LevelRecord& l : b.levels) levels.push_back(level_json(l));
+  return {{"id", b.id},
+          {"name", b.name},
+          {"default_floor_height_m", b.default_floor_height_m},
+          {"levels", levels},
+          {"created", iso_time(b.created_unix_s)}};
+}
+
+json characteristic_json(const CharacteristicRecord& r) {
+  json j = {{"id", r.id},
+            {"building_id", r.building_id},
+            {"campaign_id", r.campaign_id},
+            {"model", r.model},
+            {"has_offset", r.has_offset},
+            {"coefficients", json::parse(r.coefficients_json, nullptr, false)},
+            {"covariance", json::parse(r.covariance_json, nullptr, false)},
+            {"t_values", json::parse(r.t_values_json, nullptr, false)},
+            {"t_critical", r.t_critical},
+            {"residual_rms_hpa", r.residual_rms_hpa},
+            {"sigma0_hpa", r.sigma0_hpa},
+            {"degrees_of_freedom", r.degrees_of_freedom},
+            {"readings", r.readings},
+            {"levels", r.levels},
+            {"reference_height_m", r.reference_height_m},
+            {"reference_pressure_hpa", r.reference_pressure_hpa},
+            {"created", iso_time(r.created_unix_s)},
+            {"active", r.active}};
+  return j;
+}
+
 json setup_json(const SessionSetup& s) {
   json j = {{"device_profile", s.device_profile}, {"motion_model", s.motion_model}};
   if (!s.user.empty()) j["user"] = s.user;
@@ -69,6 +190,17 @@ json setup_json(const SessionSetup& s) {
     if (s.anchor->floor) j["anchor"]["floor"] = *s.anchor->floor;
   }
   if (s.t0_unix_s) j["t0_unix_s"] = *s.t0_unix_s;
+  if (!s.building_id.empty()) j["building_id"] = s.building_id;
+  if (s.building) {
+    json levels = json::array();
+    for (const auto& l : s.building->levels) levels.push_back({{"ordinal", l.ordinal}, {"height_m", l.height_m}});
+    j["building"] = {{"default_floor_height_m", s.building->default_floor_height_m}, {"levels", levels}};
+    if (s.building->characteristic) {
+      json c = engine_characteristic_json(*s.building->characteristic);
+      c["id"] = s.building->characteristic_id;
+      j["building"]["characteristic"] = c;
+    }
+  }
   return j;
 }
 
@@ -90,6 +222,7 @@ json session_json(const SessionRecord& r) {
     if (setup.contains("origin")) j["origin"] = setup["origin"];
     if (setup.contains("anchor")) j["anchor"] = setup["anchor"];
     if (setup.contains("t0_unix_s")) j["t0_unix_s"] = setup["t0_unix_s"];
+    if (setup.contains("building_id")) j["building_id"] = setup["building_id"];
   }
   return j;
 }
@@ -106,7 +239,9 @@ std::optional<DecodeError> decode_session_setup(const std::string& text, Session
   const json j = json::parse(text, nullptr, false);
   if (j.is_discarded()) return DecodeError{"", "not valid JSON", false};
   if (!j.is_object()) return DecodeError{"", "must be a JSON object", false};
-  if (auto e = only_members(j, "", {"user", "device_profile", "motion_model", "origin", "anchor", "t0_unix_s"})) return e;
+  if (auto e = only_members(j, "", {"user", "device_profile", "motion_model", "origin", "anchor", "t0_unix_s",
+                                   "building_id", "building"}))
+    return e;
   if (j.contains("user")) {
     if (!j["user"].is_string()) return DecodeError{"user", "must be a string", false};
     s.user = j["user"].get<std::string>();
@@ -162,7 +297,211 @@ std::optional<DecodeError> decode_session_setup(const std::string& text, Session
     if (auto e = number_in(j, "t0_unix_s", "", 0, 1e11, t0)) return e;
     s.t0_unix_s = t0;
   }
+  if (j.contains("building_id")) {
+    if (!j["building_id"].is_string()) return DecodeError{"building_id", "must be a string", false};
+    s.building_id = j["building_id"].get<std::string>();
+    if (s.building_id.empty() || s.building_id.size() > 64) return DecodeError{"building_id", "must have 1..64 characters", true};
+  }
+  if (j.contains("building")) try {  // the server's snapshot (stored setups only; refused at open)
+    const json& b = j["building"];
+    if (!b.is_object() || !b.contains("levels") || !b["levels"].is_array())
+      return DecodeError{"building", "must be an object with levels", false};
+    BuildingSnapshot snap;
+    snap.default_floor_height_m = b.value("default_floor_height_m", 3.0);
+    for (const json& l : b["levels"]) {
+      if (!l.is_object() || !l.contains("ordinal") || !l["ordinal"].is_number_integer() || !l.contains("height_m") ||
+          !l["height_m"].is_number())
+        return DecodeError{"building.levels", "each needs an integer ordinal and a height_m", false};
+      snap.levels.push_back(engine::LevelHeight{l["ordinal"].get<int>(), l["height_m"].get<double>()});
+    }
+    if (b.contains("characteristic")) {
+      engine::Characteristic c;
+      if (!engine_characteristic_from(b["characteristic"], c))
+        return DecodeError{"building.characteristic", "not a characteristic", false};
+      snap.characteristic = c;
+      snap.characteristic_id = b["characteristic"].value("id", "");
+    }
+    s.building = snap;
+  } catch (const json::exception&) {
+    return DecodeError{"building", "not a building snapshot", false};
+  }
   return std::nullopt;
+}
+
+std::optional<DecodeError> decode_building_request(const std::string& text, BuildingRecord& out) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded()) return DecodeError{"", "not valid JSON", false};
+  if (!j.is_object()) return DecodeError{"", "must be a JSON object", false};
+  if (auto e = only_members(j, "", {"name", "default_floor_height_m", "levels"})) return e;
+  if (!j.contains("name") || !j["name"].is_string()) return DecodeError{"name", "is required (a string)", false};
+  out.name = j["name"].get<std::string>();
+  if (out.name.empty() || out.name.size() > 200) return DecodeError{"name", "must have 1..200 characters", true};
+  if (j.contains("default_floor_height_m"))
+    if (auto e = number_in(j, "default_floor_height_m", "", 1.5, 20, out.default_floor_height_m)) return e;
+  out.levels.clear();
+  if (j.contains("levels")) {
+    const json& ls = j["levels"];
+    if (!ls.is_array()) return DecodeError{"levels", "must be an array", false};
+    if (ls.size() > 300) return DecodeError{"levels", "at most 300 levels", true};
+    for (std::size_t i = 0; i < ls.size(); ++i) {
+      const json& l = ls[i];
+      const std::string at = "levels[" + std::to_string(i) + "].";
+      if (!l.is_object()) return DecodeError{"levels[" + std::to_string(i) + "]", "must be an object", false};
+      if (auto e = only_members(l, at, {"ordinal", "name", "height_m"})) return e;
+      if (!l.contains("ordinal") || !l["ordinal"].is_number_integer())
+        return DecodeError{at + "ordinal", "is required (an integer)", false};
+      if (!l.contains("height_m")) return DecodeError{at + "height_m", "is required (a number)", false};
+      LevelRecord r;
+      r.ordinal = l["ordinal"].get<int>();
+      if (r.ordinal < -20 || r.ordinal > 200) return DecodeError{at + "ordinal", "must be within [-20, 200]", true};
+      if (auto e = number_in(l, "height_m", at, -1000, 2000, r.height_m)) return e;
+      if (l.contains("name")) {
+        if (!l["name"].is_string()) return DecodeError{at + "name", "must be a string", false};
+        r.name = l["name"].get<std::string>();
+        if (r.name.size() > 100) return DecodeError{at + "name", "must have at most 100 characters", true};
+      }
+      out.levels.push_back(r);
+    }
+    std::sort(out.levels.begin(), out.levels.end(),
+              [](const LevelRecord& a, const LevelRecord& b) { return a.ordinal < b.ordinal; });
+    for (std::size_t i = 1; i < out.levels.size(); ++i) {
+      if (out.levels[i].ordinal == out.levels[i - 1].ordinal)
+        return DecodeError{"levels", "ordinal " + std::to_string(out.levels[i].ordinal) + " is given twice", true};
+      if (out.levels[i].height_m <= out.levels[i - 1].height_m)
+        return DecodeError{"levels", "heights must increase with the ordinal", true};
+    }
+  }
+  return std::nullopt;
+}
+
+std::string encode_building(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active) {
+  json j = building_json(b);
+  j["characteristic"] = active ? characteristic_json(*active) : json(nullptr);
+  return j.dump();
+}
+
+std::string encode_building_list(const std::vector<BuildingRecord>& items) {
+  json a = json::array();
+  for (const auto& b : items) a.push_back(building_json(b));
+  return json{{"items", a}}.dump();
+}
+
+std::optional<DecodeError> decode_calibration_request(const std::string& text, const BuildingRecord& building,
+                                                      std::vector<engine::CalibrationReading>& readings,
+                                                      engine::CharacteristicOptions& options,
+                                                      std::string& readings_json) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded()) return DecodeError{"", "not valid JSON", false};
+  if (!j.is_object()) return DecodeError{"", "must be a JSON object", false};
+  if (auto e = only_members(j, "", {"readings", "reference_pressure_hpa", "reference_height_m"})) return e;
+  json stored_campaign = json::object();
+  if (j.contains("reference_pressure_hpa")) {
+    double v = 0;
+    if (auto e = number_in(j, "reference_pressure_hpa", "", 100, 1200, v)) return e;
+    options.reference_pressure_hpa = v;
+    stored_campaign["reference_pressure_hpa"] = v;
+  }
+  if (j.contains("reference_height_m")) {
+    double v = 0;
+    if (auto e = number_in(j, "reference_height_m", "", -1000, 2000, v)) return e;
+    options.reference_height_m = v;
+    stored_campaign["reference_height_m"] = v;
+  }
+  if (!j.contains("readings") || !j["readings"].is_array())
+    return DecodeError{"readings", "is required (an array)", false};
+  const json& rs = j["readings"];
+  if (rs.size() > 100000) return DecodeError{"readings", "at most 100000 readings", true};
+  json stored = json::array();
+  readings.clear();
+  for (std::size_t i = 0; i < rs.size(); ++i) {
+    const json& r = rs[i];
+    const std::string at = "readings[" + std::to_string(i) + "].";
+    if (!r.is_object()) return DecodeError{"readings[" + std::to_string(i) + "]", "must be an object", false};
+    if (auto e = only_members(r, at, {"level", "height_m", "pressure_hpa"})) return e;
+    if (r.contains("level") == r.contains("height_m"))
+      return DecodeError{at + "level", "give either level (an ordinal) or height_m", false};
+    if (!r.contains("pressure_hpa")) return DecodeError{at + "pressure_hpa", "is required (a number)", false};
+    engine::CalibrationReading c;
+    json o;
+    if (r.contains("level")) {
+      if (!r["level"].is_number_integer()) return DecodeError{at + "level", "must be an integer", false};
+      const int ordinal = r["level"].get<int>();
+      const LevelRecord* found = nullptr;
+      for (const LevelRecord& l : building.levels)
+        if (l.ordinal == ordinal) found = &l;
+      if (!found)
+        return DecodeError{at + "level", "building " + building.id + " has no level " + std::to_string(ordinal), true};
+      c.height_m = found->height_m;
+      o["level"] = ordinal;
+    } else {
+      if (auto e = number_in(r, "height_m", at, -1000, 2000, c.height_m)) return e;
+    }
+    if (auto e = number_in(r, "pressure_hpa", at, 100, 1200, c.pressure_hpa)) return e;
+    o["height_m"] = c.height_m;
+    o["pressure_hpa"] = c.pressure_hpa;
+    stored.push_back(o);
+    readings.push_back(c);
+  }
+  stored_campaign["readings"] = stored;
+  readings_json = stored_campaign.dump();
+  return std::nullopt;
+}
+
+CharacteristicRecord characteristic_record(const engine::Characteristic& c) {
+  CharacteristicRecord r;
+  r.model = engine::to_string(c.model);
+  r.has_offset = c.has_offset;
+  r.coefficients_json = vector3_json(c.coefficients).dump();
+  r.covariance_json = matrix3_json(c.covariance).dump();
+  r.t_values_json = vector3_json(c.t_values).dump();
+  r.t_critical = c.t_critical;
+  r.residual_rms_hpa = c.residual_rms_hpa;
+  r.sigma0_hpa = c.sigma0_hpa;
+  r.degrees_of_freedom = c.degrees_of_freedom;
+  r.readings = c.readings;
+  r.levels = c.levels;
+  r.reference_height_m = c.reference_height_m;
+  r.reference_pressure_hpa = c.reference_pressure_hpa;
+  return r;
+}
+
+bool characteristic_from_record(const CharacteristicRecord& r, engine::Characteristic& c) {
+  if (!model_from(r.model, c.model)) return false;
+  if (!vector3_from(json::parse(r.coefficients_json, nullptr, false), c.coefficients)) return false;
+  if (!matrix3_from(json::parse(r.covariance_json, nullptr, false), c.covariance)) return false;
+  if (!vector3_from(json::parse(r.t_values_json, nullptr, false), c.t_values)) return false;
+  c.has_offset = r.has_offset;
+  c.t_critical = r.t_critical;
+  c.residual_rms_hpa = r.residual_rms_hpa;
+  c.sigma0_hpa = r.sigma0_hpa;
+  c.degrees_of_freedom = r.degrees_of_freedom;
+  c.readings = r.readings;
+  c.levels = r.levels;
+  c.reference_height_m = r.reference_height_m;
+  c.reference_pressure_hpa = r.reference_pressure_hpa;
+  return true;
+}
+
+std::string encode_characteristic(const CharacteristicRecord& r) { return characteristic_json(r).dump(); }
+
+std::string encode_characteristic_list(const std::string& building_id, const std::vector<CharacteristicRecord>& items) {
+  json a = json::array();
+  for (const auto& c : items) a.push_back(characteristic_json(c));
+  return json{{"building_id", building_id}, {"items", a}}.dump();
+}
+
+bool building_snapshot(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active,
+                       BuildingSnapshot& out) {
+  out = BuildingSnapshot{};
+  out.default_floor_height_m = b.default_floor_height_m;
+  for (const LevelRecord& l : b.levels) out.levels.push_back(engine::LevelHeight{l.ordinal, l.height_m});
+  if (active) {
+    engine::Characteristic c;
+    if (!characteristic_from_record(*active, c)) return false;
+    out.characteristic = c;
+    out.characteristic_id = active->id;
+  }
+  return true;
 }
 
 std::string encode_session_setup(const SessionSetup& s) { return setup_json(s).dump(); }

@@ -8,13 +8,25 @@
 #include <utility>
 #include <vector>
 
+#include "engine/characteristic.hpp"
 #include "engine/epoch.hpp"
+#include "engine/floor_tracker.hpp"
 #include "engine/local_frame.hpp"
 #include "server/json_codec.hpp"
 #include "server/service_config.hpp"
 #include "server/storage.hpp"
 
 namespace wikaf::app {
+
+/// The building a session was opened in, as it stood at open: its levels, default floor height and
+/// the characteristic active then. Stored in the session's setup_json so that a replay after a
+/// restart uses exactly what the session started with (a later calibration does not change it).
+struct BuildingSnapshot {
+  double default_floor_height_m = 3.0;
+  std::vector<engine::LevelHeight> levels;
+  std::string characteristic_id;                        ///< "" = none active at open
+  std::optional<engine::Characteristic> characteristic;
+};
 
 /// What a client gives when opening a session (POST /v1/sessions), stored as setup_json.
 struct SessionSetup {
@@ -24,6 +36,9 @@ struct SessionSetup {
   std::optional<engine::GeoPoint> origin;    ///< local frame origin (default: first anchor or fix)
   std::optional<engine::Anchor> anchor;      ///< known start point, applied to the first epoch
   std::optional<double> t0_unix_s;           ///< wall-clock time of t_s = 0 (for GPX/GeoJSON times)
+  std::string building_id;                   ///< "" = no building (default floor height)
+  /// Filled by the server at open from building_id (a client's "building" member is replaced).
+  std::optional<BuildingSnapshot> building;
 };
 
 std::optional<DecodeError> decode_session_setup(const std::string& text, SessionSetup& out);
@@ -63,6 +78,32 @@ std::optional<DecodeError> decode_key_request(const std::string& text, std::stri
 /// A key object; secret (the key itself) is shown only once, at creation.
 std::string encode_key(const KeyRecord& k, const std::string& secret = "");
 std::string encode_key_list(const std::vector<KeyRecord>& keys);
+
+/// Buildings (POST /v1/buildings): name, default_floor_height_m, levels; id and created are not set.
+std::optional<DecodeError> decode_building_request(const std::string& text, BuildingRecord& out);
+/// A building object with its levels and, if given, its active characteristic.
+std::string encode_building(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active);
+std::string encode_building_list(const std::vector<BuildingRecord>& items);
+
+/// A calibration upload (POST /v1/buildings/{id}/calibrations): readings on a level of the building
+/// (by ordinal, its height from the building) or at a height (the levels' datum). readings_json is
+/// what is stored with the campaign ({"readings":[every reading with its height], and the reference
+/// if given}). Optional reference_pressure_hpa / reference_height_m set the fit's reference (default:
+/// the lowest level's mean pressure, where the offset vanishes).
+std::optional<DecodeError> decode_calibration_request(const std::string& text, const BuildingRecord& building,
+                                                      std::vector<engine::CalibrationReading>& readings,
+                                                      engine::CharacteristicOptions& options,
+                                                      std::string& readings_json);
+/// A characteristic record (JSON texts of coefficients, covariance, t-values) from a fit.
+CharacteristicRecord characteristic_record(const engine::Characteristic& c);
+/// The engine's characteristic back from a record; false if its JSON texts are not valid.
+bool characteristic_from_record(const CharacteristicRecord& r, engine::Characteristic& out);
+std::string encode_characteristic(const CharacteristicRecord& r);
+std::string encode_characteristic_list(const std::string& building_id, const std::vector<CharacteristicRecord>& items);
+/// What a session keeps of its building (see BuildingSnapshot); false if the characteristic's
+/// stored JSON is not valid.
+bool building_snapshot(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active,
+                       BuildingSnapshot& out);
 
 /// The optional JSON configuration file: an object with setting_names() members.
 bool apply_config_file(ServiceConfig& config, const std::string& text, std::string& error);

@@ -3,7 +3,9 @@
 #include <cmath>
 #include <cstdlib>
 
+#include "engine/characteristic.hpp"
 #include "server/api_json.hpp"
+#include "server/crypto.hpp"
 #include "server/json_codec.hpp"
 #include "server/log.hpp"
 
@@ -111,6 +113,11 @@ const std::vector<RestApi::Route>& RestApi::routes() {
       {"POST", "/v1/keys", Access::admin, &RestApi::create_key},
       {"GET", "/v1/keys", Access::admin, &RestApi::list_keys},
       {"DELETE", "/v1/keys/{id}", Access::admin, &RestApi::revoke_key},
+      {"POST", "/v1/buildings", Access::admin, &RestApi::create_building},
+      {"GET", "/v1/buildings", Access::operator_, &RestApi::list_buildings},
+      {"GET", "/v1/buildings/{id}", Access::operator_, &RestApi::get_building},
+      {"POST", "/v1/buildings/{id}/calibrations", Access::admin, &RestApi::post_calibration},
+      {"GET", "/v1/buildings/{id}/characteristics", Access::operator_, &RestApi::list_characteristics},
   };
   return all;
 }
@@ -235,6 +242,19 @@ HttpResponse RestApi::open_session(const HttpRequest& req, const Principal* p) {
   if (!is_json(req)) return problem(415, "unsupported_media_type", "POST /v1/sessions takes application/json");
   SessionSetup setup;
   if (auto e = decode_session_setup(req.body, setup)) return decode_problem(*e);
+  if (setup.building)  // only the server fills the snapshot
+    return problem(400, "malformed", "building is filled by the server; give building_id",
+                   {{"building", "unknown member"}});
+  if (!setup.building_id.empty()) {
+    auto building = storage_.building(setup.building_id);
+    if (!building)
+      return problem(422, "building_not_found", "no building " + setup.building_id,
+                     {{"building_id", "unknown building"}});
+    BuildingSnapshot snapshot;
+    if (!building_snapshot(*building, storage_.active_characteristic(building->id), snapshot))
+      return problem(500, "internal", "the stored characteristic of building " + building->id + " does not decode");
+    setup.building = std::move(snapshot);
+  }
   std::string user = p->user;
   if (!setup.user.empty() && setup.user != p->user) {
     if (!p->is("admin"))
@@ -417,6 +437,71 @@ HttpResponse RestApi::revoke_key(const HttpRequest& req, const Principal* p) {
   if (std::string e = storage_.write(std::move(b)); !e.empty()) return problem(503, "storage_unavailable", e);
   log_event("info", "key_revoke", {LogField::str("revoked_key_id", id), LogField::str("key_id", p->key_id)});
   return HttpResponse{204, "application/json", "", {}};
+}
+
+HttpResponse RestApi::create_building(const HttpRequest& req, const Principal* p) {
+  if (!is_json(req)) return problem(415, "unsupported_media_type", "POST /v1/buildings takes application/json");
+  BuildingRecord b;
+  if (auto e = decode_building_request(req.body, b)) return decode_problem(*e);
+  b.id = "b_" + to_hex(random_bytes(8));
+  b.created_unix_s = unix_now_s();
+  WriteBatch batch;
+  batch.insert_buildings.push_back(b);
+  if (std::string e = storage_.write(std::move(batch)); !e.empty()) return problem(503, "storage_unavailable", e);
+  log_event("info", "building_create", {LogField::str("building_id", b.id), LogField::str("key_id", p->key_id)});
+  HttpResponse res = json_response(201, encode_building(b, std::nullopt));
+  res.headers.emplace_back("Location", "/v1/buildings/" + b.id);
+  return res;
+}
+
+HttpResponse RestApi::list_buildings(const HttpRequest&, const Principal*) {
+  return json_response(200, encode_building_list(storage_.buildings()));
+}
+
+HttpResponse RestApi::get_building(const HttpRequest& req, const Principal*) {
+  const std::string& id = req.params.at("id");
+  auto b = storage_.building(id);
+  if (!b) return problem(404, "building_not_found", "no building " + id);
+  return json_response(200, encode_building(*b, storage_.active_characteristic(id)));
+}
+
+HttpResponse RestApi::post_calibration(const HttpRequest& req, const Principal* p) {
+  if (!is_json(req))
+    return problem(415, "unsupported_media_type", "POST /v1/buildings/{id}/calibrations takes application/json");
+  const std::string& id = req.params.at("id");
+  auto b = storage_.building(id);
+  if (!b) return problem(404, "building_not_found", "no building " + id);
+  std::vector<engine::CalibrationReading> readings;
+  engine::CharacteristicOptions fit_options;
+  std::string readings_json;
+  if (auto e = decode_calibration_request(req.body, *b, readings, fit_options, readings_json)) return decode_problem(*e);
+  const engine::CharacteristicResult fit =
+      engine::fit_characteristic(std::span<const engine::CalibrationReading>(readings), fit_options);
+  if (!fit.ok())  // nothing is stored: the previous characteristic stays active
+    return problem(422, engine::to_string(fit.error), fit.message);
+  CampaignRecord campaign{"cal_" + to_hex(random_bytes(8)), b->id, unix_now_s(), std::move(readings_json)};
+  CharacteristicRecord c = characteristic_record(fit.fit.characteristic);
+  c.id = "ch_" + to_hex(random_bytes(8));
+  c.building_id = b->id;
+  c.campaign_id = campaign.id;
+  c.created_unix_s = campaign.created_unix_s;
+  c.active = true;
+  WriteBatch batch;
+  batch.insert_campaigns.push_back(std::move(campaign));
+  batch.insert_characteristics.push_back(c);
+  if (std::string e = storage_.write(std::move(batch)); !e.empty()) return problem(503, "storage_unavailable", e);
+  log_event("info", "building_calibrate",
+            {LogField::str("building_id", b->id), LogField::str("characteristic_id", c.id),
+             LogField::str("model", c.model), LogField::str("key_id", p->key_id)});
+  HttpResponse res = json_response(201, encode_characteristic(c));
+  res.headers.emplace_back("Location", "/v1/buildings/" + b->id + "/characteristics");
+  return res;
+}
+
+HttpResponse RestApi::list_characteristics(const HttpRequest& req, const Principal*) {
+  const std::string& id = req.params.at("id");
+  if (!storage_.building(id)) return problem(404, "building_not_found", "no building " + id);
+  return json_response(200, encode_characteristic_list(id, storage_.characteristics(id)));
 }
 
 }  // namespace wikaf::app

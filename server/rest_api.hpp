@@ -4,6 +4,7 @@
 //
 // Access: /livez, /readyz, /metrics are public. A device key reaches its own user's sessions;
 // an operator key reads every session; an admin key does everything, including keys and deletion.
+// Buildings and their calibrations: admins create and calibrate, operators read.
 #include <chrono>
 #include <cstddef>
 #include <mutex>
@@ -76,6 +77,11 @@ class RestApi {
   HttpResponse create_key(const HttpRequest&, const Principal*);
   HttpResponse list_keys(const HttpRequest&, const Principal*);
   HttpResponse revoke_key(const HttpRequest&, const Principal*);
+  HttpResponse create_building(const HttpRequest&, const Principal*);
+  HttpResponse list_buildings(const HttpRequest&, const Principal*);
+  HttpResponse get_building(const HttpRequest&, const Principal*);
+  HttpResponse post_calibration(const HttpRequest&, const Principal*);
+  HttpResponse list_characteristics(const HttpRequest&, const Principal*);
 
   /// The session if it exists and the principal may see it; else the problem response in out.
   std::optional<SessionRecord> visible_session(const HttpRequest& req, const Principal& p, bool write,

@@ -40,6 +40,11 @@ bool session_options_from(const SessionRecord& record, SessionSetup& setup, engi
   }
   if (!parse_motion_model(record.motion_model, options.motion_model, error)) return false;
   options.origin = setup.origin;
+  if (setup.building) {  // the building as it stood when the session was opened (its snapshot)
+    options.floor.levels = setup.building->levels;
+    options.floor.default_floor_height_m = setup.building->default_floor_height_m;
+    options.floor.characteristic = setup.building->characteristic;
+  }
   return true;
 }
 
@@ -94,23 +99,29 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
   live->engine = std::make_unique<engine::Session>(options, *prefilter_);
   live->last_activity_s = steady_now_s();
   // Replay the stored epochs (the checkpoint) in processing order.
-  std::int64_t after = 0;
-  for (;;) {
+  const bool ok = replay_stored(record, live->setup, error, [&](const EpochRecord&, const engine::Epoch& epoch) {
+    live->engine->process(epoch);
+    if (replayed) ++*replayed;
+  });
+  return ok ? live : nullptr;
+}
+
+bool SessionManager::replay_stored(const SessionRecord& record, const SessionSetup& setup, std::string& error,
+                                   const std::function<void(const EpochRecord&, const engine::Epoch&)>& each) const {
+  for (std::int64_t after = 0;;) {
     const auto page = storage_.epochs(record.id, after, std::nullopt, std::nullopt, 2000);
-    if (page.empty()) break;
+    if (page.empty()) return true;
     for (const EpochRecord& e : page) {
       std::vector<engine::Epoch> decoded;
       if (auto err = decode_epochs(e.raw_json, decoded); err || decoded.size() != 1) {
         error = "session " + record.id + " epoch " + std::to_string(e.n) + ": stored epoch does not decode";
-        return nullptr;
+        return false;
       }
-      if (e.n == 1 && live->setup.anchor && !decoded[0].anchor) decoded[0].anchor = live->setup.anchor;
-      live->engine->process(decoded[0]);
+      if (e.n == 1 && setup.anchor && !decoded[0].anchor) decoded[0].anchor = setup.anchor;
+      each(e, decoded[0]);
       after = e.n;
-      if (replayed) ++*replayed;
     }
   }
-  return live;
 }
 
 std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const SessionRecord& record,
@@ -122,21 +133,11 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
   engine::Session session(options, *prefilter_);
   std::vector<EpochRecord> records;
   std::vector<engine::Estimate> estimates;
-  for (std::int64_t after = 0;;) {
-    const auto page = storage_.epochs(record.id, after, std::nullopt, std::nullopt, 2000);
-    if (page.empty()) break;
-    for (const EpochRecord& e : page) {
-      std::vector<engine::Epoch> decoded;
-      if (auto err = decode_epochs(e.raw_json, decoded); err || decoded.size() != 1) {
-        error = "session " + record.id + " epoch " + std::to_string(e.n) + ": stored epoch does not decode";
-        return std::nullopt;
-      }
-      if (e.n == 1 && setup.anchor && !decoded[0].anchor) decoded[0].anchor = setup.anchor;
-      estimates.push_back(session.process(decoded[0]));
-      records.push_back(e);
-      after = e.n;
-    }
-  }
+  const bool ok = replay_stored(record, setup, error, [&](const EpochRecord& e, const engine::Epoch& epoch) {
+    estimates.push_back(session.process(epoch));
+    records.push_back(e);
+  });
+  if (!ok) return std::nullopt;
   const std::vector<engine::SmoothedState> smooth =
       engine::rts_smooth(session.history(), session.layout(), session.state_bounds());
   const engine::StateLayout& L = session.layout();

@@ -81,6 +81,10 @@ class SessionManager {
   struct Live;
   std::shared_ptr<Live> find(const std::string& id) const;
   std::shared_ptr<Live> build(const SessionRecord& record, std::string& error, std::int64_t* replayed);
+  /// Decodes the session's stored epochs in processing order and hands each to `each` (the
+  /// setup's anchor goes into the first); false with error if one does not decode.
+  bool replay_stored(const SessionRecord& record, const SessionSetup& setup, std::string& error,
+                     const std::function<void(const EpochRecord&, const engine::Epoch&)>& each) const;
   void reaper_loop();
 
   Storage& storage_;
@@ -96,6 +100,9 @@ class SessionManager {
 };
 
 /// The engine options of a session from its stored setup; false with error if they are invalid.
+/// A session opened in a building gets the building's levels, default floor height and the
+/// characteristic that was active at open, from the snapshot in its setup (not from the building
+/// tables), so a replay after a restart gives the same estimates whatever was calibrated since.
 bool session_options_from(const SessionRecord& record, SessionSetup& setup, engine::SessionOptions& options,
                           std::string& error);
 

@@ -149,6 +149,43 @@ KeyRecord read_key(const Statement& s) {
   return k;
 }
 
+constexpr const char* kCharacteristicColumns =
+    "id, building_id, campaign_id, model, has_offset, coefficients_json, covariance_json, t_values_json, t_critical, "
+    "residual_rms_hpa, sigma0_hpa, degrees_of_freedom, readings, levels, reference_height_m, reference_pressure_hpa, "
+    "created_unix_s, active";
+
+CharacteristicRecord read_characteristic(const Statement& s) {
+  CharacteristicRecord c;
+  c.id = s.text(0);
+  c.building_id = s.text(1);
+  c.campaign_id = s.text(2);
+  c.model = s.text(3);
+  c.has_offset = s.integer(4) != 0;
+  c.coefficients_json = s.text(5);
+  c.covariance_json = s.text(6);
+  c.t_values_json = s.text(7);
+  c.t_critical = s.real(8);
+  c.residual_rms_hpa = s.real(9);
+  c.sigma0_hpa = s.real(10);
+  c.degrees_of_freedom = static_cast<int>(s.integer(11));
+  c.readings = static_cast<int>(s.integer(12));
+  c.levels = static_cast<int>(s.integer(13));
+  c.reference_height_m = s.real(14);
+  c.reference_pressure_hpa = s.real(15);
+  c.created_unix_s = s.real(16);
+  c.active = s.integer(17) != 0;
+  return c;
+}
+
+/// The levels of a building, by ordinal.
+std::vector<LevelRecord> read_levels(sqlite3* db, const std::string& building_id) {
+  Statement s(db, "SELECT ordinal, name, height_m FROM levels WHERE building_id = ? ORDER BY ordinal");
+  s.bind(1, building_id);
+  std::vector<LevelRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(LevelRecord{static_cast<int>(s.integer(0)), s.text(1), s.real(2)});
+  return out;
+}
+
 }  // namespace
 
 struct Storage::Impl {
@@ -263,6 +300,38 @@ struct Storage::Impl {
       Statement s(writer_db, "UPDATE api_keys SET revoked_unix_s = ? WHERE id = ? AND revoked_unix_s IS NULL");
       s.bind(1, r.at_unix_s).bind(2, r.id);
       if (s.step() != SQLITE_DONE) return std::string("revoke key: ") + s.error();
+    }
+    for (const BuildingRecord& r : b.insert_buildings) {
+      Statement s(writer_db, "INSERT INTO buildings (id, name, default_floor_height_m, created_unix_s) VALUES (?,?,?,?)");
+      s.bind(1, r.id).bind(2, r.name).bind(3, r.default_floor_height_m).bind(4, r.created_unix_s);
+      if (s.step() != SQLITE_DONE) return std::string("insert building: ") + s.error();
+      for (const LevelRecord& l : r.levels) {
+        Statement ls(writer_db, "INSERT INTO levels (building_id, ordinal, name, height_m) VALUES (?,?,?,?)");
+        ls.bind(1, r.id).bind(2, l.ordinal).bind(3, l.name).bind(4, l.height_m);
+        if (ls.step() != SQLITE_DONE) return std::string("insert level: ") + ls.error();
+      }
+    }
+    for (const CampaignRecord& r : b.insert_campaigns) {
+      Statement s(writer_db,
+                  "INSERT INTO calibration_campaigns (id, building_id, created_unix_s, readings_json) VALUES (?,?,?,?)");
+      s.bind(1, r.id).bind(2, r.building_id).bind(3, r.created_unix_s).bind(4, r.readings_json);
+      if (s.step() != SQLITE_DONE) return std::string("insert campaign: ") + s.error();
+    }
+    for (const CharacteristicRecord& c : b.insert_characteristics) {
+      if (c.active) {
+        Statement d(writer_db, "UPDATE characteristics SET active = 0 WHERE building_id = ? AND active = 1");
+        d.bind(1, c.building_id);
+        if (d.step() != SQLITE_DONE) return std::string("deactivate characteristic: ") + d.error();
+      }
+      Statement s(writer_db, (std::string("INSERT INTO characteristics (") + kCharacteristicColumns +
+                              ") VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)")
+                                 .c_str());
+      s.bind(1, c.id).bind(2, c.building_id).bind(3, c.campaign_id).bind(4, c.model).bind(5, c.has_offset ? 1 : 0);
+      s.bind(6, c.coefficients_json).bind(7, c.covariance_json).bind(8, c.t_values_json).bind(9, c.t_critical);
+      s.bind(10, c.residual_rms_hpa).bind(11, c.sigma0_hpa).bind(12, c.degrees_of_freedom).bind(13, c.readings);
+      s.bind(14, c.levels).bind(15, c.reference_height_m).bind(16, c.reference_pressure_hpa);
+      s.bind(17, c.created_unix_s).bind(18, c.active ? 1 : 0);
+      if (s.step() != SQLITE_DONE) return std::string("insert characteristic: ") + s.error();
     }
     return "";
   }
@@ -431,6 +500,47 @@ int Storage::active_admin_keys() {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db, "SELECT COUNT(*) FROM api_keys WHERE role = 'admin' AND revoked_unix_s IS NULL");
   return s.step() == SQLITE_ROW ? static_cast<int>(s.integer(0)) : 0;
+}
+
+std::optional<BuildingRecord> Storage::building(const std::string& id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT id, name, default_floor_height_m, created_unix_s FROM buildings WHERE id = ?");
+  s.bind(1, id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  BuildingRecord b{s.text(0), s.text(1), s.real(2), s.real(3), {}};
+  b.levels = read_levels(impl_->reader_db, b.id);
+  return b;
+}
+
+std::vector<BuildingRecord> Storage::buildings() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              "SELECT id, name, default_floor_height_m, created_unix_s FROM buildings ORDER BY created_unix_s, id");
+  std::vector<BuildingRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(BuildingRecord{s.text(0), s.text(1), s.real(2), s.real(3), {}});
+  for (BuildingRecord& b : out) b.levels = read_levels(impl_->reader_db, b.id);
+  return out;
+}
+
+std::vector<CharacteristicRecord> Storage::characteristics(const std::string& building_id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kCharacteristicColumns +
+                                 " FROM characteristics WHERE building_id = ? ORDER BY created_unix_s DESC, rowid DESC")
+                                    .c_str());
+  s.bind(1, building_id);
+  std::vector<CharacteristicRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_characteristic(s));
+  return out;
+}
+
+std::optional<CharacteristicRecord> Storage::active_characteristic(const std::string& building_id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kCharacteristicColumns +
+                                 " FROM characteristics WHERE building_id = ? AND active = 1")
+                                    .c_str());
+  s.bind(1, building_id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return read_characteristic(s);
 }
 
 }  // namespace wikaf::app

@@ -62,6 +62,50 @@ struct KeyRecord {
   std::optional<double> revoked_unix_s;
 };
 
+struct LevelRecord {
+  int ordinal = 0;              ///< 0 = ground, negative below
+  std::string name;
+  double height_m = 0.0;
+};
+
+struct BuildingRecord {
+  std::string id;
+  std::string name;
+  double default_floor_height_m = 3.0;
+  double created_unix_s = 0.0;
+  std::vector<LevelRecord> levels;  ///< by ordinal
+};
+
+/// A calibration campaign: the raw readings as uploaded (JSON text, api_json).
+struct CampaignRecord {
+  std::string id;
+  std::string building_id;
+  double created_unix_s = 0.0;
+  std::string readings_json;
+};
+
+/// A fitted characteristic; the vectors/matrix are JSON texts (api_json converts them).
+struct CharacteristicRecord {
+  std::string id;
+  std::string building_id;
+  std::string campaign_id;
+  std::string model;              ///< "linear" | "parabolic" | "hyperbolic"
+  bool has_offset = true;
+  std::string coefficients_json;  ///< [b, a, c]
+  std::string covariance_json;    ///< [[..],[..],[..]]
+  std::string t_values_json;      ///< [t_b, t_a, t_c]
+  double t_critical = 0.0;
+  double residual_rms_hpa = 0.0;
+  double sigma0_hpa = 0.0;
+  int degrees_of_freedom = 0;
+  int readings = 0;
+  int levels = 0;
+  double reference_height_m = 0.0;
+  double reference_pressure_hpa = 0.0;
+  double created_unix_s = 0.0;
+  bool active = false;
+};
+
 /// One atomic unit of writes.
 struct WriteBatch {
   std::vector<SessionRecord> insert_sessions;
@@ -80,6 +124,10 @@ struct WriteBatch {
     double at_unix_s = 0.0;
   };
   std::vector<Revoke> revoke_keys;
+  std::vector<BuildingRecord> insert_buildings;  ///< with their levels
+  std::vector<CampaignRecord> insert_campaigns;
+  /// Inserted after the campaigns; an active one deactivates the building's previous active one.
+  std::vector<CharacteristicRecord> insert_characteristics;
 };
 
 struct StorageOptions {
@@ -122,6 +170,12 @@ class Storage {
   std::optional<KeyRecord> key_by_hash(const std::string& hash_hex);
   std::vector<KeyRecord> keys();
   int active_admin_keys();
+
+  std::optional<BuildingRecord> building(const std::string& id);
+  std::vector<BuildingRecord> buildings();  ///< by creation time, then id
+  /// A building's characteristics, newest first.
+  std::vector<CharacteristicRecord> characteristics(const std::string& building_id);
+  std::optional<CharacteristicRecord> active_characteristic(const std::string& building_id);
 
  private:
   struct Impl;

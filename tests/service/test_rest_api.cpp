@@ -381,7 +381,19 @@ TEST_F(RestApiTest, RoleMatrix) {
       {"POST", "/v1/keys", 401, 403, 403, 201, 403},
       {"GET", "/v1/keys", 401, 403, 403, 200, 403},
       {"DELETE", "/v1/keys/{id}", 401, 403, 403, 204, 403},
+      {"POST", "/v1/buildings", 401, 403, 403, 201, 403},
+      {"GET", "/v1/buildings", 401, 403, 200, 200, 403},
+      {"GET", "/v1/buildings/{id}", 401, 403, 200, 200, 403},
+      {"POST", "/v1/buildings/{id}/calibrations", 401, 403, 403, 201, 403},
+      {"GET", "/v1/buildings/{id}/characteristics", 401, 403, 200, 200, 403},
   };
+  const std::string building_body = R"({"name":"b","levels":[{"ordinal":0,"height_m":0},{"ordinal":1,"height_m":3.7}]})";
+  auto made = api_.call("POST", "/v1/buildings", admin, building_body);
+  ASSERT_EQ(made.status, 201) << made.body;
+  const std::string building = body_json(made).value("id", "");
+  const std::string calibration =
+      R"({"readings":[{"level":0,"pressure_hpa":980.0},{"level":0,"pressure_hpa":980.01},)"
+      R"({"level":1,"pressure_hpa":979.57},{"level":1,"pressure_hpa":979.585},{"level":1,"pressure_hpa":979.575}]})";
   std::set<std::pair<std::string, std::string>> covered;
   for (const Row& row : rows) {
     covered.emplace(row.method, row.route);
@@ -395,8 +407,11 @@ TEST_F(RestApiTest, RoleMatrix) {
         auto k = body_json(api_.call("POST", "/v1/keys", admin, "{\"role\":\"device\",\"user\":\"zed\"}"));
         path.replace(9, 4, k.value("id", ""));
       }
+      if (path.find("/v1/buildings/{id}") == 0) path.replace(14, 4, building);
       std::string body;
       if (row.method == "POST" && row.route == "/v1/sessions") body = "{}";
+      if (row.method == "POST" && row.route == "/v1/buildings") body = building_body;
+      if (row.route.ends_with("/calibrations")) body = calibration;
       if (row.route == "/v1/keys" && row.method == "POST") body = "{\"role\":\"device\",\"user\":\"yan\"}";
       if (row.route.ends_with("/epochs")) body = json_array(epochs, next_epoch, next_epoch + 1);
       auto r = api_.call(row.method, path, key, body);
