@@ -61,7 +61,7 @@ void print_table(const engine::Scenario& sc, const std::vector<engine::ScenarioE
 
 int cmd_eval(int argc, char** argv) {
   Args args(argc, argv,
-            {"scenario", "seeds", "first-seed", "model", "prefilter", "rules", "out-dir", "rate-hz", "report"},
+            {"scenario", "seeds", "first-seed", "model", "prefilter", "rules", "out-dir", "rate-hz", "report", "profile"},
             {"help", "help-logs", "no-outliers", "no-disturbances", "drop-satless"});
   if (args.flag("help")) {
     std::fputs(kEvalHelp, stdout);

@@ -34,7 +34,8 @@ const char* kEvalLogsHelp =
     "  --prefilter   pass-through or clips (default: clips when built in)\n"
     "  --drop-satless  drop GNSS fixes with no satellites in use (default: keep, as low-quality fixes)\n"
     "Device profile: the stochastic model is the 'phone' profile (compass offset prior 25 deg, phone\n"
-    "GNSS, Weinberg steps); WIKAF_DEVICE_PROFILE=paper selects the paper's Table 1 instruments instead.\n"
+    "GNSS, Weinberg steps); --profile paper (or WIKAF_DEVICE_PROFILE=paper) selects the paper's Table 1\n"
+    "instruments instead.\n"
     "Exit status 0, or 1 when a log cannot be read, has no landmarks, or an output cannot be written.\n";
 
 void print_row(const char* walk, const char* method, const import::ScoreSummary& s) {
@@ -81,12 +82,15 @@ int cmd_eval_logs(const std::vector<std::string>& logs, Args& args) {
     std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
     return 1;
   }
-  if (const char* env = std::getenv("WIKAF_DEVICE_PROFILE"); env && *env) {
-    if (!parse_device_profile(env, opt.profile, error)) {
-      std::fprintf(stderr, "wikaf eval: WIKAF_DEVICE_PROFILE: %s\n", error.c_str());
-      return 1;
-    }
+  std::string profile_text = args.value_or("profile", "");
+  if (profile_text.empty()) {
+    if (const char* env = std::getenv("WIKAF_DEVICE_PROFILE"); env && *env) profile_text = env;
   }
+  if (!profile_text.empty() && !parse_device_profile(profile_text, opt.profile, error)) {
+    std::fprintf(stderr, "wikaf eval: --profile: %s\n", error.c_str());
+    return 2;
+  }
+
   if (auto r = args.value("rate-hz")) {
     char* end = nullptr;
     opt.epoch_rate_hz = std::strtod(r->c_str(), &end);
