@@ -726,6 +726,7 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"keep_alive_timeout_s", c.keep_alive_timeout_s},
             {"read_timeout_s", c.read_timeout_s},
             {"write_timeout_s", c.write_timeout_s},
+            {"request_deadline_s", c.request_deadline_s},
             {"max_body_bytes", c.max_body_bytes},
             {"max_batch_epochs", c.max_batch_epochs},
             {"idle_timeout_s", c.idle_timeout_s},

@@ -2,10 +2,19 @@
 #include "server/http_server.hpp"
 
 #include <httplib.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cctype>
+#include <condition_variable>
+#include <filesystem>
+#include <unordered_map>
 #include <cmath>
 #include <mutex>
 #include <regex>
@@ -98,7 +107,106 @@ struct HttpServer::Impl {
   int port = -1;
   socket_t listen_socket = INVALID_SOCKET;
 
+  // The request-deadline watchdog. cpp-httplib gives no hook on accepted connections, so the
+  // watchdog finds them itself: the process's sockets (/proc/self/fd) bound to our port with a
+  // peer. A connection's clock starts when the watchdog first sees it, restarts at each request
+  // that reached dispatch (matched by the peer's address and port), and restarts while unread
+  // bytes wait in its buffer (queued behind busy workers, not trickling).
+  std::mutex watch_mutex;
+  std::condition_variable watch_cv;
+  bool watch_stop = false;
+  std::thread watchdog;
+  std::unordered_map<std::string, double> last_request_s;  ///< peer "addr:port" -> time
+  std::unordered_map<ino_t, double> first_seen_s;          ///< socket inode -> time
+  std::atomic<std::uint64_t> stalled_closed{0};
+
+  static double now_s() {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  }
+  static std::string peer_of(const sockaddr_storage& a) {
+    char host[INET6_ADDRSTRLEN] = {};
+    int p = 0;
+    if (a.ss_family == AF_INET) {
+      const auto* v4 = reinterpret_cast<const sockaddr_in*>(&a);
+      ::inet_ntop(AF_INET, &v4->sin_addr, host, sizeof host);
+      p = ntohs(v4->sin_port);
+    } else if (a.ss_family == AF_INET6) {
+      const auto* v6 = reinterpret_cast<const sockaddr_in6*>(&a);
+      ::inet_ntop(AF_INET6, &v6->sin6_addr, host, sizeof host);
+      p = ntohs(v6->sin6_port);
+    }
+    return std::string(host) + ":" + std::to_string(p);
+  }
+  static int port_of(const sockaddr_storage& a) {
+    if (a.ss_family == AF_INET) return ntohs(reinterpret_cast<const sockaddr_in*>(&a)->sin_port);
+    if (a.ss_family == AF_INET6) return ntohs(reinterpret_cast<const sockaddr_in6*>(&a)->sin6_port);
+    return -1;
+  }
+  void note_request(const std::string& addr, int remote_port) {
+    std::lock_guard lock(watch_mutex);
+    last_request_s[addr + ":" + std::to_string(remote_port)] = now_s();
+  }
+  void watch_once(double deadline_s) {
+    const double now = now_s();
+    std::unordered_map<ino_t, double> seen;
+    std::error_code ec;
+    for (const auto& entry : std::filesystem::directory_iterator("/proc/self/fd", ec)) {
+      const int fd = std::atoi(entry.path().filename().c_str());
+      struct stat st {};
+      if (::fstat(fd, &st) != 0 || !S_ISSOCK(st.st_mode)) continue;
+      sockaddr_storage local{}, remote{};
+      socklen_t ll = sizeof local, rl = sizeof remote;
+      if (::getsockname(fd, reinterpret_cast<sockaddr*>(&local), &ll) != 0 || port_of(local) != port) continue;
+      if (::getpeername(fd, reinterpret_cast<sockaddr*>(&remote), &rl) != 0) continue;  // the listener
+      // Unread bytes in the kernel's buffer: the connection waits for a worker (queued behind busy
+      // ones) rather than trickling into one; its clock starts again.
+      int pending = 0;
+      const bool queued = ::ioctl(fd, FIONREAD, &pending) == 0 && pending > 0;
+      std::lock_guard lock(watch_mutex);
+      if (queued) {
+        seen[st.st_ino] = now;
+        continue;
+      }
+      auto it = first_seen_s.find(st.st_ino);
+      const double first = it == first_seen_s.end() ? now : it->second;
+      seen[st.st_ino] = first;
+      double last = first;
+      if (auto r = last_request_s.find(peer_of(remote)); r != last_request_s.end()) last = std::max(last, r->second);
+      if (now - last > deadline_s) {
+        ::shutdown(fd, SHUT_RDWR);  // the worker's read fails and it moves on
+        ++stalled_closed;
+      }
+    }
+    std::lock_guard lock(watch_mutex);
+    first_seen_s.swap(seen);
+    for (auto it = last_request_s.begin(); it != last_request_s.end();)
+      it = now - it->second > 2 * deadline_s + 60 ? last_request_s.erase(it) : std::next(it);
+  }
+  void start_watchdog() {
+    const double deadline_s = options.request_deadline_s;
+    if (!(deadline_s > 0) || watchdog.joinable()) return;
+    watchdog = std::thread([this, deadline_s] {
+      const auto period = std::chrono::duration<double>(std::clamp(deadline_s / 4, 0.05, 1.0));
+      std::unique_lock lock(watch_mutex);
+      while (!watch_stop) {
+        lock.unlock();
+        watch_once(deadline_s);
+        lock.lock();
+        watch_cv.wait_for(lock, period, [this] { return watch_stop; });
+      }
+    });
+  }
+  void stop_watchdog() {
+    {
+      std::lock_guard lock(watch_mutex);
+      watch_stop = true;
+    }
+    watch_cv.notify_all();
+    if (watchdog.joinable()) watchdog.join();
+  }
+
   void dispatch(const httplib::Request& in, httplib::Response& out) {
+    if (options.request_deadline_s > 0) note_request(in.remote_addr, in.remote_port);
     HttpRequest req = convert(in);
     std::smatch m;
     std::vector<std::string> allowed;
@@ -195,18 +303,25 @@ int HttpServer::bind(std::string& error) {
 }
 
 void HttpServer::start() {
+  impl_->start_watchdog();
   impl_->thread = std::thread([this] { impl_->server.listen_after_bind(); });
   // cpp-httplib's stop() is a no-op until the accept loop runs: wait for it, so that a stop()
   // right after start() cannot be lost.
   for (int i = 0; i < 5000 && !impl_->server.is_running(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
 }
 
-void HttpServer::run() { impl_->server.listen_after_bind(); }
+void HttpServer::run() {
+  impl_->start_watchdog();
+  impl_->server.listen_after_bind();
+}
+
+std::uint64_t HttpServer::stalled_connections_closed() const { return impl_->stalled_closed.load(); }
 
 void HttpServer::stop() {
   if (!impl_) return;
   impl_->server.stop();
   if (impl_->thread.joinable()) impl_->thread.join();
+  impl_->stop_watchdog();
 }
 
 int HttpServer::port() const { return impl_->port; }

@@ -47,6 +47,10 @@ struct HttpServerOptions {
   double write_timeout_s = 5.0;
   std::size_t max_body_bytes = 8u << 20;
   int listen_backlog = 128;         ///< pending connections (cpp-httplib 0.11 alone listens with 5)
+  /// A connection must deliver a complete request within this long after it opened or after its
+  /// previous request, else it is shut down (slow or stalled clients; cpp-httplib 0.11 restarts
+  /// its read timeout on every byte). 0 = off.
+  double request_deadline_s = 30.0;
 };
 
 class HttpServer {
@@ -68,6 +72,8 @@ class HttpServer {
   /// Serves on this thread until stop() (after bind).
   void run();
   void stop();
+  /// Connections shut down for missing the request deadline so far.
+  std::uint64_t stalled_connections_closed() const;
   int port() const;
   /// (method, pattern) of every registered route.
   std::vector<std::pair<std::string, std::string>> routes() const;

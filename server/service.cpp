@@ -73,6 +73,7 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   ho.keep_alive_timeout_s = config.keep_alive_timeout_s;
   ho.read_timeout_s = config.read_timeout_s;
   ho.write_timeout_s = config.write_timeout_s;
+  ho.request_deadline_s = config.request_deadline_s;
   ho.max_body_bytes = config.max_body_bytes;
   impl->http = std::make_unique<HttpServer>(ho);
   impl->api->install(*impl->http);

@@ -38,7 +38,7 @@ bool parse_listen(const std::string& text, std::string& host, int& port, std::st
 const std::vector<std::string>& setting_names() {
   static const std::vector<std::string> names = {
       "listen",         "ws_port",           "db",           "prefilter",      "rules",          "synchronous",
-      "http_threads",   "keep_alive_max",    "listen_backlog",    "keep_alive_timeout_s", "read_timeout_s", "write_timeout_s",
+      "http_threads",   "keep_alive_max",    "listen_backlog",    "keep_alive_timeout_s", "read_timeout_s", "write_timeout_s", "request_deadline_s",
       "max_body_bytes", "max_batch_epochs",  "idle_timeout_s", "rate_per_s",   "rate_burst",     "admin_key",
       "log_level"};
   return names;
@@ -76,6 +76,8 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
     return to_double(value, 0.001, 3600, d) ? (c.keep_alive_timeout_s = d, true) : bad("must be 0.001..3600");
   if (name == "read_timeout_s")
     return to_double(value, 0.001, 3600, d) ? (c.read_timeout_s = d, true) : bad("must be 0.001..3600");
+  if (name == "request_deadline_s")
+    return to_double(value, 0, 86400, d) ? (c.request_deadline_s = d, true) : bad("must be 0..86400 (0 = off)");
   if (name == "write_timeout_s")
     return to_double(value, 0.001, 3600, d) ? (c.write_timeout_s = d, true) : bad("must be 0.001..3600");
   if (name == "max_body_bytes")

@@ -23,6 +23,7 @@ struct ServiceConfig {
   double keep_alive_timeout_s = 5.0;
   double read_timeout_s = 5.0;
   double write_timeout_s = 5.0;
+  double request_deadline_s = 30.0;  ///< a complete request within this, else the connection is cut (0 = off)
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;
   double idle_timeout_s = 3600.0;       ///< open sessions with no epoch for this long are closed
