@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <memory>
 #include <chrono>
 #include <thread>
 
@@ -29,18 +30,25 @@ int connect_local(int port) {
   return fd;
 }
 
-TEST(SlowClients, ATricklingClientIsCutOffAndTheWorkerServesOthers) {
+// A server on 127.0.0.1, port 0, answering GET /ping, with a request deadline of 1 s.
+std::unique_ptr<HttpServer> ping_server(int threads, int& port) {
   HttpServerOptions o;
   o.port = 0;
-  o.threads = 1;               // one worker: the trickler would hold the whole server
+  o.threads = threads;
   o.read_timeout_s = 5.0;      // restarted by every byte in cpp-httplib 0.11
   o.request_deadline_s = 1.0;  // a complete request within 1 s
-  HttpServer server(o);
-  server.route("GET", "/ping", [](const HttpRequest&) { return HttpResponse{200, "text/plain", "pong", {}}; });
+  auto server = std::make_unique<HttpServer>(o);
+  server->route("GET", "/ping", [](const HttpRequest&) { return HttpResponse{200, "text/plain", "pong", {}}; });
   std::string error;
-  const int port = server.bind(error);
-  ASSERT_GT(port, 0) << error;
-  server.start();
+  port = server->bind(error);
+  if (port > 0) server->start();
+  return server;
+}
+
+TEST(SlowClients, ATricklingClientIsCutOffAndTheWorkerServesOthers) {
+  int port = 0;
+  auto server = ping_server(1, port);  // one worker: the trickler would hold the whole server
+  ASSERT_GT(port, 0);
 
   const int fd = connect_local(port);
   ASSERT_GE(fd, 0);
@@ -59,7 +67,7 @@ TEST(SlowClients, ATricklingClientIsCutOffAndTheWorkerServesOthers) {
   const double waited_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_EQ(r.status, 200) << r.error;
   EXPECT_LT(waited_s, 4.0);  // without the deadline: about 8 s (until the trickler gives up)
-  EXPECT_GE(server.stalled_connections_closed(), 1u);
+  EXPECT_GE(server->stalled_connections_closed(), 1u);
   // The trickler's connection was shut down: a read sees the end (or an error), not a response.
   char buf[64];
   const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
@@ -67,26 +75,19 @@ TEST(SlowClients, ATricklingClientIsCutOffAndTheWorkerServesOthers) {
   cut = true;
   trickle.join();
   ::close(fd);
-  server.stop();
+  server->stop();
 }
 
 TEST(SlowClients, PromptClientsOnKeepAliveAreNotCutOff) {
-  HttpServerOptions o;
-  o.port = 0;
-  o.threads = 2;
-  o.request_deadline_s = 1.0;
-  HttpServer server(o);
-  server.route("GET", "/ping", [](const HttpRequest&) { return HttpResponse{200, "text/plain", "pong", {}}; });
-  std::string error;
-  const int port = server.bind(error);
-  ASSERT_GT(port, 0) << error;
-  server.start();
+  int port = 0;
+  auto server = ping_server(2, port);
+  ASSERT_GT(port, 0);
   for (int i = 0; i < 12; ++i) {  // 3 s of requests every 0.25 s
     EXPECT_EQ(http_call("127.0.0.1", port, "GET", "/ping", "", "", {}, 5.0).status, 200);
     std::this_thread::sleep_for(std::chrono::milliseconds(250));
   }
-  EXPECT_EQ(server.stalled_connections_closed(), 0u);
-  server.stop();
+  EXPECT_EQ(server->stalled_connections_closed(), 0u);
+  server->stop();
 }
 
 }  // namespace
