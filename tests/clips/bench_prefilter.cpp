@@ -12,6 +12,7 @@
 
 #include "engine/clips/clips_prefilter.hpp"
 #include "engine/units.hpp"
+#include "session_bookkeeping.hpp"
 
 using namespace wikaf;
 
@@ -73,17 +74,7 @@ int main(int argc, char** argv) {
     const auto t1 = std::chrono::steady_clock::now();
     if (k >= 1000) us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
     if (!out.flags.empty()) ++flagged;
-    // the session's bookkeeping
-    for (const auto& f : local) {
-      cx.last_fix[f.receiver] = {true, t, f.y_east_m, f.x_north_m};
-      if (out.gnss[f.receiver].verdict != engine::Verdict::reject) cx.last_accepted_fix[f.receiver] = cx.last_fix[f.receiver];
-    }
-    for (const auto& c : ep.compass) cx.last_compass_rad[c.sensor] = c.azimuth_rad;
-    for (const auto& p : ep.pressure) cx.last_pressure_hpa[p.sensor] = p.pressure_hpa;
-    cx.last_step_count = steps;
-    cx.last_step_t_s = t;
-    cx.last_epoch_t_s = t;
-    ++cx.epochs_seen;
+    clips::testing::remember_epoch(cx, ep, local, out, t, steps);
   }
   // The median of each fifth of the run as well: on a shared machine the best fifth is the figure
   // least disturbed by other processes.

@@ -12,6 +12,7 @@
 #include "engine/clips/clips_prefilter.hpp"
 #include "engine/units.hpp"
 #include "server/rules_check.hpp"
+#include "session_bookkeeping.hpp"
 
 namespace wikaf::clips::testing {
 
@@ -114,22 +115,7 @@ class SimulatedSession {
       const double dt = k == 0 ? 0.0 : t - cx.last_epoch_t_s;
       const engine::PrefilterOutput o = pf.assess({ep, local, pr, cx, model, dt});
       out.push_back(fingerprint(o));
-      // the session's bookkeeping
-      for (const auto& f : local) {
-        cx.last_fix[f.receiver] = {true, t, f.y_east_m, f.x_north_m};
-        if (o.gnss[f.receiver].verdict == engine::Verdict::reject) {
-          ++cx.consecutive_gnss_rejections[f.receiver];
-        } else {
-          cx.consecutive_gnss_rejections[f.receiver] = 0;
-          cx.last_accepted_fix[f.receiver] = cx.last_fix[f.receiver];
-        }
-      }
-      for (const auto& c : ep.compass) cx.last_compass_rad[c.sensor] = c.azimuth_rad;
-      for (const auto& p : ep.pressure) cx.last_pressure_hpa[p.sensor] = p.pressure_hpa;
-      cx.last_step_count = steps;
-      cx.last_step_t_s = t;
-      cx.last_epoch_t_s = t;
-      ++cx.epochs_seen;
+      remember_epoch(cx, ep, local, o, t, steps);
       if (jump_left > 0) --jump_left;
       if (disturb_left > 0) --disturb_left;
     }

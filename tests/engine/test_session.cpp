@@ -13,6 +13,19 @@ using wikaf::engine::testing::l_walk;
 
 namespace {
 
+// The tests' local frame: sessions whose origin is fixed there, so fixes can be placed in metres.
+const GeoPoint kOrigin{48.2, 16.37, 0};
+const LocalFrame& test_frame() {
+  static const LocalFrame frame(kOrigin.lat_deg, kOrigin.lon_deg, kOrigin.height_m);
+  return frame;
+}
+SessionOptions at_origin(MotionModelKind model = MotionModelKind::causal) {
+  SessionOptions o;
+  o.motion_model = model;
+  o.origin = kOrigin;
+  return o;
+}
+
 Epoch fix_epoch(double t, const LocalFrame& frame, double y, double x, std::int64_t steps) {
   Epoch e;
   e.t_s = t;
@@ -41,10 +54,8 @@ TEST(Session, UninitialisedUntilAPositionArrives) {
 
 TEST(Session, TimeGoingBackwardsChangesNothing) {
   PassThroughPrefilter pf;
-  SessionOptions o;
-  o.origin = GeoPoint{48.2, 16.37, 0};
-  Session s(o, pf);
-  const LocalFrame frame(48.2, 16.37, 0);
+  Session s(at_origin(), pf);
+  const LocalFrame& frame = test_frame();
   s.process(fix_epoch(10, frame, 0, 0, 0));
   const StateVector before = s.filter().x();
   const Estimate est = s.process(fix_epoch(9, frame, 50, 50, 3));
@@ -55,11 +66,8 @@ TEST(Session, TimeGoingBackwardsChangesNothing) {
 TEST(Session, StandingStillHoldsPositionAndSaysSo) {
   for (MotionModelKind k : {MotionModelKind::circular, MotionModelKind::causal}) {
     PassThroughPrefilter pf;
-    SessionOptions o;
-    o.motion_model = k;
-    o.origin = GeoPoint{48.2, 16.37, 0};
-    Session s(o, pf);
-    const LocalFrame frame(48.2, 16.37, 0);
+    Session s(at_origin(k), pf);
+    const LocalFrame& frame = test_frame();
     Estimate est;
     for (int t = 0; t < 30; ++t) {
       Epoch e = fix_epoch(t, frame, 0, 0, 5);
@@ -103,10 +111,8 @@ TEST(Session, GapEscapeFollowsAConsistentStreamOfFixes) {
   // The filter is told it is somewhere else with confidence (a wrong anchor); then every fix
   // says 60 m east. The gate refuses the first few, then the escape re-opens the position.
   PassThroughPrefilter pf;
-  SessionOptions o;
-  o.origin = GeoPoint{48.2, 16.37, 0};
-  Session s(o, pf);
-  const LocalFrame frame(48.2, 16.37, 0);
+  Session s(at_origin(), pf);
+  const LocalFrame& frame = test_frame();
   Epoch first = fix_epoch(0, frame, 0, 0, 0);
   first.gnss.clear();
   first.anchor = Anchor{48.2, 16.37, std::nullopt, 0.5};
@@ -123,10 +129,8 @@ TEST(Session, GapEscapeFollowsAConsistentStreamOfFixes) {
 
 TEST(Session, IsolatedJumpsDoNotTriggerTheEscape) {
   PassThroughPrefilter pf;
-  SessionOptions o;
-  o.origin = GeoPoint{48.2, 16.37, 0};
-  Session s(o, pf);
-  const LocalFrame frame(48.2, 16.37, 0);
+  Session s(at_origin(), pf);
+  const LocalFrame& frame = test_frame();
   Estimate est;
   for (int t = 0; t < 60; ++t) {
     // Every other fix jumps 40 m in a different direction.
@@ -142,11 +146,8 @@ TEST(Session, AdversarialInputsNeverBreakTheFilter) {
   Rng rng(99);
   for (MotionModelKind k : {MotionModelKind::circular, MotionModelKind::causal}) {
     PassThroughPrefilter pf;
-    SessionOptions o;
-    o.motion_model = k;
-    o.origin = GeoPoint{48.2, 16.37, 0};
-    Session s(o, pf);
-    const LocalFrame frame(48.2, 16.37, 0);
+    Session s(at_origin(k), pf);
+    const LocalFrame& frame = test_frame();
     double t = 0;
     for (int i = 0; i < 2000; ++i) {
       t += rng.uniform() < 0.1 ? rng.uniform(0, 600) : rng.uniform(0, 2);
@@ -199,10 +200,8 @@ TEST(Smoother, SmoothedTrackIsBetterThanTheLiveFilter) {
 
 TEST(Session, EstimateCarriesFloorFromTheBarometers) {
   PassThroughPrefilter pf;
-  SessionOptions o;
-  o.origin = GeoPoint{48.2, 16.37, 0};
-  Session s(o, pf);
-  const LocalFrame frame(48.2, 16.37, 0);
+  Session s(at_origin(), pf);
+  const LocalFrame& frame = test_frame();
   Rng rng(3);
   bool changed = false;
   Estimate est;
