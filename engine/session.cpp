@@ -62,6 +62,9 @@ Session::Session(SessionOptions options, const Prefilter& prefilter)
   }
   aug_noise_.previous_gnss_bias_sigma_m = aug_noise_.gnss_bias_sigma_m;
   if (!opt_.estimate_step_scale) aug_noise_.scale_drift_per_s = 0.0;
+  const MotionNoiseOptions& mn = opt_.motion_noise;
+  bounds_ = {{layout_.v, -0.5, mn.speed_max_mps}, {layout_.scale, 0.5, 2.0}};
+  if (layout_.ar >= 0) bounds_.push_back({layout_.ar, -mn.radial_accel_max_mps2, mn.radial_accel_max_mps2});
 }
 
 Session::PredictionStep Session::predict_step(double dt, double u, double u_sigma) const {
@@ -506,13 +509,6 @@ Estimate Session::process(const Epoch& epoch) {
     if (est.mode == EstimateMode::dead_reckoning) add_flag(est, "DEAD_RECKONING");
   }
   return est;
-}
-
-std::vector<StateBound> Session::state_bounds() const {
-  const MotionNoiseOptions& mn = opt_.motion_noise;
-  std::vector<StateBound> b = {{layout_.v, -0.5, mn.speed_max_mps}, {layout_.scale, 0.5, 2.0}};
-  if (layout_.ar >= 0) b.push_back({layout_.ar, -mn.radial_accel_max_mps2, mn.radial_accel_max_mps2});
-  return b;
 }
 
 void Session::fill_estimate(Estimate& est) const {

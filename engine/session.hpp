@@ -100,7 +100,7 @@ class Session {
   const FloorTracker& floor_tracker() const { return floor_tracker_; }
   int resets() const { return resets_; }
   /// Physical bounds of the states (radial acceleration, speed, step scale).
-  std::vector<StateBound> state_bounds() const;
+  const std::vector<StateBound>& state_bounds() const { return bounds_; }
 
  private:
   struct PredictionStep {
@@ -130,6 +130,7 @@ class Session {
   double last_position_update_t_s_ = -1e300;
   AugmentedNoise aug_noise_;
   FloorTracker floor_tracker_;
+  std::vector<StateBound> bounds_;
   std::vector<FilterStep> history_;
   int segment_ = 0;
   int resets_ = 0;

@@ -111,7 +111,6 @@ TEST(AugmentedStates, GaussMarkovDecayAndStationaryRaise) {
   StateVector x = StateVector::Zero(s.size);
   x(s.bias_e[0]) = 2.0;
   StateMatrix F = StateMatrix::Identity(s.size, s.size), Q = StateMatrix::Zero(s.size, s.size);
-  StateMatrix P = StateMatrix::Identity(s.size, s.size) * 0.01;
   AugmentedNoise n;
   n.gnss_bias_sigma_m = {3.0, 5.0};
   n.gnss_bias_tau_s = {40.0, 20.0};
@@ -123,9 +122,8 @@ TEST(AugmentedStates, GaussMarkovDecayAndStationaryRaise) {
   // difference of the stationary variances.
   const double phi2 = std::exp(-2.0 / 40.0);
   EXPECT_NEAR(Q(s.bias_e[0], s.bias_e[0]), (1 - phi2) * 9.0 + (9.0 - 0.01), 1e-12);
-  // Receiver 1 unchanged: only the Gauss-Markov noise, whatever P was (no reset after updates).
+  // Receiver 1 unchanged: only the Gauss-Markov noise (no reset to stationary after updates).
   EXPECT_NEAR(Q(s.bias_n[1], s.bias_n[1]), (1 - std::exp(-2.0 / 20.0)) * 25.0, 1e-12);
-  (void)P;
 }
 
 TEST(LowpassTransition, SluggishCompassStateFollowsHeadingAndItsJacobianMatches) {
