@@ -33,6 +33,7 @@ void Ekf::reset(const StateLayout& layout, const StateVector& x0, const StateMat
 
 bool Ekf::check(const StateVector& x, const StateMatrix& P) const {
   if (!x.allFinite() || !P.allFinite()) return false;
+  if (Eigen::LLT<StateMatrix>(P).info() != Eigen::Success) return false;  // positive definite
   for (int i = 0; i < P.rows(); ++i) {
     if (!(P(i, i) > 0.0)) return false;
   }
@@ -45,7 +46,7 @@ bool Ekf::healthy() const { return initialised_ && check(x_, P_); }
 
 bool Ekf::predict(const StateVector& x_pred, const StateMatrix& F, const StateMatrix& Q) {
   StateMatrix P = sandwich_product(F, P_) + Q;
-  P = 0.5 * (P + P.transpose());
+  P = (0.5 * (P + P.transpose())).eval();  // .eval(): the transpose aliases P
   if (!x_pred.allFinite() || !P.allFinite()) return false;
   x_ = x_pred;
   layout_.wrap_angles(x_);
@@ -106,7 +107,7 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
   const StateMatrix KHP = K.lazyProduct(HP);
   const GainMatrix KS = K.lazyProduct(S);
   StateMatrix P = P_ - KHP - KHP.transpose() + KS.lazyProduct(K.transpose());
-  P = 0.5 * (P + P.transpose());
+  P = (0.5 * (P + P.transpose())).eval();  // .eval(): the transpose aliases P
   if (!check(x, P)) {
     res.status = UpdateStatus::unhealthy;
     return res;

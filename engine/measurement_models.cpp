@@ -24,13 +24,18 @@ MeasurementJacobian GnssPositionMeasurement::jacobian(const StateVector&) const 
 
 MeasurementVector CompassMeasurement::h(const StateVector& x) const {
   MeasurementVector z(1);
-  const int a = s_.lowpass[c_] >= 0 ? s_.lowpass[c_] : s_.alpha;
-  z << wrap_angle_rad(x(a) + x(s_.offset[c_]));
+  // A sluggish compass shows its low-pass state (which holds the disturbance); a fast one the
+  // heading plus the disturbance.
+  const bool lp = s_.lowpass[c_] >= 0;
+  const double d = !lp && s_.disturbance >= 0 ? x(s_.disturbance) : 0.0;
+  z << wrap_angle_rad(x(lp ? s_.lowpass[c_] : s_.alpha) + d + x(s_.offset[c_]));
   return z;
 }
 MeasurementJacobian CompassMeasurement::jacobian(const StateVector&) const {
   MeasurementJacobian H = zero_jacobian(1, s_.size);
-  H(0, s_.lowpass[c_] >= 0 ? s_.lowpass[c_] : s_.alpha) = 1.0;
+  const bool lp = s_.lowpass[c_] >= 0;
+  H(0, lp ? s_.lowpass[c_] : s_.alpha) = 1.0;
+  if (!lp && s_.disturbance >= 0) H(0, s_.disturbance) = 1.0;
   H(0, s_.offset[c_]) = 1.0;
   return H;
 }

@@ -120,15 +120,25 @@ void lowpass_transition(const StateLayout& s, const std::array<double, 2>& lag_s
     const int l = s.lowpass[c];
     if (l < 0) continue;
     const double g = lag_s[c] > 0 ? 1.0 - std::exp(-dt / lag_s[c]) : 1.0;
-    x(l) = wrap_angle_rad(x(l) + g * wrap_angle_rad(x(s.alpha) - x(l)));
-    F.row(l) = g * F.row(s.alpha);
+    // The instrument low-passes the heading it senses: the heading plus the magnetic disturbance.
+    const int d = s.disturbance;
+    const double sensed = x(s.alpha) + (d >= 0 ? x(d) : 0.0);
+    x(l) = wrap_angle_rad(x(l) + g * wrap_angle_rad(sensed - x(l)));
+    StateVector f_row = F.row(s.alpha).transpose();
+    StateVector q_row = Q.row(s.alpha).transpose();
+    double q_ss = Q(s.alpha, s.alpha);
+    if (d >= 0) {
+      f_row += F.row(d).transpose();
+      q_row += Q.row(d).transpose();
+      q_ss += 2.0 * Q(s.alpha, d) + Q(d, d);
+    }
+    F.row(l) = g * f_row.transpose();
     F(l, l) += 1.0 - g;
-    const double q_aa = Q(s.alpha, s.alpha);
-    Q.row(l) = g * Q.row(s.alpha);
-    Q.col(l) = g * Q.col(s.alpha);
+    Q.row(l) = g * q_row.transpose();
+    Q.col(l) = g * q_row;
     // Plus a little of its own: the instrument is not exactly a first-order low-pass (this also
     // keeps P well conditioned for the smoother).
-    Q(l, l) = g * g * q_aa + 2.5e-5 * dt;
+    Q(l, l) = g * g * q_ss + 2.5e-5 * dt;
   }
 }
 

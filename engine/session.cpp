@@ -48,9 +48,11 @@ const CompassReading* find_compass(const Epoch& e, int slot) {
 
 Session::Session(SessionOptions options, const Prefilter& prefilter)
     : opt_(std::move(options)),
-      prefilter_(prefilter),
+      prefilter_(&prefilter),
       layout_(StateLayout::for_model(opt_.motion_model, {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
-                                                         opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag})),
+                                                         opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag},
+                                     opt_.model_magnetic_disturbance && opt_.stochastic.magnetic.sigma_rad > 0 &&
+                                         opt_.stochastic.magnetic.tau_s > 0)),
       ekf_(opt_.ekf),
       floor_tracker_(opt_.floor) {
   if (opt_.origin) frame_.emplace(opt_.origin->lat_deg, opt_.origin->lon_deg, opt_.origin->height_m);
@@ -67,9 +69,14 @@ Session::Session(SessionOptions options, const Prefilter& prefilter)
   if (layout_.ar >= 0) bounds_.push_back({layout_.ar, -mn.radial_accel_max_mps2, mn.radial_accel_max_mps2});
 }
 
-Session::PredictionStep Session::predict_step(double dt, double u, double u_sigma) const {
+Session::PredictionStep Session::predict_step(double dt, double u, double u_sigma, bool control) const {
   PredictionStep step;
   const StateVector& x = ekf_.x();
+  // The magnetic disturbance: d+ = phi d + w, w ~ N(0, (1 - phi^2) sigma^2).
+  const int d = layout_.disturbance;
+  const double phi = d >= 0 ? std::exp(-dt / opt_.stochastic.magnetic.tau_s) : 1.0;
+  const double q_w = d >= 0 ? (1.0 - phi * phi) * opt_.stochastic.magnetic.sigma_rad * opt_.stochastic.magnetic.sigma_rad : 0.0;
+  bool disturbance_done = false;
   if (opt_.motion_model == MotionModelKind::circular) {
     const CircularMotionModel m(layout_, opt_.motion_noise);
     step.x = m.f(x, dt);
@@ -77,9 +84,26 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
     step.Q = m.process_noise(x, dt);
   } else {
     const CausalMotionModel m(layout_, opt_.motion_noise);
-    step.x = m.f(x, dt, u);
-    step.F = m.jacobian(x, dt, u);
-    step.Q = m.process_noise(x, dt, u, u_sigma);
+    // A measured turn of the control compass is the heading's turn plus the disturbance's change
+    // d+ - d = (phi - 1) d + w: the turn walked is u - (phi - 1) d - w.
+    const bool coupled = control && d >= 0;
+    const double um = coupled ? u + (1.0 - phi) * x(d) : u;
+    step.x = m.f(x, dt, um);
+    step.F = m.jacobian(x, dt, um);
+    step.Q = m.process_noise(x, dt, um, u_sigma);
+    if (coupled) {
+      const StateVector gu = m.control_jacobian(x, dt, um);
+      step.F.col(d) += (1.0 - phi) * gu;
+      StateVector gw = -gu;
+      gw(d) = 1.0;
+      step.Q.noalias() += q_w * gw * gw.transpose();
+      disturbance_done = true;
+    }
+  }
+  if (d >= 0) {
+    step.x(d) = phi * x(d);
+    step.F(d, d) = phi;
+    if (!disturbance_done) step.Q(d, d) += q_w;
   }
   lowpass_transition(layout_, {opt_.stochastic.compass[0].lag_s, opt_.stochastic.compass[1].lag_s}, dt, step.x, step.F,
                      step.Q);
@@ -102,10 +126,12 @@ Prediction Session::make_prediction(const StateVector& x, const StateMatrix& P) 
   for (int c = 0; c < kSensorSlots; ++c) {
     p.compass_offset_rad[c] = x(layout_.offset[c]);
     p.compass_offset_sigma_rad[c] = std::sqrt(P(layout_.offset[c], layout_.offset[c]));
-    const int a = layout_.lowpass[c] >= 0 ? layout_.lowpass[c] : layout_.alpha;
-    const int o = layout_.offset[c];
-    p.compass_predicted_rad[c] = wrap_angle_rad(x(a) + x(o));
-    p.compass_predicted_sigma_rad[c] = std::sqrt(std::max(P(a, a) + 2 * P(a, o) + P(o, o), 0.0));
+    StateVector h = StateVector::Zero(layout_.size);  // the compass's measurement row
+    h(layout_.lowpass[c] >= 0 ? layout_.lowpass[c] : layout_.alpha) = 1.0;
+    if (layout_.lowpass[c] < 0 && layout_.disturbance >= 0) h(layout_.disturbance) = 1.0;
+    h(layout_.offset[c]) = 1.0;
+    p.compass_predicted_rad[c] = wrap_angle_rad(h.dot(x));
+    p.compass_predicted_sigma_rad[c] = std::sqrt(std::max(h.dot(P * h), 0.0));
   }
   return p;
 }
@@ -177,12 +203,18 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
     const double o = opt_.stochastic.compass[c].offset_sigma_rad;
     P0(s.offset[c], s.offset[c]) = std::max(o * o, 1e-8);
   }
+  const double d2 = opt_.stochastic.magnetic.sigma_rad * opt_.stochastic.magnetic.sigma_rad;
+  if (s.disturbance >= 0) P0(s.disturbance, s.disturbance) = d2;
   for (int c = 0; c < kSensorSlots; ++c) {
     const int l = s.lowpass[c];
     if (l < 0) continue;
-    x0(l) = x0(s.alpha);
+    x0(l) = x0(s.alpha);  // the low-pass shows heading + disturbance
     P0(l, l) = P0(s.alpha, s.alpha) + 1e-4;
     P0(l, s.alpha) = P0(s.alpha, l) = P0(s.alpha, s.alpha);
+    if (s.disturbance >= 0) {
+      P0(l, l) += d2;
+      P0(l, s.disturbance) = P0(s.disturbance, l) = d2;
+    }
   }
   x0(s.scale) = 1.0;
   const double sc = opt_.estimate_step_scale ? opt_.stochastic.steps.scale_sigma : 1e-6;
@@ -266,14 +298,14 @@ Estimate Session::process(const Epoch& epoch) {
   std::optional<PredictionStep> step;
   Prediction prediction;
   if (ekf_.initialised() && dt > 0) {
-    step = predict_step(dt, u, u_known ? u_sigma : opt_.unknown_turn_sigma_rad);
+    step = predict_step(dt, u, u_known ? u_sigma : opt_.unknown_turn_sigma_rad, u_known);
     prediction = make_prediction(step->x, step->F * ekf_.P() * step->F.transpose() + step->Q);
   } else if (ekf_.initialised()) {
     prediction = make_prediction(ekf_.x(), ekf_.P());
   }
 
   const PrefilterInput in{epoch, fixes, prediction, know_, opt_.stochastic, dt};
-  PrefilterOutput verdicts = prefilter_.assess(in);
+  PrefilterOutput verdicts = prefilter_->assess(in);
   est.situation = verdicts.situation;
   est.flags = verdicts.flags;
   est.reasons = verdicts.reasons;
@@ -285,11 +317,11 @@ Estimate Session::process(const Epoch& epoch) {
     const ReadingDecision& cd = verdicts.compass[opt_.control_compass];
     const bool control_ok = control && cd.verdict != Verdict::reject;
     if (causal && (!control_ok || !u_known)) {
-      step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad);
+      step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad, false);
     } else if (causal && cd.sigma > 0 && std::abs(std::sqrt(2.0) * cd.sigma - u_sigma) > 1e-12) {
       // The prefilter chose this reading's sigma (down-weighted, or standing still): the turn,
       // a difference of two readings, carries about sqrt(2) times it.
-      step = predict_step(dt, u, std::sqrt(2.0) * cd.sigma);
+      step = predict_step(dt, u, std::sqrt(2.0) * cd.sigma, true);
     }
     if (!ekf_.predict(step->x, step->F, step->Q)) {
       ekf_.clear();
@@ -313,6 +345,9 @@ Estimate Session::process(const Epoch& epoch) {
   const int skip_compass = fresh ? init_compass_ : -1;
   const bool skip_anchor = fresh && epoch.anchor.has_value();
 
+  // Position variance added by the time-gap escape in this epoch: process noise of this step,
+  // so the smoother must see it in the prediction's covariance too.
+  double escape_inflation_m2 = 0.0;
   if (ekf_.initialised()) {
     const double gate = opt_.gate_probability > 0 ? opt_.gate_probability : 0.0;
     // Anchor: a known point.
@@ -360,6 +395,7 @@ Estimate Session::process(const Epoch& epoch) {
           const double add = r.innovation.squaredNorm();
           ekf_.inflate(layout_.y, add);
           ekf_.inflate(layout_.x, add);
+          escape_inflation_m2 += add;
           r = ekf_.update(model, z, R, gate_rcv);
           add_flag(est, "GNSS_GATE_ESCAPE");
           est.reasons.push_back({"GNSS_GATE_ESCAPE", "filter.gap_escape", out.reading,
@@ -454,6 +490,8 @@ Estimate Session::process(const Epoch& epoch) {
     st.segment = segment_;
     st.x_pred = x_pred;
     st.P_pred = P_pred;
+    st.P_pred(layout_.y, layout_.y) += escape_inflation_m2;
+    st.P_pred(layout_.x, layout_.x) += escape_inflation_m2;
     st.F = F_total;
     st.x_filt = ekf_.x();
     st.P_filt = ekf_.P();

@@ -35,6 +35,7 @@ struct SessionOptions {
   double standstill_speed_sigma_mps = 0.02;
   bool estimate_step_scale = true;     ///< learn the step-length scale (else held at 1)
   bool model_compass_lag = true;       ///< a low-pass state for each compass with lag_s > 0
+  bool model_magnetic_disturbance = true;  ///< a disturbance state when stochastic.magnetic.sigma_rad > 0
   bool keep_history = false;           ///< keep what the RTS smoother needs
   std::optional<GeoPoint> origin;      ///< local frame origin (default: first anchor or fix)
   bool track_floor = true;             ///< run the barometric floor tracker
@@ -91,6 +92,11 @@ class Session {
   /// answered with flag TIME_BACKWARDS and changes nothing.
   Estimate process(const Epoch& epoch);
 
+  /// Judges the following epochs with another prefilter (a rule-base swap at an epoch boundary).
+  /// The prefilter must outlive its use by this session; the filter state is kept.
+  void set_prefilter(const Prefilter& prefilter) { prefilter_ = &prefilter; }
+  const Prefilter& prefilter() const { return *prefilter_; }
+
   const SessionOptions& options() const { return opt_; }
   const StateLayout& layout() const { return layout_; }
   const Ekf& filter() const { return ekf_; }
@@ -107,14 +113,16 @@ class Session {
     StateVector x;
     StateMatrix F, Q;
   };
-  PredictionStep predict_step(double dt_s, double u_rad, double u_sigma_rad) const;
+  /// control: u_rad is a measured turn of the control compass (which then carries the change of
+  /// the magnetic disturbance too), not a stand-in for an unknown one.
+  PredictionStep predict_step(double dt_s, double u_rad, double u_sigma_rad, bool control) const;
   void initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes, const PrefilterOutput& verdicts,
                   Estimate& est);
   void fill_estimate(Estimate& est) const;
   Prediction make_prediction(const StateVector& x, const StateMatrix& P) const;
 
   SessionOptions opt_;
-  const Prefilter& prefilter_;
+  const Prefilter* prefilter_;
   StateLayout layout_;
   Ekf ekf_;
   std::optional<LocalFrame> frame_;

@@ -18,32 +18,64 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
   Vec xs = h[n - 1].x_filt;
   Mat Ps = h[n - 1].P_filt;
   out[n - 1] = {h[n - 1].t_s, h[n - 1].x_filt, h[n - 1].P_filt};
+  // Products of these small matrices are coefficient-based (lazyProduct): Eigen's default for
+  // sizes above 20 (rows + cols + depth) is its blocked GEMM, whose packing dominates at 10..14.
+  // Storage orders are chosen so that every product runs on contiguous packets.
+  using RowMat = Eigen::Matrix<double, N, N, Eigen::RowMajor>;
+  Mat D, P;
+  RowMat G, E, Pf_rows;
   for (int k = n - 2; k >= 0; --k) {
     const FilterStep& cur = h[k];
     const FilterStep& next = h[k + 1];
-    const Mat P_pred = next.P_pred;
-    const Eigen::LLT<Mat> llt(P_pred);
-    if (next.segment != cur.segment || llt.info() != Eigen::Success) {
-      // Re-initialised in between (or a broken prediction): this step starts a new backward run.
+    if (next.segment != cur.segment) {
+      // Re-initialised in between: this step starts a new backward run.
       out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
       xs = cur.x_filt;
       Ps = cur.P_filt;
       continue;
     }
-    const Mat Pf = cur.P_filt;
-    const Mat F = next.F;
-    // C = P_f F' P_pred^-1, computed as (P_pred^-1 F P_f)'.
-    const Mat C = llt.solve(F * Pf).transpose();
+    // The history's matrices (bounded dynamic, column-major, stride = rows) are read in place.
+    const Eigen::Map<const Mat> P_pred(next.P_pred.data(), next.P_pred.rows(), next.P_pred.cols());
+    const Eigen::LLT<Mat> llt(P_pred);
+    if (llt.info() != Eigen::Success) {
+      // A broken prediction: this step starts a new backward run too.
+      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
+      xs = cur.x_filt;
+      Ps = cur.P_filt;
+      continue;
+    }
+    const Eigen::Map<const Mat> Pf(cur.P_filt.data(), cur.P_filt.rows(), cur.P_filt.cols());
+    const Eigen::Map<const Mat> F(next.F.data(), next.F.rows(), next.F.cols());
+    Pf_rows = Pf;
+    // The gain C = P_f F' P_pred^-1 is kept transposed: G = C' = P_pred^-1 F P_f (P_f symmetric),
+    // solved with the Cholesky factor L (P_pred = L L') by substitution over G's rows.
+    G = F.lazyProduct(Pf_rows);
+    const Mat& L = llt.matrixLLT();  // L in the lower triangle
+    const int m = static_cast<int>(G.rows());
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < i; ++j) G.row(i) -= L(i, j) * G.row(j);
+      G.row(i) /= L(i, i);
+    }
+    for (int i = m - 1; i >= 0; --i) {
+      for (int j = i + 1; j < m; ++j) G.row(i) -= L(j, i) * G.row(j);
+      G.row(i) /= L(i, i);
+    }
     StateVector dx = StateVector(xs) - next.x_pred;
     s.wrap_angles(dx);
-    StateVector x = cur.x_filt + StateVector(C * Vec(dx));
+    StateVector x = cur.x_filt;
+    x += StateVector(G.transpose().lazyProduct(Vec(dx)));
     s.wrap_angles(x);
     for (const StateBound& b : bounds) x(b.index) = std::clamp(x(b.index), b.low, b.high);
-    Mat P = Pf + C * (Ps - P_pred) * C.transpose();
-    P = 0.5 * (P + P.transpose());
+    // P = P_f + C (P_s - P_pred) C' = P_f + G' (D G)
+    D = Ps - P_pred;
+    E = D.lazyProduct(G);
+    P = Pf + G.transpose().lazyProduct(E);
     xs = x;
-    Ps = P;
-    out[k] = {cur.t_s, x, StateMatrix(P)};
+    Ps = 0.5 * (P + P.transpose());
+    SmoothedState& o = out[k];
+    o.t_s = cur.t_s;
+    o.x = x;
+    o.P = Ps;
   }
 }
 

@@ -35,7 +35,7 @@ const char* to_string(MotionModelKind k) {
   return k == MotionModelKind::circular ? "circular" : "causal";
 }
 
-StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass) {
+StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass, bool magnetic_disturbance) {
   StateLayout s;
   int next = 4;
   if (kind == MotionModelKind::circular) s.ar = next++;
@@ -48,6 +48,7 @@ StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> com
   s.scale = next++;
   for (int c = 0; c < 2; ++c)
     if (compass_lowpass[c]) s.lowpass[c] = next++;
+  if (magnetic_disturbance) s.disturbance = next++;
   s.size = next;
   return s;
 }

@@ -4,11 +4,14 @@
 //   model (a) circular:  [Y, X, alpha, v_t, a_r | b_e0, b_n0, b_e1, b_n1 | off_0, off_1 | scale]
 //   model (b) causal:    [Y, X, alpha, v_t      | b_e0, b_n0, b_e1, b_n1 | off_0, off_1 | scale]
 //   then, per compass with a low-pass (a sluggish instrument such as the DRM III): [lp_c]
+//   then, when modelled, the magnetic disturbance both compasses see: [d]
 // Y east, X north (m); alpha heading of travel, rad from north clockwise; v_t tangential speed
 // (m/s); a_r radial acceleration (m/s^2, positive = turning clockwise); b_* the time-correlated
 // GNSS error of receiver 0/1 (m); off_* the compass mounting offsets (rad); scale the step-length
 // scale factor (true step length / nominal); lp_c the output of compass c's low-pass filter
-// (the heading it currently shows, before its mounting offset), rad.
+// (the heading it currently shows, before its mounting offset), rad; d the external magnetic
+// disturbance (cars, lamp posts, street cabinets), a first-order Gauss-Markov angle added to the
+// heading both compasses measure, rad.
 #include <Eigen/Core>
 #include <array>
 
@@ -42,11 +45,14 @@ struct StateLayout {
   int offset[2] = {-1, -1};            ///< compass mounting offset per compass
   int scale = -1;                      ///< step-length scale
   int lowpass[2] = {-1, -1};           ///< low-pass output per sluggish compass
+  int disturbance = -1;                ///< magnetic disturbance seen by both compasses, rad
   int size = 0;
   int kinematic_size = 0;
 
   /// compass_lowpass[c]: give compass c a low-pass state (its lag is modelled, not ignored).
-  static StateLayout for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass = {false, false});
+  /// magnetic_disturbance: a state for the external field disturbance both compasses see.
+  static StateLayout for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass = {false, false},
+                               bool magnetic_disturbance = false);
   bool is_angle(int index) const { return index == alpha || index == lowpass[0] || index == lowpass[1]; }
   /// Wraps every angle state to (-pi, pi].
   void wrap_angles(StateVector& x) const;

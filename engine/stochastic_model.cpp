@@ -1,8 +1,26 @@
 #include "engine/stochastic_model.hpp"
 
+#include <cmath>
+
 #include "engine/units.hpp"
 
 namespace wikaf::engine {
+
+MagneticDisturbanceProfile half_sine_disturbances(double rate_per_m, double speed_mps, double amp_min_rad,
+                                                  double amp_max_rad, double d_min_s, double d_max_s) {
+  // A pulse A sin(pi t / D) on [0, D]: energy A^2 D / 2, area 2 A D / pi. Events per second: r.
+  // Variance = r E[A^2] E[D] / 2; integral of the autocovariance = r E[A^2] E[(2 D / pi)^2];
+  // a Gauss-Markov process has variance sigma^2 and integral 2 tau sigma^2.
+  const double r = rate_per_m * speed_mps;
+  // Moments of a uniform distribution on [a, b]: E[X] = (a + b) / 2, E[X^2] = (a^2 + a b + b^2) / 3.
+  const double ea2 = (amp_min_rad * amp_min_rad + amp_min_rad * amp_max_rad + amp_max_rad * amp_max_rad) / 3.0;
+  const double ed = 0.5 * (d_min_s + d_max_s);
+  const double ed2 = (d_min_s * d_min_s + d_min_s * d_max_s + d_max_s * d_max_s) / 3.0;
+  MagneticDisturbanceProfile p;
+  p.sigma_rad = std::sqrt(r * ea2 * ed / 2.0);
+  p.tau_s = ed > 0 ? 4.0 * ed2 / (kPi * kPi * ed) : 0.0;
+  return p;
+}
 
 StochasticModel paper_table1_model() {
   StochasticModel m;
@@ -19,6 +37,9 @@ StochasticModel paper_table1_model() {
   m.barometer[0] = {.sigma_m = 0.25};  // PTB 220: 0.11-0.33 m
   m.barometer[1] = {.sigma_m = 1.0};   // DRM III: 1.0 m
   m.steps = {.step_length_m = 0.72, .step_length_sigma_m = 0.05, .scale_sigma = 0.10, .standstill_after_s = 1.5};
+  // Streets of central Vienna (paper: cars, lamp posts, street cabinets): about one disturbance per
+  // 100 m, 15-60 gon at its peak, lasting 2-8 s, at 1.3 m/s walking: r.m.s. 7.2 gon, tau 2.3 s.
+  m.magnetic = half_sine_disturbances(0.01, 1.3, gon_to_rad(15.0), gon_to_rad(60.0), 2.0, 8.0);
   return m;
 }
 

@@ -24,6 +24,20 @@ struct CompassProfile {
   double offset_sigma_rad = 0.0;    ///< a priori 1-sigma of the mounting offset, rad
 };
 
+/// External magnetic disturbances (cars, lamp posts, street cabinets) bend both compasses alike.
+/// Modelled as one first-order Gauss-Markov angle: its r.m.s. and correlation time follow from
+/// how often, how strong and how long the disturbances are (sigma 0 = not modelled).
+struct MagneticDisturbanceProfile {
+  double sigma_rad = 0.0;           ///< r.m.s. over the walk, rad
+  double tau_s = 0.0;               ///< correlation time, s
+};
+
+/// sigma and tau of the Gauss-Markov process with the same variance and the same integral of the
+/// autocorrelation as a train of half-sine disturbances: rate_per_m events per metre walked at
+/// speed_mps, peak amplitude uniform in [amp_min, amp_max] rad, duration uniform in [d_min, d_max] s.
+MagneticDisturbanceProfile half_sine_disturbances(double rate_per_m, double speed_mps, double amp_min_rad,
+                                                  double amp_max_rad, double d_min_s, double d_max_s);
+
 struct BarometerProfile {
   double sigma_m = 0.3;             ///< 1-sigma height noise of one reading, m
 };
@@ -40,6 +54,7 @@ struct StochasticModel {
   std::array<CompassProfile, kSensorSlots> compass{};
   std::array<BarometerProfile, kSensorSlots> barometer{};
   StepProfile steps{};
+  MagneticDisturbanceProfile magnetic{};
 };
 
 /// The paper's instruments (Table 1): eTrex + DRM III GNSS, HMR 3000 + DRM III compass,

@@ -53,6 +53,10 @@ engine::SessionOptions session_options_for(DeviceProfile profile, engine::Motion
   // Steps: the adapter's Weinberg lengths (K = 0.5 gives 0.55-0.7 m); a single step's length
   // varies by about 8 cm; the scale (10 % a priori) is learned against GNSS.
   m.steps = {.step_length_m = 0.65, .step_length_sigma_m = 0.08, .scale_sigma = 0.10};
+  // Magnetic disturbances bend both headings alike (the rotation vector is magnetometer-referenced
+  // too): the same street statistics as the paper model (one 15-60 gon event per 100 m lasting
+  // 2-8 s, i.e. 7.2 gon r.m.s. with tau 2.3 s), not fitted to these walks.
+  m.magnetic = engine::paper_table1_model().magnetic;
   o.initial_heading_sigma_rad = engine::deg_to_rad(30.0);
   return o;
 }

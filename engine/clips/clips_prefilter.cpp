@@ -949,7 +949,10 @@ ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir, Options options
   impl_->options = std::move(options);
   impl_->files = rule_files(dir);
   for (const auto& p : impl_->files) impl_->sources.emplace_back(p.string(), read_text(p));
-  impl_->version = fnv1a_hex(impl_->sources);
+  // The version depends on the files' names and texts, not on the directory they were read from.
+  std::vector<std::pair<std::string, std::string>> named;
+  for (const auto& [path, text] : impl_->sources) named.emplace_back(std::filesystem::path(path).filename().string(), text);
+  impl_->version = fnv1a_hex(named);
   impl_->generation = g_next_generation.fetch_add(1);
   std::vector<LoadError> errors;
   std::unique_ptr<Env> env = Env::create(*impl_, errors);

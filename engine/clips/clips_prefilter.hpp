@@ -84,7 +84,8 @@ class ClipsPrefilter final : public engine::Prefilter {
 
   /// "clips " + version().
   std::string name() const override;
-  /// Content hash (FNV-1a 64 of file names and texts) in hex, e.g. "9f3a0c2b7d41e655".
+  /// Content hash (FNV-1a 64 of the file names, without directory, and texts) in hex, e.g.
+  /// "9f3a0c2b7d41e655": the same files give the same version wherever they are.
   const std::string& version() const;
   /// Unique per loaded rule base in this process; the key of the per-thread environment cache.
   std::uint64_t generation() const;

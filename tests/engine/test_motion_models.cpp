@@ -2,7 +2,9 @@
 
 #include <Eigen/Eigenvalues>
 
+#include "engine/measurement_models.hpp"
 #include "engine/motion_models.hpp"
+#include "engine/stochastic_model.hpp"
 #include "test_support.hpp"
 
 using namespace wikaf::engine;
@@ -153,4 +155,53 @@ TEST(LowpassTransition, SluggishCompassStateFollowsHeadingAndItsJacobianMatches)
   // The heading's process noise reaches the low-pass state with the factor g.
   EXPECT_NEAR(Q(s.lowpass[1], s.alpha), g * q_aa, 1e-12);
   EXPECT_NEAR(Q(s.lowpass[1], s.lowpass[1]), g * g * q_aa + 2.5e-5, 1e-12);
+}
+
+TEST(MagneticDisturbance, GaussMarkovEquivalentOfHalfSineEvents) {
+  // Fixed amplitude A and duration D: variance r A^2 D / 2, correlation time 4 D / pi^2.
+  const MagneticDisturbanceProfile fixed = half_sine_disturbances(0.01, 1.0, 0.5, 0.5, 4.0, 4.0);
+  EXPECT_NEAR(fixed.sigma_rad, std::sqrt(0.01 * 0.25 * 4.0 / 2.0), 1e-9);
+  EXPECT_NEAR(fixed.tau_s, 16.0 / (kPi * kPi), 1e-9);
+  // Vienna's streets: 1 per 100 m at 1.3 m/s, 15-60 gon, 2-8 s: E[A^2] = 1575 gon^2, E[D] = 5 s,
+  // E[D^2] = 28 s^2.
+  const MagneticDisturbanceProfile v = paper_table1_model().magnetic;
+  EXPECT_NEAR(v.sigma_rad / kRadPerGon, std::sqrt(0.013 * 1575.0 * 5.0 / 2.0), 1e-6);
+  EXPECT_NEAR(v.tau_s, 4.0 * 28.0 / (kPi * kPi * 5.0), 1e-9);
+}
+
+TEST(MagneticDisturbance, BothCompassesSeeItTheSluggishOneThroughItsLowpass) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal, {false, true}, true);
+  ASSERT_GE(s.disturbance, 0);
+  ASSERT_GE(s.lowpass[1], 0);
+  StateVector x = state(s, 0.5, 1.3, 0.0);
+  x(s.disturbance) = 0.2;
+  x(s.lowpass[1]) = 0.6;
+  x(s.offset[0]) = 0.05;
+  // The fast compass shows heading + disturbance + offset; the sluggish one its low-pass + offset.
+  const CompassMeasurement fast(s, 0), slow(s, 1);
+  EXPECT_NEAR(fast.h(x)(0), 0.75, 1e-12);
+  EXPECT_EQ(fast.jacobian(x)(0, s.disturbance), 1.0);
+  EXPECT_NEAR(slow.h(x)(0), 0.6, 1e-12);
+  EXPECT_EQ(slow.jacobian(x)(0, s.disturbance), 0.0);
+  // The low-pass follows heading + disturbance, and its Jacobian row matches.
+  const std::array<double, 2> lag{0.0, 2.0};
+  const auto f = [&](const StateVector& xx) {
+    StateVector out = xx;
+    StateMatrix F = StateMatrix::Identity(s.size, s.size), Q = StateMatrix::Zero(s.size, s.size);
+    lowpass_transition(s, lag, 1.0, out, F, Q);
+    return out;
+  };
+  StateVector out = x;
+  StateMatrix F = StateMatrix::Identity(s.size, s.size), Q = StateMatrix::Zero(s.size, s.size);
+  Q(s.alpha, s.alpha) = 0.01, Q(s.disturbance, s.disturbance) = 0.004, Q(s.alpha, s.disturbance) = Q(s.disturbance, s.alpha) = -0.001;
+  lowpass_transition(s, lag, 1.0, out, F, Q);
+  const double g = 1.0 - std::exp(-0.5);
+  EXPECT_NEAR(out(s.lowpass[1]), 0.6 + g * (0.7 - 0.6), 1e-12);
+  const StateMatrix J = numeric_jacobian(f, x, s.alpha);
+  for (int j = 0; j < s.size; ++j) EXPECT_NEAR(F(s.lowpass[1], j), J(s.lowpass[1], j), 1e-6) << j;
+  EXPECT_NEAR(Q(s.lowpass[1], s.lowpass[1]), g * g * (0.01 + 0.004 - 0.002) + 2.5e-5, 1e-12);
+  // Q stays positive semi-definite.
+  const Eigen::MatrixXd Qd = Q;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Qd);
+  EXPECT_GT(es.eigenvalues()(0), -1e-12);
 }
