@@ -131,6 +131,7 @@ paths:
         - {name: explain, in: query, schema: {type: boolean, default: false}}
         - {name: format, in: query, schema: {type: string, enum: [json, geojson, gpx, csv], default: json}}
         - {name: smoothed, in: query, schema: {type: boolean, default: false}, description: "the RTS-smoothed track, recomputed from the stored epochs (flag SMOOTHED on each item)"}
+        - {name: raw, in: query, schema: {type: boolean, default: false}, description: "format json only: each item also carries the stored input epoch as `epoch` (the raw GNSS fixes, compass, pressure and step readings, as received), for the dashboard's raw-beside-filtered view"}
       responses:
         "200":
           description: a page (json) or the whole range (exports)
@@ -238,6 +239,53 @@ paths:
         "401": {$ref: "#/components/responses/Problem"}
         "403": {$ref: "#/components/responses/Problem"}
         "404": {$ref: "#/components/responses/Problem"}
+  /v1/rules:
+    get:
+      summary: The active rule base (version, files, activation), firing counts per rule since start, and the activation history (operators, admins)
+      responses:
+        "200": {description: status, content: {application/json: {schema: {$ref: "#/components/schemas/RuleStatus"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+    post:
+      summary: Uploads a rule base, checks it (load, scenario tests, every file tested) and activates it only if the check passed; sessions switch at their next epoch (admins)
+      requestBody:
+        required: true
+        content: {application/json: {schema: {$ref: "#/components/schemas/RuleUpload"}}}
+      responses:
+        "201": {description: activated, headers: {Location: {schema: {type: string}}}, content: {application/json: {schema: {$ref: "#/components/schemas/RuleCandidate"}}}}
+        "200": {description: the same version is active already (unchanged), content: {application/json: {schema: {$ref: "#/components/schemas/RuleCandidate"}}}}
+        "400": {$ref: "#/components/responses/Problem"}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "409": {$ref: "#/components/responses/Problem"}
+        "413": {$ref: "#/components/responses/Problem"}
+        "415": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+  /v1/rules/check:
+    post:
+      summary: Checks a candidate rule base without activating it; the report says whether it would be accepted (admins)
+      requestBody:
+        required: true
+        content: {application/json: {schema: {$ref: "#/components/schemas/RuleUpload"}}}
+      responses:
+        "200": {description: the check report (status checked or failed_check), content: {application/json: {schema: {$ref: "#/components/schemas/RuleCandidate"}}}}
+        "400": {$ref: "#/components/responses/Problem"}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "409": {$ref: "#/components/responses/Problem"}
+        "413": {$ref: "#/components/responses/Problem"}
+        "415": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+  /v1/rules/versions/{version}:
+    parameters:
+      - {name: version, in: path, required: true, schema: {type: string}}
+    get:
+      summary: One rule base this service has run, with its files and tests (operators, admins)
+      responses:
+        "200": {description: the rule base, content: {application/json: {schema: {$ref: "#/components/schemas/RuleBase"}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
 components:
   securitySchemes:
     bearer: {type: http, scheme: bearer, description: "wk_ followed by 64 hex digits"}
@@ -273,3 +321,10 @@ components:
     CalibrationRequest: {$ref: "messages.schema.json#/$defs/CalibrationRequest"}
     Characteristic: {$ref: "messages.schema.json#/$defs/Characteristic"}
     CharacteristicList: {$ref: "messages.schema.json#/$defs/CharacteristicList"}
+    NamedText: {$ref: "messages.schema.json#/$defs/NamedText"}
+    RuleUpload: {$ref: "messages.schema.json#/$defs/RuleUpload"}
+    RuleCheckReport: {$ref: "messages.schema.json#/$defs/RuleCheckReport"}
+    RuleActivation: {$ref: "messages.schema.json#/$defs/RuleActivation"}
+    RuleCandidate: {$ref: "messages.schema.json#/$defs/RuleCandidate"}
+    RuleStatus: {$ref: "messages.schema.json#/$defs/RuleStatus"}
+    RuleBase: {$ref: "messages.schema.json#/$defs/RuleBase"}

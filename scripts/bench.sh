@@ -1,12 +1,70 @@
 #!/usr/bin/env bash
-# Benchmarks: builds in Release (build-release/) and prints the figures. Not part of the tests.
+# Benchmarks: builds in Release (build-release/) and prints one table, with the machine it ran on.
+# Not part of the tests. Every server it starts binds 127.0.0.1 only and stops by itself.
+#
+# Usage: bash scripts/bench.sh
+# Environment:
+#   WIKAF_BENCH_BUILD_DIR   build tree (default build-release/ in the source tree)
+#   WIKAF_BENCH_JOBS        build jobs (default: nproc)
+#   WIKAF_BENCH_QUICK=1     shorter runs (1 s per HTTP configuration, 8 s WebSocket windows)
+#   WIKAF_BENCH_WS          WebSocket session counts (default 1000,5000; 10000 where the open-file
+#                           limit allows, e.g. WIKAF_BENCH_WS=1000,5000,10000)
+#   WIKAF_BENCH_PREFILTER   prefilter of the service runs (default pass-through; clips is the
+#                           knowledge base)
+#   WIKAF_BENCH_SYNCHRONOUS full|normal: SQLite durability of the service runs (default full)
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-"$here/scripts/setup.sh" RelWithDebInfo >/dev/null  # installs the packages if missing
-cmake -S "$here" -B "$here/build-release" -DCMAKE_BUILD_TYPE=Release >/dev/null
-cmake --build "$here/build-release" -j"$(nproc)" --target wikaf_bench_engine
-"$here/build-release/tests/bench/wikaf_bench_engine"
-if [ -x "$here/build-release/tests/clips/wikaf_bench_prefilter" ] || cmake --build "$here/build-release" --target wikaf_bench_prefilter >/dev/null 2>&1; then
-  echo
-  "$here/build-release/tests/clips/wikaf_bench_prefilter"
+build=${WIKAF_BENCH_BUILD_DIR:-$here/build-release}
+jobs=${WIKAF_BENCH_JOBS:-$(nproc 2>/dev/null || echo 2)}
+
+# The packages: scripts/setup.sh installs them (and builds build/) only when something is missing.
+if ! command -v cmake >/dev/null 2>&1 || [ ! -f /usr/include/httplib.h ] || [ ! -f /usr/include/clips/clips.h ] ||
+   [ ! -f /usr/include/sqlite3.h ] || [ ! -d /usr/include/boost/beast ] || [ ! -d /usr/include/eigen3 ] ||
+   [ ! -f /usr/include/nlohmann/json.hpp ]; then
+  "$here/scripts/setup.sh" RelWithDebInfo >/dev/null
 fi
+
+mkdir -p "$build"
+build_log="$build/bench-build.log"
+if ! { cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=Release &&
+       cmake --build "$build" -j"$jobs" --target wikaf wikaf_bench_engine wikaf_bench_storage wikaf_bench_service \
+         wikaf_bench_echo_server; } >"$build_log" 2>&1; then
+  tail -n 40 "$build_log" >&2
+  echo "bench: the Release build failed (log: $build_log)" >&2
+  exit 1
+fi
+have_prefilter_bench=0  # built only with the CLIPS prefilter
+if cmake --build "$build" -j"$jobs" --target wikaf_bench_prefilter >>"$build_log" 2>&1; then have_prefilter_bench=1; fi
+
+# One socket per WebSocket session on each side: raise the open-file limit as far as allowed.
+ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
+
+http_s=4 ws_s=20 storage_s=3
+if [ "${WIKAF_BENCH_QUICK:-0}" = 1 ]; then http_s=1 ws_s=8 storage_s=1; fi
+ws_counts=${WIKAF_BENCH_WS:-1000,5000}
+prefilter=${WIKAF_BENCH_PREFILTER:-pass-through}
+synchronous=${WIKAF_BENCH_SYNCHRONOUS:-full}
+notes="$build/bench-notes.log"
+: >"$notes"
+
+cpu=$(grep -m1 '^model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ *//')
+mem=$(awk '/^MemTotal/ {printf "%.0f GiB", $2 / 1048576}' /proc/meminfo)
+fs=$(df -T "${TMPDIR:-/tmp}" 2>/dev/null | awk 'NR == 2 {print $2}')
+commit=$(git -C "$here" rev-parse --short HEAD 2>/dev/null || echo unknown)
+echo "WiKaF benchmarks, $(date -u '+%Y-%m-%d %H:%M UTC'), commit $commit"
+echo "Machine: $(nproc) cores, $cpu, $mem, $(uname -sr); temp files on ${fs:-?}; load average at start $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "Service runs: wikaf serve on 127.0.0.1:0, temporary SQLite database, synchronous=$synchronous, prefilter $prefilter,"
+echo "8 HTTP threads; load generators on the same machine. Build: Release (-O3), $build."
+echo
+echo "| area | what | result | target |"
+echo "|---|---|---|---|"
+"$build/tests/bench/wikaf_bench_engine" 2>>"$notes"
+if [ "$have_prefilter_bench" = 1 ]; then
+  "$build/tests/clips/wikaf_bench_prefilter" "$here/rules" 100000 2>>"$notes" | awk '
+    /^ *median/ { printf "| knowledge base | CLIPS prefilter alone, full epoch (wikaf_bench_prefilter) | median %s us, p99 %s us | - |\n", $2, $8 }'
+fi
+"$build/tests/bench/wikaf_bench_storage" "$storage_s" "$synchronous" 2>>"$notes"
+"$build/tests/bench/wikaf_bench_service" --seconds "$http_s" --ws "$ws_counts" --ws-seconds "$ws_s" \
+  --prefilter "$prefilter" --synchronous "$synchronous" 2>>"$notes"
+echo
+echo "Notes (stderr of the runs): $notes"

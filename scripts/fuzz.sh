@@ -2,36 +2,40 @@
 # Fuzzing: builds the fuzz targets with clang, libFuzzer, AddressSanitizer and UBSan (build-fuzz/)
 # and runs each for SECONDS (default 60) on a copy of its seed corpus. Prints executions and any
 # crash (the reproducer is left in build-fuzz/crashes/). Usage: scripts/fuzz.sh [SECONDS] [TARGET...]
+# Environment: WIKAF_FUZZ_BUILD_DIR (default build-fuzz), WIKAF_FUZZ_SKIP_SETUP=1 (the project's
+# dependencies are known to be installed, as in scripts/test.sh: scripts/setup.sh is not run again).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+bdir=${WIKAF_FUZZ_BUILD_DIR:-$here/build-fuzz}
 seconds=${1:-60}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(epoch_json scenario_json getsensordata)
+[ ${#targets[@]} -gt 0 ] || targets=(epoch_json scenario_json getsensordata calibration_json query_params)
 if ! command -v clang++ >/dev/null || ! dpkg-query -W -f='${Status}' libclang-rt-14-dev 2>/dev/null | grep -q "install ok"; then
   [ "$(id -u)" -eq 0 ] || { echo "fuzz: need root to install clang" >&2; exit 1; }
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends clang libclang-rt-14-dev >/dev/null
 fi
-"$here/scripts/setup.sh" >/dev/null  # the project's own dependencies
-cmake -S "$here" -B "$here/build-fuzz" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang \
-  -DCMAKE_CXX_COMPILER=clang++ -DWIKAF_FUZZ=ON -DWIKAF_WITH_CLIPS=OFF >/dev/null
-mkdir -p "$here/build-fuzz/crashes"
+[ "${WIKAF_FUZZ_SKIP_SETUP:-0}" = 1 ] || "$here/scripts/setup.sh" >/dev/null  # the project's own dependencies
+cmake -S "$here" -B "$bdir" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang \
+  -DCMAKE_CXX_COMPILER=clang++ -DWIKAF_FUZZ=ON -DWIKAF_WITH_CLIPS=OFF \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -gline-tables-only" >/dev/null  # quicker to build; stacks keep lines
+mkdir -p "$bdir/crashes"
 status=0
 for t in "${targets[@]}"; do
-  cmake --build "$here/build-fuzz" --target "fuzz_$t" -j"$(nproc)" >/dev/null
-  corpus="$here/build-fuzz/corpus/$t"
+  cmake --build "$bdir" --target "fuzz_$t" -j"$(nproc)" >/dev/null
+  corpus="$bdir/corpus/$t"
   mkdir -p "$corpus"
   cp -n "$here/tests/fuzz/corpus/$t/"* "$corpus/" 2>/dev/null || true
-  log="$here/build-fuzz/fuzz_$t.log"
-  if "$here/build-fuzz/tests/fuzz/fuzz_$t" -max_total_time="$seconds" -max_len=65536 -rss_limit_mb=2048 \
-       -artifact_prefix="$here/build-fuzz/crashes/${t}-" "$corpus" >"$log" 2>&1; then
+  log="$bdir/fuzz_$t.log"
+  if "$bdir/tests/fuzz/fuzz_$t" -max_total_time="$seconds" -max_len=65536 -rss_limit_mb=2048 \
+       -artifact_prefix="$bdir/crashes/${t}-" "$corpus" >"$log" 2>&1; then
     result="no crash"
   else
     result="CRASH (see $log and build-fuzz/crashes/)"
     status=1
   fi
   execs=$(grep -oE "stat::number_of_executed_units: *[0-9]+" "$log" | grep -oE "[0-9]+$" || true)
-  [ -n "$execs" ] || execs=$(grep -oE "#[0-9]+" "$log" | tail -1 | tr -d '#')
+  [ -n "$execs" ] || execs=$(grep -oE "#[0-9]+" "$log" | tail -1 | tr -d '#' || true)
   printf "fuzz_%-14s %4ss  %10s executions  corpus %5s files  %s\n" "$t" "$seconds" "${execs:-?}" \
     "$(ls "$corpus" | wc -l)" "$result"
 done

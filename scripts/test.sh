@@ -5,3 +5,6 @@ here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 "$here/scripts/setup.sh" RelWithDebInfo
 jobs=$(nproc 2>/dev/null || echo 2)
 ctest --test-dir "$here/build" --output-on-failure -j"$jobs" --timeout 600
+# A short fuzz run of every fuzz target (10 s each, libFuzzer under ASan and UBSan, built with clang
+# in build-fuzz/): the test command fails on a crash. The dependencies are installed above.
+WIKAF_FUZZ_SKIP_SETUP=1 "$here/scripts/fuzz.sh" 10

@@ -159,7 +159,8 @@ json building_json(const BuildingRecord& b) {
           {"created", iso_time(b.created_unix_s)}};
 }
 
-json characteristic_json(const CharacteristicRecord& r) {
+/// With the campaign's readings (JSON text as stored) when given: the points the fit came from.
+json characteristic_json(const CharacteristicRecord& r, const std::string* campaign_json = nullptr) {
   json j = {{"id", r.id},
             {"building_id", r.building_id},
             {"campaign_id", r.campaign_id},
@@ -178,6 +179,10 @@ json characteristic_json(const CharacteristicRecord& r) {
             {"reference_pressure_hpa", r.reference_pressure_hpa},
             {"created", iso_time(r.created_unix_s)},
             {"active", r.active}};
+  if (campaign_json) {
+    json c = json::parse(*campaign_json, nullptr, false);
+    if (c.is_object()) j["calibration"] = c;
+  }
   return j;
 }
 
@@ -250,8 +255,8 @@ std::optional<DecodeError> decode_session_setup(const std::string& text, Session
   if (j.contains("device_profile")) {
     if (!j["device_profile"].is_string()) return DecodeError{"device_profile", "must be a string", false};
     s.device_profile = j["device_profile"].get<std::string>();
-    if (s.device_profile != "paper-table1")
-      return DecodeError{"device_profile", "unknown profile (known: paper-table1)", true};
+    if (s.device_profile != "paper-table1" && s.device_profile != "phone")
+      return DecodeError{"device_profile", "unknown profile (known: paper-table1, phone)", true};
   }
   if (j.contains("motion_model")) {
     if (!j["motion_model"].is_string()) return DecodeError{"motion_model", "must be a string", false};
@@ -374,9 +379,12 @@ std::optional<DecodeError> decode_building_request(const std::string& text, Buil
   return std::nullopt;
 }
 
-std::string encode_building(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active) {
+std::string encode_building(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active,
+                            const std::map<std::string, std::string>& campaigns) {
   json j = building_json(b);
-  j["characteristic"] = active ? characteristic_json(*active) : json(nullptr);
+  const auto campaign = active ? campaigns.find(active->campaign_id) : campaigns.end();
+  j["characteristic"] = active ? characteristic_json(*active, campaign != campaigns.end() ? &campaign->second : nullptr)
+                               : json(nullptr);
   return j.dump();
 }
 
@@ -484,9 +492,13 @@ bool characteristic_from_record(const CharacteristicRecord& r, engine::Character
 
 std::string encode_characteristic(const CharacteristicRecord& r) { return characteristic_json(r).dump(); }
 
-std::string encode_characteristic_list(const std::string& building_id, const std::vector<CharacteristicRecord>& items) {
+std::string encode_characteristic_list(const std::string& building_id, const std::vector<CharacteristicRecord>& items,
+                                       const std::map<std::string, std::string>& campaigns) {
   json a = json::array();
-  for (const auto& c : items) a.push_back(characteristic_json(c));
+  for (const auto& c : items) {
+    const auto campaign = campaigns.find(c.campaign_id);
+    a.push_back(characteristic_json(c, campaign != campaigns.end() ? &campaign->second : nullptr));
+  }
   return json{{"building_id", building_id}, {"items", a}}.dump();
 }
 
@@ -551,10 +563,53 @@ bool split_epoch_batch(const std::string& text, std::vector<std::string>& out) {
 }
 
 std::string strip_explanation(const std::string& estimate_json) {
-  json j = json::parse(estimate_json, nullptr, false);
-  if (!j.is_object() || !j.contains("explanation")) return estimate_json;
-  j.erase("explanation");
-  return j.dump();
+  // The stored estimates are compact JSON objects written by encode_estimate (nlohmann's dump):
+  // the top-level member "explanation" is cut out of the text as it is, which gives the same text
+  // as parsing, erasing and dumping again, without building a document.
+  const std::string& s = estimate_json;
+  static constexpr char kKey[] = "\"explanation\":";
+  constexpr std::size_t kKeyLen = sizeof kKey - 1;
+  if (s.empty() || s[0] != '{') return s;
+  int depth = 0;
+  bool in_string = false;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const char c = s[i];
+    if (in_string) {
+      if (c == '\\') ++i;
+      else if (c == '"') in_string = false;
+      continue;
+    }
+    if (c == '{' || c == '[') ++depth;
+    else if (c == '}' || c == ']') --depth;
+    else if (c == '"') {
+      if (depth == 1 && (s[i - 1] == '{' || s[i - 1] == ',') && s.compare(i, kKeyLen, kKey) == 0) {
+        // The value: from after the colon to its end at depth 1.
+        std::size_t j = i + kKeyLen;
+        int d = 0;
+        bool str = false;
+        for (; j < s.size(); ++j) {
+          const char v = s[j];
+          if (str) {
+            if (v == '\\') ++j;
+            else if (v == '"') str = false;
+            continue;
+          }
+          if (v == '"') str = true;
+          else if (v == '{' || v == '[') ++d;
+          else if (v == '}' || v == ']') {
+            if (d == 0) break;  // the enclosing object's end
+            --d;
+          } else if (v == ',' && d == 0) break;
+        }
+        if (j >= s.size()) return s;
+        // Remove ",member" (or "member," when it is the first).
+        if (s[i - 1] == ',') return s.substr(0, i - 1) + s.substr(j);
+        return s.substr(0, i) + (s[j] == ',' ? s.substr(j + 1) : s.substr(j));
+      }
+      in_string = true;
+    }
+  }
+  return s;
 }
 
 std::string encode_estimate_batch(const std::string& session_id, const std::vector<std::string>& items,
@@ -719,6 +774,7 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"db", c.db_path},
             {"prefilter", c.prefilter},
             {"rules", c.rules_dir},
+            {"dashboard_dir", c.dashboard_dir},
             {"synchronous", c.synchronous_full ? "full" : "normal"},
             {"http_threads", c.http_threads},
             {"keep_alive_max", c.keep_alive_max_count},
@@ -771,6 +827,147 @@ std::string json_quote(const std::string& text) { return json(text).dump(-1, ' '
 bool json_equal(const std::string& a, const std::string& b) {
   const json ja = json::parse(a, nullptr, false), jb = json::parse(b, nullptr, false);
   return !ja.is_discarded() && ja == jb;
+}
+
+}  // namespace wikaf::app
+
+namespace wikaf::app {
+namespace {
+
+json named_texts_json(const std::vector<NamedText>& items) {
+  json arr = json::array();
+  for (const auto& t : items) arr.push_back({{"name", t.name}, {"text", t.text}});
+  return arr;
+}
+
+std::optional<DecodeError> decode_named_list(const json& j, const std::string& at, bool allow_json,
+                                             std::vector<NamedText>& out) {
+  if (!j.is_array()) return DecodeError{at, "must be an array", false};
+  for (std::size_t i = 0; i < j.size(); ++i) {
+    const std::string here = at + "[" + std::to_string(i) + "]";
+    const json& item = j[i];
+    if (!item.is_object()) return DecodeError{here, "must be an object", false};
+    if (auto e = allow_json ? only_members(item, here, {"name", "text", "json"}) : only_members(item, here, {"name", "text"}))
+      return e;
+    if (!item.contains("name") || !item["name"].is_string()) return DecodeError{here + ".name", "must be a string", false};
+    NamedText t{item["name"].get<std::string>(), ""};
+    const bool has_text = item.contains("text"), has_json = allow_json && item.contains("json");
+    if (has_text == has_json)
+      return DecodeError{here, allow_json ? "needs exactly one of text and json" : "needs text", false};
+    if (has_text) {
+      if (!item["text"].is_string()) return DecodeError{here + ".text", "must be a string", false};
+      t.text = item["text"].get<std::string>();
+    } else {
+      t.text = item["json"].dump();
+    }
+    out.push_back(std::move(t));
+  }
+  return std::nullopt;
+}
+
+json activation_json(const RuleActivationRecord& a) {
+  return {{"n", a.n},
+          {"version", a.version},
+          {"source", a.source},
+          {"activated_by", a.activated_by},
+          {"activated", iso_time(a.activated_unix_s)}};
+}
+
+const char* candidate_status(RuleCandidateResult::Status s) {
+  switch (s) {
+    case RuleCandidateResult::Status::checked: return "checked";
+    case RuleCandidateResult::Status::activated: return "activated";
+    case RuleCandidateResult::Status::unchanged: return "unchanged";
+    case RuleCandidateResult::Status::invalid: return "invalid";
+    case RuleCandidateResult::Status::failed_check: return "failed_check";
+    case RuleCandidateResult::Status::not_swappable: return "not_swappable";
+    case RuleCandidateResult::Status::storage_error: return "storage_error";
+  }
+  return "invalid";
+}
+
+json report_or_null(const std::string& report_json) {
+  json r = json::parse(report_json, nullptr, false);
+  return r.is_discarded() ? json(nullptr) : r;
+}
+
+}  // namespace
+
+std::string encode_named_texts(const std::vector<NamedText>& items) { return named_texts_json(items).dump(); }
+
+bool decode_named_texts(const std::string& text, std::vector<NamedText>& out) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded()) return false;
+  out.clear();
+  return !decode_named_list(j, "", false, out);
+}
+
+std::optional<DecodeError> decode_rule_upload(const std::string& text, RuleBaseUpload& out) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded()) return DecodeError{"", "not valid JSON", false};
+  if (!j.is_object()) return DecodeError{"", "must be a JSON object", false};
+  if (auto e = only_members(j, "", {"files", "tests"})) return e;
+  if (!j.contains("files")) return DecodeError{"files", "is required", false};
+  if (auto e = decode_named_list(j["files"], "files", false, out.files)) return e;
+  if (j.contains("tests"))
+    if (auto e = decode_named_list(j["tests"], "tests", true, out.tests)) return e;
+  return std::nullopt;
+}
+
+std::string encode_rule_status(const std::string& prefilter_name, bool swappable, const ActiveRuleBase& active,
+                               const std::map<std::string, std::uint64_t>& firings,
+                               const std::vector<RuleActivationRecord>& activations) {
+  std::vector<std::pair<std::string, std::uint64_t>> by_count(firings.begin(), firings.end());
+  std::stable_sort(by_count.begin(), by_count.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  json f = json::array();
+  for (const auto& [rule, n] : by_count) f.push_back({{"rule", rule}, {"count", n}});
+  json history = json::array();
+  for (const auto& a : activations) history.push_back(activation_json(a));
+  json act = {{"version", active.version}, {"files", active.files}};
+  if (active.activation.n > 0) act["activation"] = activation_json(active.activation);
+  return json{{"prefilter", prefilter_name},
+              {"swappable", swappable},
+              {"active", act},
+              {"firings", f},
+              {"activations", history}}
+      .dump();
+}
+
+std::string encode_rule_base(const RuleBaseRecord& r, bool active) {
+  std::vector<NamedText> files, tests;
+  decode_named_texts(r.files_json, files);
+  decode_named_texts(r.tests_json, tests);
+  return json{{"version", r.version},
+              {"prefilter", r.prefilter},
+              {"source", r.source},
+              {"origin", r.origin},
+              {"created", iso_time(r.created_unix_s)},
+              {"active", active},
+              {"files", named_texts_json(files)},
+              {"tests", named_texts_json(tests)}}
+      .dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
+std::string encode_rule_candidate(const RuleCandidateResult& r) {
+  return json{{"status", candidate_status(r.status)},
+              {"version", r.version},
+              {"detail", r.detail},
+              {"problems", r.problems},
+              {"report", report_or_null(r.report_json)}}
+      .dump();
+}
+
+std::string encode_rule_problem(int status, const std::string& code, const std::string& title,
+                                const RuleCandidateResult& r) {
+  json j = {{"type", "https://wikaf.example/problems/" + code},
+            {"title", title},
+            {"status", status},
+            {"code", code},
+            {"detail", r.detail},
+            {"problems", r.problems},
+            {"report", report_or_null(r.report_json)}};
+  if (!r.version.empty()) j["version"] = r.version;
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
 }
 
 }  // namespace wikaf::app

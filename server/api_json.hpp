@@ -3,6 +3,7 @@
 // the only nlohmann_json users): session objects, problem bodies (RFC 9457), key objects, track
 // pages and exports (GeoJSON RFC 7946, GPX 1.1, CSV), the configuration file and log lines.
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <utility>
@@ -14,6 +15,7 @@
 #include "engine/local_frame.hpp"
 #include "server/json_codec.hpp"
 #include "server/service_config.hpp"
+#include "server/rule_bases.hpp"
 #include "server/storage.hpp"
 
 namespace wikaf::app {
@@ -82,7 +84,10 @@ std::string encode_key_list(const std::vector<KeyRecord>& keys);
 /// Buildings (POST /v1/buildings): name, default_floor_height_m, levels; id and created are not set.
 std::optional<DecodeError> decode_building_request(const std::string& text, BuildingRecord& out);
 /// A building object with its levels and, if given, its active characteristic.
-std::string encode_building(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active);
+/// campaigns: readings JSON by campaign id; the characteristics whose campaign is there carry
+/// its readings as "calibration".
+std::string encode_building(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active,
+                            const std::map<std::string, std::string>& campaigns = {});
 std::string encode_building_list(const std::vector<BuildingRecord>& items);
 
 /// A calibration upload (POST /v1/buildings/{id}/calibrations): readings on a level of the building
@@ -99,11 +104,28 @@ CharacteristicRecord characteristic_record(const engine::Characteristic& c);
 /// The engine's characteristic back from a record; false if its JSON texts are not valid.
 bool characteristic_from_record(const CharacteristicRecord& r, engine::Characteristic& out);
 std::string encode_characteristic(const CharacteristicRecord& r);
-std::string encode_characteristic_list(const std::string& building_id, const std::vector<CharacteristicRecord>& items);
+std::string encode_characteristic_list(const std::string& building_id, const std::vector<CharacteristicRecord>& items,
+                                       const std::map<std::string, std::string>& campaigns = {});
 /// What a session keeps of its building (see BuildingSnapshot); false if the characteristic's
 /// stored JSON is not valid.
 bool building_snapshot(const BuildingRecord& b, const std::optional<CharacteristicRecord>& active,
                        BuildingSnapshot& out);
+
+// Rule bases (server/rule_bases.hpp).
+/// [{"name", "text"}] as stored; false if the text is not such an array.
+std::string encode_named_texts(const std::vector<NamedText>& items);
+bool decode_named_texts(const std::string& text, std::vector<NamedText>& out);
+/// An upload: {"files": [{"name": "x.clp", "text": "..."}], "tests": [{"name": "x.json", "text": "..."
+/// | "json": {...}}]}.
+std::optional<DecodeError> decode_rule_upload(const std::string& text, RuleBaseUpload& out);
+std::string encode_rule_status(const std::string& prefilter_name, bool swappable, const ActiveRuleBase& active,
+                               const std::map<std::string, std::uint64_t>& firings,
+                               const std::vector<RuleActivationRecord>& activations);
+std::string encode_rule_base(const RuleBaseRecord& r, bool active);
+std::string encode_rule_candidate(const RuleCandidateResult& r);
+/// A problem+json body with the candidate's check report (and problems) as extra members.
+std::string encode_rule_problem(int status, const std::string& code, const std::string& title,
+                                const RuleCandidateResult& r);
 
 /// The optional JSON configuration file: an object with setting_names() members.
 bool apply_config_file(ServiceConfig& config, const std::string& text, std::string& error);

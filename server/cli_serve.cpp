@@ -4,6 +4,8 @@
 #include <cstdio>
 #include <cstdlib>
 #include <pthread.h>
+#include <sys/prctl.h>
+#include <unistd.h>
 #include <set>
 
 #include "server/api_json.hpp"
@@ -20,13 +22,16 @@ static const char* kServeHelp =
     "                   [--config FILE] [--synchronous full|normal] [--http-threads N] [--keep-alive-max N]\n"
     "                   [--listen-backlog N] [--keep-alive-timeout-s S] [--read-timeout-s S] [--write-timeout-s S] [--request-deadline-s S] [--max-body-bytes N]\n"
     "                   [--max-batch-epochs N] [--idle-timeout-s S] [--rate-per-s R] [--rate-burst N]\n"
-    "                   [--log-level debug|info|warn|error]\n"
+    "                   [--log-level debug|info|warn|error] [--dashboard-dir DIR|off] [--exit-with-parent]\n"
     "Serves the REST API v1 (default 127.0.0.1:8080; port 0 picks a free one) and the WebSocket stream\n"
     "(default port 8081 on the same host). The database defaults to wikaf.db in the current directory\n"
     "or $WIKAF_DB. Every setting also comes from a JSON file (--config, $WIKAF_CONFIG) with the\n"
     "setting's name (listen, ws_port, db, ...), or from WIKAF_<NAME> (e.g. WIKAF_LISTEN, WIKAF_DB).\n"
+    "The operator dashboard is served at /dashboard/ from --dashboard-dir (default: the one built\n"
+    "next to the binary or installed in share/wikaf/dashboard; off = not served).\n"
     "The first start prints a bootstrap admin key once (or registers $WIKAF_ADMIN_KEY).\n"
-    "Stops on SIGINT or SIGTERM.\n";
+    "Stops on SIGINT or SIGTERM; with --exit-with-parent also when the process that started it ends\n"
+    "(for test harnesses and supervisors, so that no server outlives them).\n";
 
 int cmd_serve(int argc, char** argv) {
   std::set<std::string> value_options = {"config"};
@@ -36,10 +41,15 @@ int cmd_serve(int argc, char** argv) {
       if (c == '_') c = '-';
     value_options.insert(name);
   }
-  Args args(argc, argv, value_options, {"help"});
+  Args args(argc, argv, value_options, {"help", "exit-with-parent"});
   if (args.flag("help")) {
     std::fputs(kServeHelp, stdout);
     return 0;
+  }
+  if (args.flag("exit-with-parent")) {
+    const pid_t parent = getppid();
+    prctl(PR_SET_PDEATHSIG, SIGTERM);  // a clean stop when the parent goes...
+    if (getppid() != parent) return 1;  // ...including before this line
   }
   if (args.error() || !args.positional().empty()) {
     std::fprintf(stderr, "wikaf serve: %s\n%s", args.error() ? args.error()->c_str() : "unexpected argument",

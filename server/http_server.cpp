@@ -14,6 +14,8 @@
 #include <cctype>
 #include <condition_variable>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <unordered_map>
 #include <cmath>
 #include <mutex>
@@ -78,6 +80,56 @@ void apply(const HttpResponse& from, httplib::Response& to) {
   to.set_content(from.body, from.content_type);
 }
 
+struct StaticMount {
+  std::string prefix;  ///< ends with '/'
+  std::filesystem::path root;  ///< canonical
+  std::map<std::string, HttpResponse> generated;
+};
+
+std::string content_type_of(const std::filesystem::path& file) {
+  static const std::map<std::string, std::string> types = {
+      {".html", "text/html; charset=utf-8"}, {".js", "text/javascript; charset=utf-8"},
+      {".mjs", "text/javascript; charset=utf-8"}, {".css", "text/css; charset=utf-8"},
+      {".json", "application/json"}, {".map", "application/json"}, {".svg", "image/svg+xml"},
+      {".png", "image/png"}, {".ico", "image/x-icon"}, {".txt", "text/plain; charset=utf-8"},
+      {".woff2", "font/woff2"}};
+  auto it = types.find(lower(file.extension().string()));
+  return it == types.end() ? "application/octet-stream" : it->second;
+}
+
+/// The answer of a static mount for path (below its prefix), or nullopt if the file is not there.
+std::optional<HttpResponse> serve_static(const StaticMount& m, const std::string& path) {
+  std::string rel = path.substr(m.prefix.size());
+  if (auto g = m.generated.find(rel); g != m.generated.end()) return g->second;
+  // Each segment must be a plain name: no "..", no hidden names, no backslashes or NULs.
+  std::size_t start = 0;
+  while (start <= rel.size()) {
+    const std::size_t end = std::min(rel.find('/', start), rel.size());
+    const std::string seg = rel.substr(start, end - start);
+    if (!seg.empty() && (seg[0] == '.' || seg.find('\\') != std::string::npos || seg.find('\0') != std::string::npos))
+      return std::nullopt;
+    start = end + 1;
+  }
+  std::error_code ec;
+  std::filesystem::path file = m.root / rel;
+  if (std::filesystem::is_directory(file, ec)) {
+    if (!rel.empty() && rel.back() != '/') return std::nullopt;
+    file /= "index.html";
+  }
+  file = std::filesystem::canonical(file, ec);  // follows links: must still lie under the root
+  if (ec || !std::filesystem::is_regular_file(file, ec)) return std::nullopt;
+  const std::string f = file.string(), root = m.root.string();
+  if (f.size() <= root.size() || f.compare(0, root.size(), root) != 0 || f[root.size()] != '/') return std::nullopt;
+  std::ifstream in(file, std::ios::binary);
+  if (!in) return std::nullopt;
+  std::ostringstream body;
+  body << in.rdbuf();
+  HttpResponse res{200, content_type_of(file), body.str(), {}};
+  res.headers.emplace_back("Cache-Control", "no-cache");
+  res.headers.emplace_back("X-Content-Type-Options", "nosniff");
+  return res;
+}
+
 }  // namespace
 
 std::string HttpRequest::header(const std::string& lower_name) const {
@@ -103,6 +155,7 @@ struct HttpServer::Impl {
   httplib::Server server;
   std::vector<CompiledRoute> routes;
   std::function<HttpResponse(const HttpRequest&, int)> fallback;
+  std::vector<StaticMount> mounts;
   std::thread thread;
   int port = -1;
   socket_t listen_socket = INVALID_SOCKET;
@@ -221,6 +274,19 @@ struct HttpServer::Impl {
       apply(r.handler(req), out);
       return;
     }
+    if (allowed.empty() && (req.method == "GET" || req.method == "HEAD")) {
+      for (const StaticMount& mount : mounts) {
+        if (req.path + "/" == mount.prefix) {
+          apply(HttpResponse{301, "text/plain", "moved", {{"Location", mount.prefix}}}, out);
+          return;
+        }
+        if (req.path.rfind(mount.prefix, 0) != 0) continue;
+        if (auto res = serve_static(mount, req.path)) {
+          apply(*res, out);
+          return;
+        }
+      }
+    }
     HttpResponse res;
     if (!allowed.empty()) {
       std::string allow;
@@ -249,6 +315,9 @@ HttpServer::HttpServer(HttpServerOptions options) : impl_(std::make_unique<Impl>
   split_seconds(o.write_timeout_s, sec, usec);
   s.set_write_timeout(sec, usec);
   s.set_payload_max_length(o.max_body_bytes);
+  // cpp-httplib writes a response's head and body separately: without TCP_NODELAY the body waits
+  // for the client's delayed ACK (40 ms on Linux) on every keep-alive request.
+  s.set_tcp_nodelay(true);
   Impl* impl = impl_.get();
   // The server socket passes through here before bind/listen: keep it to raise the backlog.
   s.set_socket_options([impl](socket_t sock) {
@@ -270,6 +339,31 @@ HttpServer::HttpServer(HttpServerOptions options) : impl_(std::make_unique<Impl>
         apply(impl->fallback(convert(in), out.status), out);
         return httplib::Server::HandlerResponse::Handled;
       }));
+  // Bodies, before a byte of them is read:
+  // - chunked bodies are refused (411): cpp-httplib 0.11 does not apply the body limit to them, so
+  //   one request could fill the memory;
+  // - a Content-Length that is not a plain number is malformed (400);
+  // - a body announced at more than twice the limit is refused at once (413; cpp-httplib would
+  //   first read and discard all of it, 100 MB or more). Up to twice the limit it is read and
+  //   discarded, so that the client, still writing, gets to read its 413.
+  // The connection is closed after these answers.
+  const std::size_t max_body_bytes = o.max_body_bytes;
+  s.set_pre_routing_handler([impl, max_body_bytes](const httplib::Request& in, httplib::Response& out) {
+    int status = 0;
+    if (in.has_header("Transfer-Encoding")) {
+      status = 411;
+    } else if (in.has_header("Content-Length")) {
+      const std::string v = in.get_header_value("Content-Length");
+      const bool digits = !v.empty() && v.size() <= 19 &&
+                          std::all_of(v.begin(), v.end(), [](unsigned char c) { return std::isdigit(c) != 0; });
+      status = !digits ? 400 : std::stoull(v) / 2 > max_body_bytes ? 413 : 0;
+    }
+    if (status == 0) return httplib::Server::HandlerResponse::Unhandled;
+    out.status = status;
+    if (impl->fallback) apply(impl->fallback(convert(in), status), out);
+    out.set_header("Connection", "close");
+    return httplib::Server::HandlerResponse::Handled;
+  });
   s.set_exception_handler([impl](const httplib::Request& in, httplib::Response& out, std::exception_ptr) {
     out.status = 500;
     if (impl->fallback) apply(impl->fallback(convert(in), 500), out);
@@ -284,6 +378,15 @@ void HttpServer::route(const std::string& method, const std::string& pattern, Ht
 
 void HttpServer::set_fallback(std::function<HttpResponse(const HttpRequest&, int)> fallback) {
   impl_->fallback = std::move(fallback);
+}
+
+void HttpServer::mount_static(const std::string& prefix, const std::string& dir,
+                              std::map<std::string, HttpResponse> generated) {
+  std::error_code ec;
+  auto root = std::filesystem::canonical(dir, ec);
+  if (ec) root = std::filesystem::path(dir);
+  impl_->mounts.push_back(StaticMount{prefix.empty() || prefix.back() != '/' ? prefix + "/" : prefix, root,
+                                      std::move(generated)});
 }
 
 int HttpServer::bind(std::string& error) {
@@ -336,6 +439,7 @@ HttpClientResponse http_call(const std::string& host, int port, const std::strin
                              const std::string& body, const std::string& content_type,
                              const std::vector<std::pair<std::string, std::string>>& headers, double timeout_s) {
   httplib::Client client(host, port);
+  client.set_tcp_nodelay(true);
   time_t sec = 0, usec = 0;
   split_seconds(timeout_s, sec, usec);
   client.set_connection_timeout(sec, usec);

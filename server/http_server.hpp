@@ -65,6 +65,13 @@ class HttpServer {
   /// Answers what no route handles (404, 405 with Allow, 413 from the transport): gets the request
   /// with route "" and the status; returns the response to send.
   void set_fallback(std::function<HttpResponse(const HttpRequest&, int status)> fallback);
+  /// Serves the files under dir for GET requests below prefix (e.g. "/dashboard/"; the prefix
+  /// without its slash redirects to it): content types by extension, index.html for a folder,
+  /// nothing outside dir ("..", symbolic links leading out, hidden names: 404). generated holds
+  /// answers for names below prefix that are not files (e.g. "config.json"). Checked after the
+  /// routes, before the fallback; call before start().
+  void mount_static(const std::string& prefix, const std::string& dir,
+                    std::map<std::string, HttpResponse> generated = {});
   /// Binds; returns the port (the chosen one for port 0) or -1 with error.
   int bind(std::string& error);
   /// Serves on a background thread (after bind).

@@ -229,6 +229,7 @@ std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<en
   if (text[first] == '[') {
     const json j = json::parse(text, nullptr, false);
     if (j.is_discarded()) return DecodeError{"", "not valid JSON", false};
+    if (j.empty()) return DecodeError{"", "no epochs (an empty batch)", false};
     for (size_t i = 0; i < j.size(); ++i) {
       eng::Epoch e;
       if (!decode_epoch_json(j[i], e, c, "[" + std::to_string(i) + "].")) return c.error;
@@ -444,6 +445,56 @@ std::string encode_estimate(const eng::Estimate& e, bool with_explanation) {
     j["explanation"] = {{"readings", readings}, {"reasons", reasons}};
   }
   return j.dump();
+}
+
+std::optional<DecodeError> decode_estimate(const std::string& text, eng::Estimate& out) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) return DecodeError{"", "an estimate must be a JSON object", false};
+  const auto number = [&](const char* name, double& to) -> bool {
+    if (!j.contains(name)) return true;
+    if (!j[name].is_number()) return false;
+    to = j[name].get<double>();
+    return true;
+  };
+  out = eng::Estimate{};
+  if (!j.contains("t_s") || !number("t_s", out.t_s)) return DecodeError{"t_s", "must be a number", false};
+  if (j.contains("seq") && j["seq"].is_number_integer()) out.seq = j["seq"].get<std::int64_t>();
+  out.valid = j.value("valid", false);
+  if (!number("lat_deg", out.lat_deg) || !number("lon_deg", out.lon_deg) || !number("y_east_m", out.y_east_m) ||
+      !number("x_north_m", out.x_north_m) || !number("sigma_m", out.sigma_m) ||
+      !number("speed_mps", out.speed_mps) || !number("speed_sigma_mps", out.speed_sigma_mps))
+    return DecodeError{"", "a number member is not a number", false};
+  double heading_deg = 0.0, heading_sigma_deg = 0.0;
+  if (!number("heading_deg", heading_deg) || !number("heading_sigma_deg", heading_sigma_deg))
+    return DecodeError{"heading_deg", "must be a number", false};
+  out.heading_rad = eng::deg_to_rad(heading_deg);
+  out.heading_sigma_rad = eng::deg_to_rad(heading_sigma_deg);
+  if (j.contains("cov_m2") && j["cov_m2"].is_object()) {
+    const json& c = j["cov_m2"];
+    out.cov_yy_m2 = c.value("yy", 0.0);
+    out.cov_yx_m2 = c.value("yx", 0.0);
+    out.cov_xx_m2 = c.value("xx", 0.0);
+  }
+  if (j.contains("height_m") && j["height_m"].is_number()) out.height_m = j["height_m"].get<double>();
+  if (j.contains("floor") && j["floor"].is_number_integer()) out.floor = j["floor"].get<int>();
+  out.floor_probability = j.value("floor_probability", 0.0);
+  const std::string mode = j.value("mode", "uninitialised");
+  for (eng::EstimateMode m : {eng::EstimateMode::uninitialised, eng::EstimateMode::fused,
+                              eng::EstimateMode::dead_reckoning, eng::EstimateMode::standstill})
+    if (mode == eng::to_string(m)) out.mode = m;
+  if (j.contains("flags") && j["flags"].is_array())
+    for (const auto& f : j["flags"])
+      if (f.is_string()) out.flags.push_back(f.get<std::string>());
+  return std::nullopt;
+}
+
+std::optional<DecodeError> split_estimate_batch(const std::string& text, std::vector<std::string>& out) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("estimates") || !j["estimates"].is_array())
+    return DecodeError{"estimates", "the answer has no estimates array", false};
+  out.clear();
+  for (const auto& e : j["estimates"]) out.push_back(e.dump());
+  return std::nullopt;
 }
 
 }  // namespace wikaf::app

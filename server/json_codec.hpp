@@ -34,5 +34,10 @@ std::string encode_epoch(const engine::Epoch& e);
 std::string encode_truth(const engine::SimTruth& t);
 /// One estimate as a JSON object; with_explanation adds the readings' verdicts and the reasons.
 std::string encode_estimate(const engine::Estimate& e, bool with_explanation);
+/// Reads back what encode_estimate wrote (for clients): time, seq, validity, position, 1-sigma and
+/// covariance, heading, speed, height, floor, mode and flags (not the explanation).
+std::optional<DecodeError> decode_estimate(const std::string& text, engine::Estimate& out);
+/// The "estimates" of a POST /v1/sessions/{id}/epochs answer, each as its JSON text.
+std::optional<DecodeError> split_estimate_batch(const std::string& text, std::vector<std::string>& out);
 
 }  // namespace wikaf::app

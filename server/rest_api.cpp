@@ -20,6 +20,8 @@ const char* title_of(int status) {
     case 404: return "Not Found";
     case 405: return "Method Not Allowed";
     case 409: return "Conflict";
+    case 411: return "Length Required";
+    case 414: return "URI Too Long";
     case 413: return "Content Too Large";
     case 415: return "Unsupported Media Type";
     case 422: return "Unprocessable Content";
@@ -51,7 +53,7 @@ bool query_number(const HttpRequest& req, const char* name, std::optional<double
   if (!v) return true;
   char* end = nullptr;
   const double d = std::strtod(v->c_str(), &end);
-  if (v->empty() || *end || !std::isfinite(d)) return false;
+  if (v->empty() || end != v->c_str() + v->size() || !std::isfinite(d)) return false;  // whole text, no NUL
   out = d;
   return true;
 }
@@ -61,9 +63,22 @@ bool query_integer(const HttpRequest& req, const char* name, long long lo, long 
   if (!v) return true;
   char* end = nullptr;
   const long long n = std::strtoll(v->c_str(), &end, 10);
-  if (v->empty() || *end || n < lo || n > hi) return false;
+  if (v->empty() || end != v->c_str() + v->size() || n < lo || n > hi) return false;
   out = n;
   return true;
+}
+
+/// The path as it may be logged: a segment that looks like a key (pasted into a URL) is masked.
+std::string loggable_path(const std::string& path) {
+  std::string out;
+  for (std::size_t start = 0; start <= path.size();) {
+    const std::size_t end = std::min(path.find('/', start), path.size());
+    const std::string seg = path.substr(start, end - start);
+    out += seg.find("wk_") != std::string::npos ? std::string("[redacted]") : seg;
+    if (end < path.size()) out += '/';
+    start = end + 1;
+  }
+  return out;
 }
 
 HttpResponse decode_problem(const DecodeError& e) {
@@ -73,9 +88,42 @@ HttpResponse decode_problem(const DecodeError& e) {
 
 }  // namespace
 
+namespace {
+/// The text with every byte that is not part of a well-formed UTF-8 sequence replaced by U+FFFD
+/// (a problem's detail may quote a path or an id the client sent; JSON must be UTF-8).
+std::string utf8_clean(const std::string& in) {
+  std::string out;
+  out.reserve(in.size());
+  for (std::size_t i = 0; i < in.size();) {
+    const auto c = static_cast<unsigned char>(in[i]);
+    std::size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xe ? 3 : (c >> 3) == 0x1e ? 4 : 0;
+    bool ok = n > 0 && i + n <= in.size();
+    std::uint32_t cp = n == 1 ? c : n == 2 ? (c & 0x1f) : n == 3 ? (c & 0x0f) : (c & 0x07);
+    for (std::size_t k = 1; ok && k < n; ++k) {
+      const auto d = static_cast<unsigned char>(in[i + k]);
+      ok = (d >> 6) == 0x2;
+      cp = (cp << 6) | (d & 0x3f);
+    }
+    ok = ok && !(n == 2 && cp < 0x80) && !(n == 3 && cp < 0x800) && !(n == 4 && (cp < 0x10000 || cp > 0x10ffff)) &&
+         !(cp >= 0xd800 && cp <= 0xdfff);
+    if (ok) {
+      out.append(in, i, n);
+      i += n;
+    } else {
+      out += "\xEF\xBF\xBD";
+      ++i;
+    }
+  }
+  return out;
+}
+}  // namespace
+
 HttpResponse problem(int status, const std::string& code, const std::string& detail,
                      const std::vector<std::pair<std::string, std::string>>& errors) {
-  return HttpResponse{status, "application/problem+json", encode_problem(status, code, title_of(status), detail, errors), {}};
+  std::vector<std::pair<std::string, std::string>> clean;
+  for (const auto& [field, message] : errors) clean.emplace_back(utf8_clean(field), utf8_clean(message));
+  return HttpResponse{status, "application/problem+json",
+                      encode_problem(status, code, title_of(status), utf8_clean(detail), clean), {}};
 }
 
 std::optional<double> RateLimiter::take(const std::string& key) {
@@ -118,6 +166,10 @@ const std::vector<RestApi::Route>& RestApi::routes() {
       {"GET", "/v1/buildings/{id}", Access::operator_, &RestApi::get_building},
       {"POST", "/v1/buildings/{id}/calibrations", Access::admin, &RestApi::post_calibration},
       {"GET", "/v1/buildings/{id}/characteristics", Access::operator_, &RestApi::list_characteristics},
+      {"GET", "/v1/rules", Access::operator_, &RestApi::get_rules},
+      {"POST", "/v1/rules", Access::admin, &RestApi::post_rules},
+      {"POST", "/v1/rules/check", Access::admin, &RestApi::check_rules},
+      {"GET", "/v1/rules/versions/{version}", Access::operator_, &RestApi::get_rule_version},
   };
   return all;
 }
@@ -196,7 +248,7 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
   if (options_.log_requests)
     log_event(res.status >= 500 ? "error" : "info", "http_request",
               {LogField::str("method", req.method), LogField::str("route", route.pattern),
-               LogField::str("path", req.path), LogField::num("status", res.status),
+               LogField::str("path", loggable_path(req.path)), LogField::num("status", res.status),
                LogField::num("duration_ms", std::round(duration_s * 1e6) / 1e3), LogField::str("key_id", principal ? principal->key_id : ""),
                LogField::str("remote", req.remote_addr)});
   return res;
@@ -206,7 +258,7 @@ HttpResponse RestApi::livez(const HttpRequest&, const Principal*) { return json_
 
 HttpResponse RestApi::readyz(const HttpRequest&, const Principal*) {
   const bool db = storage_.ping();
-  const std::string prefilter = sessions_.prefilter().name();
+  const std::string prefilter = sessions_.rules().active().prefilter->name();
   const std::string body = std::string("{\"status\":\"") + (db ? "ready" : "not_ready") + "\",\"database\":\"" +
                            (db ? "ok" : "unreachable") + "\",\"schema_version\":" +
                            std::to_string(db ? storage_.schema_version() : 0) + ",\"prefilter\":\"" + prefilter + "\"}";
@@ -363,9 +415,14 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     return problem(400, "malformed", "cursor is not one this server gave", {{"cursor", "invalid"}});
   const std::string format = req.query_value("format").value_or("json");
   const bool explain = truthy(req.query_value("explain"));
+  const bool raw = truthy(req.query_value("raw")) && format == "json";  // + the stored epoch as "epoch"
   auto to_items = [&](const std::vector<EpochRecord>& epochs, std::vector<TrackItem>& items) {
-    for (const auto& e : epochs)
-      items.push_back(TrackItem{e.n, e.seq, explain ? e.estimate_json : strip_explanation(e.estimate_json)});
+    for (const auto& e : epochs) {
+      std::string estimate = explain ? e.estimate_json : strip_explanation(e.estimate_json);
+      if (raw && estimate.size() > 2 && estimate.front() == '{' && json_is_object(e.raw_json))
+        estimate = "{\"epoch\":" + e.raw_json + "," + estimate.substr(1);
+      items.push_back(TrackItem{e.n, e.seq, std::move(estimate)});
+    }
   };
   // ?smoothed=true: the RTS-smoothed track, recomputed from the stored epochs.
   std::optional<std::vector<EpochRecord>> smoothed;
@@ -462,7 +519,11 @@ HttpResponse RestApi::get_building(const HttpRequest& req, const Principal*) {
   const std::string& id = req.params.at("id");
   auto b = storage_.building(id);
   if (!b) return problem(404, "building_not_found", "no building " + id);
-  return json_response(200, encode_building(*b, storage_.active_characteristic(id)));
+  const auto active = storage_.active_characteristic(id);
+  std::map<std::string, std::string> campaigns;
+  if (active)
+    if (auto c = storage_.campaign(active->campaign_id)) campaigns[c->id] = c->readings_json;
+  return json_response(200, encode_building(*b, active, campaigns));
 }
 
 HttpResponse RestApi::post_calibration(const HttpRequest& req, const Principal* p) {
@@ -501,7 +562,69 @@ HttpResponse RestApi::post_calibration(const HttpRequest& req, const Principal* 
 HttpResponse RestApi::list_characteristics(const HttpRequest& req, const Principal*) {
   const std::string& id = req.params.at("id");
   if (!storage_.building(id)) return problem(404, "building_not_found", "no building " + id);
-  return json_response(200, encode_characteristic_list(id, storage_.characteristics(id)));
+  const auto items = storage_.characteristics(id);
+  std::map<std::string, std::string> campaigns;  // the readings each fit came from
+  for (const auto& item : items)
+    if (auto c = storage_.campaign(item.campaign_id)) campaigns[c->id] = c->readings_json;
+  return json_response(200, encode_characteristic_list(id, items, campaigns));
+}
+
+namespace {
+
+HttpResponse candidate_response(const RuleCandidateResult& r, bool activating) {
+  using S = RuleCandidateResult::Status;
+  switch (r.status) {
+    case S::checked: return json_response(200, encode_rule_candidate(r));
+    case S::activated: return json_response(201, encode_rule_candidate(r));
+    case S::unchanged: return json_response(200, encode_rule_candidate(r));
+    case S::invalid:
+      return HttpResponse{422, "application/problem+json",
+                          encode_rule_problem(422, "rule_base_invalid", title_of(422), r), {}};
+    case S::failed_check:
+      if (!activating) return json_response(200, encode_rule_candidate(r));
+      return HttpResponse{422, "application/problem+json",
+                          encode_rule_problem(422, "rule_check_failed", title_of(422), r), {}};
+    case S::not_swappable:
+      return HttpResponse{409, "application/problem+json",
+                          encode_rule_problem(409, "rules_not_swappable", title_of(409), r), {}};
+    case S::storage_error: break;
+  }
+  return problem(503, "storage_unavailable", r.detail);
+}
+
+}  // namespace
+
+HttpResponse RestApi::get_rules(const HttpRequest&, const Principal*) {
+  RuleBases& rules = sessions_.rules();
+  const ActiveRuleBase active = rules.active();
+  const std::string name = active.version == "pass-through" ? "pass-through" : "clips";
+  return json_response(200, encode_rule_status(name, rules.swappable(), active, rules.firings(active.version),
+                                               storage_.rule_activations(20)));
+}
+
+HttpResponse RestApi::get_rule_version(const HttpRequest& req, const Principal*) {
+  const std::string& version = req.params.at("version");
+  const auto record = storage_.rule_base(version);
+  if (!record) return problem(404, "not_found", "no rule base version " + version);
+  return json_response(200, encode_rule_base(*record, sessions_.rules().active().version == version));
+}
+
+HttpResponse RestApi::check_rules(const HttpRequest& req, const Principal*) {
+  if (!is_json(req)) return problem(415, "unsupported_media_type", "POST /v1/rules/check takes application/json");
+  RuleBaseUpload upload;
+  if (auto e = decode_rule_upload(req.body, upload)) return decode_problem(*e);
+  return candidate_response(sessions_.rules().check(upload), false);
+}
+
+HttpResponse RestApi::post_rules(const HttpRequest& req, const Principal* p) {
+  if (!is_json(req)) return problem(415, "unsupported_media_type", "POST /v1/rules takes application/json");
+  RuleBaseUpload upload;
+  if (auto e = decode_rule_upload(req.body, upload)) return decode_problem(*e);
+  const RuleCandidateResult r = sessions_.rules().activate(upload, p->key_id);
+  HttpResponse res = candidate_response(r, true);
+  if (r.status == RuleCandidateResult::Status::activated)
+    res.headers.emplace_back("Location", "/v1/rules/versions/" + r.version);
+  return res;
 }
 
 }  // namespace wikaf::app

@@ -82,6 +82,10 @@ class RestApi {
   HttpResponse get_building(const HttpRequest&, const Principal*);
   HttpResponse post_calibration(const HttpRequest&, const Principal*);
   HttpResponse list_characteristics(const HttpRequest&, const Principal*);
+  HttpResponse get_rules(const HttpRequest&, const Principal*);
+  HttpResponse post_rules(const HttpRequest&, const Principal*);
+  HttpResponse check_rules(const HttpRequest&, const Principal*);
+  HttpResponse get_rule_version(const HttpRequest&, const Principal*);
 
   /// The session if it exists and the principal may see it; else the problem response in out.
   std::optional<SessionRecord> visible_session(const HttpRequest& req, const Principal& p, bool write,

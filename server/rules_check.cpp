@@ -325,6 +325,26 @@ std::string RuleCheckReport::to_text(bool verbose) const {
   return o.str();
 }
 
+std::string RuleCheckReport::to_json() const {
+  nlohmann::json scenarios_json = nlohmann::json::array();
+  for (const auto& s : scenarios)
+    scenarios_json.push_back({{"file", std::filesystem::path(s.file).filename().string()},
+                              {"name", s.name},
+                              {"passed", s.passed},
+                              {"failures", s.failures}});
+  // File names relative to the rule base (an uploaded one is checked in a temporary directory).
+  std::vector<std::string> errors = load_errors;
+  const std::string prefix = dir.string() + "/";
+  for (std::string& e : errors)
+    for (std::size_t at; !dir.empty() && (at = e.find(prefix)) != std::string::npos;) e.erase(at, prefix.size());
+  const nlohmann::json j = {{"loaded", loaded},       {"ok", ok()},
+                            {"version", version},     {"files", files},
+                            {"load_errors", errors}, {"untested_files", untested_files},
+                            {"passed", passed()},     {"failed", failed()},
+                            {"scenarios", scenarios_json}};
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
 RuleCheckReport check_rule_base(const std::filesystem::path& dir, const RuleCheckOptions& options) {
   RuleCheckReport report;
   report.dir = dir;

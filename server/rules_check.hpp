@@ -66,6 +66,9 @@ struct RuleCheckReport {
   /// A report for people: load errors, failures with their reasons, a summary line; with
   /// `verbose`, every scenario with the prefilter's explanation.
   std::string to_text(bool verbose = false) const;
+  /// The report as JSON (for the API): loaded, ok, version, files, load_errors, untested_files,
+  /// passed, failed and every scenario with its failures (the directory is left out).
+  std::string to_json() const;
 };
 
 struct RuleCheckOptions {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "server/dashboard.hpp"
 #include "server/http_server.hpp"
 #include "server/keys.hpp"
 #include "server/log.hpp"
@@ -17,7 +18,7 @@ namespace wikaf::app {
 struct Service::Impl {
   ServiceConfig config;
   std::unique_ptr<Storage> storage;
-  std::shared_ptr<const engine::Prefilter> prefilter;
+  std::unique_ptr<RuleBases> rules;
   std::unique_ptr<SessionManager> sessions;
   Metrics metrics;
   std::unique_ptr<RestApi> api;
@@ -36,6 +37,7 @@ struct Service::Impl {
     ws.reset();
     http.reset();
     sessions.reset();
+    rules.reset();
     storage.reset();
   }
 };
@@ -52,10 +54,10 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   impl->bootstrap_key = ensure_bootstrap_admin(*impl->storage, config.admin_key, error);
   if (!error.empty()) return nullptr;
   const std::string prefilter_name = config.prefilter.empty() ? default_prefilter_name() : config.prefilter;
-  impl->prefilter = make_prefilter(prefilter_name, config.rules_dir, error);
-  if (!impl->prefilter) return nullptr;
+  impl->rules = RuleBases::open(*impl->storage, prefilter_name, config.rules_dir, error);
+  if (!impl->rules) return nullptr;
   impl->sessions =
-      std::make_unique<SessionManager>(*impl->storage, impl->prefilter, SessionManagerOptions{config.idle_timeout_s, std::min(1.0, config.idle_timeout_s / 2)});
+      std::make_unique<SessionManager>(*impl->storage, *impl->rules, SessionManagerOptions{config.idle_timeout_s, std::min(1.0, config.idle_timeout_s / 2)});
   impl->resumed = impl->sessions->resume(error, &impl->resumed_epochs);
   if (impl->resumed < 0) return nullptr;
   SessionManager* sessions = impl->sessions.get();
@@ -94,6 +96,7 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
                             [ws] { return static_cast<double>(ws->connections()); });
     impl->ws->start();
   }
+  mount_dashboard(*impl->http, config.dashboard_dir, impl->ws ? impl->ws->port() : -1);
   impl->http->start();
   return std::unique_ptr<Service>(new Service(std::move(impl)));
 }

@@ -40,7 +40,7 @@ const std::vector<std::string>& setting_names() {
       "listen",         "ws_port",           "db",           "prefilter",      "rules",          "synchronous",
       "http_threads",   "keep_alive_max",    "listen_backlog",    "keep_alive_timeout_s", "read_timeout_s", "write_timeout_s", "request_deadline_s",
       "max_body_bytes", "max_batch_epochs",  "idle_timeout_s", "rate_per_s",   "rate_burst",     "admin_key",
-      "log_level"};
+      "log_level",      "dashboard_dir"};
   return names;
 }
 
@@ -94,6 +94,7 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
     if (value == "debug" || value == "info" || value == "warn" || value == "error") return c.log_level = value, true;
     return bad("must be debug, info, warn or error");
   }
+  if (name == "dashboard_dir") return c.dashboard_dir = value, true;
   error = "unknown setting '" + name + "'";
   return false;
 }

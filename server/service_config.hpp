@@ -31,6 +31,9 @@ struct ServiceConfig {
   double rate_burst = 200.0;            ///< token bucket per key: capacity
   std::string admin_key;                ///< $WIKAF_ADMIN_KEY: bootstrap admin key (secret)
   std::string log_level = "info";       ///< "debug" | "info" | "warn" | "error"
+  /// The operator dashboard's built files, served at /dashboard/: "" = the one built next to the
+  /// binary (build tree) or installed beside it (share/wikaf/dashboard); "off" = not served.
+  std::string dashboard_dir;
 };
 
 /// Reads the environment's WIKAF_* variables into config; false with error on a bad value.

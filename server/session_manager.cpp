@@ -9,6 +9,7 @@
 
 #include "server/crypto.hpp"
 #include "server/json_codec.hpp"
+#include "server/log_eval.hpp"
 #include "server/prefilters.hpp"
 
 namespace wikaf::app {
@@ -28,6 +29,8 @@ struct SessionManager::Live {
   SessionRecord record;   ///< progress as committed
   SessionSetup setup;
   std::unique_ptr<engine::Session> engine;
+  std::string rule_version;      ///< the rule base judging this session's epochs
+  bool rule_switch_stored = false;  ///< whether that choice is stored (at least one switch row)
   double last_activity_s = 0.0;  ///< steady clock
   bool closed = false;
 };
@@ -39,6 +42,9 @@ bool session_options_from(const SessionRecord& record, SessionSetup& setup, engi
     return false;
   }
   if (!parse_motion_model(record.motion_model, options.motion_model, error)) return false;
+  // The device profile's stochastic model: the paper's instruments, or a handheld phone (the same
+  // options as `wikaf eval LOG --profile phone`).
+  if (setup.device_profile == "phone") options = session_options_for(DeviceProfile::phone, options.motion_model);
   options.origin = setup.origin;
   if (setup.building) {  // the building as it stood when the session was opened (its snapshot)
     options.floor.levels = setup.building->levels;
@@ -48,9 +54,8 @@ bool session_options_from(const SessionRecord& record, SessionSetup& setup, engi
   return true;
 }
 
-SessionManager::SessionManager(Storage& storage, std::shared_ptr<const engine::Prefilter> prefilter,
-                               SessionManagerOptions options)
-    : storage_(storage), prefilter_(std::move(prefilter)), options_(options) {
+SessionManager::SessionManager(Storage& storage, RuleBases& rules, SessionManagerOptions options)
+    : storage_(storage), rules_(rules), options_(options) {
   reaper_ = std::thread([this] { reaper_loop(); });
 }
 
@@ -96,18 +101,29 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
   live->record = record;
   engine::SessionOptions options;
   if (!session_options_from(record, live->setup, options, error)) return nullptr;
-  live->engine = std::make_unique<engine::Session>(options, *prefilter_);
+  const ActiveRuleBase active = rules_.active();
+  live->engine = std::make_unique<engine::Session>(options, *active.prefilter);
+  live->rule_version = active.version;
   live->last_activity_s = steady_now_s();
   // Replay the stored epochs (the checkpoint) in processing order.
-  const bool ok = replay_stored(record, live->setup, error, [&](const EpochRecord&, const engine::Epoch& epoch) {
+  const bool ok = replay_stored(record, live->setup, *live->engine, error, [&](const EpochRecord&, const engine::Epoch& epoch) {
     live->engine->process(epoch);
     if (replayed) ++*replayed;
   });
-  return ok ? live : nullptr;
+  if (!ok) return nullptr;
+  const std::vector<RuleSwitchRecord> switches = storage_.rule_switches(record.id);
+  if (!switches.empty()) {
+    live->rule_switch_stored = true;
+    live->rule_version = switches.back().version;  // where the session stands now
+  }
+  return live;
 }
 
-bool SessionManager::replay_stored(const SessionRecord& record, const SessionSetup& setup, std::string& error,
+bool SessionManager::replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
+                                   std::string& error,
                                    const std::function<void(const EpochRecord&, const engine::Epoch&)>& each) const {
+  const std::vector<RuleSwitchRecord> switches = storage_.rule_switches(record.id);
+  std::size_t next_switch = 0;
   for (std::int64_t after = 0;;) {
     const auto page = storage_.epochs(record.id, after, std::nullopt, std::nullopt, 2000);
     if (page.empty()) return true;
@@ -118,6 +134,14 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
         return false;
       }
       if (e.n == 1 && setup.anchor && !decoded[0].anchor) decoded[0].anchor = setup.anchor;
+      for (; next_switch < switches.size() && switches[next_switch].from_n <= e.n; ++next_switch) {
+        auto prefilter = rules_.by_version(switches[next_switch].version, error);
+        if (!prefilter) {
+          error = "session " + record.id + " epoch " + std::to_string(e.n) + ": " + error;
+          return false;
+        }
+        session.set_prefilter(*prefilter);  // kept alive by the rule bases' cache
+      }
       each(e, decoded[0]);
       after = e.n;
     }
@@ -130,10 +154,10 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
   engine::SessionOptions options;
   if (!session_options_from(record, setup, options, error)) return std::nullopt;
   options.keep_history = true;
-  engine::Session session(options, *prefilter_);
+  engine::Session session(options, *rules_.active().prefilter);
   std::vector<EpochRecord> records;
   std::vector<engine::Estimate> estimates;
-  const bool ok = replay_stored(record, setup, error, [&](const EpochRecord& e, const engine::Epoch& epoch) {
+  const bool ok = replay_stored(record, setup, session, error, [&](const EpochRecord& e, const engine::Epoch& epoch) {
     estimates.push_back(session.process(epoch));
     records.push_back(e);
   });
@@ -262,6 +286,13 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
   auto work = std::make_unique<engine::Session>(*live->engine);
   SessionRecord progress = live->record;
   WriteBatch batch;
+  // A rule-base swap takes effect here, at the epoch boundary, and is stored with the epochs.
+  const ActiveRuleBase rules = rules_.active();
+  const bool rule_switch = rules.version != live->rule_version || !live->rule_switch_stored;
+  if (rule_switch) {
+    work->set_prefilter(*rules.prefilter);
+    batch.insert_rule_switches.push_back(RuleSwitchRecord{session_id, progress.epochs + 1, rules.version});
+  }
   std::vector<std::string> fresh(epochs.size());
   std::vector<std::string> plain;  // for the listener
   const double now = unix_now_s();
@@ -272,6 +303,7 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
     engine::Epoch e = in;
     if (progress.epochs == 0 && live->setup.anchor && !e.anchor) e.anchor = live->setup.anchor;
     const engine::Estimate est = work->process(e);
+    rules_.count_firings(rules.version, est.reasons);
     EpochRecord rec;
     rec.n = ++progress.epochs;
     rec.seq = in.seq;
@@ -279,8 +311,8 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
     rec.raw_json = epochs[i].raw_json;
     rec.estimate_json = encode_estimate(est, true);
     rec.received_unix_s = now;
-    fresh[i] = explain ? rec.estimate_json : encode_estimate(est, false);
-    if (listener_) plain.push_back(explain ? encode_estimate(est, false) : fresh[i]);
+    fresh[i] = explain ? rec.estimate_json : strip_explanation(rec.estimate_json);  // = encode_estimate(est, false)
+    if (listener_) plain.push_back(explain ? strip_explanation(rec.estimate_json) : fresh[i]);
     if (in.seq >= 0) progress.last_seq = in.seq;
     progress.last_t_s = in.t_s;
     batch.insert_epochs.emplace_back(session_id, std::move(rec));
@@ -296,6 +328,8 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
     }
     live->engine = std::move(work);
     live->record = progress;
+    live->rule_version = rules.version;
+    live->rule_switch_stored = true;
   }
   live->last_activity_s = steady_now_s();
   // 3. Answer in input order.

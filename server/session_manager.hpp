@@ -7,6 +7,10 @@
 // acknowledged; so after a restart resume() rebuilds each open session by replaying its stored
 // epochs through a fresh engine::Session, which leaves it exactly where it stood. The stored
 // epochs are the checkpoint.
+//
+// Rule bases: each session judges its epochs with the rule base that is active when the epoch is
+// processed (RuleBases); a session switches at an epoch boundary, and every switch is stored
+// (rule_switches) with the epochs, so that a replay uses the same rule base for the same epochs.
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -23,6 +27,7 @@
 #include "engine/prefilter.hpp"
 #include "engine/session.hpp"
 #include "server/api_json.hpp"
+#include "server/rule_bases.hpp"
 #include "server/storage.hpp"
 
 namespace wikaf::app {
@@ -49,7 +54,8 @@ struct SessionManagerOptions {
 
 class SessionManager {
  public:
-  SessionManager(Storage& storage, std::shared_ptr<const engine::Prefilter> prefilter, SessionManagerOptions options);
+  /// `rules` must outlive the manager.
+  SessionManager(Storage& storage, RuleBases& rules, SessionManagerOptions options);
   ~SessionManager();
 
   /// Opens a session (stored before it is returned).
@@ -75,7 +81,7 @@ class SessionManager {
   std::size_t open_count() const;
   /// Called after each new estimate is committed (session id, user, estimate JSON without explanation).
   void set_listener(std::function<void(const std::string&, const std::string&, const std::string&)> listener);
-  const engine::Prefilter& prefilter() const { return *prefilter_; }
+  RuleBases& rules() const { return rules_; }
 
  private:
   struct Live;
@@ -83,12 +89,15 @@ class SessionManager {
   std::shared_ptr<Live> build(const SessionRecord& record, std::string& error, std::int64_t* replayed);
   /// Decodes the session's stored epochs in processing order and hands each to `each` (the
   /// setup's anchor goes into the first); false with error if one does not decode.
-  bool replay_stored(const SessionRecord& record, const SessionSetup& setup, std::string& error,
+  /// Before each epoch, `session` is switched to the rule base the epoch was judged by (from the
+  /// stored switches; epochs before the first switch use the active rule base).
+  bool replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
+                     std::string& error,
                      const std::function<void(const EpochRecord&, const engine::Epoch&)>& each) const;
   void reaper_loop();
 
   Storage& storage_;
-  std::shared_ptr<const engine::Prefilter> prefilter_;
+  RuleBases& rules_;
   SessionManagerOptions options_;
   mutable std::shared_mutex map_mutex_;
   std::unordered_map<std::string, std::shared_ptr<Live>> live_;

@@ -205,6 +205,67 @@ struct Storage::Impl {
   WriterStats stats;
   std::thread writer;
 
+  // The writer's hot statements, prepared once (writer thread only).
+  std::unique_ptr<Statement> begin_stmt, commit_stmt, rollback_stmt, savepoint_stmt, release_stmt, rollback_to_stmt,
+      insert_epoch_stmt, update_progress_stmt;
+  /// The prepared statement in `slot`, preparing it on first use (null if it does not prepare).
+  Statement* cached(std::unique_ptr<Statement>& slot, const char* sql) {
+    if (!slot) {
+      slot = std::make_unique<Statement>(writer_db, sql);
+      if (!slot->ok()) {
+        slot.reset();
+        return nullptr;
+      }
+    }
+    return slot.get();
+  }
+  /// Runs a cached statement that returns no rows; "" or the error.
+  std::string run(std::unique_ptr<Statement>& slot, const char* sql) {
+    Statement* st = cached(slot, sql);
+    if (!st) return sqlite3_errmsg(writer_db);
+    const int rc = st->step();
+    std::string error = rc == SQLITE_DONE || rc == SQLITE_ROW ? std::string() : std::string(sqlite3_errmsg(writer_db));
+    st->reset();
+    return error;
+  }
+
+  // Checkpoints run on their own connection and thread, off the commit path: the writer's WAL hook
+  // asks for one when the WAL has grown by kCheckpointPages since the last; a commit never waits
+  // for one. (Durability is the WAL's: a commit is on disk once its frames are, FULL or NORMAL.)
+  static constexpr int kCheckpointPages = 1000;        // SQLite's own auto-checkpoint size
+  static constexpr int kInlineCheckpointPages = 50000;  // the checkpointer falls behind: help it
+  sqlite3* checkpoint_db = nullptr;
+  std::mutex checkpoint_mutex;
+  std::condition_variable checkpoint_cv;
+  bool checkpoint_wanted = false, checkpoint_stopping = false;
+  std::thread checkpointer;
+
+  static int wal_hook(void* arg, sqlite3* db, const char* name, int pages) {
+    auto* self = static_cast<Impl*>(arg);
+    if (pages >= kInlineCheckpointPages) {
+      sqlite3_wal_checkpoint_v2(db, name, SQLITE_CHECKPOINT_PASSIVE, nullptr, nullptr);
+    } else if (pages >= kCheckpointPages) {
+      {
+        std::lock_guard lock(self->checkpoint_mutex);
+        self->checkpoint_wanted = true;
+      }
+      self->checkpoint_cv.notify_one();
+    }
+    return SQLITE_OK;
+  }
+
+  void checkpoint_loop() {
+    for (;;) {
+      {
+        std::unique_lock lock(checkpoint_mutex);
+        checkpoint_cv.wait(lock, [&] { return checkpoint_stopping || checkpoint_wanted; });
+        if (checkpoint_stopping) return;
+        checkpoint_wanted = false;
+      }
+      sqlite3_wal_checkpoint_v2(checkpoint_db, nullptr, SQLITE_CHECKPOINT_PASSIVE, nullptr, nullptr);
+    }
+  }
+
   ~Impl() {
     {
       std::lock_guard lock(queue_mutex);
@@ -212,6 +273,16 @@ struct Storage::Impl {
     }
     queue_cv.notify_all();
     if (writer.joinable()) writer.join();
+    {
+      std::lock_guard lock(checkpoint_mutex);
+      checkpoint_stopping = true;
+    }
+    checkpoint_cv.notify_all();
+    if (checkpointer.joinable()) checkpointer.join();
+    for (auto* slot : {&begin_stmt, &commit_stmt, &rollback_stmt, &savepoint_stmt, &release_stmt, &rollback_to_stmt,
+                       &insert_epoch_stmt, &update_progress_stmt})
+      slot->reset();  // finalised before the connection closes
+    sqlite3_close(checkpoint_db);
     sqlite3_close(reader_db);
     sqlite3_close(writer_db);
   }
@@ -252,26 +323,30 @@ struct Storage::Impl {
       if (s.step() != SQLITE_DONE) return std::string("insert session: ") + s.error();
     }
     if (!b.insert_epochs.empty()) {
-      Statement s(writer_db,
-                  "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s) "
-                  "VALUES (?,?,?,?,?,?,?)");
-      if (!s.ok()) return std::string("insert epoch: ") + s.error();
+      Statement* s = cached(insert_epoch_stmt,
+                            "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s) "
+                            "VALUES (?,?,?,?,?,?,?)");
+      if (!s) return std::string("insert epoch: ") + sqlite3_errmsg(writer_db);
       for (const auto& [id, e] : b.insert_epochs) {
-        s.bind(1, id).bind(2, e.n);
+        s->bind(1, id).bind(2, e.n);
         if (e.seq >= 0)
-          s.bind(3, e.seq);
+          s->bind(3, e.seq);
         else
-          s.bind_null(3);
-        s.bind(4, e.t_s).bind(5, e.raw_json).bind(6, e.estimate_json).bind(7, e.received_unix_s);
-        if (s.step() != SQLITE_DONE) return std::string("insert epoch: ") + s.error();
-        s.reset();
+          s->bind_null(3);
+        s->bind(4, e.t_s).bind(5, e.raw_json).bind(6, e.estimate_json).bind(7, e.received_unix_s);
+        const int rc = s->step();
+        s->reset();
+        if (rc != SQLITE_DONE) return std::string("insert epoch: ") + sqlite3_errmsg(writer_db);
       }
     }
     for (const SessionRecord& r : b.update_progress) {
-      Statement s(writer_db,
-                  "UPDATE sessions SET epochs = ?, last_seq = ?, last_t_s = ?, updated_unix_s = ? WHERE id = ?");
-      s.bind(1, r.epochs).bind(2, r.last_seq).bind(3, r.last_t_s).bind(4, r.updated_unix_s).bind(5, r.id);
-      if (s.step() != SQLITE_DONE) return std::string("update session: ") + s.error();
+      Statement* s = cached(update_progress_stmt,
+                            "UPDATE sessions SET epochs = ?, last_seq = ?, last_t_s = ?, updated_unix_s = ? WHERE id = ?");
+      if (!s) return std::string("update session: ") + sqlite3_errmsg(writer_db);
+      s->bind(1, r.epochs).bind(2, r.last_seq).bind(3, r.last_t_s).bind(4, r.updated_unix_s).bind(5, r.id);
+      const int rc = s->step();
+      s->reset();
+      if (rc != SQLITE_DONE) return std::string("update session: ") + sqlite3_errmsg(writer_db);
     }
     for (const auto& c : b.close_sessions) {
       Statement s(writer_db,
@@ -333,6 +408,30 @@ struct Storage::Impl {
       s.bind(17, c.created_unix_s).bind(18, c.active ? 1 : 0);
       if (s.step() != SQLITE_DONE) return std::string("insert characteristic: ") + s.error();
     }
+    return apply_rule_bases(b);
+  }
+
+  std::string apply_rule_bases(const WriteBatch& b) {
+    for (const RuleBaseRecord& r : b.insert_rule_bases) {
+      Statement s(writer_db,
+                  "INSERT OR IGNORE INTO rule_bases (version, prefilter, files_json, tests_json, source, origin, "
+                  "created_unix_s) VALUES (?,?,?,?,?,?,?)");
+      s.bind(1, r.version).bind(2, r.prefilter).bind(3, r.files_json).bind(4, r.tests_json).bind(5, r.source);
+      s.bind(6, r.origin).bind(7, r.created_unix_s);
+      if (s.step() != SQLITE_DONE) return std::string("insert rule base: ") + s.error();
+    }
+    for (const RuleActivationRecord& r : b.insert_rule_activations) {
+      Statement s(writer_db,
+                  "INSERT INTO rule_activations (version, source, activated_by, activated_unix_s, report_json) "
+                  "VALUES (?,?,?,?,?)");
+      s.bind(1, r.version).bind(2, r.source).bind(3, r.activated_by).bind(4, r.activated_unix_s).bind(5, r.report_json);
+      if (s.step() != SQLITE_DONE) return std::string("insert rule activation: ") + s.error();
+    }
+    for (const RuleSwitchRecord& r : b.insert_rule_switches) {
+      Statement s(writer_db, "INSERT OR REPLACE INTO rule_switches (session_id, from_n, version) VALUES (?,?,?)");
+      s.bind(1, r.session_id).bind(2, r.from_n).bind(3, r.version);
+      if (s.step() != SQLITE_DONE) return std::string("insert rule switch: ") + s.error();
+    }
     return "";
   }
 
@@ -349,23 +448,18 @@ struct Storage::Impl {
         }
       }
       std::vector<std::string> results(group.size());
-      std::string error;
-      if (!exec(writer_db, "BEGIN IMMEDIATE", error)) {
+      if (std::string error = run(begin_stmt, "BEGIN IMMEDIATE"); !error.empty()) {
         for (auto& p : group) p->done.set_value("begin: " + error);
         continue;
       }
       for (std::size_t i = 0; i < group.size(); ++i) {
-        std::string ignored;
-        exec(writer_db, "SAVEPOINT batch", ignored);
+        run(savepoint_stmt, "SAVEPOINT batch");
         results[i] = apply(group[i]->batch);
-        if (results[i].empty())
-          exec(writer_db, "RELEASE batch", ignored);
-        else
-          exec(writer_db, "ROLLBACK TO batch; RELEASE batch", ignored);
+        if (!results[i].empty()) run(rollback_to_stmt, "ROLLBACK TO batch");
+        run(release_stmt, "RELEASE batch");
       }
-      if (!exec(writer_db, "COMMIT", error)) {
-        std::string ignored;
-        exec(writer_db, "ROLLBACK", ignored);
+      if (std::string error = run(commit_stmt, "COMMIT"); !error.empty()) {
+        run(rollback_stmt, "ROLLBACK");
         for (auto& r : results)
           if (r.empty()) r = "commit: " + error;
       }
@@ -390,7 +484,14 @@ std::unique_ptr<Storage> Storage::open(const StorageOptions& options, std::strin
   if (!impl->migrate(error)) return nullptr;
   impl->reader_db = open_connection(options.path, options.synchronous_full, error);
   if (!impl->reader_db) return nullptr;
+  impl->checkpoint_db = open_connection(options.path, options.synchronous_full, error);
+  if (!impl->checkpoint_db) return nullptr;
+  // The writer keeps more of the tree in memory (16 MB instead of 2 MB) and leaves checkpoints to
+  // the checkpointer (its WAL hook replaces SQLite's auto-checkpoint).
+  if (!exec(impl->writer_db, "PRAGMA cache_size=-16384", error)) return nullptr;
   Impl* raw = impl.get();
+  sqlite3_wal_hook(impl->writer_db, &Impl::wal_hook, raw);
+  impl->checkpointer = std::thread([raw] { raw->checkpoint_loop(); });
   impl->writer = std::thread([raw] { raw->writer_loop(); });
   return std::unique_ptr<Storage>(new Storage(std::move(impl)));
 }
@@ -541,6 +642,46 @@ std::optional<CharacteristicRecord> Storage::active_characteristic(const std::st
   s.bind(1, building_id);
   if (s.step() != SQLITE_ROW) return std::nullopt;
   return read_characteristic(s);
+}
+
+std::optional<RuleBaseRecord> Storage::rule_base(const std::string& version) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              "SELECT version, prefilter, files_json, tests_json, source, origin, created_unix_s FROM rule_bases "
+              "WHERE version = ?");
+  s.bind(1, version);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return RuleBaseRecord{s.text(0), s.text(1), s.text(2), s.text(3), s.text(4), s.text(5), s.real(6)};
+}
+
+std::vector<RuleActivationRecord> Storage::rule_activations(int limit) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              "SELECT n, version, source, activated_by, activated_unix_s, report_json FROM rule_activations "
+              "ORDER BY n DESC LIMIT ?");
+  s.bind(1, static_cast<std::int64_t>(limit));
+  std::vector<RuleActivationRecord> out;
+  while (s.step() == SQLITE_ROW)
+    out.push_back(RuleActivationRecord{s.integer(0), s.text(1), s.text(2), s.text(3), s.real(4), s.text(5)});
+  return out;
+}
+
+std::vector<RuleSwitchRecord> Storage::rule_switches(const std::string& session_id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT session_id, from_n, version FROM rule_switches WHERE session_id = ? ORDER BY from_n");
+  s.bind(1, session_id);
+  std::vector<RuleSwitchRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(RuleSwitchRecord{s.text(0), s.integer(1), s.text(2)});
+  return out;
+}
+
+std::optional<CampaignRecord> Storage::campaign(const std::string& id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              "SELECT id, building_id, created_unix_s, readings_json FROM calibration_campaigns WHERE id = ?");
+  s.bind(1, id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return CampaignRecord{s.text(0), s.text(1), s.real(2), s.text(3)};
 }
 
 }  // namespace wikaf::app

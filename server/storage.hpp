@@ -106,6 +106,33 @@ struct CharacteristicRecord {
   bool active = false;
 };
 
+/// A rule base as stored: its files (JSON texts, api_json) and where it came from.
+struct RuleBaseRecord {
+  std::string version;
+  std::string prefilter;          ///< "clips" | "pass-through"
+  std::string files_json;         ///< [{"name", "text"}] in load order
+  std::string tests_json = "[]";  ///< [{"name", "text"}]
+  std::string source;             ///< "config" | "upload"
+  std::string origin;             ///< directory or key id
+  double created_unix_s = 0.0;
+};
+
+struct RuleActivationRecord {
+  std::int64_t n = 0;             ///< 1, 2, ... (assigned by the database)
+  std::string version;
+  std::string source;             ///< "config" | "upload"
+  std::string activated_by;
+  double activated_unix_s = 0.0;
+  std::string report_json = "{}";
+};
+
+/// From epoch `from_n` on, the session's epochs are judged by rule base `version`.
+struct RuleSwitchRecord {
+  std::string session_id;
+  std::int64_t from_n = 1;
+  std::string version;
+};
+
 /// One atomic unit of writes.
 struct WriteBatch {
   std::vector<SessionRecord> insert_sessions;
@@ -128,6 +155,9 @@ struct WriteBatch {
   std::vector<CampaignRecord> insert_campaigns;
   /// Inserted after the campaigns; an active one deactivates the building's previous active one.
   std::vector<CharacteristicRecord> insert_characteristics;
+  std::vector<RuleBaseRecord> insert_rule_bases;            ///< an existing version is left as it is
+  std::vector<RuleActivationRecord> insert_rule_activations;
+  std::vector<RuleSwitchRecord> insert_rule_switches;
 };
 
 struct StorageOptions {
@@ -176,6 +206,13 @@ class Storage {
   /// A building's characteristics, newest first.
   std::vector<CharacteristicRecord> characteristics(const std::string& building_id);
   std::optional<CharacteristicRecord> active_characteristic(const std::string& building_id);
+  std::optional<CampaignRecord> campaign(const std::string& id);
+
+  std::optional<RuleBaseRecord> rule_base(const std::string& version);
+  /// Activations, newest first, at most `limit`.
+  std::vector<RuleActivationRecord> rule_activations(int limit);
+  /// A session's rule switches by from_n.
+  std::vector<RuleSwitchRecord> rule_switches(const std::string& session_id);
 
  private:
   struct Impl;

@@ -4,6 +4,7 @@
 #include <boost/asio/connect.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/strand.hpp>
+#include <boost/asio/thread_pool.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
@@ -16,6 +17,7 @@
 #include <vector>
 
 #include "server/api_json.hpp"
+#include "server/crypto.hpp"
 #include "server/json_codec.hpp"
 #include "server/keys.hpp"
 #include "server/log.hpp"
@@ -28,6 +30,27 @@ namespace http = beast::http;
 namespace websocket = beast::websocket;
 namespace net = boost::asio;
 using tcp = net::ip::tcp;
+
+/// True if the JSON text nests arrays and objects deeper than 64 levels (an epoch needs 3): such a
+/// message is refused before it is parsed and re-serialised, which recurses once per level.
+bool too_deep(const std::string& text) {
+  int depth = 0;
+  bool in_string = false;
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    const char c = text[i];
+    if (in_string) {
+      if (c == '\\') ++i;
+      else if (c == '"') in_string = false;
+    } else if (c == '"') {
+      in_string = true;
+    } else if (c == '[' || c == '{') {
+      if (++depth > 64) return true;
+    } else if (c == ']' || c == '}') {
+      --depth;
+    }
+  }
+  return false;
+}
 
 std::string error_message(int status, const std::string& code, const std::string& detail) {
   return "{\"type\":\"error\",\"status\":" + std::to_string(status) + ",\"code\":" + json_quote(code) +
@@ -46,6 +69,9 @@ struct WsServer::Impl : std::enable_shared_from_this<WsServer::Impl> {
   net::io_context ioc;
   tcp::acceptor acceptor{ioc};
   std::vector<std::thread> threads;
+  /// Messages are handled here, off the I/O threads: a message may wait for its commit, and the
+  /// group commit then takes many sessions' epochs per fsync.
+  std::unique_ptr<net::thread_pool> workers;
   std::atomic<std::size_t> open_connections{0};
   int port = -1;
   std::mutex subscribers_mutex;
@@ -83,10 +109,33 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
 
  private:
   void on_upgrade_request(beast::error_code ec, std::size_t) {
-    if (ec || !websocket::is_upgrade(request_)) return;
+    if (ec) return;
+    if (!websocket::is_upgrade(request_)) {  // plain HTTP on the WebSocket port: say so, then close
+      auto res = std::make_shared<http::response<http::string_body>>(http::status::bad_request, request_.version());
+      res->set(http::field::content_type, "application/problem+json");
+      res->set(http::field::connection, "close");
+      res->body() = encode_problem(400, "malformed", "Bad Request", "this port speaks WebSocket only (GET /v1/ws with an Upgrade)");
+      res->prepare_payload();
+      http::async_write(beast::get_lowest_layer(ws_), *res, [self = shared_from_this(), res](beast::error_code, std::size_t) {});
+      return;
+    }
+    // A key in the URL (it would end up in proxies' and browsers' logs): refused, as over HTTP.
+    const std::string target(request_.target());
+    for (const char* name : {"key=", "api_key=", "apikey=", "access_token=", "token="}) {
+      const auto at = target.find(name);
+      if (at != std::string::npos && at > 0 && (target[at - 1] == '?' || target[at - 1] == '&')) {
+        auto res = std::make_shared<http::response<http::string_body>>(http::status::bad_request, request_.version());
+        res->set(http::field::content_type, "application/problem+json");
+        res->set(http::field::connection, "close");
+        res->body() = encode_problem(400, "key_in_url", "Bad Request", "keys are accepted in the Authorization: Bearer header only");
+        res->prepare_payload();
+        http::async_write(beast::get_lowest_layer(ws_), *res, [self = shared_from_this(), res](beast::error_code, std::size_t) {});
+        return;
+      }
+    }
     const auto auth = request_[http::field::authorization];
     if (auth.starts_with("Bearer ")) {
-      principal_ = verify_key(server_->storage, std::string(auth.substr(7)));
+      principal_ = authenticate(std::string(auth.substr(7)));
       if (!principal_) {  // a wrong key in the upgrade: refuse the handshake
         auto res = std::make_shared<http::response<http::string_body>>(http::status::unauthorized, request_.version());
         res->set(http::field::content_type, "application/problem+json");
@@ -120,20 +169,33 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
   void on_read(beast::error_code ec, std::size_t) {
     if (ec) return;  // closed, timed out or too large
     server_->metrics.add_ws_message();
-    const std::string text = beast::buffers_to_string(buffer_.data());
-    send(handle(text));
-    do_read();
+    std::string text = beast::buffers_to_string(buffer_.data());
+    // Handled on a worker; the next message is read only after the answer is queued, so a
+    // connection's messages keep their order.
+    net::post(*server_->workers, [self = shared_from_this(), text = std::move(text)] {
+      std::string answer = self->handle(text);
+      net::post(self->ws_.get_executor(), [self, answer = std::move(answer)]() mutable {
+        self->send(std::move(answer));
+        self->do_read();
+      });
+    });
   }
 
   std::string handle(const std::string& text) {
+    if (too_deep(text)) return error_message(400, "malformed", "a message nests deeper than 64 levels");
     if (!json_is_object(text)) return error_message(400, "malformed", "a message is one JSON object");
     const std::string type = json_string_member(text, "type");
     if (type == "auth") {
-      principal_ = verify_key(server_->storage, json_string_member(text, "key"));
+      principal_ = authenticate(json_string_member(text, "key"));
       if (!principal_) return error_message(401, "invalid_key", "the key is unknown or revoked");
       return "{\"type\":\"ready\",\"role\":" + json_quote(principal_->role) + "}";
     }
     if (!principal_) return error_message(401, "unauthenticated", "send {\"type\":\"auth\",\"key\":...} first");
+    if (!still_valid()) {  // revoked while the connection was open
+      principal_.reset();
+      session_id_.clear();
+      return error_message(401, "invalid_key", "the key is unknown or revoked");
+    }
     if (type == "subscribe") {
       if (!principal_->is("operator") && !principal_->is("admin"))
         return error_message(403, "forbidden", "only operator and admin keys may subscribe");
@@ -198,15 +260,29 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
     if (!queue_.empty()) do_write();
   }
 
+  /// Verifies a presented key; keeps its hash so that a revocation reaches open connections.
+  std::optional<Principal> authenticate(const std::string& presented) {
+    auto p = verify_key(server_->storage, presented);
+    key_hash_ = p ? sha256_hex(presented) : std::string();
+    return p;
+  }
+  /// The key is still known and not revoked: looked up again for every message, as HTTP does for
+  /// every request.
+  bool still_valid() {
+    auto rec = server_->storage.key_by_hash(key_hash_);
+    return rec && !rec->revoked_unix_s;
+  }
+
   websocket::stream<beast::tcp_stream> ws_;
   std::shared_ptr<WsServer::Impl> server_;
+  std::string key_hash_;
   beast::flat_buffer buffer_;
   http::request<http::string_body> request_;
   std::deque<std::string> queue_;
   std::optional<Principal> principal_;
   std::string session_id_;
   bool explain_ = false;
-  bool subscribed_ = false;
+  std::atomic<bool> subscribed_{false};
 };
 
 void WsServer::Impl::do_accept() {
@@ -247,6 +323,7 @@ int WsServer::bind(std::string& error) {
 }
 
 void WsServer::start() {
+  impl_->workers = std::make_unique<net::thread_pool>(static_cast<std::size_t>(std::max(1, impl_->options.worker_threads)));
   impl_->do_accept();
   for (int i = 0; i < std::max(1, impl_->options.threads); ++i)
     impl_->threads.emplace_back([impl = impl_] { impl->ioc.run(); });
@@ -260,6 +337,7 @@ void WsServer::stop() {
     impl->acceptor.close(ignored);
   });
   impl_->ioc.stop();
+  if (impl_->workers) impl_->workers->join();  // what they post back to the stopped I/O context is dropped
   for (auto& t : impl_->threads)
     if (t.joinable()) t.join();
   impl_->threads.clear();

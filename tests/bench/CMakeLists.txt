@@ -1,3 +1,30 @@
 # Benchmarks: separate executables that print figures; not registered with CTest.
+# scripts/bench.sh builds them in Release and prints one table.
 add_executable(wikaf_bench_engine bench_engine.cpp)
 target_link_libraries(wikaf_bench_engine PRIVATE wikaf_engine)
+if(TARGET wikaf_clips)
+  target_link_libraries(wikaf_bench_engine PRIVATE wikaf_clips)
+  target_compile_definitions(wikaf_bench_engine PRIVATE WIKAF_HAVE_CLIPS=1
+                             WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")
+endif()
+
+# The service benchmarks use cpp-httplib and Beast directly (allowed in tests and benchmarks).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(WIKAF_BENCH_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+find_package(Boost 1.74 REQUIRED COMPONENTS system)
+find_package(Threads REQUIRED)
+
+# A bare cpp-httplib echo server with the service's thread pool: the ceiling of the HTTP layer.
+add_executable(wikaf_bench_echo_server bench_echo_server.cpp)
+target_link_libraries(wikaf_bench_echo_server PRIVATE PkgConfig::WIKAF_BENCH_HTTPLIB Threads::Threads)
+
+# The load client: HTTP batches, WebSocket sessions, storage, start-up, against `wikaf serve`.
+add_executable(wikaf_bench_service bench_service.cpp)
+target_link_libraries(wikaf_bench_service PRIVATE wikaf_app PkgConfig::WIKAF_BENCH_HTTPLIB Boost::system Threads::Threads)
+target_compile_definitions(wikaf_bench_service PRIVATE WIKAF_BINARY="$<TARGET_FILE:wikaf>"
+                           WIKAF_ECHO_BINARY="$<TARGET_FILE:wikaf_bench_echo_server>")
+add_dependencies(wikaf_bench_service wikaf wikaf_bench_echo_server)
+
+# Storage alone: estimates per second committed through Storage::write.
+add_executable(wikaf_bench_storage bench_storage.cpp)
+target_link_libraries(wikaf_bench_storage PRIVATE wikaf_app Threads::Threads)

@@ -1,10 +1,14 @@
 // Engine benchmark: per-epoch cost of engine::Session::process on realistic full epochs (two GNSS
-// fixes, two compasses, two barometers, steps) for both motion models, and the RTS smoother over
-// a one-hour walk. Prints a table; run a Release build: scripts/bench.sh.
+// fixes, two compasses, two barometers, steps) for both motion models, with the knowledge base
+// (CLIPS) and with the pass-through prefilter, and the RTS smoother over a one-hour walk.
+// One thread. Prints rows of the table of scripts/bench.sh ("| area | what | result | target |").
+// Usage: wikaf_bench_engine [RULES_DIR]
+#include <time.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <fstream>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -12,76 +16,66 @@
 #include "engine/simulator.hpp"
 #include "engine/smoother.hpp"
 #include "engine/units.hpp"
+#include "bench_walk.hpp"
+#ifdef WIKAF_HAVE_CLIPS
+#include "engine/clips/clips_prefilter.hpp"
+#endif
 
 using namespace wikaf::engine;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-// One hour of walking around a 200 m x 150 m block, good GNSS on both receivers.
-Scenario hour_walk() {
-  Scenario s;
-  s.name = "block-hour";
-  s.origin = {48.2, 16.37, 180.0};
-  const double corners[4][2] = {{200, 0}, {200, 150}, {0, 150}, {0, 0}};
-  for (int lap = 0; lap < 7; ++lap)
-    for (const auto& c : corners) s.route.push_back({"leg", c[0], c[1], {{1e9, GnssClass::good}}});
-  for (int c = 0; c < 4; ++c) {
-    s.gnss[c][0] = {2.5, 40, 1.0, 0.02, 15.0, 0.3};
-    s.gnss[c][1] = {7.0, 20, 1.0, 0.05, 25.0, 1.0};
-  }
-  s.compass[0] = {gon_to_rad(4.0), 0.0, gon_to_rad(1.5)};
-  s.compass[1] = {gon_to_rad(2.8), 2.0, gon_to_rad(-2.0)};
-  s.disturbance_rate_per_100m = 1.0;
-  s.disturbance_bias_min_rad = gon_to_rad(15), s.disturbance_bias_max_rad = gon_to_rad(60);
-  s.weather_drift_hpa_per_h = 0.5;
-  s.step_miss_rate = 0.02, s.step_extra_rate = 0.01;
-  return s;
+/// This thread's CPU time, s: on a shared machine it leaves out the time other processes ran.
+double thread_cpu_s() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
 }
-
-double percentile(std::vector<double> v, double p) {
-  std::sort(v.begin(), v.end());
-  const double h = (v.size() - 1) * p;
-  const size_t i = static_cast<size_t>(h);
-  return i + 1 < v.size() ? v[i] + (h - i) * (v[i + 1] - v[i]) : v[i];
-}
-
 }  // namespace
 
-int main() {
-  const Scenario sc = hour_walk();
+using wikaf::bench::fmt;
+using wikaf::bench::percentile;
+using wikaf::bench::row;
+
+int main(int argc, char** argv) {
+  const Scenario sc = wikaf::bench::hour_walk();
   SimulationOptions so;
   so.seed = 42;
   const std::vector<SimEpoch> walk = simulate(sc, so);
-  std::string cpu = "unknown";
-  {
-    std::ifstream in("/proc/cpuinfo");
-    for (std::string line; std::getline(in, line);)
-      if (line.rfind("model name", 0) == 0) {
-        cpu = line.substr(line.find(':') + 2);
-        break;
-      }
+  std::fprintf(stderr, "engine benchmark: %zu full epochs (1 Hz, %.0f s walk), one thread\n", walk.size(),
+               walk.back().epoch.t_s);
+  const PassThroughPrefilter pass;
+  std::vector<std::pair<std::string, const Prefilter*>> prefilters = {{"pass-through", &pass}};
+#ifdef WIKAF_HAVE_CLIPS
+  const std::string rules = argc > 1 ? argv[1] : WIKAF_SOURCE_RULES_DIR;
+  wikaf::clips::LoadResult loaded = wikaf::clips::ClipsPrefilter::load(rules);
+  if (!loaded.ok()) {
+    std::fprintf(stderr, "%s\n", loaded.error_text().c_str());
+    return 1;
   }
-  std::printf("engine benchmark: %zu full epochs (1 Hz, %.0f s walk), one thread, CPU %s\n\n", walk.size(),
-              walk.back().epoch.t_s, cpu.c_str());
-  std::printf("%-28s %12s %10s %10s\n", "configuration", "epochs/s", "median us", "p99 us");
-  const PassThroughPrefilter pf;
+  prefilters.insert(prefilters.begin(), {"knowledge base (clips)", loaded.prefilter.get()});
+#else
+  (void)argc, (void)argv;
+#endif
   std::vector<FilterStep> history;
+  std::vector<StateBound> bounds;
   StateLayout layout;
-  for (MotionModelKind k : {MotionModelKind::causal, MotionModelKind::circular}) {
-    for (bool floor : {true, false}) {
+  for (const auto& [pf_name, pf] : prefilters) {
+    for (MotionModelKind k : {MotionModelKind::causal, MotionModelKind::circular}) {
       SessionOptions o;
       o.motion_model = k;
       o.origin = sc.origin;
-      o.track_floor = floor;
-      o.keep_history = k == MotionModelKind::causal && floor;
-      std::vector<double> us;
-      us.reserve(walk.size());
-      double total_s = 0;
+      o.track_floor = true;
+      o.keep_history = false;  // as in the service's live sessions
+      std::vector<double> us, best_us;
+      double best_total_s = 1e99, best_cpu_s = 1e99;
+      // Three runs over the hour; the fastest run's figures (the least disturbed on a shared machine).
       for (int rep = 0; rep < 3; ++rep) {
-        Session s(o, pf);
+        Session s(o, *pf);
         us.clear();
+        us.reserve(walk.size());
         const auto t0 = Clock::now();
+        const double c0 = thread_cpu_s();
         for (const SimEpoch& se : walk) {
           const auto a = Clock::now();
           const Estimate e = s.process(se.epoch);
@@ -89,23 +83,40 @@ int main() {
           if (!e.valid && se.epoch.t_s > 5) std::fprintf(stderr, "invalid estimate at %.0f\n", se.epoch.t_s);
           us.push_back(std::chrono::duration<double, std::micro>(b - a).count());
         }
-        total_s = std::chrono::duration<double>(Clock::now() - t0).count();
-        if (o.keep_history && rep == 2) history = s.history(), layout = s.layout();
+        const double total_s = std::chrono::duration<double>(Clock::now() - t0).count();
+        best_cpu_s = std::min(best_cpu_s, thread_cpu_s() - c0);
+        if (total_s < best_total_s) best_total_s = total_s, best_us = us;
       }
-      const std::string name = std::string(to_string(k)) + (floor ? " + floor" : "") + ", pass-through";
-      std::printf("%-28s %12.0f %10.2f %10.2f\n", name.c_str(), walk.size() / total_s, percentile(us, 0.5),
-                  percentile(us, 0.99));
+      const double per_s = static_cast<double>(walk.size()) / best_total_s;
+      const bool kb = pf != &pass;
+      row("engine, 1 core", std::string(to_string(k)) + ", " + pf_name,
+          fmt("%.0f epochs/s (%.0f per CPU-second); median %.1f us, p99 %.1f us", per_s,
+              static_cast<double>(walk.size()) / best_cpu_s, percentile(best_us, 0.5), percentile(best_us, 0.99)),
+          kb ? wikaf::bench::verdict("≥100,000/s", per_s >= 100000) : "-");
     }
   }
-  // RTS smoother over the one-hour walk.
-  std::vector<double> ms;
-  for (int rep = 0; rep < 5; ++rep) {
+  // RTS smoother over the one-hour walk (causal, pass-through, history kept as for ?smoothed=true).
+  {
+    SessionOptions o;
+    o.origin = sc.origin;
+    o.keep_history = true;
+    Session s(o, pass);
+    for (const SimEpoch& se : walk) s.process(se.epoch);
+    history = s.history(), layout = s.layout(), bounds = s.state_bounds();
+  }
+  std::vector<double> ms, cpu_ms;
+  for (int rep = 0; rep < 9; ++rep) {
     const auto t0 = Clock::now();
-    const auto sm = rts_smooth(history, layout);
+    const double c0 = thread_cpu_s();
+    const auto sm = rts_smooth(history, layout, bounds);
+    cpu_ms.push_back(1e3 * (thread_cpu_s() - c0));
     ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
     if (sm.size() != history.size()) return 1;
   }
-  std::printf("\nRTS smoother, %zu steps (%.0f min): median %.2f ms over 5 runs\n", history.size(),
-              history.back().t_s / 60.0, percentile(ms, 0.5));
+  const double med = percentile(ms, 0.5);
+  row("RTS smoother", fmt("one-hour walk, %zu steps, %d states", history.size(), layout.size),
+      fmt("%.2f ms (median of 9; best %.2f ms; %.2f ms of CPU time)", med, *std::min_element(ms.begin(), ms.end()),
+          percentile(cpu_ms, 0.5)),
+      med < 10 ? "<10 ms: met" : "<10 ms: missed");
   return 0;
 }

@@ -6,9 +6,10 @@ endif()
 find_package(nlohmann_json 3 REQUIRED)
 
 file(GLOB WIKAF_CLIPS_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
-# The scenario runner of `wikaf rules check` is compiled in directly, so that these tests do not
+# The scenario runner and the side-by-side replay of `wikaf rules check` are compiled in directly, so that these tests do not
 # depend on the rest of the server library.
-add_executable(wikaf_clips_tests ${WIKAF_CLIPS_TEST_SOURCES} ${PROJECT_SOURCE_DIR}/server/rules_check.cpp)
+add_executable(wikaf_clips_tests ${WIKAF_CLIPS_TEST_SOURCES} ${PROJECT_SOURCE_DIR}/server/rules_check.cpp
+                                 ${PROJECT_SOURCE_DIR}/server/rules_compare.cpp)
 target_link_libraries(wikaf_clips_tests PRIVATE wikaf_clips nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(wikaf_clips_tests PRIVATE WIKAF_HAVE_CLIPS=1
                            WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")

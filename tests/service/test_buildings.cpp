@@ -147,6 +147,11 @@ TEST_F(BuildingsTest, CalibrationRecoversThePaperCharacteristicAndFailuresKeepTh
   ASSERT_EQ(r.status, 200);
   EXPECT_EQ(body_json(r)["characteristic"].value("id", ""), first) << "the previous characteristic stays active";
   EXPECT_SCHEMA(body_json(r)["characteristic"].dump(), "Characteristic");
+  // The readings the fit came from, for plots of the characteristic with its residuals.
+  const json calibration = body_json(r)["characteristic"]["calibration"];
+  ASSERT_EQ(calibration["readings"].size(), 80u) << calibration.dump();
+  EXPECT_DOUBLE_EQ(calibration["readings"][79]["height_m"].get<double>(), heights[3]);
+  EXPECT_EQ(calibration["readings"][79]["level"], 3);
 
   // A second campaign (heights given directly) becomes active; the history is newest first.
   json readings = json::array();
@@ -166,6 +171,8 @@ TEST_F(BuildingsTest, CalibrationRecoversThePaperCharacteristicAndFailuresKeepTh
   EXPECT_EQ(list["items"][1].value("id", ""), first);
   EXPECT_FALSE(list["items"][1].value("active", true));
   EXPECT_NE(list["items"][0].value("campaign_id", ""), list["items"][1].value("campaign_id", ""));
+  EXPECT_EQ(list["items"][0]["calibration"]["readings"].size(), 12u);
+  EXPECT_EQ(list["items"][1]["calibration"]["readings"].size(), 80u);
   // Survives a restart.
   restart();
   r = api_.call("GET", "/v1/buildings/" + id, kTestAdminKey);

@@ -2,98 +2,28 @@
 // walk goes in over HTTP batches; the estimates must equal the in-process engine's. The server is
 // SIGKILLed mid-walk (with a batch in flight), restarted on the same database, and the walk goes
 // on: no acknowledged epoch may be missing and every estimate still equals the engine's.
-#include <fcntl.h>
-#include <poll.h>
 #include <signal.h>
-#include <spawn.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <chrono>
-#include <cstring>
 #include <future>
 #include <map>
 #include <thread>
 
 #include "server/ws_server.hpp"
+#include "service_process.hpp"
 #include "service_test_util.hpp"
-
-extern char** environ;
 
 namespace wikaf::app {
 namespace {
 
-/// A `wikaf serve` child process; its stdout is read for the port.
-class ServerProcess {
- public:
-  ServerProcess(const std::string& db, const std::string& log, bool with_admin_key = true, bool with_ws = false) {
-    int out[2];
-    if (pipe(out) != 0) return;
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_adddup2(&fa, out[1], 1);
-    posix_spawn_file_actions_addclose(&fa, out[0]);
-    posix_spawn_file_actions_addopen(&fa, 2, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-    std::vector<std::string> args = {WIKAF_BINARY, "serve", "--listen", "127.0.0.1:0", "--ws-port", with_ws ? "0" : "off",
-                                     "--db", db, "--prefilter", "pass-through", "--log-level", "info"};
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    std::vector<std::string> env_text;
-    if (with_admin_key) env_text.push_back(std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey);
-    for (char** e = environ; *e; ++e)
-      if (std::strncmp(*e, "WIKAF_", 6) != 0) env_text.emplace_back(*e);
-    std::vector<char*> envp;
-    for (auto& e : env_text) envp.push_back(e.data());
-    envp.push_back(nullptr);
-    if (posix_spawn(&pid_, WIKAF_BINARY, &fa, nullptr, argv.data(), envp.data()) != 0) pid_ = -1;
-    posix_spawn_file_actions_destroy(&fa);
-    close(out[1]);
-    out_ = out[0];
-    // Read until the "listening" line (at most 10 s).
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-    std::string text;
-    while (pid_ > 0 && std::chrono::steady_clock::now() < deadline) {
-      pollfd p{out_, POLLIN, 0};
-      if (poll(&p, 1, 100) <= 0) continue;
-      char buf[512];
-      const ssize_t n = read(out_, buf, sizeof buf);
-      if (n <= 0) break;
-      text.append(buf, static_cast<std::size_t>(n));
-      const auto at = text.find("listening on http://127.0.0.1:");
-      if (at != std::string::npos && text.find('\n', at) != std::string::npos) {
-        port_ = std::atoi(text.c_str() + at + std::strlen("listening on http://127.0.0.1:"));
-        const auto ws = text.find("websocket on ws://127.0.0.1:");
-        if (with_ws && (ws == std::string::npos || text.find('\n', ws) == std::string::npos)) continue;
-        if (with_ws) ws_port_ = std::atoi(text.c_str() + ws + std::strlen("websocket on ws://127.0.0.1:"));
-        break;
-      }
-    }
-    stdout_ = text;
-  }
-  ~ServerProcess() {
-    if (pid_ > 0) kill_now(SIGKILL);
-    if (out_ >= 0) close(out_);
-  }
-  int port() const { return port_; }
-  int ws_port() const { return ws_port_; }
-  const std::string& output() const { return stdout_; }
-  /// Sends the signal and waits; returns the wait status.
-  int kill_now(int sig) {
-    int status = 0;
-    if (pid_ <= 0) return -1;
-    kill(pid_, sig);
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return status;
-  }
-
- private:
-  pid_t pid_ = -1;
-  int out_ = -1;
-  int port_ = 0;
-  int ws_port_ = 0;
-  std::string stdout_;
+/// A `wikaf serve` child (pass-through, info log) with the test admin key unless told otherwise.
+struct ServerProcess : ServiceProcess {
+  ServerProcess(const std::string& db, const std::string& log, bool with_admin_key = true, bool with_ws = false)
+      : ServiceProcess(db, log, {"--prefilter", "pass-through", "--log-level", "info"},
+                       with_admin_key ? std::vector<std::string>{std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey}
+                                      : std::vector<std::string>{},
+                       with_ws) {}
+  int kill_now(int sig) { return stop(sig); }
 };
 
 std::vector<json> estimates_in(const HttpClientResponse& r) {

@@ -386,6 +386,11 @@ TEST_F(RestApiTest, RoleMatrix) {
       {"GET", "/v1/buildings/{id}", 401, 403, 200, 200, 403},
       {"POST", "/v1/buildings/{id}/calibrations", 401, 403, 403, 201, 403},
       {"GET", "/v1/buildings/{id}/characteristics", 401, 403, 200, 200, 403},
+      // This service runs pass-through: rule bases cannot be swapped (409 for admins).
+      {"GET", "/v1/rules", 401, 403, 200, 200, 403},
+      {"POST", "/v1/rules", 401, 403, 403, 409, 403},
+      {"POST", "/v1/rules/check", 401, 403, 403, 409, 403},
+      {"GET", "/v1/rules/versions/{version}", 401, 403, 200, 200, 403},
   };
   const std::string building_body = R"({"name":"b","levels":[{"ordinal":0,"height_m":0},{"ordinal":1,"height_m":3.7}]})";
   auto made = api_.call("POST", "/v1/buildings", admin, building_body);
@@ -408,10 +413,13 @@ TEST_F(RestApiTest, RoleMatrix) {
         path.replace(9, 4, k.value("id", ""));
       }
       if (path.find("/v1/buildings/{id}") == 0) path.replace(14, 4, building);
+      if (path == "/v1/rules/versions/{version}") path = "/v1/rules/versions/pass-through";
       std::string body;
       if (row.method == "POST" && row.route == "/v1/sessions") body = "{}";
       if (row.method == "POST" && row.route == "/v1/buildings") body = building_body;
       if (row.route.ends_with("/calibrations")) body = calibration;
+      if (row.route.starts_with("/v1/rules") && row.method == "POST")
+        body = R"j({"files":[{"name":"a.clp","text":"(deffunction f () 1)"}]})j";
       if (row.route == "/v1/keys" && row.method == "POST") body = "{\"role\":\"device\",\"user\":\"yan\"}";
       if (row.route.ends_with("/epochs")) body = json_array(epochs, next_epoch, next_epoch + 1);
       auto r = api_.call(row.method, path, key, body);
@@ -509,6 +517,33 @@ TEST_F(RestApiTest, SmoothedTrackOnRequest) {
   r = api_.call("GET", "/v1/sessions/" + id + "/track?format=csv&smoothed=true", alice);
   ASSERT_EQ(r.status, 200);
   EXPECT_NE(r.body.find("SMOOTHED"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace wikaf::app
+
+namespace wikaf::app {
+namespace {
+
+// The stored estimate (with its explanation) cut down as text is byte for byte the estimate
+// encoded without one: the answers and the track are built that way.
+TEST(StripExplanation, EqualsTheEstimateEncodedWithoutExplanation) {
+  static const engine::PassThroughPrefilter prefilter;
+  engine::SessionOptions so;
+  so.origin = small_walk_scenario().origin;
+  engine::Session session(so, prefilter);
+  std::size_t with_reasons = 0;  // epochs whose explanation lists readings
+  for (const std::string& text : walk_epochs_json()) {
+    std::vector<engine::Epoch> e;
+    ASSERT_FALSE(decode_epochs(text, e));
+    const engine::Estimate est = session.process(e.at(0));
+    with_reasons += !est.readings.empty();  // the explanation has something to cut
+    ASSERT_EQ(strip_explanation(encode_estimate(est, true)), encode_estimate(est, false));
+  }
+  EXPECT_GT(with_reasons, 0u);
+  EXPECT_EQ(strip_explanation("{\"a\":1}"), "{\"a\":1}");
+  EXPECT_EQ(strip_explanation("{\"explanation\":{\"x\":\"},\"},\"t_s\":1}"), "{\"t_s\":1}");
+  EXPECT_EQ(strip_explanation("not json"), "not json");
 }
 
 }  // namespace

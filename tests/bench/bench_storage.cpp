@@ -1,0 +1,128 @@
+// Storage benchmark: estimates per second committed through app::Storage::write (the writer thread's
+// group commit), with the writes the session manager makes for each batch (the epochs with their
+// raw and estimate JSON, and the session's progress). W writer threads, each its own session, batches
+// of B epochs, for S seconds each. Prints rows of the table of scripts/bench.sh.
+// Usage: wikaf_bench_storage [SECONDS] [full|normal]
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "bench_walk.hpp"
+#include "engine/session.hpp"
+#include "server/json_codec.hpp"
+#include "server/session_manager.hpp"
+#include "server/storage.hpp"
+
+using namespace wikaf;
+using bench::fmt;
+using bench::row;
+using Clock = std::chrono::steady_clock;
+
+int main(int argc, char** argv) {
+  const double seconds = argc > 1 ? std::max(0.5, std::atof(argv[1])) : 3.0;
+  const bool full = !(argc > 2 && std::string(argv[2]) == "normal");
+  std::string templ = (std::filesystem::temp_directory_path() / "wikaf-bench-storage-XXXXXX").string();
+  if (!::mkdtemp(templ.data())) return 1;
+
+  // Realistic records: the hour walk's epochs and their estimates with the explanation.
+  engine::SimulationOptions so;
+  so.seed = 42;
+  const engine::Scenario sc = bench::hour_walk();
+  engine::SessionOptions opt;
+  opt.origin = sc.origin;
+  const engine::PassThroughPrefilter pf;
+  engine::Session session(opt, pf);
+  std::vector<app::EpochRecord> records;
+  std::int64_t seq = 0;
+  for (auto& se : engine::simulate(sc, so)) {
+    se.epoch.seq = seq++;
+    app::EpochRecord r;
+    r.seq = se.epoch.seq;
+    r.t_s = se.epoch.t_s;
+    r.raw_json = app::encode_epoch(se.epoch);
+    r.estimate_json = app::encode_estimate(session.process(se.epoch), true);
+    records.push_back(std::move(r));
+  }
+  std::size_t bytes = 0;
+  for (const auto& r : records) bytes += r.raw_json.size() + r.estimate_json.size();
+
+  int run = 0;
+  for (int batch : {1, 100}) {
+    for (int writers : {1, 64}) {
+      app::StorageOptions o;
+      o.path = templ + "/bench" + std::to_string(run++) + ".db";
+      o.synchronous_full = full;
+      std::string error;
+      auto storage = app::Storage::open(o, error);
+      if (!storage) {
+        std::fprintf(stderr, "%s\n", error.c_str());
+        return 1;
+      }
+      std::atomic<std::uint64_t> committed{0}, failed{0};
+      std::atomic<bool> go{false};
+      std::vector<std::thread> threads;
+      Clock::time_point t0;
+      for (int w = 0; w < writers; ++w) {
+        threads.emplace_back([&, w] {
+          app::SessionRecord s;
+          s.id = fmt("s_bench_%d", w);
+          s.user = "bench";
+          s.key_id = "k_bench";
+          s.device_profile = "default";
+          s.motion_model = "causal";
+          s.setup_json = "{}";
+          s.created_unix_s = s.updated_unix_s = app::unix_now_s();
+          app::WriteBatch open;
+          open.insert_sessions.push_back(s);
+          if (!storage->write(std::move(open)).empty()) {
+            ++failed;
+            return;
+          }
+          while (!go.load()) std::this_thread::yield();
+          std::size_t next = 0;
+          std::int64_t n = 0;
+          while (std::chrono::duration<double>(Clock::now() - t0).count() < seconds) {
+            app::WriteBatch b;
+            for (int i = 0; i < batch; ++i, ++next) {
+              app::EpochRecord r = records[next % records.size()];
+              r.n = ++n;
+              r.seq = n;
+              r.t_s = static_cast<double>(n);
+              r.received_unix_s = app::unix_now_s();
+              b.insert_epochs.emplace_back(s.id, std::move(r));
+            }
+            s.epochs = n, s.last_seq = n, s.last_t_s = static_cast<double>(n), s.updated_unix_s = app::unix_now_s();
+            b.update_progress.push_back(s);
+            if (storage->write(std::move(b)).empty())
+              committed += static_cast<std::uint64_t>(batch);
+            else
+              ++failed;
+          }
+        });
+      }
+      t0 = Clock::now();
+      go = true;
+      for (auto& t : threads) t.join();
+      const double elapsed_s = std::chrono::duration<double>(Clock::now() - t0).count();
+      const app::WriterStats st = storage->writer_stats();
+      row("storage", fmt("estimates committed, batches of %d, %d writer thread%s (Storage::write, synchronous=%s)",
+                         batch, writers, writers > 1 ? "s" : "", full ? "FULL" : "NORMAL"),
+          fmt("%.0f estimates/s; %.0f commits/s, %.1f batches per commit; %llu failed",
+              static_cast<double>(committed.load()) / elapsed_s, static_cast<double>(st.commits) / elapsed_s,
+              st.commits ? static_cast<double>(st.batches) / static_cast<double>(st.commits) : 0.0,
+              static_cast<unsigned long long>(failed.load())),
+          "-");
+    }
+  }
+  std::fprintf(stderr, "storage benchmark: %zu bytes of JSON per epoch on average\n", bytes / records.size());
+  std::error_code ec;
+  std::filesystem::remove_all(templ, ec);
+  return 0;
+}
