@@ -4,7 +4,8 @@ import { spawn, execFileSync } from 'node:child_process';
 import { mkdtempSync, readFileSync, rmSync, mkdirSync, existsSync } from 'node:fs';
 import { createRequire } from 'node:module';
 import { tmpdir } from 'node:os';
-import { join, resolve } from 'node:path';
+import { dirname, join, resolve } from 'node:path';
+import { fileURLToPath } from 'node:url';
 
 export function parseArgs(argv) {
   const out = {};
@@ -86,10 +87,13 @@ export class Service {
     return (await this.call('POST', '/v1/keys', this.adminKey, { role, user, label: `dashboard test ${role}` })).key;
   }
 
-  /** Epochs of a simulated walk (wikaf simulate writes {"epoch", "truth"} lines). */
+  /** Epochs of a simulated walk (wikaf simulate writes {"epoch", "truth"} lines), of the tests' own
+   * scenario (walk.json next to this file: the tests read no shared data). */
   simulate(seed) {
     const file = join(this.dir, `walk-${seed}.jsonl`);
-    execFileSync(this.wikaf, ['simulate', '--seed', String(seed), '--out', file], { stdio: ['ignore', 'ignore', 'inherit'] });
+    const scenario = join(dirname(fileURLToPath(import.meta.url)), 'walk.json');
+    execFileSync(this.wikaf, ['simulate', '--scenario', scenario, '--seed', String(seed), '--out', file],
+                 { stdio: ['ignore', 'ignore', 'inherit'] });
     return readFileSync(file, 'utf8').trim().split('\n').map((l) => JSON.parse(l).epoch);
   }
 
