@@ -53,6 +53,22 @@ std::optional<DecodeError> number_in(const json& j, const char* name, const std:
   return std::nullopt;
 }
 
+/// An integer JSON value as an int when it lies in [lo, hi] (no wrap-around of larger integers:
+/// 2^32 + 1 is not 1); false otherwise.
+bool int_in(const json& v, int lo, int hi, int& out) {
+  if (!v.is_number_integer()) return false;
+  if (v.is_number_unsigned()) {
+    const auto u = v.get<std::uint64_t>();
+    if (hi < 0 || u > static_cast<std::uint64_t>(hi)) return false;
+    out = static_cast<int>(u);
+  } else {
+    const auto n = v.get<std::int64_t>();
+    if (n < lo || n > hi) return false;
+    out = static_cast<int>(n);
+  }
+  return out >= lo;
+}
+
 std::optional<DecodeError> only_members(const json& j, const std::string& at, std::initializer_list<const char*> known) {
   for (auto it = j.begin(); it != j.end(); ++it) {
     bool ok = false;
@@ -292,8 +308,9 @@ std::optional<DecodeError> decode_session_setup(const std::string& text, Session
       if (auto e = number_in(o, "sigma_m", "anchor.", 0.01, 1000, a.sigma_m)) return e;
     if (o.contains("floor")) {
       if (!o["floor"].is_number_integer()) return DecodeError{"anchor.floor", "must be an integer", false};
-      a.floor = o["floor"].get<int>();
-      if (*a.floor < -20 || *a.floor > 200) return DecodeError{"anchor.floor", "must be within [-20, 200]", true};
+      int floor = 0;
+      if (!int_in(o["floor"], -20, 200, floor)) return DecodeError{"anchor.floor", "must be within [-20, 200]", true};
+      a.floor = floor;
     }
     s.anchor = a;
   }
@@ -357,8 +374,7 @@ std::optional<DecodeError> decode_building_request(const std::string& text, Buil
         return DecodeError{at + "ordinal", "is required (an integer)", false};
       if (!l.contains("height_m")) return DecodeError{at + "height_m", "is required (a number)", false};
       LevelRecord r;
-      r.ordinal = l["ordinal"].get<int>();
-      if (r.ordinal < -20 || r.ordinal > 200) return DecodeError{at + "ordinal", "must be within [-20, 200]", true};
+      if (!int_in(l["ordinal"], -20, 200, r.ordinal)) return DecodeError{at + "ordinal", "must be within [-20, 200]", true};
       if (auto e = number_in(l, "height_m", at, -1000, 2000, r.height_m)) return e;
       if (l.contains("name")) {
         if (!l["name"].is_string()) return DecodeError{at + "name", "must be a string", false};
@@ -433,7 +449,9 @@ std::optional<DecodeError> decode_calibration_request(const std::string& text, c
     json o;
     if (r.contains("level")) {
       if (!r["level"].is_number_integer()) return DecodeError{at + "level", "must be an integer", false};
-      const int ordinal = r["level"].get<int>();
+      int ordinal = 0;
+      if (!int_in(r["level"], -20, 200, ordinal))
+        return DecodeError{at + "level", "building " + building.id + " has no level " + r["level"].dump(), true};
       const LevelRecord* found = nullptr;
       for (const LevelRecord& l : building.levels)
         if (l.ordinal == ordinal) found = &l;

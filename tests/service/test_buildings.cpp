@@ -140,6 +140,12 @@ TEST_F(BuildingsTest, CalibrationRecoversThePaperCharacteristicAndFailuresKeepTh
                  422, "non_monotonic");
   expect_problem(api_.call("POST", path, kTestAdminKey, R"({"readings":[{"level":9,"pressure_hpa":980}]})"), 422,
                  "out_of_range");
+  // An integer beyond 32 bits is out of range, not wrapped onto level 0 (2^32) or floor 1.
+  expect_problem(api_.call("POST", path, kTestAdminKey, R"({"readings":[{"level":4294967296,"pressure_hpa":980}]})"),
+                 422, "out_of_range");
+  expect_problem(api_.call("POST", "/v1/sessions", kTestAdminKey,
+                           R"({"anchor":{"lat_deg":48.2,"lon_deg":16.37,"floor":4294967297}})"),
+                 422, "out_of_range");
   expect_problem(api_.call("POST", path, kTestAdminKey, R"({"readings":[{"pressure_hpa":980}]})"), 400, "malformed");
   r = api_.call("GET", "/v1/buildings/" + id, "");
   EXPECT_EQ(r.status, 401);
