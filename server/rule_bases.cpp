@@ -130,6 +130,7 @@ class RuleDir {
   fs::path path_;
 };
 
+#ifdef WIKAF_HAVE_CLIPS
 std::string read_text(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
   std::ostringstream s;
@@ -148,6 +149,7 @@ void read_rule_dir(const fs::path& dir, const std::vector<fs::path>& files, std:
   std::sort(names.begin(), names.end());
   for (const auto& p : names) tests.push_back({p.filename().string(), read_text(p)});
 }
+#endif
 
 std::vector<std::string> names_of(const std::vector<NamedText>& items) {
   std::vector<std::string> out;
@@ -356,6 +358,7 @@ RuleCandidateResult RuleBases::check_locked(const RuleBaseUpload& upload,
   r.detail = "the rule base loads and passes " + std::to_string(report.passed()) + " scenario tests";
   return r;
 #else
+  (void)loaded;
   r.status = RuleCandidateResult::Status::not_swappable;
   r.detail = "this build has no CLIPS";
   return r;

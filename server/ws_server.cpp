@@ -331,7 +331,6 @@ void WsServer::start() {
 
 void WsServer::stop() {
   if (!impl_) return;
-  beast::error_code ec;
   net::post(impl_->acceptor.get_executor(), [impl = impl_] {
     beast::error_code ignored;
     impl->acceptor.close(ignored);

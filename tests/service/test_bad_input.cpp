@@ -84,7 +84,9 @@ class BadInputTest : public ::testing::Test {
     EXPECT_EQ(content_type, "application/problem+json") << label << ": " << body.substr(0, 300);
     const json j = json::parse(body, nullptr, false);
     ASSERT_TRUE(j.is_object()) << label << ": not JSON: " << body.substr(0, 300);
-    if (!code.empty()) EXPECT_EQ(j.value("code", ""), code) << label << ": " << body.substr(0, 300);
+    if (!code.empty()) {
+      EXPECT_EQ(j.value("code", ""), code) << label << ": " << body.substr(0, 300);
+    }
     EXPECT_FALSE(j.value("code", "").empty()) << label;
     EXPECT_EQ(j.value("status", 0), got_status) << label;
     EXPECT_SCHEMA(body, "Problem");
@@ -463,7 +465,9 @@ TEST_F(BadInputTest, WebSocketMessages) {
       if (c.status > 0) {
         EXPECT_EQ(a.value("type", ""), "error") << c.name << ": " << a.dump().substr(0, 300);
         EXPECT_EQ(a.value("status", 0), c.status) << c.name << ": " << a.dump().substr(0, 300);
-        if (!c.code.empty()) EXPECT_EQ(a.value("code", ""), c.code) << c.name;
+        if (!c.code.empty()) {
+          EXPECT_EQ(a.value("code", ""), c.code) << c.name;
+        }
         EXPECT_FALSE(a.value("code", "").empty());
       }
       expect_unharmed("ws " + c.name);
