@@ -26,7 +26,7 @@ fi
 
 mkdir -p "$build"
 build_log="$build/bench-build.log"
-if ! { cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=Release &&
+if ! { cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=Release -DWIKAF_WITH_CLIPS=ON &&
        cmake --build "$build" -j"$jobs" --target wikaf wikaf_bench_engine wikaf_bench_storage wikaf_bench_service \
          wikaf_bench_echo_server; } >"$build_log" 2>&1; then
   tail -n 40 "$build_log" >&2
