@@ -106,12 +106,15 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
   live->rule_version = active.version;
   live->last_activity_s = steady_now_s();
   // Replay the stored epochs (the checkpoint) in processing order.
-  const bool ok = replay_stored(record, live->setup, *live->engine, error, [&](const EpochRecord&, const engine::Epoch& epoch) {
-    live->engine->process(epoch);
-    if (replayed) ++*replayed;
-  });
+  std::vector<RuleSwitchRecord> switches;
+  const bool ok = replay_stored(
+      record, live->setup, *live->engine, error,
+      [&](const EpochRecord&, const engine::Epoch& epoch) {
+        live->engine->process(epoch);
+        if (replayed) ++*replayed;
+      },
+      &switches);
   if (!ok) return nullptr;
-  const std::vector<RuleSwitchRecord> switches = storage_.rule_switches(record.id);
   if (!switches.empty()) {
     live->rule_switch_stored = true;
     live->rule_version = switches.back().version;  // where the session stands now
@@ -121,8 +124,10 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
 
 bool SessionManager::replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
                                    std::string& error,
-                                   const std::function<void(const EpochRecord&, const engine::Epoch&)>& each) const {
+                                   const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
+                                   std::vector<RuleSwitchRecord>* switches_out) const {
   const std::vector<RuleSwitchRecord> switches = storage_.rule_switches(record.id);
+  if (switches_out) *switches_out = switches;
   std::size_t next_switch = 0;
   for (std::int64_t after = 0;;) {
     const auto page = storage_.epochs(record.id, after, std::nullopt, std::nullopt, 2000);

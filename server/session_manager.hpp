@@ -91,9 +91,11 @@ class SessionManager {
   /// setup's anchor goes into the first); false with error if one does not decode.
   /// Before each epoch, `session` is switched to the rule base the epoch was judged by (from the
   /// stored switches; epochs before the first switch use the active rule base).
+  /// The stored switches go to `switches` when given.
   bool replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
                      std::string& error,
-                     const std::function<void(const EpochRecord&, const engine::Epoch&)>& each) const;
+                     const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
+                     std::vector<RuleSwitchRecord>* switches = nullptr) const;
   void reaper_loop();
 
   Storage& storage_;
