@@ -561,25 +561,6 @@ std::string encode_problem(int status, const std::string& code, const std::strin
   return j.dump();
 }
 
-bool split_epoch_batch(const std::string& text, std::vector<std::string>& out) {
-  const std::size_t first = text.find_first_not_of(" \t\r\n");
-  if (first == std::string::npos) return false;
-  if (text[first] == '[') {
-    const json j = json::parse(text, nullptr, false);
-    if (!j.is_array()) return false;
-    for (const json& e : j) out.push_back(e.dump());
-    return true;
-  }
-  std::istringstream in(text);
-  std::string line;
-  while (std::getline(in, line)) {
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.find_first_not_of(" \t") == std::string::npos) continue;
-    out.push_back(line);
-  }
-  return true;
-}
-
 std::string strip_explanation(const std::string& estimate_json) {
   // The stored estimates are compact JSON objects written by encode_estimate (nlohmann's dump):
   // the top-level member "explanation" is cut out of the text as it is, which gives the same text

@@ -53,9 +53,6 @@ std::string encode_session_list(const std::vector<SessionRecord>& items, const s
 std::string encode_problem(int status, const std::string& code, const std::string& title, const std::string& detail,
                            const std::vector<std::pair<std::string, std::string>>& errors = {});
 
-/// Splits a batch (JSON array or JSON lines) into one text per epoch: array elements re-serialised
-/// compactly, lines as received. False if the text is not a batch.
-bool split_epoch_batch(const std::string& text, std::vector<std::string>& out);
 /// The estimate JSON without its "explanation" member.
 std::string strip_explanation(const std::string& estimate_json);
 /// {"session_id":..., "estimates":[...], "processed":n, "replayed":m}; items are JSON texts.

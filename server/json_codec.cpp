@@ -1,6 +1,8 @@
 #include "server/json_codec.hpp"
 
+#include <charconv>
 #include <cmath>
+#include <string_view>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -222,7 +224,58 @@ std::optional<DecodeError> decode_epoch(const std::string& text, eng::Epoch& out
   return c.error;
 }
 
-std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<eng::Epoch>& out) {
+namespace {
+
+/// The elements of a JSON array's text (already parsed, so valid), each as its own text with the
+/// whitespace outside strings removed: numbers and strings stay as the client wrote them.
+bool split_array_elements(const std::string& s, std::size_t open_bracket, std::vector<std::string>& out) {
+  std::string cur;
+  int depth = 0;
+  bool in_string = false;
+  for (std::size_t i = open_bracket + 1; i < s.size(); ++i) {
+    const char c = s[i];
+    if (in_string) {
+      cur.push_back(c);
+      if (c == '\\' && i + 1 < s.size()) cur.push_back(s[++i]);
+      else if (c == '"') in_string = false;
+      continue;
+    }
+    switch (c) {
+      case ' ': case '\t': case '\r': case '\n': continue;
+      case '"': {  // a key: copied up to its closing quote at once
+        const std::size_t end = s.find_first_of("\"\\", i + 1);
+        if (end == std::string::npos) return false;
+        cur.append(s, i, end - i);
+        i = end - 1;
+        in_string = true;
+        continue;
+      }
+      case '{': case '[': ++depth; break;
+      case '}': case ']':
+        if (depth == 0) {
+          if (!cur.empty()) out.push_back(std::move(cur));
+          return true;
+        }
+        --depth;
+        break;
+      case ',':
+        if (depth == 0) {
+          out.push_back(std::move(cur));
+          cur.clear();
+          continue;
+        }
+        break;
+      default: break;
+    }
+    cur.push_back(c);
+  }
+  return false;
+}
+
+}  // namespace
+
+std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<eng::Epoch>& out,
+                                         std::vector<std::string>* texts) {
   size_t first = text.find_first_not_of(" \t\r\n");
   if (first == std::string::npos) return DecodeError{"", "no epochs", false};
   Checker c;
@@ -235,6 +288,8 @@ std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<en
       if (!decode_epoch_json(j[i], e, c, "[" + std::to_string(i) + "].")) return c.error;
       out.push_back(std::move(e));
     }
+    if (texts && (!split_array_elements(text, first, *texts) || texts->size() != j.size()))
+      return DecodeError{"", "the batch could not be split into epochs", false};
     return std::nullopt;
   }
   // JSON lines (a single object is one line).
@@ -251,6 +306,10 @@ std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<en
     const json& obj = j.is_object() && j.contains("epoch") && j.contains("truth") ? j["epoch"] : j;
     if (!decode_epoch_json(obj, e, c, at)) return c.error;
     out.push_back(std::move(e));
+    if (texts) {
+      if (!line.empty() && line.back() == '\r') line.pop_back();
+      texts->push_back(line);
+    }
   }
   return std::nullopt;
 }
@@ -407,44 +466,163 @@ std::string encode_truth(const eng::SimTruth& t) {
   return j.dump();
 }
 
-std::string encode_estimate(const eng::Estimate& e, bool with_explanation) {
-  json j = {{"t_s", e.t_s}, {"valid", e.valid}, {"mode", eng::to_string(e.mode)}};
-  if (e.seq >= 0) j["seq"] = e.seq;
-  if (e.valid) {
-    j["lat_deg"] = e.lat_deg;
-    j["lon_deg"] = e.lon_deg;
-    j["y_east_m"] = e.y_east_m;
-    j["x_north_m"] = e.x_north_m;
-    j["sigma_m"] = e.sigma_m;
-    j["cov_m2"] = {{"yy", e.cov_yy_m2}, {"yx", e.cov_yx_m2}, {"xx", e.cov_xx_m2}};
-    j["heading_deg"] = eng::rad_to_deg(e.heading_rad);
-    j["heading_sigma_deg"] = eng::rad_to_deg(e.heading_sigma_rad);
-    j["speed_mps"] = e.speed_mps;
-    j["speed_sigma_mps"] = e.speed_sigma_mps;
+namespace {
+
+/// A compact JSON text written member by member: the estimate is written on every epoch, and
+/// building a document first (a std::map per object) cost more than the filter itself.
+class JsonWriter {
+ public:
+  explicit JsonWriter(std::string& out) : out_(out) {}
+  JsonWriter& open_object() { return value_start(), out_.push_back('{'), first_ = true, *this; }
+  JsonWriter& close_object() { return out_.push_back('}'), first_ = false, *this; }
+  JsonWriter& open_array() { return value_start(), out_.push_back('['), first_ = true, *this; }
+  JsonWriter& close_array() { return out_.push_back(']'), first_ = false, *this; }
+  JsonWriter& key(std::string_view k) {
+    if (!first_) out_.push_back(',');
+    string_body(k);
+    out_.push_back(':');
+    after_key_ = true;
+    return *this;
   }
-  if (e.height_m) j["height_m"] = *e.height_m;
-  if (e.floor) {
-    j["floor"] = *e.floor;
-    j["floor_probability"] = e.floor_probability;
+  JsonWriter& value(std::string_view v) { return value_start(), string_body(v), *this; }
+  JsonWriter& value(const char* v) { return value(std::string_view(v)); }
+  JsonWriter& value(bool v) { return value_start(), out_ += v ? "true" : "false", *this; }
+  JsonWriter& value(std::int64_t v) { return value_start(), out_ += std::to_string(v), *this; }
+  JsonWriter& value(int v) { return value(static_cast<std::int64_t>(v)); }
+  /// Shortest text that reads back to the same double; NaN and infinities as null (as JSON has none).
+  JsonWriter& value(double v) {
+    value_start();
+    if (!std::isfinite(v)) return out_ += "null", *this;
+    char buf[32];
+    const auto r = std::to_chars(buf, buf + sizeof buf, v);
+    out_.append(buf, r.ptr);
+    return *this;
   }
-  j["situation"] = situation_json(e.situation);
-  j["flags"] = e.flags;
-  if (with_explanation) {
-    json readings = json::array();
-    for (const eng::ReadingOutcome& r : e.readings) {
-      json o = {{"reading", r.reading}, {"verdict", eng::to_string(r.verdict)}, {"sigma", r.sigma}, {"used", r.used}};
-      if (r.update) {
-        o["filter"] = eng::to_string(*r.update);
-        o["test_statistic"] = r.test_statistic;
+  template <class T>
+  JsonWriter& member(std::string_view k, const T& v) { return key(k).value(v); }
+
+ private:
+  void value_start() {
+    if (!after_key_ && !first_) out_.push_back(',');
+    after_key_ = false;
+    first_ = false;
+  }
+  /// A quoted string: quote, backslash and control characters escaped, invalid UTF-8 replaced by U+FFFD.
+  void string_body(std::string_view v) {
+    out_.push_back('"');
+    for (std::size_t i = 0; i < v.size();) {
+      std::size_t plain = i;  // a run that needs no escaping is appended at once
+      while (plain < v.size() && static_cast<unsigned char>(v[plain]) >= 0x20 &&
+             static_cast<unsigned char>(v[plain]) < 0x80 && v[plain] != '"' && v[plain] != '\\')
+        ++plain;
+      if (plain > i) {
+        out_.append(v.data() + i, plain - i);
+        i = plain;
+        continue;
       }
-      readings.push_back(o);
+      const auto c = static_cast<unsigned char>(v[i]);
+      if (c == '"' || c == '\\') {
+        out_.push_back('\\');
+        out_.push_back(static_cast<char>(c));
+        ++i;
+      } else if (c < 0x20) {
+        static constexpr char kHex[] = "0123456789abcdef";
+        switch (c) {
+          case '\n': out_ += "\\n"; break;
+          case '\t': out_ += "\\t"; break;
+          case '\r': out_ += "\\r"; break;
+          case '\b': out_ += "\\b"; break;
+          case '\f': out_ += "\\f"; break;
+          default: out_ += "\\u00", out_.push_back(kHex[c >> 4]), out_.push_back(kHex[c & 15]);
+        }
+        ++i;
+      } else {
+        const std::size_t n = utf8_sequence_length(v, i);
+        if (n == 0) {
+          out_ += "\xEF\xBF\xBD";
+          ++i;
+        } else {
+          out_.append(v.data() + i, n);
+          i += n;
+        }
+      }
     }
-    json reasons = json::array();
-    for (const eng::Reason& r : e.reasons)
-      reasons.push_back({{"code", r.code}, {"rule", r.rule}, {"reading", r.reading}, {"text", r.text}});
-    j["explanation"] = {{"readings", readings}, {"reasons", reasons}};
+    out_.push_back('"');
   }
-  return j.dump();
+  /// Length of the well-formed UTF-8 sequence at v[i] (RFC 3629), 0 if it is not one.
+  static std::size_t utf8_sequence_length(std::string_view v, std::size_t i) {
+    const auto b = [&](std::size_t k) { return static_cast<unsigned char>(v[i + k]); };
+    const auto cont = [&](std::size_t k) { return i + k < v.size() && (b(k) & 0xC0) == 0x80; };
+    const unsigned char c = b(0);
+    if (c >= 0xC2 && c <= 0xDF) return cont(1) ? 2 : 0;
+    if (c >= 0xE0 && c <= 0xEF) {
+      if (!cont(1) || !cont(2)) return 0;
+      if ((c == 0xE0 && b(1) < 0xA0) || (c == 0xED && b(1) > 0x9F)) return 0;  // overlong, surrogate
+      return 3;
+    }
+    if (c >= 0xF0 && c <= 0xF4) {
+      if (!cont(1) || !cont(2) || !cont(3)) return 0;
+      if ((c == 0xF0 && b(1) < 0x90) || (c == 0xF4 && b(1) > 0x8F)) return 0;  // overlong, above U+10FFFF
+      return 4;
+    }
+    return 0;
+  }
+
+  std::string& out_;
+  bool first_ = true;
+  bool after_key_ = false;
+};
+
+}  // namespace
+
+std::string encode_estimate(const eng::Estimate& e, bool with_explanation) {
+  EncodedEstimate both = encode_estimate_both(e, with_explanation);
+  return with_explanation ? std::move(both.with_explanation) : std::move(both.plain);
+}
+
+EncodedEstimate encode_estimate_both(const eng::Estimate& e, bool with_explanation) {
+  EncodedEstimate both;
+  std::string& out = both.plain;
+  out.reserve(384);
+  JsonWriter w(out);
+  w.open_object().member("t_s", e.t_s);
+  if (e.seq >= 0) w.member("seq", static_cast<std::int64_t>(e.seq));
+  w.member("valid", e.valid).member("mode", eng::to_string(e.mode));
+  if (e.valid) {
+    w.member("lat_deg", e.lat_deg).member("lon_deg", e.lon_deg).member("y_east_m", e.y_east_m);
+    w.member("x_north_m", e.x_north_m).member("sigma_m", e.sigma_m);
+    w.key("cov_m2").open_object().member("yy", e.cov_yy_m2).member("yx", e.cov_yx_m2).member("xx", e.cov_xx_m2);
+    w.close_object();
+    w.member("heading_deg", eng::rad_to_deg(e.heading_rad)).member("heading_sigma_deg", eng::rad_to_deg(e.heading_sigma_rad));
+    w.member("speed_mps", e.speed_mps).member("speed_sigma_mps", e.speed_sigma_mps);
+  }
+  if (e.height_m) w.member("height_m", *e.height_m);
+  if (e.floor) w.member("floor", *e.floor).member("floor_probability", e.floor_probability);
+  w.key("situation").open_object().member("gnss_class", eng::to_string(e.situation.gnss_class));
+  w.member("magnetic_disturbance", e.situation.magnetic_disturbance).member("standstill", e.situation.standstill);
+  w.member("gait", eng::to_string(e.situation.gait)).close_object();
+  w.key("flags").open_array();
+  for (const std::string& f : e.flags) w.value(f);
+  w.close_array().close_object();
+  if (with_explanation) {  // last, so that strip_explanation leaves exactly the text without it
+    std::string& full = both.with_explanation;
+    full.reserve(out.size() + 1024);
+    full.assign(out, 0, out.size() - 1);  // reopen the object for one more member
+    full.push_back(',');
+    JsonWriter x(full);
+    x.key("explanation").open_object().key("readings").open_array();
+    for (const eng::ReadingOutcome& r : e.readings) {
+      x.open_object().member("reading", r.reading).member("verdict", eng::to_string(r.verdict));
+      x.member("sigma", r.sigma).member("used", r.used);
+      if (r.update) x.member("filter", eng::to_string(*r.update)).member("test_statistic", r.test_statistic);
+      x.close_object();
+    }
+    x.close_array().key("reasons").open_array();
+    for (const eng::Reason& r : e.reasons)
+      x.open_object().member("code", r.code).member("rule", r.rule).member("reading", r.reading).member("text", r.text).close_object();
+    x.close_array().close_object().close_object();
+  }
+  return both;
 }
 
 std::optional<DecodeError> decode_estimate(const std::string& text, eng::Estimate& out) {

@@ -27,13 +27,23 @@ std::optional<DecodeError> decode_epoch(const std::string& text, engine::Epoch& 
 
 /// Parses epochs from a JSON array, a single object, or JSON lines (one object per line; for
 /// lines of the form {"epoch": {...}, "truth": {...}} the epoch is taken). Stops at the first error;
-/// `line` in the error's field says where.
-std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<engine::Epoch>& out);
+/// `line` in the error's field says where. With `texts`, each epoch's own text is added to it as
+/// it is to be stored: an array element with the whitespace outside strings removed, a line as
+/// received.
+std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<engine::Epoch>& out,
+                                         std::vector<std::string>* texts = nullptr);
 
 std::string encode_epoch(const engine::Epoch& e);
 std::string encode_truth(const engine::SimTruth& t);
 /// One estimate as a JSON object; with_explanation adds the readings' verdicts and the reasons.
 std::string encode_estimate(const engine::Estimate& e, bool with_explanation);
+/// The estimate without its explanation and (when asked) with it, written once: the service
+/// stores the one and answers with the other. plain is exactly strip_explanation(with_explanation).
+struct EncodedEstimate {
+  std::string plain;
+  std::string with_explanation;  ///< empty unless asked for
+};
+EncodedEstimate encode_estimate_both(const engine::Estimate& e, bool with_explanation);
 /// Reads back what encode_estimate wrote (for clients): time, seq, validity, position, 1-sigma and
 /// covariance, heading, speed, height, floor, mode and flags (not the explanation).
 std::optional<DecodeError> decode_estimate(const std::string& text, engine::Estimate& out);

@@ -377,14 +377,12 @@ HttpResponse RestApi::post_epochs(const HttpRequest& req, const Principal* p) {
   if (!rec) return out;
   if (rec->state != "open") return problem(409, "session_closed", "session " + rec->id + " is closed");
   std::vector<engine::Epoch> decoded;
-  if (auto e = decode_epochs(req.body, decoded)) return decode_problem(*e);
+  std::vector<std::string> raws;
+  if (auto e = decode_epochs(req.body, decoded, &raws)) return decode_problem(*e);
   if (decoded.size() > options_.max_batch_epochs)
     return problem(413, "batch_too_large",
                    "a batch holds at most " + std::to_string(options_.max_batch_epochs) + " epochs (got " +
                        std::to_string(decoded.size()) + ")");
-  std::vector<std::string> raws;
-  if (!split_epoch_batch(req.body, raws) || raws.size() != decoded.size())
-    return problem(400, "malformed", "the batch could not be split into epochs");
   std::vector<EpochInput> inputs(decoded.size());
   for (std::size_t i = 0; i < decoded.size(); ++i) inputs[i] = EpochInput{std::move(decoded[i]), std::move(raws[i])};
   SubmitResult r = sessions_.submit(rec->id, inputs, truthy(req.query_value("explain")));

@@ -255,7 +255,7 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
   std::unordered_map<std::int64_t, std::size_t> new_by_seq;  // seq -> index of the new epoch in this batch
   for (std::size_t i = 0; i < epochs.size(); ++i) {
     const engine::Epoch& e = epochs[i].epoch;
-    const std::string where = "epoch " + std::to_string(i) + (e.seq >= 0 ? " (seq " + std::to_string(e.seq) + ")" : "");
+    const auto where = [&] { return "epoch " + std::to_string(i) + (e.seq >= 0 ? " (seq " + std::to_string(e.seq) + ")" : ""); };
     if (e.seq >= 0 && e.seq <= last_seq) {
       if (new_by_seq.count(e.seq)) continue;  // repeated within the batch: answered with the first
       auto rec = storage_.epoch_by_seq(session_id, e.seq);
@@ -264,10 +264,10 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
           res.error = SubmitError::time_backwards;
           char buf[160];
           std::snprintf(buf, sizeof buf, ": t_s %.6g is before the session's last epoch at t_s %.6g", e.t_s, *last_t);
-          res.detail = where + buf;
+          res.detail = where() + buf;
         } else {
           res.error = SubmitError::seq_out_of_order;
-          res.detail = where + ": seq must increase (last seq " + std::to_string(last_seq) + ")";
+          res.detail = where() + ": seq must increase (last seq " + std::to_string(last_seq) + ")";
         }
         return res;
       }
@@ -278,7 +278,7 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
       res.error = SubmitError::time_backwards;
       char buf[160];
       std::snprintf(buf, sizeof buf, ": t_s %.6g is before the session's last epoch at t_s %.6g", e.t_s, *last_t);
-      res.detail = where + buf;
+      res.detail = where() + buf;
       return res;
     }
     if (e.seq >= 0) {
@@ -314,10 +314,11 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
     rec.seq = in.seq;
     rec.t_s = in.t_s;
     rec.raw_json = epochs[i].raw_json;
-    rec.estimate_json = encode_estimate(est, true);
+    EncodedEstimate encoded = encode_estimate_both(est, true);
+    rec.estimate_json = std::move(encoded.with_explanation);
     rec.received_unix_s = now;
-    fresh[i] = explain ? rec.estimate_json : strip_explanation(rec.estimate_json);  // = encode_estimate(est, false)
-    if (listener_) plain.push_back(explain ? strip_explanation(rec.estimate_json) : fresh[i]);
+    fresh[i] = explain ? rec.estimate_json : encoded.plain;
+    if (listener_) plain.push_back(std::move(encoded.plain));
     if (in.seq >= 0) progress.last_seq = in.seq;
     progress.last_t_s = in.t_s;
     batch.insert_epochs.emplace_back(session_id, std::move(rec));

@@ -13,13 +13,65 @@
 namespace wikaf::app {
 namespace {
 
-/// A prepared statement with RAII finalisation and typed binding.
+/// Prepared statements kept for reuse, per connection and SQL text: preparing a statement costs
+/// more than running the short queries that every request makes (its key, its session). A
+/// statement is taken out while in use, so two threads never share one.
+class StatementCache {
+ public:
+  sqlite3_stmt* take(sqlite3* db, const char* sql) {
+    {
+      std::lock_guard lock(mutex_);
+      auto it = free_.find(Key{db, sql});
+      if (it != free_.end()) {
+        sqlite3_stmt* stmt = it->second;
+        free_.erase(it);
+        return stmt;
+      }
+    }
+    sqlite3_stmt* stmt = nullptr;
+    if (sqlite3_prepare_v3(db, sql, -1, SQLITE_PREPARE_PERSISTENT, &stmt, nullptr) != SQLITE_OK) {
+      sqlite3_finalize(stmt);
+      return nullptr;
+    }
+    return stmt;
+  }
+  void give_back(sqlite3* db, sqlite3_stmt* stmt) {
+    sqlite3_reset(stmt);
+    sqlite3_clear_bindings(stmt);
+    std::lock_guard lock(mutex_);
+    if (!free_.emplace(Key{db, sqlite3_sql(stmt)}, stmt).second) sqlite3_finalize(stmt);  // one kept per text
+  }
+  /// Finalises the connection's statements; called before it closes.
+  void forget(sqlite3* db) {
+    std::lock_guard lock(mutex_);
+    for (auto it = free_.begin(); it != free_.end();) {
+      if (it->first.first == db) {
+        sqlite3_finalize(it->second);
+        it = free_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+  }
+
+ private:
+  using Key = std::pair<sqlite3*, std::string>;
+  std::mutex mutex_;
+  std::map<Key, sqlite3_stmt*> free_;
+};
+
+StatementCache& statement_cache() {
+  static StatementCache cache;
+  return cache;
+}
+
+/// A prepared statement (from the cache, returned to it when done) with typed binding.
 class Statement {
  public:
-  Statement(sqlite3* db, const char* sql) : db_(db) {
-    if (sqlite3_prepare_v2(db, sql, -1, &stmt_, nullptr) != SQLITE_OK) stmt_ = nullptr;
+  Statement(sqlite3* db, const char* sql) : db_(db), stmt_(statement_cache().take(db, sql)) {}
+  ~Statement() {
+    if (stmt_) statement_cache().give_back(db_, stmt_);
   }
-  ~Statement() { sqlite3_finalize(stmt_); }
   Statement(const Statement&) = delete;
   Statement& operator=(const Statement&) = delete;
   bool ok() const { return stmt_ != nullptr; }
@@ -282,18 +334,20 @@ struct Storage::Impl {
     for (auto* slot : {&begin_stmt, &commit_stmt, &rollback_stmt, &savepoint_stmt, &release_stmt, &rollback_to_stmt,
                        &insert_epoch_stmt, &update_progress_stmt})
       slot->reset();  // finalised before the connection closes
-    sqlite3_close(checkpoint_db);
-    sqlite3_close(reader_db);
-    sqlite3_close(writer_db);
+    for (sqlite3* db : {checkpoint_db, reader_db, writer_db}) {
+      statement_cache().forget(db);
+      sqlite3_close(db);
+    }
   }
 
-  bool migrate(std::string& error) {
+  bool migrate(int to_version, std::string& error) {
     if (!exec(writer_db,
               "CREATE TABLE IF NOT EXISTS schema_migrations (version INTEGER PRIMARY KEY, name TEXT NOT NULL, "
               "applied_unix_s REAL NOT NULL DEFAULT (strftime('%s','now')))",
               error))
       return false;
     for (const Migration& m : embedded_migrations()) {
+      if (to_version > 0 && m.version > to_version) break;
       Statement check(writer_db, "SELECT 1 FROM schema_migrations WHERE version = ?");
       check.bind(1, m.version);
       if (check.step() == SQLITE_ROW) continue;
@@ -481,7 +535,7 @@ std::unique_ptr<Storage> Storage::open(const StorageOptions& options, std::strin
   impl->options = options;
   impl->writer_db = open_connection(options.path, options.synchronous_full, error);
   if (!impl->writer_db) return nullptr;
-  if (!impl->migrate(error)) return nullptr;
+  if (!impl->migrate(options.migrate_to_version, error)) return nullptr;
   impl->reader_db = open_connection(options.path, options.synchronous_full, error);
   if (!impl->reader_db) return nullptr;
   impl->checkpoint_db = open_connection(options.path, options.synchronous_full, error);

@@ -164,6 +164,7 @@ struct StorageOptions {
   std::string path = "wikaf.db";
   bool synchronous_full = true;  ///< FULL survives power loss; NORMAL survives process crashes
   int max_group = 256;           ///< write batches per group commit at most
+  int migrate_to_version = 0;    ///< 0: apply every migration; tests stop earlier to exercise a later one on old data
 };
 
 struct WriterStats {

@@ -227,13 +227,12 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       return error_message(400, "malformed", "unknown message type '" + type + "'");
     if (session_id_.empty()) return error_message(409, "not_attached", "attach to a session first");
     std::vector<engine::Epoch> decoded;
+    std::vector<std::string> raws;
     if (epoch_text.empty()) return error_message(400, "malformed", "epoch: missing");
-    if (auto e = decode_epochs(epoch_text, decoded))
+    if (auto e = decode_epochs(epoch_text, decoded, &raws))
       return error_message(e->out_of_range ? 422 : 400, e->out_of_range ? "out_of_range" : "malformed", e->text());
     if (decoded.size() != 1) return error_message(400, "malformed", "one epoch per message");
-    std::vector<std::string> raws;
-    split_epoch_batch(epoch_text, raws);
-    std::vector<EpochInput> inputs{EpochInput{std::move(decoded[0]), raws.empty() ? epoch_text : raws[0]}};
+    std::vector<EpochInput> inputs{EpochInput{std::move(decoded[0]), std::move(raws.at(0))}};
     SubmitResult r = server_->sessions.submit(session_id_, inputs, explain_);
     switch (r.error) {
       case SubmitError::none: break;

@@ -302,7 +302,7 @@ void http_benchmarks(const Options& o, const std::vector<std::string>& epochs) {
     row("HTTP", "device key", "could not be created", "-");
     return;
   }
-  double single_wikaf_ms = 0, single_echo_ms = 0;
+  double single_wikaf_ms = -1, single_echo_ms = -1;
   for (int connections : o.connections) {
     for (int batch : o.batches) {
       const LoadResult e = http_load(echo.port(), true, "", epochs, connections, batch, o.seconds);
@@ -318,6 +318,7 @@ void http_benchmarks(const Options& o, const std::vector<std::string>& epochs) {
           target);
     }
   }
+  if (single_wikaf_ms < 0) return;  // batches of 1 on one connection were not among the runs
   const double ratio = single_wikaf_ms / std::max(1e-9, single_echo_ms);
   row("HTTP", "single-epoch round trip, 1 connection, against the echo server",
       fmt("%.3f ms against %.3f ms: %.1fx", single_wikaf_ms, single_echo_ms, ratio), verdict("≤2x", ratio <= 2.0));

@@ -45,6 +45,63 @@ TEST(Storage, MigratesAndReopens) {
   EXPECT_EQ(s->schema_version(), embedded_migrations().back().version);
 }
 
+TEST(Storage, EpochsKeepTheirRowsAcrossTheRowidMigration) {
+  // Migration 0004 rebuilds the epochs table: rows written under 0003 must come back unchanged,
+  // and the keys (session, n) and (session, seq) must still be enforced.
+  TempDir dir;
+  std::string error;
+  SessionRecord r;
+  r.id = "s1";
+  r.user = "u";
+  r.key_id = "k";
+  r.device_profile = "paper-table1";
+  r.motion_model = "causal";
+  r.setup_json = "{}";
+  std::vector<EpochRecord> written;
+  {
+    StorageOptions o{dir.file("m.db"), false, 16};
+    o.migrate_to_version = 3;
+    auto s = Storage::open(o, error);
+    ASSERT_TRUE(s) << error;
+    ASSERT_EQ(s->schema_version(), 3);
+    WriteBatch b;
+    b.insert_sessions.push_back(r);
+    for (int i = 1; i <= 30; ++i) {
+      EpochRecord e;
+      e.n = i;
+      e.seq = i % 7 == 0 ? -1 : 100 + i;
+      e.t_s = 0.5 * i;
+      e.raw_json = "{\"t_s\":" + std::to_string(e.t_s) + ",\"pad\":\"" + std::string(static_cast<std::size_t>(i) * 97, 'x') + "\"}";
+      e.estimate_json = "{\"n\":" + std::to_string(i) + "}";
+      e.received_unix_s = 1000.0 + i;
+      b.insert_epochs.emplace_back("s1", e);
+      written.push_back(e);
+    }
+    ASSERT_EQ(s->write(b), "");
+  }
+  auto s = Storage::open({dir.file("m.db"), false, 16}, error);
+  ASSERT_TRUE(s) << error;
+  EXPECT_EQ(s->schema_version(), embedded_migrations().back().version);
+  const std::vector<EpochRecord> back = s->epochs("s1", 0, std::nullopt, std::nullopt, 1000);
+  ASSERT_EQ(back.size(), written.size());
+  for (std::size_t i = 0; i < back.size(); ++i) {
+    EXPECT_EQ(back[i].n, written[i].n);
+    EXPECT_EQ(back[i].seq, written[i].seq);
+    EXPECT_EQ(back[i].t_s, written[i].t_s);
+    EXPECT_EQ(back[i].raw_json, written[i].raw_json);
+    EXPECT_EQ(back[i].estimate_json, written[i].estimate_json);
+    EXPECT_EQ(back[i].received_unix_s, written[i].received_unix_s);
+  }
+  EXPECT_TRUE(s->epoch_by_seq("s1", 101));
+  WriteBatch dup_n, dup_seq;
+  EpochRecord e = written[3];
+  dup_n.insert_epochs.emplace_back("s1", e);
+  EXPECT_NE(s->write(dup_n), "") << "(session, n) is still the key";
+  e.n = 31;
+  dup_seq.insert_epochs.emplace_back("s1", e);
+  EXPECT_NE(s->write(dup_seq), "") << "(session, seq) is still unique";
+}
+
 TEST(Storage, EmbeddedMigrationsMatchTheSchemaFolder) {
   std::vector<std::string> files;
   for (const auto& e : std::filesystem::directory_iterator(WIKAF_MIGRATIONS_DIR))

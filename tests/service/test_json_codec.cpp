@@ -1,0 +1,134 @@
+// The service's JSON texts on the hot path: the estimate writer (no document built) and the
+// epochs of a batch, decoded once and each kept as its own text for storage.
+// nlohmann's parser is the independent reader here: the writer must produce what any JSON reader takes.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <nlohmann/json.hpp>
+
+#include "server/api_json.hpp"
+#include "server/json_codec.hpp"
+
+namespace wikaf::app {
+namespace {
+
+engine::Estimate sample_estimate() {
+  engine::Estimate e;
+  e.t_s = 1718.25;
+  e.seq = 42;
+  e.valid = true;
+  e.mode = engine::EstimateMode::fused;
+  e.lat_deg = 48.198765432109876;
+  e.lon_deg = 16.369012345678901;
+  e.y_east_m = -12.3456789;
+  e.x_north_m = 1e-7;
+  e.sigma_m = 2.5;
+  e.cov_yy_m2 = 3.0;
+  e.cov_yx_m2 = -0.125;
+  e.cov_xx_m2 = 1.0 / 3.0;
+  e.heading_rad = 1.0;
+  e.heading_sigma_rad = 0.05;
+  e.speed_mps = 1.3;
+  e.speed_sigma_mps = 0.2;
+  e.height_m = 7.75;
+  e.floor = -1;
+  e.floor_probability = 0.97;
+  e.flags = {"GNSS_JUMP", "STANDSTILL"};
+  engine::ReadingOutcome r;
+  r.reading = "gnss[0]";
+  r.verdict = engine::Verdict::downweight;
+  r.sigma = 4.0;
+  r.used = true;
+  r.update = engine::UpdateStatus::applied;
+  r.test_statistic = std::numeric_limits<double>::quiet_NaN();
+  e.readings = {r};
+  // Quotes, backslashes, control characters, valid UTF-8 and a stray byte that is not UTF-8.
+  e.reasons = {{"GNSS_JUMP", "gnss-jump", "gnss[0]", "a \"jump\" of 17 m \\ over\t2 s\n\x01 — 5 gon \xff end"}};
+  return e;
+}
+
+TEST(EncodeEstimate, IsJsonThatReadsBackToTheSameValues) {
+  const engine::Estimate e = sample_estimate();
+  const std::string text = encode_estimate(e, true);
+  const nlohmann::json j = nlohmann::json::parse(text);  // throws if the text is not JSON
+  EXPECT_EQ(j["t_s"].get<double>(), e.t_s);
+  EXPECT_EQ(j["seq"].get<std::int64_t>(), 42);
+  EXPECT_EQ(j["mode"], "fused");
+  EXPECT_EQ(j["lat_deg"].get<double>(), e.lat_deg) << "doubles are written to read back exactly";
+  EXPECT_EQ(j["lon_deg"].get<double>(), e.lon_deg);
+  EXPECT_EQ(j["x_north_m"].get<double>(), e.x_north_m);
+  EXPECT_EQ(j["cov_m2"]["xx"].get<double>(), e.cov_xx_m2);
+  EXPECT_EQ(j["cov_m2"]["yx"].get<double>(), e.cov_yx_m2);
+  EXPECT_DOUBLE_EQ(j["heading_deg"].get<double>(), 180.0 / M_PI);
+  EXPECT_EQ(j["floor"].get<int>(), -1);
+  EXPECT_EQ(j["situation"]["gnss_class"], engine::to_string(e.situation.gnss_class));
+  EXPECT_EQ(j["flags"], nlohmann::json({"GNSS_JUMP", "STANDSTILL"}));
+  const nlohmann::json& reading = j["explanation"]["readings"].at(0);
+  EXPECT_EQ(reading["verdict"], "downweight");
+  EXPECT_TRUE(reading["test_statistic"].is_null()) << "NaN has no JSON form";
+  const std::string why = j["explanation"]["reasons"].at(0)["text"].get<std::string>();
+  EXPECT_EQ(why, "a \"jump\" of 17 m \\ over\t2 s\n\x01 — 5 gon \xEF\xBF\xBD end") << "invalid UTF-8 becomes U+FFFD";
+
+  // decode_estimate (the clients' reader) gets the same figures back.
+  engine::Estimate back;
+  ASSERT_FALSE(decode_estimate(text, back));
+  EXPECT_EQ(back.lat_deg, e.lat_deg);
+  EXPECT_EQ(back.cov_xx_m2, e.cov_xx_m2);
+  EXPECT_EQ(back.flags, e.flags);
+  EXPECT_EQ(back.floor, e.floor);
+
+  // Without the explanation, and with no position yet: still JSON, the optional members absent.
+  const nlohmann::json bare = nlohmann::json::parse(encode_estimate(engine::Estimate{}, false));
+  EXPECT_FALSE(bare.contains("lat_deg"));
+  EXPECT_FALSE(bare.contains("seq"));
+  EXPECT_FALSE(bare.contains("explanation"));
+  EXPECT_EQ(bare["flags"], nlohmann::json::array());
+  EXPECT_EQ(strip_explanation(text), encode_estimate(e, false));
+}
+
+TEST(DecodeEpochs, KeepsEachEpochsTextOfAnArray) {
+  // Pretty-printed, nested objects and arrays (epochs hold no string values; keys are the strings).
+  const std::string batch =
+      "[\n  {\"t_s\": 1.50, \"seq\": 1, \"gnss\": [ {\"receiver\": 0, \"lat_deg\": 48.2, \"lon_deg\": 16.37} ]},\n"
+      "  {\"t_s\": 2,\n   \"steps\": {\"count\": 3}} ,{\"t_s\":2.5}\n]\n";
+  std::vector<engine::Epoch> epochs;
+  std::vector<std::string> texts;
+  const auto err = decode_epochs(batch, epochs, &texts);
+  ASSERT_FALSE(err) << err->text();
+  ASSERT_EQ(epochs.size(), 3u);
+  ASSERT_EQ(texts.size(), 3u);
+  EXPECT_EQ(texts[0], "{\"t_s\":1.50,\"seq\":1,\"gnss\":[{\"receiver\":0,\"lat_deg\":48.2,\"lon_deg\":16.37}]}")
+      << "whitespace outside strings goes, the client's own spelling stays";
+  EXPECT_EQ(texts[1], "{\"t_s\":2,\"steps\":{\"count\":3}}");
+  EXPECT_EQ(texts[2], "{\"t_s\":2.5}");
+  for (std::size_t i = 0; i < texts.size(); ++i) {  // each text decodes to its epoch
+    std::vector<engine::Epoch> one;
+    ASSERT_FALSE(decode_epochs(texts[i], one));
+    ASSERT_EQ(one.size(), 1u);
+    EXPECT_EQ(one[0].t_s, epochs[i].t_s);
+  }
+  ASSERT_TRUE(epochs[1].steps);
+  EXPECT_EQ(epochs[1].steps->count, 3);
+  EXPECT_EQ(epochs[0].gnss.size(), 1u);
+}
+
+TEST(DecodeEpochs, KeepsEachLineOfJsonLines) {
+  const std::string lines = "{\"t_s\": 1}\r\n\n   \n{\"t_s\": 2, \"seq\": 7}\n";
+  std::vector<engine::Epoch> epochs;
+  std::vector<std::string> texts;
+  ASSERT_FALSE(decode_epochs(lines, epochs, &texts));
+  ASSERT_EQ(texts.size(), 2u);
+  EXPECT_EQ(texts[0], "{\"t_s\": 1}");
+  EXPECT_EQ(texts[1], "{\"t_s\": 2, \"seq\": 7}");
+  EXPECT_EQ(epochs[1].seq, 7);
+  // An error names the line, and nothing is half-decoded into `texts` that the caller would store.
+  std::vector<engine::Epoch> bad;
+  std::vector<std::string> bad_texts;
+  const auto err = decode_epochs("{\"t_s\": 1}\n{\"t_s\": \"x\"}\n", bad, &bad_texts);
+  ASSERT_TRUE(err);
+  EXPECT_NE(err->text().find("line 2"), std::string::npos) << err->text();
+}
+
+}  // namespace
+}  // namespace wikaf::app
