@@ -207,13 +207,6 @@ eng::GnssClass class_from_name(const std::string& s, bool& ok) {
   return eng::GnssClass::none;
 }
 
-json situation_json(const eng::Situation& s) {
-  return {{"gnss_class", eng::to_string(s.gnss_class)},
-          {"magnetic_disturbance", s.magnetic_disturbance},
-          {"standstill", s.standstill},
-          {"gait", eng::to_string(s.gait)}};
-}
-
 }  // namespace
 
 std::optional<DecodeError> decode_epoch(const std::string& text, eng::Epoch& out) {
@@ -312,6 +305,46 @@ std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<en
     }
   }
   return std::nullopt;
+}
+
+bool decode_client_message(const std::string& text, ClientMessage& out) {
+  out = ClientMessage{};
+  const json j = json::parse(text, nullptr, false);
+  if (!j.is_object()) return false;
+  const auto string_member = [&](const char* name) -> std::string {
+    auto it = j.find(name);
+    return it != j.end() && it->is_string() ? it->get<std::string>() : std::string();
+  };
+  out.type = string_member("type");
+  out.key = string_member("key");
+  out.session_id = string_member("session_id");
+  if (auto it = j.find("explain"); it != j.end()) out.explain = it->is_boolean() && it->get<bool>();
+  const json* epoch = nullptr;
+  if (out.type == "epoch") {
+    auto it = j.find("epoch");
+    if (it == j.end()) return true;
+    epoch = &*it;
+  } else if (out.type.empty()) {
+    epoch = &j;
+  } else {
+    return true;
+  }
+  out.has_epoch = true;
+  Checker c;
+  // One epoch per message; an array of exactly one is taken as that epoch.
+  const json& one = epoch->is_array() && epoch->size() == 1 ? epoch->front() : *epoch;
+  if (epoch->is_array() && epoch->size() != 1) {
+    out.epoch_error = DecodeError{"", "one epoch per message", false};
+    return true;
+  }
+  eng::Epoch e;
+  if (!decode_epoch_json(one, e, c, "")) {
+    out.epoch_error = c.error;
+    return true;
+  }
+  out.epochs.push_back(std::move(e));
+  out.epoch_texts.push_back(epoch == &j ? text : one.dump());  // the message as received, or its member
+  return true;
 }
 
 std::optional<DecodeError> decode_scenario(const std::string& text, eng::Scenario& s) {

@@ -33,6 +33,21 @@ std::optional<DecodeError> decode_epoch(const std::string& text, engine::Epoch& 
 std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<engine::Epoch>& out,
                                          std::vector<std::string>* texts = nullptr);
 
+/// A WebSocket client message, parsed once: its members, and for an epoch message (type "epoch"
+/// with an "epoch" member, or no type: the message is the epoch) the decoded epoch and its text.
+struct ClientMessage {
+  std::string type;        ///< "" when absent or not a string
+  std::string key;         ///< "auth"
+  std::string session_id;  ///< "attach"
+  bool explain = false;    ///< "attach": true only for the JSON value true
+  bool has_epoch = false;  ///< an epoch was given (decoded into epochs, or epoch_error says why not)
+  std::vector<engine::Epoch> epochs;
+  std::vector<std::string> epoch_texts;
+  std::optional<DecodeError> epoch_error;
+};
+/// False if the text is not one JSON object.
+bool decode_client_message(const std::string& text, ClientMessage& out);
+
 std::string encode_epoch(const engine::Epoch& e);
 std::string encode_truth(const engine::SimTruth& t);
 /// One estimate as a JSON object; with_explanation adds the readings' verdicts and the reasons.

@@ -183,10 +183,11 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
 
   std::string handle(const std::string& text) {
     if (too_deep(text)) return error_message(400, "malformed", "a message nests deeper than 64 levels");
-    if (!json_is_object(text)) return error_message(400, "malformed", "a message is one JSON object");
-    const std::string type = json_string_member(text, "type");
+    ClientMessage m;  // parsed once: members, and the epoch decoded
+    if (!decode_client_message(text, m)) return error_message(400, "malformed", "a message is one JSON object");
+    const std::string& type = m.type;
     if (type == "auth") {
-      principal_ = authenticate(json_string_member(text, "key"));
+      principal_ = authenticate(m.key);
       if (!principal_) return error_message(401, "invalid_key", "the key is unknown or revoked");
       return "{\"type\":\"ready\",\"role\":" + json_quote(principal_->role) + "}";
     }
@@ -207,7 +208,7 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       return "{\"type\":\"subscribed\"}";
     }
     if (type == "attach") {
-      const std::string id = json_string_member(text, "session_id");
+      const std::string& id = m.session_id;
       auto rec = server_->storage.session(id);
       if (!rec) return error_message(404, "session_not_found", "no session " + id);
       if (principal_->is("operator")) return error_message(403, "forbidden", "operator keys are read-only");
@@ -215,24 +216,15 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
         return error_message(403, "not_owner", "session " + id + " belongs to another user");
       if (rec->state != "open") return error_message(409, "session_closed", "session " + id + " is closed");
       session_id_ = id;
-      explain_ = json_member(text, "explain") == "true";
+      explain_ = m.explain;
       return "{\"type\":\"attached\",\"session_id\":" + json_quote(id) + "}";
     }
-    std::string epoch_text;
-    if (type == "epoch")
-      epoch_text = json_member(text, "epoch");
-    else if (type.empty())
-      epoch_text = text;
-    else
-      return error_message(400, "malformed", "unknown message type '" + type + "'");
+    if (type != "epoch" && !type.empty()) return error_message(400, "malformed", "unknown message type '" + type + "'");
     if (session_id_.empty()) return error_message(409, "not_attached", "attach to a session first");
-    std::vector<engine::Epoch> decoded;
-    std::vector<std::string> raws;
-    if (epoch_text.empty()) return error_message(400, "malformed", "epoch: missing");
-    if (auto e = decode_epochs(epoch_text, decoded, &raws))
+    if (!m.has_epoch) return error_message(400, "malformed", "epoch: missing");
+    if (const auto& e = m.epoch_error)
       return error_message(e->out_of_range ? 422 : 400, e->out_of_range ? "out_of_range" : "malformed", e->text());
-    if (decoded.size() != 1) return error_message(400, "malformed", "one epoch per message");
-    std::vector<EpochInput> inputs{EpochInput{std::move(decoded[0]), std::move(raws.at(0))}};
+    std::vector<EpochInput> inputs{EpochInput{std::move(m.epochs.at(0)), std::move(m.epoch_texts.at(0))}};
     SubmitResult r = server_->sessions.submit(session_id_, inputs, explain_);
     switch (r.error) {
       case SubmitError::none: break;
