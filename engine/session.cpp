@@ -52,7 +52,10 @@ Session::Session(SessionOptions options, const Prefilter& prefilter)
       layout_(StateLayout::for_model(opt_.motion_model, {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
                                                          opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag},
                                      opt_.model_magnetic_disturbance && opt_.stochastic.magnetic.sigma_rad > 0 &&
-                                         opt_.stochastic.magnetic.tau_s > 0)),
+                                         opt_.stochastic.magnetic.tau_s > 0,
+                                     opt_.stochastic.compass[opt_.control_compass].gyroscope &&
+                                         opt_.stochastic.compass[opt_.control_compass]
+                                                 .rate_bias_sigma_radps > 0)),
       ekf_(opt_.ekf),
       floor_tracker_(opt_.floor) {
   if (opt_.origin) frame_.emplace(opt_.origin->lat_deg, opt_.origin->lon_deg, opt_.origin->height_m);
@@ -84,13 +87,18 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
     step.Q = m.process_noise(x, dt);
   } else {
     const CausalMotionModel m(layout_, opt_.motion_noise);
-    // A measured turn of the control compass is the heading's turn plus the disturbance's change
-    // d+ - d = (phi - 1) d + w: the turn walked is u - (phi - 1) d - w.
-    const bool coupled = control && d >= 0;
-    const double um = coupled ? u + (1.0 - phi) * x(d) : u;
+    // A measured turn of a magnetic control compass is the heading's turn plus the disturbance's
+    // change d+ - d = (phi - 1) d + w: the turn walked is u - (phi - 1) d - w. A gyroscope does not
+    // see the disturbance; its turn is the walked turn plus its rate bias times dt.
+    const bool gyro = opt_.stochastic.compass[opt_.control_compass].gyroscope;
+    const bool coupled = control && d >= 0 && !gyro;
+    const int b = control ? layout_.rate_bias : -1;
+    double um = coupled ? u + (1.0 - phi) * x(d) : u;
+    if (b >= 0) um -= x(b) * dt;
     step.x = m.f(x, dt, um);
     step.F = m.jacobian(x, dt, um);
     step.Q = m.process_noise(x, dt, um, u_sigma);
+    if (b >= 0) step.F.col(b) -= dt * m.control_jacobian(x, dt, um);
     if (coupled) {
       const StateVector gu = m.control_jacobian(x, dt, um);
       step.F.col(d) += (1.0 - phi) * gu;
@@ -108,6 +116,11 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
   lowpass_transition(layout_, {opt_.stochastic.compass[0].lag_s, opt_.stochastic.compass[1].lag_s}, dt, step.x, step.F,
                      step.Q);
   augmented_transition(layout_, aug_noise_, dt, step.x, step.F, step.Q);
+  // The compass offsets that change with the place (a building's field): per metre walked.
+  const double walked_m = std::abs(x(layout_.v)) * dt;
+  for (int c = 0; c < kSensorSlots; ++c)
+    step.Q(layout_.offset[c], layout_.offset[c]) += opt_.stochastic.compass[c].offset_drift_rad2_per_m * walked_m;
+  if (layout_.rate_bias >= 0) step.Q(layout_.rate_bias, layout_.rate_bias) += kRateBiasDriftRad2PerS3 * dt;
   return step;
 }
 
@@ -128,7 +141,8 @@ Prediction Session::make_prediction(const StateVector& x, const StateMatrix& P) 
     p.compass_offset_sigma_rad[c] = std::sqrt(P(layout_.offset[c], layout_.offset[c]));
     StateVector h = StateVector::Zero(layout_.size);  // the compass's measurement row
     h(layout_.lowpass[c] >= 0 ? layout_.lowpass[c] : layout_.alpha) = 1.0;
-    if (layout_.lowpass[c] < 0 && layout_.disturbance >= 0) h(layout_.disturbance) = 1.0;
+    if (layout_.lowpass[c] < 0 && layout_.disturbance >= 0 && !opt_.stochastic.compass[c].gyroscope)
+      h(layout_.disturbance) = 1.0;
     h(layout_.offset[c]) = 1.0;
     p.compass_predicted_rad[c] = wrap_angle_rad(h.dot(x));
     p.compass_predicted_sigma_rad[c] = std::sqrt(std::max(h.dot(P * h), 0.0));
@@ -167,6 +181,7 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
   P0(s.alpha, s.alpha) = (kPi / 2) * (kPi / 2);
   for (int c = 0; c < kSensorSlots; ++c) {
     const CompassReading* r = find_compass(epoch, c);
+    if (opt_.stochastic.compass[c].gyroscope) continue;  // only its turns mean something
     if (r && verdicts.compass[c].verdict != Verdict::reject) {
       x0(s.alpha) = r->azimuth_rad;
       P0(s.alpha, s.alpha) = opt_.initial_heading_sigma_rad * opt_.initial_heading_sigma_rad;
@@ -215,6 +230,10 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
       P0(l, l) += d2;
       P0(l, s.disturbance) = P0(s.disturbance, l) = d2;
     }
+  }
+  if (s.rate_bias >= 0) {
+    const double b = opt_.stochastic.compass[opt_.control_compass].rate_bias_sigma_radps;
+    P0(s.rate_bias, s.rate_bias) = b * b;
   }
   x0(s.scale) = 1.0;
   const double sc = opt_.estimate_step_scale ? opt_.stochastic.steps.scale_sigma : 1e-6;
@@ -430,6 +449,8 @@ Estimate Session::process(const Epoch& epoch) {
     for (const CompassReading& c : epoch.compass) {
       if (c.sensor < 0 || c.sensor >= kSensorSlots) continue;
       if ((causal && c.sensor == opt_.control_compass) || c.sensor == skip_compass) continue;
+      // A gyroscope's integrated heading is no absolute heading: only its turns are used (model (b)).
+      if (opt_.stochastic.compass[c.sensor].gyroscope) continue;
       const ReadingDecision& d = verdicts.compass[c.sensor];
       ReadingOutcome out{slot_name("compass", c.sensor), d.verdict, d.sigma, false, std::nullopt, 0.0};
       if (d.verdict != Verdict::reject && d.sigma > 0 && std::isfinite(c.azimuth_rad)) {

@@ -19,6 +19,10 @@
 
 namespace wikaf::engine {
 
+/// Random walk of a gyroscope's rate bias (its slow change with temperature), rad^2/s^3: about
+/// 0.02 deg/s in 100 s.
+inline constexpr double kRateBiasDriftRad2PerS3 = 1e-9;
+
 struct SessionOptions {
   MotionModelKind motion_model = MotionModelKind::causal;
   StochasticModel stochastic = paper_table1_model();

@@ -35,7 +35,8 @@ const char* to_string(MotionModelKind k) {
   return k == MotionModelKind::circular ? "circular" : "causal";
 }
 
-StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass, bool magnetic_disturbance) {
+StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass, bool magnetic_disturbance,
+                                   bool control_rate_bias) {
   StateLayout s;
   int next = 4;
   if (kind == MotionModelKind::circular) s.ar = next++;
@@ -49,6 +50,7 @@ StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> com
   for (int c = 0; c < 2; ++c)
     if (compass_lowpass[c]) s.lowpass[c] = next++;
   if (magnetic_disturbance) s.disturbance = next++;
+  if (control_rate_bias && kind == MotionModelKind::causal) s.rate_bias = next++;
   s.size = next;
   return s;
 }

@@ -5,13 +5,15 @@
 //   model (b) causal:    [Y, X, alpha, v_t      | b_e0, b_n0, b_e1, b_n1 | off_0, off_1 | scale]
 //   then, per compass with a low-pass (a sluggish instrument such as the DRM III): [lp_c]
 //   then, when modelled, the magnetic disturbance both compasses see: [d]
+//   then, in model (b) with a gyroscope as the control input and its bias estimated: [b_g]
 // Y east, X north (m); alpha heading of travel, rad from north clockwise; v_t tangential speed
 // (m/s); a_r radial acceleration (m/s^2, positive = turning clockwise); b_* the time-correlated
 // GNSS error of receiver 0/1 (m); off_* the compass mounting offsets (rad); scale the step-length
 // scale factor (true step length / nominal); lp_c the output of compass c's low-pass filter
 // (the heading it currently shows, before its mounting offset), rad; d the external magnetic
 // disturbance (cars, lamp posts, street cabinets), a first-order Gauss-Markov angle added to the
-// heading both compasses measure, rad.
+// heading both compasses measure, rad; b_g the rate bias of the gyroscope whose turns are the
+// control input (rad/s, the turn measured over dt is the walked turn plus b_g dt).
 #include <Eigen/Core>
 #include <array>
 
@@ -46,13 +48,15 @@ struct StateLayout {
   int scale = -1;                      ///< step-length scale
   int lowpass[2] = {-1, -1};           ///< low-pass output per sluggish compass
   int disturbance = -1;                ///< magnetic disturbance seen by both compasses, rad
+  int rate_bias = -1;                  ///< model (b): rate bias of a gyroscope control turn, rad/s
   int size = 0;
   int kinematic_size = 0;
 
   /// compass_lowpass[c]: give compass c a low-pass state (its lag is modelled, not ignored).
   /// magnetic_disturbance: a state for the external field disturbance both compasses see.
+  /// control_rate_bias: model (b) only, a state for the rate bias of a gyroscope control input.
   static StateLayout for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass = {false, false},
-                               bool magnetic_disturbance = false);
+                               bool magnetic_disturbance = false, bool control_rate_bias = false);
   bool is_angle(int index) const { return index == alpha || index == lowpass[0] || index == lowpass[1]; }
   /// Wraps every angle state to (-pi, pi].
   void wrap_angles(StateVector& x) const;

@@ -22,6 +22,17 @@ struct CompassProfile {
   double sigma_static_rad = 0.0;    ///< 1-sigma azimuth noise standing still, rad
   double lag_s = 0.0;               ///< low-pass time constant of the instrument, s
   double offset_sigma_rad = 0.0;    ///< a priori 1-sigma of the mounting offset, rad
+  /// Random walk of the offset per metre walked, rad^2/m (0: only the slow drift in time). Indoors
+  /// the field a compass measures is bent by the building, differently from place to place: the
+  /// offset between compass and walking direction then changes with the distance walked, and not
+  /// while standing still.
+  double offset_drift_rad2_per_m = 0.0;
+  /// The reading is the integrated heading of a gyroscope, not a magnetic compass: its turns are
+  /// free of magnetic disturbances, and they carry the gyroscope's rate bias.
+  bool gyroscope = false;
+  /// Gyroscope only: a priori 1-sigma of its rate bias about the vertical, rad/s. Above 0 the
+  /// causal model estimates the bias of its control turns (StateLayout::rate_bias).
+  double rate_bias_sigma_radps = 0.0;
 };
 
 /// External magnetic disturbances (cars, lamp posts, street cabinets) bend both compasses alike.

@@ -26,24 +26,40 @@ bool parse_device_profile(const std::string& text, DeviceProfile& out, std::stri
   return false;
 }
 
+namespace {
+/// The phone profile's compass offset random walk per metre walked: the offset may wander by its
+/// own prior (20 degrees) over about 100 m of a building's field, (0.35 rad)^2 / 100 m.
+constexpr double kPhoneOffsetDriftRad2PerM = 1e-3;
+}  // namespace
+
 engine::SessionOptions session_options_for(DeviceProfile profile, engine::MotionModelKind model) {
   engine::SessionOptions o;
   o.motion_model = model;
   if (profile == DeviceProfile::paper) return o;
   // A handheld smartphone (GetSensorData through the phone adapter); every value is a property of
   // the device class, none is fitted to a walk.
-  // Compasses: slot 0 is the tilt-compensated magnetometer heading (the control input of the causal
-  // model), slot 1 the phone's own fused orientation (gyro + magnetometer, so no extra lag at the
-  // adapter's epoch means). Both give the phone's forward direction, which differs from the walking
+  // Slot 0 is the gyroscope's integrated heading (the adapter's default): the control input of the
+  // causal model, whose turns indoors are free of the building's field. 1 degree per reading covers
+  // a phone gyroscope's noise and the tilt of its vertical over an epoch; its rate bias (a priori
+  // 1 deg/s, the turn-on bias of a consumer MEMS gyroscope) is estimated. Slot 1 is the phone's own
+  // fused orientation (gyro + magnetometer, so no extra lag at the adapter's epoch means), the
+  // absolute heading. Both give the phone's forward direction, which differs from the walking
   // direction by how the phone is held (and, for the magnetometer, the declination and indoor
   // field): 10-20 degrees between the two compasses and the walk were seen on the IPIN 2023 dev
   // walks (e.g. -21 degrees learned on 03_rep01), far beyond the paper's 5 gon mounting prior, so
   // the offset prior is 20 degrees. Phone headings are noisier than the paper's HMR 3000.
+  // Indoors that offset is not constant: the building bends the field differently from place to
+  // place (on the IPIN 2023 dev walks the rotation vector's error against the walked direction
+  // changes by 10-40 degrees from one corridor to the next and repeats where a walk comes back,
+  // while the phone's tilt stays within a few degrees), so slot 1's offset random-walks with the
+  // distance walked (kPhoneOffsetDriftRad2PerM), not with time.
   engine::StochasticModel& m = o.stochastic;
-  m.compass[0] = {.sigma_walking_rad = engine::deg_to_rad(8.0), .sigma_static_rad = engine::deg_to_rad(2.0),
-                  .lag_s = 0.0, .offset_sigma_rad = engine::deg_to_rad(20.0)};
+  m.compass[0] = {.sigma_walking_rad = engine::deg_to_rad(1.0), .sigma_static_rad = engine::deg_to_rad(1.0),
+                  .lag_s = 0.0, .offset_sigma_rad = engine::deg_to_rad(20.0), .gyroscope = true,
+                  .rate_bias_sigma_radps = engine::deg_to_rad(1.0)};
   m.compass[1] = {.sigma_walking_rad = engine::deg_to_rad(6.0), .sigma_static_rad = engine::deg_to_rad(2.0),
-                  .lag_s = 0.0, .offset_sigma_rad = engine::deg_to_rad(20.0)};
+                  .lag_s = 0.0, .offset_sigma_rad = engine::deg_to_rad(20.0),
+                  .offset_drift_rad2_per_m = kPhoneOffsetDriftRad2PerM};
   // GNSS: Android's accuracy (a 68 % radius) of 4-20 m indoors; 1.5 m of it is white, the rest is
   // the slowly varying part (multipath, the location provider's smoothing).
   m.gnss[0] = {.default_accuracy_m = 10.0, .min_accuracy_m = 3.0, .white_sigma_m = 1.5, .bias_tau_s = 30.0};

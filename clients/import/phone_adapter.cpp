@@ -160,6 +160,32 @@ std::vector<HeadingSample> magnetometer_headings(const std::vector<AccelSample>&
   return out;
 }
 
+std::vector<HeadingSample> gyroscope_headings(const std::vector<AccelSample>& accel,
+                                              const std::vector<GyroSample>& gyro,
+                                              const HeadingOptions& options) {
+  std::vector<HeadingSample> out;
+  if (accel.empty()) return out;
+  out.reserve(gyro.size());
+  const std::vector<Vec3> gravity = gravity_series(accel, options.gravity_tau_s);
+  std::size_t j = 0;
+  double azimuth_rad = 0.0;  // unwrapped
+  for (std::size_t i = 0; i < gyro.size(); ++i) {
+    const GyroSample& w = gyro[i];
+    while (j + 1 < accel.size() && accel[j + 1].app_t_s <= w.app_t_s) ++j;
+    if (accel[j].app_t_s > w.app_t_s + 0.1) continue;  // before the first accelerometer sample
+    const Vec3& up = gravity[j];
+    const double up_norm = norm(up);
+    if (up_norm < 1e-6) continue;
+    if (!out.empty()) {
+      // A positive rate about "up" is counter-clockwise seen from above: the azimuth decreases.
+      const double rate_up_radps = dot(w.rate_radps, up) / up_norm;
+      azimuth_rad -= sample_dt_s(gyro[i - 1], w) * rate_up_radps;
+    }
+    out.push_back({w.app_t_s, engine::wrap_angle_rad(azimuth_rad), 0.0});
+  }
+  return out;
+}
+
 std::vector<HeadingSample> ahrs_headings(const std::vector<AhrsSample>& ahrs,
                                          AhrsHeadingSource source) {
   std::vector<HeadingSample> out;
@@ -230,6 +256,11 @@ AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) 
   out.steps = detect_steps(log.accel, options.steps);
   out.mag_heading = magnetometer_headings(log.accel, log.mag, options.heading);
   out.ahrs_heading = ahrs_headings(log.ahrs, options.ahrs_source);
+  // Slot 0 from the gyroscope: a log without one has no slot 0 (its turns are then unknown), never
+  // the magnetometer under the gyroscope's name.
+  const bool gyro_control = options.control_source == ControlHeadingSource::gyroscope;
+  std::vector<HeadingSample> gyro_heading;
+  if (gyro_control) gyro_heading = gyroscope_headings(log.accel, log.gyro, options.heading);
 
   // GNSS selection: stale and (optionally) no-satellite fixes out.
   out.gnss_fixes_in = log.gnss.size();
@@ -299,6 +330,7 @@ AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) 
   std::size_t fix_i = 0;
   std::size_t pres_i = 0;
   bool anchor_done = false;
+  std::optional<double> gyro_alignment_rad;  // slot 1 minus the gyroscope heading at the first epoch
   double t_prev = times.empty() ? 0.0 : times.front() - period;
   // Steps, fixes and pressures before the first window count (steps) or are skipped.
   if (!times.empty()) {
@@ -328,7 +360,22 @@ AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) 
     if (len_n > 0) steps.step_length_m = len_sum / len_n;
     e.steps = steps;
 
-    if (auto az = circular_mean_rad(out.mag_heading, t_prev, t)) {
+    if (gyro_control) {
+      // Slot 0 carries the gyroscope's turns. Its absolute value is aligned once, at the first
+      // epoch with both headings, with slot 1 (the phone's own orientation), so that a reading of
+      // slot 0 still reads as a heading of the phone.
+      if (auto az = circular_mean_rad(gyro_heading, t_prev, t)) {
+        if (!gyro_alignment_rad) {
+          if (auto ref = circular_mean_rad(out.ahrs_heading, t_prev, t)) gyro_alignment_rad = engine::wrap_angle_rad(*ref - *az);
+        }
+        if (gyro_alignment_rad) {
+          engine::CompassReading c;
+          c.sensor = 0;
+          c.azimuth_rad = engine::wrap_angle_rad(*az + *gyro_alignment_rad);
+          e.compass.push_back(c);
+        }
+      }
+    } else if (auto az = circular_mean_rad(out.mag_heading, t_prev, t)) {
       engine::CompassReading c;
       c.sensor = 0;
       c.azimuth_rad = *az;

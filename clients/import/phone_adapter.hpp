@@ -7,8 +7,13 @@
 //   cumulative number of steps since the start of the log (present in every epoch),
 //   StepReading::step_length_m the mean Weinberg length of the steps inside the epoch (absent if
 //   the epoch has no step).
-// - compass slot 0 ("A", fast): tilt-compensated magnetometer heading, circular mean over the epoch,
-//   with field_ut = mean total field strength (a disturbance indicator).
+// - compass slot 0 ("A", fast; the causal model's control input, of which only the turns are used):
+//   by default (AdapterOptions::control_source) the gyroscope's heading, i.e. its rate about the
+//   vertical integrated, aligned once with slot 1 at the first epoch, no field_ut; its turns are
+//   free of the building's magnetic field, which indoors bends both magnetic headings by 10-40
+//   degrees differently from corridor to corridor. A log without a gyroscope has no slot 0.
+//   Alternatively the tilt-compensated magnetometer heading, with field_ut = mean total field
+//   strength (a disturbance indicator). Circular mean over the epoch in both cases.
 // - compass slot 1 ("B", fused): the phone's own AHRS orientation (Android rotation vector).
 //   Both are azimuths of the phone's forward direction, clockwise from (magnetic) north, radians,
 //   wrapped to (-pi, pi]. The forward direction is the horizontal projection of (y - z) in the
@@ -89,6 +94,20 @@ std::vector<HeadingSample> magnetometer_headings(const std::vector<AccelSample>&
                                                  const std::vector<MagSample>& mag,
                                                  const HeadingOptions& options = {});
 
+/// Heading of the phone's forward direction from the gyroscope alone, at every gyroscope sample:
+/// the angular rate about the vertical (the low-passed accelerometer's gravity direction) integrated
+/// with the SensorTimestamp differences, clockwise positive, starting at 0 at the first sample. Only
+/// its changes mean something (a turn), and they are free of the magnetic field. field_ut = 0.
+std::vector<HeadingSample> gyroscope_headings(const std::vector<AccelSample>& accel,
+                                              const std::vector<GyroSample>& gyro,
+                                              const HeadingOptions& options = {});
+
+/// What compass slot 0 (the control input of the causal model: only its turns are used) carries.
+enum class ControlHeadingSource {
+  magnetometer,  ///< the tilt-compensated magnetometer heading, with its field strength
+  gyroscope,     ///< the gyroscope's integrated heading, aligned with slot 1 at the start epoch
+};
+
 enum class AhrsHeadingSource {
   quaternion,    ///< forward direction (y - z) rotated by the rotation vector (default)
   yaw_negated,   ///< azimuth = -YawZ (the convention found in the data)
@@ -116,6 +135,7 @@ struct AdapterOptions {
   bool drop_stale_fixes = true;        ///< drop fixes whose UTC - AppTs is below the median by...
   double stale_fix_tolerance_s = 2.0;  ///< ...more than this
   AhrsHeadingSource ahrs_source = AhrsHeadingSource::quaternion;
+  ControlHeadingSource control_source = ControlHeadingSource::gyroscope;
   StepOptions steps;
   HeadingOptions heading;
 };

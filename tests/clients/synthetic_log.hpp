@@ -30,6 +30,8 @@ struct SyntheticWalk {
   double sensor_clock_offset_s = 65000.0;  ///< SensorTimestamp = AppTs + this (+ jitter in AppTs)
   bool app_time_jitter = true;     ///< AppTs arrives in 40 ms batches (SensorTs is exact)
   bool crlf = false;
+  bool write_gyro = true;          ///< GYRO lines (the phone does not turn: only the bias below)
+  double gyro_bias_dps = 0.0;      ///< gyroscope rate bias about the vertical, clockwise positive
 };
 
 using M3 = std::array<std::array<double, 3>, 3>;
@@ -134,6 +136,11 @@ inline std::string make_log(const SyntheticWalk& w) {
     const std::array<double, 3> f = to_device(r, {0.0, 0.0, 9.81 + bounce});
     s += fmt("ACCE;%.4f;%.4f;%.5f;%.5f;%.5f;3%s", app, sens, f[0], f[1], f[2], nl);
     s += fmt("MAGN;%.4f;%.4f;%.5f;%.5f;%.5f;3%s", app, sens, field_dev[0], field_dev[1], field_dev[2], nl);
+    if (w.write_gyro) {
+      // Clockwise seen from above is a negative rotation about "up".
+      const std::array<double, 3> g = to_device(r, {0.0, 0.0, -w.gyro_bias_dps * kPiT / 180.0});
+      s += fmt("GYRO;%.4f;%.4f;%.6f;%.6f;%.6f;3%s", app, sens, g[0], g[1], g[2], nl);
+    }
     // GetSensorData's YawZ is the negated azimuth (see phone_adapter.hpp).
     s += fmt("AHRS;%.4f;%.4f;%.6f;%.6f;%.6f;%.8f;%.8f;%.8f;3%s", app, sens, w.pitch_deg, 0.0,
              -w.azimuth_deg, q[1], q[2], q[3], nl);

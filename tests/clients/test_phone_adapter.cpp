@@ -175,7 +175,8 @@ TEST(PhoneAdapter, BuildsEpochsWithAnchorStepsHeadingsPressureAndGnss) {
   EXPECT_EQ(last, static_cast<std::int64_t>(a.steps.size()));
   EXPECT_GT(with_length, 30);
 
-  // Headings: two compasses, slot 0 (magnetometer) and slot 1 (AHRS), both ~60 deg.
+  // Headings: two compasses, slot 0 (gyroscope, aligned with slot 1 at the start) and slot 1
+  // (AHRS), both ~60 deg.
   int gnss_epochs = 0, sat0 = 0;
   for (const auto& e : a.epochs) {
     ASSERT_EQ(e.compass.size(), 2u);
@@ -183,7 +184,7 @@ TEST(PhoneAdapter, BuildsEpochsWithAnchorStepsHeadingsPressureAndGnss) {
     EXPECT_EQ(e.compass[1].sensor, 1);
     EXPECT_NEAR(angle_diff_deg(e.compass[0].azimuth_rad, 60.0), 0.0, 0.5);
     EXPECT_NEAR(angle_diff_deg(e.compass[1].azimuth_rad, 60.0), 0.0, 0.05);
-    ASSERT_TRUE(e.compass[0].field_ut);
+    EXPECT_FALSE(e.compass[0].field_ut);
     ASSERT_EQ(e.pressure.size(), 1u);
     EXPECT_NEAR(e.pressure[0].pressure_hpa, 980.0, 1e-9);
     EXPECT_LE(e.gnss.size(), 1u);
@@ -221,6 +222,66 @@ TEST(PhoneAdapter, BuildsEpochsWithAnchorStepsHeadingsPressureAndGnss) {
     }
   }
   EXPECT_EQ(b_fixes, 27);
+}
+
+TEST(PhoneAdapter, SlotZeroCarriesTheGyroscopeTurnsOrTheMagnetometer) {
+  SyntheticWalk w;
+  w.azimuth_deg = -100.0;
+  w.gyro_bias_dps = 0.5;  // the phone does not turn; its gyroscope says 0.5 deg/s clockwise
+  const wi::SensorLog log = wi::parse_getsensordata(wikaf::test::make_log(w));
+  const wi::AdaptedLog a = wi::adapt_phone_log(log);
+  ASSERT_GT(a.epochs.size(), 20u);
+  // Aligned with the phone's orientation at the first epoch, then it turns with the gyroscope only.
+  const auto& first = a.epochs.front();
+  const auto& last = a.epochs.back();
+  ASSERT_EQ(first.compass.size(), 2u);
+  ASSERT_EQ(last.compass.size(), 2u);
+  EXPECT_NEAR(angle_diff_deg(first.compass[0].azimuth_rad, -100.0), 0.0, 0.1);
+  const double elapsed_s = last.t_s - first.t_s;
+  EXPECT_NEAR(angle_diff_deg(last.compass[0].azimuth_rad, -100.0 + 0.5 * elapsed_s), 0.0, 0.3);
+  EXPECT_NEAR(angle_diff_deg(last.compass[1].azimuth_rad, -100.0), 0.0, 0.05);
+
+  // The magnetometer instead: its heading and field strength.
+  wi::AdapterOptions mag;
+  mag.control_source = wi::ControlHeadingSource::magnetometer;
+  const wi::AdaptedLog m = wi::adapt_phone_log(log, mag);
+  ASSERT_EQ(m.epochs.back().compass.size(), 2u);
+  EXPECT_NEAR(angle_diff_deg(m.epochs.back().compass[0].azimuth_rad, -100.0), 0.0, 0.5);
+  EXPECT_TRUE(m.epochs.back().compass[0].field_ut);
+
+  // No gyroscope in the log: no slot 0 (never the magnetometer under the gyroscope's name).
+  w.write_gyro = false;
+  const wi::AdaptedLog n = wi::adapt_phone_log(wi::parse_getsensordata(wikaf::test::make_log(w)));
+  for (const auto& e : n.epochs) {
+    ASSERT_EQ(e.compass.size(), 1u);
+    EXPECT_EQ(e.compass[0].sensor, 1);
+  }
+}
+
+TEST(Headings, GyroscopeIntegratesTheTurnAboutTheVertical) {
+  // 3 s of a 30 deg/s clockwise turn, the phone pitched by 0, 45 or 80 degrees.
+  for (double pitch : {0.0, 45.0, 80.0}) {
+    std::vector<wi::AccelSample> accel;
+    std::vector<wi::GyroSample> gyro;
+    for (int i = 0; i <= 300; ++i) {
+      const double t = 0.01 * i;
+      const double az = wikaf::engine::deg_to_rad(10.0 + 30.0 * t);
+      const auto r = wikaf::test::device_to_world(az, wikaf::engine::deg_to_rad(pitch));
+      wi::AccelSample a;
+      a.app_t_s = t, a.sensor_t_s = 100.0 + t;
+      a.accel_mps2 = wikaf::test::to_device(r, {0.0, 0.0, 9.81});
+      accel.push_back(a);
+      wi::GyroSample g;
+      g.app_t_s = t, g.sensor_t_s = 100.0 + t;
+      g.rate_radps = wikaf::test::to_device(r, {0.0, 0.0, -wikaf::engine::deg_to_rad(30.0)});
+      gyro.push_back(g);
+    }
+    const auto h = wi::gyroscope_headings(accel, gyro);
+    ASSERT_EQ(h.size(), gyro.size());
+    EXPECT_DOUBLE_EQ(h.front().azimuth_rad, 0.0);
+    EXPECT_NEAR(angle_diff_deg(h.back().azimuth_rad, 90.0), 0.0, 0.5) << pitch;
+    EXPECT_EQ(h.back().field_ut, 0.0);
+  }
 }
 
 TEST(PhoneAdapter, OptionsForRateAndLogStart) {

@@ -225,3 +225,85 @@ TEST(Session, EstimateCarriesFloorFromTheBarometers) {
   EXPECT_NEAR(*est.height_m, 3.5, 0.8);
   EXPECT_GT(est.floor_probability, 0.5);
 }
+
+namespace {
+
+// A walk due north at 1 m/s (2 Hz epochs, one 0.5 m step per epoch, a fix every epoch on the
+// track). Compass slot 0 reads `control(t)`, slot 1 (when `with_compass_1`) the true heading 0.
+std::vector<Epoch> north_walk(double duration_s, bool walking, bool with_compass_1,
+                              const std::function<double(double)>& control) {
+  std::vector<Epoch> out;
+  for (int k = 0; k * 0.5 <= duration_s; ++k) {
+    const double t = 0.5 * k;
+    const double x = walking ? t : 0.0;
+    Epoch e = fix_epoch(t, test_frame(), 0.0, x, walking ? k : 0);
+    e.gnss.front().accuracy_m = 3.0;
+    e.compass.clear();
+    e.compass.push_back({0, wrap_angle_rad(control(t)), {}});
+    if (with_compass_1) e.compass.push_back({1, 0.0, {}});
+    e.steps = StepReading{walking ? k : 0, walking ? std::optional<double>(0.5) : std::nullopt};
+    out.push_back(e);
+  }
+  return out;
+}
+
+SessionOptions gyroscope_control(double rate_bias_sigma_radps) {
+  SessionOptions o = at_origin();
+  o.stochastic.compass[0] = {.sigma_walking_rad = deg_to_rad(1.0), .sigma_static_rad = deg_to_rad(1.0), .lag_s = 0.0,
+                             .offset_sigma_rad = deg_to_rad(20.0), .gyroscope = true,
+                             .rate_bias_sigma_radps = rate_bias_sigma_radps};
+  o.stochastic.compass[1] = {.sigma_walking_rad = deg_to_rad(6.0), .sigma_static_rad = deg_to_rad(2.0), .lag_s = 0.0,
+                             .offset_sigma_rad = deg_to_rad(20.0)};
+  return o;
+}
+
+}  // namespace
+
+TEST(Session, GyroscopeControlEstimatesItsRateBias) {
+  // The control "compass" is a gyroscope whose heading drifts by 0.5 deg/s while the walk goes
+  // straight; the absolute compass and the fixes tell the filter so.
+  const double bias_radps = deg_to_rad(0.5);
+  PassThroughPrefilter pf;
+  Session s(gyroscope_control(deg_to_rad(1.0)), pf);
+  ASSERT_GE(s.layout().rate_bias, 0);
+  Estimate last;
+  for (const Epoch& e : north_walk(200.0, true, true, [&](double t) { return bias_radps * t; })) last = s.process(e);
+  ASSERT_TRUE(last.valid);
+  EXPECT_NEAR(s.filter().x()(s.layout().rate_bias), bias_radps, deg_to_rad(0.1));
+  EXPECT_NEAR(wrap_angle_rad(s.filter().x()(s.layout().alpha)), 0.0, deg_to_rad(3.0));
+
+  // Without the bias state the drifting turns pull the heading off the walk.
+  Session plain(gyroscope_control(0.0), pf);
+  EXPECT_EQ(plain.layout().rate_bias, -1);
+  for (const Epoch& e : north_walk(200.0, true, true, [&](double t) { return bias_radps * t; })) plain.process(e);
+  EXPECT_GT(std::abs(wrap_angle_rad(plain.filter().x()(plain.layout().alpha))),
+            std::abs(wrap_angle_rad(s.filter().x()(s.layout().alpha))));
+
+  // Only the causal model has control turns; the circular one does not take the gyroscope's
+  // drifting heading for an absolute one.
+  SessionOptions circular = gyroscope_control(deg_to_rad(1.0));
+  circular.motion_model = MotionModelKind::circular;
+  Session c(circular, pf);
+  EXPECT_EQ(c.layout().rate_bias, -1);
+  for (const Epoch& e : north_walk(200.0, true, true, [&](double t) { return bias_radps * t; })) c.process(e);
+  EXPECT_NEAR(wrap_angle_rad(c.filter().x()(c.layout().alpha)), 0.0, deg_to_rad(3.0));
+}
+
+TEST(Session, CompassOffsetDriftsWithTheDistanceWalkedNotWithTime) {
+  // Slot 1 is never read, so its offset variance is its prior plus the process noise alone.
+  const double q_rad2_per_m = 1e-3;
+  PassThroughPrefilter pf;
+  auto offset_variance_growth = [&](bool walking) {
+    SessionOptions o = gyroscope_control(0.0);
+    o.stochastic.compass[1].offset_drift_rad2_per_m = q_rad2_per_m;
+    Session s(o, pf);
+    const double prior = o.stochastic.compass[1].offset_sigma_rad * o.stochastic.compass[1].offset_sigma_rad;
+    for (const Epoch& e : north_walk(100.0, walking, false, [](double) { return 0.0; })) s.process(e);
+    const int off = s.layout().offset[1];
+    return s.filter().P()(off, off) - prior;
+  };
+  const double walked = offset_variance_growth(true);    // about 100 m
+  const double standing = offset_variance_growth(false);
+  EXPECT_NEAR(walked, q_rad2_per_m * 100.0, 0.2 * q_rad2_per_m * 100.0);
+  EXPECT_LT(standing, 0.02 * q_rad2_per_m * 100.0);
+}
