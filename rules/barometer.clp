@@ -11,6 +11,7 @@
   ?*baro-gap-s* = 30.0               ; after a longer gap there is nothing to compare with
   ?*baro-k* = 3.29
   ?*baro-spike-min-hpa* = 0.3        ; a smaller change is never a spike (quick pre-test)
+  ?*baro-spike-min-neg-hpa* = (- 0.0 ?*baro-spike-min-hpa*)
   ?*baro-pair-min-hpa* = 0.2         ; a smaller difference is never inconsistent (quick pre-test)
   ?*baro-min-hpa* = 300.0
   ?*baro-max-hpa* = 1100.0)
@@ -19,7 +20,7 @@
   (+ (* ?*baro-max-vertical-mps* ?dt) (* ?*baro-k* (sqrt 2.0) ?sigma)))
 
 (defrule baro-out-of-range-a
-  (epoch (b0 yes) (b0-p ?p&:(or (< ?p ?*baro-min-hpa*) (> ?p ?*baro-max-hpa*))))
+  (epoch (b0 yes) (b0-p ?p&:(not (<= ?*baro-min-hpa* ?p ?*baro-max-hpa*))))
   =>
   (assert (verdict (sensor pressure) (slot 0) (verdict reject) (code BARO_OUT_OF_RANGE)
                    (rule baro-out-of-range)
@@ -27,7 +28,7 @@
                                   "pressure on the ground: sensor fault, not used.")))))
 
 (defrule baro-out-of-range-b
-  (epoch (b1 yes) (b1-p ?p&:(or (< ?p ?*baro-min-hpa*) (> ?p ?*baro-max-hpa*))))
+  (epoch (b1 yes) (b1-p ?p&:(not (<= ?*baro-min-hpa* ?p ?*baro-max-hpa*))))
   =>
   (assert (verdict (sensor pressure) (slot 1) (verdict reject) (code BARO_OUT_OF_RANGE)
                    (rule baro-out-of-range)
@@ -44,23 +45,31 @@
                                   " s, that is " (f1 (/ (abs ?c) ?*baro-hpa-per-m*)) " m of height: "
                                   "a spike (door, wind, touch), not used.")))))
 
-(defrule baro-spike
-  "a change faster than a lift, which the other barometer (if it can tell) does not see"
-  (epoch (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*))
-         (b0-sigma ?s0) (b0-change ?c0) (b1-sigma ?s1) (b1-change ?c1))
-  (test (or (and (numberp ?c0) (> (abs ?c0) ?*baro-spike-min-hpa*))
-            (and (numberp ?c1) (> (abs ?c1) ?*baro-spike-min-hpa*))))
+;;; One rule per barometer, so that the usual epoch (both changes within the pre-test's bound) is
+;;; dismissed by one test of each change before anything else is looked at.
+
+(defrule baro-spike-a
+  "barometer A changed faster than a lift, and barometer B (if it can tell) did not"
+  (epoch (b0-sigma ?s0) (b0-change ?c0&~nil&:(not (<= ?*baro-spike-min-neg-hpa* ?c0 ?*baro-spike-min-hpa*)))
+         (b1-sigma ?s1) (b1-change ?c1) (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*)))
+  (test (and (baro-spike-p ?c0 ?dt ?s0) (not (baro-spike-p ?c1 ?dt ?s1))))
   =>
-  (bind ?k0 (baro-spike-p ?c0 ?dt ?s0))
-  (bind ?k1 (baro-spike-p ?c1 ?dt ?s1))
-  (if (and ?k0 (not ?k1)) then (baro-spike-verdict 0 ?c0 ?dt))
-  (if (and ?k1 (not ?k0)) then (baro-spike-verdict 1 ?c1 ?dt)))
+  (baro-spike-verdict 0 ?c0 ?dt))
+
+(defrule baro-spike-b
+  "barometer B changed faster than a lift, and barometer A (if it can tell) did not"
+  (epoch (b0-sigma ?s0) (b0-change ?c0)
+         (b1-sigma ?s1) (b1-change ?c1&~nil&:(not (<= ?*baro-spike-min-neg-hpa* ?c1 ?*baro-spike-min-hpa*)))
+         (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*)))
+  (test (and (baro-spike-p ?c1 ?dt ?s1) (not (baro-spike-p ?c0 ?dt ?s0))))
+  =>
+  (baro-spike-verdict 1 ?c1 ?dt))
 
 (defrule baro-pair-inconsistent
   "the two barometers' changes since the last epoch disagree: down-weight the one that moved more"
-  (epoch (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*))
-         (b0-sigma ?s0) (b0-change ?d0&:(numberp ?d0)) (b1-sigma ?s1) (b1-change ?d1&:(numberp ?d1)))
-  (test (> (abs (- ?d0 ?d1)) ?*baro-pair-min-hpa*))
+  (epoch (b0-sigma ?s0) (b0-change ?d0&~nil)
+         (b1-sigma ?s1) (b1-change ?d1&~nil&:(> (abs (- ?d0 ?d1)) ?*baro-pair-min-hpa*))
+         (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*)))
   (test (> (/ (abs (- ?d0 ?d1)) ?*baro-hpa-per-m*) (* ?*baro-k* (sqrt (* 2.0 (+ (* ?s0 ?s0) (* ?s1 ?s1)))))))
   =>
   (bind ?bad (if (> (abs ?d0) (abs ?d1)) then 0 else 1))

@@ -21,12 +21,13 @@
   ?*compass-field-max-ut* = (+ ?*compass-field-nominal-ut* ?*compass-field-tolerance-ut*)
   ?*compass-course-speed-mps* = 1.2    ; walking fast enough for a usable GNSS course
   ?*compass-course-speed-sigma-mps* = 0.15 ; course sigma = this / speed, rad
-  ?*compass-course-min-rad* = 0.1571)  ; 10 gon: a smaller difference is never an outlier (pre-test)
+  ?*compass-course-min-rad* = 0.1571  ; 10 gon: a smaller difference is never an outlier (pre-test)
+  ?*compass-follow-factor* = 1.5)      ; compass B while it follows a sudden change of compass A
 
 ;;; ---- field strength ----------------------------------------------------------------------------
 
 (defrule compass-field-anomaly
-  (compass-reading (s ?c) (field ?f&:(numberp ?f)&:(or (< ?f ?*compass-field-min-ut*) (> ?f ?*compass-field-max-ut*))))
+  (compass-reading (s ?c) (field ?f&~nil&:(not (<= ?*compass-field-min-ut* ?f ?*compass-field-max-ut*))))
   =>
   (assert (verdict (sensor compass) (slot ?c) (verdict reject) (code COMPASS_FIELD_ANOMALY)
                    (rule compass-field-anomaly)
@@ -53,7 +54,7 @@
 ;;; and the past; with model (b) it contains this reading's turn and never does), or by its field.
 
 (defrule compass-pair-inconsistent
-  (epoch (c-pair-diff ?diff) (c-pair-sigma ?sd) (c-pair-z ?z&:(numberp ?z)&:(> ?z ?*compass-k-down*)))
+  (epoch (c-pair-diff ?diff) (c-pair-sigma ?sd) (c-pair-z ?z&~nil&:(> ?z ?*compass-k-down*)))
   (compass-reading (s 0) (sigma ?s0) (e-pred ?e0) (z-pred ?z0) (moved ?m0))
   (compass-reading (s 1) (sigma ?s1) (z-pred ?z1) (moved ?m1))
   =>
@@ -95,12 +96,11 @@
 ;;; A sudden change of compass A's reading, beyond what its noise explains between two epochs, is
 ;;; a turn or the onset or end of a magnetic disturbance (half-sine biases of 15-60 gon over 2-8 s on
 ;;; vienna-tg2): in this epoch nothing inside the compasses tells them apart, so compass A is used
-;;; with a larger uncertainty. Compass B is left alone here (it is judged by the pair test): on
-;;; vienna-tg2, down-weighting it as well made dead reckoning without GNSS worse with model (b), where
-;;; it is the only heading observation.
+;;; with twice its uncertainty. Compass B gets less (compass-b-follows-a, below): with model (b) it
+;;; is the only heading observation without GNSS.
 
 (defrule compass-sudden-change
-  (compass-reading (s 0) (sigma ?s0) (moved ?m&:(numberp ?m)&:(> ?m (* ?*compass-k-down* 1.4142 ?s0))))
+  (compass-reading (s 0) (sigma ?s0) (moved ?m&~nil&:(> ?m (* ?*compass-k-down* 1.4142 ?s0))))
   (situation (standstill no))
   =>
   (assert (verdict (sensor compass) (slot 0) (verdict downweight) (sigma (* 2.0 ?s0))
@@ -109,10 +109,32 @@
                                   "epoch, more than its noise explains: a turn or a magnetic disturbance; "
                                   "used with twice its uncertainty.")))))
 
+;;; The same sudden change reaches compass B through its low-pass (2 s on vienna-tg2): in this epoch
+;;; B has taken up only part of it and goes on moving for the next seconds, whether the change is a
+;;; turn or the onset or end of a disturbance, which B then carries longer than A. So B is used with
+;;; a slightly larger uncertainty too. On vienna-tg2 this raises the share of B's readings with a
+;;; disturbance of 15 gon or more that are down-weighted from 44 to 70 % (model (b), seeds 1..20)
+;;; and leaves every section's r.m.s. as it was or better, with both models, on seeds 1..20 and
+;;; 1000..1099. Twice B's uncertainty made model (b) 0.01 m worse in the sections without GNSS (B is
+;;; then its only heading observation), and down-weighting B on its own changes as well made it
+;;; 0.01 m worse in the section with little GNSS.
+
+(defrule compass-b-follows-a
+  (compass-reading (s 0) (sigma ?s0) (moved ?m&~nil&:(> ?m (* ?*compass-k-down* 1.4142 ?s0))))
+  (compass-reading (s 1) (sigma ?s1))
+  (situation (standstill no))
+  =>
+  (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* ?*compass-follow-factor* ?s1))
+                   (code COMPASS_LAGGING) (rule compass-b-follows-a)
+                   (text (str-cat (compass-name 0) " changed by " (f1 (gon ?m)) " gon since the last epoch; "
+                                  (compass-name 1) " senses the same field through its low-pass and "
+                                  "follows such a change late: used with " (f1 ?*compass-follow-factor*)
+                                  " times its uncertainty.")))))
+
 ;;; ---- each compass against the prediction's heading (down-weight only) --------------------------
 
 (defrule compass-innovation
-  (compass-reading (s ?c) (sigma ?s) (e-pred ?e) (z-pred ?z&:(numberp ?z)&:(> ?z ?*compass-k-down*)))
+  (compass-reading (s ?c) (sigma ?s) (e-pred ?e) (z-pred ?z&~nil&:(> ?z ?*compass-k-down*)))
   =>
   (bind ?f (max 2.0 (/ ?z ?*compass-k-down*)))
   (assert (verdict (sensor compass) (slot ?c) (verdict downweight) (sigma (* ?f ?s))
@@ -125,9 +147,9 @@
 
 (defrule compass-gnss-course
   (declare (salience -10))
-  (compass-reading (s ?c) (sigma ?s) (off-sigma ?os) (course-r ?r)
-                   (course-speed ?v&:(numberp ?v)&:(>= ?v ?*compass-course-speed-mps*))
-                   (e-course ?e&:(> ?e ?*compass-course-min-rad*)))
+  (compass-reading (s ?c) (sigma ?s) (off-sigma ?os) (course-r ?r&~nil)
+                   (e-course ?e&:(> ?e ?*compass-course-min-rad*))
+                   (course-speed ?v&~nil&:(>= ?v ?*compass-course-speed-mps*)))
   (situation (gnss-class very_good|good))
   (test (> ?e (* ?*compass-k-reject* (sqrt (+ (* ?s ?s) (* ?os ?os) (** (/ ?*compass-course-speed-sigma-mps* ?v) 2))))))
   (not (verdict (sensor gnss) (slot ?r) (verdict reject|downweight)))

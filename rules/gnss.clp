@@ -28,7 +28,7 @@
 (defrule gnss-no-satellites
   "SatInUse = 0: the receiver holds or estimates its position; low quality"
   (gnss-fix (r ?r) (sats 0) (sigma ?s))
-  (context (profile ?p))
+  (epoch (profile ?p))
   =>
   (bind ?sig (table-sigma ?p gnss ?r no-satellites ?s))
   (assert (verdict (sensor gnss) (slot ?r) (verdict downweight) (sigma ?sig) (code GNSS_NO_SATELLITES)
@@ -38,8 +38,8 @@
                                   (f1 ?sig) " m).")))))
 
 (defrule gnss-few-satellites
-  (gnss-fix (r ?r) (sats ?n&:(integerp ?n)&:(> ?n 0)&:(< ?n 4)) (sigma ?s))
-  (context (profile ?p))
+  (gnss-fix (r ?r) (sats ?n&1|2|3) (sigma ?s))
+  (epoch (profile ?p))
   =>
   (bind ?sig (table-sigma ?p gnss ?r few-satellites ?s))
   (assert (verdict (sensor gnss) (slot ?r) (verdict downweight) (sigma ?sig) (code GNSS_FEW_SATELLITES)
@@ -48,8 +48,8 @@
                                   "a full fix): used with a larger uncertainty (" (f1 ?sig) " m).")))))
 
 (defrule gnss-hdop-high
-  (gnss-fix (r ?r) (hdop ?h&:(numberp ?h)&:(> ?h ?*gnss-hdop-max*)) (sigma ?s))
-  (context (profile ?p))
+  (gnss-fix (r ?r) (hdop ?h&~nil&:(> ?h ?*gnss-hdop-max*)) (sigma ?s))
+  (epoch (profile ?p))
   =>
   (bind ?sig (table-sigma ?p gnss ?r hdop-high ?s))
   (assert (verdict (sensor gnss) (slot ?r) (verdict downweight) (sigma ?sig) (code GNSS_HDOP_HIGH)
@@ -77,7 +77,7 @@
                                   " s ago although you are moving: the fix is stale, not used.")))))
 
 (defrule gnss-duplicate
-  (gnss-fix (r ?r) (lf-d ?d&:(numberp ?d)&:(< ?d ?*gnss-same-m*)) (la ?la) (la-d ?lad) (la-age ?age))
+  (gnss-fix (r ?r) (lf-d ?d&~nil&:(< ?d ?*gnss-same-m*)) (la ?la) (la-d ?lad) (la-age ?age))
   (situation (standstill no))
   ;; not already stale (the same as an old accepted fix)
   (test (not (and (eq ?la yes) (< ?lad ?*gnss-same-m*) (> ?age ?*gnss-jump-window-s*))))
@@ -118,9 +118,9 @@
 
 (defrule gnss-pair-inconsistent-decided
   "the receivers disagree; the one further from the prediction (larger innovation test) is wrong"
-  (epoch (g-pair-d ?d) (g-pair-t ?T&:(numberp ?T)&:(> ?T ?*gnss-chi2-2-999*)))
-  (gnss-fix (r 0) (innov-t ?t0&:(numberp ?t0)))
-  (gnss-fix (r 1) (innov-t ?t1&:(numberp ?t1)))
+  (epoch (g-pair-d ?d) (g-pair-t ?T&~nil&:(> ?T ?*gnss-chi2-2-999*)))
+  (gnss-fix (r 0) (innov-t ?t0&~nil))
+  (gnss-fix (r 1) (innov-t ?t1&~nil))
   =>
   (bind ?bad (if (> ?t0 ?t1) then 0 else 1))
   (assert (verdict (sensor gnss) (slot ?bad) (verdict reject) (code GNSS_PAIR_INCONSISTENT)
@@ -132,8 +132,7 @@
 
 (defrule gnss-pair-inconsistent-undecided
   "the receivers disagree and there is no prediction to tell which one is wrong"
-  (epoch (g-pair-d ?d) (g-pair-t ?T&:(numberp ?T)&:(> ?T ?*gnss-chi2-2-999*)))
-  (prediction (valid no))
+  (epoch (predicted no) (g-pair-d ?d) (g-pair-t ?T&~nil&:(> ?T ?*gnss-chi2-2-999*)))
   (gnss-fix (r 0) (sigma ?s0))
   (gnss-fix (r 1) (sigma ?s1))
   =>
@@ -152,7 +151,7 @@
   "far beyond 99.9 %: left to the filter's own gate, which also knows the receiver's slowly varying
    error (its bias state) and re-opens for a stream of fixes that agree with each other; a reject
    here would bypass both (on vienna-tg2 it rejected good eTrex fixes under very good GNSS)"
-  (gnss-fix (r ?r) (innov-t ?T&:(numberp ?T)&:(> ?T ?*gnss-chi2-2-999*)) (innov-d ?d))
+  (gnss-fix (r ?r) (innov-t ?T&~nil&:(> ?T ?*gnss-chi2-2-999*)) (innov-d ?d))
   =>
   (assert (reason (code GNSS_INNOVATION) (rule gnss-innovation-far) (reading (str-cat "gnss[" ?r "]"))
                   (text (str-cat (receiver-name ?r) " is " (f1 ?d) " m from the predicted position, "
@@ -162,7 +161,7 @@
 
 (defrule gnss-innovation-downweight
   (gnss-fix (r ?r) (sigma ?s) (innov-d ?d)
-            (innov-t ?T&:(numberp ?T)&:(> ?T ?*gnss-chi2-2-99*)&:(<= ?T ?*gnss-chi2-2-999*)))
+            (innov-t ?T&~nil&:(> ?T ?*gnss-chi2-2-99*)&:(<= ?T ?*gnss-chi2-2-999*)))
   =>
   (bind ?f (sqrt (/ ?T ?*gnss-chi2-2-95*)))
   (assert (verdict (sensor gnss) (slot ?r) (verdict downweight) (sigma (* ?f ?s))
@@ -179,7 +178,7 @@
   (verdict (sensor gnss) (slot ?r) (verdict reject) (escape no))
   (not (verdict (sensor gnss) (slot ?r) (escape yes)))
   (gnss-fix (r ?r) (sigma ?s) (rej ?n) (la ?la) (la-age ?age))
-  (context (profile ?p))
+  (epoch (profile ?p))
   (test (or (>= ?n ?*gnss-escape-rejections*) (and (eq ?la yes) (>= ?age ?*gnss-gap-s*))))
   =>
   (bind ?sig (table-sigma ?p gnss ?r gap-escape ?s))

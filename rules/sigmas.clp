@@ -53,7 +53,7 @@
   (declare (salience -80))
   (situation (magnetic yes))
   (compass-reading (s ?c) (sigma ?s))
-  (context (profile ?p))
+  (epoch (profile ?p))
   (sigma-entry (profile ?rp) (sensor compass) (slot ?sl&:(or (= ?sl ?c) (= ?sl -1))) (situation disturbed)
                (sigma ?ts) (factor ?tf))
   (test (sigma-row-applies ?rp ?p compass ?c disturbed))
@@ -69,7 +69,7 @@
 (defrule sigma-compass-gait
   (declare (salience -80))
   (situation (magnetic no) (gait ?g))
-  (context (profile ?p))
+  (epoch (profile ?p))
   (test (or (eq ?g running) (neq ?p default)))
   (compass-reading (s ?c) (sigma ?s))
   (sigma-entry (profile ?rp) (sensor compass) (slot ?sl&:(or (= ?sl ?c) (= ?sl -1))) (situation ?g)
@@ -99,8 +99,7 @@
 
 (defrule sigma-pressure
   (declare (salience -80))
-  (context (profile ?p&~default))
-  (epoch (b0 ?h0) (b0-sigma ?s0) (b1 ?h1) (b1-sigma ?s1))
+  (epoch (profile ?p&~default) (b0 ?h0) (b0-sigma ?s0) (b1 ?h1) (b1-sigma ?s1))
   =>
   (if (eq ?h0 yes) then (sigma-pressure-apply ?p 0 ?s0))
   (if (eq ?h1 yes) then (sigma-pressure-apply ?p 1 ?s1)))
@@ -108,9 +107,9 @@
 (defrule sigma-gnss-class
   "little GNSS availability (streets, multipath): every usable fix gets a larger sigma"
   (declare (salience -80))
-  (gnss-fix (r ?r) (sigma ?s))
   (situation (gnss-class little))
-  (context (profile ?p))
+  (gnss-fix (r ?r) (sigma ?s))
+  (epoch (profile ?p))
   (sigma-entry (profile ?rp) (sensor gnss) (slot ?sl&:(or (= ?sl ?r) (= ?sl -1))) (situation little)
                (sigma ?ts) (factor ?tf))
   (test (sigma-row-applies ?rp ?p gnss ?r little))
@@ -126,9 +125,8 @@
 (defrule sigma-steps-gait
   (declare (salience -80))
   (situation (gait ?g))
-  (context (profile ?p))
+  (epoch (profile ?p) (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s))
   (test (or (eq ?g running) (neq ?p default)))
-  (epoch (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s))
   (sigma-entry (profile ?rp) (sensor steps) (situation ?g) (sigma ?ts) (factor ?tf))
   (test (sigma-row-applies ?rp ?p steps -1 ?g))
   (test (<> (max ?ts (* ?tf ?s)) ?s))

@@ -65,8 +65,8 @@
 (defrule situation-running-gnss
   "a good fix shows running speed although the cadence did not"
   (declare (salience 50))
+  (gnss-fix (speed ?v&~nil&:(>= ?v ?*situation-run-mps*)) (acc ?a&:(<= ?a ?*situation-run-acc-m*)))
   ?s <- (situation (gait walking))
-  (gnss-fix (speed ?v&:(numberp ?v)&:(>= ?v ?*situation-run-mps*)) (acc ?a&:(<= ?a ?*situation-run-acc-m*)))
   =>
   (modify ?s (gait running))
   (assert (flag (code RUNNING) (rule situation-running-gnss)

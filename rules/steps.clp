@@ -14,14 +14,14 @@
   ?*steps-mismatch-min-m* = 1.0)     ; a smaller difference is never a mismatch (pre-test)
 
 (defrule steps-counter-reset
-  (epoch (steps yes) (steps-delta ?n&:(integerp ?n)&:(< ?n 0)))
+  (epoch (steps yes) (steps-delta ?n&~nil&:(< ?n 0)))
   =>
   (assert (verdict (sensor steps) (verdict reject) (code STEPS_COUNTER_RESET) (rule steps-counter-reset)
                    (text (str-cat "The step counter went back by " (abs ?n) " steps (restarted?): "
                                   "this epoch's steps are not used.")))))
 
 (defrule steps-cadence-implausible
-  (epoch (steps yes) (dt ?dt) (steps-delta ?n) (cadence ?c&:(numberp ?c)&:(> ?c ?*steps-max-cadence-hz*)))
+  (epoch (steps yes) (dt ?dt) (steps-delta ?n) (cadence ?c&~nil&:(> ?c ?*steps-max-cadence-hz*)))
   =>
   (assert (verdict (sensor steps) (verdict reject) (code STEPS_CADENCE_IMPLAUSIBLE)
                    (rule steps-cadence-implausible)
@@ -33,8 +33,10 @@
   (declare (salience 50))
   ?s <- (situation (standstill yes))
   (epoch (steps yes) (steps-delta 0) (dt ?dt&:(> ?dt 0.0)))
-  (gnss-fix (r ?r) (speed ?v&:(numberp ?v)&:(>= ?v ?*steps-moving-mps*)) (acc ?a&:(<= ?a ?*steps-moving-acc-m*))
-            (sats ?n&:(or (not (integerp ?n)) (>= ?n 4))))
+  ;; the fix's tests come after the join (they run only in an epoch without steps); satellites
+  ;; unknown (nil) or at least 4
+  (gnss-fix (r ?r) (speed ?v&~nil) (acc ?a) (sats ?n&~0&~1&~2&~3))
+  (test (and (>= ?v ?*steps-moving-mps*) (<= ?a ?*steps-moving-acc-m*)))
   =>
   (modify ?s (standstill no) (gait walking))
   (assert (verdict (sensor steps) (verdict reject) (code STEPS_MISSED) (rule steps-missed)
@@ -45,12 +47,13 @@
 (defrule steps-gnss-distance
   "the distance of this epoch's steps against the distance from the fix accepted one epoch ago"
   (declare (salience -10))
-  (epoch (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-delta ?n&:(integerp ?n)&:(> ?n 0)) (step-length ?L)
-         (steps-sigma ?ss) (step-d ?sd))
+  ;; the pre-tests on the fix: the difference beyond the minimum and beyond k times the GNSS part of
+  ;; its sigma alone (implied by the full test below, and far cheaper)
   (gnss-fix (r ?r) (la-prev yes) (la-d ?dg) (rel-sigma ?rs)
-            (steps-diff ?diff&:(numberp ?diff)&:(> ?diff ?*steps-mismatch-min-m*)))
+            (steps-diff ?diff&~nil&:(> ?diff ?*steps-mismatch-min-m*)&:(> ?diff (* ?*steps-k* ?rs))))
+  (epoch (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-delta ?n&~nil&:(> ?n 0)) (step-length ?L)
+         (steps-sigma ?ss) (step-d ?sd) (step-sigma ?sl))
   (situation (gnss-class very_good|good))
-  (context (step-sigma ?sl))
   (test (> ?diff
            (* ?*steps-k* (sqrt (+ (* ?rs ?rs) (** (* ?*steps-quantisation* ?L) 2) (* ?n ?sl ?sl)
                                   (** (* ?*steps-scale-sigma* ?n ?L) 2))))))

@@ -1,10 +1,10 @@
 ;;; templates.clp - the working memory of the WiKaF prefilter (loaded first).
 ;;;
 ;;; The C++ bridge (engine/clips/clips_prefilter.cpp) asserts, for every epoch, one `epoch` fact
-;;; (the paper's `Epoche`: every sensor slot of the handheld in one fact), one `context` fact (what
-;;; the session knows about its past), one `prediction` fact (the Kalman filter's prediction with
-;;; its covariance) and one `situation` fact holding the a priori situation. Rules answer with
-;;; `verdict`, `flag` and `reason` facts and may `modify` the situation. Per reading, it also
+;;; (the paper's `Epoche`: the sensor slots of the handheld, what the session knows about its past
+;;; and whether the Kalman filter predicts, in one fact) and one `situation` fact holding the a
+;;; priori situation. Rules answer with `verdict`, `flag` and `reason` facts and may `modify` the
+;;; situation. Per reading, it also
 ;;; asserts `gnss-fix` and `compass-reading`; what concerns both sensors of a kind (their distance,
 ;;; their disagreement) and the barometers (two numbers each) are in the epoch.
 ;;;
@@ -14,43 +14,61 @@
 ;;; presence slot (g0, c0, b0, steps ...) set to `no`; optional values that are unknown are `nil`.
 
 ;;; The bridge computes the geometry of each reading (distances, ages, test values); the rules hold
-;;; the knowledge: thresholds, which reading to blame, verdicts, sigmas and the words. Raw values
-;;; stay in the facts, so that a new rule can compute anything else it needs.
+;;; the knowledge: thresholds, which reading to blame, verdicts, sigmas and the words.
+;;;
+;;; The input templates (epoch, gnss-fix, compass-reading) declare only the slots some rule reads:
+;;; the bridge fills every slot a template declares and skips the others. Each slot costs time in
+;;; every epoch (CLIPS hashes every float it is given and every field of every fact), so a slot no
+;;; rule reads is left out. A new rule that needs more raw data adds the slot here, with one of
+;;; these names, and the bridge fills it (units as above):
+;;;   epoch: id (client seq), g0-y g0-x g1-y g1-x (local plane, m), c0-az c1-az (raw azimuths,
+;;;          rad), steps-count (cumulative), and the slots below
+;;;   gnss-fix: course (receiver's course, rad), and the slots below
+;;;   compass-reading: h (heading corrected by the learned offset, rad), lag-error (expected lag
+;;;          error of a low-pass compass after turns, rad), and the slots below
+;;; and, if these templates are defined (each is one more fact per epoch; the bridge then asserts it):
+;;;   (deftemplate context (slot profile) (slot epochs-seen) (slot last-t) (slot p-ref)
+;;;                        (slot lsteps) (slot step-sigma))      ; s, hPa, previous step count, m
+;;;   (deftemplate prediction (slot valid) (slot y) (slot x) (slot cyy) (slot cyx) (slot cxx)
+;;;                           (slot heading) (slot heading-sigma) (slot speed) (slot speed-sigma))
+;;;                                                            ; yes/no, m, m^2, rad, m/s
 
 (deftemplate epoch "one epoch of all sensors (the paper's Epoche)"
-  (slot id (default -1))                      ; client sequence number, -1 when not given
-  (slot t (default 0.0))                      ; epoch time, s
-  (slot dt (default 0.0))                     ; time since the previous epoch, s (0 for the first)
-  ;; GNSS receiver A (slot 0) and B (slot 1) in the local plane: y east, x north, m
-  (slot g0 (default no)) (slot g0-y (default 0.0)) (slot g0-x (default 0.0))
-  (slot g1 (default no)) (slot g1-y (default 0.0)) (slot g1-x (default 0.0))
-  ;; compass A (HMR 3000, fast) and B (DRM III, low-pass): azimuth from north, rad
-  (slot c0 (default no)) (slot c0-az (default 0.0))
-  (slot c1 (default no)) (slot c1-az (default 0.0))
-  ;; barometer A (PTB 220) and B (DRM III): pressure (hPa), its a priori height sigma (m), and the
-  ;; change since the last pressure the session saw (hPa, nil: none)
-  (slot b0 (default no)) (slot b0-p (default 0.0)) (slot b0-sigma (default 0.0)) (slot b0-change (default nil))
-  (slot b1 (default no)) (slot b1-p (default 0.0)) (slot b1-sigma (default 0.0)) (slot b1-change (default nil))
-  ;; step counter: cumulative count, steps since the previous epoch (nil: unknown), cadence
-  ;; (steps/s, nil: unknown), step length (m), a priori sigma of the speed from steps (m/s)
-  (slot steps (default no)) (slot steps-count (default 0)) (slot steps-delta (default nil))
-  (slot cadence (default nil)) (slot step-length (default 0.72)) (slot steps-sigma (default 0.0))
-  (slot step-d (default nil))                 ; steps-delta * step-length, m
+  ;; Slot order matters for speed: CLIPS tests a pattern's slots in this order, so the slots that
+  ;; usually decide (test values, changes) come first and those that rarely do (dt) last.
+  ;; what the session knows and the filter's prediction (one fact fewer than separate facts)
+  (slot profile (default default))            ; device profile, selects rows of the sigma table
+  (slot predicted (default no))               ; yes once the filter is initialised and predicts
   ;; both receivers have a fix: their distance (m), and T = d' (S0 + S1)^-1 d with S = sigma^2 I
   (slot g-pair-d (default nil)) (slot g-pair-t (default nil))
   ;; both compasses have a reading: h0 - h1 wrapped (rad), its sigma
   ;; sqrt(s0^2 + s1^2 + offset sigmas^2 + lag errors^2) (rad), and z = |diff| / sigma
-  (slot c-pair-diff (default nil)) (slot c-pair-sigma (default nil)) (slot c-pair-z (default nil)))
+  (slot c-pair-diff (default nil)) (slot c-pair-sigma (default nil)) (slot c-pair-z (default nil))
+  ;; barometer A (PTB 220) and B (DRM III): pressure (hPa), its a priori height sigma (m), and the
+  ;; change since the last pressure the session saw (hPa, nil: none)
+  (slot b0 (default no)) (slot b0-p (default 0.0)) (slot b0-sigma (default 0.0)) (slot b0-change (default nil))
+  (slot b1 (default no)) (slot b1-p (default 0.0)) (slot b1-sigma (default 0.0)) (slot b1-change (default nil))
+  ;; step counter: steps since the previous epoch (nil: unknown), cadence (steps/s, nil: unknown),
+  ;; step length (m), a priori sigma of the speed from steps (m/s)
+  (slot steps (default no)) (slot steps-delta (default nil))
+  (slot cadence (default nil)) (slot step-length (default 0.72)) (slot steps-sigma (default 0.0))
+  (slot step-d (default nil))                 ; steps-delta * step-length, m
+  (slot step-sigma (default 0.05))            ; 1-sigma of a single step's length, m
+  ;; which GNSS receivers and compasses have a reading in this epoch (yes/no)
+  (slot g0 (default no)) (slot g1 (default no)) (slot c0 (default no)) (slot c1 (default no))
+  (slot t (default 0.0))                      ; epoch time, s
+  (slot dt (default 0.0)))                    ; time since the previous epoch, s (0 for the first)
 
 (deftemplate gnss-fix "one per receiver with a fix in this epoch"
+  ;; (slot order: as for the epoch, the slots whose tests usually decide come first)
   (slot r)                                    ; receiver slot
+  (slot speed (default nil))                  ; receiver's speed (m/s, nil: not reported)
   (slot acc)                                  ; horizontal 1-sigma used (reported, floored), m
   (slot sigma)                                ; a priori per-axis sigma, m
   (slot sats (default nil)) (slot hdop (default nil)) ; satellites used, HDOP (nil: not reported)
-  (slot speed (default nil)) (slot course (default nil)) ; receiver's speed (m/s), course (rad)
   (slot rej (default 0))                      ; this receiver's consecutive rejections so far
   (slot la (default no))                      ; is there a last accepted fix of this receiver?
-  (slot la-age (default nil)) (slot la-d (default nil)) ; its age (s) and distance (m)
+  (slot la-d (default nil)) (slot la-age (default nil)) ; its distance (m) and age (s)
   (slot rel-sigma (default nil))              ; per-axis sigma of the difference to it, m
   (slot la-prev (default no))                 ; was it accepted in the previous epoch?
   (slot steps-diff (default nil))             ; if so: |step-d of the epoch - la-d|, m
@@ -60,7 +78,6 @@
 
 (deftemplate compass-reading "one per compass with a reading in this epoch"
   (slot s)                                    ; compass slot
-  (slot h)                                    ; heading corrected by the learned offset, rad
   (slot sigma)                                ; a priori sigma, rad
   (slot field (default nil))                  ; total field strength, uT (nil: not given)
   (slot moved (default nil))                  ; |change| since the last reading, rad (nil: none)
@@ -68,26 +85,11 @@
   ;; included; with model (b) the control compass's own turn is in it), else the predicted heading:
   (slot e-pred (default nil))                 ; reading - predicted reading, wrapped, rad (nil: none)
   (slot z-pred (default nil))                 ; |e-pred| / sqrt(sigma^2 + prediction sigma^2 + lag^2)
-  (slot lag-error (default 0.0))              ; expected lag error of a low-pass compass after turns, rad
   (slot off-sigma (default 0.0))              ; sigma of the learned offset, rad
   ;; against the course of the receiver (course-r) with the best accuracy that reports a course:
-  (slot course-r (default nil)) (slot course-speed (default nil)) ; its speed, m/s
-  (slot e-course (default 0.0)))              ; |heading - course|, wrapped, rad
-
-(deftemplate context "what the session knows about its past (kept by the C++ session)"
-  (slot profile (default default))            ; device profile, selects rows of the sigma table
-  (slot epochs-seen (default 0))
-  (slot last-t (default nil))                 ; time of the previous epoch, s
-  (slot p-ref (default nil))                  ; floor tracker's reference pressure, hPa
-  (slot lsteps (default nil))                 ; the previous step count
-  (slot step-sigma (default 0.05)))           ; 1-sigma of a single step's length, m
-
-(deftemplate prediction "the Kalman filter's prediction for this epoch, before any update"
-  (slot valid (default no))
-  (slot y (default 0.0)) (slot x (default 0.0))               ; m
-  (slot cyy (default 0.0)) (slot cyx (default 0.0)) (slot cxx (default 0.0)) ; m^2
-  (slot heading (default 0.0)) (slot heading-sigma (default 0.0))           ; rad
-  (slot speed (default 0.0)) (slot speed-sigma (default 0.0)))              ; m/s
+  (slot course-r (default nil))
+  (slot e-course (default 0.0))               ; |heading - course|, wrapped, rad
+  (slot course-speed (default nil)))          ; its speed, m/s
 
 (deftemplate situation "the situation of this epoch; asserted a priori, rules modify it"
   (slot gnss-class (default none))            ; very_good / good / little / none

@@ -182,20 +182,35 @@ class Env {
   bool resolve(std::vector<LoadError>& errors);
   bool resolve_template(Tmpl& t, const char* name, std::vector<LoadError>& errors);
   int slot(const Tmpl& t, const std::string& name, std::vector<LoadError>& errors) const;
+  /// The index of an input slot, or -1 if the template does not declare it (then it is not written).
+  int input_slot(const Tmpl& t, const std::string& name) const;
   void* symbol(const char* name);
   void mark_baseline();
   void clear_epoch_facts();
 
   // fact writing (fields are written by index, as EnvPutFactSlot does after its name lookup)
+  // An index of -1 is a slot the rule base's template does not declare: nothing to write.
   void put_number(struct fact* f, int i, double v) {
+    if (i < 0) return;
+    void* hn = EnvAddDouble(env_, v);
+    IncrementFloatCount(hn);  // pinned until the end of the next epoch (see release_pinned_floats)
+    epoch_floats_.push_back(hn);
     f->theProposition.theFields[i].type = FLOAT;
-    f->theProposition.theFields[i].value = EnvAddDouble(env_, v);
+    f->theProposition.theFields[i].value = hn;
   }
+  /// Every float the bridge writes stays in CLIPS's symbol table until the end of the next epoch
+  /// (one count of ours, taken when it is written, so whatever the rules retract or modify it
+  /// cannot be freed under us). Many values repeat from epoch to epoch (sigmas, accuracies, dt,
+  /// step length); CLIPS would otherwise free each of them with the epoch's facts, and hash and
+  /// allocate it again in the next epoch. At the end of an epoch this lets the previous epoch's go.
+  void release_pinned_floats();
   void put_integer(struct fact* f, int i, long long v) {
+    if (i < 0) return;
     f->theProposition.theFields[i].type = INTEGER;
     f->theProposition.theFields[i].value = EnvAddLong(env_, v);
   }
   void put_symbol(struct fact* f, int i, void* sym) {
+    if (i < 0) return;
     f->theProposition.theFields[i].type = SYMBOL;
     f->theProposition.theFields[i].value = sym;
   }
@@ -230,6 +245,7 @@ class Env {
   // gnss-fix
   int gf_r_ = 0, gf_acc_ = 0, gf_sigma_ = 0, gf_sats_ = 0, gf_hdop_ = 0, gf_speed_ = 0, gf_course_ = 0, gf_rej_ = 0,
       gf_la_ = 0, gf_la_prev_ = 0, gf_steps_diff_ = 0, gf_la_age_ = 0, gf_la_d_ = 0, gf_rel_sigma_ = 0, gf_lf_d_ = 0, gf_innov_t_ = 0, gf_innov_d_ = 0;
+  int e_profile_ = -1, e_step_sigma_ = -1, e_predicted_ = -1;  // context and prediction in the epoch
   int e_gp_d_ = 0, e_gp_t_ = 0, e_cp_diff_ = 0, e_cp_sigma_ = 0, e_cp_z_ = 0;
   // compass-reading
   int cr_s_ = 0, cr_h_ = 0, cr_sigma_ = 0, cr_field_ = 0, cr_moved_ = 0, cr_e_pred_ = 0, cr_z_pred_ = 0, cr_off_sigma_ = 0,
@@ -249,7 +265,15 @@ class Env {
   long long baseline_index_ = 0;  // facts up to this index are the rule base's own (deffacts)
   std::size_t baseline_count_ = 0;
   std::vector<void*> scratch_;
+  std::vector<void*> epoch_floats_;   // floats written in this epoch, one count of ours each
+  std::vector<void*> pinned_floats_;  // the previous epoch's, released at the end of this one
 };
+
+void Env::release_pinned_floats() {
+  for (void* hn : pinned_floats_) DecrementFloatCount(env_, static_cast<FLOAT_HN*>(hn));
+  pinned_floats_.swap(epoch_floats_);
+  epoch_floats_.clear();
+}
 
 int Env::router_query(void* env, const char* logical_name) {
   (void)env;
@@ -342,6 +366,11 @@ int Env::slot(const Tmpl& t, const std::string& name, std::vector<LoadError>& er
   return it->second;
 }
 
+int Env::input_slot(const Tmpl& t, const std::string& name) const {
+  auto it = t.index.find(name);
+  return it == t.index.end() ? -1 : it->second;
+}
+
 void* Env::symbol(const char* name) {
   auto it = symbols_.find(name);
   if (it != symbols_.end()) return it->second;
@@ -355,82 +384,91 @@ bool Env::resolve(std::vector<LoadError>& errors) {
   const std::size_t before = errors.size();
   bool ok = true;
   for (auto [t, name] : {std::pair{&epoch_, "epoch"}, {&gnss_fix_, "gnss-fix"}, {&compass_reading_, "compass-reading"},
-                         {&context_, "context"},
-                         {&prediction_, "prediction"}, {&situation_, "situation"}, {&verdict_, "verdict"},
+                         {&situation_, "situation"}, {&verdict_, "verdict"},
                          {&flag_, "flag"}, {&reason_, "reason"}}) {
     ok = resolve_template(*t, name, errors) && ok;
   }
   if (!ok) return false;
+  // Optional: a rule base may keep what the session knows and the prediction in slots of the
+  // epoch instead (one fact fewer to assert and retract per epoch); these facts are asserted only
+  // if their templates exist.
+  for (auto [t, name] : {std::pair{&context_, "context"}, {&prediction_, "prediction"}}) {
+    t->ptr = EnvFindDeftemplate(env_, name);
+    if (t->ptr) resolve_template(*t, name, errors);
+  }
 
-  e_id_ = slot(epoch_, "id", errors);
-  e_t_ = slot(epoch_, "t", errors);
-  e_dt_ = slot(epoch_, "dt", errors);
+  e_id_ = input_slot(epoch_, "id");
+  e_t_ = input_slot(epoch_, "t");
+  e_dt_ = input_slot(epoch_, "dt");
   for (int s = 0; s < kSlots; ++s) {
     const std::string n = std::to_string(s);
-    e_g_[s] = {slot(epoch_, "g" + n, errors), slot(epoch_, "g" + n + "-y", errors), slot(epoch_, "g" + n + "-x", errors)};
-    e_c_[s] = {slot(epoch_, "c" + n, errors), slot(epoch_, "c" + n + "-az", errors)};
-    e_b_[s] = {slot(epoch_, "b" + n, errors), slot(epoch_, "b" + n + "-p", errors),
-               slot(epoch_, "b" + n + "-sigma", errors), slot(epoch_, "b" + n + "-change", errors)};
+    e_g_[s] = {input_slot(epoch_, "g" + n), input_slot(epoch_, "g" + n + "-y"), input_slot(epoch_, "g" + n + "-x")};
+    e_c_[s] = {input_slot(epoch_, "c" + n), input_slot(epoch_, "c" + n + "-az")};
+    e_b_[s] = {input_slot(epoch_, "b" + n), input_slot(epoch_, "b" + n + "-p"),
+               input_slot(epoch_, "b" + n + "-sigma"), input_slot(epoch_, "b" + n + "-change")};
   }
-  e_steps_ = slot(epoch_, "steps", errors);
-  e_steps_count_ = slot(epoch_, "steps-count", errors);
-  e_steps_delta_ = slot(epoch_, "steps-delta", errors);
-  e_cadence_ = slot(epoch_, "cadence", errors);
-  e_step_length_ = slot(epoch_, "step-length", errors);
-  e_steps_sigma_ = slot(epoch_, "steps-sigma", errors);
-  e_step_d_ = slot(epoch_, "step-d", errors);
+  e_steps_ = input_slot(epoch_, "steps");
+  e_steps_count_ = input_slot(epoch_, "steps-count");
+  e_steps_delta_ = input_slot(epoch_, "steps-delta");
+  e_cadence_ = input_slot(epoch_, "cadence");
+  e_step_length_ = input_slot(epoch_, "step-length");
+  e_steps_sigma_ = input_slot(epoch_, "steps-sigma");
+  e_step_d_ = input_slot(epoch_, "step-d");
 
-  gf_r_ = slot(gnss_fix_, "r", errors);
-  gf_acc_ = slot(gnss_fix_, "acc", errors);
-  gf_sigma_ = slot(gnss_fix_, "sigma", errors);
-  gf_sats_ = slot(gnss_fix_, "sats", errors);
-  gf_hdop_ = slot(gnss_fix_, "hdop", errors);
-  gf_speed_ = slot(gnss_fix_, "speed", errors);
-  gf_course_ = slot(gnss_fix_, "course", errors);
-  gf_rej_ = slot(gnss_fix_, "rej", errors);
-  gf_la_ = slot(gnss_fix_, "la", errors);
-  gf_la_age_ = slot(gnss_fix_, "la-age", errors);
-  gf_la_prev_ = slot(gnss_fix_, "la-prev", errors);
-  gf_steps_diff_ = slot(gnss_fix_, "steps-diff", errors);
-  gf_la_d_ = slot(gnss_fix_, "la-d", errors);
-  gf_rel_sigma_ = slot(gnss_fix_, "rel-sigma", errors);
-  gf_lf_d_ = slot(gnss_fix_, "lf-d", errors);
-  gf_innov_t_ = slot(gnss_fix_, "innov-t", errors);
-  gf_innov_d_ = slot(gnss_fix_, "innov-d", errors);
-  e_gp_d_ = slot(epoch_, "g-pair-d", errors);
-  e_gp_t_ = slot(epoch_, "g-pair-t", errors);
-  e_cp_diff_ = slot(epoch_, "c-pair-diff", errors);
-  e_cp_sigma_ = slot(epoch_, "c-pair-sigma", errors);
-  e_cp_z_ = slot(epoch_, "c-pair-z", errors);
-  cr_s_ = slot(compass_reading_, "s", errors);
-  cr_h_ = slot(compass_reading_, "h", errors);
-  cr_sigma_ = slot(compass_reading_, "sigma", errors);
-  cr_field_ = slot(compass_reading_, "field", errors);
-  cr_moved_ = slot(compass_reading_, "moved", errors);
-  cr_e_pred_ = slot(compass_reading_, "e-pred", errors);
-  cr_z_pred_ = slot(compass_reading_, "z-pred", errors);
-  cr_off_sigma_ = slot(compass_reading_, "off-sigma", errors);
-  cr_course_r_ = slot(compass_reading_, "course-r", errors);
-  cr_course_speed_ = slot(compass_reading_, "course-speed", errors);
-  cr_e_course_ = slot(compass_reading_, "e-course", errors);
-  cr_lag_error_ = slot(compass_reading_, "lag-error", errors);
+  gf_r_ = input_slot(gnss_fix_, "r");
+  gf_acc_ = input_slot(gnss_fix_, "acc");
+  gf_sigma_ = input_slot(gnss_fix_, "sigma");
+  gf_sats_ = input_slot(gnss_fix_, "sats");
+  gf_hdop_ = input_slot(gnss_fix_, "hdop");
+  gf_speed_ = input_slot(gnss_fix_, "speed");
+  gf_course_ = input_slot(gnss_fix_, "course");
+  gf_rej_ = input_slot(gnss_fix_, "rej");
+  gf_la_ = input_slot(gnss_fix_, "la");
+  gf_la_age_ = input_slot(gnss_fix_, "la-age");
+  gf_la_prev_ = input_slot(gnss_fix_, "la-prev");
+  gf_steps_diff_ = input_slot(gnss_fix_, "steps-diff");
+  gf_la_d_ = input_slot(gnss_fix_, "la-d");
+  gf_rel_sigma_ = input_slot(gnss_fix_, "rel-sigma");
+  gf_lf_d_ = input_slot(gnss_fix_, "lf-d");
+  gf_innov_t_ = input_slot(gnss_fix_, "innov-t");
+  gf_innov_d_ = input_slot(gnss_fix_, "innov-d");
+  e_gp_d_ = input_slot(epoch_, "g-pair-d");
+  e_gp_t_ = input_slot(epoch_, "g-pair-t");
+  e_cp_diff_ = input_slot(epoch_, "c-pair-diff");
+  e_cp_sigma_ = input_slot(epoch_, "c-pair-sigma");
+  e_cp_z_ = input_slot(epoch_, "c-pair-z");
+  cr_s_ = input_slot(compass_reading_, "s");
+  cr_h_ = input_slot(compass_reading_, "h");
+  cr_sigma_ = input_slot(compass_reading_, "sigma");
+  cr_field_ = input_slot(compass_reading_, "field");
+  cr_moved_ = input_slot(compass_reading_, "moved");
+  cr_e_pred_ = input_slot(compass_reading_, "e-pred");
+  cr_z_pred_ = input_slot(compass_reading_, "z-pred");
+  cr_off_sigma_ = input_slot(compass_reading_, "off-sigma");
+  cr_course_r_ = input_slot(compass_reading_, "course-r");
+  cr_course_speed_ = input_slot(compass_reading_, "course-speed");
+  cr_e_course_ = input_slot(compass_reading_, "e-course");
+  cr_lag_error_ = input_slot(compass_reading_, "lag-error");
 
-  x_profile_ = slot(context_, "profile", errors);
-  x_epochs_ = slot(context_, "epochs-seen", errors);
-  x_last_t_ = slot(context_, "last-t", errors);
-  x_pref_ = slot(context_, "p-ref", errors);
-  x_lsteps_ = slot(context_, "lsteps", errors);
-  x_step_sigma_ = slot(context_, "step-sigma", errors);
-  p_valid_ = slot(prediction_, "valid", errors);
-  p_y_ = slot(prediction_, "y", errors);
-  p_x_ = slot(prediction_, "x", errors);
-  p_cyy_ = slot(prediction_, "cyy", errors);
-  p_cyx_ = slot(prediction_, "cyx", errors);
-  p_cxx_ = slot(prediction_, "cxx", errors);
-  p_heading_ = slot(prediction_, "heading", errors);
-  p_heading_sigma_ = slot(prediction_, "heading-sigma", errors);
-  p_speed_ = slot(prediction_, "speed", errors);
-  p_speed_sigma_ = slot(prediction_, "speed-sigma", errors);
+  e_profile_ = input_slot(epoch_, "profile");
+  e_step_sigma_ = input_slot(epoch_, "step-sigma");
+  e_predicted_ = input_slot(epoch_, "predicted");
+  x_profile_ = input_slot(context_, "profile");
+  x_epochs_ = input_slot(context_, "epochs-seen");
+  x_last_t_ = input_slot(context_, "last-t");
+  x_pref_ = input_slot(context_, "p-ref");
+  x_lsteps_ = input_slot(context_, "lsteps");
+  x_step_sigma_ = input_slot(context_, "step-sigma");
+  p_valid_ = input_slot(prediction_, "valid");
+  p_y_ = input_slot(prediction_, "y");
+  p_x_ = input_slot(prediction_, "x");
+  p_cyy_ = input_slot(prediction_, "cyy");
+  p_cyx_ = input_slot(prediction_, "cyx");
+  p_cxx_ = input_slot(prediction_, "cxx");
+  p_heading_ = input_slot(prediction_, "heading");
+  p_heading_sigma_ = input_slot(prediction_, "heading-sigma");
+  p_speed_ = input_slot(prediction_, "speed");
+  p_speed_sigma_ = input_slot(prediction_, "speed-sigma");
   s_class_ = slot(situation_, "gnss-class", errors);
   s_magnetic_ = slot(situation_, "magnetic", errors);
   s_standstill_ = slot(situation_, "standstill", errors);
@@ -468,6 +506,7 @@ void Env::mark_baseline() {
 }
 
 void Env::clear_epoch_facts() {
+  release_pinned_floats();
   scratch_.clear();
   std::size_t kept = 0;
   for (void* f = EnvGetNextFact(env_, nullptr); f; f = EnvGetNextFact(env_, f)) {
@@ -587,6 +626,9 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   put_integer(f, e_id_, ep.seq);
   put_number(f, e_t_, ep.t_s);
   put_number(f, e_dt_, in.dt_s);
+  put_symbol(f, e_profile_, symbol(options.profile.c_str()));
+  put_number(f, e_step_sigma_, m.steps.step_length_sigma_m);
+  put_bool(f, e_predicted_, pr.valid);
   for (int s = 0; s < kSlots; ++s) {
     put_bool(f, e_g_[s][0], g_present[s]);
     if (g_present[s]) {
@@ -737,37 +779,41 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
     }
   }
   // --- context -------------------------------------------------------------------------------------
-  f = EnvCreateFact(env_, context_.ptr);
-  put_symbol(f, x_profile_, symbol(options.profile.c_str()));
-  put_integer(f, x_epochs_, cx.epochs_seen);
-  if (cx.epochs_seen > 0) put_number(f, x_last_t_, cx.last_epoch_t_s);
-  put_optional(f, x_pref_, cx.reference_pressure_hpa);
-  if (cx.last_step_count) put_integer(f, x_lsteps_, *cx.last_step_count);
-  put_number(f, x_step_sigma_, m.steps.step_length_sigma_m);
-  if (!assert_fact(f)) {
-    error = "could not assert the context fact";
-    clear_epoch_facts();
-    return false;
+  if (context_.ptr) {
+    f = EnvCreateFact(env_, context_.ptr);
+    put_symbol(f, x_profile_, symbol(options.profile.c_str()));
+    put_integer(f, x_epochs_, cx.epochs_seen);
+    if (cx.epochs_seen > 0) put_number(f, x_last_t_, cx.last_epoch_t_s);
+    put_optional(f, x_pref_, cx.reference_pressure_hpa);
+    if (cx.last_step_count) put_integer(f, x_lsteps_, *cx.last_step_count);
+    put_number(f, x_step_sigma_, m.steps.step_length_sigma_m);
+    if (!assert_fact(f)) {
+      error = "could not assert the context fact";
+      clear_epoch_facts();
+      return false;
+    }
   }
 
   // --- prediction ----------------------------------------------------------------------------------
-  f = EnvCreateFact(env_, prediction_.ptr);
-  put_bool(f, p_valid_, pr.valid);
-  if (pr.valid) {
-    put_number(f, p_y_, pr.y_east_m);
-    put_number(f, p_x_, pr.x_north_m);
-    put_number(f, p_cyy_, pr.cov_yy_m2);
-    put_number(f, p_cyx_, pr.cov_yx_m2);
-    put_number(f, p_cxx_, pr.cov_xx_m2);
-    put_number(f, p_heading_, pr.heading_rad);
-    put_number(f, p_heading_sigma_, pr.heading_sigma_rad);
-    put_number(f, p_speed_, pr.speed_mps);
-    put_number(f, p_speed_sigma_, pr.speed_sigma_mps);
-  }
-  if (!assert_fact(f)) {
-    error = "could not assert the prediction fact";
-    clear_epoch_facts();
-    return false;
+  if (prediction_.ptr) {
+    f = EnvCreateFact(env_, prediction_.ptr);
+    put_bool(f, p_valid_, pr.valid);
+    if (pr.valid) {
+      put_number(f, p_y_, pr.y_east_m);
+      put_number(f, p_x_, pr.x_north_m);
+      put_number(f, p_cyy_, pr.cov_yy_m2);
+      put_number(f, p_cyx_, pr.cov_yx_m2);
+      put_number(f, p_cxx_, pr.cov_xx_m2);
+      put_number(f, p_heading_, pr.heading_rad);
+      put_number(f, p_heading_sigma_, pr.heading_sigma_rad);
+      put_number(f, p_speed_, pr.speed_mps);
+      put_number(f, p_speed_sigma_, pr.speed_sigma_mps);
+    }
+    if (!assert_fact(f)) {
+      error = "could not assert the prediction fact";
+      clear_epoch_facts();
+      return false;
+    }
   }
 
   // --- a priori situation ----------------------------------------------------------------------

@@ -1,0 +1,138 @@
+// The working memory's contract with the bridge: the bridge fills the input slots a rule base's
+// templates declare and skips the others; a `context` or `prediction` template, if defined, gets
+// its fact; and the floats the bridge keeps alive between epochs survive whatever the rules
+// retract or modify.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <fstream>
+#include <iterator>
+
+#include "clips_test_support.hpp"
+
+namespace wikaf::clips {
+namespace {
+
+namespace fs = std::filesystem;
+
+class WorkingMemory : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("wikaf-wm-" + std::to_string(::getpid()) + "-" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    for (const char* f : {"templates.clp", "gnss.clp", "compass.clp", "steps.clp", "barometer.clp",
+                          "situation.clp", "sigmas.clp", "load-order.txt"})
+      fs::copy_file(testing::rules_dir() / f, dir_ / f);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  void add_file(const std::string& name, const std::string& text) {
+    std::ofstream(dir_ / name) << text;
+    std::ofstream(dir_ / "load-order.txt", std::ios::app) << name << "\n";
+  }
+  fs::path dir_;
+};
+
+bool has_flag(const engine::PrefilterOutput& o, const std::string& code) {
+  return std::find(o.flags.begin(), o.flags.end(), code) != o.flags.end();
+}
+
+/// One walking epoch with both receivers and both compasses, `k` seconds in.
+struct Walk {
+  engine::Epoch ep;
+  std::vector<engine::LocalFix> local;
+  engine::Prediction pr;
+  engine::SessionKnowledge cx;
+  explicit Walk(int k) {
+    ep.t_s = k;
+    for (int r = 0; r < 2; ++r) {
+      engine::GnssFix f;
+      f.receiver = r;
+      f.accuracy_m = r == 0 ? 2.5 : 6.0;
+      f.satellites = 8;
+      ep.gnss.push_back(f);
+      local.push_back({r, 1.3 * k + 0.1 * r, 0.2 * r, r == 0 ? 2.5 : 6.0});
+    }
+    ep.compass = {{0, 1.57 + 0.01 * (k % 3), 48.0}, {1, 1.57, 47.0}};
+    ep.steps = engine::StepReading{2 * k, std::nullopt};
+    pr.valid = k > 0;
+    pr.y_east_m = 1.3 * k;
+    pr.cov_yy_m2 = pr.cov_xx_m2 = 2.0;
+    pr.heading_rad = 1.57;
+    pr.heading_sigma_rad = 0.05;
+    if (k > 0) {
+      for (int r = 0; r < 2; ++r) {
+        cx.last_accepted_fix[r] = {true, k - 1.0, 1.3 * (k - 1) + 0.1 * r, 0.2 * r};
+        cx.last_fix[r] = cx.last_accepted_fix[r];
+      }
+      cx.last_compass_rad = {1.57, 1.57};
+      cx.last_step_count = 2 * (k - 1);
+      cx.last_epoch_t_s = k - 1.0;
+      cx.epochs_seen = k;
+    }
+  }
+};
+
+TEST_F(WorkingMemory, SlotsATemplateLeavesOutAreSkippedAndDeclaredOnesAreFilled) {
+  // The built-in epoch has no c0-az; a rule base that declares it gets the raw azimuth.
+  std::string t;
+  {
+    std::ifstream f(dir_ / "templates.clp");
+    t.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  }
+  const std::string anchor = "(slot dt (default 0.0)))";
+  ASSERT_NE(t.find(anchor), std::string::npos);
+  t.replace(t.find(anchor), anchor.size(), "(slot dt (default 0.0)) (slot c0-az (default nil)))");
+  std::ofstream(dir_ / "templates.clp") << t;
+  add_file("raw.clp", "(defrule raw-azimuth (epoch (c0-az ?a&~nil&:(> ?a 1.0))) =>\n"
+                      "  (assert (flag (code RAW_AZIMUTH) (rule raw-azimuth) (text \"seen\"))))\n");
+  const LoadResult r = ClipsPrefilter::load(dir_);
+  ASSERT_TRUE(r.ok()) << r.error_text();
+  const engine::StochasticModel model = engine::paper_table1_model();
+  Walk w(5);
+  const engine::PrefilterOutput o = r.prefilter->assess({w.ep, w.local, w.pr, w.cx, model, 1.0});
+  EXPECT_TRUE(has_flag(o, "RAW_AZIMUTH"));
+  EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
+}
+
+TEST_F(WorkingMemory, AContextOrPredictionTemplateGetsItsFact) {
+  add_file("past.clp",
+           "(deftemplate context (slot profile) (slot epochs-seen (default 0)))\n"
+           "(deftemplate prediction (slot valid (default no)) (slot heading (default 0.0)))\n"
+           "(defrule seen-before (context (epochs-seen ?n&:(> ?n 3))) (prediction (valid yes) (heading ?h&:(> ?h 1.0)))\n"
+           "  => (assert (flag (code SEEN_BEFORE) (rule seen-before) (text \"context and prediction facts\"))))\n");
+  const LoadResult r = ClipsPrefilter::load(dir_);
+  ASSERT_TRUE(r.ok()) << r.error_text();
+  const engine::StochasticModel model = engine::paper_table1_model();
+  Walk late(5), early(2);
+  EXPECT_TRUE(has_flag(r.prefilter->assess({late.ep, late.local, late.pr, late.cx, model, 1.0}), "SEEN_BEFORE"));
+  EXPECT_FALSE(has_flag(r.prefilter->assess({early.ep, early.local, early.pr, early.cx, model, 1.0}), "SEEN_BEFORE"));
+}
+
+TEST_F(WorkingMemory, RulesThatRetractOrModifyTheReadingsDoNotDisturbTheBridge) {
+  // The bridge keeps each epoch's floats alive until the end of the next epoch; rules that
+  // retract a reading or change its floats must not leave it holding a freed value.
+  add_file("rough.clp",
+           "(deftemplate rough-done (slot r))\n"
+           "(defrule rough-modify ?g <- (gnss-fix (r ?r) (acc ?a)) (not (rough-done (r ?r))) =>\n"
+           "  (assert (rough-done (r ?r))) (modify ?g (acc (+ ?a 0.123456)) (sigma (* ?a 1.5))))\n"
+           "(defrule rough-retract (declare (salience -90)) ?c <- (compass-reading (s 1)) => (retract ?c))\n");
+  const LoadResult r = ClipsPrefilter::load(dir_);
+  ASSERT_TRUE(r.ok()) << r.error_text();
+  const engine::StochasticModel model = engine::paper_table1_model();
+  const Walk seventh(7);
+  const engine::PrefilterInput in7{seventh.ep, seventh.local, seventh.pr, seventh.cx, model, 1.0};
+  const engine::PrefilterOutput reference = r.prefilter->assess(in7);
+  for (int k = 0; k < 300; ++k) {
+    Walk w(k);
+    const engine::PrefilterOutput o = r.prefilter->assess({w.ep, w.local, w.pr, w.cx, model, k == 0 ? 0.0 : 1.0});
+    ASSERT_FALSE(has_flag(o, "RULE_ERROR")) << k;
+  }
+  // The environment is still sound: the same epoch gives the same answer as before the run.
+  EXPECT_EQ(testing::fingerprint(r.prefilter->assess(in7)), testing::fingerprint(reference));
+  EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
+}
+
+}  // namespace
+}  // namespace wikaf::clips
