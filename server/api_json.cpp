@@ -776,6 +776,7 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"dashboard_dir", c.dashboard_dir},
             {"synchronous", c.synchronous_full ? "full" : "normal"},
             {"http_threads", c.http_threads},
+            {"ws_workers", c.ws_workers},
             {"keep_alive_max", c.keep_alive_max_count},
             {"listen_backlog", c.listen_backlog},
             {"keep_alive_timeout_s", c.keep_alive_timeout_s},

@@ -19,7 +19,7 @@ namespace wikaf::app {
 
 static const char* kServeHelp =
     "usage: wikaf serve [--listen HOST:PORT] [--ws-port PORT|off] [--db FILE] [--prefilter NAME] [--rules DIR]\n"
-    "                   [--config FILE] [--synchronous full|normal] [--http-threads N] [--keep-alive-max N]\n"
+    "                   [--config FILE] [--synchronous full|normal] [--http-threads N] [--ws-workers N] [--keep-alive-max N]\n"
     "                   [--listen-backlog N] [--keep-alive-timeout-s S] [--read-timeout-s S] [--write-timeout-s S] [--request-deadline-s S] [--max-body-bytes N]\n"
     "                   [--max-batch-epochs N] [--idle-timeout-s S] [--rate-per-s R] [--rate-burst N]\n"
     "                   [--log-level debug|info|warn|error] [--dashboard-dir DIR|off] [--exit-with-parent]\n"

@@ -85,6 +85,7 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
     wo.host = config.listen_host;
     wo.port = config.ws_port;
     wo.threads = 2;
+    wo.worker_threads = config.ws_workers;
     wo.max_message_bytes = config.max_body_bytes;
     impl->ws = std::make_unique<WsServer>(wo, *impl->storage, *impl->sessions, impl->metrics);
     if (impl->ws->bind(error) < 0) return nullptr;
