@@ -32,6 +32,7 @@ void count(ReadingCounts& c, bool outlier, const ReadingOutcome* r) {
   } else {
     ++c.clean;
     if (r->verdict == Verdict::reject || gated) ++c.clean_rejected;
+    else if (r->verdict == Verdict::downweight) ++c.clean_downweighted;
   }
 }
 

@@ -34,6 +34,7 @@ struct SectionResult {
 struct ReadingCounts {
   long outliers = 0, outliers_caught = 0;  ///< caught = rejected, down-weighted or gated
   long clean = 0, clean_rejected = 0;      ///< rejected = prefilter rejection or gated
+  long clean_downweighted = 0;             ///< clean readings the prefilter down-weighted (and the filter used)
 };
 
 struct ScenarioEvaluation {

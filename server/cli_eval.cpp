@@ -48,12 +48,14 @@ void print_table(const engine::Scenario& sc, const std::vector<engine::ScenarioE
     std::printf("%-8s corners: max cross-track error within 20 m after each turn: mean %.2f m, worst %.2f m\n",
                 engine::to_string(e.model), e.corner_cross_track_mean_m, e.corner_cross_track_max_m);
     auto pct = [](long a, long b) { return b ? 100.0 * a / b : NAN; };
-    std::printf("%-8s GNSS jumps >= 15 m caught %ld/%ld (%.1f %%), clean fixes rejected %ld/%ld (%.2f %%); "
-                "compass disturbances >= 15 gon caught %ld/%ld (%.1f %%), clean readings rejected %.2f %%\n",
+    std::printf("%-8s GNSS jumps >= 15 m caught %ld/%ld (%.1f %%), clean fixes rejected %ld/%ld (%.2f %%), "
+                "down-weighted %.2f %%; compass disturbances >= 15 gon caught %ld/%ld (%.1f %%), clean readings "
+                "rejected %.2f %%, down-weighted %.2f %%\n",
                 engine::to_string(e.model), e.gnss.outliers_caught, e.gnss.outliers, pct(e.gnss.outliers_caught, e.gnss.outliers),
-                e.gnss.clean_rejected, e.gnss.clean, pct(e.gnss.clean_rejected, e.gnss.clean), e.compass.outliers_caught,
-                e.compass.outliers, pct(e.compass.outliers_caught, e.compass.outliers),
-                pct(e.compass.clean_rejected, e.compass.clean));
+                e.gnss.clean_rejected, e.gnss.clean, pct(e.gnss.clean_rejected, e.gnss.clean),
+                pct(e.gnss.clean_downweighted, e.gnss.clean), e.compass.outliers_caught, e.compass.outliers,
+                pct(e.compass.outliers_caught, e.compass.outliers), pct(e.compass.clean_rejected, e.compass.clean),
+                pct(e.compass.clean_downweighted, e.compass.clean));
   }
 }
 
