@@ -599,6 +599,12 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   std::array<const engine::CompassReading*, kSlots> c_raw{};
   for (const engine::CompassReading& c : ep.compass) {
     if (c.sensor < 0 || c.sensor >= kSlots || c_present[c.sensor]) continue;
+    // A gyroscope's integrated heading (CompassProfile::gyroscope) is no magnetic compass: its
+    // turns are right, but its absolute value drifts with the integral of the rate bias, which the
+    // filter estimates. The compass rules (against the prediction, the pair, sudden changes, the
+    // field) would read that drift as a disturbance and reject the control turns, so the reading
+    // is not shown to them and its a priori decision stands.
+    if (m.compass[c.sensor].gyroscope) continue;
     c_present[c.sensor] = true;
     c_raw[c.sensor] = &c;
   }
