@@ -267,8 +267,29 @@ bool split_array_elements(const std::string& s, std::size_t open_bracket, std::v
 
 }  // namespace
 
+namespace {
+
+std::optional<DecodeError> decode_epochs_into(const std::string& text, std::vector<eng::Epoch>& out,
+                                              std::vector<std::string>* texts);
+
+}  // namespace
+
 std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<eng::Epoch>& out,
                                          std::vector<std::string>* texts) {
+  // On an error nothing is left behind in out or texts that a caller might store.
+  const std::size_t out_size = out.size(), texts_size = texts ? texts->size() : 0;
+  std::optional<DecodeError> error = decode_epochs_into(text, out, texts);
+  if (error) {
+    out.resize(out_size);
+    if (texts) texts->resize(texts_size);
+  }
+  return error;
+}
+
+namespace {
+
+std::optional<DecodeError> decode_epochs_into(const std::string& text, std::vector<eng::Epoch>& out,
+                                              std::vector<std::string>* texts) {
   size_t first = text.find_first_not_of(" \t\r\n");
   if (first == std::string::npos) return DecodeError{"", "no epochs", false};
   Checker c;
@@ -307,6 +328,8 @@ std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<en
   return std::nullopt;
 }
 
+}  // namespace
+
 bool decode_client_message(const std::string& text, ClientMessage& out) {
   out = ClientMessage{};
   const json j = json::parse(text, nullptr, false);
@@ -343,7 +366,7 @@ bool decode_client_message(const std::string& text, ClientMessage& out) {
     return true;
   }
   out.epochs.push_back(std::move(e));
-  out.epoch_texts.push_back(epoch == &j ? text : one.dump());  // the message as received, or its member
+  out.epoch_texts.push_back(one.dump());  // one line of compact JSON, as stored and replayed
   return true;
 }
 

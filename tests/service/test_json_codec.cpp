@@ -128,6 +128,54 @@ TEST(DecodeEpochs, KeepsEachLineOfJsonLines) {
   const auto err = decode_epochs("{\"t_s\": 1}\n{\"t_s\": \"x\"}\n", bad, &bad_texts);
   ASSERT_TRUE(err);
   EXPECT_NE(err->text().find("line 2"), std::string::npos) << err->text();
+  EXPECT_TRUE(bad.empty());
+  EXPECT_TRUE(bad_texts.empty());
+}
+
+TEST(DecodeClientMessage, AnEpochIsStoredAsOneLineThatDecodesAgain) {
+  // A pretty-printed epoch, as a message of its own (no type) and as the member of an epoch message:
+  // the stored text is one line that the replay after a restart (decode_epochs) reads back.
+  for (const std::string& message :
+       {std::string("{\n  \"t_s\": 1.5,\n  \"seq\": 3\n}"),
+        std::string("{\"type\": \"epoch\",\n \"epoch\": {\n  \"t_s\": 1.5,\n  \"seq\": 3\n}}"),
+        std::string("{\"type\": \"epoch\", \"epoch\": [{\"t_s\": 1.5, \"seq\": 3}]}")}) {
+    ClientMessage m;
+    ASSERT_TRUE(decode_client_message(message, m)) << message;
+    ASSERT_TRUE(m.has_epoch);
+    ASSERT_FALSE(m.epoch_error) << m.epoch_error->text();
+    ASSERT_EQ(m.epoch_texts.size(), 1u);
+    EXPECT_EQ(m.epoch_texts[0].find('\n'), std::string::npos) << m.epoch_texts[0];
+    std::vector<engine::Epoch> again;
+    ASSERT_FALSE(decode_epochs(m.epoch_texts[0], again)) << m.epoch_texts[0];
+    ASSERT_EQ(again.size(), 1u);
+    EXPECT_EQ(again[0].t_s, 1.5);
+    EXPECT_EQ(again[0].seq, 3);
+  }
+}
+
+TEST(DecodeClientMessage, MembersAndRefusals) {
+  ClientMessage m;
+  EXPECT_FALSE(decode_client_message("[1]", m)) << "a message is one object";
+  EXPECT_FALSE(decode_client_message("not json", m));
+  ASSERT_TRUE(decode_client_message(R"({"type":"auth","key":"wk_x"})", m));
+  EXPECT_EQ(m.type, "auth");
+  EXPECT_EQ(m.key, "wk_x");
+  EXPECT_FALSE(m.has_epoch);
+  ASSERT_TRUE(decode_client_message(R"({"type":"attach","session_id":"s_1","explain":true})", m));
+  EXPECT_EQ(m.session_id, "s_1");
+  EXPECT_TRUE(m.explain);
+  ASSERT_TRUE(decode_client_message(R"({"type":"attach","session_id":"s_1","explain":"true"})", m));
+  EXPECT_FALSE(m.explain) << "only the JSON value true";
+  ASSERT_TRUE(decode_client_message(R"({"type":"epoch"})", m));
+  EXPECT_FALSE(m.has_epoch) << "epoch: missing";
+  ASSERT_TRUE(decode_client_message(R"({"type":"epoch","epoch":[{"t_s":1},{"t_s":2}]})", m));
+  ASSERT_TRUE(m.epoch_error);
+  EXPECT_EQ(m.epoch_error->message, "one epoch per message");
+  ASSERT_TRUE(decode_client_message(R"({"type":"epoch","epoch":{"t_s":1,"gnss":[{"receiver":0,"lat_deg":91,"lon_deg":0}]}})", m));
+  ASSERT_TRUE(m.epoch_error);
+  EXPECT_TRUE(m.epoch_error->out_of_range) << m.epoch_error->text();
+  ASSERT_TRUE(decode_client_message(R"({"t_s":1,"colour":"red"})", m));
+  ASSERT_TRUE(m.epoch_error) << "an untyped message is an epoch, and epochs have no unknown fields";
 }
 
 }  // namespace
