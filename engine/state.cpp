@@ -1,5 +1,7 @@
 #include "engine/state.hpp"
 
+#include <stdexcept>
+
 #include "engine/units.hpp"
 
 namespace wikaf::engine {
@@ -52,6 +54,8 @@ StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> com
   if (magnetic_disturbance) s.disturbance = next++;
   if (control_rate_bias && kind == MotionModelKind::causal) s.rate_bias = next++;
   s.size = next;
+  // Causal: 4 + 4 + 2 + 1 + 2 + 1 + 1 = 15; circular: 5 + 4 + 2 + 1 + 2 + 1 = 15 (no rate bias).
+  if (s.size > kMaxStates) throw std::logic_error("StateLayout: more states than kMaxStates");
   return s;
 }
 

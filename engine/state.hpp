@@ -19,7 +19,7 @@
 
 namespace wikaf::engine {
 
-inline constexpr int kMaxStates = 14;
+inline constexpr int kMaxStates = 15;  ///< the largest layout: either model with every optional state
 using StateVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxStates, 1>;
 using StateMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxStates>;
 

@@ -18,7 +18,7 @@ struct ServiceConfig {
   std::string rules_dir;                ///< "" = the built-in rules
   bool synchronous_full = true;         ///< SQLite synchronous=FULL (else NORMAL)
   int http_threads = 8;                 ///< worker threads (one per keep-alive connection)
-  int ws_workers = 64;                  ///< threads that handle WebSocket messages (each waits for its commit)
+  int ws_workers = 32;                  ///< threads that handle WebSocket messages (each waits for its commit)
   int keep_alive_max_count = 100;       ///< requests per keep-alive connection
   int listen_backlog = 128;             ///< pending TCP connections
   double keep_alive_timeout_s = 5.0;

@@ -272,3 +272,22 @@ TEST(FilterIntegrity, ADivergedSessionResetsItselfAndSaysSo) {
 
 }  // namespace
 }  // namespace wikaf::engine
+
+namespace wikaf::engine {
+namespace {
+
+// Either model with every optional state (both low-pass compasses, the magnetic disturbance, the
+// gyroscope's rate bias) fits the fixed-capacity state vector.
+TEST(StateLayoutCapacity, EveryOptionalStateFits) {
+  const StateLayout causal = StateLayout::for_model(MotionModelKind::causal, {true, true}, true, true);
+  const StateLayout circular = StateLayout::for_model(MotionModelKind::circular, {true, true}, true, true);
+  EXPECT_EQ(causal.size, 15);
+  EXPECT_EQ(circular.size, 15) << "the circular model has no rate-bias state";
+  EXPECT_LE(causal.size, kMaxStates);
+  EXPECT_LE(circular.size, kMaxStates);
+  EXPECT_LT(causal.rate_bias, causal.size);
+  EXPECT_EQ(circular.rate_bias, -1);
+}
+
+}  // namespace
+}  // namespace wikaf::engine
