@@ -7,8 +7,8 @@
 #   WIKAF_BENCH_BUILD_DIR   build tree (default build-release/ in the source tree)
 #   WIKAF_BENCH_JOBS        build jobs (default: nproc)
 #   WIKAF_BENCH_QUICK=1     shorter runs (1 s per HTTP configuration, 8 s WebSocket windows)
-#   WIKAF_BENCH_WS          WebSocket session counts (default 1000,5000; 10000 where the open-file
-#                           limit allows, e.g. WIKAF_BENCH_WS=1000,5000,10000)
+#   WIKAF_BENCH_WS          WebSocket session counts (default 1000,5000,10000; a count above what the
+#                           open-file limit allows is reported as skipped)
 #   WIKAF_BENCH_PREFILTER   prefilter of the service runs (default pass-through; clips is the
 #                           knowledge base)
 #   WIKAF_BENCH_SYNCHRONOUS full|normal: SQLite durability of the service runs (default full)
@@ -41,7 +41,7 @@ ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
 
 http_s=4 ws_s=20 storage_s=3
 if [ "${WIKAF_BENCH_QUICK:-0}" = 1 ]; then http_s=1 ws_s=8 storage_s=1; fi
-ws_counts=${WIKAF_BENCH_WS:-1000,5000}
+ws_counts=${WIKAF_BENCH_WS:-1000,5000,10000}
 prefilter=${WIKAF_BENCH_PREFILTER:-pass-through}
 synchronous=${WIKAF_BENCH_SYNCHRONOUS:-full}
 notes="$build/bench-notes.log"
