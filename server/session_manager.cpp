@@ -9,6 +9,7 @@
 
 #include "server/crypto.hpp"
 #include "server/json_codec.hpp"
+#include "server/log.hpp"
 #include "server/log_eval.hpp"
 #include "server/prefilters.hpp"
 
@@ -199,8 +200,22 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
 int SessionManager::resume(std::string& error, std::int64_t* epochs_replayed) {
   int n = 0;
   for (const SessionRecord& r : storage_.open_sessions()) {
-    auto live = build(r, error, epochs_replayed);
-    if (!live) return -1;
+    std::string why;
+    auto live = build(r, why, epochs_replayed);
+    if (!live) {
+      // One session that cannot be rebuilt (a stored epoch that no longer decodes, a rule base
+      // that is gone) must not keep the service and every other session from starting: it is
+      // closed (reason resume_failed; the log's session_resume_failed event says why), and its
+      // epochs stay stored.
+      log_event("error", "session_resume_failed", {LogField::str("session_id", r.id), LogField::str("error", why)});
+      WriteBatch b;
+      b.close_sessions.push_back({r.id, "resume_failed", unix_now_s()});
+      if (std::string e = storage_.write(std::move(b)); !e.empty()) {
+        error = "session " + r.id + " could not be rebuilt (" + why + ") nor closed: " + e;
+        return -1;
+      }
+      continue;
+    }
     std::unique_lock lock(map_mutex_);
     live_[r.id] = live;
     ++n;

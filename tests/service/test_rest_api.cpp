@@ -480,6 +480,40 @@ TEST_F(RestApiTest, RestartResumesOpenSessionsByReplay) {
   EXPECT_EQ(body_json(r).value("replayed", 0), 5);
 }
 
+// A session whose stored epochs cannot be replayed is closed with the reason at the next start;
+// the service and the other sessions start as usual, and nothing stored is deleted.
+TEST_F(RestApiTest, ASessionThatCannotBeRebuiltIsClosedNotTheServiceStopped) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string broken = api_.open_session(alice);
+  const std::string fine = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + broken + "/epochs", alice, json_array(epochs, 0, 20)).status, 200);
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + fine + "/epochs", alice, json_array(epochs, 0, 20)).status, 200);
+  service_.reset();
+  {
+    std::string error;
+    auto storage = Storage::open({test_config(dir_).db_path, false, 16}, error);
+    ASSERT_TRUE(storage) << error;
+    WriteBatch b;
+    EpochRecord e;
+    e.n = 21;  // after the 20 stored: a text that no longer decodes
+    e.t_s = 1e6;
+    e.raw_json = "{\"t_s\": \"no longer a number\"}";
+    e.estimate_json = "{}";
+    b.insert_epochs.emplace_back(broken, e);
+    ASSERT_EQ(storage->write(b), "");
+  }
+  start(test_config(dir_));
+  EXPECT_EQ(service_->resumed_sessions(), 1);
+  const json s = body_json(api_.call("GET", "/v1/sessions/" + broken, alice));
+  EXPECT_EQ(s.value("state", ""), "closed");
+  EXPECT_EQ(s.value("close_reason", ""), "resume_failed") << s.dump();
+  EXPECT_SCHEMA(s.dump(), "Session");
+  EXPECT_EQ(s.value("epochs", 0), 20) << "its stored epochs are kept";
+  auto r = api_.call("POST", "/v1/sessions/" + fine + "/epochs", alice, json_array(epochs, 20, 30));
+  EXPECT_EQ(r.status, 200) << r.body;
+}
+
 }  // namespace
 }  // namespace wikaf::app
 
