@@ -257,28 +257,12 @@ struct Storage::Impl {
   WriterStats stats;
   std::thread writer;
 
-  // The writer's hot statements, prepared once (writer thread only).
-  std::unique_ptr<Statement> begin_stmt, commit_stmt, rollback_stmt, savepoint_stmt, release_stmt, rollback_to_stmt,
-      insert_epoch_stmt, update_progress_stmt;
-  /// The prepared statement in `slot`, preparing it on first use (null if it does not prepare).
-  Statement* cached(std::unique_ptr<Statement>& slot, const char* sql) {
-    if (!slot) {
-      slot = std::make_unique<Statement>(writer_db, sql);
-      if (!slot->ok()) {
-        slot.reset();
-        return nullptr;
-      }
-    }
-    return slot.get();
-  }
-  /// Runs a cached statement that returns no rows; "" or the error.
-  std::string run(std::unique_ptr<Statement>& slot, const char* sql) {
-    Statement* st = cached(slot, sql);
-    if (!st) return sqlite3_errmsg(writer_db);
-    const int rc = st->step();
-    std::string error = rc == SQLITE_DONE || rc == SQLITE_ROW ? std::string() : std::string(sqlite3_errmsg(writer_db));
-    st->reset();
-    return error;
+  /// Runs a statement that returns no rows on the writer's connection; "" or the error.
+  std::string run(const char* sql) {
+    Statement st(writer_db, sql);  // prepared once, then from the statement cache
+    if (!st.ok()) return sqlite3_errmsg(writer_db);
+    const int rc = st.step();
+    return rc == SQLITE_DONE || rc == SQLITE_ROW ? std::string() : std::string(sqlite3_errmsg(writer_db));
   }
 
   // Checkpoints run on their own connection and thread, off the commit path: the writer's WAL hook
@@ -331,9 +315,6 @@ struct Storage::Impl {
     }
     checkpoint_cv.notify_all();
     if (checkpointer.joinable()) checkpointer.join();
-    for (auto* slot : {&begin_stmt, &commit_stmt, &rollback_stmt, &savepoint_stmt, &release_stmt, &rollback_to_stmt,
-                       &insert_epoch_stmt, &update_progress_stmt})
-      slot->reset();  // finalised before the connection closes
     for (sqlite3* db : {checkpoint_db, reader_db, writer_db}) {
       statement_cache().forget(db);
       sqlite3_close(db);
@@ -377,10 +358,11 @@ struct Storage::Impl {
       if (s.step() != SQLITE_DONE) return std::string("insert session: ") + s.error();
     }
     if (!b.insert_epochs.empty()) {
-      Statement* s = cached(insert_epoch_stmt,
-                            "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s) "
-                            "VALUES (?,?,?,?,?,?,?)");
-      if (!s) return std::string("insert epoch: ") + sqlite3_errmsg(writer_db);
+      Statement st(writer_db,
+                   "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s) "
+                   "VALUES (?,?,?,?,?,?,?)");
+      Statement* s = &st;
+      if (!s->ok()) return std::string("insert epoch: ") + sqlite3_errmsg(writer_db);
       for (const auto& [id, e] : b.insert_epochs) {
         s->bind(1, id).bind(2, e.n);
         if (e.seq >= 0)
@@ -394,9 +376,9 @@ struct Storage::Impl {
       }
     }
     for (const SessionRecord& r : b.update_progress) {
-      Statement* s = cached(update_progress_stmt,
-                            "UPDATE sessions SET epochs = ?, last_seq = ?, last_t_s = ?, updated_unix_s = ? WHERE id = ?");
-      if (!s) return std::string("update session: ") + sqlite3_errmsg(writer_db);
+      Statement st(writer_db, "UPDATE sessions SET epochs = ?, last_seq = ?, last_t_s = ?, updated_unix_s = ? WHERE id = ?");
+      Statement* s = &st;
+      if (!s->ok()) return std::string("update session: ") + sqlite3_errmsg(writer_db);
       s->bind(1, r.epochs).bind(2, r.last_seq).bind(3, r.last_t_s).bind(4, r.updated_unix_s).bind(5, r.id);
       const int rc = s->step();
       s->reset();
@@ -502,18 +484,18 @@ struct Storage::Impl {
         }
       }
       std::vector<std::string> results(group.size());
-      if (std::string error = run(begin_stmt, "BEGIN IMMEDIATE"); !error.empty()) {
+      if (std::string error = run("BEGIN IMMEDIATE"); !error.empty()) {
         for (auto& p : group) p->done.set_value("begin: " + error);
         continue;
       }
       for (std::size_t i = 0; i < group.size(); ++i) {
-        run(savepoint_stmt, "SAVEPOINT batch");
+        run("SAVEPOINT batch");
         results[i] = apply(group[i]->batch);
-        if (!results[i].empty()) run(rollback_to_stmt, "ROLLBACK TO batch");
-        run(release_stmt, "RELEASE batch");
+        if (!results[i].empty()) run("ROLLBACK TO batch");
+        run("RELEASE batch");
       }
-      if (std::string error = run(commit_stmt, "COMMIT"); !error.empty()) {
-        run(rollback_stmt, "ROLLBACK");
+      if (std::string error = run("COMMIT"); !error.empty()) {
+        run("ROLLBACK");
         for (auto& r : results)
           if (r.empty()) r = "commit: " + error;
       }

@@ -18,6 +18,15 @@ namespace wikaf::clips::testing {
 
 inline std::filesystem::path rules_dir() { return WIKAF_SOURCE_RULES_DIR; }
 
+/// A fresh copy of the source rule base's files in `dir` (emptied first), for tests that change it.
+inline void copy_source_rules(const std::filesystem::path& dir) {
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  for (const char* f : {"templates.clp", "gnss.clp", "compass.clp", "steps.clp", "barometer.clp", "situation.clp",
+                        "sigmas.clp", "load-order.txt"})
+    std::filesystem::copy_file(rules_dir() / f, dir / f);
+}
+
 /// The source rule base, loaded once for the whole test program.
 inline const ClipsPrefilter& source_prefilter() {
   static const std::shared_ptr<const ClipsPrefilter> pf = [] {

@@ -20,11 +20,7 @@ class WorkingMemory : public ::testing::Test {
   void SetUp() override {
     dir_ = fs::temp_directory_path() / ("wikaf-wm-" + std::to_string(::getpid()) + "-" +
                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-    for (const char* f : {"templates.clp", "gnss.clp", "compass.clp", "steps.clp", "barometer.clp",
-                          "situation.clp", "sigmas.clp", "load-order.txt"})
-      fs::copy_file(testing::rules_dir() / f, dir_ / f);
+    testing::copy_source_rules(dir_);
   }
   void TearDown() override { fs::remove_all(dir_); }
   void add_file(const std::string& name, const std::string& text) {

@@ -31,6 +31,18 @@ TEST(Crypto, ConstantTimeEqualAndRandom) {
   EXPECT_NE(random_bytes(16), random_bytes(16));
 }
 
+/// An open session "s1" to hang epochs on.
+SessionRecord session_s1() {
+  SessionRecord r;
+  r.id = "s1";
+  r.user = "u";
+  r.key_id = "k";
+  r.device_profile = "paper-table1";
+  r.motion_model = "causal";
+  r.setup_json = "{}";
+  return r;
+}
+
 TEST(Storage, MigratesAndReopens) {
   TempDir dir;
   std::string error;
@@ -50,13 +62,7 @@ TEST(Storage, EpochsKeepTheirRowsAcrossTheRowidMigration) {
   // and the keys (session, n) and (session, seq) must still be enforced.
   TempDir dir;
   std::string error;
-  SessionRecord r;
-  r.id = "s1";
-  r.user = "u";
-  r.key_id = "k";
-  r.device_profile = "paper-table1";
-  r.motion_model = "causal";
-  r.setup_json = "{}";
+  const SessionRecord r = session_s1();
   std::vector<EpochRecord> written;
   {
     StorageOptions o{dir.file("m.db"), false, 16};
@@ -119,13 +125,7 @@ TEST(Storage, GroupCommitsConcurrentWritersAtomically) {
   std::string error;
   auto s = Storage::open({dir.file("g.db"), false, 256}, error);
   ASSERT_TRUE(s) << error;
-  SessionRecord r;
-  r.id = "s1";
-  r.user = "u";
-  r.key_id = "k";
-  r.device_profile = "paper-table1";
-  r.motion_model = "causal";
-  r.setup_json = "{}";
+  const SessionRecord r = session_s1();
   WriteBatch b;
   b.insert_sessions.push_back(r);
   ASSERT_EQ(s->write(b), "");
