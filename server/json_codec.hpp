@@ -48,6 +48,14 @@ struct ClientMessage {
 /// False if the text is not one JSON object.
 bool decode_client_message(const std::string& text, ClientMessage& out);
 
+/// The reference decoders: nlohmann's DOM parse alone. decode_epochs and decode_client_message
+/// try a faster parse first and give exactly these answers (tests and the fuzz target compare).
+namespace reference {
+std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<engine::Epoch>& out,
+                                         std::vector<std::string>* texts = nullptr);
+bool decode_client_message(const std::string& text, ClientMessage& out);
+}  // namespace reference
+
 std::string encode_epoch(const engine::Epoch& e);
 std::string encode_truth(const engine::SimTruth& t);
 /// One estimate as a JSON object; with_explanation adds the readings' verdicts and the reasons.
