@@ -28,7 +28,7 @@ mkdir -p "$build"
 build_log="$build/bench-build.log"
 if ! { cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=Release -DWIKAF_WITH_CLIPS=ON &&
        cmake --build "$build" -j"$jobs" --target wikaf wikaf_bench_engine wikaf_bench_storage wikaf_bench_service \
-         wikaf_bench_echo_server; } >"$build_log" 2>&1; then
+         wikaf_bench_echo_server wikaf_bench_codec; } >"$build_log" 2>&1; then
   tail -n 40 "$build_log" >&2
   echo "bench: the Release build failed (log: $build_log)" >&2
   exit 1
@@ -63,6 +63,7 @@ if [ "$have_prefilter_bench" = 1 ]; then
   "$build/tests/clips/wikaf_bench_prefilter" "$here/rules" 100000 2>>"$notes" | awk '
     /^ *median/ { printf "| knowledge base | CLIPS prefilter alone, full epoch (wikaf_bench_prefilter) | median %s us, p99 %s us | - |\n", $2, $8 }'
 fi
+"$build/tests/bench/wikaf_bench_codec" "$storage_s" 2>>"$notes"
 "$build/tests/bench/wikaf_bench_storage" "$storage_s" "$synchronous" 2>>"$notes"
 "$build/tests/bench/wikaf_bench_service" --seconds "$http_s" --ws "$ws_counts" --ws-seconds "$ws_s" \
   --prefilter "$prefilter" --synchronous "$synchronous" 2>>"$notes"

@@ -28,3 +28,7 @@ add_dependencies(wikaf_bench_service wikaf wikaf_bench_echo_server)
 # Storage alone: estimates per second committed through Storage::write.
 add_executable(wikaf_bench_storage bench_storage.cpp)
 target_link_libraries(wikaf_bench_storage PRIVATE wikaf_app Threads::Threads)
+
+# The wire codec alone: decoding epoch batches, writing estimates.
+add_executable(wikaf_bench_codec bench_codec.cpp)
+target_link_libraries(wikaf_bench_codec PRIVATE wikaf_app)
