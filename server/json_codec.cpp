@@ -499,18 +499,19 @@ class FlatParser {
 
 /// The text with the whitespace outside strings removed (the fast path's strings have no escapes).
 std::string compact_json(std::string_view s) {
-  std::string out;
-  out.reserve(s.size());
+  std::string out(s.size(), '\0');
+  char* w = out.data();  // written through a pointer: push_back's capacity check per byte cost more
   bool in_string = false;
   for (const char c : s) {
     if (in_string) {
-      out.push_back(c);
+      *w++ = c;
       in_string = c != '"';
     } else if (c != ' ' && c != '\t' && c != '\n' && c != '\r') {
-      out.push_back(c);
+      *w++ = c;
       in_string = c == '"';
     }
   }
+  out.resize(static_cast<std::size_t>(w - out.data()));
   return out;
 }
 

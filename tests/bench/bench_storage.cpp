@@ -3,6 +3,7 @@
 // raw and estimate JSON, and the session's progress). W writer threads, each its own session, batches
 // of B epochs, for S seconds each. Prints rows of the table of scripts/bench.sh.
 // Usage: wikaf_bench_storage [SECONDS] [full|normal]
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -25,11 +26,40 @@ using bench::fmt;
 using bench::row;
 using Clock = std::chrono::steady_clock;
 
+namespace {
+/// The disk under the database: latency of fdatasync after a 16 KB append, as a commit of the WAL
+/// pays it (synchronous=FULL). Its tail bounds the tail of every answer that waits for a commit.
+void disk_sync_row(const std::string& dir, double seconds) {
+  const std::string path = dir + "/fsync-probe.bin";
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+  if (fd < 0) return;
+  std::vector<char> block(16384, 'x');
+  std::vector<double> ms;
+  off_t at = 0;
+  const auto t0 = Clock::now();
+  while (std::chrono::duration<double>(Clock::now() - t0).count() < seconds) {
+    if (::pwrite(fd, block.data(), block.size(), at) != static_cast<ssize_t>(block.size())) break;
+    at += static_cast<off_t>(block.size());
+    const auto a = Clock::now();
+    if (::fdatasync(fd) != 0) break;
+    ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - a).count());
+  }
+  ::close(fd);
+  std::filesystem::remove(path);
+  if (ms.empty()) return;
+  row("storage", "disk: fdatasync after a 16 KB append (the WAL commit's wait)",
+      fmt("%zu syncs: p50 %.2f ms, p99 %.2f ms, p99.9 %.2f ms, max %.1f ms", ms.size(), bench::percentile(ms, 0.5),
+          bench::percentile(ms, 0.99), bench::percentile(ms, 0.999), *std::max_element(ms.begin(), ms.end())),
+      "-");
+}
+}  // namespace
+
 int main(int argc, char** argv) {
   const double seconds = argc > 1 ? std::max(0.5, std::atof(argv[1])) : 3.0;
   const bool full = !(argc > 2 && std::string(argv[2]) == "normal");
   std::string templ = (std::filesystem::temp_directory_path() / "wikaf-bench-storage-XXXXXX").string();
   if (!::mkdtemp(templ.data())) return 1;
+  disk_sync_row(templ, 2 * seconds);
 
   // Realistic records: the hour walk's epochs and their estimates with the explanation.
   engine::SimulationOptions so;
