@@ -73,6 +73,7 @@ class Ekf {
   StateVector x_;
   StateMatrix P_;
   bool initialised_ = false;
+  bool covariance_checked_ = false;  ///< P_ passed check() in an update and has not changed since
 };
 
 }  // namespace wikaf::engine

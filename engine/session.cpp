@@ -348,14 +348,17 @@ Estimate Session::process(const Epoch& epoch) {
       add_flag(est, "FILTER_RESET");
     }
     aug_noise_.previous_gnss_bias_sigma_m = aug_noise_.gnss_bias_sigma_m;
-    F_total = step->F;
+    if (opt_.keep_history) F_total = step->F;
     if (causal && control) {  // the control reading, used as the turn or not
       est.readings.push_back({slot_name("compass", opt_.control_compass), cd.verdict, cd.sigma, control_ok && u_known,
                               std::nullopt, 0.0});
     }
   }
-  const StateVector x_pred = ekf_.initialised() ? ekf_.x() : StateVector();
-  const StateMatrix P_pred = ekf_.initialised() ? ekf_.P() : StateMatrix();
+  // The prediction and its transition, kept only for the smoother's history (a live session keeps
+  // none, and a 15 x 15 copy per epoch is not free).
+  StateVector x_pred;
+  StateMatrix P_pred;
+  if (opt_.keep_history && ekf_.initialised()) x_pred = ekf_.x(), P_pred = ekf_.P();
 
   if (!ekf_.initialised() && frame_) initialise(epoch, fixes, verdicts, est);
   const bool fresh = ekf_.initialised() && !was_initialised;

@@ -6,8 +6,13 @@
 
 namespace wikaf::engine {
 
-StateMatrix sandwich_product(const StateMatrix& F, const StateMatrix& P) {
-  const int n = static_cast<int>(F.rows());
+namespace {
+
+/// sandwich_product for N states (N = 0: any number, n): with N known at compile time the column
+/// loops unroll and vectorise.
+template <int N>
+void sandwich_product_n(const StateMatrix& F, const StateMatrix& P, StateMatrix& out) {
+  const int n = N > 0 ? N : static_cast<int>(F.rows());
   int nz[kMaxStates][kMaxStates];
   int count[kMaxStates];
   for (int i = 0; i < n; ++i) {
@@ -15,15 +20,53 @@ StateMatrix sandwich_product(const StateMatrix& F, const StateMatrix& P) {
     for (int k = 0; k < n; ++k)
       if (F(i, k) != 0.0) nz[i][count[i]++] = k;
   }
+  // On plain column-major arrays (Eigen's column expressions of a bounded dynamic size cost more
+  // than the few products here); every element is the same sum, in the same order, from 0.
   // A = P F' column by column (P symmetric): A(:, i) = sum_k F(i, k) P(:, k).
-  StateMatrix A = StateMatrix::Zero(n, n);
+  const double* p = P.data();
+  double A[kMaxStates * kMaxStates];
+  for (int i = 0; i < n; ++i) {
+    double* a = A + i * n;
+    for (int r = 0; r < n; ++r) a[r] = 0.0;
+    for (int t = 0; t < count[i]; ++t) {
+      const int k = nz[i][t];
+      const double f = F(i, k);
+      const double* pk = p + k * n;
+      for (int r = 0; r < n; ++r) a[r] += f * pk[r];
+    }
+  }
+  // F P F' = F A = (A' F')': out(:, i) = sum_k F(i, k) A'(:, k), A' formed explicitly so that the
+  // sums run down contiguous columns.
+  double At[kMaxStates * kMaxStates];
   for (int i = 0; i < n; ++i)
-    for (int t = 0; t < count[i]; ++t) A.col(i) += F(i, nz[i][t]) * P.col(nz[i][t]);
-  // F P F' = F A = (A' F')', and it is symmetric: out(:, i) = sum_k F(i, k) A'(:, k).
-  const StateMatrix At = A.transpose();
-  StateMatrix out = StateMatrix::Zero(n, n);
-  for (int i = 0; i < n; ++i)
-    for (int t = 0; t < count[i]; ++t) out.col(i) += F(i, nz[i][t]) * At.col(nz[i][t]);
+    for (int r = 0; r < n; ++r) At[r * n + i] = A[i * n + r];
+  out.resize(n, n);
+  double* o = out.data();
+  for (int i = 0; i < n; ++i) {
+    double* oi = o + i * n;
+    for (int r = 0; r < n; ++r) oi[r] = 0.0;
+    for (int t = 0; t < count[i]; ++t) {
+      const int k = nz[i][t];
+      const double f = F(i, k);
+      const double* ak = At + k * n;
+      for (int r = 0; r < n; ++r) oi[r] += f * ak[r];
+    }
+  }
+}
+
+}  // namespace
+
+StateMatrix sandwich_product(const StateMatrix& F, const StateMatrix& P) {
+  StateMatrix out;
+  // The sizes the layouts produce (for_model: 11 to 15) at compile time.
+  switch (F.rows()) {
+    case 11: sandwich_product_n<11>(F, P, out); break;
+    case 12: sandwich_product_n<12>(F, P, out); break;
+    case 13: sandwich_product_n<13>(F, P, out); break;
+    case 14: sandwich_product_n<14>(F, P, out); break;
+    case 15: sandwich_product_n<15>(F, P, out); break;
+    default: sandwich_product_n<0>(F, P, out); break;
+  }
   return out;
 }
 
