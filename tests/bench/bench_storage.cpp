@@ -27,19 +27,24 @@ using bench::row;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-/// The disk under the database: latency of fdatasync after a 16 KB append, as a commit of the WAL
-/// pays it (synchronous=FULL). Its tail bounds the tail of every answer that waits for a commit.
+/// The disk under the database: latency of fdatasync after a 16 KB write into a file of 4 MB
+/// written before, as a commit pays it (synchronous=FULL) when SQLite reuses its WAL from the start.
+/// Its tail bounds the tail of every answer that waits for a commit.
 void disk_sync_row(const std::string& dir, double seconds) {
   const std::string path = dir + "/fsync-probe.bin";
   const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
   if (fd < 0) return;
   std::vector<char> block(16384, 'x');
+  constexpr off_t kFileBytes = 4 << 20;
+  for (off_t at = 0; at < kFileBytes; at += static_cast<off_t>(block.size()))
+    if (::pwrite(fd, block.data(), block.size(), at) != static_cast<ssize_t>(block.size())) break;
+  ::fsync(fd);
   std::vector<double> ms;
   off_t at = 0;
   const auto t0 = Clock::now();
   while (std::chrono::duration<double>(Clock::now() - t0).count() < seconds) {
     if (::pwrite(fd, block.data(), block.size(), at) != static_cast<ssize_t>(block.size())) break;
-    at += static_cast<off_t>(block.size());
+    at = (at + static_cast<off_t>(block.size())) % kFileBytes;
     const auto a = Clock::now();
     if (::fdatasync(fd) != 0) break;
     ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - a).count());
@@ -47,7 +52,7 @@ void disk_sync_row(const std::string& dir, double seconds) {
   ::close(fd);
   std::filesystem::remove(path);
   if (ms.empty()) return;
-  row("storage", "disk: fdatasync after a 16 KB append (the WAL commit's wait)",
+  row("storage", "disk: fdatasync after a 16 KB overwrite (a WAL commit's wait)",
       fmt("%zu syncs: p50 %.2f ms, p99 %.2f ms, p99.9 %.2f ms, max %.1f ms", ms.size(), bench::percentile(ms, 0.5),
           bench::percentile(ms, 0.99), bench::percentile(ms, 0.999), *std::max_element(ms.begin(), ms.end())),
       "-");
