@@ -121,6 +121,9 @@ class Prefilter {
   /// Judges one epoch. Must not keep state between calls; thread-safe.
   virtual PrefilterOutput assess(const PrefilterInput& in) const = 0;
   virtual std::string name() const = 0;
+  /// False if assess never reads in.prediction: the session then leaves it empty and saves the
+  /// predicted covariance, F P F' + Q (about 14 % of an epoch's instructions).
+  virtual bool reads_prediction() const { return true; }
 };
 
 /// The a priori decisions every prefilter starts from: all readings accepted with the sigmas of
@@ -133,6 +136,7 @@ class PassThroughPrefilter final : public Prefilter {
  public:
   PrefilterOutput assess(const PrefilterInput& in) const override { return default_decisions(in); }
   std::string name() const override { return "pass-through"; }
+  bool reads_prediction() const override { return false; }  // default_decisions does not
 };
 
 }  // namespace wikaf::engine

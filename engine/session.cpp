@@ -318,8 +318,9 @@ Estimate Session::process(const Epoch& epoch) {
   Prediction prediction;
   if (ekf_.initialised() && dt > 0) {
     step = predict_step(dt, u, u_known ? u_sigma : opt_.unknown_turn_sigma_rad, u_known);
-    prediction = make_prediction(step->x, step->F * ekf_.P() * step->F.transpose() + step->Q);
-  } else if (ekf_.initialised()) {
+    if (prefilter_->reads_prediction())
+      prediction = make_prediction(step->x, step->F * ekf_.P() * step->F.transpose() + step->Q);
+  } else if (ekf_.initialised() && prefilter_->reads_prediction()) {
     prediction = make_prediction(ekf_.x(), ekf_.P());
   }
 
