@@ -1,6 +1,7 @@
 #include "server/json_codec.hpp"
 
 #include <charconv>
+#include <climits>
 #include <cmath>
 #include <cstdint>
 #include <string_view>
@@ -281,10 +282,15 @@ namespace {
 // strings without escapes or bytes above 0x7f, numbers of at most 18 digits for integers, objects
 // without duplicate keys, at most kMaxFlatDepth levels. For anything else, and for every input
 // that does not decode cleanly, the caller runs the DOM path instead, which is the reference: the
-// answers, errors included, are the DOM's by construction (tests/service/test_json_codec.cpp and
+// answers, errors included, are the DOM's by construction (tests/service/test_epoch_decoder.cpp and
 // the epoch fuzz target compare the two).
 
 constexpr int kMaxFlatDepth = 8;
+// Epochs and messages are small: an epoch has 7 members, a reading at most 9, an array inside an
+// epoch 2 elements. Past these bounds the fast path declines, so that a hostile text costs the DOM's
+// O(n log n) and memory, not the duplicate check's O(n^2) or an arena node per element.
+constexpr int kMaxFlatMembers = 32;
+constexpr int kMaxFlatNestedElements = 8;
 
 struct FlatNode {
   enum class Kind : std::uint8_t { null, boolean, integer, real, string, array, object };
@@ -364,6 +370,8 @@ class FlatParser {
         }
         if (depth + 1 >= kMaxFlatDepth) return -1;
         for (int last = -1;;) {
+          if (arena_[idx].count >= (object ? kMaxFlatMembers : depth == 0 ? INT_MAX : kMaxFlatNestedElements))
+            return -1;
           std::string_view key;
           if (object) {
             skip_whitespace();
@@ -371,6 +379,10 @@ class FlatParser {
             skip_whitespace();
             if (p_ == end_ || *p_ != ':') return -1;
             ++p_;
+          }
+          if (!object && depth == 0) {  // a batch: its elements are epochs, objects
+            skip_whitespace();
+            if (p_ == end_ || *p_ != '{') return -1;
           }
           const int child = value(depth + 1);
           if (child < 0) return -1;
@@ -677,7 +689,8 @@ std::optional<DecodeError> dom_decode_epochs_into(const std::string& text, std::
       if (!decode_epoch_json(j[i], e, c, at)) return c.error;
       out.push_back(std::move(e));
     }
-    if (texts && (!split_array_elements(text, first, *texts) || texts->size() != j.size()))
+    const std::size_t texts_before = texts ? texts->size() : 0;
+    if (texts && (!split_array_elements(text, first, *texts) || texts->size() - texts_before != j.size()))
       return DecodeError{"", "the batch could not be split into epochs", false};
     return std::nullopt;
   }
@@ -761,6 +774,12 @@ bool decode_client_message(const std::string& text, ClientMessage& out) {
 }
 
 }  // namespace reference
+
+bool fast_path_decodes(const std::string& text) {
+  std::vector<eng::Epoch> epochs;
+  std::vector<std::string> texts;
+  return fast_decode_epochs(text, epochs, &texts);
+}
 
 std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<eng::Epoch>& out,
                                          std::vector<std::string>* texts) {

@@ -55,6 +55,8 @@ std::optional<DecodeError> decode_epochs(const std::string& text, std::vector<en
                                          std::vector<std::string>* texts = nullptr);
 bool decode_client_message(const std::string& text, ClientMessage& out);
 }  // namespace reference
+/// For tests: true if decode_epochs answers the text through its fast path, without the DOM.
+bool fast_path_decodes(const std::string& text);
 
 std::string encode_epoch(const engine::Epoch& e);
 std::string encode_truth(const engine::SimTruth& t);

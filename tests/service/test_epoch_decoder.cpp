@@ -214,9 +214,13 @@ class Writer {
   std::mt19937 rng_;
 };
 
-void expect_same_epochs(const std::string& text) {
+void expect_same_epochs(const std::string& text, bool with_earlier = false) {
   std::vector<engine::Epoch> fast, ref;
   std::vector<std::string> fast_texts, ref_texts;
+  if (with_earlier) {  // a caller's vectors that already hold something
+    fast.resize(2), ref.resize(2);
+    fast_texts = ref_texts = {"earlier", "texts"};
+  }
   const auto fast_err = decode_epochs(text, fast, &fast_texts);
   const auto ref_err = reference::decode_epochs(text, ref, &ref_texts);
   ASSERT_EQ(describe(fast_err, fast, fast_texts), describe(ref_err, ref, ref_texts)) << "text: " << text;
@@ -239,7 +243,7 @@ TEST(EpochDecoderFastPath, GivesTheReferencesAnswersOnGeneratedBatches) {
   int mutants_valid = 0;
   for (int i = 0; i < 3000; ++i) {
     const std::string text = w.batch();
-    ASSERT_NO_FATAL_FAILURE(expect_same_epochs(text));
+    ASSERT_NO_FATAL_FAILURE(expect_same_epochs(text, i % 7 == 0));
     const std::string mutant = w.mutate(text);
     ASSERT_NO_FATAL_FAILURE(expect_same_epochs(mutant));
     std::vector<engine::Epoch> e;
@@ -288,6 +292,49 @@ TEST(EpochDecoderFastPath, GivesTheReferencesAnswersOnEdgeCases) {
                                std::string("{\"type\":\"attach\",\"explain\":null}"), std::string("[1]"), std::string("1")}) {
     ASSERT_NO_FATAL_FAILURE(expect_same_message(t));
   }
+}
+
+TEST(EpochDecoderFastPath, TakesOrdinaryUploads) {
+  // What clients send: the service's own epoch encoding, as an array (compact or pretty) and as
+  // JSON lines. These must not fall back to the DOM, or the fast path would only be tested, not used.
+  std::vector<std::string> epochs;
+  for (int i = 0; i < 20; ++i) {
+    engine::Epoch e;
+    e.t_s = 100.0 + 0.5 * i;
+    e.seq = i;
+    e.gnss = {{0, 48.2 + 1e-6 * i, 16.37, 180.5, 3.0, 9, 1.1, 1.3, 0.25}, {1, 48.2, 16.37 + 1e-6 * i, {}, 8.0, {}, {}, {}, {}}};
+    e.compass = {{0, 0.5, 48.0}, {1, 0.52, {}}};
+    e.pressure = {{0, 1013.25, 12.5}, {1, 1013.1, {}}};
+    e.steps = engine::StepReading{1000 + i, 0.72};
+    if (i == 3) e.anchor = engine::Anchor{48.2, 16.37, 2, 0.5};
+    epochs.push_back(encode_epoch(e));
+  }
+  std::string array = "[", pretty = "[\n", lines;
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    array += (i ? "," : "") + epochs[i];
+    pretty += std::string(i ? ",\n  " : "  ") + epochs[i];
+    lines += epochs[i] + (i % 2 ? "\r\n" : "\n");
+  }
+  array += "]", pretty += "\n]\n";
+  for (const std::string& t : {array, pretty, lines, epochs[0]}) {
+    EXPECT_TRUE(fast_path_decodes(t)) << t.substr(0, 200);
+    ASSERT_NO_FATAL_FAILURE(expect_same_epochs(t));
+  }
+}
+
+TEST(EpochDecoderFastPath, DeclinesLargeObjectsAndArraysSoThatHostileTextsCostTheDomsTime) {
+  // The duplicate-key check is quadratic in an object's members: an object of 80,000 keys took 45 s.
+  std::string members = "{\"t_s\":1";
+  for (int k = 0; k < 31; ++k) members += ",\"k" + std::to_string(k) + "\":0";
+  EXPECT_FALSE(fast_path_decodes("[" + members + "}]")) << "32 members: declined";
+  EXPECT_FALSE(fast_path_decodes(members + ",\"truth\":{}}")) << "a line too";
+  std::string nested = "{\"t_s\":1,\"gnss\":[";
+  for (int k = 0; k < 9; ++k) nested += std::string(k ? "," : "") + "0";
+  EXPECT_FALSE(fast_path_decodes(nested + "]}")) << "9 elements in an epoch's array: declined";
+  EXPECT_FALSE(fast_path_decodes("[0,0,0]")) << "a batch's elements are objects";
+  EXPECT_TRUE(fast_path_decodes("[{\"t_s\":1},{\"t_s\":2}]"));
+  ASSERT_NO_FATAL_FAILURE(expect_same_epochs("[" + members + "}]"));
+  ASSERT_NO_FATAL_FAILURE(expect_same_message(members + "}"));
 }
 
 }  // namespace
