@@ -16,6 +16,11 @@ void Metrics::observe_request(const std::string& route, const std::string& metho
   h.sum_s += duration_s;
 }
 
+void Metrics::set_histogram(const std::string& name, const std::string& help, std::function<HistogramReading()> read) {
+  std::lock_guard lock(mutex_);
+  histograms_[name] = ExternalHistogram{help, std::move(read)};
+}
+
 void Metrics::set_gauge(const std::string& name, const std::string& help, std::function<double()> read) {
   std::lock_guard lock(mutex_);
   gauges_[name] = Gauge{help, std::move(read)};
@@ -34,6 +39,14 @@ std::string Metrics::render() const {
   std::lock_guard lock(mutex_);
   for (const auto& [name, g] : gauges_)
     o << "# HELP " << name << " " << g.help << "\n# TYPE " << name << " gauge\n" << name << " " << g.read() << "\n";
+  for (const auto& [name, h] : histograms_) {
+    const HistogramReading r = h.read();
+    o << "# HELP " << name << " " << h.help << "\n# TYPE " << name << " histogram\n";
+    for (std::size_t i = 0; i < r.bounds_s.size() && i < r.at_most.size(); ++i)
+      o << name << "_bucket{le=\"" << r.bounds_s[i] << "\"} " << r.at_most[i] << "\n";
+    o << name << "_bucket{le=\"+Inf\"} " << r.count << "\n" << name << "_sum " << r.sum_s << "\n"
+      << name << "_count " << r.count << "\n";
+  }
   o << "# HELP wikaf_http_requests_total HTTP requests by route, method and status class.\n"
     << "# TYPE wikaf_http_requests_total counter\n";
   for (const auto& [labels, n] : requests_) o << "wikaf_http_requests_total{" << labels << "} " << n << "\n";

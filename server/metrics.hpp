@@ -8,6 +8,7 @@
 #include <map>
 #include <mutex>
 #include <string>
+#include <vector>
 
 namespace wikaf::app {
 
@@ -23,6 +24,14 @@ class Metrics {
   void add_ws_message() { ++ws_messages_; }
   /// Gauges read at render time (sessions open, WebSocket connections, ...).
   void set_gauge(const std::string& name, const std::string& help, std::function<double()> read);
+  /// A histogram kept elsewhere (the storage writer's), read at render time.
+  struct HistogramReading {
+    std::vector<double> bounds_s;          ///< upper bounds
+    std::vector<std::uint64_t> at_most;    ///< cumulative counts, one per bound
+    std::uint64_t count = 0;
+    double sum_s = 0.0;
+  };
+  void set_histogram(const std::string& name, const std::string& help, std::function<HistogramReading()> read);
   std::string render() const;
 
  private:
@@ -39,6 +48,11 @@ class Metrics {
     std::function<double()> read;
   };
   std::map<std::string, Gauge> gauges_;
+  struct ExternalHistogram {
+    std::string help;
+    std::function<HistogramReading()> read;
+  };
+  std::map<std::string, ExternalHistogram> histograms_;
   std::atomic<std::uint64_t> epochs_processed_{0}, epochs_replayed_{0}, rate_limited_{0}, ws_messages_{0};
 };
 

@@ -63,6 +63,20 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   SessionManager* sessions = impl->sessions.get();
   impl->metrics.set_gauge("wikaf_sessions_open", "Sessions open (in memory).",
                           [sessions] { return static_cast<double>(sessions->open_count()); });
+  Storage* storage = impl->storage.get();
+  const auto writer_histogram = [storage](WriterHistogram WriterStats::*which) {
+    return [storage, which] {
+      const WriterHistogram h = storage->writer_stats().*which;
+      return Metrics::HistogramReading{std::vector<double>(kWriterBuckets_s.begin(), kWriterBuckets_s.end()),
+                                       std::vector<std::uint64_t>(h.at_most.begin(), h.at_most.end()), h.count, h.sum_s};
+    };
+  };
+  impl->metrics.set_histogram("wikaf_storage_commit_duration_seconds",
+                              "Group commits of the storage writer, BEGIN to COMMIT done (fsync included).",
+                              writer_histogram(&WriterStats::commit));
+  impl->metrics.set_histogram("wikaf_storage_write_wait_seconds",
+                              "Writes (one per request or message), queued to committed.",
+                              writer_histogram(&WriterStats::wait));
   impl->api = std::make_unique<RestApi>(
       *impl->storage, *impl->sessions, impl->metrics,
       RestApiOptions{config.max_batch_epochs, config.rate_per_s, config.rate_burst, true});

@@ -3,6 +3,7 @@
 
 #include <sqlite3.h>
 
+#include <chrono>
 #include <condition_variable>
 #include <deque>
 #include <future>
@@ -249,6 +250,7 @@ struct Storage::Impl {
   struct Pending {
     WriteBatch batch;
     std::promise<std::string> done;
+    std::chrono::steady_clock::time_point queued_at = std::chrono::steady_clock::now();
   };
   std::mutex queue_mutex;
   std::condition_variable queue_cv;
@@ -484,6 +486,7 @@ struct Storage::Impl {
         }
       }
       std::vector<std::string> results(group.size());
+      const auto begun = std::chrono::steady_clock::now();
       if (std::string error = run("BEGIN IMMEDIATE"); !error.empty()) {
         for (auto& p : group) p->done.set_value("begin: " + error);
         continue;
@@ -500,9 +503,12 @@ struct Storage::Impl {
           if (r.empty()) r = "commit: " + error;
       }
       {
+        const auto committed = std::chrono::steady_clock::now();
         std::lock_guard lock(queue_mutex);
         ++stats.commits;
         stats.batches += group.size();
+        stats.commit.observe(std::chrono::duration<double>(committed - begun).count());
+        for (const auto& p : group) stats.wait.observe(std::chrono::duration<double>(committed - p->queued_at).count());
       }
       for (std::size_t i = 0; i < group.size(); ++i) group[i]->done.set_value(results[i]);
     }

@@ -281,6 +281,10 @@ void WsServer::Impl::do_accept() {
     if (ec) {
       if (ec == net::error::operation_aborted) return;
     } else {
+      // An answer is one small frame: without TCP_NODELAY, Nagle may hold it until the client's
+      // delayed ACK of the previous one (40 ms), as with HTTP (http_server.cpp).
+      beast::error_code ignored;
+      socket.set_option(tcp::no_delay(true), ignored);
       std::make_shared<WsConnection>(std::move(socket), self)->run();
     }
     if (self->acceptor.is_open()) self->do_accept();
@@ -369,6 +373,7 @@ bool WsClient::connect(const std::string& host, int port, const std::string& pat
     tcp::resolver resolver(impl_->ioc);
     auto results = resolver.resolve(host, std::to_string(port));
     net::connect(impl_->ws.next_layer(), results.begin(), results.end());
+    impl_->ws.next_layer().set_option(tcp::no_delay(true));
     if (!bearer.empty())
       impl_->ws.set_option(websocket::stream_base::decorator(
           [bearer](websocket::request_type& req) { req.set(http::field::authorization, "Bearer " + bearer); }));

@@ -361,6 +361,8 @@ class WsConn : public std::enable_shared_from_this<WsConn> {
   void fail_connect() { ++run_.connect_errors; }
   void on_connect(beast::error_code ec) {
     if (ec) return fail_connect();
+    beast::error_code ignored;
+    beast::get_lowest_layer(ws_).socket().set_option(tcp::no_delay(true), ignored);
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
     ws_.async_handshake("127.0.0.1", "/v1/ws", [self = shared_from_this()](beast::error_code ec2) {
       if (ec2) return self->fail_connect();
@@ -540,6 +542,26 @@ void ws_benchmark(const Options& o, const std::vector<std::string>& epochs, int 
           rss_opened / 1024.0, rss_after / 1024.0, kb_per_session,
           static_cast<double>(rss_opened - rss_before) / std::max<std::size_t>(1, opened)),
       n == 5000 ? verdict("≤64 KB/session", kb_per_session <= 64.0) : "-");
+  // The storage writer's own histograms (GET /metrics, the server's whole run): how long commits
+  // took and how long each message's write waited for its commit.
+  if (auto m = client(server.port())->Get("/metrics"); m && m->status == 200) {
+    auto share_at_most = [&](const std::string& name, const char* le) {
+      auto value_of = [&](const std::string& line_start) -> double {
+        const auto at = m->body.find("\n" + line_start);
+        return at == std::string::npos ? -1 : std::atof(m->body.c_str() + at + 1 + line_start.size());
+      };
+      const double count = value_of(name + "_count ");
+      const double le_n = value_of(name + "_bucket{le=\"" + le + "\"} ");
+      return count > 0 && le_n >= 0 ? 100.0 * le_n / count : -1.0;
+    };
+    const std::string c = "wikaf_storage_commit_duration_seconds", w = "wikaf_storage_write_wait_seconds";
+    row(area, "storage writer (the server's /metrics): group commits and each write's wait for its commit",
+        fmt("commits within 5 / 25 / 100 ms: %.2f / %.2f / %.2f %%; writes committed within 5 / 25 / 100 ms: "
+            "%.2f / %.2f / %.2f %%",
+            share_at_most(c, "0.005"), share_at_most(c, "0.025"), share_at_most(c, "0.1"), share_at_most(w, "0.005"),
+            share_at_most(w, "0.025"), share_at_most(w, "0.1")),
+        "-");
+  }
 }
 
 // ---- storage and start-up --------------------------------------------------------------------

@@ -70,6 +70,17 @@ TEST_F(RestApiTest, HealthAndMetrics) {
   EXPECT_NE(r.body.find("# TYPE wikaf_http_request_duration_seconds histogram"), std::string::npos);
   EXPECT_NE(r.body.find("wikaf_http_request_duration_seconds_bucket{route=\"/v1/sessions\",le=\"+Inf\"} 1"),
             std::string::npos);
+  // The storage writer's histograms: the key, the session and the batch were each one write.
+  for (const std::string name : {"wikaf_storage_commit_duration_seconds", "wikaf_storage_write_wait_seconds"}) {
+    EXPECT_NE(r.body.find("# TYPE " + name + " histogram"), std::string::npos) << r.body;
+    const auto count_at = r.body.find("\n" + name + "_count ");
+    const auto inf_at = r.body.find("\n" + name + "_bucket{le=\"+Inf\"} ");
+    ASSERT_NE(count_at, std::string::npos) << r.body;
+    ASSERT_NE(inf_at, std::string::npos) << r.body;
+    const long count = std::atol(r.body.c_str() + count_at + name.size() + 8);
+    EXPECT_GE(count, name == "wikaf_storage_write_wait_seconds" ? 3 : 1) << r.body;
+    EXPECT_EQ(std::atol(r.body.c_str() + inf_at + name.size() + 19), count) << r.body;
+  }
   EXPECT_EQ(r.body.find("alice"), std::string::npos) << "no per-user labels";
   EXPECT_EQ(r.body.find(id), std::string::npos) << "no per-session labels";
 }
