@@ -10,6 +10,7 @@
 #include <map>
 #include <mutex>
 #include <thread>
+#include <unordered_map>
 
 namespace wikaf::app {
 namespace {
@@ -246,6 +247,27 @@ struct Storage::Impl {
   sqlite3* writer_db = nullptr;
   sqlite3* reader_db = nullptr;
   std::mutex reader_mutex;
+
+  // Known keys, by hash, as last read. Every HTTP request and every WebSocket message checks its
+  // key; through the one reader connection that made each of them wait behind any query (a track
+  // export holds it for 60 ms) and behind SQLite's busy waits. A key written here (created or
+  // revoked) clears the cache when its commit is done, so the service's own changes take effect at
+  // once; a change made by another process (`wikaf keys revoke` on the file) within kKeyCacheTtl_s.
+  // Unknown keys are not cached: guessing costs a query, as before, and cannot fill memory.
+  static constexpr double kKeyCacheTtl_s = 1.0;
+  static constexpr std::size_t kKeyCacheMax = 10000;
+  struct CachedKey {
+    KeyRecord record;
+    std::chrono::steady_clock::time_point read_at;
+  };
+  std::mutex key_cache_mutex;
+  std::unordered_map<std::string, CachedKey> key_cache;
+  std::uint64_t key_cache_generation = 0;  ///< a read older than the last clear is not cached
+  void clear_key_cache() {
+    std::lock_guard lock(key_cache_mutex);
+    key_cache.clear();
+    ++key_cache_generation;
+  }
 
   struct Pending {
     WriteBatch batch;
@@ -510,6 +532,11 @@ struct Storage::Impl {
         stats.commit.observe(std::chrono::duration<double>(committed - begun).count());
         for (const auto& p : group) stats.wait.observe(std::chrono::duration<double>(committed - p->queued_at).count());
       }
+      for (const auto& p : group)  // before anyone is told: a revoked key is refused from now on
+        if (!p->batch.insert_keys.empty() || !p->batch.revoke_keys.empty()) {
+          clear_key_cache();
+          break;
+        }
       for (std::size_t i = 0; i < group.size(); ++i) group[i]->done.set_value(results[i]);
     }
   }
@@ -624,11 +651,32 @@ std::optional<EpochRecord> Storage::epoch_by_seq(const std::string& session_id, 
 }
 
 std::optional<KeyRecord> Storage::key_by_hash(const std::string& hash_hex) {
-  std::lock_guard lock(impl_->reader_mutex);
-  Statement s(impl_->reader_db, (std::string("SELECT ") + kKeyColumns + " FROM api_keys WHERE hash_hex = ?").c_str());
-  s.bind(1, hash_hex);
-  if (s.step() != SQLITE_ROW) return std::nullopt;
-  return read_key(s);
+  const auto now = std::chrono::steady_clock::now();
+  std::uint64_t generation;
+  {
+    std::lock_guard lock(impl_->key_cache_mutex);
+    generation = impl_->key_cache_generation;
+    auto it = impl_->key_cache.find(hash_hex);
+    if (it != impl_->key_cache.end() &&
+        std::chrono::duration<double>(now - it->second.read_at).count() < Impl::kKeyCacheTtl_s)
+      return it->second.record;
+  }
+  std::optional<KeyRecord> rec;
+  {
+    std::lock_guard lock(impl_->reader_mutex);
+    Statement s(impl_->reader_db, (std::string("SELECT ") + kKeyColumns + " FROM api_keys WHERE hash_hex = ?").c_str());
+    s.bind(1, hash_hex);
+    if (s.step() == SQLITE_ROW) rec = read_key(s);
+  }
+  std::lock_guard lock(impl_->key_cache_mutex);
+  if (generation != impl_->key_cache_generation) return rec;  // a key changed meanwhile: do not keep it
+  if (!rec) {
+    impl_->key_cache.erase(hash_hex);
+  } else {
+    if (impl_->key_cache.size() >= Impl::kKeyCacheMax) impl_->key_cache.clear();
+    impl_->key_cache[hash_hex] = Impl::CachedKey{*rec, now};
+  }
+  return rec;
 }
 
 std::vector<KeyRecord> Storage::keys() {

@@ -180,5 +180,25 @@ TEST(Keys, VerifiedByHashAndRevocable) {
   EXPECT_FALSE(verify_key(*s, boot));
 }
 
+TEST(Keys, ARevocationByAnotherProcessTakesEffectWithinASecond) {
+  // Keys are cached for a second (each request and WebSocket message checks its key); a revocation
+  // written through another connection to the file, as `wikaf keys revoke` does while the service
+  // runs, is seen once the cached entry is older than that.
+  TempDir dir;
+  std::string error;
+  auto service = Storage::open({dir.file("k.db"), false, 16}, error);
+  ASSERT_TRUE(service) << error;
+  const std::string boot = ensure_bootstrap_admin(*service, "", error);
+  ASSERT_TRUE(verify_key(*service, boot)) << "read and cached";
+  auto other = Storage::open({dir.file("k.db"), false, 16}, error);
+  ASSERT_TRUE(other) << error;
+  WriteBatch b;
+  b.revoke_keys.push_back({verify_key(*other, boot)->key_id, 1.0});
+  ASSERT_EQ(other->write(b), "");
+  EXPECT_FALSE(verify_key(*other, boot)) << "the writing side at once";
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  EXPECT_FALSE(verify_key(*service, boot)) << "the other within the cache's second";
+}
+
 }  // namespace
 }  // namespace wikaf::app
