@@ -271,9 +271,18 @@ HttpResponse RestApi::metrics(const HttpRequest&, const Principal*) {
 }
 
 std::optional<SessionRecord> RestApi::visible_session(const HttpRequest& req, const Principal& p, bool write,
-                                                      HttpResponse& out) {
+                                                      HttpResponse& out, bool open_only) {
   const std::string& id = req.params.at("id");
-  auto rec = storage_.session(id);
+  std::optional<SessionRecord> rec;
+  if (open_only) {
+    if (std::optional<std::string> owner = sessions_.open_session_owner(id)) {
+      rec = SessionRecord{};
+      rec->id = id;
+      rec->user = *owner;
+      rec->state = "open";
+    }
+  }
+  if (!rec) rec = storage_.session(id);
   if (!rec) {
     out = problem(404, "session_not_found", "no session " + id);
     return std::nullopt;
@@ -373,7 +382,7 @@ HttpResponse RestApi::post_epochs(const HttpRequest& req, const Principal* p) {
     return problem(415, "unsupported_media_type",
                    "epochs come as application/json (an array) or application/x-ndjson (JSON lines)");
   HttpResponse out;
-  auto rec = visible_session(req, *p, true, out);
+  auto rec = visible_session(req, *p, true, out, true);
   if (!rec) return out;
   if (rec->state != "open") return problem(409, "session_closed", "session " + rec->id + " is closed");
   std::vector<engine::Epoch> decoded;

@@ -88,8 +88,10 @@ class RestApi {
   HttpResponse get_rule_version(const HttpRequest&, const Principal*);
 
   /// The session if it exists and the principal may see it; else the problem response in out.
+  /// With open_only, an open session's record is its id, user and state only, taken from memory
+  /// (posting epochs, the hot path, then reads nothing from the database).
   std::optional<SessionRecord> visible_session(const HttpRequest& req, const Principal& p, bool write,
-                                               HttpResponse& out);
+                                               HttpResponse& out, bool open_only = false);
 
   Storage& storage_;
   SessionManager& sessions_;

@@ -26,6 +26,8 @@ double steady_now_s() {
 }  // namespace
 
 struct SessionManager::Live {
+  explicit Live(std::string user) : owner(std::move(user)) {}
+  const std::string owner;  ///< record.user, readable without the mutex
   std::mutex mutex;
   SessionRecord record;   ///< progress as committed
   SessionSetup setup;
@@ -91,6 +93,12 @@ std::shared_ptr<SessionManager::Live> SessionManager::find(const std::string& id
   return it == live_.end() ? nullptr : it->second;
 }
 
+std::optional<std::string> SessionManager::open_session_owner(const std::string& session_id) const {
+  auto live = find(session_id);
+  if (!live) return std::nullopt;
+  return live->owner;
+}
+
 std::size_t SessionManager::open_count() const {
   std::shared_lock lock(map_mutex_);
   return live_.size();
@@ -98,7 +106,7 @@ std::size_t SessionManager::open_count() const {
 
 std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord& record, std::string& error,
                                                             std::int64_t* replayed) {
-  auto live = std::make_shared<Live>();
+  auto live = std::make_shared<Live>(record.user);
   live->record = record;
   engine::SessionOptions options;
   if (!session_options_from(record, live->setup, options, error)) return nullptr;

@@ -79,6 +79,8 @@ class SessionManager {
   /// Closes sessions idle for longer than the timeout; returns how many.
   int expire_idle();
   std::size_t open_count() const;
+  /// The user of an open session in memory (nullopt if it is not open here).
+  std::optional<std::string> open_session_owner(const std::string& session_id) const;
   /// Called after each new estimate is committed (session id, user, estimate JSON without explanation).
   void set_listener(std::function<void(const std::string&, const std::string&, const std::string&)> listener);
   RuleBases& rules() const { return rules_; }
