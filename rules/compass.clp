@@ -55,8 +55,12 @@
 
 (defrule compass-pair-inconsistent
   (epoch (c-pair-diff ?diff) (c-pair-sigma ?sd) (c-pair-z ?z&~nil&:(> ?z ?*compass-k-down*)))
-  (compass-reading (s 0) (sigma ?s0) (e-pred ?e0) (z-pred ?z0) (moved ?m0))
-  (compass-reading (s 1) (sigma ?s1) (z-pred ?z1) (moved ?m1))
+  ;; which reading is which is told after the join (a test of every reading's slot would run
+  ;; every epoch)
+  (compass-reading (s ?c0) (sigma ?s0) (e-pred ?e0) (z-pred ?z0) (moved ?m0))
+  (test (eq ?c0 0))
+  (compass-reading (s ?c1) (sigma ?s1) (z-pred ?z1) (moved ?m1))
+  (test (eq ?c1 1))
   =>
   (bind ?a-off (compass-a-is-off ?z0 ?z1 ?m0 ?m1))
   (bind ?f (if (> ?z ?*compass-k-reject*) then 3.0 else 2.0))
@@ -121,7 +125,8 @@
 
 (defrule compass-b-follows-a
   (compass-reading (s 0) (sigma ?s0) (moved ?m&~nil&:(> ?m (* ?*compass-k-down* 1.4142 ?s0))))
-  (compass-reading (s 1) (sigma ?s1))
+  (compass-reading (s ?c1) (sigma ?s1))
+  (test (eq ?c1 1))
   (situation (standstill no))
   =>
   (assert (verdict (sensor compass) (slot 1) (verdict downweight) (sigma (* ?*compass-follow-factor* ?s1))
@@ -150,8 +155,9 @@
   (compass-reading (s ?c) (sigma ?s) (off-sigma ?os) (course-r ?r&~nil)
                    (e-course ?e&:(> ?e ?*compass-course-min-rad*))
                    (course-speed ?v&~nil&:(>= ?v ?*compass-course-speed-mps*)))
-  (situation (gnss-class very_good|good))
-  (test (> ?e (* ?*compass-k-reject* (sqrt (+ (* ?s ?s) (* ?os ?os) (** (/ ?*compass-course-speed-sigma-mps* ?v) 2))))))
+  (situation (gnss-class ?gc))
+  (test (and (or (eq ?gc very_good) (eq ?gc good))
+             (> ?e (* ?*compass-k-reject* (sqrt (+ (* ?s ?s) (* ?os ?os) (** (/ ?*compass-course-speed-sigma-mps* ?v) 2)))))))
   (not (verdict (sensor gnss) (slot ?r) (verdict reject|downweight)))
   =>
   (assert (verdict (sensor compass) (slot ?c) (verdict downweight) (sigma (* 3.0 ?s))

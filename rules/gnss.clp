@@ -119,8 +119,11 @@
 (defrule gnss-pair-inconsistent-decided
   "the receivers disagree; the one further from the prediction (larger innovation test) is wrong"
   (epoch (g-pair-d ?d) (g-pair-t ?T&~nil&:(> ?T ?*gnss-chi2-2-999*)))
-  (gnss-fix (r 0) (innov-t ?t0&~nil))
-  (gnss-fix (r 1) (innov-t ?t1&~nil))
+  ;; which fix is which is told after the join (a test of every fix's slot would run every epoch)
+  (gnss-fix (r ?r0) (innov-t ?t0))
+  (test (and (eq ?r0 0) (neq ?t0 nil)))
+  (gnss-fix (r ?r1) (innov-t ?t1))
+  (test (and (eq ?r1 1) (neq ?t1 nil)))
   =>
   (bind ?bad (if (> ?t0 ?t1) then 0 else 1))
   (assert (verdict (sensor gnss) (slot ?bad) (verdict reject) (code GNSS_PAIR_INCONSISTENT)
@@ -133,8 +136,10 @@
 (defrule gnss-pair-inconsistent-undecided
   "the receivers disagree and there is no prediction to tell which one is wrong"
   (epoch (predicted no) (g-pair-d ?d) (g-pair-t ?T&~nil&:(> ?T ?*gnss-chi2-2-999*)))
-  (gnss-fix (r 0) (sigma ?s0))
-  (gnss-fix (r 1) (sigma ?s1))
+  (gnss-fix (r ?r0) (sigma ?s0))
+  (test (eq ?r0 0))
+  (gnss-fix (r ?r1) (sigma ?s1))
+  (test (eq ?r1 1))
   =>
   (bind ?f (sqrt (/ ?T ?*gnss-chi2-2-95*)))
   (bind ?text (str-cat "The two GNSS receivers are " (f1 ?d) " m apart, more than their accuracies "
@@ -151,7 +156,9 @@
   "far beyond 99.9 %: left to the filter's own gate, which also knows the receiver's slowly varying
    error (its bias state) and re-opens for a stream of fixes that agree with each other; a reject
    here would bypass both (on vienna-tg2 it rejected good eTrex fixes under very good GNSS)"
-  (gnss-fix (r ?r) (innov-t ?T&~nil&:(> ?T ?*gnss-chi2-2-999*)) (innov-d ?d))
+  ;; the same test of the fix as gnss-innovation-downweight's (one test of each fix for both rules)
+  (gnss-fix (r ?r) (innov-t ?T&~nil&:(> ?T ?*gnss-chi2-2-99*)) (innov-d ?d))
+  (test (> ?T ?*gnss-chi2-2-999*))
   =>
   (assert (reason (code GNSS_INNOVATION) (rule gnss-innovation-far) (reading (str-cat "gnss[" ?r "]"))
                   (text (str-cat (receiver-name ?r) " is " (f1 ?d) " m from the predicted position, "
@@ -160,8 +167,8 @@
                                  "it is used.")))))
 
 (defrule gnss-innovation-downweight
-  (gnss-fix (r ?r) (sigma ?s) (innov-d ?d)
-            (innov-t ?T&~nil&:(> ?T ?*gnss-chi2-2-99*)&:(<= ?T ?*gnss-chi2-2-999*)))
+  (gnss-fix (r ?r) (sigma ?s) (innov-d ?d) (innov-t ?T&~nil&:(> ?T ?*gnss-chi2-2-99*)))
+  (test (<= ?T ?*gnss-chi2-2-999*))
   =>
   (bind ?f (sqrt (/ ?T ?*gnss-chi2-2-95*)))
   (assert (verdict (sensor gnss) (slot ?r) (verdict downweight) (sigma (* ?f ?s))

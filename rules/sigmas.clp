@@ -68,9 +68,11 @@
 
 (defrule sigma-compass-gait
   (declare (salience -80))
-  (situation (magnetic no) (gait ?g))
-  (epoch (profile ?p))
-  (test (or (eq ?g running) (neq ?p default)))
+  ;; running, or another profile than the default: two disjoint cases, each told by a constant
+  ;; test of one fact (so the usual epoch, walking under the default profile, stops there)
+  (or (and (situation (magnetic no) (gait ?g&running)) (epoch (profile ?p)))
+      (and (epoch (profile ?p&~default)) (situation (magnetic ?m) (gait ?g))
+           (test (and (eq ?m no) (neq ?g running)))))
   (compass-reading (s ?c) (sigma ?s))
   (sigma-entry (profile ?rp) (sensor compass) (slot ?sl&:(or (= ?sl ?c) (= ?sl -1))) (situation ?g)
                (sigma ?ts) (factor ?tf))
@@ -124,9 +126,12 @@
 
 (defrule sigma-steps-gait
   (declare (salience -80))
-  (situation (gait ?g))
-  (epoch (profile ?p) (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s))
-  (test (or (eq ?g running) (neq ?p default)))
+  ;; running, or another profile than the default: two disjoint cases, the gait told before the
+  ;; join with the epoch, the profile by a constant test of the epoch
+  (or (and (situation (gait ?g)) (test (eq ?g running))
+           (epoch (profile ?p) (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s)))
+      (and (epoch (profile ?p&~default) (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s))
+           (situation (gait ?g)) (test (neq ?g running))))
   (sigma-entry (profile ?rp) (sensor steps) (situation ?g) (sigma ?ts) (factor ?tf))
   (test (sigma-row-applies ?rp ?p steps -1 ?g))
   (test (<> (max ?ts (* ?tf ?s)) ?s))

@@ -66,7 +66,8 @@
   "a good fix shows running speed although the cadence did not"
   (declare (salience 50))
   (gnss-fix (speed ?v&~nil&:(>= ?v ?*situation-run-mps*)) (acc ?a&:(<= ?a ?*situation-run-acc-m*)))
-  ?s <- (situation (gait walking))
+  ?s <- (situation (gait ?g))
+  (test (eq ?g walking))
   =>
   (modify ?s (gait running))
   (assert (flag (code RUNNING) (rule situation-running-gnss)

@@ -35,8 +35,8 @@
   (epoch (steps yes) (steps-delta 0) (dt ?dt&:(> ?dt 0.0)))
   ;; the fix's tests come after the join (they run only in an epoch without steps); satellites
   ;; unknown (nil) or at least 4
-  (gnss-fix (r ?r) (speed ?v&~nil) (acc ?a) (sats ?n&~0&~1&~2&~3))
-  (test (and (>= ?v ?*steps-moving-mps*) (<= ?a ?*steps-moving-acc-m*)))
+  (gnss-fix (r ?r) (speed ?v) (acc ?a) (sats ?n))
+  (test (and (neq ?v nil) (neq ?n 0 1 2 3) (>= ?v ?*steps-moving-mps*) (<= ?a ?*steps-moving-acc-m*)))
   =>
   (modify ?s (standstill no) (gait walking))
   (assert (verdict (sensor steps) (verdict reject) (code STEPS_MISSED) (rule steps-missed)
@@ -51,12 +51,15 @@
   ;; its sigma alone (implied by the full test below, and far cheaper)
   (gnss-fix (r ?r) (la-prev yes) (la-d ?dg) (rel-sigma ?rs)
             (steps-diff ?diff&~nil&:(> ?diff ?*steps-mismatch-min-m*)&:(> ?diff (* ?*steps-k* ?rs))))
-  (epoch (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-delta ?n&~nil&:(> ?n 0)) (step-length ?L)
-         (steps-sigma ?ss) (step-d ?sd) (step-sigma ?sl))
-  (situation (gnss-class very_good|good))
-  (test (> ?diff
-           (* ?*steps-k* (sqrt (+ (* ?rs ?rs) (** (* ?*steps-quantisation* ?L) 2) (* ?n ?sl ?sl)
-                                  (** (* ?*steps-scale-sigma* ?n ?L) 2))))))
+  ;; the epoch's and the situation's tests after the joins too: they run only for such a fix
+  (epoch (steps ?st) (dt ?dt) (steps-delta ?n) (step-length ?L) (steps-sigma ?ss) (step-d ?sd)
+         (step-sigma ?sl))
+  (test (and (eq ?st yes) (> ?dt 0.0) (neq ?n nil) (> ?n 0)))
+  (situation (gnss-class ?gc))
+  (test (and (or (eq ?gc very_good) (eq ?gc good))
+             (> ?diff
+                (* ?*steps-k* (sqrt (+ (* ?rs ?rs) (** (* ?*steps-quantisation* ?L) 2) (* ?n ?sl ?sl)
+                                       (** (* ?*steps-scale-sigma* ?n ?L) 2)))))))
   (not (verdict (sensor gnss) (slot ?r) (verdict reject|downweight)))
   =>
   (bind ?ds (* ?n ?L))

@@ -153,6 +153,11 @@ namespace {
 struct Tmpl {
   void* ptr = nullptr;
   std::unordered_map<std::string, int> index;  // slot name -> 0-based field index
+  /// Every slot's default when each is a constant (a single-field slot with a static default, or
+  /// none, which CLIPS derives from the constraints): a new fact starts as a copy of these, and
+  /// EnvAssignFactSlotDefaults (a slot-by-slot walk with a call per unset slot) is not needed.
+  /// Empty if some slot has a dynamic default, no default or is a multislot: then CLIPS fills them.
+  std::vector<struct field> defaults;
 };
 
 class Env {
@@ -188,22 +193,44 @@ class Env {
   void mark_baseline();
   void clear_epoch_facts();
 
+  /// A new fact of an input template, its slots at their defaults where the template allows
+  /// (see Tmpl::defaults); assert_fact fills the rest.
+  struct fact* new_fact(const Tmpl& t) {
+    struct fact* f = static_cast<struct fact*>(EnvCreateFact(env_, t.ptr));
+    if (f && !t.defaults.empty())
+      std::memcpy(f->theProposition.theFields, t.defaults.data(), t.defaults.size() * sizeof(struct field));
+    return f;
+  }
+  void compute_defaults(Tmpl& t);
+
   // fact writing (fields are written by index, as EnvPutFactSlot does after its name lookup)
   // An index of -1 is a slot the rule base's template does not declare: nothing to write.
   void put_number(struct fact* f, int i, double v) {
     if (i < 0) return;
-    void* hn = EnvAddDouble(env_, v);
-    IncrementFloatCount(hn);  // pinned until the end of the next epoch (see release_pinned_floats)
-    epoch_floats_.push_back(hn);
     f->theProposition.theFields[i].type = FLOAT;
-    f->theProposition.theFields[i].value = hn;
+    f->theProposition.theFields[i].value = float_node(v);
   }
-  /// Every float the bridge writes stays in CLIPS's symbol table until the end of the next epoch
-  /// (one count of ours, taken when it is written, so whatever the rules retract or modify it
-  /// cannot be freed under us). Many values repeat from epoch to epoch (sigmas, accuracies, dt,
-  /// step length); CLIPS would otherwise free each of them with the epoch's facts, and hash and
-  /// allocate it again in the next epoch. At the end of an epoch this lets the previous epoch's go.
-  void release_pinned_floats();
+  /// The CLIPS float node of v. The bridge keeps the nodes it has written in a small table of its
+  /// own, by bit pattern, each with one count of ours: many values repeat from epoch to epoch
+  /// (sigmas, accuracies, dt, step length), and for those CLIPS's EnvAddDouble (a byte-wise hash
+  /// and a bucket search) and the freeing and re-allocating of the node with each epoch's facts
+  /// are skipped. The node is the one CLIPS itself would return: it stays in CLIPS's float table
+  /// while the bridge holds its count, and EnvAddDouble finds a value by its bits' hash. A node
+  /// pushed out of the table keeps our count until the end of the epoch (release_evicted_floats),
+  /// so whatever the rules retract or modify, no node a fact of this epoch holds is freed under us.
+  void* float_node(double v) {
+    std::uint64_t bits;
+    std::memcpy(&bits, &v, sizeof bits);
+    FloatEntry& e = float_cache_[(bits * 0x9E3779B97F4A7C15ull) >> (64 - kFloatCacheBits)];
+    if (e.hn && e.bits == bits) return e.hn;
+    void* hn = EnvAddDouble(env_, v);
+    IncrementFloatCount(hn);
+    if (e.hn) evicted_floats_.push_back(e.hn);
+    e.bits = bits;
+    e.hn = hn;
+    return hn;
+  }
+  void release_evicted_floats();
   void put_integer(struct fact* f, int i, long long v) {
     if (i < 0) return;
     f->theProposition.theFields[i].type = INTEGER;
@@ -219,7 +246,7 @@ class Env {
     if (v && std::isfinite(*v)) put_number(f, i, *v);
     else put_symbol(f, i, sym_nil_);
   }
-  bool assert_fact(struct fact* f);
+  bool assert_fact(struct fact* f, const Tmpl& t);
 
   std::string symbol_slot(struct fact* f, int i) const;
   double number_slot(struct fact* f, int i, double fallback) const;
@@ -265,14 +292,39 @@ class Env {
   long long baseline_index_ = 0;  // facts up to this index are the rule base's own (deffacts)
   std::size_t baseline_count_ = 0;
   std::vector<void*> scratch_;
-  std::vector<void*> epoch_floats_;   // floats written in this epoch, one count of ours each
-  std::vector<void*> pinned_floats_;  // the previous epoch's, released at the end of this one
+  struct FloatEntry {
+    std::uint64_t bits = 0;
+    void* hn = nullptr;  // one count of ours
+  };
+  static constexpr int kFloatCacheBits = 10;
+  std::array<FloatEntry, std::size_t{1} << kFloatCacheBits> float_cache_{};
+  std::vector<void*> evicted_floats_;  // pushed out of float_cache_ in this epoch, still counted
 };
 
-void Env::release_pinned_floats() {
-  for (void* hn : pinned_floats_) DecrementFloatCount(env_, static_cast<FLOAT_HN*>(hn));
-  pinned_floats_.swap(epoch_floats_);
-  epoch_floats_.clear();
+void Env::release_evicted_floats() {
+  for (void* hn : evicted_floats_) DecrementFloatCount(env_, static_cast<FLOAT_HN*>(hn));
+  evicted_floats_.clear();
+}
+
+void Env::compute_defaults(Tmpl& t) {
+  t.defaults.clear();
+  auto* d = static_cast<struct deftemplate*>(t.ptr);
+  if (!d || d->implied) return;
+  std::vector<struct field> row;
+  for (struct templateSlot* s = d->slotList; s; s = s->next) {
+    if (s->multislot || s->noDefault || s->defaultDynamic) return;  // CLIPS fills these fact by fact
+    DATA_OBJECT v;
+    if (!DeftemplateSlotDefault(env_, d, s, &v, FALSE)) return;
+    if (v.type == MULTIFIELD) return;
+    struct field fld;
+    fld.type = static_cast<unsigned short>(v.type);
+    fld.value = v.value;
+    row.push_back(fld);
+  }
+  if (row.size() != d->numberOfSlots) return;
+  // The defaults stay alive as long as the environment: one count of ours on each.
+  for (const struct field& fld : row) AtomInstall(env_, fld.type, fld.value);
+  t.defaults = std::move(row);
 }
 
 int Env::router_query(void* env, const char* logical_name) {
@@ -493,6 +545,7 @@ bool Env::resolve(std::vector<LoadError>& errors) {
   sym_yes_ = symbol("yes");
   sym_no_ = symbol("no");
   sym_nil_ = symbol("nil");
+  for (Tmpl* t : {&epoch_, &gnss_fix_, &compass_reading_, &context_, &prediction_, &situation_}) compute_defaults(*t);
   return errors.size() == before;
 }
 
@@ -506,7 +559,7 @@ void Env::mark_baseline() {
 }
 
 void Env::clear_epoch_facts() {
-  release_pinned_floats();
+  release_evicted_floats();
   scratch_.clear();
   std::size_t kept = 0;
   for (void* f = EnvGetNextFact(env_, nullptr); f; f = EnvGetNextFact(env_, f)) {
@@ -524,8 +577,8 @@ void Env::clear_epoch_facts() {
   EnvDecrementGCLocks(env_);
 }
 
-bool Env::assert_fact(struct fact* f) {
-  EnvAssignFactSlotDefaults(env_, f);
+bool Env::assert_fact(struct fact* f, const Tmpl& t) {
+  if (t.defaults.empty()) EnvAssignFactSlotDefaults(env_, f);
   return EnvAssert(env_, f) != nullptr;
 }
 
@@ -628,7 +681,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   } gc{env_};
 
   // --- epoch (the paper's Epoche) --------------------------------------------------------------
-  struct fact* f = EnvCreateFact(env_, epoch_.ptr);
+  struct fact* f = new_fact(epoch_);
   put_integer(f, e_id_, ep.seq);
   put_number(f, e_t_, ep.t_s);
   put_number(f, e_dt_, in.dt_s);
@@ -685,7 +738,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
     put_number(f, e_cp_sigma_, sigma);
     put_number(f, e_cp_z_, sigma > 0.0 ? std::abs(diff) / sigma : 0.0);
   }
-  if (!assert_fact(f)) {
+  if (!assert_fact(f, epoch_)) {
     error = "could not assert the epoch fact";
     clear_epoch_facts();
     return false;
@@ -698,7 +751,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
     const engine::GnssFix* raw = g_raw[r];
     const double acc = std::max(lf.accuracy_m, m.gnss[r].min_accuracy_m);
     const double sigma = out.gnss[r].sigma;
-    f = EnvCreateFact(env_, gnss_fix_.ptr);
+    f = new_fact(gnss_fix_);
     put_integer(f, gf_r_, r);
     put_number(f, gf_acc_, acc);
     put_number(f, gf_sigma_, sigma);
@@ -732,7 +785,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
       put_number(f, gf_innov_t_, det > 0.0 ? (c * vy * vy - 2.0 * b * vy * vx + a * vx * vx) / det : 0.0);
       put_number(f, gf_innov_d_, std::hypot(vy, vx));
     }
-    if (!assert_fact(f)) {
+    if (!assert_fact(f, gnss_fix_)) {
       error = "could not assert a gnss-fix fact";
       clear_epoch_facts();
       return false;
@@ -749,7 +802,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
     const engine::CompassReading& c = *c_raw[s];
     const double sigma = out.compass[s].sigma;
     const double off_sigma = pr.compass_offset_sigma_rad[s];
-    f = EnvCreateFact(env_, compass_reading_.ptr);
+    f = new_fact(compass_reading_);
     put_integer(f, cr_s_, s);
     put_number(f, cr_h_, heading[s]);
     put_number(f, cr_sigma_, sigma);
@@ -778,7 +831,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
       put_number(f, cr_course_speed_, *g_raw[course_r]->speed_mps);
       put_number(f, cr_e_course_, std::abs(engine::wrap_angle_rad(heading[s] - *g_raw[course_r]->course_rad)));
     }
-    if (!assert_fact(f)) {
+    if (!assert_fact(f, compass_reading_)) {
       error = "could not assert a compass-reading fact";
       clear_epoch_facts();
       return false;
@@ -786,14 +839,14 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   }
   // --- context -------------------------------------------------------------------------------------
   if (context_.ptr) {
-    f = EnvCreateFact(env_, context_.ptr);
+    f = new_fact(context_);
     put_symbol(f, x_profile_, symbol(options.profile.c_str()));
     put_integer(f, x_epochs_, cx.epochs_seen);
     if (cx.epochs_seen > 0) put_number(f, x_last_t_, cx.last_epoch_t_s);
     put_optional(f, x_pref_, cx.reference_pressure_hpa);
     if (cx.last_step_count) put_integer(f, x_lsteps_, *cx.last_step_count);
     put_number(f, x_step_sigma_, m.steps.step_length_sigma_m);
-    if (!assert_fact(f)) {
+    if (!assert_fact(f, context_)) {
       error = "could not assert the context fact";
       clear_epoch_facts();
       return false;
@@ -802,7 +855,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
 
   // --- prediction ----------------------------------------------------------------------------------
   if (prediction_.ptr) {
-    f = EnvCreateFact(env_, prediction_.ptr);
+    f = new_fact(prediction_);
     put_bool(f, p_valid_, pr.valid);
     if (pr.valid) {
       put_number(f, p_y_, pr.y_east_m);
@@ -815,7 +868,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
       put_number(f, p_speed_, pr.speed_mps);
       put_number(f, p_speed_sigma_, pr.speed_sigma_mps);
     }
-    if (!assert_fact(f)) {
+    if (!assert_fact(f, prediction_)) {
       error = "could not assert the prediction fact";
       clear_epoch_facts();
       return false;
@@ -823,12 +876,12 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   }
 
   // --- a priori situation ----------------------------------------------------------------------
-  f = EnvCreateFact(env_, situation_.ptr);
+  f = new_fact(situation_);
   put_symbol(f, s_class_, symbol(engine::to_string(out.situation.gnss_class)));
   put_bool(f, s_magnetic_, out.situation.magnetic_disturbance);
   put_bool(f, s_standstill_, out.situation.standstill);
   put_symbol(f, s_gait_, symbol(engine::to_string(out.situation.gait)));
-  if (!assert_fact(f)) {
+  if (!assert_fact(f, situation_)) {
     error = "could not assert the situation fact";
     clear_epoch_facts();
     return false;
@@ -836,7 +889,9 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
 
   // --- inference -------------------------------------------------------------------------------
   gc.release();
-  const long long fired = EnvRun(env_, options.max_rule_firings);
+  // Most epochs activate no rule (every reading as expected, the default profile): then there is
+  // nothing to run, and EnvRun's own bookkeeping (focus, garbage frame, periodic tasks) is skipped.
+  const long long fired = GetNumberOfActivations(env_) > 0 ? EnvRun(env_, options.max_rule_firings) : 0;
   bool failed = false;
   if (GetEvaluationError(env_) || GetHaltExecution(env_) || !captured_.empty()) {
     error = captured_.empty() ? "a rule raised an evaluation error" : trim(captured_);

@@ -19,3 +19,9 @@ gtest_discover_tests(wikaf_clips_tests DISCOVERY_TIMEOUT 60)
 add_executable(wikaf_bench_prefilter bench_prefilter.cpp)
 target_link_libraries(wikaf_bench_prefilter PRIVATE wikaf_clips)
 target_compile_definitions(wikaf_bench_prefilter PRIVATE WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")
+
+# Not a test: every epoch's fingerprint (verdicts, sigmas, flags, reasons in order) of simulated
+# sessions under three profiles, for a byte-for-byte comparison of two rule bases or two builds.
+add_executable(wikaf_dump_fingerprints dump_fingerprints.cpp ${PROJECT_SOURCE_DIR}/server/rules_check.cpp)
+target_link_libraries(wikaf_dump_fingerprints PRIVATE wikaf_clips nlohmann_json::nlohmann_json)
+target_compile_definitions(wikaf_dump_fingerprints PRIVATE WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")

@@ -1,7 +1,7 @@
 // The working memory's contract with the bridge: the bridge fills the input slots a rule base's
 // templates declare and skips the others; a `context` or `prediction` template, if defined, gets
-// its fact; and the floats the bridge keeps alive between epochs survive whatever the rules
-// retract or modify.
+// its fact; slots the bridge does not write get their defaults (dynamic ones too); and the floats
+// the bridge keeps alive between epochs survive whatever the rules retract or modify.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -128,6 +128,50 @@ TEST_F(WorkingMemory, RulesThatRetractOrModifyTheReadingsDoNotDisturbTheBridge) 
   // The environment is still sound: the same epoch gives the same answer as before the run.
   EXPECT_EQ(testing::fingerprint(r.prefilter->assess(in7)), testing::fingerprint(reference));
   EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
+}
+
+TEST_F(WorkingMemory, DynamicDefaultsAndMultislotsOfAnInputTemplateAreStillFilled) {
+  // The bridge starts a fact of a template whose slots all have constant defaults as a copy of
+  // them; a template with a dynamic default or a multislot gets CLIPS's own defaults, fact by fact.
+  add_file("dyn.clp",
+           "(defglobal ?*calls* = 0)\n"
+           "(deffunction next-call () (bind ?*calls* (+ ?*calls* 1)) ?*calls*)\n"
+           "(deftemplate context (slot profile) (slot call (default-dynamic (next-call)))\n"
+           "                     (multislot tags (default a b)))\n"
+           "(defrule dyn-default (context (call ?n&:(> ?n 1)) (tags a b))\n"
+           "  => (assert (flag (code DYNAMIC_DEFAULT) (rule dyn-default) (text \"seen\"))))\n");
+  const LoadResult r = ClipsPrefilter::load(dir_);
+  ASSERT_TRUE(r.ok()) << r.error_text();
+  const engine::StochasticModel model = engine::paper_table1_model();
+  Walk w(5);
+  const engine::PrefilterInput in{w.ep, w.local, w.pr, w.cx, model, 1.0};
+  EXPECT_FALSE(has_flag(r.prefilter->assess(in), "DYNAMIC_DEFAULT"));  // the first context: call 1
+  EXPECT_TRUE(has_flag(r.prefilter->assess(in), "DYNAMIC_DEFAULT"));   // evaluated again: call 2
+  EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
+}
+
+TEST_F(WorkingMemory, ALongRunWithManyDistinctValuesAnswersAsAFreshEnvironment) {
+  // The bridge keeps the float nodes it has written in a small table of its own; thousands of
+  // epochs of distinct values push them out again and again. An epoch must then get the same
+  // answer as from a rule base that has seen nothing else.
+  const engine::StochasticModel model = engine::paper_table1_model();
+  const Walk probe(7);
+  const engine::PrefilterInput probe_in{probe.ep, probe.local, probe.pr, probe.cx, model, 1.0};
+  const LoadResult fresh = ClipsPrefilter::load(dir_);
+  ASSERT_TRUE(fresh.ok()) << fresh.error_text();
+  const std::string reference = testing::fingerprint(fresh.prefilter->assess(probe_in));
+  const LoadResult used = ClipsPrefilter::load(dir_);
+  ASSERT_TRUE(used.ok()) << used.error_text();
+  for (int k = 0; k < 3000; ++k) {
+    Walk w(k % 400);
+    for (auto& f : w.local) f.y_east_m += 0.001 * k;  // a new value in every epoch
+    for (auto& c : w.ep.compass) c.azimuth_rad += 1e-4 * k;
+    w.pr.cov_yy_m2 += 1e-3 * k;
+    const engine::PrefilterOutput o = used.prefilter->assess({w.ep, w.local, w.pr, w.cx, model, k == 0 ? 0.0 : 1.0});
+    ASSERT_FALSE(has_flag(o, "RULE_ERROR")) << k;
+  }
+  EXPECT_EQ(testing::fingerprint(used.prefilter->assess(probe_in)), reference);
+  EXPECT_EQ(used.prefilter->runtime_error_count(), 0u);
 }
 
 }  // namespace
