@@ -321,6 +321,7 @@ std::string RuleCheckReport::to_text(bool verbose) const {
       for (const auto& e : s.explanation) o << "      " << e << "\n";
   }
   for (const auto& f : untested_files) o << "UNTESTED " << f << ": no scenario file names it in \"rule_file\"\n";
+  for (const auto& w : warnings) o << "WARNING " << w << "\n";
   o << (ok() ? "OK" : "FAILED") << ": " << passed() << " of " << scenarios.size() << " scenarios passed\n";
   return o.str();
 }
@@ -340,10 +341,53 @@ std::string RuleCheckReport::to_json() const {
   const nlohmann::json j = {{"loaded", loaded},       {"ok", ok()},
                             {"version", version},     {"files", files},
                             {"load_errors", errors}, {"untested_files", untested_files},
+                            {"warnings", warnings},
                             {"passed", passed()},     {"failed", failed()},
                             {"scenarios", scenarios_json}};
   return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
+
+#ifdef WIKAF_HAVE_CLIPS
+namespace {
+
+/// The rules' actions (the text after each defrule's "=>"), comments removed.
+std::string rule_actions(const clips::ClipsPrefilter& rb) {
+  std::string all;
+  for (const auto& f : rb.files()) {
+    std::ifstream in(f);
+    std::string text, line;
+    while (std::getline(in, line)) text += line.substr(0, line.find(';')) + "\n";
+    for (std::size_t at = 0; (at = text.find("(defrule", at)) != std::string::npos;) {
+      const std::size_t arrow = text.find("=>", at);
+      if (arrow == std::string::npos) break;
+      const std::size_t next = text.find("(defrule", arrow);
+      all += text.substr(arrow, next == std::string::npos ? std::string::npos : next - arrow);
+      at = arrow;
+    }
+  }
+  return all;
+}
+
+/// A slot of an input template that the bridge does not fill is either set by a rule's action
+/// (modify, assert) or read by rules that only ever see its default: the latter is worth a warning.
+std::vector<std::string> unfilled_slot_warnings(const clips::ClipsPrefilter& rb) {
+  std::vector<std::string> out;
+  const std::string actions = rule_actions(rb);
+  for (const std::string& qualified : rb.unfilled_input_slots()) {
+    const std::string slot = qualified.substr(qualified.find('.') + 1);
+    bool set_by_a_rule = false;
+    for (const char* after : {" ", ")", "\t", "\n"})
+      set_by_a_rule = set_by_a_rule || actions.find("(" + slot + after) != std::string::npos;
+    if (!set_by_a_rule)
+      out.push_back("slot " + qualified +
+                    ": the bridge does not fill it and no rule's action sets it, so rules reading it see only its "
+                    "default (a misspelt slot name?)");
+  }
+  return out;
+}
+
+}  // namespace
+#endif
 
 RuleCheckReport check_rule_base(const std::filesystem::path& dir, const RuleCheckOptions& options) {
   RuleCheckReport report;
@@ -390,6 +434,7 @@ RuleCheckReport check_rule_base(const std::filesystem::path& dir, const RuleChec
   }
   for (const auto& f : report.files)
     if (!tested.count(f)) report.untested_files.push_back(f);
+  report.warnings = unfilled_slot_warnings(*base.prefilter);
 #else
   (void)options;
   report.load_errors.push_back("this build has no CLIPS (WIKAF_WITH_CLIPS=OFF)");

@@ -59,6 +59,9 @@ struct RuleCheckReport {
   std::vector<std::string> load_errors;      ///< "file:line: message"
   std::vector<ScenarioResult> scenarios;
   std::vector<std::string> untested_files;   ///< .clp files no scenario file names in "rule_file"
+  /// Not errors (ok() ignores them): e.g. a slot of an input template that the bridge does not
+  /// fill and no rule's action sets, so a rule reading it sees only its default (a misspelt name?).
+  std::vector<std::string> warnings;
   std::size_t passed() const;
   std::size_t failed() const;
   /// Loaded, at least one scenario, every scenario passed, every rule file tested.
@@ -66,7 +69,7 @@ struct RuleCheckReport {
   /// A report for people: load errors, failures with their reasons, a summary line; with
   /// `verbose`, every scenario with the prefilter's explanation.
   std::string to_text(bool verbose = false) const;
-  /// The report as JSON (for the API): loaded, ok, version, files, load_errors, untested_files,
+  /// The report as JSON (for the API): loaded, ok, version, files, load_errors, untested_files, warnings,
   /// passed, failed and every scenario with its failures (the directory is left out).
   std::string to_json() const;
 };

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <optional>
 #include <sstream>
+#include <set>
 #include <string>
 #include <unordered_map>
 #include <utility>
@@ -144,6 +145,7 @@ struct ClipsPrefilter::Impl {
   Options options;
   mutable std::atomic<std::uint64_t> runtime_errors{0};
   mutable std::atomic<std::uint64_t> environments{0};
+  std::vector<std::string> unfilled_input_slots;
 };
 
 namespace {
@@ -158,6 +160,7 @@ struct Tmpl {
   /// EnvAssignFactSlotDefaults (a slot-by-slot walk with a call per unset slot) is not needed.
   /// Empty if some slot has a dynamic default, no default or is a multislot: then CLIPS fills them.
   std::vector<struct field> defaults;
+  std::set<std::string> offered;  ///< the slots the bridge fills (input_slot asked for them)
 };
 
 class Env {
@@ -173,6 +176,8 @@ class Env {
 
   /// Runs the rules on one epoch and merges their answer into `out` (the a priori decisions).
   /// Returns false (and the error text) on a runtime error.
+  /// "template.slot" for each slot of an input template that the bridge does not fill.
+  std::vector<std::string> unfilled_input_slots() const;
   bool run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options,
            std::string& error);
 
@@ -188,7 +193,7 @@ class Env {
   bool resolve_template(Tmpl& t, const char* name, std::vector<LoadError>& errors);
   int slot(const Tmpl& t, const std::string& name, std::vector<LoadError>& errors) const;
   /// The index of an input slot, or -1 if the template does not declare it (then it is not written).
-  int input_slot(const Tmpl& t, const std::string& name) const;
+  int input_slot(Tmpl& t, const std::string& name);
   void* symbol(const char* name);
   void mark_baseline();
   void clear_epoch_facts();
@@ -418,9 +423,24 @@ int Env::slot(const Tmpl& t, const std::string& name, std::vector<LoadError>& er
   return it->second;
 }
 
-int Env::input_slot(const Tmpl& t, const std::string& name) const {
+int Env::input_slot(Tmpl& t, const std::string& name) {
+  t.offered.insert(name);
   auto it = t.index.find(name);
   return it == t.index.end() ? -1 : it->second;
+}
+
+std::vector<std::string> Env::unfilled_input_slots() const {
+  std::vector<std::string> out;
+  for (auto [t, name] : {std::pair{&epoch_, "epoch"}, {&gnss_fix_, "gnss-fix"}, {&compass_reading_, "compass-reading"},
+                         {&context_, "context"}, {&prediction_, "prediction"}}) {
+    if (!t->ptr) continue;
+    std::vector<std::string> mine;
+    for (const auto& [slot_name, index] : t->index)
+      if (!t->offered.count(slot_name)) mine.push_back(std::string(name) + "." + slot_name);
+    std::sort(mine.begin(), mine.end());
+    out.insert(out.end(), mine.begin(), mine.end());
+  }
+  return out;
 }
 
 void* Env::symbol(const char* name) {
@@ -1064,6 +1084,7 @@ ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir, Options options
   std::vector<LoadError> errors;
   std::unique_ptr<Env> env = Env::create(*impl_, errors);
   if (!env) throw RuleBaseError(errors);
+  impl_->unfilled_input_slots = env->unfilled_input_slots();
   cache_environment(impl_, std::move(env));  // the loading thread keeps the checked environment
 }
 
@@ -1099,6 +1120,7 @@ std::string ClipsPrefilter::name() const { return "clips " + impl_->version; }
 const std::string& ClipsPrefilter::version() const { return impl_->version; }
 std::uint64_t ClipsPrefilter::generation() const { return impl_->generation; }
 const std::vector<std::filesystem::path>& ClipsPrefilter::files() const { return impl_->files; }
+const std::vector<std::string>& ClipsPrefilter::unfilled_input_slots() const { return impl_->unfilled_input_slots; }
 const ClipsPrefilter::Options& ClipsPrefilter::options() const { return impl_->options; }
 std::uint64_t ClipsPrefilter::runtime_error_count() const { return impl_->runtime_errors.load(); }
 std::uint64_t ClipsPrefilter::environments_created() const { return impl_->environments.load(); }

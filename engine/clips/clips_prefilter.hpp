@@ -91,6 +91,10 @@ class ClipsPrefilter final : public engine::Prefilter {
   std::uint64_t generation() const;
   /// The files in load order.
   const std::vector<std::filesystem::path>& files() const;
+  /// "template.slot" for each slot of the input templates (epoch, gnss-fix, compass-reading,
+  /// context, prediction) that the bridge does not fill: unless a rule sets it, a rule reading it
+  /// sees only its default, as after a misspelt slot name (`wikaf rules check` warns).
+  const std::vector<std::string>& unfilled_input_slots() const;
   const Options& options() const;
 
   /// Runtime errors seen by assess() on any thread since load.

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <iterator>
 
 #include "clips_test_support.hpp"
 
@@ -80,6 +81,26 @@ TEST_F(BrokenRuleBase, AMissingTemplateOrSlotIsAnError) {
   const LoadResult r = ClipsPrefilter::load(dir_);
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.error_text().find("gnss-fix"), std::string::npos) << r.error_text();
+}
+
+TEST_F(BrokenRuleBase, RulesCheckWarnsOfASlotThatNothingFills) {
+  // The shipped rule base: every slot of the input templates is filled by the bridge or set by a rule.
+  const app::RuleCheckReport good = app::check_rule_base(dir_, {testing::rules_dir() / "tests"});
+  EXPECT_TRUE(good.warnings.empty()) << good.to_text();
+  // A misspelt slot loads (the bridge fills what the template declares and skips the rest), but a
+  // rule reading it would only ever see its default: a warning names it.
+  for (const char* f : {"templates.clp", "compass.clp"}) {
+    std::ifstream in(dir_ / f);
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    for (std::size_t at; (at = text.find("e-pred")) != std::string::npos;) text.replace(at, 6, "e-prde");
+    write(f, text);
+  }
+  const app::RuleCheckReport bad = app::check_rule_base(dir_, {testing::rules_dir() / "tests"});
+  ASSERT_TRUE(bad.loaded) << bad.to_text();
+  ASSERT_EQ(bad.warnings.size(), 1u) << bad.to_text();
+  EXPECT_NE(bad.warnings[0].find("compass-reading.e-prde"), std::string::npos) << bad.warnings[0];
+  EXPECT_NE(bad.to_text().find("WARNING slot compass-reading.e-prde"), std::string::npos);
+  EXPECT_NE(bad.to_json().find("\"warnings\":[\"slot compass-reading.e-prde"), std::string::npos) << bad.to_json();
 }
 
 TEST_F(BrokenRuleBase, NotADirectoryIsAnError) {
