@@ -224,6 +224,14 @@ class Env {
   /// pushed out of the table keeps our count until the end of the epoch (release_evicted_floats),
   /// so whatever the rules retract or modify, no node a fact of this epoch holds is freed under us.
   void* float_node(double v) {
+    // A NaN never equals itself, so CLIPS gives each one a node of its own; keyed by bits, the
+    // table would make two NaN slots eq. Not that one should reach here: not finite, not cached.
+    if (!std::isfinite(v)) {
+      void* hn = EnvAddDouble(env_, v);
+      IncrementFloatCount(hn);
+      evicted_floats_.push_back(hn);  // released at the end of the epoch, as an evicted node
+      return hn;
+    }
     std::uint64_t bits;
     std::memcpy(&bits, &v, sizeof bits);
     FloatEntry& e = float_cache_[(bits * 0x9E3779B97F4A7C15ull) >> (64 - kFloatCacheBits)];

@@ -107,6 +107,42 @@ TEST(Session, DeadReckoningThroughAGapAndBackToFused) {
   EXPECT_LT(horizontal_error_m(last, walk.back().truth), 5.0);
 }
 
+/// The pass-through's decisions, saying whether it reads the prediction, and noting what it got.
+class RecordingPrefilter final : public Prefilter {
+ public:
+  explicit RecordingPrefilter(bool reads) : reads_(reads) {}
+  PrefilterOutput assess(const PrefilterInput& in) const override {
+    valid_predictions_ += in.prediction.valid ? 1 : 0;
+    return default_decisions(in);
+  }
+  std::string name() const override { return "recording"; }
+  bool reads_prediction() const override { return reads_; }
+  mutable int valid_predictions_ = 0;
+
+ private:
+  bool reads_;
+};
+
+TEST(Session, APrefilterThatDoesNotReadThePredictionGetsNoneAndTheSameEstimates) {
+  const Scenario sc = l_walk();
+  SimulationOptions so;
+  so.seed = 11;
+  const auto walk = simulate(sc, so);
+  SessionOptions o;
+  o.origin = sc.origin;
+  const RecordingPrefilter reads(true), skips(false);
+  Session a(o, reads), b(o, skips);
+  for (const SimEpoch& se : walk) {
+    const Estimate ea = a.process(se.epoch), eb = b.process(se.epoch);
+    ASSERT_EQ(ea.valid, eb.valid);
+    ASSERT_EQ(ea.y_east_m, eb.y_east_m) << se.epoch.t_s;
+    ASSERT_EQ(ea.x_north_m, eb.x_north_m) << se.epoch.t_s;
+    ASSERT_EQ(ea.sigma_m, eb.sigma_m) << se.epoch.t_s;
+  }
+  EXPECT_GT(reads.valid_predictions_, static_cast<int>(walk.size()) / 2);
+  EXPECT_EQ(skips.valid_predictions_, 0);
+}
+
 TEST(Session, GapEscapeFollowsAConsistentStreamOfFixes) {
   // The filter is told it is somewhere else with confidence (a wrong anchor); then every fix
   // says 60 m east. The gate refuses the first few, then the escape re-opens the position.

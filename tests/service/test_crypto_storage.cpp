@@ -1,7 +1,10 @@
 // Unit tests of the service's building blocks: SHA-256, keys, storage (migrations, group commit).
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <filesystem>
+#include <memory>
+#include <mutex>
 #include <thread>
 
 #include "server/crypto.hpp"
@@ -178,6 +181,65 @@ TEST(Keys, VerifiedByHashAndRevocable) {
   b.revoke_keys.push_back({p->key_id, 1.0});
   ASSERT_EQ(s->write(b), "");
   EXPECT_FALSE(verify_key(*s, boot));
+}
+
+TEST(Keys, NoCheckAcceptsAKeyAfterItsRevocationReturned) {
+  // Checks race with revocations: a check that starts after write() returned the revocation must
+  // refuse the key, whatever the cache held or a check running across the commit put into it.
+  TempDir dir;
+  std::string error;
+  auto s = Storage::open({dir.file("k.db"), false, 16}, error);
+  ASSERT_TRUE(s) << error;
+  std::atomic<bool> stop{false};
+  std::atomic<long> late_accepts{0}, checks{0};
+  struct Revoked {
+    std::string secret;
+    std::atomic<bool> returned{false};
+  };
+  std::vector<std::unique_ptr<Revoked>> keys;
+  std::mutex keys_mutex;
+  std::vector<std::thread> checkers;
+  for (int t = 0; t < 3; ++t)
+    checkers.emplace_back([&] {
+      while (!stop) {
+        std::vector<std::pair<std::string, bool>> now;
+        {
+          std::lock_guard lock(keys_mutex);  // the newest keys: where the race is
+          for (std::size_t i = keys.size() > 2 ? keys.size() - 2 : 0; i < keys.size(); ++i)
+            now.emplace_back(keys[i]->secret, keys[i]->returned.load());
+        }
+        for (const auto& [secret, revoked_before] : now) {
+          const bool accepted = verify_key(*s, secret).has_value();
+          ++checks;
+          if (accepted && revoked_before) ++late_accepts;
+        }
+      }
+    });
+  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(1500);
+  for (int i = 0; std::chrono::steady_clock::now() < until; ++i) {
+    const NewKey k = make_key("device", "u" + std::to_string(i), "");
+    WriteBatch add;
+    add.insert_keys.push_back(k.record);
+    ASSERT_EQ(s->write(add), "");
+    auto r = std::make_unique<Revoked>();
+    r->secret = k.secret;
+    Revoked* raw = r.get();
+    {
+      std::lock_guard lock(keys_mutex);
+      keys.push_back(std::move(r));
+    }
+    std::this_thread::sleep_for(std::chrono::microseconds(200 + (i % 7) * 100));  // checked, cached
+    WriteBatch revoke;
+    revoke.revoke_keys.push_back({k.record.id, 1.0});
+    ASSERT_EQ(s->write(revoke), "");
+    raw->returned = true;
+    // The next key's commit clears the cache too: leave the checkers time to hit a stale entry.
+    std::this_thread::sleep_for(std::chrono::microseconds(300));
+  }
+  stop = true;
+  for (auto& t : checkers) t.join();
+  EXPECT_GT(checks.load(), 1000);
+  EXPECT_EQ(late_accepts.load(), 0);
 }
 
 TEST(Keys, ARevocationByAnotherProcessTakesEffectWithinASecond) {

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <set>
+#include <sstream>
 #include <thread>
 
 #include "server/rest_api.hpp"
@@ -71,15 +72,21 @@ TEST_F(RestApiTest, HealthAndMetrics) {
   EXPECT_NE(r.body.find("wikaf_http_request_duration_seconds_bucket{route=\"/v1/sessions\",le=\"+Inf\"} 1"),
             std::string::npos);
   // The storage writer's histograms: the key, the session and the batch were each one write.
+  // Buckets are cumulative (never fewer than the bound before), the last is the count.
   for (const std::string name : {"wikaf_storage_commit_duration_seconds", "wikaf_storage_write_wait_seconds"}) {
     EXPECT_NE(r.body.find("# TYPE " + name + " histogram"), std::string::npos) << r.body;
-    const auto count_at = r.body.find("\n" + name + "_count ");
-    const auto inf_at = r.body.find("\n" + name + "_bucket{le=\"+Inf\"} ");
-    ASSERT_NE(count_at, std::string::npos) << r.body;
-    ASSERT_NE(inf_at, std::string::npos) << r.body;
-    const long count = std::atol(r.body.c_str() + count_at + name.size() + 8);
+    std::vector<long> buckets;
+    std::istringstream lines(r.body);
+    long count = -1;
+    for (std::string line; std::getline(lines, line);) {
+      if (line.rfind(name + "_bucket{le=\"", 0) == 0) buckets.push_back(std::atol(line.c_str() + line.rfind(' ') + 1));
+      if (line.rfind(name + "_count ", 0) == 0) count = std::atol(line.c_str() + line.rfind(' ') + 1);
+    }
+    ASSERT_EQ(buckets.size(), 13u) << r.body;  // 12 bounds and +Inf
+    for (std::size_t i = 1; i < buckets.size(); ++i) EXPECT_LE(buckets[i - 1], buckets[i]) << name << " " << i;
+    EXPECT_EQ(buckets.back(), count);
     EXPECT_GE(count, name == "wikaf_storage_write_wait_seconds" ? 3 : 1) << r.body;
-    EXPECT_EQ(std::atol(r.body.c_str() + inf_at + name.size() + 19), count) << r.body;
+    EXPECT_GE(buckets[buckets.size() - 2], 1) << "some commits within 2.5 s: " << r.body;
   }
   EXPECT_EQ(r.body.find("alice"), std::string::npos) << "no per-user labels";
   EXPECT_EQ(r.body.find(id), std::string::npos) << "no per-session labels";
