@@ -11,8 +11,8 @@
   ?*gnss-v-run-mps* = 6.0         ; fastest plausible running speed, m/s
   ?*gnss-k2* = 3.717              ; 99.9 % radius factor of a 2-D normal error
   ?*gnss-chi2-2-95* = 5.991
-  ?*gnss-chi2-2-99* = 9.210
-  ?*gnss-chi2-2-999* = 13.816
+  ?*gnss-chi2-2-99* = 9.210      ; gnss-innovation-far tests this before the 99.9 % value:
+  ?*gnss-chi2-2-999* = 13.816     ; keep it the smaller of the two
   ?*gnss-jump-min-m* = 3.0        ; a smaller step is never a jump (quick pre-test)
   ?*gnss-jump-window-s* = 5.0     ; up to this age of the last accepted fix: jump test
   ?*gnss-gap-s* = 30.0            ; from this age on: no test against the last accepted fix, escape
