@@ -2,15 +2,225 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <cmath>
+#include <cstring>
 
 namespace wikaf::engine {
 
 namespace {
 
-// The backward pass with compile-time sizes (the filter's state has 10 to 14 entries): fixed-size
-// Eigen matrices are unrolled and vectorised, several times faster than bounded dynamic ones.
+// Eigen's order of evaluation is kept exactly below (the smoothed output must not change by a bit);
+// no FMA: a product is rounded, then added. The coefficient-based products of the backward pass
+// (lazyProduct) are evaluated by Eigen in one of two ways:
+// - a coefficient on its own: the reduction sum_k a(i, k) b(k, j), summed as a balanced tree
+//   (a sum of n terms = the sum of the first n / 2 + the sum of the other n - n / 2);
+// - packets of 2 along a contiguous destination column, each the running sum over k = 0, 1, ...
+//   (k = 0 the first term), from the column's first 16-byte-aligned entry on; the entries before
+//   and after the packets are single coefficients (trees).
+// Which one depends on the storage orders: E = D G and G = F P_f (column-major left factor,
+// row-major destination) are all trees; P = P_f + G' E (column-major) is packets.
+
+/// Two doubles, each lane rounded as a double (GCC and Clang vector extension: SSE2 on x86-64).
+typedef double V2 __attribute__((vector_size(16)));
+
+inline V2 load2(const double* p) {
+  V2 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+inline void store2(double* p, V2 v) { std::memcpy(p, &v, sizeof v); }
+
+/// Eigen's tree over the terms a[k] b[k * N .. + 2) for k in [Start, Start + Len), two columns at once.
+template <int N, int Start, int Len>
+inline V2 tree2(const V2* a, const double* b) {
+  if constexpr (Len == 1)
+    return a[Start] * load2(b + Start * N);
+  else
+    return tree2<N, Start, Len / 2>(a, b) + tree2<N, Start + Len / 2, Len - Len / 2>(a, b);
+}
+
+/// The same for columns [0, 4): two packets.
+template <int N, int Start, int Len>
+inline void tree4(const V2* a, const double* b, V2& lo, V2& hi) {
+  if constexpr (Len == 1) {
+    lo = a[Start] * load2(b + Start * N);
+    hi = a[Start] * load2(b + Start * N + 2);
+  } else {
+    V2 l0, h0, l1, h1;
+    tree4<N, Start, Len / 2>(a, b, l0, h0);
+    tree4<N, Start + Len / 2, Len - Len / 2>(a, b, l1, h1);
+    lo = l0 + l1, hi = h0 + h1;
+  }
+}
+
+/// The same for one column.
+template <int N, int Start, int Len>
+inline double tree1(const double* a, const double* b) {
+  if constexpr (Len == 1)
+    return a[Start] * b[Start * N];
+  else
+    return tree1<N, Start, Len / 2>(a, b) + tree1<N, Start + Len / 2, Len - Len / 2>(a, b);
+}
+
+/// out(i, j) = sum_k a(i, k) b(k, j) as Eigen's coefficient reductions, for row-major n x n out and
+/// b; a(i, k) = a0(i, k) - a1(i, k) with column-major a0 and a1 (a1 = nullptr: a = a0).
+/// `single[i]` (if given) is the one k with a(i, k) != 0, or -1: such a row is a(i, k) b(k, j), the
+/// tree's other terms being zeros (x + 0 = x for x != 0), unless a product is 0 (where the sign of
+/// a zero term counts) or a zero term is not a number (`b_finite`: none is); those rows are summed
+/// over all terms.
 template <int N>
-void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
+inline void tree_product(const double* a0, const double* a1, const double* b, double* out,
+                         const int* single = nullptr, bool b_finite = true) {
+  for (int i = 0; i < N; ++i) {
+    double* o = out + i * N;
+    double ai[N];
+    for (int k = 0; k < N; ++k) ai[k] = a1 ? a0[k * N + i] - a1[k * N + i] : a0[k * N + i];
+    if (single && b_finite && single[i] >= 0) {
+      const int k = single[i];
+      const double f = ai[k];
+      const double* bk = b + k * N;
+      bool zero = false;
+      for (int j = 0; j < N; ++j) {
+        o[j] = f * bk[j];
+        zero |= o[j] == 0.0;
+      }
+      if (!zero) continue;
+    }
+    V2 a2[N];
+    for (int k = 0; k < N; ++k) a2[k] = V2{ai[k], ai[k]};
+    int j = 0;
+    for (; j + 3 < N; j += 4) {
+      V2 lo, hi;
+      tree4<N, 0, N>(a2, b + j, lo, hi);
+      store2(o + j, lo);
+      store2(o + j + 2, hi);
+    }
+    for (; j + 1 < N; j += 2) store2(o + j, tree2<N, 0, N>(a2, b + j));
+    if (j < N) o[j] = tree1<N, 0, N>(ai, b + j);
+  }
+}
+
+/// Solves L L' X = B in place for row-major n x n B (L lower triangular, column-major) by forward
+/// and back substitution over whole rows, each entry in Eigen's order for
+/// B.row(i) -= L(i, j) * B.row(j) (j ascending), then B.row(i) /= L(i, i).
+template <int N>
+inline void cholesky_solve_rows(const double* L, double* B) {
+  constexpr int np = N / 2;
+  auto step = [&](int i, auto&& js) {
+    double* bi = B + i * N;
+    V2 r[np > 0 ? np : 1];
+    for (int p = 0; p < np; ++p) r[p] = load2(bi + 2 * p);
+    double t = N % 2 ? bi[N - 1] : 0.0;
+    js([&](int j, double l) {
+      const double* bj = B + j * N;
+      const V2 l2 = {l, l};
+      for (int p = 0; p < np; ++p) r[p] = r[p] - l2 * load2(bj + 2 * p);
+      if constexpr (N % 2 != 0) t = t - l * bj[N - 1];
+    });
+    const double d = L[i * N + i];
+    const V2 d2 = {d, d};
+    for (int p = 0; p < np; ++p) store2(bi + 2 * p, r[p] / d2);
+    if constexpr (N % 2 != 0) bi[N - 1] = t / d;
+  };
+  for (int i = 0; i < N; ++i)
+    step(i, [&](auto&& f) {
+      for (int j = 0; j < i; ++j) f(j, L[j * N + i]);  // L(i, j)
+    });
+  for (int i = N - 1; i >= 0; --i)
+    step(i, [&](auto&& f) {
+      for (int j = i + 1; j < N; ++j) f(j, L[i * N + j]);  // L(j, i)
+    });
+}
+
+/// P = P_f + G' E for row-major G and E, column-major P and P_f, as Eigen's lazyProduct into an
+/// aligned column-major matrix: the packets of a column from its first 16-byte-aligned entry on,
+/// each P_f + the running sum over k of G(k, r) E(k, c); the other entries trees.
+template <int N>
+inline void covariance_update(const double* Pf, const double* G, const double* E, double* P) {
+  for (int c = 0; c < N; ++c) {
+    const int s = (c * N) % 2;
+    const int e = s + ((N - s) & ~1);
+    double ec[N];
+    for (int k = 0; k < N; ++k) ec[k] = E[k * N + c];
+    const double* pf = Pf + c * N;
+    double* pc = P + c * N;
+    // Each packet's sum over k in order, all packets of the column at once.
+    constexpr int np = N / 2;
+    V2 acc[np];
+    {
+      const V2 e0 = {ec[0], ec[0]};
+      for (int p = 0; p < np; ++p) acc[p] = load2(G + s + 2 * p) * e0;
+    }
+    for (int k = 1; k < N; ++k) {
+      const V2 ek = {ec[k], ec[k]};
+      const double* gk = G + k * N + s;
+      for (int p = 0; p < np; ++p) acc[p] = acc[p] + load2(gk + 2 * p) * ek;
+    }
+    for (int p = 0; p < np; ++p) store2(pc + s + 2 * p, load2(pf + s + 2 * p) + acc[p]);
+    if (s > 0) pc[0] = pf[0] + tree1<N, 0, N>(ec, G);
+    if (e < N) pc[N - 1] = pf[N - 1] + tree1<N, 0, N>(ec, G + N - 1);
+  }
+}
+
+/// Cholesky factor L (P = L L') in the lower triangle of the column-major n x n copy `A` of P, as
+/// Eigen's unblocked LLT computes it: column k from A(k, k) - (A(k, 0)^2 + ...), its square root,
+/// and A(i, k) - (0 + A(i, 0) A(k, 0) + ...) (a matrix-vector product; a plain sum from the first
+/// term when one row is left), over that root. False where Eigen's LLT fails (a pivot <= 0).
+template <int N>
+inline bool cholesky_lower(double* A) {
+  for (int k = 0; k < N; ++k) {
+    const int rs = N - k - 1;
+    double x = A[k * N + k];
+    if (k > 0) {
+      double sq = A[k] * A[k];
+      for (int j = 1; j < k; ++j) sq = sq + A[j * N + k] * A[j * N + k];
+      x = x - sq;
+    }
+    if (x <= 0.0) return false;
+    x = std::sqrt(x);
+    A[k * N + k] = x;
+    if (k > 0 && rs > 0) {
+      if (rs == 1) {
+        const int i = k + 1;
+        double d = A[i] * A[k];
+        for (int j = 1; j < k; ++j) d = d + A[j * N + i] * A[j * N + k];
+        A[k * N + i] = A[k * N + i] + -d;
+      } else {
+        int i = k + 1;
+        for (; i + 1 < N; i += 2) {  // two rows at once, each summed as above
+          V2 c = {0.0, 0.0};
+          for (int j = 0; j < k; ++j) c = c + load2(A + j * N + i) * V2{A[j * N + k], A[j * N + k]};
+          store2(A + k * N + i, -c + load2(A + k * N + i));
+        }
+        for (; i < N; ++i) {
+          double c = 0.0;
+          for (int j = 0; j < k; ++j) c = c + A[j * N + i] * A[j * N + k];
+          A[k * N + i] = -c + A[k * N + i];
+        }
+      }
+    }
+    for (int i = k + 1; i < N; ++i) A[k * N + i] = A[k * N + i] / x;
+  }
+  return true;
+}
+
+/// Asks for the parts of a history step the backward pass reads to be brought into the cache.
+template <int N>
+inline void prefetch_step(const FilterStep& f) {
+  __builtin_prefetch(&f.segment);
+  for (const StateVector* v : {&f.x_pred, &f.x_filt})
+    __builtin_prefetch(v->data());
+  for (const StateMatrix* m : {&f.P_pred, &f.P_filt, &f.F}) {
+    const char* p = reinterpret_cast<const char*>(m->data());
+    for (int b = 0; b < N * N * 8; b += 64) __builtin_prefetch(p + b);
+    __builtin_prefetch(p + N * N * 8 - 1);
+  }
+}
+
+// The backward pass in Eigen expressions, for any number of states (Eigen::Dynamic).
+template <int N>
+void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
                   std::vector<SmoothedState>& out) {
   using Vec = Eigen::Matrix<double, N, 1>;
   using Mat = Eigen::Matrix<double, N, N>;
@@ -79,6 +289,101 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
   }
 }
 
+// The backward pass with compile-time sizes (the filter's state has 10 to 14 entries): fixed-size
+// Eigen matrices are unrolled and vectorised, several times faster than bounded dynamic ones.
+template <int N>
+void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
+                  std::vector<SmoothedState>& out) {
+  using Vec = Eigen::Matrix<double, N, 1>;
+  using Mat = Eigen::Matrix<double, N, N>;
+  const int n = static_cast<int>(h.size());
+  Vec xs = h[n - 1].x_filt;
+  Mat Ps = h[n - 1].P_filt;
+  out[n - 1] = {h[n - 1].t_s, h[n - 1].x_filt, h[n - 1].P_filt};
+  // The products, the Cholesky factor and the substitutions are written out on the plain arrays
+  // (helpers above), each entry the same operations in the same order as the Eigen expressions of
+  // smooth_eigen (lazyProduct; LLT).
+  using RowMat = Eigen::Matrix<double, N, N, Eigen::RowMajor>;
+  Mat P;
+  RowMat G, E, Pf_rows;
+  for (int k = n - 2; k >= 0; --k) {
+    const FilterStep& cur = h[k];
+    const FilterStep& next = h[k + 1];
+    // The steps before are read next: their matrices fetched into the cache two steps ahead (the
+    // history is several times larger than the caches, read backwards).
+    if (k > 1) prefetch_step<N>(h[k - 2]);
+    if (next.segment != cur.segment) {
+      // Re-initialised in between: this step starts a new backward run.
+      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
+      xs = cur.x_filt;
+      Ps = cur.P_filt;
+      continue;
+    }
+    // The history's matrices (bounded dynamic, column-major, stride = rows) are read in place.
+    const Eigen::Map<const Mat> P_pred(next.P_pred.data(), next.P_pred.rows(), next.P_pred.cols());
+    Mat L = P_pred;  // the Cholesky factor in the lower triangle
+    if (!cholesky_lower<N>(L.data())) {
+      // A broken prediction: this step starts a new backward run too.
+      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
+      xs = cur.x_filt;
+      Ps = cur.P_filt;
+      continue;
+    }
+    const Eigen::Map<const Mat> Pf(cur.P_filt.data(), cur.P_filt.rows(), cur.P_filt.cols());
+    const Eigen::Map<const Mat> F(next.F.data(), next.F.rows(), next.F.cols());
+    Pf_rows = Pf;
+    // The gain C = P_f F' P_pred^-1 is kept transposed: G = C' = P_pred^-1 F P_f (P_f symmetric),
+    // solved with the Cholesky factor L (P_pred = L L') by substitution over G's rows.
+    // F is sparse (most states are random walks: one 1 on the diagonal); a row with one non-zero
+    // entry is a multiple of a row of P_f.
+    int single[N];
+    {
+      // Two rows at once: a lane of a comparison is -1 where true, 0 where false.
+      typedef long long V2i __attribute__((vector_size(16)));
+      constexpr int np = N / 2;
+      V2i count2[np > 0 ? np : 1], last2[np > 0 ? np : 1];
+      for (int p = 0; p < np; ++p) count2[p] = V2i{0, 0}, last2[p] = V2i{-1, -1};
+      int count_t = 0, last_t = -1;
+      for (int c = 0; c < N; ++c) {
+        const double* fc = F.data() + c * N;
+        const V2i cc = {c, c};
+        for (int p = 0; p < np; ++p) {
+          const V2i nz = load2(fc + 2 * p) != V2{0.0, 0.0};
+          count2[p] -= nz;
+          last2[p] = (nz & cc) | (~nz & last2[p]);
+        }
+        if constexpr (N % 2 != 0)
+          if (fc[N - 1] != 0.0) ++count_t, last_t = c;
+      }
+      for (int p = 0; p < np; ++p)
+        for (int l = 0; l < 2; ++l) single[2 * p + l] = count2[p][l] == 1 ? static_cast<int>(last2[p][l]) : -1;
+      if constexpr (N % 2 != 0) single[N - 1] = count_t == 1 ? last_t : -1;
+    }
+    // A term 0 * x is 0 only for a finite x: x - x is 0 for each finite x, else not a number.
+    V2 fin = {0.0, 0.0};
+    for (int e = 0; e + 1 < N * N; e += 2) fin = fin + (load2(Pf_rows.data() + e) - load2(Pf_rows.data() + e));
+    const double last = Pf_rows.data()[N * N - 1];
+    const bool pf_finite = fin[0] == 0.0 && fin[1] == 0.0 && last - last == 0.0;
+    tree_product<N>(F.data(), nullptr, Pf_rows.data(), G.data(), single, pf_finite);
+    cholesky_solve_rows<N>(L.data(), G.data());
+    StateVector dx = StateVector(xs) - next.x_pred;
+    s.wrap_angles(dx);
+    StateVector x = cur.x_filt;
+    x += StateVector(G.transpose().lazyProduct(Vec(dx)));
+    s.wrap_angles(x);
+    for (const StateBound& b : bounds) x(b.index) = std::clamp(x(b.index), b.low, b.high);
+    // P = P_f + C (P_s - P_pred) C' = P_f + G' (D G)
+    tree_product<N>(Ps.data(), P_pred.data(), G.data(), E.data());  // E = (P_s - P_pred) G
+    covariance_update<N>(Pf.data(), G.data(), E.data(), P.data());
+    xs = x;
+    Ps = 0.5 * (P + P.transpose());
+    SmoothedState& o = out[k];
+    o.t_s = cur.t_s;
+    o.x = x;
+    o.P = Ps;
+  }
+}
+
 }  // namespace
 
 std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const StateLayout& s,
@@ -91,7 +396,7 @@ std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const St
     case 12: smooth_fixed<12>(h, s, bounds, out); break;
     case 13: smooth_fixed<13>(h, s, bounds, out); break;
     case 14: smooth_fixed<14>(h, s, bounds, out); break;
-    default: smooth_fixed<Eigen::Dynamic>(h, s, bounds, out); break;
+    default: smooth_eigen<Eigen::Dynamic>(h, s, bounds, out); break;
   }
   return out;
 }
