@@ -1,7 +1,6 @@
 #include "server/metrics.hpp"
 
 #include <charconv>
-
 #include <sstream>
 
 namespace wikaf::app {
@@ -14,6 +13,16 @@ std::string number_text(double v) {
   const auto r = std::to_chars(buf, buf + sizeof buf, v);
   return std::string(buf, r.ptr);
 }
+/// A histogram's _bucket, _sum and _count lines; labels ("route=\"/x\"") may be empty.
+void write_histogram(std::ostream& o, const std::string& name, const std::string& labels, const LatencyHistogram& h) {
+  const std::string first = labels.empty() ? "{" : "{" + labels + ",";
+  const std::string only = labels.empty() ? "" : "{" + labels + "}";
+  for (std::size_t i = 0; i < h.kBounds_s.size(); ++i)
+    o << name << "_bucket" << first << "le=\"" << number_text(h.kBounds_s[i]) << "\"} " << h.at_most[i] << "\n";
+  o << name << "_bucket" << first << "le=\"+Inf\"} " << h.count << "\n";
+  o << name << "_sum" << only << " " << number_text(h.sum_s) << "\n";
+  o << name << "_count" << only << " " << h.count << "\n";
+}
 }  // namespace
 
 void Metrics::observe_request(const std::string& route, const std::string& method, int status, double duration_s) {
@@ -21,14 +30,10 @@ void Metrics::observe_request(const std::string& route, const std::string& metho
   const std::string labels = "route=\"" + route + "\",method=\"" + method + "\",status_class=\"" + status_class + "\"";
   std::lock_guard lock(mutex_);
   ++requests_[labels];
-  Histogram& h = latency_["route=\"" + route + "\""];
-  for (std::size_t i = 0; i < kLatencyBuckets_s.size(); ++i)
-    if (duration_s <= kLatencyBuckets_s[i]) ++h.buckets[i];
-  ++h.count;
-  h.sum_s += duration_s;
+  latency_["route=\"" + route + "\""].observe(duration_s);
 }
 
-void Metrics::set_histogram(const std::string& name, const std::string& help, std::function<HistogramReading()> read) {
+void Metrics::set_histogram(const std::string& name, const std::string& help, std::function<LatencyHistogram()> read) {
   std::lock_guard lock(mutex_);
   histograms_[name] = ExternalHistogram{help, std::move(read)};
 }
@@ -52,26 +57,15 @@ std::string Metrics::render() const {
   for (const auto& [name, g] : gauges_)
     o << "# HELP " << name << " " << g.help << "\n# TYPE " << name << " gauge\n" << name << " " << number_text(g.read()) << "\n";
   for (const auto& [name, h] : histograms_) {
-    const HistogramReading r = h.read();
     o << "# HELP " << name << " " << h.help << "\n# TYPE " << name << " histogram\n";
-    for (std::size_t i = 0; i < r.bounds_s.size() && i < r.at_most.size(); ++i)
-      o << name << "_bucket{le=\"" << number_text(r.bounds_s[i]) << "\"} " << r.at_most[i] << "\n";
-    o << name << "_bucket{le=\"+Inf\"} " << r.count << "\n" << name << "_sum " << number_text(r.sum_s) << "\n"
-      << name << "_count " << r.count << "\n";
+    write_histogram(o, name, "", h.read());
   }
   o << "# HELP wikaf_http_requests_total HTTP requests by route, method and status class.\n"
     << "# TYPE wikaf_http_requests_total counter\n";
   for (const auto& [labels, n] : requests_) o << "wikaf_http_requests_total{" << labels << "} " << n << "\n";
   o << "# HELP wikaf_http_request_duration_seconds HTTP request latency by route.\n"
     << "# TYPE wikaf_http_request_duration_seconds histogram\n";
-  for (const auto& [labels, h] : latency_) {
-    for (std::size_t i = 0; i < kLatencyBuckets_s.size(); ++i)
-      o << "wikaf_http_request_duration_seconds_bucket{" << labels << ",le=\"" << number_text(kLatencyBuckets_s[i]) << "\"} "
-        << h.buckets[i] << "\n";
-    o << "wikaf_http_request_duration_seconds_bucket{" << labels << ",le=\"+Inf\"} " << h.count << "\n";
-    o << "wikaf_http_request_duration_seconds_sum{" << labels << "} " << number_text(h.sum_s) << "\n";
-    o << "wikaf_http_request_duration_seconds_count{" << labels << "} " << h.count << "\n";
-  }
+  for (const auto& [labels, h] : latency_) write_histogram(o, "wikaf_http_request_duration_seconds", labels, h);
   return o.str();
 }
 

@@ -350,11 +350,12 @@ std::string RuleCheckReport::to_json() const {
 #ifdef WIKAF_HAVE_CLIPS
 namespace {
 
-/// The rules' actions (the text after each defrule's "=>"), comments removed.
+/// The rules' actions (the text after each defrule's "=>"), comments removed, from the texts the
+/// rule base was loaded from.
 std::string rule_actions(const clips::ClipsPrefilter& rb) {
   std::string all;
-  for (const auto& f : rb.files()) {
-    std::ifstream in(f);
+  for (const auto& [path, source] : rb.sources()) {
+    std::istringstream in(source);
     std::string text, line;
     while (std::getline(in, line)) text += line.substr(0, line.find(';')) + "\n";
     for (std::size_t at = 0; (at = text.find("(defrule", at)) != std::string::npos;) {

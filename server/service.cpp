@@ -64,12 +64,8 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   impl->metrics.set_gauge("wikaf_sessions_open", "Sessions open (in memory).",
                           [sessions] { return static_cast<double>(sessions->open_count()); });
   Storage* storage = impl->storage.get();
-  const auto writer_histogram = [storage](WriterHistogram WriterStats::*which) {
-    return [storage, which] {
-      const WriterHistogram h = storage->writer_stats().*which;
-      return Metrics::HistogramReading{std::vector<double>(kWriterBuckets_s.begin(), kWriterBuckets_s.end()),
-                                       std::vector<std::uint64_t>(h.at_most.begin(), h.at_most.end()), h.count, h.sum_s};
-    };
+  const auto writer_histogram = [storage](LatencyHistogram WriterStats::*which) {
+    return [storage, which] { return storage->writer_stats().*which; };
   };
   impl->metrics.set_histogram("wikaf_storage_commit_duration_seconds",
                               "Group commits of the storage writer, BEGIN to COMMIT done (fsync included).",

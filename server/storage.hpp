@@ -10,12 +10,13 @@
 // Schema: numbered migrations schema/migrations/NNNN_name.sql, embedded into the binary at build
 // time (server/embed_migrations.cmake) and applied in order at open; the applied versions are
 // kept in table schema_migrations.
-#include <array>
 #include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
 #include <vector>
+
+#include "server/latency_histogram.hpp"
 
 namespace wikaf::app {
 
@@ -168,27 +169,11 @@ struct StorageOptions {
   int migrate_to_version = 0;    ///< 0: apply every migration; tests stop earlier to exercise a later one on old data
 };
 
-/// Upper bounds of the writer's latency histograms, seconds (as the HTTP latency's).
-inline constexpr std::array<double, 12> kWriterBuckets_s = {0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025,
-                                                             0.05,   0.1,   0.25,   0.5,   1.0,  2.5};
-struct WriterHistogram {
-  std::array<std::uint64_t, kWriterBuckets_s.size()> at_most{};  ///< cumulative: count <= each bound
-  std::uint64_t count = 0;
-  double sum_s = 0.0;
-  double max_s = 0.0;
-  void observe(double s) {
-    for (std::size_t i = 0; i < kWriterBuckets_s.size(); ++i)
-      if (s <= kWriterBuckets_s[i]) ++at_most[i];
-    ++count;
-    sum_s += s;
-    if (s > max_s) max_s = s;
-  }
-};
 struct WriterStats {
   std::uint64_t commits = 0;
   std::uint64_t batches = 0;
-  WriterHistogram commit;  ///< one group commit, BEGIN to COMMIT done (fsync included)
-  WriterHistogram wait;    ///< one write(), queued to committed: what a caller waits
+  LatencyHistogram commit;  ///< one group commit, BEGIN to COMMIT done (fsync included)
+  LatencyHistogram wait;    ///< one write(), queued to committed: what a caller waits
 };
 
 class Storage {

@@ -1129,6 +1129,7 @@ const std::string& ClipsPrefilter::version() const { return impl_->version; }
 std::uint64_t ClipsPrefilter::generation() const { return impl_->generation; }
 const std::vector<std::filesystem::path>& ClipsPrefilter::files() const { return impl_->files; }
 const std::vector<std::string>& ClipsPrefilter::unfilled_input_slots() const { return impl_->unfilled_input_slots; }
+const std::vector<std::pair<std::string, std::string>>& ClipsPrefilter::sources() const { return impl_->sources; }
 const ClipsPrefilter::Options& ClipsPrefilter::options() const { return impl_->options; }
 std::uint64_t ClipsPrefilter::runtime_error_count() const { return impl_->runtime_errors.load(); }
 std::uint64_t ClipsPrefilter::environments_created() const { return impl_->environments.load(); }

@@ -15,6 +15,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "engine/prefilter.hpp"
@@ -91,6 +92,8 @@ class ClipsPrefilter final : public engine::Prefilter {
   std::uint64_t generation() const;
   /// The files in load order.
   const std::vector<std::filesystem::path>& files() const;
+  /// Each file's path as loaded and its text, as read at load (what CLIPS parsed).
+  const std::vector<std::pair<std::string, std::string>>& sources() const;
   /// "template.slot" for each slot of the input templates (epoch, gnss-fix, compass-reading,
   /// context, prediction) that the bridge does not fill: unless a rule sets it, a rule reading it
   /// sees only its default, as after a misspelt slot name (`wikaf rules check` warns).
