@@ -50,6 +50,9 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
   const size_t nsec = scenario.sections.size();
   std::vector<double> sec_sum(nsec, 0.0), sec_sum_s(nsec, 0.0);
   std::vector<int> sec_n(nsec, 0);
+  std::vector<double> raw_sum(nsec, 0.0);
+  std::vector<int> raw_n(nsec, 0);
+  const LocalFrame frame(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.height_m);
   std::vector<double> nees_sum;
   std::vector<int> nees_n;
   double walk_sum = 0, walk_sum_s = 0, sigma_sum = 0;
@@ -80,6 +83,15 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     for (size_t i = 0; i < walk.size(); ++i) {
       const Estimate& e = est[i];
       const SimTruth& t = walk[i].truth;
+      for (const GnssFix& g : walk[i].epoch.gnss) {
+        if (g.receiver != 0) continue;
+        const LocalPoint p = frame.to_local(g.lat_deg, g.lon_deg);
+        const double e2 = std::pow(p.y_east_m - t.y_east_m, 2) + std::pow(p.x_north_m - t.x_north_m, 2);
+        for (size_t s = 0; s < nsec; ++s) {
+          if (t.distance_m >= scenario.sections[s].from_m && t.distance_m <= scenario.sections[s].to_m)
+            raw_sum[s] += e2, ++raw_n[s];
+        }
+      }
       if (!e.valid) continue;
       const double err = horizontal_error_m(e, t);
       double err_s = err;
@@ -135,6 +147,7 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     r.samples = sec_n[s];
     r.rms_m = sec_n[s] ? std::sqrt(sec_sum[s] / sec_n[s]) : NAN;
     r.smoothed_rms_m = sec_n[s] ? std::sqrt(sec_sum_s[s] / sec_n[s]) : NAN;
+    r.raw_gnss_a_rms_m = raw_n[s] ? std::sqrt(raw_sum[s] / raw_n[s]) : NAN;
     ev.sections.push_back(r);
   }
   ev.walk_rms_m = walk_n ? std::sqrt(walk_sum / walk_n) : NAN;

@@ -28,6 +28,9 @@ struct SectionResult {
   double paper_rms_m = 0.0;
   double rms_m = 0.0;                  ///< live filter, horizontal r.m.s. over all seeds
   double smoothed_rms_m = 0.0;         ///< RTS smoother
+  /// The fixes of GNSS receiver A (slot 0) as delivered, outliers included: what the section
+  /// offers without a filter (NaN where it delivered none).
+  double raw_gnss_a_rms_m = 0.0;
   int samples = 0;
 };
 

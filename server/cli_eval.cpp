@@ -19,25 +19,31 @@ static const char* kEvalHelp =
     "                  [--prefilter NAME] [--rules DIR] [--compare-prefilter NAME]\n"
     "       wikaf eval [options] LOG...   (recorded GetSensorData logs; see 'wikaf eval --help-logs')\n"
     "Runs the scenario (default: $WIKAF_SCENARIO or the shared vienna-tg2) over N seeds (default 20) and\n"
-    "prints per report section the r.m.s. of the filtered track beside the paper's value, for each motion\n"
-    "model; the filter's consistency (average NEES, 2 dof, with its 95 % band); the overshoot after turns\n"
-    "(max cross-track error within 20 m after each turn); and how injected outliers were judged.\n"
+    "prints per report section the r.m.s. of the filtered track beside the paper's value and the r.m.s.\n"
+    "of GNSS receiver A's fixes as delivered (raw A), for each motion model; the filter's consistency\n"
+    "(average NEES, 2 dof, with its 95 % band); the overshoot after turns (max cross-track error within\n"
+    "20 m after each turn); and how injected outliers were judged.\n"
     "Exit status 0 when every section is at or below the paper's value for the better model and the\n"
     "average NEES lies inside its band; 3 otherwise.\n";
 
 namespace {
 
 void print_table(const engine::Scenario& sc, const std::vector<engine::ScenarioEvaluation>& evs) {
-  std::printf("%-24s %-10s %7s", "section", "GNSS", "paper");
+  std::printf("%-24s %-10s %7s %7s", "section", "GNSS", "paper", "raw A");
   for (const auto& e : evs) std::printf("  %11s %9s", (std::string(engine::to_string(e.model)) + " live").c_str(), "smoothed");
   std::printf("\n");
   for (size_t s = 0; s < sc.sections.size(); ++s) {
     std::printf("%-24s %-10s %5.2f m", sc.sections[s].name.c_str(), sc.sections[s].paper_gnss.c_str(),
                 sc.sections[s].paper_rms_m);
+    const double raw = evs.empty() ? NAN : evs.front().sections[s].raw_gnss_a_rms_m;
+    if (std::isfinite(raw))
+      std::printf(" %5.2f m", raw);
+    else
+      std::printf(" %7s", "-");
     for (const auto& e : evs) std::printf("  %9.2f m %7.2f m", e.sections[s].rms_m, e.sections[s].smoothed_rms_m);
     std::printf("\n");
   }
-  std::printf("%-24s %-10s %7s", "whole walk", "", "");
+  std::printf("%-24s %-10s %7s %7s", "whole walk", "", "", "");
   for (const auto& e : evs) std::printf("  %9.2f m %7.2f m", e.walk_rms_m, e.walk_smoothed_rms_m);
   std::printf("\n\n");
   for (const auto& e : evs) {

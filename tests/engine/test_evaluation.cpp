@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "engine/evaluation.hpp"
 #include "test_support.hpp"
 
@@ -20,6 +22,22 @@ TEST(Evaluation, CausalFilterIsConsistentOnSimulatedWalks) {
   ASSERT_EQ(ev.sections.size(), 1u);
   EXPECT_LT(ev.sections[0].rms_m, 6.0);
   EXPECT_LT(ev.sections[0].smoothed_rms_m, ev.sections[0].rms_m);
+}
+
+// The raw column: receiver A's fixes as delivered, r.m.s. against the truth; none in a gap.
+TEST(Evaluation, RawReceiverColumnMeasuresTheDeliveredFixes) {
+  Scenario sc = l_walk();
+  sc.sections.push_back({"north", 0, 100, "good", 3.0});
+  ScenarioEvalOptions o;
+  o.seeds = 5;
+  PassThroughPrefilter pf;
+  const ScenarioEvaluation ev = evaluate_scenario(sc, pf, o);
+  ASSERT_EQ(ev.sections.size(), 2u);
+  EXPECT_TRUE(std::isnan(ev.sections[0].raw_gnss_a_rms_m));  // the gap
+  // Receiver A in the good class: 2 m of correlated error plus 0.3 m white per axis.
+  EXPECT_GT(ev.sections[1].raw_gnss_a_rms_m, 1.0);
+  EXPECT_LT(ev.sections[1].raw_gnss_a_rms_m, 3.5);
+  EXPECT_LT(ev.sections[1].rms_m, ev.sections[1].raw_gnss_a_rms_m * 1.2);
 }
 
 // The paper expected model (b) to damp the overshoot of model (a) at corners. The turns lie in
