@@ -42,14 +42,12 @@ MeasurementJacobian CompassMeasurement::jacobian(const StateVector&) const {
 
 MeasurementVector StepSpeedMeasurement::h(const StateVector& x) const {
   MeasurementVector z(1);
-  z << x(s_.v) / x(s_.scale);
+  z << x(s_.v);
   return z;
 }
-MeasurementJacobian StepSpeedMeasurement::jacobian(const StateVector& x) const {
+MeasurementJacobian StepSpeedMeasurement::jacobian(const StateVector&) const {
   MeasurementJacobian H = zero_jacobian(1, s_.size);
-  const double k = x(s_.scale);
-  H(0, s_.v) = 1.0 / k;
-  H(0, s_.scale) = -x(s_.v) / (k * k);
+  H(0, s_.v) = 1.0;
   return H;
 }
 

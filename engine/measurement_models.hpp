@@ -53,7 +53,8 @@ class CompassMeasurement final : public MeasurementModel {
   int c_;
 };
 
-/// Step-derived speed: nominal step length x step-count difference / dt = v / scale.
+/// Step-derived speed: nominal step length x step-count difference / dt = v_t, the step speed
+/// (the walked speed is scale x v_t).
 class StepSpeedMeasurement final : public MeasurementModel {
  public:
   explicit StepSpeedMeasurement(const StateLayout& s) : s_(s) {}

@@ -159,4 +159,25 @@ void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, dou
   Q(s.scale, s.scale) += noise.scale_drift_per_s * dt;
 }
 
+StateVector to_walked_speed(const StateLayout& s, const StateVector& x) {
+  StateVector xm = x;
+  xm(s.v) = x(s.scale) * x(s.v);
+  return xm;
+}
+
+void from_walked_speed(const StateLayout& s, const StateVector& x, StateVector& x_pred, StateMatrix& F,
+                       StateMatrix& Q) {
+  const int v = s.v, k = s.scale;
+  // F J_T: J_T is the identity but for d(k w)/dw = k and d(k w)/dk = w.
+  F.col(k) += x(v) * F.col(v);
+  F.col(v) *= x(k);
+  // J_T^-1 at the prediction: dw/dv_m = 1 / k, dw/dk = -v_m / k^2.
+  const double k1 = x_pred(k), vm1 = x_pred(v);
+  const double a = 1.0 / k1, b = -vm1 / (k1 * k1);
+  F.row(v) = a * F.row(v) + b * F.row(k);
+  Q.row(v) = a * Q.row(v) + b * Q.row(k);
+  Q.col(v) = a * Q.col(v) + b * Q.col(k);
+  x_pred(v) = vm1 / k1;
+}
+
 }  // namespace wikaf::engine

@@ -76,4 +76,13 @@ struct AugmentedNoise {
 void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, double dt_s, StateVector& x,
                           StateMatrix& F, StateMatrix& Q);
 
+/// The filter's speed state is the step speed v_t (what the step counter measures); the motion
+/// models move the position with the walked speed scale * v_t. to_walked_speed(x) is x with v_t
+/// replaced by the walked speed: the models run on it. from_walked_speed then maps their
+/// prediction (x_pred, F, Q, all in walked speed, from the filter's x) back to the step speed at
+/// the predicted scale: x_pred = T^-1(f(T(x))), F = J_T^-1 F J_T(x), Q = J_T^-1 Q J_T^-1'.
+StateVector to_walked_speed(const StateLayout& s, const StateVector& x);
+void from_walked_speed(const StateLayout& s, const StateVector& x, StateVector& x_pred, StateMatrix& F,
+                       StateMatrix& Q);
+
 }  // namespace wikaf::engine

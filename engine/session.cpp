@@ -74,7 +74,13 @@ Session::Session(SessionOptions options, const Prefilter& prefilter)
 
 Session::PredictionStep Session::predict_step(double dt, double u, double u_sigma, bool control) const {
   PredictionStep step;
-  const StateVector& x = ekf_.x();
+  // The filter's speed state is the step speed w; the motion models move the position with the
+  // walked speed k w (k the step-length scale). They run on x with w replaced by k w, and the
+  // prediction is mapped back to w at the predicted k. So the step counter measures a state
+  // linearly and the product k w appears only here. (A step measurement v / k, nonlinear and
+  // updated with every epoch's noisy step count, biased the learned scale upward by about 3 %
+  // over the Vienna walk, which put the position ahead in every GNSS gap.)
+  const StateVector x = to_walked_speed(layout_, ekf_.x());
   // The magnetic disturbance: d+ = phi d + w, w ~ N(0, (1 - phi^2) sigma^2).
   const int d = layout_.disturbance;
   const double phi = d >= 0 ? std::exp(-dt / opt_.stochastic.magnetic.tau_s) : 1.0;
@@ -121,6 +127,7 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
   for (int c = 0; c < kSensorSlots; ++c)
     step.Q(layout_.offset[c], layout_.offset[c]) += opt_.stochastic.compass[c].offset_drift_rad2_per_m * walked_m;
   if (layout_.rate_bias >= 0) step.Q(layout_.rate_bias, layout_.rate_bias) += kRateBiasDriftRad2PerS3 * dt;
+  from_walked_speed(layout_, ekf_.x(), step.x, step.F, step.Q);
   return step;
 }
 
@@ -134,8 +141,8 @@ Prediction Session::make_prediction(const StateVector& x, const StateMatrix& P) 
   p.cov_xx_m2 = P(layout_.x, layout_.x);
   p.heading_rad = x(layout_.alpha);
   p.heading_sigma_rad = std::sqrt(P(layout_.alpha, layout_.alpha));
-  p.speed_mps = x(layout_.v);
-  p.speed_sigma_mps = std::sqrt(P(layout_.v, layout_.v));
+  p.speed_mps = walked_speed_mps(x, layout_);
+  p.speed_sigma_mps = walked_speed_sigma_mps(x, P, layout_);
   for (int c = 0; c < kSensorSlots; ++c) {
     p.compass_offset_rad[c] = x(layout_.offset[c]);
     p.compass_offset_sigma_rad[c] = std::sqrt(P(layout_.offset[c], layout_.offset[c]));
@@ -595,8 +602,8 @@ void Session::fill_estimate(Estimate& est) const {
   est.sigma_m = std::sqrt(est.cov_yy_m2 + est.cov_xx_m2);
   est.heading_rad = x(s.alpha);
   est.heading_sigma_rad = std::sqrt(P(s.alpha, s.alpha));
-  est.speed_mps = x(s.v);
-  est.speed_sigma_mps = std::sqrt(P(s.v, s.v));
+  est.speed_mps = walked_speed_mps(x, s);
+  est.speed_sigma_mps = walked_speed_sigma_mps(x, P, s);
 }
 
 }  // namespace wikaf::engine

@@ -1,5 +1,7 @@
 #include "engine/state.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <stdexcept>
 
 #include "engine/units.hpp"
@@ -68,6 +70,17 @@ StateMatrix sandwich_product(const StateMatrix& F, const StateMatrix& P) {
     default: sandwich_product_n<0>(F, P, out); break;
   }
   return out;
+}
+
+double walked_speed_mps(const StateVector& x, const StateLayout& s) {
+  return s.scale >= 0 ? x(s.scale) * x(s.v) : x(s.v);
+}
+
+double walked_speed_sigma_mps(const StateVector& x, const StateMatrix& P, const StateLayout& s) {
+  if (s.scale < 0) return std::sqrt(std::max(P(s.v, s.v), 0.0));
+  const double k = x(s.scale), w = x(s.v);
+  const double var = k * k * P(s.v, s.v) + 2.0 * k * w * P(s.v, s.scale) + w * w * P(s.scale, s.scale);
+  return std::sqrt(std::max(var, 0.0));
 }
 
 void StateLayout::wrap_angles(StateVector& x) const {

@@ -6,8 +6,10 @@
 //   then, per compass with a low-pass (a sluggish instrument such as the DRM III): [lp_c]
 //   then, when modelled, the magnetic disturbance both compasses see: [d]
 //   then, in model (b) with a gyroscope as the control input and its bias estimated: [b_g]
-// Y east, X north (m); alpha heading of travel, rad from north clockwise; v_t tangential speed
-// (m/s); a_r radial acceleration (m/s^2, positive = turning clockwise); b_* the time-correlated
+// Y east, X north (m); alpha heading of travel, rad from north clockwise; v_t the step speed
+// (m/s): the walked speed divided by the step-length scale, i.e. the speed the step counter
+// measures with the nominal step length, so that steps measure a state directly (the walked
+// speed scale * v_t is what moves the position; walked_speed_mps); a_r radial acceleration (m/s^2, positive = turning clockwise); b_* the time-correlated
 // GNSS error of receiver 0/1 (m); off_* the compass mounting offsets (rad); scale the step-length
 // scale factor (true step length / nominal); lp_c the output of compass c's low-pass filter
 // (the heading it currently shows, before its mounting offset), rad; d the external magnetic
@@ -61,5 +63,10 @@ struct StateLayout {
   /// Wraps every angle state to (-pi, pi].
   void wrap_angles(StateVector& x) const;
 };
+
+/// The walked speed scale * v_t (m/s) and its 1-sigma (first order), the speed the motion models
+/// move the position with. Without a step-length scale state it is v_t.
+double walked_speed_mps(const StateVector& x, const StateLayout& s);
+double walked_speed_sigma_mps(const StateVector& x, const StateMatrix& P, const StateLayout& s);
 
 }  // namespace wikaf::engine

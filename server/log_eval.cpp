@@ -238,8 +238,8 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
       tr.east_m = x(L.y);
       tr.north_m = x(L.x);
       tr.sigma_m = std::sqrt(P(L.y, L.y) + P(L.x, L.x));
-      tr.speed_mps = x(L.v);
-      tr.speed_sigma_mps = std::sqrt(P(L.v, L.v));
+      tr.speed_mps = engine::walked_speed_mps(x, L);
+      tr.speed_sigma_mps = engine::walked_speed_sigma_mps(x, P, L);
       tr.heading_deg = to_deg(engine::wrap_angle_rad(x(L.alpha)));
       tr.heading_sigma_deg = to_deg(std::sqrt(P(L.alpha, L.alpha)));
       tr.step_scale = x(L.scale);

@@ -196,8 +196,8 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
       est.sigma_m = std::sqrt(est.cov_yy_m2 + est.cov_xx_m2);
       est.heading_rad = s.x(L.alpha);
       est.heading_sigma_rad = std::sqrt(s.P(L.alpha, L.alpha));
-      est.speed_mps = s.x(L.v);
-      est.speed_sigma_mps = std::sqrt(s.P(L.v, L.v));
+      est.speed_mps = engine::walked_speed_mps(s.x, L);
+      est.speed_sigma_mps = engine::walked_speed_sigma_mps(s.x, s.P, L);
     }
     est.flags.push_back("SMOOTHED");
     records[i].estimate_json = encode_estimate(est, false);

@@ -81,6 +81,59 @@ TEST(CausalMotionModel, JacobiansMatchNumericIncludingZeroTurn) {
   }
 }
 
+TEST(WalkedSpeed, PredictionInStepSpeedHasTheJacobianOfTheComposedModel) {
+  // The filter keeps the step speed w; the models move with k w. The composed prediction
+  // x+ = T^-1(f(T(x))) and its F, Q from from_walked_speed against numeric differentiation.
+  for (const MotionModelKind kind : {MotionModelKind::circular, MotionModelKind::causal}) {
+    const StateLayout s = StateLayout::for_model(kind, {false, true}, true);
+    StateVector x = state(s, 0.4, 1.2, 0.3);
+    x(s.scale) = 1.07;
+    const double u = 0.15;
+    const auto model_f = [&](const StateVector& xm) {
+      if (kind == MotionModelKind::circular) return CircularMotionModel(s, {}).f(xm, 1.0);
+      return CausalMotionModel(s, {}).f(xm, 1.0, u);
+    };
+    const auto composed = [&](const StateVector& xx) {
+      StateVector xp = model_f(to_walked_speed(s, xx));
+      StateMatrix F = StateMatrix::Identity(s.size, s.size), Q = StateMatrix::Zero(s.size, s.size);
+      from_walked_speed(s, xx, xp, F, Q);
+      return xp;
+    };
+    const StateVector xm = to_walked_speed(s, x);
+    EXPECT_DOUBLE_EQ(xm(s.v), 1.07 * 1.2);
+    StateVector xp = model_f(xm);
+    StateMatrix F, Q;
+    if (kind == MotionModelKind::circular) {
+      const CircularMotionModel m(s, {});
+      F = m.jacobian(xm, 1.0), Q = m.process_noise(xm, 1.0);
+    } else {
+      const CausalMotionModel m(s, {});
+      F = m.jacobian(xm, 1.0, u), Q = m.process_noise(xm, 1.0, u, 0.05);
+    }
+    const StateMatrix Qm = Q;
+    const double k1 = xp(s.scale), vm1 = xp(s.v);
+    from_walked_speed(s, x, xp, F, Q);
+    EXPECT_NEAR(xp(s.v), vm1 / k1, 1e-15);
+    expect_matrix_near(F, numeric_jacobian(composed, x, s.alpha), 1e-6);
+    StateMatrix Jinv = StateMatrix::Identity(s.size, s.size);
+    Jinv(s.v, s.v) = 1.0 / k1;
+    Jinv(s.v, s.scale) = -vm1 / (k1 * k1);
+    expect_matrix_near(Q, Jinv * Qm * Jinv.transpose(), 1e-15);
+  }
+}
+
+TEST(WalkedSpeed, SpeedAndItsSigmaIncludeTheScale) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
+  StateVector x = state(s, 0.0, 1.25, 0.0);
+  x(s.scale) = 1.04;
+  StateMatrix P = StateMatrix::Identity(s.size, s.size) * 0.01;
+  P(s.v, s.scale) = P(s.scale, s.v) = -0.002;
+  EXPECT_DOUBLE_EQ(walked_speed_mps(x, s), 1.04 * 1.25);
+  StateVector j = StateVector::Zero(s.size);
+  j(s.v) = 1.04, j(s.scale) = 1.25;
+  EXPECT_NEAR(walked_speed_sigma_mps(x, P, s), std::sqrt(j.dot(P * j)), 1e-15);
+}
+
 TEST(CausalMotionModel, SincFormEqualsThePapersFormula) {
   const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
   const CausalMotionModel m(s, {});

@@ -343,3 +343,38 @@ TEST(Session, CompassOffsetDriftsWithTheDistanceWalkedNotWithTime) {
   EXPECT_NEAR(walked, q_rad2_per_m * 100.0, 0.2 * q_rad2_per_m * 100.0);
   EXPECT_LT(standing, 0.02 * q_rad2_per_m * 100.0);
 }
+
+TEST(Session, StepScaleIsLearnedWithoutBias) {
+  // A 600 m square under little GNSS (5 m, 20 s correlated; 40 % of fixes) with steps 4 % longer
+  // than the nominal 0.72 m. The learned scale must end near the walk's true one (distance over
+  // counted steps x nominal length), on average over seeds: a step measurement v / scale biased it
+  // about 3 % upward.
+  Scenario s = l_walk();
+  s.route = {{"north", 0, 150, {{150, GnssClass::little}}},
+             {"east", 150, 150, {{150, GnssClass::little}}},
+             {"south", 150, 0, {{150, GnssClass::little}}},
+             {"west", 0, 0, {{150, GnssClass::little}}}};
+  s.gnss[static_cast<int>(GnssClass::little)][0] = {5.0, 20, 0.4, 0.0, 0.0, 0.3};
+  s.gnss[static_cast<int>(GnssClass::little)][1] = {10.0, 10, 0.15, 0.0, 0.0, 1.0};
+  s.step_length_m = 0.75;
+  s.step_miss_rate = s.step_extra_rate = 0.0;
+  s.sections.clear();
+  const PassThroughPrefilter pass;
+  double bias_sum = 0.0;
+  const int seeds = 12;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    SimulationOptions so;
+    so.seed = static_cast<std::uint64_t>(seed);
+    so.magnetic_disturbances = false;
+    const std::vector<SimEpoch> walk = simulate(s, so);
+    SessionOptions o = at_origin();
+    o.origin = s.origin;
+    Session session(o, pass);
+    for (const SimEpoch& se : walk) session.process(se.epoch);
+    ASSERT_TRUE(session.filter().initialised());
+    const double truth = walk.back().truth.distance_m /
+                         (static_cast<double>(walk.back().epoch.steps->count) * o.stochastic.steps.step_length_m);
+    bias_sum += session.filter().x()(session.layout().scale) - truth;
+  }
+  EXPECT_NEAR(bias_sum / seeds, 0.0, 0.01);
+}
