@@ -38,6 +38,19 @@ void count(ReadingCounts& c, bool outlier, const ReadingOutcome* r) {
 
 }  // namespace
 
+PrefilterOutput OraclePrefilter::assess(const PrefilterInput& in) const {
+  PrefilterOutput out = default_decisions(in);
+  if (!truth_) return out;
+  for (int r = 0; r < kSensorSlots; ++r) {
+    if (std::abs(truth_->gnss_outlier_m[r]) >= gnss_jump_m_ && truth_->gnss_outlier_m[r] != 0.0)
+      out.gnss[r] = {Verdict::reject, 0.0};
+  }
+  for (int c = 0; c < kSensorSlots; ++c) {
+    if (std::abs(truth_->compass_disturbance_rad[c]) >= compass_rad_) out.compass[c] = {Verdict::reject, 0.0};
+  }
+  return out;
+}
+
 double horizontal_error_m(const Estimate& e, const SimTruth& t) {
   return std::hypot(e.y_east_m - t.y_east_m, e.x_north_m - t.x_north_m);
 }
@@ -71,7 +84,12 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     Session session(sopt, prefilter);
     std::vector<Estimate> est;
     est.reserve(walk.size());
-    for (const SimEpoch& se : walk) est.push_back(session.process(se.epoch));
+    const auto* oracle = dynamic_cast<const OraclePrefilter*>(&prefilter);
+    for (const SimEpoch& se : walk) {
+      if (oracle) oracle->show(&se.truth);
+      est.push_back(session.process(se.epoch));
+    }
+    if (oracle) oracle->show(nullptr);
     ev.resets += session.resets();
     const std::vector<SmoothedState> smoothed = rts_smooth(session.history(), session.layout(), session.state_bounds());
     std::map<double, const SmoothedState*> by_time;

@@ -57,6 +57,26 @@ struct ScenarioEvaluation {
   ReadingCounts gnss, compass;
 };
 
+/// A prefilter that knows the simulator's truth: it rejects exactly the readings the simulator
+/// disturbed (GNSS jumps and compass disturbances at or above the evaluation's thresholds) and
+/// decides the rest as the pass-through does. It shows the best any prefilter could do on a
+/// scenario (`wikaf eval --prefilter oracle`). evaluate_scenario shows it each epoch's truth
+/// before the epoch is processed; it is for one evaluation at a time, on one thread.
+class OraclePrefilter final : public Prefilter {
+ public:
+  OraclePrefilter(double gnss_jump_threshold_m, double compass_disturbance_threshold_rad)
+      : gnss_jump_m_(gnss_jump_threshold_m), compass_rad_(compass_disturbance_threshold_rad) {}
+  PrefilterOutput assess(const PrefilterInput& in) const override;
+  std::string name() const override { return "oracle"; }
+  bool reads_prediction() const override { return false; }
+  /// The truth of the epoch about to be assessed (null: judge like the pass-through).
+  void show(const SimTruth* truth) const { truth_ = truth; }
+
+ private:
+  double gnss_jump_m_, compass_rad_;
+  mutable const SimTruth* truth_ = nullptr;
+};
+
 ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& prefilter,
                                      const ScenarioEvalOptions& options);
 

@@ -2,6 +2,7 @@
 // paper's Table 2; recorded logs are evaluated by cli_eval_logs.
 #include <cmath>
 #include <cstdio>
+#include <memory>
 #include <string>
 
 #include "engine/evaluation.hpp"
@@ -23,6 +24,10 @@ static const char* kEvalHelp =
     "of GNSS receiver A's fixes as delivered (raw A), for each motion model; the filter's consistency\n"
     "(average NEES, 2 dof, with its 95 % band); the overshoot after turns (max cross-track error within\n"
     "20 m after each turn); and how injected outliers were judged.\n"
+    "NAME: clips (the knowledge base in --rules DIR, default the built-in rules), pass-through\n"
+    "(innovation gating alone) or oracle (knows the simulator's truth and rejects exactly the readings\n"
+    "it disturbed: the best any prefilter could do). --compare-prefilter NAME runs the walks with both\n"
+    "and prints per section the two live r.m.s. values, the change, and the mean of the sections.\n"
     "Exit status 0 when every section is at or below the paper's value for the better model and the\n"
     "average NEES lies inside its band; 3 otherwise.\n";
 
@@ -65,11 +70,52 @@ void print_table(const engine::Scenario& sc, const std::vector<engine::ScenarioE
   }
 }
 
+/// A prefilter for the scenario runs: the service's ones, or the truth oracle.
+std::shared_ptr<const engine::Prefilter> make_eval_prefilter(const std::string& name, const std::string& rules_dir,
+                                                             const engine::ScenarioEvalOptions& o, std::string& error) {
+  if (name == "oracle")
+    return std::make_shared<engine::OraclePrefilter>(o.gnss_jump_threshold_m, o.compass_disturbance_threshold_rad);
+  auto p = make_prefilter(name, rules_dir, error);
+  if (!p && error.rfind("unknown prefilter", 0) == 0) error += " (or, for simulated walks, oracle)";
+  return p;
+}
+
+double mean_section_rms_m(const engine::ScenarioEvaluation& e) {
+  double sum = 0.0;
+  for (const auto& s : e.sections) sum += s.rms_m;
+  return e.sections.empty() ? NAN : sum / static_cast<double>(e.sections.size());
+}
+
+/// The live r.m.s. per section with the prefilter and with the one it is compared to.
+void print_comparison(const engine::Scenario& sc, const std::vector<engine::ScenarioEvaluation>& evs,
+                      const std::vector<engine::ScenarioEvaluation>& base) {
+  std::printf("\nprefilter %s against %s (live r.m.s. per section; change = %s / %s - 1)\n\n",
+              evs.front().prefilter.c_str(), base.front().prefilter.c_str(), evs.front().prefilter.c_str(),
+              base.front().prefilter.c_str());
+  for (size_t m = 0; m < evs.size(); ++m) {
+    const engine::ScenarioEvaluation& a = evs[m];
+    const engine::ScenarioEvaluation& b = base[m];
+    std::printf("%-24s %7s %12s %12s %8s\n", (std::string(engine::to_string(a.model)) + " model").c_str(), "paper",
+                a.prefilter.substr(0, 12).c_str(), b.prefilter.substr(0, 12).c_str(), "change");
+    int worse = 0;
+    for (size_t s = 0; s < sc.sections.size(); ++s) {
+      const double ra = a.sections[s].rms_m, rb = b.sections[s].rms_m;
+      if (ra > rb) ++worse;
+      std::printf("%-24s %5.2f m %10.2f m %10.2f m %+7.1f %%\n", sc.sections[s].name.c_str(), sc.sections[s].paper_rms_m,
+                  ra, rb, 100.0 * (ra / rb - 1.0));
+    }
+    const double ma = mean_section_rms_m(a), mb = mean_section_rms_m(b);
+    std::printf("%-24s %7s %10.2f m %10.2f m %+7.1f %%\n", "mean of the sections", "", ma, mb, 100.0 * (ma / mb - 1.0));
+    std::printf("sections worse than with %s: %d of %zu\n\n", b.prefilter.c_str(), worse, sc.sections.size());
+  }
+}
+
 }  // namespace
 
 int cmd_eval(int argc, char** argv) {
   Args args(argc, argv,
-            {"scenario", "seeds", "first-seed", "model", "prefilter", "rules", "out-dir", "rate-hz", "report", "profile"},
+            {"scenario", "seeds", "first-seed", "model", "prefilter", "compare-prefilter", "rules", "out-dir", "rate-hz",
+             "report", "profile"},
             {"help", "help-logs", "no-outliers", "no-disturbances", "drop-satless"});
   if (args.flag("help")) {
     std::fputs(kEvalHelp, stdout);
@@ -88,10 +134,20 @@ int cmd_eval(int argc, char** argv) {
   engine::Scenario scenario;
   if (!load_scenario(args.value_or("scenario", default_scenario_path()), "wikaf eval", scenario)) return 1;
   std::string error;
-  auto prefilter = make_prefilter(args.value_or("prefilter", default_prefilter_name()), args.value_or("rules", ""), error);
+  const engine::ScenarioEvalOptions defaults;
+  auto prefilter = make_eval_prefilter(args.value_or("prefilter", default_prefilter_name()), args.value_or("rules", ""),
+                                       defaults, error);
   if (!prefilter) {
     std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
     return 1;
+  }
+  std::shared_ptr<const engine::Prefilter> compare;
+  if (const auto name = args.value("compare-prefilter")) {
+    compare = make_eval_prefilter(*name, args.value_or("rules", ""), defaults, error);
+    if (!compare) {
+      std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+      return 1;
+    }
   }
   std::vector<engine::MotionModelKind> models;
   const std::string m = args.value_or("model", "both");
@@ -104,7 +160,7 @@ int cmd_eval(int argc, char** argv) {
     }
     models = {k};
   }
-  std::vector<engine::ScenarioEvaluation> evs;
+  std::vector<engine::ScenarioEvaluation> evs, base;
   for (engine::MotionModelKind k : models) {
     engine::ScenarioEvalOptions o;
     o.seeds = static_cast<int>(seeds);
@@ -113,6 +169,7 @@ int cmd_eval(int argc, char** argv) {
     o.simulation.gnss_outliers = !args.flag("no-outliers");
     o.simulation.magnetic_disturbances = !args.flag("no-disturbances");
     evs.push_back(engine::evaluate_scenario(scenario, *prefilter, o));
+    if (compare) base.push_back(engine::evaluate_scenario(scenario, *compare, o));
   }
   std::printf("%s: %lld seeds from %lld, %.0f m walk; horizontal r.m.s. of the track per report section\n\n",
               scenario.name.c_str(), seeds, first_seed, engine::route_length_m(scenario));
@@ -131,6 +188,7 @@ int cmd_eval(int argc, char** argv) {
     std::printf("corner overshoot, causal vs circular: %.2f m vs %.2f m (mean of the max cross-track error)\n",
                 evs[1].corner_cross_track_mean_m, evs[0].corner_cross_track_mean_m);
   }
+  if (compare) print_comparison(scenario, evs, base);
   return sections_ok && nees_ok ? 0 : 3;
 }
 

@@ -40,6 +40,29 @@ TEST(Evaluation, RawReceiverColumnMeasuresTheDeliveredFixes) {
   EXPECT_LT(ev.sections[1].rms_m, ev.sections[1].raw_gnss_a_rms_m * 1.2);
 }
 
+// The oracle rejects exactly the readings the simulator disturbed, nothing else.
+TEST(Evaluation, OraclePrefilterRejectsExactlyTheDisturbedReadings) {
+  Scenario sc = l_walk();
+  for (int c = 0; c < 3; ++c) sc.gnss[c][0].outlier_rate = 0.05, sc.gnss[c][0].outlier_m = 30.0;
+  sc.disturbance_rate_per_100m = 2.0;
+  sc.disturbance_bias_min_rad = gon_to_rad(15.0), sc.disturbance_bias_max_rad = gon_to_rad(60.0);
+  ScenarioEvalOptions o;
+  o.seeds = 4;
+  const OraclePrefilter oracle(o.gnss_jump_threshold_m, o.compass_disturbance_threshold_rad);
+  const ScenarioEvaluation ev = evaluate_scenario(sc, oracle, o);
+  EXPECT_EQ(ev.prefilter, "oracle");
+  ASSERT_GT(ev.gnss.outliers, 10);
+  ASSERT_GT(ev.compass.outliers, 10);
+  EXPECT_EQ(ev.gnss.outliers_caught, ev.gnss.outliers);
+  EXPECT_EQ(ev.compass.outliers_caught, ev.compass.outliers);
+  EXPECT_EQ(ev.compass.clean_rejected, 0);
+  EXPECT_EQ(ev.compass.clean_downweighted, 0);
+  // Innovation gating alone misses some of the same disturbances: the catches are the oracle's.
+  const PassThroughPrefilter pass;
+  const ScenarioEvaluation ev_pass = evaluate_scenario(sc, pass, o);
+  EXPECT_LT(ev_pass.compass.outliers_caught, ev_pass.compass.outliers);
+}
+
 // The paper expected model (b) to damp the overshoot of model (a) at corners. The turns lie in
 // GNSS gaps, so that the motion model alone carries the walk around them.
 TEST(Evaluation, CausalModelOvershootsLessAtCorners) {
