@@ -410,6 +410,8 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
   return res;
 }
 
+bool Ekf::constrain(const StateBound& bound) { return bound.apply(x_); }
+
 bool Ekf::constrain(int index, double lo, double hi) {
   if (index < 0 || index >= x_.size()) return false;
   if (x_(index) < lo) return x_(index) = lo, true;

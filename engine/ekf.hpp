@@ -58,6 +58,8 @@ class Ekf {
   /// Clamps one state to [lo, hi] (a physical bound, e.g. a pedestrian's radial acceleration).
   /// Returns true if the state was outside.
   bool constrain(int index, double lo, double hi);
+  /// Applies a physical bound (StateBound::apply). Returns true if the state was outside.
+  bool constrain(const StateBound& bound);
 
   /// Adds to the covariance (e.g. a position re-initialisation after a gap). Keeps P symmetric.
   void inflate(int index, double add_variance);

@@ -166,14 +166,14 @@ StateVector to_walked_speed(const StateLayout& s, const StateVector& x) {
 }
 
 void from_walked_speed(const StateLayout& s, const StateVector& x, StateVector& x_pred, StateMatrix& F,
-                       StateMatrix& Q) {
+                       StateMatrix& Q, bool scale_coupled) {
   const int v = s.v, k = s.scale;
-  // F J_T: J_T is the identity but for d(k w)/dw = k and d(k w)/dk = w.
-  F.col(k) += x(v) * F.col(v);
+  // F J_T: J_T is the identity but for d(k w)/dw = k and d(k w)/dk = w (0 when k is held).
+  if (scale_coupled) F.col(k) += x(v) * F.col(v);
   F.col(v) *= x(k);
-  // J_T^-1 at the prediction: dw/dv_m = 1 / k, dw/dk = -v_m / k^2.
+  // J_T^-1 at the prediction: dw/dv_m = 1 / k, dw/dk = -v_m / k^2 (0 when k is held).
   const double k1 = x_pred(k), vm1 = x_pred(v);
-  const double a = 1.0 / k1, b = -vm1 / (k1 * k1);
+  const double a = 1.0 / k1, b = scale_coupled ? -vm1 / (k1 * k1) : 0.0;
   F.row(v) = a * F.row(v) + b * F.row(k);
   Q.row(v) = a * Q.row(v) + b * Q.row(k);
   Q.col(v) = a * Q.col(v) + b * Q.col(k);

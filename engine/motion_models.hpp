@@ -81,8 +81,11 @@ void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, dou
 /// replaced by the walked speed: the models run on it. from_walked_speed then maps their
 /// prediction (x_pred, F, Q, all in walked speed, from the filter's x) back to the step speed at
 /// the predicted scale: x_pred = T^-1(f(T(x))), F = J_T^-1 F J_T(x), Q = J_T^-1 Q J_T^-1'.
+/// scale_coupled false (no step count to measure v_t in this epoch): the scale is held as a
+/// constant in the mapping, so that what only the product shows (GNSS without steps) does not
+/// move the scale along the direction no measurement sees.
 StateVector to_walked_speed(const StateLayout& s, const StateVector& x);
 void from_walked_speed(const StateLayout& s, const StateVector& x, StateVector& x_pred, StateMatrix& F,
-                       StateMatrix& Q);
+                       StateMatrix& Q, bool scale_coupled = true);
 
 }  // namespace wikaf::engine

@@ -44,6 +44,37 @@ const CompassReading* find_compass(const Epoch& e, int slot) {
   return nullptr;
 }
 
+bool finite_or_absent(const std::optional<double>& v) { return !v || std::isfinite(*v); }
+
+/// A copy of the epoch without the readings that carry a non-finite value (and without the
+/// optional values that are not finite). Returns false if there was nothing to leave out.
+bool drop_non_finite(const Epoch& in, Epoch& out) {
+  bool bad = false;
+  for (const CompassReading& c : in.compass) bad |= !std::isfinite(c.azimuth_rad) || !finite_or_absent(c.field_ut);
+  for (const PressureReading& p : in.pressure) bad |= !std::isfinite(p.pressure_hpa) || !finite_or_absent(p.temperature_c);
+  for (const GnssFix& g : in.gnss)
+    bad |= !std::isfinite(g.lat_deg) || !std::isfinite(g.lon_deg) || !finite_or_absent(g.height_m) ||
+           !finite_or_absent(g.accuracy_m) || !finite_or_absent(g.hdop) || !finite_or_absent(g.speed_mps) ||
+           !finite_or_absent(g.course_rad);
+  if (in.steps) bad |= !finite_or_absent(in.steps->step_length_m);
+  if (in.anchor) bad |= !std::isfinite(in.anchor->lat_deg) || !std::isfinite(in.anchor->lon_deg) || !std::isfinite(in.anchor->sigma_m);
+  if (!bad) return false;
+  out = in;
+  const auto clear = [](std::optional<double>& v) {
+    if (v && !std::isfinite(*v)) v.reset();
+  };
+  std::erase_if(out.compass, [](const CompassReading& c) { return !std::isfinite(c.azimuth_rad); });
+  for (CompassReading& c : out.compass) clear(c.field_ut);
+  std::erase_if(out.pressure, [](const PressureReading& p) { return !std::isfinite(p.pressure_hpa); });
+  for (PressureReading& p : out.pressure) clear(p.temperature_c);
+  std::erase_if(out.gnss, [](const GnssFix& g) { return !std::isfinite(g.lat_deg) || !std::isfinite(g.lon_deg); });
+  for (GnssFix& g : out.gnss) clear(g.height_m), clear(g.accuracy_m), clear(g.hdop), clear(g.speed_mps), clear(g.course_rad);
+  if (out.steps) clear(out.steps->step_length_m);
+  if (out.anchor && !(std::isfinite(out.anchor->lat_deg) && std::isfinite(out.anchor->lon_deg) && std::isfinite(out.anchor->sigma_m)))
+    out.anchor.reset();
+  return true;
+}
+
 }  // namespace
 
 Session::Session(SessionOptions options, const Prefilter& prefilter)
@@ -68,11 +99,12 @@ Session::Session(SessionOptions options, const Prefilter& prefilter)
   aug_noise_.previous_gnss_bias_sigma_m = aug_noise_.gnss_bias_sigma_m;
   if (!opt_.estimate_step_scale) aug_noise_.scale_drift_per_s = 0.0;
   const MotionNoiseOptions& mn = opt_.motion_noise;
-  bounds_ = {{layout_.v, -0.5, mn.speed_max_mps}, {layout_.scale, 0.5, 2.0}};
+  // The speed bound is on the walked speed (scale x step speed), so the scale is bounded first.
+  bounds_ = {{layout_.scale, 0.5, 2.0}, {layout_.v, -0.5, mn.speed_max_mps, layout_.scale}};
   if (layout_.ar >= 0) bounds_.push_back({layout_.ar, -mn.radial_accel_max_mps2, mn.radial_accel_max_mps2});
 }
 
-Session::PredictionStep Session::predict_step(double dt, double u, double u_sigma, bool control) const {
+Session::PredictionStep Session::predict_step(double dt, double u, double u_sigma, bool control, bool steps) const {
   PredictionStep step;
   // The filter's speed state is the step speed w; the motion models move the position with the
   // walked speed k w (k the step-length scale). They run on x with w replaced by k w, and the
@@ -127,7 +159,7 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
   for (int c = 0; c < kSensorSlots; ++c)
     step.Q(layout_.offset[c], layout_.offset[c]) += opt_.stochastic.compass[c].offset_drift_rad2_per_m * walked_m;
   if (layout_.rate_bias >= 0) step.Q(layout_.rate_bias, layout_.rate_bias) += kRateBiasDriftRad2PerS3 * dt;
-  from_walked_speed(layout_, ekf_.x(), step.x, step.F, step.Q);
+  from_walked_speed(layout_, ekf_.x(), step.x, step.F, step.Q, steps);
   return step;
 }
 
@@ -274,6 +306,15 @@ Estimate Session::process(const Epoch& epoch) {
     fill_estimate(est);
     return est;
   }
+  // A reading with a non-finite value is left out, as if it had not been sent (a NaN azimuth
+  // would otherwise reach the prediction as the control turn and reset the filter every epoch).
+  if (Epoch clean; drop_non_finite(epoch, clean)) {
+    Estimate e = process(clean);
+    add_flag(e, "READING_INVALID");
+    e.reasons.push_back({"READING_INVALID", "session.input", "epoch",
+                         "a reading with a value that is not a finite number was left out"});
+    return e;
+  }
   const double dt = last_t_s_ ? epoch.t_s - *last_t_s_ : 0.0;
 
   // Local frame: configured origin, else the first anchor, else the first fix.
@@ -323,8 +364,10 @@ Estimate Session::process(const Epoch& epoch) {
   const bool u_known = control && last_control_azimuth_rad_;
   std::optional<PredictionStep> step;
   Prediction prediction;
+  // The step speed can be measured in this epoch: the scale is coupled to the walked speed.
+  const bool steps_measured = epoch.steps.has_value() && know_.last_step_count.has_value();
   if (ekf_.initialised() && dt > 0) {
-    step = predict_step(dt, u, u_known ? u_sigma : opt_.unknown_turn_sigma_rad, u_known);
+    step = predict_step(dt, u, u_known ? u_sigma : opt_.unknown_turn_sigma_rad, u_known, steps_measured);
     if (prefilter_->reads_prediction())
       prediction = make_prediction(step->x, step->F * ekf_.P() * step->F.transpose() + step->Q);
   } else if (ekf_.initialised() && prefilter_->reads_prediction()) {
@@ -344,11 +387,11 @@ Estimate Session::process(const Epoch& epoch) {
     const ReadingDecision& cd = verdicts.compass[opt_.control_compass];
     const bool control_ok = control && cd.verdict != Verdict::reject;
     if (causal && (!control_ok || !u_known)) {
-      step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad, false);
+      step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad, false, steps_measured);
     } else if (causal && cd.sigma > 0 && std::abs(std::sqrt(2.0) * cd.sigma - u_sigma) > 1e-12) {
       // The prefilter chose this reading's sigma (down-weighted, or standing still): the turn,
       // a difference of two readings, carries about sqrt(2) times it.
-      step = predict_step(dt, u, std::sqrt(2.0) * cd.sigma, true);
+      step = predict_step(dt, u, std::sqrt(2.0) * cd.sigma, true, steps_measured);
     }
     if (!ekf_.predict(step->x, step->F, step->Q)) {
       ekf_.clear();
@@ -502,7 +545,7 @@ Estimate Session::process(const Epoch& epoch) {
     }
     // Physical bounds of a person on foot (the aliasing of a_r / v into whole turns, and
     // runaway speeds, cannot then arise).
-    for (const StateBound& b : state_bounds()) ekf_.constrain(b.index, b.low, b.high);
+    for (const StateBound& b : state_bounds()) ekf_.constrain(b);
     if (!ekf_.healthy()) {
       ekf_.clear();
       ++resets_;

@@ -119,7 +119,9 @@ class Session {
   };
   /// control: u_rad is a measured turn of the control compass (which then carries the change of
   /// the magnetic disturbance too), not a stand-in for an unknown one.
-  PredictionStep predict_step(double dt_s, double u_rad, double u_sigma_rad, bool control) const;
+  /// steps: this epoch carries a step count to measure the step speed with (else the scale is
+  /// held, see from_walked_speed).
+  PredictionStep predict_step(double dt_s, double u_rad, double u_sigma_rad, bool control, bool steps) const;
   void initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes, const PrefilterOutput& verdicts,
                   Estimate& est);
   void fill_estimate(Estimate& est) const;

@@ -275,7 +275,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     StateVector x = cur.x_filt;
     x += StateVector(G.transpose().lazyProduct(Vec(dx)));
     s.wrap_angles(x);
-    for (const StateBound& b : bounds) x(b.index) = std::clamp(x(b.index), b.low, b.high);
+    for (const StateBound& b : bounds) b.apply(x);
     // P = P_f + C (P_s - P_pred) C' = P_f + G' (D G)
     D = Ps - P_pred;
     E = D.lazyProduct(G);
@@ -371,7 +371,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     StateVector x = cur.x_filt;
     x += StateVector(G.transpose().lazyProduct(Vec(dx)));
     s.wrap_angles(x);
-    for (const StateBound& b : bounds) x(b.index) = std::clamp(x(b.index), b.low, b.high);
+    for (const StateBound& b : bounds) b.apply(x);
     // P = P_f + C (P_s - P_pred) C' = P_f + G' (D G)
     tree_product<N>(Ps.data(), P_pred.data(), G.data(), E.data());  // E = (P_s - P_pred) G
     covariance_update<N>(Pf.data(), G.data(), E.data(), P.data());

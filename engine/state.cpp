@@ -72,6 +72,15 @@ StateMatrix sandwich_product(const StateMatrix& F, const StateMatrix& P) {
   return out;
 }
 
+bool StateBound::apply(StateVector& x) const {
+  if (index < 0 || index >= x.size()) return false;
+  const double k = times_index >= 0 && times_index < x.size() && x(times_index) > 0.0 ? x(times_index) : 1.0;
+  const double v = x(index), lo = low / k, hi = high / k;
+  if (v < lo) return x(index) = lo, true;
+  if (v > hi) return x(index) = hi, true;
+  return false;
+}
+
 double walked_speed_mps(const StateVector& x, const StateLayout& s) {
   return s.scale >= 0 ? x(s.scale) * x(s.v) : x(s.v);
 }

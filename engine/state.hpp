@@ -33,6 +33,11 @@ StateMatrix sandwich_product(const StateMatrix& F, const StateMatrix& P);
 struct StateBound {
   int index = -1;
   double low = 0.0, high = 0.0;
+  /// >= 0: the bound holds for x(index) * x(times_index) (the walked speed: step speed x scale),
+  /// so x(index) is held to [low, high] / x(times_index). Bounds are applied in their order.
+  int times_index = -1;
+  /// Clamps x(index); returns true if it was outside.
+  bool apply(StateVector& x) const;
 };
 
 enum class MotionModelKind {

@@ -110,6 +110,7 @@ TEST(WalkedSpeed, PredictionInStepSpeedHasTheJacobianOfTheComposedModel) {
       const CausalMotionModel m(s, {});
       F = m.jacobian(xm, 1.0, u), Q = m.process_noise(xm, 1.0, u, 0.05);
     }
+    Q(s.scale, s.scale) += 1e-5;  // the scale's own random walk (augmented_transition)
     const StateMatrix Qm = Q;
     const double k1 = xp(s.scale), vm1 = xp(s.v);
     from_walked_speed(s, x, xp, F, Q);
@@ -120,6 +121,38 @@ TEST(WalkedSpeed, PredictionInStepSpeedHasTheJacobianOfTheComposedModel) {
     Jinv(s.v, s.scale) = -vm1 / (k1 * k1);
     expect_matrix_near(Q, Jinv * Qm * Jinv.transpose(), 1e-15);
   }
+}
+
+TEST(WalkedSpeed, WithoutAStepCountTheScaleIsHeld) {
+  // No step count in the epoch: the mapping holds the scale, so nothing couples it to the
+  // position, and the step speed is the walked speed over the (constant) scale.
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
+  StateVector x = state(s, 0.4, 1.2, 0.0);
+  x(s.scale) = 1.07;
+  const CausalMotionModel m(s, {});
+  const StateVector xm = to_walked_speed(s, x);
+  StateVector xp = m.f(xm, 1.0, 0.1);
+  StateMatrix F = m.jacobian(xm, 1.0, 0.1), Q = m.process_noise(xm, 1.0, 0.1, 0.05);
+  Q(s.scale, s.scale) += 1e-5;
+  from_walked_speed(s, x, xp, F, Q, false);
+  EXPECT_EQ(F(s.y, s.scale), 0.0);
+  EXPECT_EQ(F(s.x, s.scale), 0.0);
+  EXPECT_EQ(F(s.v, s.scale), 0.0);
+  EXPECT_EQ(Q(s.v, s.scale), 0.0);
+  EXPECT_NEAR(xp(s.v), 1.2, 1e-12);
+  EXPECT_NEAR(F(s.y, s.v), 1.07 * m.jacobian(xm, 1.0, 0.1)(s.y, s.v), 1e-12);
+}
+
+TEST(WalkedSpeed, TheSpeedBoundHoldsForTheWalkedSpeed) {
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
+  StateVector x = state(s, 0.0, 20.0, 0.0);
+  x(s.scale) = 0.5;
+  const StateBound bound{s.v, -0.5, 8.0, s.scale};
+  EXPECT_TRUE(bound.apply(x));
+  EXPECT_DOUBLE_EQ(walked_speed_mps(x, s), 8.0);
+  x(s.v) = 15.0;  // walked 7.5 m/s: inside
+  EXPECT_FALSE(bound.apply(x));
+  EXPECT_DOUBLE_EQ(x(s.v), 15.0);
 }
 
 TEST(WalkedSpeed, SpeedAndItsSigmaIncludeTheScale) {

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "engine/evaluation.hpp"
@@ -360,21 +361,76 @@ TEST(Session, StepScaleIsLearnedWithoutBias) {
   s.step_miss_rate = s.step_extra_rate = 0.0;
   s.sections.clear();
   const PassThroughPrefilter pass;
-  double bias_sum = 0.0;
-  const int seeds = 12;
-  for (int seed = 1; seed <= seeds; ++seed) {
+  // Model (a) keeps a smaller upward bias of its own (+0.013 to +0.017 over blocks of 12 seeds;
+  // it was +0.053 with the old measurement).
+  for (const auto& [model, tolerance] : {std::pair{MotionModelKind::causal, 0.01}, std::pair{MotionModelKind::circular, 0.025}}) {
+    double bias_sum = 0.0;
+    const int seeds = 12;
+    for (int seed = 1; seed <= seeds; ++seed) {
+      SimulationOptions so;
+      so.seed = static_cast<std::uint64_t>(seed);
+      so.magnetic_disturbances = false;
+      const std::vector<SimEpoch> walk = simulate(s, so);
+      SessionOptions o = at_origin(model);
+      o.origin = s.origin;
+      Session session(o, pass);
+      for (const SimEpoch& se : walk) session.process(se.epoch);
+      ASSERT_TRUE(session.filter().initialised());
+      const double truth = walk.back().truth.distance_m /
+                           (static_cast<double>(walk.back().epoch.steps->count) * o.stochastic.steps.step_length_m);
+      bias_sum += session.filter().x()(session.layout().scale) - truth;
+    }
+    EXPECT_NEAR(bias_sum / seeds, 0.0, tolerance) << to_string(model);
+  }
+}
+
+TEST(Session, WithoutAStepCounterTheScaleStaysAndTheSpeedFollowsGnss) {
+  // GNSS only: the scale is not observable, so it must stay where it started, and the walked
+  // speed must not be bounded through it. A runner at 5 m/s on a 1 km straight.
+  Scenario s = l_walk();
+  s.route = {{"north", 0, 1000, {{1000, GnssClass::good}}}};
+  s.speed_mps = 5.0;
+  s.sections.clear();
+  const PassThroughPrefilter pass;
+  for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular}) {
     SimulationOptions so;
-    so.seed = static_cast<std::uint64_t>(seed);
     so.magnetic_disturbances = false;
-    const std::vector<SimEpoch> walk = simulate(s, so);
-    SessionOptions o = at_origin();
+    std::vector<SimEpoch> walk = simulate(s, so);
+    SessionOptions o = at_origin(model);
     o.origin = s.origin;
     Session session(o, pass);
-    for (const SimEpoch& se : walk) session.process(se.epoch);
-    ASSERT_TRUE(session.filter().initialised());
-    const double truth = walk.back().truth.distance_m /
-                         (static_cast<double>(walk.back().epoch.steps->count) * o.stochastic.steps.step_length_m);
-    bias_sum += session.filter().x()(session.layout().scale) - truth;
+    double speed_sum = 0.0;
+    int n = 0;
+    for (SimEpoch& se : walk) {
+      se.epoch.steps.reset();
+      const Estimate e = session.process(se.epoch);
+      if (se.truth.distance_m > 200) speed_sum += e.speed_mps, ++n;
+    }
+    ASSERT_GT(n, 100);
+    for (const StateBound& b : session.state_bounds())  // the speed bound holds for the walked speed
+      if (b.index == session.layout().v) EXPECT_EQ(b.times_index, session.layout().scale);
+    EXPECT_NEAR(session.filter().x()(session.layout().scale), 1.0, 0.01) << to_string(model);
+    EXPECT_NEAR(speed_sum / n, 5.0, 0.15) << to_string(model);
   }
-  EXPECT_NEAR(bias_sum / seeds, 0.0, 0.01);
+}
+
+TEST(Session, AReadingThatIsNotANumberIsLeftOut) {
+  // A NaN azimuth of the control compass used to become the turn and reset the filter every epoch.
+  const PassThroughPrefilter pass;
+  for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular}) {
+    Session s(at_origin(model), pass);
+    int invalid = 0;
+    for (int i = 0; i < 120; ++i) {
+      Epoch e = fix_epoch(i, test_frame(), 0.0, 1.3 * i, 2 * i);
+      e.compass[0].azimuth_rad = std::nan("");
+      e.pressure.push_back({0, i % 2 ? std::nan("") : 1000.0, std::nullopt});
+      if (i == 60) e.anchor = Anchor{std::nan(""), 16.37, std::nullopt, 1.0};
+      const Estimate est = s.process(e);
+      invalid += std::count(est.flags.begin(), est.flags.end(), "READING_INVALID") > 0;
+      ASSERT_TRUE(std::isfinite(est.y_east_m) && std::isfinite(est.x_north_m)) << i;
+    }
+    EXPECT_EQ(s.resets(), 0) << to_string(model);
+    EXPECT_EQ(invalid, 120);
+    EXPECT_NEAR(s.filter().x()(s.layout().x), 1.3 * 119, 3.0) << to_string(model);
+  }
 }
