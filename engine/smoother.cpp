@@ -218,6 +218,32 @@ inline void prefetch_step(const FilterStep& f) {
   }
 }
 
+/// The smoothed next state against its prediction, d' P_pred^-1 d with P_pred = L L' (L lower
+/// triangular, column-major, n x n): |L^-1 d|^2 by forward substitution.
+double mahalanobis2(const double* L, const StateVector& d, int n) {
+  double y[kMaxStates];
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    double r = d(i);
+    for (int j = 0; j < i; ++j) r -= L[j * n + i] * y[j];
+    y[i] = r / L[i * n + i];
+    sum += y[i] * y[i];
+  }
+  return sum;
+}
+
+/// Beyond this the linear backward step cannot bridge the smoothed next state and the
+/// prediction: the Wilson-Hilferty chi-square quantile for n dof at z = 5 (1 - 3e-7). In a
+/// consistent run d ~ N(0, P_pred - P_s), so the value rarely reaches n. It is reached where the
+/// filter ran on a state far from the smoothed one (model (a) spinning through a whole turn for a
+/// few epochs): the gain, linearised there, would carry the smoothed state onto that branch and
+/// spread it backwards over the whole walk.
+double backward_step_limit(int n) {
+  const double a = 2.0 / (9.0 * n);
+  const double c = 1.0 - a + 5.0 * std::sqrt(a);
+  return n * c * c * c;
+}
+
 // The backward pass in Eigen expressions, for any number of states (Eigen::Dynamic).
 template <int N>
 void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
@@ -272,6 +298,13 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     }
     StateVector dx = StateVector(xs) - next.x_pred;
     s.wrap_angles(dx);
+    if (!(mahalanobis2(L.data(), dx, m) <= backward_step_limit(m))) {
+      // The smoothed next state is out of this step's reach: a new backward run starts here.
+      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
+      xs = cur.x_filt;
+      Ps = cur.P_filt;
+      continue;
+    }
     StateVector x = cur.x_filt;
     x += StateVector(G.transpose().lazyProduct(Vec(dx)));
     s.wrap_angles(x);
@@ -368,6 +401,13 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     cholesky_solve_rows<N>(L.data(), G.data());
     StateVector dx = StateVector(xs) - next.x_pred;
     s.wrap_angles(dx);
+    if (!(mahalanobis2(L.data(), dx, N) <= backward_step_limit(N))) {
+      // The smoothed next state is out of this step's reach: a new backward run starts here.
+      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
+      xs = cur.x_filt;
+      Ps = cur.P_filt;
+      continue;
+    }
     StateVector x = cur.x_filt;
     x += StateVector(G.transpose().lazyProduct(Vec(dx)));
     s.wrap_angles(x);

@@ -235,6 +235,36 @@ TEST(Smoother, SmoothedTrackIsBetterThanTheLiveFilter) {
   EXPECT_LT(std::sqrt(smooth2 / n), 0.95 * std::sqrt(live2 / n));
 }
 
+TEST(Smoother, AStepTheFilterRanOnAnotherBranchDoesNotSpreadBackwards) {
+  // Model (a) can spin through a turn for a few epochs (seed 74 of vienna-tg2: its smoothed walk
+  // was 7.0 m r.m.s. against 2.4 m live). Here one prediction is put half a turn off: the
+  // backward step from it cannot be bridged, so the run restarts there and the steps before it
+  // are smoothed as without it.
+  const Scenario sc = l_walk();
+  SimulationOptions so;
+  so.seed = 3;
+  const auto walk = simulate(sc, so);
+  PassThroughPrefilter pf;
+  SessionOptions o;
+  o.origin = sc.origin;
+  o.keep_history = true;
+  o.motion_model = MotionModelKind::circular;
+  Session s(o, pf);
+  for (const SimEpoch& se : walk) s.process(se.epoch);
+  const StateLayout& L = s.layout();
+  std::vector<FilterStep> h = s.history();
+  const size_t k0 = 60;
+  ASSERT_GT(h.size(), 2 * k0);
+  const auto clean = rts_smooth(h, L, s.state_bounds());
+  h[k0].x_pred(L.alpha) = wrap_angle_rad(h[k0].x_pred(L.alpha) + kPi);
+  const auto spun = rts_smooth(h, L, s.state_bounds());
+  EXPECT_EQ(spun[k0 - 1].x, h[k0 - 1].x_filt);  // a new backward run
+  for (size_t i = 0; i + 1 < k0; ++i) {
+    EXPECT_NEAR(wrap_angle_rad(spun[i].x(L.alpha) - clean[i].x(L.alpha)), 0.0, 0.3) << i;
+    EXPECT_NEAR(spun[i].x(L.y), clean[i].x(L.y), 3.0) << i;
+  }
+}
+
 TEST(Session, EstimateCarriesFloorFromTheBarometers) {
   PassThroughPrefilter pf;
   Session s(at_origin(), pf);
