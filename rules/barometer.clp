@@ -67,10 +67,13 @@
 
 (defrule baro-pair-inconsistent
   "the two barometers' changes since the last epoch disagree: down-weight the one that moved more"
+  ;; the full test right after its pre-test, both before dt (which is nearly always in range)
   (epoch (b0-sigma ?s0) (b0-change ?d0&~nil)
-         (b1-sigma ?s1) (b1-change ?d1&~nil&:(> (abs (- ?d0 ?d1)) ?*baro-pair-min-hpa*))
+         (b1-sigma ?s1)
+         (b1-change ?d1&~nil&:(> (abs (- ?d0 ?d1)) ?*baro-pair-min-hpa*)
+                    &:(> (/ (abs (- ?d0 ?d1)) ?*baro-hpa-per-m*)
+                         (* ?*baro-k* (sqrt (* 2.0 (+ (* ?s0 ?s0) (* ?s1 ?s1)))))))
          (dt ?dt&:(> ?dt 0.0)&:(<= ?dt ?*baro-gap-s*)))
-  (test (> (/ (abs (- ?d0 ?d1)) ?*baro-hpa-per-m*) (* ?*baro-k* (sqrt (* 2.0 (+ (* ?s0 ?s0) (* ?s1 ?s1)))))))
   =>
   (bind ?bad (if (> (abs ?d0) (abs ?d1)) then 0 else 1))
   (bind ?s (if (= ?bad 0) then ?s0 else ?s1))

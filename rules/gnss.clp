@@ -184,7 +184,11 @@
   (declare (salience -30))
   (verdict (sensor gnss) (slot ?r) (verdict reject) (escape no))
   (not (verdict (sensor gnss) (slot ?r) (escape yes)))
-  (gnss-fix (r ?r) (sigma ?s) (rej ?n) (la ?la) (la-age ?age))
+  ;; the fix of that receiver told by a test after the join: (r ?r) would be a join on ?r, and
+  ;; CLIPS gives such a pattern an alpha memory of its own (hashed by r) that every fix enters in
+  ;; every epoch; this way the fixes stay in the template's test-free one, shared by other rules
+  (gnss-fix (r ?fr) (sigma ?s) (rej ?n) (la ?la) (la-age ?age))
+  (test (eq ?fr ?r))
   (epoch (profile ?p))
   (test (or (>= ?n ?*gnss-escape-rejections*) (and (eq ?la yes) (>= ?age ?*gnss-gap-s*))))
   =>

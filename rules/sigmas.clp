@@ -127,9 +127,10 @@
 (defrule sigma-steps-gait
   (declare (salience -80))
   ;; running, or another profile than the default: two disjoint cases, the gait told before the
-  ;; join with the epoch, the profile by a constant test of the epoch
+  ;; join with the epoch (its steps and dt after it, so that the epoch lands in the template's
+  ;; test-free alpha memory instead of one of its own), the profile by a constant test of the epoch
   (or (and (situation (gait ?g)) (test (eq ?g running))
-           (epoch (profile ?p) (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s)))
+           (epoch (profile ?p) (steps ?st) (dt ?dt) (steps-sigma ?s)) (test (and (eq ?st yes) (> ?dt 0.0))))
       (and (epoch (profile ?p&~default) (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s))
            (situation (gait ?g)) (test (neq ?g running))))
   (sigma-entry (profile ?rp) (sensor steps) (situation ?g) (sigma ?ts) (factor ?tf))

@@ -54,8 +54,11 @@
 
 (defrule situation-magnetic-disturbance
   (declare (salience -40))
-  ?s <- (situation (magnetic no))
+  ;; `magnetic no` told after the join with the verdict (rare): the situation lands in the
+  ;; template's test-free alpha memory instead of one of its own
+  ?s <- (situation (magnetic ?mg))
   (verdict (sensor compass) (slot ?c) (code COMPASS_DISTURBED|COMPASS_FIELD_ANOMALY))
+  (test (eq ?mg no))
   =>
   (modify ?s (magnetic yes))
   (assert (flag (code MAGNETIC_DISTURBANCE) (rule situation-magnetic-disturbance) (reading "compass")

@@ -195,6 +195,23 @@ class Env {
   /// The index of an input slot, or -1 if the template does not declare it (then it is not written).
   int input_slot(Tmpl& t, const std::string& name);
   void* symbol(const char* name);
+  /// The symbol of the device profile (the last one asked for is kept: an environment serves one
+  /// ClipsPrefilter, so it is the same epoch after epoch).
+  void* profile_symbol(const std::string& profile) {
+    if (!profile_symbol_ || profile != profile_name_) {
+      profile_symbol_ = symbol(profile.c_str());
+      profile_name_ = profile;
+    }
+    return profile_symbol_;
+  }
+  /// The symbol of a GNSS class or gait (engine::to_string), looked up once per value.
+  template <typename E, std::size_t N>
+  void* enum_symbol(std::array<void*, N>& table, E value) {
+    const auto i = static_cast<std::size_t>(value);
+    if (i >= N) return symbol(engine::to_string(value));
+    if (!table[i]) table[i] = symbol(engine::to_string(value));
+    return table[i];
+  }
   void mark_baseline();
   void clear_epoch_facts();
 
@@ -215,14 +232,19 @@ class Env {
     f->theProposition.theFields[i].type = FLOAT;
     f->theProposition.theFields[i].value = float_node(v);
   }
-  /// The CLIPS float node of v. The bridge keeps the nodes it has written in a small table of its
-  /// own, by bit pattern, each with one count of ours: many values repeat from epoch to epoch
-  /// (sigmas, accuracies, dt, step length), and for those CLIPS's EnvAddDouble (a byte-wise hash
-  /// and a bucket search) and the freeing and re-allocating of the node with each epoch's facts
-  /// are skipped. The node is the one CLIPS itself would return: it stays in CLIPS's float table
-  /// while the bridge holds its count, and EnvAddDouble finds a value by its bits' hash. A node
-  /// pushed out of the table keeps our count until the end of the epoch (release_evicted_floats),
-  /// so whatever the rules retract or modify, no node a fact of this epoch holds is freed under us.
+  /// The CLIPS float node of v. The bridge keeps the nodes of values it has written more than
+  /// once in a small table of its own, by bit pattern, each with one count of ours: many values
+  /// repeat from epoch to epoch (sigmas, accuracies, dt, step length), and for those CLIPS's
+  /// EnvAddDouble (a byte-wise hash and a bucket search) and the freeing and re-allocating of the
+  /// node with each epoch's facts are skipped. A value seen for the first time (positions,
+  /// distances, test values: about 25 of an epoch's floats are new) is only noted in its table
+  /// entry and gets no count of ours: its node goes with the last fact that holds it, and neither
+  /// holding it nor pushing it out of the table later costs anything. The node is the one CLIPS
+  /// itself would return: it stays in CLIPS's float table while a fact or the bridge holds it,
+  /// and EnvAddDouble finds a value by its bits' hash. An uncounted node cannot go before its fact
+  /// is asserted: run() holds a garbage-collection lock for the whole epoch. A node pushed out of
+  /// the table keeps our count until the end of the epoch (release_evicted_floats), so whatever
+  /// the rules retract or modify, no node a fact of this epoch holds is freed under us.
   void* float_node(double v) {
     // A NaN never equals itself, so CLIPS gives each one a node of its own; keyed by bits, the
     // table would make two NaN slots eq. Not that one should reach here: not finite, not cached.
@@ -234,20 +256,48 @@ class Env {
     }
     std::uint64_t bits;
     std::memcpy(&bits, &v, sizeof bits);
-    FloatEntry& e = float_cache_[(bits * 0x9E3779B97F4A7C15ull) >> (64 - kFloatCacheBits)];
-    if (e.hn && e.bits == bits) return e.hn;
+    FloatSet& set = float_cache_[(bits * 0x9E3779B97F4A7C15ull) >> (64 - kFloatCacheBits)];
+    for (unsigned char w = 0; w < 2; ++w) {
+      if (set.way[w].hn && set.way[w].bits == bits) {
+        set.recent = w;
+        return set.way[w].hn;
+      }
+    }
     void* hn = EnvAddDouble(env_, v);
+    if (!set.seen_valid || set.seen != bits) {  // first sighting (here): note it, keep nothing
+      set.seen = bits;
+      set.seen_valid = true;
+      return hn;
+    }
+    // Seen again: kept in place of the entry used less recently (two values that recur in every
+    // epoch and land in the same set both stay).
+    const unsigned char victim = set.recent ^ 1;
+    FloatEntry& e = set.way[victim];
     IncrementFloatCount(hn);
     if (e.hn) evicted_floats_.push_back(e.hn);
     e.bits = bits;
     e.hn = hn;
+    set.recent = victim;
     return hn;
   }
   void release_evicted_floats();
   void put_integer(struct fact* f, int i, long long v) {
     if (i < 0) return;
     f->theProposition.theFields[i].type = INTEGER;
-    f->theProposition.theFields[i].value = EnvAddLong(env_, v);
+    f->theProposition.theFields[i].value = integer_node(v);
+  }
+  /// The CLIPS integer node of v: small integers (slots, counts of rejections, satellites, steps
+  /// per epoch) are kept with a count of ours for the environment's lifetime, so that they are
+  /// not looked up by EnvAddLong epoch by epoch; others are looked up every time.
+  void* integer_node(long long v) {
+    if (v < kSmallIntegerMin || v >= kSmallIntegerMin + static_cast<long long>(small_integers_.size()))
+      return EnvAddLong(env_, v);
+    void*& hn = small_integers_[static_cast<std::size_t>(v - kSmallIntegerMin)];
+    if (!hn) {
+      hn = EnvAddLong(env_, v);
+      IncrementIntegerCount(hn);
+    }
+    return hn;
   }
   void put_symbol(struct fact* f, int i, void* sym) {
     if (i < 0) return;
@@ -274,6 +324,10 @@ class Env {
   Tmpl context_, prediction_, situation_, verdict_, flag_, reason_;
   void *sym_yes_ = nullptr, *sym_no_ = nullptr, *sym_nil_ = nullptr;
   std::unordered_map<std::string, void*> symbols_;
+  std::string profile_name_;
+  void* profile_symbol_ = nullptr;
+  std::array<void*, 4> class_symbols_{};  // engine::GnssClass
+  std::array<void*, 3> gait_symbols_{};   // engine::Gait
 
   // epoch slots
   int e_id_ = 0, e_t_ = 0, e_dt_ = 0;
@@ -309,8 +363,16 @@ class Env {
     std::uint64_t bits = 0;
     void* hn = nullptr;  // one count of ours
   };
-  static constexpr int kFloatCacheBits = 10;
-  std::array<FloatEntry, std::size_t{1} << kFloatCacheBits> float_cache_{};
+  struct FloatSet {  // two entries per hash value
+    std::array<FloatEntry, 2> way{};
+    std::uint64_t seen = 0;  // the last value that missed here (kept once it is seen again)
+    bool seen_valid = false;
+    unsigned char recent = 0;  // the way used last
+  };
+  static constexpr long long kSmallIntegerMin = -16;
+  std::array<void*, 256> small_integers_{};  // each with one count of ours
+  static constexpr int kFloatCacheBits = 9;
+  std::array<FloatSet, std::size_t{1} << kFloatCacheBits> float_cache_{};
   std::vector<void*> evicted_floats_;  // pushed out of float_cache_ in this epoch, still counted
 };
 
@@ -696,7 +758,8 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
     b_raw[p.sensor] = &p;
   }
 
-  // CLIPS cleans its garbage after every top-level assert; one cleanup for all the facts instead.
+  // CLIPS cleans its garbage after every top-level assert; one cleanup for the whole epoch instead
+  // (the lock goes with gc, after the epoch's facts are retracted).
   EnvIncrementGCLocks(env_);
   struct GcUnlock {
     void* env;
@@ -713,7 +776,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   put_integer(f, e_id_, ep.seq);
   put_number(f, e_t_, ep.t_s);
   put_number(f, e_dt_, in.dt_s);
-  put_symbol(f, e_profile_, symbol(options.profile.c_str()));
+  put_symbol(f, e_profile_, profile_symbol(options.profile));
   put_number(f, e_step_sigma_, m.steps.step_length_sigma_m);
   put_bool(f, e_predicted_, pr.valid);
   for (int s = 0; s < kSlots; ++s) {
@@ -868,7 +931,7 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   // --- context -------------------------------------------------------------------------------------
   if (context_.ptr) {
     f = new_fact(context_);
-    put_symbol(f, x_profile_, symbol(options.profile.c_str()));
+    put_symbol(f, x_profile_, profile_symbol(options.profile));
     put_integer(f, x_epochs_, cx.epochs_seen);
     if (cx.epochs_seen > 0) put_number(f, x_last_t_, cx.last_epoch_t_s);
     put_optional(f, x_pref_, cx.reference_pressure_hpa);
@@ -905,10 +968,10 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
 
   // --- a priori situation ----------------------------------------------------------------------
   f = new_fact(situation_);
-  put_symbol(f, s_class_, symbol(engine::to_string(out.situation.gnss_class)));
+  put_symbol(f, s_class_, enum_symbol(class_symbols_, out.situation.gnss_class));
   put_bool(f, s_magnetic_, out.situation.magnetic_disturbance);
   put_bool(f, s_standstill_, out.situation.standstill);
-  put_symbol(f, s_gait_, symbol(engine::to_string(out.situation.gait)));
+  put_symbol(f, s_gait_, enum_symbol(gait_symbols_, out.situation.gait));
   if (!assert_fact(f, situation_)) {
     error = "could not assert the situation fact";
     clear_epoch_facts();
@@ -916,7 +979,10 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   }
 
   // --- inference -------------------------------------------------------------------------------
-  gc.release();
+  // The garbage-collection lock stays until the epoch's facts are retracted (gc's destructor):
+  // the rules' own garbage is collected by EnvRun in a frame of its own, and the one cleanup at
+  // the end frees the nodes of this epoch's new values once (a cleanup here would only unmark
+  // them, and their retraction mark them again).
   // Most epochs activate no rule (every reading as expected, the default profile): then there is
   // nothing to run, and EnvRun's own bookkeeping (focus, garbage frame, periodic tasks) is skipped.
   const long long fired = GetNumberOfActivations(env_) > 0 ? EnvRun(env_, options.max_rule_firings) : 0;

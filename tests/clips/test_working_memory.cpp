@@ -107,7 +107,7 @@ TEST_F(WorkingMemory, AContextOrPredictionTemplateGetsItsFact) {
 }
 
 TEST_F(WorkingMemory, RulesThatRetractOrModifyTheReadingsDoNotDisturbTheBridge) {
-  // The bridge keeps each epoch's floats alive until the end of the next epoch; rules that
+  // The bridge keeps the floats it writes again and again alive across epochs; rules that
   // retract a reading or change its floats must not leave it holding a freed value.
   add_file("rough.clp",
            "(deftemplate rough-done (slot r))\n"
@@ -172,6 +172,33 @@ TEST_F(WorkingMemory, ALongRunWithManyDistinctValuesAnswersAsAFreshEnvironment) 
   }
   EXPECT_EQ(testing::fingerprint(used.prefilter->assess(probe_in)), reference);
   EXPECT_EQ(used.prefilter->runtime_error_count(), 0u);
+}
+
+TEST_F(WorkingMemory, AValueSeenOnceIsTheNodeCLIPSWouldGiveAndOutlivesItsReading) {
+  // A float the bridge writes for the first time is not kept in its table (most such values never
+  // come again): its node is CLIPS's own, so a rule that computes the same value gets the same
+  // node (eq), and a rule that retracts the reading leaves the node to the facts that still hold
+  // it. The garbage is collected once, at the end of the epoch.
+  add_file("copy.clp",
+           "(deftemplate copy (slot v))\n"
+           "(defrule copy-t (declare (salience 20)) (epoch (t ?t)) => (assert (copy (v (+ ?t 0.0)))))\n"
+           "(defrule same-node (declare (salience 10)) (copy (v ?v)) (epoch (t ?t&:(eq ?t ?v)))\n"
+           "  => (assert (flag (code SAME_NODE) (rule same-node) (text \"eq\"))))\n"
+           "(defrule drop-epoch (declare (salience 5)) ?e <- (epoch) (copy) => (retract ?e))\n"
+           "(defrule copy-outlives (declare (salience 1)) (copy (v ?v&:(> ?v 0.0))) (not (epoch))\n"
+           "  => (assert (flag (code COPY_KEPT) (rule copy-outlives) (text (str-cat ?v)))))\n");
+  const LoadResult r = ClipsPrefilter::load(dir_);
+  ASSERT_TRUE(r.ok()) << r.error_text();
+  const engine::StochasticModel model = engine::paper_table1_model();
+  for (int k = 0; k < 3000; ++k) {
+    Walk w(k % 50);
+    w.ep.t_s = 1000.0 + 0.37 * k;  // a new value in every epoch
+    const engine::PrefilterOutput o = r.prefilter->assess({w.ep, w.local, w.pr, w.cx, model, k == 0 ? 0.0 : 1.0});
+    ASSERT_FALSE(has_flag(o, "RULE_ERROR")) << k;
+    ASSERT_TRUE(has_flag(o, "SAME_NODE")) << k;
+    ASSERT_TRUE(has_flag(o, "COPY_KEPT")) << k;
+  }
+  EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
 }
 
 }  // namespace
