@@ -90,6 +90,7 @@ struct SessionKnowledge {
   std::optional<double> reference_pressure_hpa;          ///< floor tracker's reference
   std::optional<std::int64_t> last_step_count;
   double last_step_t_s = 0.0;
+  double last_step_count_t_s = 0.0;  ///< time of the last epoch that carried a step count
   double last_epoch_t_s = 0.0;
   std::int64_t epochs_seen = 0;
 };

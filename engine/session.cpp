@@ -530,11 +530,16 @@ Estimate Session::process(const Epoch& epoch) {
           else
             r = ekf_.update(StandstillMeasurement(layout_), vec({0.0}), diag({sv * sv}), 0.0);
         } else if (d.sigma > 0) {
+          // The count difference spans the time since the last epoch that carried a count, which is
+          // longer than dt where epochs without one came between; the prefilter's sigma (a
+          // distance over dt) is carried over to that time.
           const double n = static_cast<double>(epoch.steps->count - *know_.last_step_count);
+          const double span_s = std::max(epoch.t_s - know_.last_step_count_t_s, dt);
           const double len = epoch.steps->step_length_m && *epoch.steps->step_length_m > 0
                                  ? *epoch.steps->step_length_m
                                  : opt_.stochastic.steps.step_length_m;
-          r = ekf_.update(StepSpeedMeasurement(layout_), vec({n * len / dt}), diag({d.sigma * d.sigma}),
+          const double sigma = d.sigma * dt / span_s;
+          r = ekf_.update(StepSpeedMeasurement(layout_), vec({n * len / span_s}), diag({sigma * sigma}),
                           gate > 0 ? chi2_quantile(1, gate) : 0.0);
         }
         out.update = r.status;
@@ -609,6 +614,7 @@ Estimate Session::process(const Epoch& epoch) {
   if (epoch.steps) {
     if (!know_.last_step_count || epoch.steps->count != *know_.last_step_count) know_.last_step_t_s = epoch.t_s;
     know_.last_step_count = epoch.steps->count;
+    know_.last_step_count_t_s = epoch.t_s;
   }
   know_.last_epoch_t_s = epoch.t_s;
   ++know_.epochs_seen;

@@ -218,30 +218,44 @@ inline void prefetch_step(const FilterStep& f) {
   }
 }
 
-/// The smoothed next state against its prediction, d' P_pred^-1 d with P_pred = L L' (L lower
-/// triangular, column-major, n x n): |L^-1 d|^2 by forward substitution.
-double mahalanobis2(const double* L, const StateVector& d, int n) {
-  double y[kMaxStates];
-  double sum = 0.0;
-  for (int i = 0; i < n; ++i) {
-    double r = d(i);
-    for (int j = 0; j < i; ++j) r -= L[j * n + i] * y[j];
-    y[i] = r / L[i * n + i];
-    sum += y[i] * y[i];
+/// Whether the smoothed next state is out of the linear backward step's reach: d' P^-1 d over
+/// the states the motion models are nonlinear in (heading, speed, radial acceleration), P their
+/// block of the prediction's covariance, beyond the Wilson-Hilferty chi-square quantile at z = 5
+/// (1 - 3e-7). In a consistent run d ~ N(0, P_pred - P_s), so the value rarely reaches the
+/// dimension. It is reached where the filter ran on a state far from the smoothed one (model (a)
+/// spinning through a whole turn for a few epochs): the gain, linearised there, would carry the
+/// smoothed state onto that branch and spread it backwards over the walk. Position, GNSS error and
+/// offsets are left out: the models are linear in them, so a large correction there (an anchor
+/// after a long gap) is one the linear step carries exactly.
+bool beyond_reach(const StateLayout& s, const StateMatrix& P_pred, const StateVector& d) {
+  int idx[3];
+  int m = 0;
+  idx[m++] = s.alpha;
+  idx[m++] = s.v;
+  if (s.ar >= 0) idx[m++] = s.ar;
+  double L[3][3] = {};
+  for (int i = 0; i < m; ++i) {
+    for (int j = 0; j <= i; ++j) {
+      double sum = P_pred(idx[i], idx[j]);
+      for (int k = 0; k < j; ++k) sum -= L[i][k] * L[j][k];
+      if (i == j) {
+        if (!(sum > 0.0)) return false;  // not positive: leave it to the step's own checks
+        L[i][i] = std::sqrt(sum);
+      } else {
+        L[i][j] = sum / L[j][j];
+      }
+    }
   }
-  return sum;
-}
-
-/// Beyond this the linear backward step cannot bridge the smoothed next state and the
-/// prediction: the Wilson-Hilferty chi-square quantile for n dof at z = 5 (1 - 3e-7). In a
-/// consistent run d ~ N(0, P_pred - P_s), so the value rarely reaches n. It is reached where the
-/// filter ran on a state far from the smoothed one (model (a) spinning through a whole turn for a
-/// few epochs): the gain, linearised there, would carry the smoothed state onto that branch and
-/// spread it backwards over the whole walk.
-double backward_step_limit(int n) {
-  const double a = 2.0 / (9.0 * n);
+  double q = 0.0, y[3];
+  for (int i = 0; i < m; ++i) {
+    double r = d(idx[i]);
+    for (int k = 0; k < i; ++k) r -= L[i][k] * y[k];
+    y[i] = r / L[i][i];
+    q += y[i] * y[i];
+  }
+  const double a = 2.0 / (9.0 * m);
   const double c = 1.0 - a + 5.0 * std::sqrt(a);
-  return n * c * c * c;
+  return !(q <= m * c * c * c);
 }
 
 // The backward pass in Eigen expressions, for any number of states (Eigen::Dynamic).
@@ -298,7 +312,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     }
     StateVector dx = StateVector(xs) - next.x_pred;
     s.wrap_angles(dx);
-    if (!(mahalanobis2(L.data(), dx, m) <= backward_step_limit(m))) {
+    if (beyond_reach(s, next.P_pred, dx)) {
       // The smoothed next state is out of this step's reach: a new backward run starts here.
       out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
       xs = cur.x_filt;
@@ -401,7 +415,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     cholesky_solve_rows<N>(L.data(), G.data());
     StateVector dx = StateVector(xs) - next.x_pred;
     s.wrap_angles(dx);
-    if (!(mahalanobis2(L.data(), dx, N) <= backward_step_limit(N))) {
+    if (beyond_reach(s, next.P_pred, dx)) {
       // The smoothed next state is out of this step's reach: a new backward run starts here.
       out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
       xs = cur.x_filt;
@@ -436,6 +450,21 @@ std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const St
     case 12: smooth_fixed<12>(h, s, bounds, out); break;
     case 13: smooth_fixed<13>(h, s, bounds, out); break;
     case 14: smooth_fixed<14>(h, s, bounds, out); break;
+    default: smooth_eigen<Eigen::Dynamic>(h, s, bounds, out); break;
+  }
+  return out;
+}
+
+std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& h, const StateLayout& s,
+                                                const std::vector<StateBound>& bounds) {
+  std::vector<SmoothedState> out(h.size());
+  if (h.empty()) return out;
+  switch (s.size) {
+    case 10: smooth_eigen<10>(h, s, bounds, out); break;
+    case 11: smooth_eigen<11>(h, s, bounds, out); break;
+    case 12: smooth_eigen<12>(h, s, bounds, out); break;
+    case 13: smooth_eigen<13>(h, s, bounds, out); break;
+    case 14: smooth_eigen<14>(h, s, bounds, out); break;
     default: smooth_eigen<Eigen::Dynamic>(h, s, bounds, out); break;
   }
   return out;

@@ -18,4 +18,9 @@ struct SmoothedState {
 std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& history, const StateLayout& layout,
                                       const std::vector<StateBound>& bounds = {});
 
+/// The same backward pass written in Eigen expressions, for any number of states: the reference
+/// that rts_smooth's fixed-size passes (10 to 14 states) reproduce bit for bit. For tests.
+std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& history, const StateLayout& layout,
+                                                const std::vector<StateBound>& bounds = {});
+
 }  // namespace wikaf::engine

@@ -437,8 +437,11 @@ TEST(Session, WithoutAStepCounterTheScaleStaysAndTheSpeedFollowsGnss) {
       if (se.truth.distance_m > 200) speed_sum += e.speed_mps, ++n;
     }
     ASSERT_GT(n, 100);
-    for (const StateBound& b : session.state_bounds())  // the speed bound holds for the walked speed
-      if (b.index == session.layout().v) EXPECT_EQ(b.times_index, session.layout().scale);
+    for (const StateBound& b : session.state_bounds()) {  // the speed bound holds for the walked speed
+      if (b.index == session.layout().v) {
+        EXPECT_EQ(b.times_index, session.layout().scale);
+      }
+    }
     EXPECT_NEAR(session.filter().x()(session.layout().scale), 1.0, 0.01) << to_string(model);
     EXPECT_NEAR(speed_sum / n, 5.0, 0.15) << to_string(model);
   }
@@ -463,4 +466,101 @@ TEST(Session, AReadingThatIsNotANumberIsLeftOut) {
     EXPECT_EQ(invalid, 120);
     EXPECT_NEAR(s.filter().x()(s.layout().x), 1.3 * 119, 3.0) << to_string(model);
   }
+}
+
+TEST(Session, IntermittentStepCountsMeasureTheSpeedOverTheirOwnSpan) {
+  // Every other epoch without a count (an event-driven pedometer, an API client that sends the
+  // count now and then): the count difference spans two epochs. Divided by one epoch's dt it
+  // doubled the speed, and the scale ran to its 0.5 bound.
+  const Scenario sc = l_walk();
+  const PassThroughPrefilter pass;
+  for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular}) {
+    double bias_sum = 0.0;
+    const int seeds = 6;
+    for (int seed = 1; seed <= seeds; ++seed) {
+      SimulationOptions so;
+      so.seed = static_cast<std::uint64_t>(seed);
+      so.magnetic_disturbances = false;
+      std::vector<SimEpoch> walk = simulate(sc, so);
+      SessionOptions o = at_origin(model);
+      o.origin = sc.origin;
+      Session session(o, pass);
+      for (size_t i = 0; i < walk.size(); ++i) {
+        if (i % 2) walk[i].epoch.steps.reset();
+        session.process(walk[i].epoch);
+      }
+      const SimEpoch& last = walk[walk.size() % 2 ? walk.size() - 1 : walk.size() - 2];
+      const double truth =
+          last.truth.distance_m / (static_cast<double>(last.epoch.steps->count) * o.stochastic.steps.step_length_m);
+      bias_sum += session.filter().x()(session.layout().scale) - truth;
+    }
+    EXPECT_NEAR(bias_sum / seeds, 0.0, 0.03) << to_string(model);
+  }
+}
+
+TEST(Smoother, AnAnchorsLargeCorrectionIsCarriedBackIntoTheGap) {
+  // An ungated anchor 25 m from the dead-reckoned position at the end of the GNSS gap: the models
+  // are linear in position, so the backward steps carry the correction into the gap (the guard
+  // against another branch looks at heading, speed and radial acceleration only).
+  const Scenario sc = l_walk();
+  SimulationOptions so;
+  so.seed = 2;
+  std::vector<SimEpoch> walk = simulate(sc, so);
+  size_t k = 0;
+  while (k < walk.size() && walk[k].truth.distance_m < 178.0) ++k;
+  ASSERT_LT(k + 1, walk.size());
+  const LocalFrame frame(sc.origin.lat_deg, sc.origin.lon_deg, sc.origin.height_m);
+  const GeoPoint a = frame.to_geo(walk[k].truth.y_east_m, walk[k].truth.x_north_m + 25.0);
+  walk[k].epoch.anchor = Anchor{a.lat_deg, a.lon_deg, std::nullopt, 1.0};
+  PassThroughPrefilter pf;
+  SessionOptions o;
+  o.origin = sc.origin;
+  o.keep_history = true;
+  Session s(o, pf);
+  for (const SimEpoch& se : walk) s.process(se.epoch);
+  const StateLayout& L = s.layout();
+  const auto sm = rts_smooth(s.history(), L, s.state_bounds());
+  const FilterStep& before = s.history()[k - 1];
+  ASSERT_NE(sm[k - 1].x, before.x_filt);  // no new run started at the anchor
+  // The step before the anchor is pulled most of the way towards it.
+  EXPECT_GT(sm[k - 1].x(L.x) - before.x_filt(L.x), 10.0);
+}
+
+TEST(Smoother, FixedSizePassesEqualTheEigenReferenceBitForBit) {
+  // rts_smooth's fixed-size backward passes reproduce the Eigen expressions' order of operations:
+  // every smoothed state and covariance equal, across layouts, both models, and with a backward
+  // run restarted by the guard.
+  const Scenario sc = l_walk();
+  int layouts = 0;
+  for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular}) {
+    for (const bool lag : {false, true}) {
+      for (const bool spin : {false, true}) {
+        SimulationOptions so;
+        so.seed = 5;
+        const auto walk = simulate(sc, so);
+        PassThroughPrefilter pf;
+        SessionOptions o;
+        o.origin = sc.origin;
+        o.keep_history = true;
+        o.motion_model = model;
+        o.model_compass_lag = lag;
+        Session s(o, pf);
+        for (const SimEpoch& se : walk) s.process(se.epoch);
+        std::vector<FilterStep> h = s.history();
+        if (spin) h[50].x_pred(s.layout().alpha) = wrap_angle_rad(h[50].x_pred(s.layout().alpha) + kPi);
+        const auto fast = rts_smooth(h, s.layout(), s.state_bounds());
+        const auto ref = rts_smooth_reference(h, s.layout(), s.state_bounds());
+        ASSERT_EQ(fast.size(), ref.size());
+        for (size_t i = 0; i < fast.size(); ++i) {
+          ASSERT_EQ(fast[i].x, ref[i].x) << "layout " << s.layout().size << " step " << i;
+          ASSERT_EQ(fast[i].P, ref[i].P) << "layout " << s.layout().size << " step " << i;
+        }
+        if (spin) {
+          EXPECT_EQ(fast[49].x, h[49].x_filt);  // the guard restarted the run there
+        }
+        ++layouts;
+      }
+    }
+  }
+  EXPECT_EQ(layouts, 8);
 }
