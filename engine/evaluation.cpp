@@ -85,11 +85,16 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     std::vector<Estimate> est;
     est.reserve(walk.size());
     const auto* oracle = dynamic_cast<const OraclePrefilter*>(&prefilter);
+    struct Unshow {
+      const OraclePrefilter* o;
+      ~Unshow() {
+        if (o) o->show(nullptr);
+      }
+    } unshow{oracle};
     for (const SimEpoch& se : walk) {
       if (oracle) oracle->show(&se.truth);
       est.push_back(session.process(se.epoch));
     }
-    if (oracle) oracle->show(nullptr);
     ev.resets += session.resets();
     const std::vector<SmoothedState> smoothed = rts_smooth(session.history(), session.layout(), session.state_bounds());
     std::map<double, const SmoothedState*> by_time;

@@ -58,10 +58,12 @@ struct ScenarioEvaluation {
 };
 
 /// A prefilter that knows the simulator's truth: it rejects exactly the readings the simulator
-/// disturbed (GNSS jumps and compass disturbances at or above the evaluation's thresholds) and
-/// decides the rest as the pass-through does. It shows the best any prefilter could do on a
-/// scenario (`wikaf eval --prefilter oracle`). evaluate_scenario shows it each epoch's truth
-/// before the epoch is processed; it is for one evaluation at a time, on one thread.
+/// disturbed (GNSS jumps and compass disturbances at or above the thresholds it is made with) and
+/// decides the rest as the pass-through does: what perfect detection by rejection gives on a
+/// scenario (`wikaf eval --prefilter oracle`). It is not the best any prefilter could do: with
+/// model (a) a down-weighted disturbed compass carries heading that a rejection throws away.
+/// evaluate_scenario shows it each epoch's truth before the epoch is processed; it serves one
+/// evaluation at a time, on one thread, and judges like the pass-through anywhere else.
 class OraclePrefilter final : public Prefilter {
  public:
   OraclePrefilter(double gnss_jump_threshold_m, double compass_disturbance_threshold_rad)

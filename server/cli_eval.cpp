@@ -1,5 +1,6 @@
 // wikaf eval: the engine on simulated scenarios (many seeds, both motion models) beside the
 // paper's Table 2; recorded logs are evaluated by cli_eval_logs.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -26,10 +27,11 @@ static const char* kEvalHelp =
     "20 m after each turn); and how injected outliers were judged.\n"
     "NAME: clips (the knowledge base in --rules DIR, default the built-in rules), pass-through\n"
     "(innovation gating alone) or oracle (knows the simulator's truth and rejects exactly the readings\n"
-    "it disturbed: the best any prefilter could do). --compare-prefilter NAME runs the walks with both\n"
-    "and prints per section the two live r.m.s. values, the change, and the mean of the sections.\n"
+    "it disturbed: what perfect detection by rejection gives). --compare-prefilter NAME runs the walks\n"
+    "with both and prints per section the two live r.m.s. values, the change, and the mean of the\n"
+    "sections (simulated walks only).\n"
     "Exit status 0 when every section is at or below the paper's value for the better model and the\n"
-    "average NEES lies inside its band; 3 otherwise.\n";
+    "average NEES lies inside its band (for --prefilter; the compared one does not count); 3 otherwise.\n";
 
 namespace {
 
@@ -76,7 +78,8 @@ std::shared_ptr<const engine::Prefilter> make_eval_prefilter(const std::string& 
   if (name == "oracle")
     return std::make_shared<engine::OraclePrefilter>(o.gnss_jump_threshold_m, o.compass_disturbance_threshold_rad);
   auto p = make_prefilter(name, rules_dir, error);
-  if (!p && error.rfind("unknown prefilter", 0) == 0) error += " (or, for simulated walks, oracle)";
+  if (!p && error.rfind("unknown prefilter", 0) == 0)
+    error = "unknown prefilter '" + name + "' (pass-through, clips or, for simulated walks, oracle)";
   return p;
 }
 
@@ -95,17 +98,21 @@ void print_comparison(const engine::Scenario& sc, const std::vector<engine::Scen
   for (size_t m = 0; m < evs.size(); ++m) {
     const engine::ScenarioEvaluation& a = evs[m];
     const engine::ScenarioEvaluation& b = base[m];
-    std::printf("%-24s %7s %12s %12s %8s\n", (std::string(engine::to_string(a.model)) + " model").c_str(), "paper",
-                a.prefilter.substr(0, 12).c_str(), b.prefilter.substr(0, 12).c_str(), "change");
+    // Columns as wide as the names (a rule base's name carries its version).
+    const int wa = static_cast<int>(std::max<std::size_t>(a.prefilter.size(), 12));
+    const int wb = static_cast<int>(std::max<std::size_t>(b.prefilter.size(), 12));
+    std::printf("%-24s %7s %*s %*s %9s\n", (std::string(engine::to_string(a.model)) + " model").c_str(), "paper", wa,
+                a.prefilter.c_str(), wb, b.prefilter.c_str(), "change");
     int worse = 0;
     for (size_t s = 0; s < sc.sections.size(); ++s) {
       const double ra = a.sections[s].rms_m, rb = b.sections[s].rms_m;
       if (ra > rb) ++worse;
-      std::printf("%-24s %5.2f m %10.2f m %10.2f m %+7.1f %%\n", sc.sections[s].name.c_str(), sc.sections[s].paper_rms_m,
-                  ra, rb, 100.0 * (ra / rb - 1.0));
+      std::printf("%-24s %5.2f m %*.2f m %*.2f m %+7.1f %%\n", sc.sections[s].name.c_str(), sc.sections[s].paper_rms_m,
+                  wa - 2, ra, wb - 2, rb, 100.0 * (ra / rb - 1.0));
     }
     const double ma = mean_section_rms_m(a), mb = mean_section_rms_m(b);
-    std::printf("%-24s %7s %10.2f m %10.2f m %+7.1f %%\n", "mean of the sections", "", ma, mb, 100.0 * (ma / mb - 1.0));
+    std::printf("%-24s %7s %*.2f m %*.2f m %+7.1f %%\n", "mean of the sections", "", wa - 2, ma, wb - 2, mb,
+                100.0 * (ma / mb - 1.0));
     std::printf("sections worse than with %s: %d of %zu\n\n", b.prefilter.c_str(), worse, sc.sections.size());
   }
 }
@@ -126,7 +133,13 @@ int cmd_eval(int argc, char** argv) {
     std::fprintf(stderr, "wikaf eval: %s\n%s", args.error()->c_str(), kEvalHelp);
     return 2;
   }
-  if (!args.positional().empty() || args.flag("help-logs")) return cmd_eval_logs(args.positional(), args);
+  if (!args.positional().empty() || args.flag("help-logs")) {
+    if (args.value("compare-prefilter")) {
+      std::fprintf(stderr, "wikaf eval: --compare-prefilter is for simulated walks, not for logs\n");
+      return 2;
+    }
+    return cmd_eval_logs(args.positional(), args);
+  }
   if (seeds < 1 || seeds > 100000) {
     std::fprintf(stderr, "wikaf eval: --seeds must be 1..100000\n");
     return 2;
