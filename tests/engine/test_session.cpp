@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 
 #include "engine/evaluation.hpp"
 #include "engine/session.hpp"
@@ -38,6 +39,20 @@ Epoch fix_epoch(double t, const LocalFrame& frame, double y, double x, std::int6
   e.compass.push_back({1, 0.0, {}});
   e.steps = StepReading{steps, std::nullopt};
   return e;
+}
+
+/// A pass-through session over a simulated walk that keeps the smoother's history.
+std::unique_ptr<Session> run_with_history(const Scenario& sc, const std::vector<SimEpoch>& walk,
+                                          MotionModelKind model = MotionModelKind::causal, bool compass_lag = true) {
+  static const PassThroughPrefilter pass;
+  SessionOptions o;
+  o.origin = sc.origin;
+  o.keep_history = true;
+  o.motion_model = model;
+  o.model_compass_lag = compass_lag;
+  auto s = std::make_unique<Session>(o, pass);
+  for (const SimEpoch& se : walk) s->process(se.epoch);
+  return s;
 }
 
 }  // namespace
@@ -244,20 +259,14 @@ TEST(Smoother, AStepTheFilterRanOnAnotherBranchDoesNotSpreadBackwards) {
   SimulationOptions so;
   so.seed = 3;
   const auto walk = simulate(sc, so);
-  PassThroughPrefilter pf;
-  SessionOptions o;
-  o.origin = sc.origin;
-  o.keep_history = true;
-  o.motion_model = MotionModelKind::circular;
-  Session s(o, pf);
-  for (const SimEpoch& se : walk) s.process(se.epoch);
-  const StateLayout& L = s.layout();
-  std::vector<FilterStep> h = s.history();
+  const auto s = run_with_history(sc, walk, MotionModelKind::circular);
+  const StateLayout& L = s->layout();
+  std::vector<FilterStep> h = s->history();
   const size_t k0 = 60;
   ASSERT_GT(h.size(), 2 * k0);
-  const auto clean = rts_smooth(h, L, s.state_bounds());
+  const auto clean = rts_smooth(h, L, s->state_bounds());
   h[k0].x_pred(L.alpha) = wrap_angle_rad(h[k0].x_pred(L.alpha) + kPi);
-  const auto spun = rts_smooth(h, L, s.state_bounds());
+  const auto spun = rts_smooth(h, L, s->state_bounds());
   EXPECT_EQ(spun[k0 - 1].x, h[k0 - 1].x_filt);  // a new backward run
   for (size_t i = 0; i + 1 < k0; ++i) {
     EXPECT_NEAR(wrap_angle_rad(spun[i].x(L.alpha) - clean[i].x(L.alpha)), 0.0, 0.3) << i;
@@ -512,15 +521,10 @@ TEST(Smoother, AnAnchorsLargeCorrectionIsCarriedBackIntoTheGap) {
   const LocalFrame frame(sc.origin.lat_deg, sc.origin.lon_deg, sc.origin.height_m);
   const GeoPoint a = frame.to_geo(walk[k].truth.y_east_m, walk[k].truth.x_north_m + 25.0);
   walk[k].epoch.anchor = Anchor{a.lat_deg, a.lon_deg, std::nullopt, 1.0};
-  PassThroughPrefilter pf;
-  SessionOptions o;
-  o.origin = sc.origin;
-  o.keep_history = true;
-  Session s(o, pf);
-  for (const SimEpoch& se : walk) s.process(se.epoch);
-  const StateLayout& L = s.layout();
-  const auto sm = rts_smooth(s.history(), L, s.state_bounds());
-  const FilterStep& before = s.history()[k - 1];
+  const auto s = run_with_history(sc, walk);
+  const StateLayout& L = s->layout();
+  const auto sm = rts_smooth(s->history(), L, s->state_bounds());
+  const FilterStep& before = s->history()[k - 1];
   ASSERT_NE(sm[k - 1].x, before.x_filt);  // no new run started at the anchor
   // The step before the anchor is pulled most of the way towards it.
   EXPECT_GT(sm[k - 1].x(L.x) - before.x_filt(L.x), 10.0);
@@ -538,22 +542,16 @@ TEST(Smoother, FixedSizePassesEqualTheEigenReferenceBitForBit) {
         SimulationOptions so;
         so.seed = 5;
         const auto walk = simulate(sc, so);
-        PassThroughPrefilter pf;
-        SessionOptions o;
-        o.origin = sc.origin;
-        o.keep_history = true;
-        o.motion_model = model;
-        o.model_compass_lag = lag;
-        Session s(o, pf);
-        for (const SimEpoch& se : walk) s.process(se.epoch);
-        std::vector<FilterStep> h = s.history();
-        if (spin) h[50].x_pred(s.layout().alpha) = wrap_angle_rad(h[50].x_pred(s.layout().alpha) + kPi);
-        const auto fast = rts_smooth(h, s.layout(), s.state_bounds());
-        const auto ref = rts_smooth_reference(h, s.layout(), s.state_bounds());
+        const auto s = run_with_history(sc, walk, model, lag);
+        const StateLayout& L = s->layout();
+        std::vector<FilterStep> h = s->history();
+        if (spin) h[50].x_pred(L.alpha) = wrap_angle_rad(h[50].x_pred(L.alpha) + kPi);
+        const auto fast = rts_smooth(h, L, s->state_bounds());
+        const auto ref = rts_smooth_reference(h, L, s->state_bounds());
         ASSERT_EQ(fast.size(), ref.size());
         for (size_t i = 0; i < fast.size(); ++i) {
-          ASSERT_EQ(fast[i].x, ref[i].x) << "layout " << s.layout().size << " step " << i;
-          ASSERT_EQ(fast[i].P, ref[i].P) << "layout " << s.layout().size << " step " << i;
+          ASSERT_EQ(fast[i].x, ref[i].x) << "layout " << L.size << " step " << i;
+          ASSERT_EQ(fast[i].P, ref[i].P) << "layout " << L.size << " step " << i;
         }
         if (spin) {
           EXPECT_EQ(fast[49].x, h[49].x_filt);  // the guard restarted the run there
