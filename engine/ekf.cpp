@@ -412,12 +412,7 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
 
 bool Ekf::constrain(const StateBound& bound) { return bound.apply(x_); }
 
-bool Ekf::constrain(int index, double lo, double hi) {
-  if (index < 0 || index >= x_.size()) return false;
-  if (x_(index) < lo) return x_(index) = lo, true;
-  if (x_(index) > hi) return x_(index) = hi, true;
-  return false;
-}
+bool Ekf::constrain(int index, double lo, double hi) { return constrain(StateBound{index, lo, hi}); }
 
 void Ekf::inflate(int index, double add_variance) {
   if (index >= 0 && index < P_.rows() && std::isfinite(add_variance) && add_variance > 0.0) {

@@ -258,6 +258,14 @@ bool beyond_reach(const StateLayout& s, const StateMatrix& P_pred, const StateVe
   return !(q <= m * c * c * c);
 }
 
+/// Starts a new backward run at a step: its smoothed state is the filtered one.
+template <class V, class M>
+void start_run(const FilterStep& step, SmoothedState& out, V& xs, M& Ps) {
+  out = {step.t_s, step.x_filt, step.P_filt};
+  xs = step.x_filt;
+  Ps = step.P_filt;
+}
+
 // The backward pass in Eigen expressions, for any number of states (Eigen::Dynamic).
 template <int N>
 void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
@@ -265,9 +273,9 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
   using Vec = Eigen::Matrix<double, N, 1>;
   using Mat = Eigen::Matrix<double, N, N>;
   const int n = static_cast<int>(h.size());
-  Vec xs = h[n - 1].x_filt;
-  Mat Ps = h[n - 1].P_filt;
-  out[n - 1] = {h[n - 1].t_s, h[n - 1].x_filt, h[n - 1].P_filt};
+  Vec xs;
+  Mat Ps;
+  start_run(h[n - 1], out[n - 1], xs, Ps);
   // Products of these small matrices are coefficient-based (lazyProduct): Eigen's default for
   // sizes above 20 (rows + cols + depth) is its blocked GEMM, whose packing dominates at 10..14.
   // Storage orders are chosen so that every product runs on contiguous packets.
@@ -279,9 +287,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     const FilterStep& next = h[k + 1];
     if (next.segment != cur.segment) {
       // Re-initialised in between: this step starts a new backward run.
-      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
-      xs = cur.x_filt;
-      Ps = cur.P_filt;
+      start_run(cur, out[k], xs, Ps);
       continue;
     }
     // The history's matrices (bounded dynamic, column-major, stride = rows) are read in place.
@@ -289,9 +295,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     const Eigen::LLT<Mat> llt(P_pred);
     if (llt.info() != Eigen::Success) {
       // A broken prediction: this step starts a new backward run too.
-      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
-      xs = cur.x_filt;
-      Ps = cur.P_filt;
+      start_run(cur, out[k], xs, Ps);
       continue;
     }
     const Eigen::Map<const Mat> Pf(cur.P_filt.data(), cur.P_filt.rows(), cur.P_filt.cols());
@@ -314,9 +318,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     s.wrap_angles(dx);
     if (beyond_reach(s, next.P_pred, dx)) {
       // The smoothed next state is out of this step's reach: a new backward run starts here.
-      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
-      xs = cur.x_filt;
-      Ps = cur.P_filt;
+      start_run(cur, out[k], xs, Ps);
       continue;
     }
     StateVector x = cur.x_filt;
@@ -344,9 +346,9 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
   using Vec = Eigen::Matrix<double, N, 1>;
   using Mat = Eigen::Matrix<double, N, N>;
   const int n = static_cast<int>(h.size());
-  Vec xs = h[n - 1].x_filt;
-  Mat Ps = h[n - 1].P_filt;
-  out[n - 1] = {h[n - 1].t_s, h[n - 1].x_filt, h[n - 1].P_filt};
+  Vec xs;
+  Mat Ps;
+  start_run(h[n - 1], out[n - 1], xs, Ps);
   // The products, the Cholesky factor and the substitutions are written out on the plain arrays
   // (helpers above), each entry the same operations in the same order as the Eigen expressions of
   // smooth_eigen (lazyProduct; LLT).
@@ -361,9 +363,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     if (k > 1) prefetch_step<N>(h[k - 2]);
     if (next.segment != cur.segment) {
       // Re-initialised in between: this step starts a new backward run.
-      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
-      xs = cur.x_filt;
-      Ps = cur.P_filt;
+      start_run(cur, out[k], xs, Ps);
       continue;
     }
     // The history's matrices (bounded dynamic, column-major, stride = rows) are read in place.
@@ -371,9 +371,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     Mat L = P_pred;  // the Cholesky factor in the lower triangle
     if (!cholesky_lower<N>(L.data())) {
       // A broken prediction: this step starts a new backward run too.
-      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
-      xs = cur.x_filt;
-      Ps = cur.P_filt;
+      start_run(cur, out[k], xs, Ps);
       continue;
     }
     const Eigen::Map<const Mat> Pf(cur.P_filt.data(), cur.P_filt.rows(), cur.P_filt.cols());
@@ -417,9 +415,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     s.wrap_angles(dx);
     if (beyond_reach(s, next.P_pred, dx)) {
       // The smoothed next state is out of this step's reach: a new backward run starts here.
-      out[k] = {cur.t_s, cur.x_filt, cur.P_filt};
-      xs = cur.x_filt;
-      Ps = cur.P_filt;
+      start_run(cur, out[k], xs, Ps);
       continue;
     }
     StateVector x = cur.x_filt;
