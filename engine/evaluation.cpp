@@ -51,6 +51,16 @@ PrefilterOutput OraclePrefilter::assess(const PrefilterInput& in) const {
   return out;
 }
 
+IdealFilterOptions ideal_filter_options(const SessionOptions& session) {
+  IdealFilterOptions o;
+  o.scale_sigma = session.estimate_step_scale ? session.stochastic.steps.scale_sigma : 0.0;
+  double information = 0.0;
+  for (const CompassProfile& c : session.stochastic.compass)
+    if (c.offset_sigma_rad > 0) information += 1.0 / (c.offset_sigma_rad * c.offset_sigma_rad);
+  o.heading_sigma_rad = information > 0 ? 1.0 / std::sqrt(information) : 0.0;
+  return o;
+}
+
 double horizontal_error_m(const Estimate& e, const SimTruth& t) {
   return std::hypot(e.y_east_m - t.y_east_m, e.x_north_m - t.x_north_m);
 }
@@ -63,8 +73,12 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
   const size_t nsec = scenario.sections.size();
   std::vector<double> sec_sum(nsec, 0.0), sec_sum_s(nsec, 0.0);
   std::vector<int> sec_n(nsec, 0);
-  std::vector<double> raw_sum(nsec, 0.0);
-  std::vector<int> raw_n(nsec, 0);
+  std::vector<double> raw_sum(nsec, 0.0), ideal_sum(nsec, 0.0);
+  std::vector<int> raw_n(nsec, 0), ideal_n(nsec, 0);
+  const IdealFilterOptions ideal_opt = ideal_filter_options(opt.session);
+  auto in_section = [&](const SimTruth& t, size_t s) {
+    return t.distance_m >= scenario.sections[s].from_m && t.distance_m <= scenario.sections[s].to_m;
+  };
   const LocalFrame frame(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.height_m);
   std::vector<double> nees_sum;
   std::vector<int> nees_n;
@@ -102,6 +116,7 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     const StateLayout& L = session.layout();
     if (nees_sum.size() < walk.size()) nees_sum.resize(walk.size(), 0.0), nees_n.resize(walk.size(), 0);
     std::vector<double> corner_max(corners.size(), 0.0);
+    const std::vector<double> ideal = ideal_filter_errors_m(scenario, walk, ideal_opt);
 
     for (size_t i = 0; i < walk.size(); ++i) {
       const Estimate& e = est[i];
@@ -111,8 +126,12 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
         const LocalPoint p = frame.to_local(g.lat_deg, g.lon_deg);
         const double e2 = std::pow(p.y_east_m - t.y_east_m, 2) + std::pow(p.x_north_m - t.x_north_m, 2);
         for (size_t s = 0; s < nsec; ++s) {
-          if (t.distance_m >= scenario.sections[s].from_m && t.distance_m <= scenario.sections[s].to_m)
-            raw_sum[s] += e2, ++raw_n[s];
+          if (in_section(t, s)) raw_sum[s] += e2, ++raw_n[s];
+        }
+      }
+      if (std::isfinite(ideal[i])) {
+        for (size_t s = 0; s < nsec; ++s) {
+          if (in_section(t, s)) ideal_sum[s] += ideal[i] * ideal[i], ++ideal_n[s];
         }
       }
       if (!e.valid) continue;
@@ -125,7 +144,7 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
       sigma_sum += e.sigma_m;
       ++walk_n;
       for (size_t s = 0; s < nsec; ++s) {
-        if (t.distance_m >= scenario.sections[s].from_m && t.distance_m <= scenario.sections[s].to_m) {
+        if (in_section(t, s)) {
           sec_sum[s] += err * err;
           sec_sum_s[s] += err_s * err_s;
           ++sec_n[s];
@@ -171,6 +190,7 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     r.rms_m = sec_n[s] ? std::sqrt(sec_sum[s] / sec_n[s]) : NAN;
     r.smoothed_rms_m = sec_n[s] ? std::sqrt(sec_sum_s[s] / sec_n[s]) : NAN;
     r.raw_gnss_a_rms_m = raw_n[s] ? std::sqrt(raw_sum[s] / raw_n[s]) : NAN;
+    r.ideal_rms_m = ideal_n[s] ? std::sqrt(ideal_sum[s] / ideal_n[s]) : NAN;
     ev.sections.push_back(r);
   }
   ev.walk_rms_m = walk_n ? std::sqrt(walk_sum / walk_n) : NAN;

@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/ideal_filter.hpp"
 #include "engine/prefilter.hpp"
 #include "engine/session.hpp"
 #include "engine/simulator.hpp"
@@ -31,6 +32,9 @@ struct SectionResult {
   /// The fixes of GNSS receiver A (slot 0) as delivered, outliers included: what the section
   /// offers without a filter (NaN where it delivered none).
   double raw_gnss_a_rms_m = 0.0;
+  /// The ideal causal filter (ideal_filter.hpp): what a filter that knew the GNSS error model and
+  /// the walked path but for the a priori scale and heading errors reaches.
+  double ideal_rms_m = 0.0;
   int samples = 0;
 };
 
@@ -81,6 +85,11 @@ class OraclePrefilter final : public Prefilter {
 
 ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& prefilter,
                                      const ScenarioEvalOptions& options);
+
+/// The a priori unknowns of the ideal filter in a session's terms: its step-scale sigma (0 when
+/// the scale is held) and the heading sigma that the compasses' mounting-offset sigmas leave when
+/// combined (each compass an independent look at the heading).
+IdealFilterOptions ideal_filter_options(const SessionOptions& session);
 
 /// Horizontal error of an estimate against the truth, m.
 double horizontal_error_m(const Estimate& e, const SimTruth& t);

@@ -22,9 +22,11 @@ static const char* kEvalHelp =
     "       wikaf eval [options] LOG...   (recorded GetSensorData logs; see 'wikaf eval --help-logs')\n"
     "Runs the scenario (default: $WIKAF_SCENARIO or the shared vienna-tg2) over N seeds (default 20) and\n"
     "prints per report section the r.m.s. of the filtered track beside the paper's value and the r.m.s.\n"
-    "of GNSS receiver A's fixes as delivered (raw A), for each motion model; the filter's consistency\n"
-    "(average NEES, 2 dof, with its 95 % band); the overshoot after turns (max cross-track error within\n"
-    "20 m after each turn); and how injected outliers were judged.\n"
+    "of GNSS receiver A's fixes as delivered (raw A) and of the ideal causal filter (ideal: it knows the\n"
+    "simulator's GNSS error model and the walked path but for the a priori step-scale and heading\n"
+    "errors; over many seeds no causal filter does better), for each motion model; the filter's\n"
+    "consistency (average NEES, 2 dof, with its 95 % band); the overshoot after turns (max cross-track\n"
+    "error within 20 m after each turn); and how injected outliers were judged.\n"
     "NAME: clips (the knowledge base in --rules DIR, default the built-in rules), pass-through\n"
     "(innovation gating alone) or oracle (knows the simulator's truth and rejects exactly the readings\n"
     "it disturbed: what perfect detection by rejection gives). --compare-prefilter NAME runs the walks\n"
@@ -36,21 +38,23 @@ static const char* kEvalHelp =
 namespace {
 
 void print_table(const engine::Scenario& sc, const std::vector<engine::ScenarioEvaluation>& evs) {
-  std::printf("%-24s %-10s %7s %7s", "section", "GNSS", "paper", "raw A");
+  std::printf("%-24s %-10s %7s %7s %7s", "section", "GNSS", "paper", "raw A", "ideal");
   for (const auto& e : evs) std::printf("  %11s %9s", (std::string(engine::to_string(e.model)) + " live").c_str(), "smoothed");
   std::printf("\n");
   for (size_t s = 0; s < sc.sections.size(); ++s) {
     std::printf("%-24s %-10s %5.2f m", sc.sections[s].name.c_str(), sc.sections[s].paper_gnss.c_str(),
                 sc.sections[s].paper_rms_m);
-    const double raw = evs.empty() ? NAN : evs.front().sections[s].raw_gnss_a_rms_m;
-    if (std::isfinite(raw))
-      std::printf(" %5.2f m", raw);
-    else
-      std::printf(" %7s", "-");
+    for (const double v : {evs.empty() ? NAN : evs.front().sections[s].raw_gnss_a_rms_m,
+                           evs.empty() ? NAN : evs.front().sections[s].ideal_rms_m}) {
+      if (std::isfinite(v))
+        std::printf(" %5.2f m", v);
+      else
+        std::printf(" %7s", "-");
+    }
     for (const auto& e : evs) std::printf("  %9.2f m %7.2f m", e.sections[s].rms_m, e.sections[s].smoothed_rms_m);
     std::printf("\n");
   }
-  std::printf("%-24s %-10s %7s %7s", "whole walk", "", "", "");
+  std::printf("%-24s %-10s %7s %7s %7s", "whole walk", "", "", "", "");
   for (const auto& e : evs) std::printf("  %9.2f m %7.2f m", e.walk_rms_m, e.walk_smoothed_rms_m);
   std::printf("\n\n");
   for (const auto& e : evs) {

@@ -24,20 +24,44 @@ TEST(Evaluation, CausalFilterIsConsistentOnSimulatedWalks) {
   EXPECT_LT(ev.sections[0].smoothed_rms_m, ev.sections[0].rms_m);
 }
 
-// The raw column: receiver A's fixes as delivered, r.m.s. against the truth; none in a gap.
-TEST(Evaluation, RawReceiverColumnMeasuresTheDeliveredFixes) {
+namespace {
+
+/// The L walk with a second report section over its first 100 m (good GNSS), over `seeds` seeds.
+ScenarioEvaluation evaluate_l_walk_with_north(int seeds) {
   Scenario sc = l_walk();
   sc.sections.push_back({"north", 0, 100, "good", 3.0});
   ScenarioEvalOptions o;
-  o.seeds = 5;
+  o.seeds = seeds;
   PassThroughPrefilter pf;
-  const ScenarioEvaluation ev = evaluate_scenario(sc, pf, o);
+  return evaluate_scenario(sc, pf, o);
+}
+
+}  // namespace
+
+// The raw column: receiver A's fixes as delivered, r.m.s. against the truth; none in a gap.
+TEST(Evaluation, RawReceiverColumnMeasuresTheDeliveredFixes) {
+  const ScenarioEvaluation ev = evaluate_l_walk_with_north(5);
   ASSERT_EQ(ev.sections.size(), 2u);
   EXPECT_TRUE(std::isnan(ev.sections[0].raw_gnss_a_rms_m));  // the gap
   // Receiver A in the good class: 2 m of correlated error plus 0.3 m white per axis.
   EXPECT_GT(ev.sections[1].raw_gnss_a_rms_m, 1.0);
   EXPECT_LT(ev.sections[1].raw_gnss_a_rms_m, 3.5);
   EXPECT_LT(ev.sections[1].rms_m, ev.sections[1].raw_gnss_a_rms_m * 1.2);
+}
+
+// Where the fixes decide the position the live filter stays above the ideal one (on these 20
+// seeds 1.84 against 1.87 m in the north section: its model of the receivers is the simulator's
+// here, so it comes close; over many seeds it cannot go below). In a gap the ideal filter knows
+// the path and the live one has to dead-reckon it (1.24 against 1.66 m).
+TEST(Evaluation, TheLiveFilterStaysAboveTheIdealFilter) {
+  const ScenarioEvaluation ev = evaluate_l_walk_with_north(20);
+  ASSERT_EQ(ev.sections.size(), 2u);
+  for (const SectionResult& s : ev.sections) {
+    ASSERT_TRUE(std::isfinite(s.ideal_rms_m)) << s.name;
+    EXPECT_GT(s.ideal_rms_m, 0.0) << s.name;
+    EXPECT_LT(s.ideal_rms_m, s.rms_m) << s.name;
+  }
+  EXPECT_LT(ev.sections[1].ideal_rms_m, ev.sections[1].raw_gnss_a_rms_m);
 }
 
 // The oracle rejects exactly the readings the simulator disturbed, nothing else.
