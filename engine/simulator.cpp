@@ -162,7 +162,7 @@ std::vector<SimEpoch> simulate(const Scenario& s, const SimulationOptions& opt) 
       f.receiver = r;
       f.lat_deg = g.lat_deg;
       f.lon_deg = g.lon_deg;
-      f.height_m = s.origin.height_m + g.height_m;
+      f.height_m = g.height_m;  // to_geo gives the ellipsoidal height itself, origin included
       f.accuracy_m = b.sigma_m;
       const int cls = static_cast<int>(tr.gnss_class);
       f.satellites = cls == 0 ? 9 : cls == 1 ? 7 : 5;

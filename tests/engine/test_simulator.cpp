@@ -41,6 +41,10 @@ TEST(Simulator, WalkGeometryAndSensorStatistics) {
     for (const GnssFix& f : se.epoch.gnss) {
       if (f.receiver != 0) continue;
       ++delivered;
+      // The fix lies on the local plane: its height is the origin's (the plane rises above the
+      // ellipsoid by only d^2 / 2R, 3 mm at 200 m from the origin).
+      ASSERT_TRUE(f.height_m.has_value());
+      EXPECT_NEAR(*f.height_m, sc.origin.height_m, 0.05);
       const LocalPoint p = frame.to_local(f.lat_deg, f.lon_deg);
       err2 += std::pow(p.y_east_m - se.truth.y_east_m, 2) + std::pow(p.x_north_m - se.truth.x_north_m, 2);
     }
