@@ -116,7 +116,7 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     const StateLayout& L = session.layout();
     if (nees_sum.size() < walk.size()) nees_sum.resize(walk.size(), 0.0), nees_n.resize(walk.size(), 0);
     std::vector<double> corner_max(corners.size(), 0.0);
-    const std::vector<double> ideal = ideal_filter_errors_m(scenario, walk, ideal_opt);
+    const std::vector<IdealFilterEpoch> ideal = run_ideal_filter(scenario, walk, ideal_opt);
 
     for (size_t i = 0; i < walk.size(); ++i) {
       const Estimate& e = est[i];
@@ -129,9 +129,9 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
           if (in_section(t, s)) raw_sum[s] += e2, ++raw_n[s];
         }
       }
-      if (std::isfinite(ideal[i])) {
+      if (const double ie = ideal[i].error_m(); std::isfinite(ie)) {
         for (size_t s = 0; s < nsec; ++s) {
-          if (in_section(t, s)) ideal_sum[s] += ideal[i] * ideal[i], ++ideal_n[s];
+          if (in_section(t, s)) ideal_sum[s] += ie * ie, ++ideal_n[s];
         }
       }
       if (!e.valid) continue;

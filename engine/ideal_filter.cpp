@@ -32,9 +32,9 @@ ReceiverNoise receiver_noise(const GnssBehaviour& b) {
 
 }  // namespace
 
-std::vector<double> ideal_filter_errors_m(const Scenario& scenario, const std::vector<SimEpoch>& walk,
-                                          const IdealFilterOptions& opt) {
-  std::vector<double> out(walk.size(), NAN);
+std::vector<IdealFilterEpoch> run_ideal_filter(const Scenario& scenario, const std::vector<SimEpoch>& walk,
+                                               const IdealFilterOptions& opt) {
+  std::vector<IdealFilterEpoch> out(walk.size());
   if (walk.empty()) return out;
   const LocalFrame frame(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.height_m);
   Vec x = Vec::Zero();
@@ -97,7 +97,12 @@ std::vector<double> ideal_filter_errors_m(const Scenario& scenario, const std::v
       }
       fixed = true;
     }
-    if (fixed) out[k] = std::hypot(path_e + x(kP) - t.y_east_m, path_n + x(kP + 1) - t.x_north_m);
+    if (fixed) {
+      IdealFilterEpoch& o = out[k];
+      o.error_east_m = path_e + x(kP) - t.y_east_m;
+      o.error_north_m = path_n + x(kP + 1) - t.x_north_m;
+      o.cov_ee_m2 = P(kP, kP), o.cov_en_m2 = P(kP, kP + 1), o.cov_nn_m2 = P(kP + 1, kP + 1);
+    }
   }
   return out;
 }

@@ -9,13 +9,15 @@
 //   constant over the walk and have the session's a priori sigmas (the step counter does not know
 //   the walker's step length, nor a compass its mounting: only the fixes tell them). By default
 //   the path it is given is the true one (the a priori guesses exactly right, the best case).
-// For that linear-Gaussian model it is the minimum mean-square-error causal estimate: over many
-// walks no filter that has to allow for the two unknowns does better. On a few seeds another
-// filter can come out below it by chance (its error is a sample too). The live filter also has
-// compass and step noise, magnetic disturbances and turns to estimate, so where the fixes decide
-// the position the ideal filter shows how much of the error is the receivers' own, and in gaps
-// (where it knows the path) how much dead reckoning adds. Pure computation (`wikaf eval` prints it
-// per report section).
+// For that linear-Gaussian model it is the causal estimate of least expected error over walks
+// whose scale and heading errors follow those priors. `wikaf eval` runs it on the true path (the
+// errors at their prior mean, close to the simulated walker's own): there a filter with tighter
+// priors would beat it, so what it shows is what a filter reaches that has to allow for a
+// realistic step-length and mounting uncertainty. Its position offset has no process noise: it
+// averages the fixes over the whole walk through the path, so after the first section its figures
+// say what exact knowledge of the path would give, not what the receivers alone allow. Pure
+// computation.
+#include <cmath>
 #include <vector>
 
 #include "engine/simulator.hpp"
@@ -31,8 +33,15 @@ struct IdealFilterOptions {
   double heading_error_rad = 0.0;
 };
 
-/// Horizontal error of the ideal filter's estimate at each epoch of the walk, m (NaN before its first fix).
-std::vector<double> ideal_filter_errors_m(const Scenario& scenario, const std::vector<SimEpoch>& walk,
-                                          const IdealFilterOptions& options);
+/// The ideal filter's estimate at one epoch: its error against the truth and its covariance.
+struct IdealFilterEpoch {
+  double error_east_m = NAN, error_north_m = NAN;        ///< NaN before its first fix
+  double cov_ee_m2 = NAN, cov_en_m2 = NAN, cov_nn_m2 = NAN;
+  double error_m() const { return std::hypot(error_east_m, error_north_m); }
+};
+
+/// The ideal filter run over the walk, one entry per epoch.
+std::vector<IdealFilterEpoch> run_ideal_filter(const Scenario& scenario, const std::vector<SimEpoch>& walk,
+                                               const IdealFilterOptions& options);
 
 }  // namespace wikaf::engine

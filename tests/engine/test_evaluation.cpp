@@ -49,19 +49,20 @@ TEST(Evaluation, RawReceiverColumnMeasuresTheDeliveredFixes) {
   EXPECT_LT(ev.sections[1].rms_m, ev.sections[1].raw_gnss_a_rms_m * 1.2);
 }
 
-// Where the fixes decide the position the live filter stays above the ideal one (on these 20
-// seeds 1.84 against 1.87 m in the north section: its model of the receivers is the simulator's
-// here, so it comes close; over many seeds it cannot go below). In a gap the ideal filter knows
-// the path and the live one has to dead-reckon it (1.24 against 1.66 m).
-TEST(Evaluation, TheLiveFilterStaysAboveTheIdealFilter) {
+// The ideal column: an r.m.s. per section, below what receiver A's own fixes give where the fixes
+// decide the position (1.84 against 2.06 m on these 20 seeds), and well below the live filter in
+// the gap, where it knows the path and the live filter has to dead-reckon it (1.24 against
+// 1.66 m). (The live filter is not held to stay above it elsewhere: on 20 seeds it can come out
+// below by chance, and here it is within 2 % of it.)
+TEST(Evaluation, IdealColumnPerSection) {
   const ScenarioEvaluation ev = evaluate_l_walk_with_north(20);
   ASSERT_EQ(ev.sections.size(), 2u);
   for (const SectionResult& s : ev.sections) {
     ASSERT_TRUE(std::isfinite(s.ideal_rms_m)) << s.name;
     EXPECT_GT(s.ideal_rms_m, 0.0) << s.name;
-    EXPECT_LT(s.ideal_rms_m, s.rms_m) << s.name;
   }
-  EXPECT_LT(ev.sections[1].ideal_rms_m, ev.sections[1].raw_gnss_a_rms_m);
+  EXPECT_LT(ev.sections[0].ideal_rms_m, 0.85 * ev.sections[0].rms_m);
+  EXPECT_LT(ev.sections[1].ideal_rms_m, 0.95 * ev.sections[1].raw_gnss_a_rms_m);
 }
 
 // The oracle rejects exactly the readings the simulator disturbed, nothing else.
