@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <type_traits>
 
 namespace wikaf::engine {
 
@@ -434,20 +435,31 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
   }
 }
 
+/// Calls run(std::integral_constant<int, N>{}) with N the layout's size where a fixed-size
+/// instantiation exists (10 to 14 states), else with Eigen::Dynamic.
+template <class Run>
+void with_state_size(int size, Run&& run) {
+  switch (size) {
+    case 10: run(std::integral_constant<int, 10>{}); break;
+    case 11: run(std::integral_constant<int, 11>{}); break;
+    case 12: run(std::integral_constant<int, 12>{}); break;
+    case 13: run(std::integral_constant<int, 13>{}); break;
+    case 14: run(std::integral_constant<int, 14>{}); break;
+    default: run(std::integral_constant<int, Eigen::Dynamic>{}); break;
+  }
+}
+
 }  // namespace
 
 std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const StateLayout& s,
                                       const std::vector<StateBound>& bounds) {
   std::vector<SmoothedState> out(h.size());
   if (h.empty()) return out;
-  switch (s.size) {
-    case 10: smooth_fixed<10>(h, s, bounds, out); break;
-    case 11: smooth_fixed<11>(h, s, bounds, out); break;
-    case 12: smooth_fixed<12>(h, s, bounds, out); break;
-    case 13: smooth_fixed<13>(h, s, bounds, out); break;
-    case 14: smooth_fixed<14>(h, s, bounds, out); break;
-    default: smooth_eigen<Eigen::Dynamic>(h, s, bounds, out); break;
-  }
+  with_state_size(s.size, [&](auto n) {
+    constexpr int N = decltype(n)::value;
+    if constexpr (N == Eigen::Dynamic) smooth_eigen<N>(h, s, bounds, out);
+    else smooth_fixed<N>(h, s, bounds, out);
+  });
   return out;
 }
 
@@ -455,14 +467,7 @@ std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& h
                                                 const std::vector<StateBound>& bounds) {
   std::vector<SmoothedState> out(h.size());
   if (h.empty()) return out;
-  switch (s.size) {
-    case 10: smooth_eigen<10>(h, s, bounds, out); break;
-    case 11: smooth_eigen<11>(h, s, bounds, out); break;
-    case 12: smooth_eigen<12>(h, s, bounds, out); break;
-    case 13: smooth_eigen<13>(h, s, bounds, out); break;
-    case 14: smooth_eigen<14>(h, s, bounds, out); break;
-    default: smooth_eigen<Eigen::Dynamic>(h, s, bounds, out); break;
-  }
+  with_state_size(s.size, [&](auto n) { smooth_eigen<decltype(n)::value>(h, s, bounds, out); });
   return out;
 }
 

@@ -55,6 +55,38 @@ std::unique_ptr<Session> run_with_history(const Scenario& sc, const std::vector<
   return s;
 }
 
+/// The learned step scale at the end of a pass-through session over the scenario, less the walk's
+/// true one (distance over counted steps x nominal length), averaged over seeds 1..seeds
+/// (magnetic disturbances off). With `count_every_other_epoch` every other epoch carries no step
+/// count. NaN (and a failure) when a walk leaves the filter without a position.
+double mean_final_scale_bias(const Scenario& sc, MotionModelKind model, int seeds, bool count_every_other_epoch) {
+  static const PassThroughPrefilter pass;
+  double bias_sum = 0.0;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    SimulationOptions so;
+    so.seed = static_cast<std::uint64_t>(seed);
+    so.magnetic_disturbances = false;
+    std::vector<SimEpoch> walk = simulate(sc, so);
+    SessionOptions o = at_origin(model);
+    o.origin = sc.origin;
+    Session session(o, pass);
+    const SimEpoch* last_counted = nullptr;
+    for (size_t i = 0; i < walk.size(); ++i) {
+      if (count_every_other_epoch && i % 2) walk[i].epoch.steps.reset();
+      session.process(walk[i].epoch);
+      if (walk[i].epoch.steps) last_counted = &walk[i];
+    }
+    if (!session.filter().initialised() || !last_counted) {
+      ADD_FAILURE() << "seed " << seed << ": no position or no step count";
+      return NAN;
+    }
+    const double truth = last_counted->truth.distance_m / (static_cast<double>(last_counted->epoch.steps->count) *
+                                                           o.stochastic.steps.step_length_m);
+    bias_sum += session.filter().x()(session.layout().scale) - truth;
+  }
+  return bias_sum / seeds;
+}
+
 }  // namespace
 
 TEST(Session, UninitialisedUntilAPositionArrives) {
@@ -399,28 +431,10 @@ TEST(Session, StepScaleIsLearnedWithoutBias) {
   s.step_length_m = 0.75;
   s.step_miss_rate = s.step_extra_rate = 0.0;
   s.sections.clear();
-  const PassThroughPrefilter pass;
   // Model (a) keeps a smaller upward bias of its own (+0.013 to +0.017 over blocks of 12 seeds;
   // it was +0.053 with the old measurement).
-  for (const auto& [model, tolerance] : {std::pair{MotionModelKind::causal, 0.01}, std::pair{MotionModelKind::circular, 0.025}}) {
-    double bias_sum = 0.0;
-    const int seeds = 12;
-    for (int seed = 1; seed <= seeds; ++seed) {
-      SimulationOptions so;
-      so.seed = static_cast<std::uint64_t>(seed);
-      so.magnetic_disturbances = false;
-      const std::vector<SimEpoch> walk = simulate(s, so);
-      SessionOptions o = at_origin(model);
-      o.origin = s.origin;
-      Session session(o, pass);
-      for (const SimEpoch& se : walk) session.process(se.epoch);
-      ASSERT_TRUE(session.filter().initialised());
-      const double truth = walk.back().truth.distance_m /
-                           (static_cast<double>(walk.back().epoch.steps->count) * o.stochastic.steps.step_length_m);
-      bias_sum += session.filter().x()(session.layout().scale) - truth;
-    }
-    EXPECT_NEAR(bias_sum / seeds, 0.0, tolerance) << to_string(model);
-  }
+  for (const auto& [model, tolerance] : {std::pair{MotionModelKind::causal, 0.01}, std::pair{MotionModelKind::circular, 0.025}})
+    EXPECT_NEAR(mean_final_scale_bias(s, model, 12, false), 0.0, tolerance) << to_string(model);
 }
 
 TEST(Session, WithoutAStepCounterTheScaleStaysAndTheSpeedFollowsGnss) {
@@ -481,30 +495,8 @@ TEST(Session, IntermittentStepCountsMeasureTheSpeedOverTheirOwnSpan) {
   // Every other epoch without a count (an event-driven pedometer, an API client that sends the
   // count now and then): the count difference spans two epochs. Divided by one epoch's dt it
   // doubled the speed, and the scale ran to its 0.5 bound.
-  const Scenario sc = l_walk();
-  const PassThroughPrefilter pass;
-  for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular}) {
-    double bias_sum = 0.0;
-    const int seeds = 6;
-    for (int seed = 1; seed <= seeds; ++seed) {
-      SimulationOptions so;
-      so.seed = static_cast<std::uint64_t>(seed);
-      so.magnetic_disturbances = false;
-      std::vector<SimEpoch> walk = simulate(sc, so);
-      SessionOptions o = at_origin(model);
-      o.origin = sc.origin;
-      Session session(o, pass);
-      for (size_t i = 0; i < walk.size(); ++i) {
-        if (i % 2) walk[i].epoch.steps.reset();
-        session.process(walk[i].epoch);
-      }
-      const SimEpoch& last = walk[walk.size() % 2 ? walk.size() - 1 : walk.size() - 2];
-      const double truth =
-          last.truth.distance_m / (static_cast<double>(last.epoch.steps->count) * o.stochastic.steps.step_length_m);
-      bias_sum += session.filter().x()(session.layout().scale) - truth;
-    }
-    EXPECT_NEAR(bias_sum / seeds, 0.0, 0.03) << to_string(model);
-  }
+  for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular})
+    EXPECT_NEAR(mean_final_scale_bias(l_walk(), model, 6, true), 0.0, 0.03) << to_string(model);
 }
 
 TEST(Smoother, AnAnchorsLargeCorrectionIsCarriedBackIntoTheGap) {
