@@ -339,7 +339,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
   }
 }
 
-// The backward pass with compile-time sizes (the filter's state has 10 to 14 entries): fixed-size
+// The backward pass with compile-time sizes (the filter's state has 11 to 14 entries): fixed-size
 // Eigen matrices are unrolled and vectorised, several times faster than bounded dynamic ones.
 template <int N>
 void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
@@ -436,11 +436,11 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
 }
 
 /// Calls run(std::integral_constant<int, N>{}) with N the layout's size where a fixed-size
-/// instantiation exists (10 to 14 states), else with Eigen::Dynamic.
+/// instantiation exists (11 to 14 states: every layout StateLayout::for_model makes), else with
+/// Eigen::Dynamic.
 template <class Run>
 void with_state_size(int size, Run&& run) {
   switch (size) {
-    case 10: run(std::integral_constant<int, 10>{}); break;
     case 11: run(std::integral_constant<int, 11>{}); break;
     case 12: run(std::integral_constant<int, 12>{}); break;
     case 13: run(std::integral_constant<int, 13>{}); break;

@@ -19,7 +19,7 @@ std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& history, co
                                       const std::vector<StateBound>& bounds = {});
 
 /// The same backward pass written in Eigen expressions, for any number of states: the reference
-/// that rts_smooth's fixed-size passes (10 to 14 states) reproduce bit for bit. For tests.
+/// that rts_smooth's fixed-size passes (11 to 14 states) reproduce bit for bit. For tests.
 std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& history, const StateLayout& layout,
                                                 const std::vector<StateBound>& bounds = {});
 

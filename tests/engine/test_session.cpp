@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <set>
 
 #include "engine/evaluation.hpp"
 #include "engine/session.hpp"
@@ -41,18 +42,22 @@ Epoch fix_epoch(double t, const LocalFrame& frame, double y, double x, std::int6
   return e;
 }
 
-/// A pass-through session over a simulated walk that keeps the smoother's history.
-std::unique_ptr<Session> run_with_history(const Scenario& sc, const std::vector<SimEpoch>& walk,
-                                          MotionModelKind model = MotionModelKind::causal, bool compass_lag = true) {
+/// A pass-through session with these options over a simulated walk, keeping the smoother's history.
+std::unique_ptr<Session> run_with_history(const std::vector<SimEpoch>& walk, SessionOptions o) {
   static const PassThroughPrefilter pass;
-  SessionOptions o;
-  o.origin = sc.origin;
   o.keep_history = true;
-  o.motion_model = model;
-  o.model_compass_lag = compass_lag;
   auto s = std::make_unique<Session>(o, pass);
   for (const SimEpoch& se : walk) s->process(se.epoch);
   return s;
+}
+
+std::unique_ptr<Session> run_with_history(const Scenario& sc, const std::vector<SimEpoch>& walk,
+                                          MotionModelKind model = MotionModelKind::causal, bool compass_lag = true) {
+  SessionOptions o;
+  o.origin = sc.origin;
+  o.motion_model = model;
+  o.model_compass_lag = compass_lag;
+  return run_with_history(walk, o);
 }
 
 /// The learned step scale at the end of a pass-through session over the scenario, less the walk's
@@ -524,33 +529,50 @@ TEST(Smoother, AnAnchorsLargeCorrectionIsCarriedBackIntoTheGap) {
 
 TEST(Smoother, FixedSizePassesEqualTheEigenReferenceBitForBit) {
   // rts_smooth's fixed-size backward passes reproduce the Eigen expressions' order of operations:
-  // every smoothed state and covariance equal, across layouts, both models, and with a backward
-  // run restarted by the guard.
+  // every smoothed state and covariance equal, for every layout size that has a fixed-size pass
+  // (11 to 14 states: both models, with and without the compass low-pass state and the
+  // disturbance state, a gyroscope's rate bias), and with a backward run restarted by the guard.
   const Scenario sc = l_walk();
-  int layouts = 0;
+  SimulationOptions so;
+  so.seed = 5;
+  const auto walk = simulate(sc, so);
+  std::vector<SessionOptions> variants;
   for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular}) {
     for (const bool lag : {false, true}) {
-      for (const bool spin : {false, true}) {
-        SimulationOptions so;
-        so.seed = 5;
-        const auto walk = simulate(sc, so);
-        const auto s = run_with_history(sc, walk, model, lag);
-        const StateLayout& L = s->layout();
-        std::vector<FilterStep> h = s->history();
-        if (spin) h[50].x_pred(L.alpha) = wrap_angle_rad(h[50].x_pred(L.alpha) + kPi);
-        const auto fast = rts_smooth(h, L, s->state_bounds());
-        const auto ref = rts_smooth_reference(h, L, s->state_bounds());
-        ASSERT_EQ(fast.size(), ref.size());
-        for (size_t i = 0; i < fast.size(); ++i) {
-          ASSERT_EQ(fast[i].x, ref[i].x) << "layout " << L.size << " step " << i;
-          ASSERT_EQ(fast[i].P, ref[i].P) << "layout " << L.size << " step " << i;
-        }
-        if (spin) {
-          EXPECT_EQ(fast[49].x, h[49].x_filt);  // the guard restarted the run there
-        }
-        ++layouts;
+      for (const bool disturbance : {false, true}) {
+        SessionOptions o;
+        o.origin = sc.origin;
+        o.motion_model = model;
+        o.model_compass_lag = lag;
+        o.model_magnetic_disturbance = disturbance;
+        variants.push_back(o);
       }
     }
   }
-  EXPECT_EQ(layouts, 8);
+  SessionOptions gyro;
+  gyro.origin = sc.origin;
+  gyro.stochastic.compass[gyro.control_compass].gyroscope = true;
+  gyro.stochastic.compass[gyro.control_compass].rate_bias_sigma_radps = 0.002;
+  variants.push_back(gyro);
+  std::set<int> sizes;
+  for (const SessionOptions& o : variants) {
+    const auto s = run_with_history(walk, o);
+    const StateLayout& L = s->layout();
+    sizes.insert(L.size);
+    for (const bool spin : {false, true}) {
+      std::vector<FilterStep> h = s->history();
+      if (spin) h[50].x_pred(L.alpha) = wrap_angle_rad(h[50].x_pred(L.alpha) + kPi);
+      const auto fast = rts_smooth(h, L, s->state_bounds());
+      const auto ref = rts_smooth_reference(h, L, s->state_bounds());
+      ASSERT_EQ(fast.size(), ref.size());
+      for (size_t i = 0; i < fast.size(); ++i) {
+        ASSERT_EQ(fast[i].x, ref[i].x) << "layout " << L.size << " step " << i;
+        ASSERT_EQ(fast[i].P, ref[i].P) << "layout " << L.size << " step " << i;
+      }
+      if (spin) {
+        EXPECT_EQ(fast[49].x, h[49].x_filt);  // the guard restarted the run there
+      }
+    }
+  }
+  EXPECT_EQ(sizes, (std::set<int>{11, 12, 13, 14}));
 }
