@@ -63,11 +63,14 @@ PrefilterOutput default_decisions(const PrefilterInput& in) {
     const double step_length_m = in.epoch.steps && in.epoch.steps->step_length_m
                                      ? *in.epoch.steps->step_length_m
                                      : m.steps.step_length_m;
-    if (in.dt_s > 0.0 && steps_in_epoch / in.dt_s > 2.6) out.situation.gait = Gait::running;
-    // Count quantisation (about 0.41 step) plus the spread of single step lengths.
+    // The count difference spans the time since the last count (dt, or longer).
+    const double span_s = step_count_span_s(in.epoch.t_s, in.dt_s, in.context);
+    if (steps_in_epoch / span_s > 2.6) out.situation.gait = Gait::running;
+    // Count quantisation (about 0.41 step) plus the spread of single step lengths: the sigma of
+    // the speed the count difference gives over its span.
     const double sigma_dist_m =
         std::hypot(0.41 * step_length_m, std::sqrt(std::max(steps_in_epoch, 0.0)) * m.steps.step_length_sigma_m);
-    out.steps = {Verdict::accept, out.situation.standstill ? 0.02 : sigma_dist_m / in.dt_s};
+    out.steps = {Verdict::accept, out.situation.standstill ? 0.02 : sigma_dist_m / span_s};
   } else {
     out.steps = {Verdict::reject, 0.0};  // first epoch: no difference yet
   }

@@ -90,10 +90,18 @@ struct SessionKnowledge {
   std::optional<double> reference_pressure_hpa;          ///< floor tracker's reference
   std::optional<std::int64_t> last_step_count;
   double last_step_t_s = 0.0;
-  double last_step_count_t_s = 0.0;  ///< time of the last epoch that carried a step count
+  /// Time of the last epoch that carried a step count (unset: taken as the previous epoch).
+  std::optional<double> last_step_count_t_s;
   double last_epoch_t_s = 0.0;
   std::int64_t epochs_seen = 0;
 };
+
+/// The time a step count difference spans: since the last epoch that carried a count, which is
+/// longer than the epoch's dt where epochs without one came between (an event-driven pedometer, a
+/// client that sends the count now and then). Only meaningful when k.last_step_count is set.
+inline double step_count_span_s(double t_s, double dt_s, const SessionKnowledge& k) {
+  return k.last_step_count_t_s && t_s - *k.last_step_count_t_s > dt_s ? t_s - *k.last_step_count_t_s : dt_s;
+}
 
 struct PrefilterInput {
   const Epoch& epoch;

@@ -530,16 +530,14 @@ Estimate Session::process(const Epoch& epoch) {
           else
             r = ekf_.update(StandstillMeasurement(layout_), vec({0.0}), diag({sv * sv}), 0.0);
         } else if (d.sigma > 0) {
-          // The count difference spans the time since the last epoch that carried a count, which is
-          // longer than dt where epochs without one came between; the prefilter's sigma (a
-          // distance over dt) is carried over to that time.
+          // The count difference spans the time since the last epoch that carried a count (the
+          // prefilter's sigma is the speed's over that span too).
           const double n = static_cast<double>(epoch.steps->count - *know_.last_step_count);
-          const double span_s = std::max(epoch.t_s - know_.last_step_count_t_s, dt);
+          const double span_s = step_count_span_s(epoch.t_s, dt, know_);
           const double len = epoch.steps->step_length_m && *epoch.steps->step_length_m > 0
                                  ? *epoch.steps->step_length_m
                                  : opt_.stochastic.steps.step_length_m;
-          const double sigma = d.sigma * dt / span_s;
-          r = ekf_.update(StepSpeedMeasurement(layout_), vec({n * len / span_s}), diag({sigma * sigma}),
+          r = ekf_.update(StepSpeedMeasurement(layout_), vec({n * len / span_s}), diag({d.sigma * d.sigma}),
                           gate > 0 ? chi2_quantile(1, gate) : 0.0);
         }
         out.update = r.status;

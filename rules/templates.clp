@@ -48,8 +48,9 @@
   ;; change since the last pressure the session saw (hPa, nil: none)
   (slot b0 (default no)) (slot b0-p (default 0.0)) (slot b0-sigma (default 0.0)) (slot b0-change (default nil))
   (slot b1 (default no)) (slot b1-p (default 0.0)) (slot b1-sigma (default 0.0)) (slot b1-change (default nil))
-  ;; step counter: steps since the previous epoch (nil: unknown), cadence (steps/s, nil: unknown),
-  ;; step length (m), a priori sigma of the speed from steps (m/s)
+  ;; step counter: steps since the last epoch that carried a count, normally the previous one
+  ;; (nil: unknown), cadence over that span (steps/s, nil: unknown), step length (m), a priori
+  ;; sigma of the speed from steps over that span (m/s)
   (slot steps (default no)) (slot steps-delta (default nil))
   (slot cadence (default nil)) (slot step-length (default 0.72)) (slot steps-sigma (default 0.0))
   (slot step-d (default nil))                 ; steps-delta * step-length, m
@@ -71,7 +72,7 @@
   (slot la-d (default nil)) (slot la-age (default nil)) ; its distance (m) and age (s)
   (slot rel-sigma (default nil))              ; per-axis sigma of the difference to it, m
   (slot la-prev (default no))                 ; was it accepted in the previous epoch?
-  (slot steps-diff (default nil))             ; if so: |step-d of the epoch - la-d|, m
+  (slot steps-diff (default nil))             ; if so, and the count was read then too: |step-d - la-d|, m
   (slot lf-d (default nil))                   ; distance to the last fix seen (accepted or not), m
   (slot innov-t (default nil))                ; v' (P + R)^-1 v against the prediction (nil: none)
   (slot innov-d (default nil)))               ; distance to the predicted position, m

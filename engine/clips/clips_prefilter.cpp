@@ -805,7 +805,8 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
       put_integer(f, e_steps_delta_, delta);
       step_d_m = static_cast<double>(delta) * step_length_m;
       put_number(f, e_step_d_, *step_d_m);
-      if (in.dt_s > 0.0) put_number(f, e_cadence_, static_cast<double>(delta) / in.dt_s);
+      if (in.dt_s > 0.0)
+        put_number(f, e_cadence_, static_cast<double>(delta) / step_count_span_s(ep.t_s, in.dt_s, cx));
     }
   }
   put_number(f, e_step_length_, step_length_m);
@@ -862,7 +863,9 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
       put_number(f, gf_la_age_, age);
       const bool prev = cx.epochs_seen > 0 && la.t_s == cx.last_epoch_t_s;
       put_bool(f, gf_la_prev_, prev);
-      if (prev && step_d_m)
+      // The steps' distance against the fix's only when both span the same time: the count's span
+      // is this epoch's dt too.
+      if (prev && step_d_m && step_count_span_s(ep.t_s, in.dt_s, cx) == in.dt_s)
         put_number(f, gf_steps_diff_, std::abs(*step_d_m - std::hypot(lf.y_east_m - la.y_east_m, lf.x_north_m - la.x_north_m)));
       put_number(f, gf_la_d_, std::hypot(lf.y_east_m - la.y_east_m, lf.x_north_m - la.x_north_m));
       put_number(f, gf_rel_sigma_, std::sqrt(2.0 * w * w + 0.5 * acc * acc * decorrelated));
