@@ -82,8 +82,10 @@ std::vector<SimEpoch> simulate(const Scenario& s, const SimulationOptions& opt) 
   struct Disturbance {
     double start_t_s, duration_s, bias_rad;
   };
+  // The events (and the jumps below) are drawn whether or not they are simulated, so that a walk
+  // without them has the same GNSS noise and steps as the walk with them.
   std::vector<Disturbance> disturbances;
-  if (opt.magnetic_disturbances && s.disturbance_rate_per_100m > 0) {
+  if (s.disturbance_rate_per_100m > 0) {
     double d = 0.0;
     while (true) {
       d += -std::log(1.0 - rng.uniform()) * 100.0 / s.disturbance_rate_per_100m;
@@ -92,6 +94,7 @@ std::vector<SimEpoch> simulate(const Scenario& s, const SimulationOptions& opt) 
       disturbances.push_back({d / s.speed_mps, rng.uniform(s.disturbance_duration_min_s, s.disturbance_duration_max_s),
                               sign * rng.uniform(s.disturbance_bias_min_rad, s.disturbance_bias_max_rad)});
     }
+    if (!opt.magnetic_disturbances) disturbances.clear();
   }
   auto disturbance_at = [&](double t) {
     double b = 0.0;
@@ -144,16 +147,18 @@ std::vector<SimEpoch> simulate(const Scenario& s, const SimulationOptions& opt) 
         if (jump_left[r] > 0) --jump_left[r];
         continue;
       }
-      if (opt.gnss_outliers && jump_left[r] == 0 && b.outlier_m > 0 && rng.bernoulli(b.outlier_rate)) {
+      if (jump_left[r] == 0 && b.outlier_m > 0 && rng.bernoulli(b.outlier_rate)) {
         const double dir = rng.uniform(-kPi, kPi);
         jump[r] = {b.outlier_m * std::sin(dir), b.outlier_m * std::cos(dir)};
         jump_left[r] = 1 + static_cast<int>(rng.uniform() * 3.0);
       }
       double ey = gm[r][0] + white * rng.normal(), ex = gm[r][1] + white * rng.normal();
       if (jump_left[r] > 0) {
-        ey += jump[r][0];
-        ex += jump[r][1];
-        tr.gnss_outlier_m[r] = std::hypot(jump[r][0], jump[r][1]);
+        if (opt.gnss_outliers) {
+          ey += jump[r][0];
+          ex += jump[r][1];
+          tr.gnss_outlier_m[r] = std::hypot(jump[r][0], jump[r][1]);
+        }
         --jump_left[r];
       }
       tr.gnss_delivered[r] = true;

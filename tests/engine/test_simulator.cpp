@@ -84,3 +84,40 @@ TEST(Simulator, InjectsMarkedOutliersAndDisturbances) {
     EXPECT_EQ(se.truth.compass_disturbance_rad[0], 0.0);
   }
 }
+
+// Without jumps or disturbances the walk is the same walk: the same GNSS noise, steps and
+// compass noise, only the injected errors are gone (the draws are made either way).
+TEST(Simulator, WithoutInjectedErrorsTheWalkIsTheSame) {
+  Scenario sc = l_walk();
+  for (int c = 0; c < 3; ++c) sc.gnss[c][0].outlier_rate = 0.05, sc.gnss[c][0].outlier_m = 30.0;
+  sc.disturbance_rate_per_100m = 2.0;
+  sc.disturbance_bias_min_rad = gon_to_rad(15), sc.disturbance_bias_max_rad = gon_to_rad(60);
+  SimulationOptions with, without;
+  with.seed = without.seed = 9;
+  without.gnss_outliers = without.magnetic_disturbances = false;
+  const auto a = simulate(sc, with), b = simulate(sc, without);
+  ASSERT_EQ(a.size(), b.size());
+  int jumped = 0, disturbed = 0, same_fixes = 0, same_compass = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    ASSERT_EQ(a[i].epoch.gnss.size(), b[i].epoch.gnss.size()) << i;
+    ASSERT_EQ(a[i].epoch.steps->count, b[i].epoch.steps->count) << i;
+    for (size_t j = 0; j < a[i].epoch.gnss.size(); ++j) {
+      const int r = a[i].epoch.gnss[j].receiver;
+      EXPECT_EQ(b[i].truth.gnss_outlier_m[r], 0.0);
+      if (a[i].truth.gnss_outlier_m[r] != 0.0) ++jumped;
+      else same_fixes += a[i].epoch.gnss[j].lat_deg == b[i].epoch.gnss[j].lat_deg;
+    }
+    EXPECT_EQ(b[i].truth.compass_disturbance_rad[0], 0.0);
+    if (a[i].truth.compass_disturbance_rad[0] != 0.0 || a[i].truth.compass_disturbance_rad[1] != 0.0) ++disturbed;
+    else same_compass += a[i].epoch.compass[0].azimuth_rad == b[i].epoch.compass[0].azimuth_rad;
+  }
+  EXPECT_GT(jumped, 5);
+  EXPECT_GT(disturbed, 5);
+  int clean_fixes = 0, clean_compass = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    for (size_t j = 0; j < a[i].epoch.gnss.size(); ++j) clean_fixes += a[i].truth.gnss_outlier_m[a[i].epoch.gnss[j].receiver] == 0.0;
+    clean_compass += a[i].truth.compass_disturbance_rad[0] == 0.0 && a[i].truth.compass_disturbance_rad[1] == 0.0;
+  }
+  EXPECT_EQ(same_fixes, clean_fixes);
+  EXPECT_EQ(same_compass, clean_compass);
+}
