@@ -219,10 +219,17 @@ inline void prefetch_step(const FilterStep& f) {
   }
 }
 
+double wilson_hilferty_z5(int dof) {
+  const double a = 2.0 / (9.0 * dof);
+  const double c = 1.0 - a + 5.0 * std::sqrt(a);
+  return dof * c * c * c;
+}
+
 /// Whether the smoothed next state is out of the linear backward step's reach: d' P^-1 d over
 /// the states the motion models are nonlinear in (heading, speed, radial acceleration), P their
-/// block of the prediction's covariance, beyond the Wilson-Hilferty chi-square quantile at z = 5
-/// (1 - 3e-7). In a consistent run d ~ N(0, P_pred - P_s), so the value rarely reaches the
+/// block of the prediction's covariance, beyond 33.4 (2 states) or 35.9 (3 states): the
+/// Wilson-Hilferty chi-square quantile at z = 5, whose tail probabilities there are 5.6e-8 and
+/// 8.0e-8 (the approximation is not the 5-sigma tail this far out). In a consistent run d ~ N(0, P_pred - P_s), so the value rarely reaches the
 /// dimension. It is reached where the filter ran on a state far from the smoothed one (model (a)
 /// spinning through a whole turn for a few epochs): the gain, linearised there, would carry the
 /// smoothed state onto that branch and spread it backwards over the walk. Position, GNSS error and
@@ -254,9 +261,8 @@ bool beyond_reach(const StateLayout& s, const StateMatrix& P_pred, const StateVe
     y[i] = r / L[i][i];
     q += y[i] * y[i];
   }
-  const double a = 2.0 / (9.0 * m);
-  const double c = 1.0 - a + 5.0 * std::sqrt(a);
-  return !(q <= m * c * c * c);
+  static const double limit[4] = {0.0, 0.0, wilson_hilferty_z5(2), wilson_hilferty_z5(3)};
+  return !(q <= limit[m]);
 }
 
 /// Starts a new backward run at a step: its smoothed state is the filtered one.
