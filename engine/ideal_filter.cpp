@@ -23,11 +23,9 @@ struct ReceiverNoise {
   double tau_s = 1.0;
 };
 
-// The simulator's split of a class's sigma (see simulate()).
 ReceiverNoise receiver_noise(const GnssBehaviour& b) {
-  const double axis = b.sigma_m / std::sqrt(2.0);
-  const double white = std::min(b.white_sigma_m, axis);
-  return {std::max(axis * axis - white * white, 0.0), white * white, std::max(b.tau_s, 1e-3)};
+  const GnssErrorSplit e = gnss_error_split(b);
+  return {e.gm_sigma_m * e.gm_sigma_m, e.white_sigma_m * e.white_sigma_m, e.tau_s};
 }
 
 }  // namespace

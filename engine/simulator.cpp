@@ -69,6 +69,12 @@ void route_point(const Scenario& s, double distance_m, double& y, double& x, dou
   heading = l.heading_rad;
 }
 
+GnssErrorSplit gnss_error_split(const GnssBehaviour& b) {
+  const double sigma_axis = b.sigma_m / std::sqrt(2.0);
+  const double white = std::min(b.white_sigma_m, sigma_axis);
+  return {white, std::sqrt(std::max(sigma_axis * sigma_axis - white * white, 0.0)), std::max(b.tau_s, 1e-3)};
+}
+
 std::vector<SimEpoch> simulate(const Scenario& s, const SimulationOptions& opt) {
   std::vector<SimEpoch> out;
   if (s.route.empty() || !(s.speed_mps > 0) || !(s.epoch_rate_hz > 0)) return out;
@@ -134,10 +140,9 @@ std::vector<SimEpoch> simulate(const Scenario& s, const SimulationOptions& opt) 
 
     for (int r = 0; r < kSensorSlots; ++r) {
       const GnssBehaviour& b = s.gnss[static_cast<int>(tr.gnss_class)][r];
-      const double sigma_axis = b.sigma_m / std::sqrt(2.0);
-      const double white = std::min(b.white_sigma_m, sigma_axis);
-      const double gm_sigma = std::sqrt(std::max(sigma_axis * sigma_axis - white * white, 0.0));
-      const double phi = std::exp(-dt / std::max(b.tau_s, 1e-3));
+      const GnssErrorSplit split = gnss_error_split(b);
+      const double white = split.white_sigma_m, gm_sigma = split.gm_sigma_m;
+      const double phi = std::exp(-dt / split.tau_s);
       for (int a = 0; a < 2; ++a) {
         if (!gm_started[r]) gm[r][a] = rng.normal(0.0, gm_sigma);
         else gm[r][a] = phi * gm[r][a] + std::sqrt(1.0 - phi * phi) * gm_sigma * rng.normal();

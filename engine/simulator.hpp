@@ -32,6 +32,15 @@ struct GnssBehaviour {
   double white_sigma_m = 0.3;  ///< per-axis white part, m
 };
 
+/// How the simulator splits a behaviour's sigma per axis into its white part and its first-order
+/// Gauss-Markov part (the white part capped at the axis sigma; tau floored at 1 ms).
+struct GnssErrorSplit {
+  double white_sigma_m = 0.0;  ///< per axis
+  double gm_sigma_m = 0.0;     ///< per axis, stationary
+  double tau_s = 0.0;
+};
+GnssErrorSplit gnss_error_split(const GnssBehaviour& b);
+
 struct ScenarioLeg {
   std::string section;
   double to_y_east_m = 0.0, to_x_north_m = 0.0;
