@@ -412,8 +412,6 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
 
 bool Ekf::constrain(const StateBound& bound) { return bound.apply(x_); }
 
-bool Ekf::constrain(int index, double lo, double hi) { return constrain(StateBound{index, lo, hi}); }
-
 void Ekf::inflate(int index, double add_variance) {
   if (index >= 0 && index < P_.rows() && std::isfinite(add_variance) && add_variance > 0.0) {
     P_(index, index) += add_variance;

@@ -55,10 +55,8 @@ class Ekf {
   void innovation(const MeasurementModel& model, const MeasurementVector& z, const MeasurementMatrix& R,
                   MeasurementVector& d, MeasurementMatrix& S) const;
 
-  /// Clamps one state to [lo, hi] (a physical bound, e.g. a pedestrian's radial acceleration).
+  /// Applies a physical bound (StateBound::apply, e.g. a pedestrian's radial acceleration).
   /// Returns true if the state was outside.
-  bool constrain(int index, double lo, double hi);
-  /// Applies a physical bound (StateBound::apply). Returns true if the state was outside.
   bool constrain(const StateBound& bound);
 
   /// Adds to the covariance (e.g. a position re-initialisation after a gap). Keeps P symmetric.

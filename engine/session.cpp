@@ -326,9 +326,9 @@ Estimate Session::process(const Epoch& epoch) {
   if (frame_) {
     fixes.reserve(epoch.gnss.size());
     for (const GnssFix& g : epoch.gnss) {
-      if (g.receiver < 0 || g.receiver >= kSensorSlots || !std::isfinite(g.lat_deg) || !std::isfinite(g.lon_deg)) continue;
+      if (g.receiver < 0 || g.receiver >= kSensorSlots) continue;  // values are finite (drop_non_finite)
       const LocalPoint p = frame_->to_local(g.lat_deg, g.lon_deg);
-      const double acc = g.accuracy_m && std::isfinite(*g.accuracy_m) && *g.accuracy_m > 0
+      const double acc = g.accuracy_m && *g.accuracy_m > 0
                              ? *g.accuracy_m
                              : opt_.stochastic.gnss[g.receiver].default_accuracy_m;
       fixes.push_back({g.receiver, p.y_east_m, p.x_north_m, acc});
@@ -424,7 +424,7 @@ Estimate Session::process(const Epoch& epoch) {
   if (ekf_.initialised()) {
     const double gate = opt_.gate_probability > 0 ? opt_.gate_probability : 0.0;
     // Anchor: a known point.
-    if (!skip_anchor && epoch.anchor && std::isfinite(epoch.anchor->sigma_m) && epoch.anchor->sigma_m > 0) {
+    if (!skip_anchor && epoch.anchor && epoch.anchor->sigma_m > 0) {
       const LocalPoint p = frame_->to_local(epoch.anchor->lat_deg, epoch.anchor->lon_deg);
       const double v = 0.5 * epoch.anchor->sigma_m * epoch.anchor->sigma_m;
       const UpdateResult r = ekf_.update(AnchorMeasurement(layout_), vec({p.y_east_m, p.x_north_m}), diag({v, v}), 0.0);
@@ -507,7 +507,7 @@ Estimate Session::process(const Epoch& epoch) {
       if (opt_.stochastic.compass[c.sensor].gyroscope) continue;
       const ReadingDecision& d = verdicts.compass[c.sensor];
       ReadingOutcome out{slot_name("compass", c.sensor), d.verdict, d.sigma, false, std::nullopt, 0.0};
-      if (d.verdict != Verdict::reject && d.sigma > 0 && std::isfinite(c.azimuth_rad)) {
+      if (d.verdict != Verdict::reject && d.sigma > 0) {
         const UpdateResult r = ekf_.update(CompassMeasurement(layout_, c.sensor), vec({c.azimuth_rad}),
                                            diag({d.sigma * d.sigma}), gate > 0 ? chi2_quantile(1, gate) : 0.0);
         out.update = r.status;

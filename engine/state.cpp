@@ -81,12 +81,9 @@ bool StateBound::apply(StateVector& x) const {
   return false;
 }
 
-double walked_speed_mps(const StateVector& x, const StateLayout& s) {
-  return s.scale >= 0 ? x(s.scale) * x(s.v) : x(s.v);
-}
+double walked_speed_mps(const StateVector& x, const StateLayout& s) { return x(s.scale) * x(s.v); }
 
 double walked_speed_sigma_mps(const StateVector& x, const StateMatrix& P, const StateLayout& s) {
-  if (s.scale < 0) return std::sqrt(std::max(P(s.v, s.v), 0.0));
   const double k = x(s.scale), w = x(s.v);
   const double var = k * k * P(s.v, s.v) + 2.0 * k * w * P(s.v, s.scale) + w * w * P(s.scale, s.scale);
   return std::sqrt(std::max(var, 0.0));

@@ -71,6 +71,7 @@ struct StateLayout {
 
 /// The walked speed scale * v_t (m/s) and its 1-sigma (first order), the speed the motion models
 /// move the position with. Without a step-length scale state it is v_t.
+/// The walked speed scale x step speed, and its sigma (every for_model layout has the scale).
 double walked_speed_mps(const StateVector& x, const StateLayout& s);
 double walked_speed_sigma_mps(const StateVector& x, const StateMatrix& P, const StateLayout& s);
 

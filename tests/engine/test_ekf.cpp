@@ -105,9 +105,9 @@ TEST(Ekf, DivergedPositionIsUnhealthy) {
 
 TEST(Ekf, ConstrainClampsState) {
   Ekf f = make_filter();
-  EXPECT_TRUE(f.constrain(f.layout().v, 0.5, 2.0));
+  EXPECT_TRUE(f.constrain(StateBound{f.layout().v, 0.5, 2.0}));
   EXPECT_DOUBLE_EQ(f.x()(f.layout().v), 0.5);
-  EXPECT_FALSE(f.constrain(f.layout().v, 0.0, 2.0));
+  EXPECT_FALSE(f.constrain(StateBound{f.layout().v, 0.0, 2.0}));
 }
 
 TEST(SandwichProduct, EqualsTheDenseProduct) {
