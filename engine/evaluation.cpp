@@ -23,6 +23,15 @@ const ReadingOutcome* find_reading(const Estimate& e, const std::string& name) {
   return nullptr;
 }
 
+// The readings the simulator disturbed on purpose, at or above a threshold: what the oracle
+// rejects and what the counts call an outlier.
+bool injected_jump(const SimTruth& t, int receiver, double threshold_m) {
+  return t.gnss_outlier_m[receiver] >= threshold_m;
+}
+bool injected_disturbance(const SimTruth& t, int compass, double threshold_rad) {
+  return std::abs(t.compass_disturbance_rad[compass]) >= threshold_rad;
+}
+
 void count(ReadingCounts& c, bool outlier, const ReadingOutcome* r) {
   if (!r) return;
   const bool gated = r->update && *r->update == UpdateStatus::gated;
@@ -41,13 +50,10 @@ void count(ReadingCounts& c, bool outlier, const ReadingOutcome* r) {
 PrefilterOutput OraclePrefilter::assess(const PrefilterInput& in) const {
   PrefilterOutput out = default_decisions(in);
   if (!truth_) return out;
-  for (int r = 0; r < kSensorSlots; ++r) {
-    if (std::abs(truth_->gnss_outlier_m[r]) >= gnss_jump_m_ && truth_->gnss_outlier_m[r] != 0.0)
-      out.gnss[r] = {Verdict::reject, 0.0};
-  }
-  for (int c = 0; c < kSensorSlots; ++c) {
-    if (std::abs(truth_->compass_disturbance_rad[c]) >= compass_rad_) out.compass[c] = {Verdict::reject, 0.0};
-  }
+  for (int r = 0; r < kSensorSlots; ++r)
+    if (injected_jump(*truth_, r, gnss_jump_m_)) out.gnss[r] = {Verdict::reject, 0.0};
+  for (int c = 0; c < kSensorSlots; ++c)
+    if (injected_disturbance(*truth_, c, compass_rad_)) out.compass[c] = {Verdict::reject, 0.0};
   return out;
 }
 
@@ -116,13 +122,14 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
     const StateLayout& L = session.layout();
     if (nees_sum.size() < walk.size()) nees_sum.resize(walk.size(), 0.0), nees_n.resize(walk.size(), 0);
     std::vector<double> corner_max(corners.size(), 0.0);
-    const std::vector<IdealFilterEpoch> ideal = run_ideal_filter(scenario, walk, ideal_opt);
+    const std::vector<IdealFilterEpoch> ideal =
+        opt.reference_columns ? run_ideal_filter(scenario, walk, ideal_opt) : std::vector<IdealFilterEpoch>(walk.size());
 
     for (size_t i = 0; i < walk.size(); ++i) {
       const Estimate& e = est[i];
       const SimTruth& t = walk[i].truth;
       for (const GnssFix& g : walk[i].epoch.gnss) {
-        if (g.receiver != 0) continue;
+        if (g.receiver != 0 || !opt.reference_columns) continue;
         const LocalPoint p = frame.to_local(g.lat_deg, g.lon_deg);
         const double e2 = std::pow(p.y_east_m - t.y_east_m, 2) + std::pow(p.x_north_m - t.x_north_m, 2);
         for (size_t s = 0; s < nsec; ++s) {
@@ -167,11 +174,11 @@ ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& 
       }
       for (int r = 0; r < kSensorSlots; ++r) {
         if (!t.gnss_delivered[r]) continue;
-        count(ev.gnss, t.gnss_outlier_m[r] >= opt.gnss_jump_threshold_m,
+        count(ev.gnss, injected_jump(t, r, opt.gnss_jump_threshold_m),
               find_reading(e, "gnss[" + std::to_string(r) + "]"));
       }
       for (int c = 0; c < kSensorSlots; ++c) {
-        count(ev.compass, std::abs(t.compass_disturbance_rad[c]) >= opt.compass_disturbance_threshold_rad,
+        count(ev.compass, injected_disturbance(t, c, opt.compass_disturbance_threshold_rad),
               find_reading(e, "compass[" + std::to_string(c) + "]"));
       }
     }

@@ -21,6 +21,9 @@ struct ScenarioEvalOptions {
   double corner_window_m = 20.0;       ///< overshoot: look this far past each turn
   double gnss_jump_threshold_m = 15.0; ///< injected jumps at least this large count as outliers
   double compass_disturbance_threshold_rad = 15.0 * kRadPerGon;
+  /// Compute the columns that depend on neither the model nor the prefilter (raw_gnss_a_rms_m,
+  /// ideal_rms_m; NaN when off): one evaluation of a set over the same seeds is enough.
+  bool reference_columns = true;
 };
 
 struct SectionResult {

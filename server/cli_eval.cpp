@@ -29,7 +29,8 @@ static const char* kEvalHelp =
     "error within 20 m after each turn); and how injected outliers were judged.\n"
     "NAME: clips (the knowledge base in --rules DIR, default the built-in rules), pass-through\n"
     "(innovation gating alone) or oracle (knows the simulator's truth and rejects exactly the readings\n"
-    "it disturbed: what perfect detection by rejection gives). --compare-prefilter NAME runs the walks\n"
+    "it disturbed by the outlier thresholds or more, GNSS jumps of 15 m and compass disturbances of\n"
+    "15 gon: what perfect detection by rejection gives). --compare-prefilter NAME runs the walks\n"
     "with both and prints per section the two live r.m.s. values, the change, and the mean of the\n"
     "sections (simulated walks only).\n"
     "Exit status 0 when every section is at or below the paper's value for the better model and the\n"
@@ -185,7 +186,9 @@ int cmd_eval(int argc, char** argv) {
     o.session.motion_model = k;
     o.simulation.gnss_outliers = !args.flag("no-outliers");
     o.simulation.magnetic_disturbances = !args.flag("no-disturbances");
+    o.reference_columns = evs.empty();  // printed from the first evaluation
     evs.push_back(engine::evaluate_scenario(scenario, *prefilter, o));
+    o.reference_columns = false;
     if (compare) base.push_back(engine::evaluate_scenario(scenario, *compare, o));
   }
   std::printf("%s: %lld seeds from %lld, %.0f m walk; horizontal r.m.s. of the track per report section\n\n",

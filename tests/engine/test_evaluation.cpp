@@ -27,11 +27,12 @@ TEST(Evaluation, CausalFilterIsConsistentOnSimulatedWalks) {
 namespace {
 
 /// The L walk with a second report section over its first 100 m (good GNSS), over `seeds` seeds.
-ScenarioEvaluation evaluate_l_walk_with_north(int seeds) {
+ScenarioEvaluation evaluate_l_walk_with_north(int seeds, bool reference_columns = true) {
   Scenario sc = l_walk();
   sc.sections.push_back({"north", 0, 100, "good", 3.0});
   ScenarioEvalOptions o;
   o.seeds = seeds;
+  o.reference_columns = reference_columns;
   PassThroughPrefilter pf;
   return evaluate_scenario(sc, pf, o);
 }
@@ -63,6 +64,13 @@ TEST(Evaluation, IdealColumnPerSection) {
   }
   EXPECT_LT(ev.sections[0].ideal_rms_m, 0.85 * ev.sections[0].rms_m);
   EXPECT_LT(ev.sections[1].ideal_rms_m, 0.95 * ev.sections[1].raw_gnss_a_rms_m);
+  // Without the reference columns: the same track, no raw or ideal figures.
+  const ScenarioEvaluation bare = evaluate_l_walk_with_north(20, false);
+  for (size_t s = 0; s < bare.sections.size(); ++s) {
+    EXPECT_TRUE(std::isnan(bare.sections[s].ideal_rms_m));
+    EXPECT_TRUE(std::isnan(bare.sections[s].raw_gnss_a_rms_m));
+    EXPECT_EQ(bare.sections[s].rms_m, ev.sections[s].rms_m);
+  }
 }
 
 // The oracle rejects exactly the readings the simulator disturbed, nothing else.
