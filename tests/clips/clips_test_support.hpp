@@ -27,6 +27,18 @@ inline void copy_source_rules(const std::filesystem::path& dir) {
     std::filesystem::copy_file(rules_dir() / f, dir / f);
 }
 
+/// An epoch at t with one fix of receiver A (2.5 m reported, 8 satellites).
+inline engine::Epoch epoch_with_fix_a(double t_s) {
+  engine::Epoch ep;
+  ep.t_s = t_s;
+  engine::GnssFix f;
+  f.receiver = 0;
+  f.accuracy_m = 2.5;
+  f.satellites = 8;
+  ep.gnss.push_back(f);
+  return ep;
+}
+
 /// The source rule base, loaded once for the whole test program.
 inline const ClipsPrefilter& source_prefilter() {
   static const std::shared_ptr<const ClipsPrefilter> pf = [] {

@@ -21,13 +21,7 @@ StreamResult run_stream(double offset_m, int epochs) {
   for (int k = 0; k < epochs; ++k) {
     const double t = k;
     const double y = 1.3 * k + (k >= 20 ? offset_m : 0.0);
-    engine::Epoch ep;
-    ep.t_s = t;
-    engine::GnssFix f;
-    f.receiver = 0;
-    f.accuracy_m = 2.5;
-    f.satellites = 8;
-    ep.gnss.push_back(f);
+    engine::Epoch ep = testing::epoch_with_fix_a(t);
     const std::vector<engine::LocalFix> local = {{0, y, 0.0, 2.5}};
     ep.steps = engine::StepReading{2 * k, std::nullopt};
     engine::Prediction pr;

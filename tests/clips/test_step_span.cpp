@@ -26,13 +26,7 @@ StepJudgement judge(const engine::Prefilter& pf, int every) {
   StepJudgement j;
   for (int k = 0; k < 60; ++k) {
     const double t = k, x = 1.3 * k;
-    engine::Epoch ep;
-    ep.t_s = t;
-    engine::GnssFix f;
-    f.receiver = 0;
-    f.accuracy_m = 2.5;
-    f.satellites = 8;
-    ep.gnss.push_back(f);
+    engine::Epoch ep = testing::epoch_with_fix_a(t);
     const std::vector<engine::LocalFix> local = {{0, 0.0, x, 2.5}};
     ep.compass = {{0, 0.0, std::nullopt}, {1, 0.0, std::nullopt}};
     const bool counted = k % every == 0;

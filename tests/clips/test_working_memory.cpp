@@ -27,7 +27,16 @@ class WorkingMemory : public ::testing::Test {
     std::ofstream(dir_ / name) << text;
     std::ofstream(dir_ / "load-order.txt", std::ios::app) << name << "\n";
   }
+  /// Loads the rule base in dir_ (the test's output shows why it failed).
+  ::testing::AssertionResult load() {
+    loaded_ = ClipsPrefilter::load(dir_);
+    if (loaded_.ok()) return ::testing::AssertionSuccess();
+    return ::testing::AssertionFailure() << loaded_.error_text();
+  }
+  const ClipsPrefilter& rules() const { return *loaded_.prefilter; }
   fs::path dir_;
+  LoadResult loaded_;
+  const engine::StochasticModel model_ = engine::paper_table1_model();
 };
 
 bool has_flag(const engine::PrefilterOutput& o, const std::string& code) {
@@ -83,13 +92,11 @@ TEST_F(WorkingMemory, SlotsATemplateLeavesOutAreSkippedAndDeclaredOnesAreFilled)
   std::ofstream(dir_ / "templates.clp") << t;
   add_file("raw.clp", "(defrule raw-azimuth (epoch (c0-az ?a&~nil&:(> ?a 1.0))) =>\n"
                       "  (assert (flag (code RAW_AZIMUTH) (rule raw-azimuth) (text \"seen\"))))\n");
-  const LoadResult r = ClipsPrefilter::load(dir_);
-  ASSERT_TRUE(r.ok()) << r.error_text();
-  const engine::StochasticModel model = engine::paper_table1_model();
+  ASSERT_TRUE(load());
   Walk w(5);
-  const engine::PrefilterOutput o = r.prefilter->assess({w.ep, w.local, w.pr, w.cx, model, 1.0});
+  const engine::PrefilterOutput o = rules().assess({w.ep, w.local, w.pr, w.cx, model_, 1.0});
   EXPECT_TRUE(has_flag(o, "RAW_AZIMUTH"));
-  EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
+  EXPECT_EQ(rules().runtime_error_count(), 0u);
 }
 
 TEST_F(WorkingMemory, AContextOrPredictionTemplateGetsItsFact) {
@@ -98,12 +105,10 @@ TEST_F(WorkingMemory, AContextOrPredictionTemplateGetsItsFact) {
            "(deftemplate prediction (slot valid (default no)) (slot heading (default 0.0)))\n"
            "(defrule seen-before (context (epochs-seen ?n&:(> ?n 3))) (prediction (valid yes) (heading ?h&:(> ?h 1.0)))\n"
            "  => (assert (flag (code SEEN_BEFORE) (rule seen-before) (text \"context and prediction facts\"))))\n");
-  const LoadResult r = ClipsPrefilter::load(dir_);
-  ASSERT_TRUE(r.ok()) << r.error_text();
-  const engine::StochasticModel model = engine::paper_table1_model();
+  ASSERT_TRUE(load());
   Walk late(5), early(2);
-  EXPECT_TRUE(has_flag(r.prefilter->assess({late.ep, late.local, late.pr, late.cx, model, 1.0}), "SEEN_BEFORE"));
-  EXPECT_FALSE(has_flag(r.prefilter->assess({early.ep, early.local, early.pr, early.cx, model, 1.0}), "SEEN_BEFORE"));
+  EXPECT_TRUE(has_flag(rules().assess({late.ep, late.local, late.pr, late.cx, model_, 1.0}), "SEEN_BEFORE"));
+  EXPECT_FALSE(has_flag(rules().assess({early.ep, early.local, early.pr, early.cx, model_, 1.0}), "SEEN_BEFORE"));
 }
 
 TEST_F(WorkingMemory, RulesThatRetractOrModifyTheReadingsDoNotDisturbTheBridge) {
@@ -114,20 +119,18 @@ TEST_F(WorkingMemory, RulesThatRetractOrModifyTheReadingsDoNotDisturbTheBridge) 
            "(defrule rough-modify ?g <- (gnss-fix (r ?r) (acc ?a)) (not (rough-done (r ?r))) =>\n"
            "  (assert (rough-done (r ?r))) (modify ?g (acc (+ ?a 0.123456)) (sigma (* ?a 1.5))))\n"
            "(defrule rough-retract (declare (salience -90)) ?c <- (compass-reading (s 1)) => (retract ?c))\n");
-  const LoadResult r = ClipsPrefilter::load(dir_);
-  ASSERT_TRUE(r.ok()) << r.error_text();
-  const engine::StochasticModel model = engine::paper_table1_model();
+  ASSERT_TRUE(load());
   const Walk seventh(7);
-  const engine::PrefilterInput in7{seventh.ep, seventh.local, seventh.pr, seventh.cx, model, 1.0};
-  const engine::PrefilterOutput reference = r.prefilter->assess(in7);
+  const engine::PrefilterInput in7{seventh.ep, seventh.local, seventh.pr, seventh.cx, model_, 1.0};
+  const engine::PrefilterOutput reference = rules().assess(in7);
   for (int k = 0; k < 300; ++k) {
     Walk w(k);
-    const engine::PrefilterOutput o = r.prefilter->assess({w.ep, w.local, w.pr, w.cx, model, k == 0 ? 0.0 : 1.0});
+    const engine::PrefilterOutput o = rules().assess({w.ep, w.local, w.pr, w.cx, model_, k == 0 ? 0.0 : 1.0});
     ASSERT_FALSE(has_flag(o, "RULE_ERROR")) << k;
   }
   // The environment is still sound: the same epoch gives the same answer as before the run.
-  EXPECT_EQ(testing::fingerprint(r.prefilter->assess(in7)), testing::fingerprint(reference));
-  EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
+  EXPECT_EQ(testing::fingerprint(rules().assess(in7)), testing::fingerprint(reference));
+  EXPECT_EQ(rules().runtime_error_count(), 0u);
 }
 
 TEST_F(WorkingMemory, DynamicDefaultsAndMultislotsOfAnInputTemplateAreStillFilled) {
@@ -140,23 +143,20 @@ TEST_F(WorkingMemory, DynamicDefaultsAndMultislotsOfAnInputTemplateAreStillFille
            "                     (multislot tags (default a b)))\n"
            "(defrule dyn-default (context (call ?n&:(> ?n 1)) (tags a b))\n"
            "  => (assert (flag (code DYNAMIC_DEFAULT) (rule dyn-default) (text \"seen\"))))\n");
-  const LoadResult r = ClipsPrefilter::load(dir_);
-  ASSERT_TRUE(r.ok()) << r.error_text();
-  const engine::StochasticModel model = engine::paper_table1_model();
+  ASSERT_TRUE(load());
   Walk w(5);
-  const engine::PrefilterInput in{w.ep, w.local, w.pr, w.cx, model, 1.0};
-  EXPECT_FALSE(has_flag(r.prefilter->assess(in), "DYNAMIC_DEFAULT"));  // the first context: call 1
-  EXPECT_TRUE(has_flag(r.prefilter->assess(in), "DYNAMIC_DEFAULT"));   // evaluated again: call 2
-  EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
+  const engine::PrefilterInput in{w.ep, w.local, w.pr, w.cx, model_, 1.0};
+  EXPECT_FALSE(has_flag(rules().assess(in), "DYNAMIC_DEFAULT"));  // the first context: call 1
+  EXPECT_TRUE(has_flag(rules().assess(in), "DYNAMIC_DEFAULT"));   // evaluated again: call 2
+  EXPECT_EQ(rules().runtime_error_count(), 0u);
 }
 
 TEST_F(WorkingMemory, ALongRunWithManyDistinctValuesAnswersAsAFreshEnvironment) {
   // The bridge keeps the float nodes it has written in a small table of its own; thousands of
   // epochs of distinct values push them out again and again. An epoch must then get the same
   // answer as from a rule base that has seen nothing else.
-  const engine::StochasticModel model = engine::paper_table1_model();
   const Walk probe(7);
-  const engine::PrefilterInput probe_in{probe.ep, probe.local, probe.pr, probe.cx, model, 1.0};
+  const engine::PrefilterInput probe_in{probe.ep, probe.local, probe.pr, probe.cx, model_, 1.0};
   const LoadResult fresh = ClipsPrefilter::load(dir_);
   ASSERT_TRUE(fresh.ok()) << fresh.error_text();
   const std::string reference = testing::fingerprint(fresh.prefilter->assess(probe_in));
@@ -167,7 +167,7 @@ TEST_F(WorkingMemory, ALongRunWithManyDistinctValuesAnswersAsAFreshEnvironment) 
     for (auto& f : w.local) f.y_east_m += 0.001 * k;  // a new value in every epoch
     for (auto& c : w.ep.compass) c.azimuth_rad += 1e-4 * k;
     w.pr.cov_yy_m2 += 1e-3 * k;
-    const engine::PrefilterOutput o = used.prefilter->assess({w.ep, w.local, w.pr, w.cx, model, k == 0 ? 0.0 : 1.0});
+    const engine::PrefilterOutput o = used.prefilter->assess({w.ep, w.local, w.pr, w.cx, model_, k == 0 ? 0.0 : 1.0});
     ASSERT_FALSE(has_flag(o, "RULE_ERROR")) << k;
   }
   EXPECT_EQ(testing::fingerprint(used.prefilter->assess(probe_in)), reference);
@@ -187,18 +187,16 @@ TEST_F(WorkingMemory, AValueSeenOnceIsTheNodeCLIPSWouldGiveAndOutlivesItsReading
            "(defrule drop-epoch (declare (salience 5)) ?e <- (epoch) (copy) => (retract ?e))\n"
            "(defrule copy-outlives (declare (salience 1)) (copy (v ?v&:(> ?v 0.0))) (not (epoch))\n"
            "  => (assert (flag (code COPY_KEPT) (rule copy-outlives) (text (str-cat ?v)))))\n");
-  const LoadResult r = ClipsPrefilter::load(dir_);
-  ASSERT_TRUE(r.ok()) << r.error_text();
-  const engine::StochasticModel model = engine::paper_table1_model();
+  ASSERT_TRUE(load());
   for (int k = 0; k < 3000; ++k) {
     Walk w(k % 50);
     w.ep.t_s = 1000.0 + 0.37 * k;  // a new value in every epoch
-    const engine::PrefilterOutput o = r.prefilter->assess({w.ep, w.local, w.pr, w.cx, model, k == 0 ? 0.0 : 1.0});
+    const engine::PrefilterOutput o = rules().assess({w.ep, w.local, w.pr, w.cx, model_, k == 0 ? 0.0 : 1.0});
     ASSERT_FALSE(has_flag(o, "RULE_ERROR")) << k;
     ASSERT_TRUE(has_flag(o, "SAME_NODE")) << k;
     ASSERT_TRUE(has_flag(o, "COPY_KEPT")) << k;
   }
-  EXPECT_EQ(r.prefilter->runtime_error_count(), 0u);
+  EXPECT_EQ(rules().runtime_error_count(), 0u);
 }
 
 }  // namespace
