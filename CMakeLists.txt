@@ -23,7 +23,9 @@ endif()
 set(WIKAF_SOURCE_RULES_DIR "${CMAKE_CURRENT_SOURCE_DIR}/rules")
 
 add_subdirectory(engine)
+add_subdirectory(sim)
 add_subdirectory(clients)
+add_subdirectory(tools)
 add_subdirectory(server)
 
 if(WIKAF_BUILD_TESTS)

@@ -477,4 +477,34 @@ std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& h
   return out;
 }
 
+SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live) {
+  SmoothedTrack out;
+  out.smoothed.assign(live.size(), false);
+  const std::vector<SmoothedState> smooth = rts_smooth(session.history(), session.layout(), session.state_bounds());
+  const StateLayout& L = session.layout();
+  std::size_t h = 0;
+  for (std::size_t i = 0; i < live.size(); ++i) {
+    Estimate& est = live[i];
+    while (h < smooth.size() && smooth[h].t_s < est.t_s) ++h;
+    if (!est.valid || h >= smooth.size() || smooth[h].t_s != est.t_s || !session.frame()) continue;
+    const SmoothedState& s = smooth[h];
+    est.y_east_m = s.x(L.y);
+    est.x_north_m = s.x(L.x);
+    const GeoPoint g = session.frame()->to_geo(est.y_east_m, est.x_north_m);
+    est.lat_deg = g.lat_deg;
+    est.lon_deg = g.lon_deg;
+    est.cov_yy_m2 = s.P(L.y, L.y);
+    est.cov_yx_m2 = s.P(L.y, L.x);
+    est.cov_xx_m2 = s.P(L.x, L.x);
+    est.sigma_m = std::sqrt(est.cov_yy_m2 + est.cov_xx_m2);
+    est.heading_rad = s.x(L.alpha);
+    est.heading_sigma_rad = std::sqrt(s.P(L.alpha, L.alpha));
+    est.speed_mps = walked_speed_mps(s.x, L);
+    est.speed_sigma_mps = walked_speed_sigma_mps(s.x, s.P, L);
+    out.smoothed[i] = true;
+  }
+  out.estimates = std::move(live);
+  return out;
+}
+
 }  // namespace wikaf::engine

@@ -18,6 +18,17 @@ struct SmoothedState {
 std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& history, const StateLayout& layout,
                                       const std::vector<StateBound>& bounds = {});
 
+/// The session's estimates with the smoothed state of its history (a session that kept it,
+/// SessionOptions::keep_history): each valid estimate whose time a history step has takes that
+/// step's smoothed position (local and geographic), covariance, 1-sigma radius, heading and walked
+/// speed with their sigmas; the others, and every other member, stay as they were. `smoothed[i]`
+/// says whether estimate i took a smoothed state. live is what session.process() returned, in order.
+struct SmoothedTrack {
+  std::vector<Estimate> estimates;
+  std::vector<bool> smoothed;
+};
+SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live);
+
 /// The same backward pass written in Eigen expressions, for any number of states: the reference
 /// that rts_smooth's fixed-size passes (11 to 14 states) reproduce bit for bit. For tests.
 std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& history, const StateLayout& layout,

@@ -8,7 +8,7 @@ info:
     reach their own user's sessions, operator keys read every session, admin keys do everything
     (keys, deletion). Errors are RFC 9457 problem details (application/problem+json) with a stable
     `code`. The WebSocket stream (own port, same keys and sessions) is described in
-    server/ws_server.hpp.
+    server/api/ws_server.hpp.
 servers:
   - url: http://127.0.0.1:8080
 security:

@@ -1,7 +1,7 @@
 # Benchmarks: separate executables that print figures; not registered with CTest.
 # scripts/bench.sh builds them in Release and prints one table.
 add_executable(wikaf_bench_engine bench_engine.cpp)
-target_link_libraries(wikaf_bench_engine PRIVATE wikaf_engine)
+target_link_libraries(wikaf_bench_engine PRIVATE wikaf_engine wikaf_sim)
 if(TARGET wikaf_clips)
   target_link_libraries(wikaf_bench_engine PRIVATE wikaf_clips)
   target_compile_definitions(wikaf_bench_engine PRIVATE WIKAF_HAVE_CLIPS=1
@@ -20,15 +20,15 @@ target_link_libraries(wikaf_bench_echo_server PRIVATE PkgConfig::WIKAF_BENCH_HTT
 
 # The load client: HTTP batches, WebSocket sessions, storage, start-up, against `wikaf serve`.
 add_executable(wikaf_bench_service bench_service.cpp)
-target_link_libraries(wikaf_bench_service PRIVATE wikaf_app PkgConfig::WIKAF_BENCH_HTTPLIB Boost::system Threads::Threads)
+target_link_libraries(wikaf_bench_service PRIVATE wikaf_cli PkgConfig::WIKAF_BENCH_HTTPLIB Boost::system Threads::Threads)
 target_compile_definitions(wikaf_bench_service PRIVATE WIKAF_BINARY="$<TARGET_FILE:wikaf>"
                            WIKAF_ECHO_BINARY="$<TARGET_FILE:wikaf_bench_echo_server>")
 add_dependencies(wikaf_bench_service wikaf wikaf_bench_echo_server)
 
 # Storage alone: estimates per second committed through Storage::write.
 add_executable(wikaf_bench_storage bench_storage.cpp)
-target_link_libraries(wikaf_bench_storage PRIVATE wikaf_app Threads::Threads)
+target_link_libraries(wikaf_bench_storage PRIVATE wikaf_cli Threads::Threads)
 
 # The wire codec alone: decoding epoch batches, writing estimates.
 add_executable(wikaf_bench_codec bench_codec.cpp)
-target_link_libraries(wikaf_bench_codec PRIVATE wikaf_app)
+target_link_libraries(wikaf_bench_codec PRIVATE wikaf_cli)

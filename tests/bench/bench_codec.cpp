@@ -12,7 +12,7 @@
 
 #include "bench_walk.hpp"
 #include "engine/session.hpp"
-#include "server/json_codec.hpp"
+#include "server/codec/json_codec.hpp"
 
 using namespace wikaf;
 

@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "engine/session.hpp"
-#include "engine/simulator.hpp"
+#include "sim/simulator.hpp"
 #include "engine/smoother.hpp"
 #include "engine/units.hpp"
 #include "bench_walk.hpp"

@@ -13,7 +13,7 @@
 //                            [--connections C,...] [--skip-http] [--skip-ws] [--skip-storage]
 // The project's headers (Eigen) come before httplib.h, whose <resolv.h> defines the macro _res.
 #include "bench_walk.hpp"
-#include "server/json_codec.hpp"
+#include "server/codec/json_codec.hpp"
 
 #include <fcntl.h>
 #include <poll.h>

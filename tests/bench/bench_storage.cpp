@@ -17,9 +17,9 @@
 
 #include "bench_walk.hpp"
 #include "engine/session.hpp"
-#include "server/json_codec.hpp"
-#include "server/session_manager.hpp"
-#include "server/storage.hpp"
+#include "server/codec/json_codec.hpp"
+#include "server/app/session_manager.hpp"
+#include "server/store/storage.hpp"
 
 using namespace wikaf;
 using bench::fmt;

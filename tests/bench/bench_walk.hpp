@@ -5,7 +5,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/simulator.hpp"
+#include "sim/simulator.hpp"
 #include "engine/units.hpp"
 
 namespace wikaf::bench {

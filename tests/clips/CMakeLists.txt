@@ -6,11 +6,11 @@ endif()
 find_package(nlohmann_json 3 REQUIRED)
 
 file(GLOB WIKAF_CLIPS_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
-# The scenario runner and the side-by-side replay of `wikaf rules check` are compiled in directly, so that these tests do not
-# depend on the rest of the server library.
-add_executable(wikaf_clips_tests ${WIKAF_CLIPS_TEST_SOURCES} ${PROJECT_SOURCE_DIR}/server/rules_check.cpp
-                                 ${PROJECT_SOURCE_DIR}/server/rules_compare.cpp)
-target_link_libraries(wikaf_clips_tests PRIVATE wikaf_clips nlohmann_json::nlohmann_json GTest::gtest_main)
+# The scenario runner (wikaf_rules_check) and the side-by-side replay (wikaf_sim) of `wikaf rules
+# check`, without the rest of the server.
+add_executable(wikaf_clips_tests ${WIKAF_CLIPS_TEST_SOURCES})
+target_link_libraries(wikaf_clips_tests PRIVATE wikaf_rules_check wikaf_sim wikaf_clips nlohmann_json::nlohmann_json
+                                                GTest::gtest_main)
 target_compile_definitions(wikaf_clips_tests PRIVATE WIKAF_HAVE_CLIPS=1
                            WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")
 gtest_discover_tests(wikaf_clips_tests DISCOVERY_TIMEOUT 60)
@@ -22,6 +22,6 @@ target_compile_definitions(wikaf_bench_prefilter PRIVATE WIKAF_SOURCE_RULES_DIR=
 
 # Not a test: every epoch's fingerprint (verdicts, sigmas, flags, reasons in order) of simulated
 # sessions under three profiles, for a byte-for-byte comparison of two rule bases or two builds.
-add_executable(wikaf_dump_fingerprints dump_fingerprints.cpp ${PROJECT_SOURCE_DIR}/server/rules_check.cpp)
-target_link_libraries(wikaf_dump_fingerprints PRIVATE wikaf_clips nlohmann_json::nlohmann_json)
+add_executable(wikaf_dump_fingerprints dump_fingerprints.cpp)
+target_link_libraries(wikaf_dump_fingerprints PRIVATE wikaf_rules_check wikaf_clips nlohmann_json::nlohmann_json)
 target_compile_definitions(wikaf_dump_fingerprints PRIVATE WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")

@@ -11,7 +11,7 @@
 
 #include "engine/clips/clips_prefilter.hpp"
 #include "engine/units.hpp"
-#include "server/rules_check.hpp"
+#include "server/app/rules_check.hpp"
 #include "session_bookkeeping.hpp"
 
 namespace wikaf::clips::testing {

@@ -7,8 +7,8 @@
 #include <fstream>
 
 #include "clips_test_support.hpp"
-#include "engine/simulator.hpp"
-#include "server/rules_compare.hpp"
+#include "sim/simulator.hpp"
+#include "sim/rules_compare.hpp"
 
 namespace wikaf::clips {
 namespace {

@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "engine/evaluation.hpp"
+#include "sim/evaluation.hpp"
 #include "test_support.hpp"
 
 using namespace wikaf::engine;

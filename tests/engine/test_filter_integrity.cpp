@@ -68,7 +68,7 @@ std::string check(const Session& s, const Estimate& e) {
   return "";
 }
 
-/// Adversarial epochs: every value within the decoder's ranges (server/json_codec.cpp), but as
+/// Adversarial epochs: every value within the decoder's ranges (server/codec/json_codec.cpp), but as
 /// hostile as those ranges allow.
 class EpochGenerator {
  public:

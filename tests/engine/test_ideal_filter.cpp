@@ -4,8 +4,8 @@
 #include <random>
 #include <vector>
 
-#include "engine/ideal_filter.hpp"
-#include "engine/evaluation.hpp"
+#include "sim/ideal_filter.hpp"
+#include "sim/evaluation.hpp"
 
 using namespace wikaf::engine;
 

@@ -5,10 +5,10 @@
 #include <memory>
 #include <set>
 
-#include "engine/evaluation.hpp"
+#include "sim/evaluation.hpp"
 #include "engine/session.hpp"
 #include "engine/smoother.hpp"
-#include "engine/random.hpp"
+#include "sim/random.hpp"
 #include "test_support.hpp"
 
 using namespace wikaf::engine;

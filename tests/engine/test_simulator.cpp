@@ -2,8 +2,8 @@
 
 #include <cmath>
 
-#include "engine/evaluation.hpp"
-#include "engine/simulator.hpp"
+#include "sim/evaluation.hpp"
+#include "sim/simulator.hpp"
 #include "test_support.hpp"
 
 using namespace wikaf::engine;

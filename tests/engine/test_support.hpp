@@ -3,7 +3,7 @@
 // (tests never read shared data).
 #include <functional>
 
-#include "engine/simulator.hpp"
+#include "sim/simulator.hpp"
 #include "engine/state.hpp"
 #include "engine/units.hpp"
 

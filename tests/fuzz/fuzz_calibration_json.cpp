@@ -1,5 +1,5 @@
 // Fuzz target: calibration uploads (POST /v1/buildings/{id}/calibrations) as the API decodes them
-// (server/api_json.cpp), for a building with four levels; whatever the decoder accepts is fitted,
+// (server/codec/api_json.cpp), for a building with four levels; whatever the decoder accepts is fitted,
 // and a fit must either succeed with finite figures or name its error.
 #include <cmath>
 #include <cstdint>
@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "engine/characteristic.hpp"
-#include "server/api_json.hpp"
+#include "server/codec/api_json.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   static const wikaf::app::BuildingRecord building = [] {

@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "engine/session.hpp"
-#include "server/json_codec.hpp"
+#include "server/codec/json_codec.hpp"
 
 namespace {
 /// Every field of the epochs, doubles by their bits (encode_epoch converts angles, so is not exact).

@@ -14,8 +14,8 @@
 #include <memory>
 #include <string>
 
-#include "server/http_server.hpp"
-#include "server/service.hpp"
+#include "server/transport/http_server.hpp"
+#include "server/api/service.hpp"
 
 namespace {
 

@@ -1,5 +1,5 @@
 // Fuzz target: rule-base uploads (POST /v1/rules and /v1/rules/check) as the service takes them:
-// the upload decoded (server/api_json.cpp), then our validation (server/rule_bases.cpp: names,
+// the upload decoded (server/codec/api_json.cpp), then our validation (server/app/rule_bases.cpp: names,
 // sizes, no CLIPS function that reaches outside the process). In a build with CLIPS, a candidate
 // that passes the validation is loaded by the CLIPS bridge from a temporary directory, which must
 // either load or name its errors: the loader behind our validation.
@@ -12,8 +12,8 @@
 #include <fstream>
 #include <string>
 
-#include "server/api_json.hpp"
-#include "server/rule_bases.hpp"
+#include "server/codec/api_json.hpp"
+#include "server/app/rule_bases.hpp"
 #ifdef WIKAF_HAVE_CLIPS
 #include "engine/clips/clips_prefilter.hpp"
 #endif

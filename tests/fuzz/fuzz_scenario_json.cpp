@@ -3,8 +3,9 @@
 #include <cstdint>
 #include <string>
 
-#include "engine/simulator.hpp"
-#include "server/json_codec.hpp"
+#include "sim/simulator.hpp"
+#include "server/codec/json_codec.hpp"
+#include "server/codec/scenario_json.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);

@@ -9,8 +9,8 @@
 #include <vector>
 
 #include "clients/import/ipin_score.hpp"
-#include "server/cli_args.hpp"
-#include "server/log_eval.hpp"
+#include "server/cli/cli_args.hpp"
+#include "tools/eval/log_eval.hpp"
 #include "tests/clients/synthetic_log.hpp"
 
 namespace wikaf::app {

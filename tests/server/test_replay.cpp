@@ -12,11 +12,11 @@
 #include <string>
 #include <vector>
 
-#include "server/api_json.hpp"
-#include "server/cli_args.hpp"
-#include "server/http_server.hpp"
-#include "server/prefilters.hpp"
-#include "server/service.hpp"
+#include "server/codec/api_json.hpp"
+#include "server/cli/cli_args.hpp"
+#include "server/transport/http_server.hpp"
+#include "server/app/prefilters.hpp"
+#include "server/api/service.hpp"
 #include "tests/clients/synthetic_log.hpp"
 
 namespace wikaf::app {

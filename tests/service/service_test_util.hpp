@@ -16,11 +16,11 @@
 
 #include "engine/prefilter.hpp"
 #include "engine/session.hpp"
-#include "engine/simulator.hpp"
+#include "sim/simulator.hpp"
 #include "engine/units.hpp"
-#include "server/http_server.hpp"
-#include "server/json_codec.hpp"
-#include "server/service.hpp"
+#include "server/transport/http_server.hpp"
+#include "server/codec/json_codec.hpp"
+#include "server/api/service.hpp"
 
 namespace wikaf::app {
 

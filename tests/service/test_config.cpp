@@ -3,8 +3,8 @@
 
 #include <cstdlib>
 
-#include "server/api_json.hpp"
-#include "server/service_config.hpp"
+#include "server/codec/api_json.hpp"
+#include "server/config/service_config.hpp"
 #include "service_test_util.hpp"
 
 namespace wikaf::app {

@@ -7,9 +7,9 @@
 #include <mutex>
 #include <thread>
 
-#include "server/crypto.hpp"
-#include "server/keys.hpp"
-#include "server/storage.hpp"
+#include "server/app/crypto.hpp"
+#include "server/app/keys.hpp"
+#include "server/store/storage.hpp"
 #include "service_test_util.hpp"
 
 namespace wikaf::app {

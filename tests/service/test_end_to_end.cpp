@@ -9,7 +9,7 @@
 #include <map>
 #include <thread>
 
-#include "server/ws_server.hpp"
+#include "server/api/ws_server.hpp"
 #include "service_process.hpp"
 #include "service_test_util.hpp"
 

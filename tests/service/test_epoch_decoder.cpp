@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "server/json_codec.hpp"
+#include "server/codec/json_codec.hpp"
 
 namespace wikaf::app {
 namespace {

@@ -7,8 +7,8 @@
 #include <limits>
 #include <nlohmann/json.hpp>
 
-#include "server/api_json.hpp"
-#include "server/json_codec.hpp"
+#include "server/codec/api_json.hpp"
+#include "server/codec/json_codec.hpp"
 
 namespace wikaf::app {
 namespace {

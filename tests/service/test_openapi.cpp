@@ -7,7 +7,7 @@
 #include <set>
 #include <sstream>
 
-#include "server/rest_api.hpp"
+#include "server/api/rest_api.hpp"
 #include "service_test_util.hpp"
 
 namespace wikaf::app {
@@ -70,14 +70,14 @@ TEST(OpenApi, ProblemCodesOfTheServerAreInTheSpec) {
   const std::string codes = schemas["$defs"]["Problem"]["properties"]["code"]["enum"].dump();
   std::set<std::string> used;
   const std::regex use_re("(?:problem|error_message)\\(\\d{3}, \"([a-z_]+)\"");
-  for (const char* file : {"/rest_api.cpp", "/ws_server.cpp"}) {
+  for (const char* file : {"/api/rest_api.cpp", "/api/ws_server.cpp"}) {
     const std::string src = read_text(std::string(WIKAF_SERVER_SOURCE_DIR) + file);
     ASSERT_FALSE(src.empty()) << file;
     for (std::sregex_iterator it(src.begin(), src.end(), use_re), end; it != end; ++it) used.insert((*it)[1]);
   }
   EXPECT_GT(used.size(), 15u);
   for (const std::string& code : used) {
-    if (code == "not_attached") continue;  // WebSocket only (described in server/ws_server.hpp)
+    if (code == "not_attached") continue;  // WebSocket only (described in server/api/ws_server.hpp)
     EXPECT_NE(codes.find(code), std::string::npos) << "problem code '" << code << "' is not in the spec";
   }
 }

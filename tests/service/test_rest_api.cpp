@@ -7,7 +7,7 @@
 #include <sstream>
 #include <thread>
 
-#include "server/rest_api.hpp"
+#include "server/api/rest_api.hpp"
 #include "service_test_util.hpp"
 
 namespace wikaf::app {

@@ -8,8 +8,8 @@
 #include <sstream>
 
 #include "service_test_util.hpp"
-#include "server/api_json.hpp"
-#include "server/rule_bases.hpp"
+#include "server/codec/api_json.hpp"
+#include "server/app/rule_bases.hpp"
 
 #ifdef WIKAF_HAVE_CLIPS
 #include "engine/clips/clips_prefilter.hpp"

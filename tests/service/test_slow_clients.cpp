@@ -12,7 +12,7 @@
 #include <chrono>
 #include <thread>
 
-#include "server/http_server.hpp"
+#include "server/transport/http_server.hpp"
 
 namespace wikaf::app {
 namespace {

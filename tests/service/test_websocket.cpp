@@ -1,7 +1,7 @@
 // The WebSocket front end (Boost.Beast, own port): the same sessions and keys as the REST API.
 #include <gtest/gtest.h>
 
-#include "server/ws_server.hpp"
+#include "server/api/ws_server.hpp"
 #include "service_test_util.hpp"
 
 namespace wikaf::app {

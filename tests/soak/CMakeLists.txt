@@ -2,5 +2,5 @@
 find_package(Boost 1.74 REQUIRED COMPONENTS system)
 find_package(Threads REQUIRED)
 add_executable(wikaf_soak_client soak_client.cpp)
-target_link_libraries(wikaf_soak_client PRIVATE wikaf_app Boost::system Threads::Threads)
+target_link_libraries(wikaf_soak_client PRIVATE wikaf_cli Boost::system Threads::Threads)
 add_dependencies(wikaf_soak_client wikaf)

@@ -33,7 +33,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "server/http_server.hpp"
+#include "server/transport/http_server.hpp"
 
 namespace {
 

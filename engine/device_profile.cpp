@@ -1,0 +1,73 @@
+#include "engine/device_profile.hpp"
+
+#include "engine/units.hpp"
+
+namespace wikaf::engine {
+
+const char* to_string(DeviceProfile p) {
+  switch (p) {
+    case DeviceProfile::paper_table1: return "paper-table1";
+    case DeviceProfile::phone: return "phone";
+  }
+  return "?";
+}
+
+bool parse_device_profile(const std::string& text, DeviceProfile& out, std::string& error) {
+  if (text == "phone") return out = DeviceProfile::phone, true;
+  if (text == "paper-table1") return out = DeviceProfile::paper_table1, true;
+  error = "unknown device profile '" + text + "' (known: paper-table1, phone)";
+  return false;
+}
+
+namespace {
+/// The phone profile's compass offset random walk per metre walked: the offset may wander by its
+/// own prior (20 degrees) over about 100 m of a building's field, (0.35 rad)^2 / 100 m.
+constexpr double kPhoneOffsetDriftRad2PerM = 1e-3;
+}  // namespace
+
+SessionOptions session_options_for(DeviceProfile profile, MotionModelKind model) {
+  SessionOptions o;
+  o.motion_model = model;
+  if (profile == DeviceProfile::paper_table1) return o;
+  // A handheld smartphone (GetSensorData through the phone adapter); every value is a property of
+  // the device class, none is fitted to a walk.
+  // Slot 0 is the gyroscope's integrated heading (the adapter's default): the control input of the
+  // causal model, whose turns indoors are free of the building's field. 1 degree per reading covers
+  // a phone gyroscope's noise and the tilt of its vertical over an epoch; its rate bias (a priori
+  // 1 deg/s, the turn-on bias of a consumer MEMS gyroscope) is estimated. Slot 1 is the phone's own
+  // fused orientation (gyro + magnetometer, so no extra lag at the adapter's epoch means), the
+  // absolute heading. Both give the phone's forward direction, which differs from the walking
+  // direction by how the phone is held (and, for the magnetometer, the declination and indoor
+  // field): 10-20 degrees between the two compasses and the walk were seen on the IPIN 2023 dev
+  // walks (e.g. -21 degrees learned on 03_rep01), far beyond the paper's 5 gon mounting prior, so
+  // the offset prior is 20 degrees. Phone headings are noisier than the paper's HMR 3000.
+  // Indoors that offset is not constant: the building bends the field differently from place to
+  // place (on the IPIN 2023 dev walks the rotation vector's error against the walked direction
+  // changes by 10-40 degrees from one corridor to the next and repeats where a walk comes back,
+  // while the phone's tilt stays within a few degrees), so slot 1's offset random-walks with the
+  // distance walked (kPhoneOffsetDriftRad2PerM), not with time.
+  StochasticModel& m = o.stochastic;
+  m.compass[0] = {.sigma_walking_rad = deg_to_rad(1.0), .sigma_static_rad = deg_to_rad(1.0),
+                  .lag_s = 0.0, .offset_sigma_rad = deg_to_rad(20.0), .gyroscope = true,
+                  .rate_bias_sigma_radps = deg_to_rad(1.0)};
+  m.compass[1] = {.sigma_walking_rad = deg_to_rad(6.0), .sigma_static_rad = deg_to_rad(2.0),
+                  .lag_s = 0.0, .offset_sigma_rad = deg_to_rad(20.0),
+                  .offset_drift_rad2_per_m = kPhoneOffsetDriftRad2PerM};
+  // GNSS: Android's accuracy (a 68 % radius) of 4-20 m indoors; 1.5 m of it is white, the rest is
+  // the slowly varying part (multipath, the location provider's smoothing).
+  m.gnss[0] = {.default_accuracy_m = 10.0, .min_accuracy_m = 3.0, .white_sigma_m = 1.5, .bias_tau_s = 30.0};
+  m.gnss[1] = m.gnss[0];
+  m.barometer[0] = {.sigma_m = 0.3};
+  m.barometer[1] = {.sigma_m = 0.3};
+  // Steps: the adapter's Weinberg lengths (K = 0.5 gives 0.55-0.7 m); a single step's length
+  // varies by about 8 cm; the scale (10 % a priori) is learned against GNSS.
+  m.steps = {.step_length_m = 0.65, .step_length_sigma_m = 0.08, .scale_sigma = 0.10};
+  // Magnetic disturbances bend both headings alike (the rotation vector is magnetometer-referenced
+  // too): the same street statistics as the paper model (one 15-60 gon event per 100 m lasting
+  // 2-8 s, i.e. 7.2 gon r.m.s. with tau 2.3 s), not fitted to these walks.
+  m.magnetic = paper_table1_model().magnetic;
+  o.initial_heading_sigma_rad = deg_to_rad(30.0);
+  return o;
+}
+
+}  // namespace wikaf::engine

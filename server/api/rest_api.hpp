@@ -1,0 +1,107 @@
+#pragma once
+// REST API v1: the routes, their access rules, problem responses, rate limiting and metrics,
+// installed on an HttpServer (transport-neutral: no httplib types here).
+//
+// Access: /livez, /readyz, /metrics are public. A device key reaches its own user's sessions;
+// an operator key reads every session; an admin key does everything, including keys and deletion.
+// Buildings and their calibrations: admins create and calibrate, operators read.
+#include <chrono>
+#include <cstddef>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <unordered_map>
+
+#include "server/transport/http_server.hpp"
+#include "server/app/keys.hpp"
+#include "server/obs/metrics.hpp"
+#include "server/app/session_manager.hpp"
+#include "server/store/storage.hpp"
+
+namespace wikaf::app {
+
+struct RestApiOptions {
+  std::size_t max_batch_epochs = 10000;
+  double rate_per_s = 100.0;   ///< token bucket per key
+  double rate_burst = 200.0;
+  bool log_requests = true;
+};
+
+/// A token bucket per key: rate tokens per second up to burst.
+class RateLimiter {
+ public:
+  RateLimiter(double rate_per_s, double burst) : rate_(rate_per_s), burst_(burst) {}
+  /// Takes a token; if none is left returns the seconds until one will be.
+  std::optional<double> take(const std::string& key);
+
+ private:
+  struct Bucket {
+    double tokens;
+    std::chrono::steady_clock::time_point last;
+  };
+  double rate_, burst_;
+  std::mutex mutex_;
+  std::unordered_map<std::string, Bucket> buckets_;
+};
+
+class RestApi {
+ public:
+  RestApi(Storage& storage, SessionManager& sessions, Metrics& metrics, RestApiOptions options);
+  /// Registers every route and the fallback (404/405/413/500 as problems).
+  void install(HttpServer& server);
+  /// The routes of the API as (method, pattern), the same list install() registers.
+  static std::vector<std::pair<std::string, std::string>> route_table();
+
+ private:
+  enum class Access { public_, reader, writer, operator_, admin };
+  using Handler = HttpResponse (RestApi::*)(const HttpRequest&, const Principal*);
+  struct Route {
+    const char* method;
+    const char* pattern;
+    Access access;
+    Handler handler;
+  };
+  static const std::vector<Route>& routes();
+  HttpResponse serve(const Route& route, const HttpRequest& req);
+
+  HttpResponse livez(const HttpRequest&, const Principal*);
+  HttpResponse readyz(const HttpRequest&, const Principal*);
+  HttpResponse metrics(const HttpRequest&, const Principal*);
+  HttpResponse open_session(const HttpRequest&, const Principal*);
+  HttpResponse list_sessions(const HttpRequest&, const Principal*);
+  HttpResponse get_session(const HttpRequest&, const Principal*);
+  HttpResponse close_session(const HttpRequest&, const Principal*);
+  HttpResponse delete_session_data(const HttpRequest&, const Principal*);
+  HttpResponse post_epochs(const HttpRequest&, const Principal*);
+  HttpResponse get_track(const HttpRequest&, const Principal*);
+  HttpResponse create_key(const HttpRequest&, const Principal*);
+  HttpResponse list_keys(const HttpRequest&, const Principal*);
+  HttpResponse revoke_key(const HttpRequest&, const Principal*);
+  HttpResponse create_building(const HttpRequest&, const Principal*);
+  HttpResponse list_buildings(const HttpRequest&, const Principal*);
+  HttpResponse get_building(const HttpRequest&, const Principal*);
+  HttpResponse post_calibration(const HttpRequest&, const Principal*);
+  HttpResponse list_characteristics(const HttpRequest&, const Principal*);
+  HttpResponse get_rules(const HttpRequest&, const Principal*);
+  HttpResponse post_rules(const HttpRequest&, const Principal*);
+  HttpResponse check_rules(const HttpRequest&, const Principal*);
+  HttpResponse get_rule_version(const HttpRequest&, const Principal*);
+
+  /// The session if it exists and the principal may see it; else the problem response in out.
+  /// With open_only, an open session's record is its id, user and state only, taken from memory
+  /// (posting epochs, the hot path, then reads nothing from the database).
+  std::optional<SessionRecord> visible_session(const HttpRequest& req, const Principal& p, bool write,
+                                               HttpResponse& out, bool open_only = false);
+
+  Storage& storage_;
+  SessionManager& sessions_;
+  Metrics& metrics_;
+  RestApiOptions options_;
+  RateLimiter limiter_;
+};
+
+/// A problem+json response.
+HttpResponse problem(int status, const std::string& code, const std::string& detail,
+                     const std::vector<std::pair<std::string, std::string>>& errors = {});
+
+}  // namespace wikaf::app

@@ -1,0 +1,39 @@
+#pragma once
+// `wikaf serve` assembled: storage (migrated), bootstrap admin key, prefilter, sessions resumed
+// from storage, the REST API on cpp-httplib and the WebSocket front end. main() and the tests
+// start it the same way.
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "server/config/service_config.hpp"
+
+namespace wikaf::app {
+
+class Service {
+ public:
+  /// Opens everything and starts serving in background threads; null with error on failure.
+  static std::unique_ptr<Service> start(const ServiceConfig& config, std::string& error);
+  ~Service();
+  Service(const Service&) = delete;
+  Service& operator=(const Service&) = delete;
+
+  int http_port() const;
+  int ws_port() const;            ///< -1 when WebSocket is off
+  /// The bootstrap admin key when this start generated one ("" otherwise): print it once.
+  const std::string& bootstrap_key() const;
+  int resumed_sessions() const;
+  /// (method, pattern) of every route the HTTP server serves.
+  std::vector<std::pair<std::string, std::string>> http_routes() const;
+  long long resumed_epochs() const;
+  /// Stops serving, waits for the workers, closes the database.
+  void stop();
+
+ private:
+  struct Impl;
+  explicit Service(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace wikaf::app

@@ -1,0 +1,77 @@
+#pragma once
+// The service's rule bases: the active one, every version the service has run (kept in storage
+// with their files, so that stored epochs replay through the rule base that judged them), and the
+// run-time swap.
+//
+// A candidate (uploaded files) is first validated by us (file names, sizes, and no CLIPS function
+// that reaches outside the process: system, open, load, eval, ...), then loaded and checked with
+// `wikaf rules check` (check_rule_base: parse errors with file and line, every scenario test
+// passes, every rule file tested). Only a candidate whose check passed is stored and activated; a
+// failed one changes nothing. Sessions switch at their next epoch boundary, and each switch is
+// recorded per session (SessionManager), so a restart replays the same verdicts.
+//
+// At start the configured rule base (--rules DIR, or the built-in rules/) is registered. It is the
+// active one unless the last activation was an upload and no --rules was given: an uploaded rule
+// base stays active across restarts until another is uploaded or --rules names one.
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "engine/prefilter.hpp"
+#include "server/codec/rule_base_messages.hpp"
+#include "server/store/storage.hpp"
+
+namespace wikaf::app {
+
+/// Our own validation of an upload before CLIPS sees it; the problems found ("file:line: what"),
+/// empty if none.
+std::vector<std::string> validate_rule_upload(const RuleBaseUpload& upload);
+
+struct ActiveRuleBase {
+  std::string version;  ///< content hash, or "pass-through"
+  std::shared_ptr<const engine::Prefilter> prefilter;
+  RuleActivationRecord activation;  ///< how it became active
+  std::vector<std::string> files;   ///< its .clp file names in load order
+};
+
+class RuleBases {
+ public:
+  /// A fixed prefilter and nothing stored: version = its name.
+  explicit RuleBases(std::shared_ptr<const engine::Prefilter> fixed);
+  /// The service's: registers the configured prefilter and rule base in storage and restores
+  /// the active one (see above). Null with error if the configured rule base does not load.
+  static std::unique_ptr<RuleBases> open(Storage& storage, const std::string& prefilter_name,
+                                         const std::string& rules_dir, std::string& error);
+
+  ActiveRuleBase active() const;
+  /// The prefilter of a version this service has run (cached after the first load from storage);
+  /// null with error if it is unknown or no longer loads.
+  std::shared_ptr<const engine::Prefilter> by_version(const std::string& version, std::string& error);
+  /// Whether rule bases can be checked and swapped here (a CLIPS build with storage, running clips).
+  bool swappable() const;
+  /// Validates and checks a candidate; changes nothing.
+  RuleCandidateResult check(const RuleBaseUpload& upload) const;
+  /// Validates, checks and, if the check passed, stores and activates a candidate.
+  RuleCandidateResult activate(const RuleBaseUpload& upload, const std::string& key_id);
+  /// Counts the rules named in an epoch's explanation, per version.
+  void count_firings(const std::string& version, const std::vector<engine::Reason>& reasons);
+  /// Firing counts of a version since start, by rule.
+  std::map<std::string, std::uint64_t> firings(const std::string& version) const;
+
+ private:
+  RuleBases() = default;
+  RuleCandidateResult check_locked(const RuleBaseUpload& upload, std::shared_ptr<const engine::Prefilter>* loaded) const;
+
+  Storage* storage_ = nullptr;
+  std::string prefilter_name_;
+  mutable std::mutex mutex_;     ///< guards active_, cache_, firings_
+  std::mutex activate_mutex_;    ///< one activation at a time
+  ActiveRuleBase active_;
+  std::map<std::string, std::shared_ptr<const engine::Prefilter>> cache_;
+  std::map<std::string, std::map<std::string, std::uint64_t>> firings_;
+};
+
+}  // namespace wikaf::app

@@ -1,0 +1,446 @@
+#include "server/app/rules_check.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+
+#include "engine/units.hpp"
+
+#ifdef WIKAF_HAVE_CLIPS
+#include "engine/clips/clips_prefilter.hpp"
+#endif
+
+namespace wikaf::app {
+
+namespace {
+
+using nlohmann::json;
+
+double number(const json& j, const char* key, double fallback) {
+  auto it = j.find(key);
+  if (it == j.end() || it->is_null()) return fallback;
+  if (!it->is_number()) throw std::runtime_error(std::string("'") + key + "' must be a number");
+  return it->get<double>();
+}
+
+std::optional<double> optional_number(const json& j, const char* key) {
+  auto it = j.find(key);
+  if (it == j.end() || it->is_null()) return std::nullopt;
+  if (!it->is_number()) throw std::runtime_error(std::string("'") + key + "' must be a number");
+  return it->get<double>();
+}
+
+/// An angle given as NAME_rad, NAME_gon or NAME_deg.
+std::optional<double> optional_angle(const json& j, const std::string& name) {
+  if (auto v = optional_number(j, (name + "_rad").c_str())) return v;
+  if (auto v = optional_number(j, (name + "_gon").c_str())) return engine::gon_to_rad(*v);
+  if (auto v = optional_number(j, (name + "_deg").c_str())) return engine::deg_to_rad(*v);
+  return std::nullopt;
+}
+
+int slot_of(const json& j, const char* key) {
+  const int s = static_cast<int>(number(j, key, 0));
+  if (s < 0 || s >= engine::kSensorSlots) throw std::runtime_error(std::string("'") + key + "' must be 0 or 1");
+  return s;
+}
+
+/// A per-slot array [a, b] (null entries allowed) or a single value for slot 0.
+template <class F>
+void per_slot(const json& j, const char* key, F&& f) {
+  auto it = j.find(key);
+  if (it == j.end() || it->is_null()) return;
+  if (!it->is_array() || it->size() > static_cast<std::size_t>(engine::kSensorSlots))
+    throw std::runtime_error(std::string("'") + key + "' must be an array of at most 2 entries");
+  for (std::size_t s = 0; s < it->size(); ++s) {
+    if (!(*it)[s].is_null()) f(static_cast<int>(s), (*it)[s]);
+  }
+}
+
+engine::SessionKnowledge::Fix parse_fix(const json& j) {
+  engine::SessionKnowledge::Fix f;
+  f.valid = true;
+  f.t_s = number(j, "t_s", 0.0);
+  f.y_east_m = number(j, "y_east_m", 0.0);
+  f.x_north_m = number(j, "x_north_m", 0.0);
+  return f;
+}
+
+const char* kVerdictNames[] = {"accept", "downweight", "reject"};
+
+std::string verdict_name(engine::Verdict v) { return engine::to_string(v); }
+
+}  // namespace
+
+ScenarioInput parse_scenario_input(const json& sc) {
+  ScenarioInput in;
+  if (auto it = sc.find("profile"); it != sc.end()) in.profile = it->get<std::string>();
+  const json epoch = sc.value("epoch", json::object());
+  in.epoch.t_s = number(epoch, "t_s", 0.0);
+  in.epoch.seq = static_cast<std::int64_t>(number(epoch, "seq", -1));
+  in.dt_s = number(epoch, "dt_s", 0.0);
+  for (const json& g : epoch.value("gnss", json::array())) {
+    engine::GnssFix fix;
+    fix.receiver = slot_of(g, "receiver");
+    fix.accuracy_m = optional_number(g, "accuracy_m");
+    if (auto s = optional_number(g, "satellites")) fix.satellites = static_cast<int>(*s);
+    fix.hdop = optional_number(g, "hdop");
+    fix.speed_mps = optional_number(g, "speed_mps");
+    fix.course_rad = optional_angle(g, "course");
+    engine::LocalFix local;
+    local.receiver = fix.receiver;
+    local.y_east_m = number(g, "y_east_m", 0.0);
+    local.x_north_m = number(g, "x_north_m", 0.0);
+    local.accuracy_m = fix.accuracy_m.value_or(in.model.gnss[fix.receiver].default_accuracy_m);
+    in.epoch.gnss.push_back(fix);
+    in.gnss_local.push_back(local);
+  }
+  for (const json& c : epoch.value("compass", json::array())) {
+    engine::CompassReading r;
+    r.sensor = slot_of(c, "sensor");
+    auto az = optional_angle(c, "azimuth");
+    if (!az) throw std::runtime_error("a compass reading needs azimuth_rad, azimuth_gon or azimuth_deg");
+    r.azimuth_rad = *az;
+    r.field_ut = optional_number(c, "field_ut");
+    in.epoch.compass.push_back(r);
+  }
+  for (const json& p : epoch.value("pressure", json::array())) {
+    engine::PressureReading r;
+    r.sensor = slot_of(p, "sensor");
+    r.pressure_hpa = number(p, "pressure_hpa", 0.0);
+    r.temperature_c = optional_number(p, "temperature_c");
+    in.epoch.pressure.push_back(r);
+  }
+  if (auto it = epoch.find("steps"); it != epoch.end() && !it->is_null()) {
+    engine::StepReading s;
+    s.count = static_cast<std::int64_t>(number(*it, "count", 0));
+    s.step_length_m = optional_number(*it, "step_length_m");
+    in.epoch.steps = s;
+  }
+
+  const json cx = sc.value("context", json::object());
+  per_slot(cx, "last_accepted_fix", [&](int s, const json& j) { in.context.last_accepted_fix[s] = parse_fix(j); });
+  per_slot(cx, "last_fix", [&](int s, const json& j) { in.context.last_fix[s] = parse_fix(j); });
+  per_slot(cx, "consecutive_gnss_rejections",
+           [&](int s, const json& j) { in.context.consecutive_gnss_rejections[s] = j.get<int>(); });
+  per_slot(cx, "last_compass_rad", [&](int s, const json& j) { in.context.last_compass_rad[s] = j.get<double>(); });
+  per_slot(cx, "last_compass_gon",
+           [&](int s, const json& j) { in.context.last_compass_rad[s] = engine::gon_to_rad(j.get<double>()); });
+  per_slot(cx, "compass_lag_error_rad",
+           [&](int s, const json& j) { in.context.compass_lag_error_rad[s] = j.get<double>(); });
+  per_slot(cx, "compass_lag_error_gon",
+           [&](int s, const json& j) { in.context.compass_lag_error_rad[s] = engine::gon_to_rad(j.get<double>()); });
+  per_slot(cx, "last_pressure_hpa", [&](int s, const json& j) { in.context.last_pressure_hpa[s] = j.get<double>(); });
+  in.context.reference_pressure_hpa = optional_number(cx, "reference_pressure_hpa");
+  if (auto n = optional_number(cx, "last_step_count")) in.context.last_step_count = static_cast<std::int64_t>(*n);
+  in.context.last_step_t_s = number(cx, "last_step_t_s", 0.0);
+  in.context.last_epoch_t_s = number(cx, "last_epoch_t_s", in.epoch.t_s - in.dt_s);
+  in.context.epochs_seen = static_cast<std::int64_t>(number(cx, "epochs_seen", in.dt_s > 0.0 ? 1 : 0));
+
+  if (auto it = sc.find("prediction"); it != sc.end() && !it->is_null()) {
+    const json& p = *it;
+    engine::Prediction& pr = in.prediction;
+    pr.valid = p.value("valid", true);
+    pr.y_east_m = number(p, "y_east_m", 0.0);
+    pr.x_north_m = number(p, "x_north_m", 0.0);
+    pr.cov_yy_m2 = number(p, "cov_yy_m2", 1.0);
+    pr.cov_yx_m2 = number(p, "cov_yx_m2", 0.0);
+    pr.cov_xx_m2 = number(p, "cov_xx_m2", 1.0);
+    pr.heading_rad = optional_angle(p, "heading").value_or(0.0);
+    pr.heading_sigma_rad = optional_angle(p, "heading_sigma").value_or(0.0);
+    pr.speed_mps = number(p, "speed_mps", 0.0);
+    pr.speed_sigma_mps = number(p, "speed_sigma_mps", 0.0);
+    per_slot(p, "compass_offset_rad", [&](int s, const json& j) { pr.compass_offset_rad[s] = j.get<double>(); });
+    per_slot(p, "compass_offset_gon",
+             [&](int s, const json& j) { pr.compass_offset_rad[s] = engine::gon_to_rad(j.get<double>()); });
+    per_slot(p, "compass_offset_sigma_rad",
+             [&](int s, const json& j) { pr.compass_offset_sigma_rad[s] = j.get<double>(); });
+    per_slot(p, "compass_offset_sigma_gon",
+             [&](int s, const json& j) { pr.compass_offset_sigma_rad[s] = engine::gon_to_rad(j.get<double>()); });
+  }
+  return in;
+}
+
+std::vector<std::string> check_expectations(const json& expect, const engine::PrefilterOutput& out) {
+  std::vector<std::string> failures;
+  const auto has_reason = [&out](const std::string& reading, const std::string& code) {
+    return std::any_of(out.reasons.begin(), out.reasons.end(), [&](const engine::Reason& r) {
+      return r.code == code && (reading.empty() || r.reading == reading);
+    });
+  };
+  const auto check_decision = [&](const std::string& reading, const json& e, const engine::ReadingDecision& d) {
+    if (auto it = e.find("verdict"); it != e.end()) {
+      const std::string want = it->get<std::string>();
+      if (std::find(std::begin(kVerdictNames), std::end(kVerdictNames), want) == std::end(kVerdictNames))
+        failures.push_back(reading + ": unknown expected verdict '" + want + "'");
+      else if (verdict_name(d.verdict) != want)
+        failures.push_back(reading + ": expected " + want + ", got " + verdict_name(d.verdict));
+    }
+    if (auto it = e.find("code"); it != e.end() && !has_reason(reading, it->get<std::string>()))
+      failures.push_back(reading + ": expected a reason with code " + it->get<std::string>());
+    if (auto it = e.find("no_code"); it != e.end() && has_reason(reading, it->get<std::string>()))
+      failures.push_back(reading + ": expected no reason with code " + it->get<std::string>());
+    if (auto v = optional_number(e, "sigma_min"); v && !(d.sigma >= *v))
+      failures.push_back(reading + ": expected sigma >= " + std::to_string(*v) + ", got " + std::to_string(d.sigma));
+    if (auto v = optional_number(e, "sigma_max"); v && !(d.sigma <= *v))
+      failures.push_back(reading + ": expected sigma <= " + std::to_string(*v) + ", got " + std::to_string(d.sigma));
+  };
+  const auto check_slots = [&](const char* sensor, const std::array<engine::ReadingDecision, engine::kSensorSlots>& ds) {
+    auto it = expect.find(sensor);
+    if (it == expect.end()) return;
+    for (const auto& [key, e] : it->items()) {
+      const int s = std::stoi(key);
+      if (s < 0 || s >= engine::kSensorSlots) {
+        failures.push_back(std::string("expect.") + sensor + ": no slot " + key);
+        continue;
+      }
+      check_decision(std::string(sensor) + "[" + key + "]", e, ds[s]);
+    }
+  };
+  check_slots("gnss", out.gnss);
+  check_slots("compass", out.compass);
+  check_slots("pressure", out.pressure);
+  if (auto it = expect.find("steps"); it != expect.end()) check_decision("steps", *it, out.steps);
+  if (auto it = expect.find("situation"); it != expect.end()) {
+    const json& s = *it;
+    if (auto c = s.find("gnss_class"); c != s.end() && c->get<std::string>() != engine::to_string(out.situation.gnss_class))
+      failures.push_back("situation: expected GNSS class " + c->get<std::string>() + ", got " +
+                         engine::to_string(out.situation.gnss_class));
+    if (auto m = s.find("magnetic_disturbance"); m != s.end() && m->get<bool>() != out.situation.magnetic_disturbance)
+      failures.push_back(std::string("situation: expected magnetic_disturbance ") + (m->get<bool>() ? "true" : "false"));
+    if (auto m = s.find("standstill"); m != s.end() && m->get<bool>() != out.situation.standstill)
+      failures.push_back(std::string("situation: expected standstill ") + (m->get<bool>() ? "true" : "false"));
+    if (auto g = s.find("gait"); g != s.end() && g->get<std::string>() != engine::to_string(out.situation.gait))
+      failures.push_back("situation: expected gait " + g->get<std::string>() + ", got " + engine::to_string(out.situation.gait));
+  }
+  const auto has_flag = [&out](const std::string& code) {
+    return std::find(out.flags.begin(), out.flags.end(), code) != out.flags.end();
+  };
+  for (const json& f : expect.value("flags", json::array()))
+    if (!has_flag(f.get<std::string>())) failures.push_back("expected the flag " + f.get<std::string>());
+  for (const json& f : expect.value("no_flags", json::array()))
+    if (has_flag(f.get<std::string>())) failures.push_back("expected no flag " + f.get<std::string>());
+  if (auto it = expect.find("only_flags"); it != expect.end()) {
+    std::set<std::string> want;
+    for (const json& f : *it) want.insert(f.get<std::string>());
+    for (const std::string& f : out.flags)
+      if (!want.count(f)) failures.push_back("unexpected flag " + f);
+  }
+  for (const json& f : expect.value("reasons", json::array()))
+    if (!has_reason("", f.get<std::string>())) failures.push_back("expected a reason with code " + f.get<std::string>());
+  if (expect.value("no_empty_texts", true)) {
+    for (const engine::Reason& r : out.reasons)
+      if (r.text.empty()) failures.push_back("the reason " + r.code + " (rule " + r.rule + ") has no text");
+  }
+  if (!failures.empty()) {
+    std::string got = "got flags [";
+    for (std::size_t i = 0; i < out.flags.size(); ++i) got += (i ? ", " : "") + out.flags[i];
+    got += "]";
+    for (const engine::Reason& r : out.reasons) got += "\n      " + r.reading + " " + r.code + " (" + r.rule + "): " + r.text;
+    failures.push_back(got);
+  }
+  return failures;
+}
+
+std::vector<ScenarioResult> run_scenario_file(const std::filesystem::path& file, const PrefilterForProfile& prefilter_for) {
+  std::vector<ScenarioResult> results;
+  json doc;
+  try {
+    std::ifstream f(file);
+    if (!f) throw std::runtime_error("cannot open the file");
+    doc = json::parse(f, nullptr, true, /*ignore_comments=*/true);
+  } catch (const std::exception& e) {
+    ScenarioResult r;
+    r.file = file.string();
+    r.name = "(file)";
+    r.failures.push_back(std::string("cannot read the scenario file: ") + e.what());
+    results.push_back(std::move(r));
+    return results;
+  }
+  const json base = doc.value("base", json::object());
+  const json scenarios = doc.value("scenarios", json::array());
+  if (scenarios.empty()) {
+    ScenarioResult r;
+    r.file = file.string();
+    r.name = "(file)";
+    r.failures.push_back("the file has no scenarios");
+    results.push_back(std::move(r));
+  }
+  for (const json& sc_in : scenarios) {
+    ScenarioResult r;
+    r.file = file.string();
+    r.name = sc_in.value("name", std::string("(unnamed)"));
+    try {
+      json sc = base;
+      sc.merge_patch(sc_in);
+      const ScenarioInput in = parse_scenario_input(sc);
+      const engine::PrefilterOutput out = prefilter_for(in.profile).assess(in.input());
+      auto it = sc.find("expect");
+      if (it == sc.end()) throw std::runtime_error("the scenario has no 'expect'");
+      r.failures = check_expectations(*it, out);
+      std::string flags = "flags:";
+      for (const std::string& f : out.flags) flags += " " + f;
+      r.explanation.push_back(flags);
+      for (const engine::Reason& reason : out.reasons)
+        r.explanation.push_back(reason.reading + " " + reason.code + " (" + reason.rule + "): " + reason.text);
+    } catch (const std::exception& e) {
+      r.failures.push_back(e.what());
+    }
+    r.passed = r.failures.empty();
+    results.push_back(std::move(r));
+  }
+  return results;
+}
+
+std::size_t RuleCheckReport::passed() const {
+  return static_cast<std::size_t>(std::count_if(scenarios.begin(), scenarios.end(), [](const auto& s) { return s.passed; }));
+}
+std::size_t RuleCheckReport::failed() const { return scenarios.size() - passed(); }
+bool RuleCheckReport::ok() const {
+  return loaded && !scenarios.empty() && failed() == 0 && untested_files.empty();
+}
+
+std::string RuleCheckReport::to_text(bool verbose) const {
+  std::ostringstream o;
+  o << "rule base " << dir.string();
+  if (loaded) o << " (version " << version << ", " << files.size() << " files)";
+  o << "\n";
+  if (!loaded) {
+    o << "DOES NOT LOAD:\n";
+    for (const auto& e : load_errors) o << "  " << e << "\n";
+  }
+  for (const auto& s : scenarios) {
+    if (s.passed && !verbose) continue;
+    o << (s.passed ? "ok   " : "FAIL ") << std::filesystem::path(s.file).filename().string() << ": " << s.name << "\n";
+    for (const auto& f : s.failures) o << "    " << f << "\n";
+    if (verbose)
+      for (const auto& e : s.explanation) o << "      " << e << "\n";
+  }
+  for (const auto& f : untested_files) o << "UNTESTED " << f << ": no scenario file names it in \"rule_file\"\n";
+  for (const auto& w : warnings) o << "WARNING " << w << "\n";
+  o << (ok() ? "OK" : "FAILED") << ": " << passed() << " of " << scenarios.size() << " scenarios passed\n";
+  return o.str();
+}
+
+std::string RuleCheckReport::to_json() const {
+  nlohmann::json scenarios_json = nlohmann::json::array();
+  for (const auto& s : scenarios)
+    scenarios_json.push_back({{"file", std::filesystem::path(s.file).filename().string()},
+                              {"name", s.name},
+                              {"passed", s.passed},
+                              {"failures", s.failures}});
+  // File names relative to the rule base (an uploaded one is checked in a temporary directory).
+  std::vector<std::string> errors = load_errors;
+  const std::string prefix = dir.string() + "/";
+  for (std::string& e : errors)
+    for (std::size_t at; !dir.empty() && (at = e.find(prefix)) != std::string::npos;) e.erase(at, prefix.size());
+  const nlohmann::json j = {{"loaded", loaded},       {"ok", ok()},
+                            {"version", version},     {"files", files},
+                            {"load_errors", errors}, {"untested_files", untested_files},
+                            {"warnings", warnings},
+                            {"passed", passed()},     {"failed", failed()},
+                            {"scenarios", scenarios_json}};
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
+#ifdef WIKAF_HAVE_CLIPS
+namespace {
+
+/// The rules' actions (the text after each defrule's "=>"), comments removed, from the texts the
+/// rule base was loaded from.
+std::string rule_actions(const clips::ClipsPrefilter& rb) {
+  std::string all;
+  for (const auto& [path, source] : rb.sources()) {
+    std::istringstream in(source);
+    std::string text, line;
+    while (std::getline(in, line)) text += line.substr(0, line.find(';')) + "\n";
+    for (std::size_t at = 0; (at = text.find("(defrule", at)) != std::string::npos;) {
+      const std::size_t arrow = text.find("=>", at);
+      if (arrow == std::string::npos) break;
+      const std::size_t next = text.find("(defrule", arrow);
+      all += text.substr(arrow, next == std::string::npos ? std::string::npos : next - arrow);
+      at = arrow;
+    }
+  }
+  return all;
+}
+
+/// A slot of an input template that the bridge does not fill is either set by a rule's action
+/// (modify, assert) or read by rules that only ever see its default: the latter is worth a warning.
+std::vector<std::string> unfilled_slot_warnings(const clips::ClipsPrefilter& rb) {
+  std::vector<std::string> out;
+  const std::string actions = rule_actions(rb);
+  for (const std::string& qualified : rb.unfilled_input_slots()) {
+    const std::string slot = qualified.substr(qualified.find('.') + 1);
+    bool set_by_a_rule = false;
+    for (const char* after : {" ", ")", "\t", "\n"})
+      set_by_a_rule = set_by_a_rule || actions.find("(" + slot + after) != std::string::npos;
+    if (!set_by_a_rule)
+      out.push_back("slot " + qualified +
+                    ": the bridge does not fill it and no rule's action sets it, so rules reading it see only its "
+                    "default (a misspelt slot name?)");
+  }
+  return out;
+}
+
+}  // namespace
+#endif
+
+RuleCheckReport check_rule_base(const std::filesystem::path& dir, const RuleCheckOptions& options) {
+  RuleCheckReport report;
+  report.dir = dir;
+#ifdef WIKAF_HAVE_CLIPS
+  clips::LoadResult base = clips::ClipsPrefilter::load(dir);
+  if (!base.ok()) {
+    for (const auto& e : base.errors) report.load_errors.push_back(e.to_string());
+    return report;
+  }
+  report.loaded = true;
+  report.version = base.prefilter->version();
+  for (const auto& f : base.prefilter->files()) report.files.push_back(f.filename().string());
+  std::map<std::string, std::shared_ptr<const clips::ClipsPrefilter>> by_profile;
+  by_profile["default"] = base.prefilter;
+  const PrefilterForProfile prefilter_for = [&](const std::string& profile) -> const engine::Prefilter& {
+    auto it = by_profile.find(profile);
+    if (it == by_profile.end()) {
+      clips::ClipsOptions o;
+      o.profile = profile;
+      clips::LoadResult r = clips::ClipsPrefilter::load(dir, o);
+      if (!r.ok()) throw std::runtime_error("the rule base does not load for profile " + profile + ": " + r.error_text());
+      it = by_profile.emplace(profile, r.prefilter).first;
+    }
+    return *it->second;
+  };
+  const std::filesystem::path tests = options.tests_dir.empty() ? dir / "tests" : options.tests_dir;
+  std::vector<std::filesystem::path> scenario_files;
+  std::error_code ec;
+  for (const auto& entry : std::filesystem::directory_iterator(tests, ec))
+    if (entry.is_regular_file() && entry.path().extension() == ".json") scenario_files.push_back(entry.path());
+  std::sort(scenario_files.begin(), scenario_files.end());
+  std::set<std::string> tested;
+  for (const auto& f : scenario_files) {
+    try {
+      std::ifstream in(f);
+      const json doc = json::parse(in, nullptr, true, true);
+      if (auto it = doc.find("rule_file"); it != doc.end()) tested.insert(it->get<std::string>());
+    } catch (const std::exception&) {
+      // reported by run_scenario_file
+    }
+    auto results = run_scenario_file(f, prefilter_for);
+    report.scenarios.insert(report.scenarios.end(), results.begin(), results.end());
+  }
+  for (const auto& f : report.files)
+    if (!tested.count(f)) report.untested_files.push_back(f);
+  report.warnings = unfilled_slot_warnings(*base.prefilter);
+#else
+  (void)options;
+  report.load_errors.push_back("this build has no CLIPS (WIKAF_WITH_CLIPS=OFF)");
+#endif
+  return report;
+}
+
+}  // namespace wikaf::app

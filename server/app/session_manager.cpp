@@ -1,0 +1,406 @@
+#include "server/app/session_manager.hpp"
+
+#include <cmath>
+
+#include "engine/smoother.hpp"
+
+#include <chrono>
+#include <cstdio>
+
+#include "server/app/crypto.hpp"
+#include "server/codec/json_codec.hpp"
+#include "server/obs/log.hpp"
+#include "engine/device_profile.hpp"
+#include "server/app/prefilters.hpp"
+
+namespace wikaf::app {
+
+namespace {
+double steady_now_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+}  // namespace
+
+struct SessionManager::Live {
+  explicit Live(std::string user) : owner(std::move(user)) {}
+  const std::string owner;  ///< record.user, readable without the mutex
+  std::mutex mutex;
+  SessionRecord record;   ///< progress as committed
+  SessionSetup setup;
+  std::unique_ptr<engine::Session> engine;
+  std::string rule_version;      ///< the rule base judging this session's epochs
+  bool rule_switch_stored = false;  ///< whether that choice is stored (at least one switch row)
+  double last_activity_s = 0.0;  ///< steady clock
+  bool closed = false;
+};
+
+bool session_options_from(const SessionRecord& record, SessionSetup& setup, engine::SessionOptions& options,
+                          std::string& error) {
+  if (auto e = decode_session_setup(record.setup_json, setup)) {
+    error = "session " + record.id + ": stored setup: " + e->text();
+    return false;
+  }
+  if (!parse_motion_model(record.motion_model, options.motion_model, error)) return false;
+  // The device profile's stochastic model: the paper's instruments, or a handheld phone (the same
+  // options as `wikaf eval LOG --profile phone`).
+  if (setup.device_profile == "phone") options = engine::session_options_for(engine::DeviceProfile::phone, options.motion_model);
+  options.origin = setup.origin;
+  if (setup.building) {  // the building as it stood when the session was opened (its snapshot)
+    options.floor.levels = setup.building->levels;
+    options.floor.default_floor_height_m = setup.building->default_floor_height_m;
+    options.floor.characteristic = setup.building->characteristic;
+  }
+  return true;
+}
+
+SessionManager::SessionManager(Storage& storage, RuleBases& rules, SessionManagerOptions options)
+    : storage_(storage), rules_(rules), options_(options) {
+  reaper_ = std::thread([this] { reaper_loop(); });
+}
+
+SessionManager::~SessionManager() {
+  {
+    std::lock_guard lock(reaper_mutex_);
+    stopping_ = true;
+  }
+  reaper_cv_.notify_all();
+  if (reaper_.joinable()) reaper_.join();
+}
+
+void SessionManager::reaper_loop() {
+  std::unique_lock lock(reaper_mutex_);
+  while (!stopping_) {
+    reaper_cv_.wait_for(lock, std::chrono::duration<double>(options_.reap_interval_s));
+    if (stopping_) break;
+    lock.unlock();
+    expire_idle();
+    lock.lock();
+  }
+}
+
+void SessionManager::set_listener(std::function<void(const std::string&, const std::string&, const std::string&)> l) {
+  std::unique_lock lock(map_mutex_);
+  listener_ = std::move(l);
+}
+
+std::shared_ptr<SessionManager::Live> SessionManager::find(const std::string& id) const {
+  std::shared_lock lock(map_mutex_);
+  auto it = live_.find(id);
+  return it == live_.end() ? nullptr : it->second;
+}
+
+std::optional<std::string> SessionManager::open_session_owner(const std::string& session_id) const {
+  auto live = find(session_id);
+  if (!live) return std::nullopt;
+  return live->owner;
+}
+
+std::size_t SessionManager::open_count() const {
+  std::shared_lock lock(map_mutex_);
+  return live_.size();
+}
+
+std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord& record, std::string& error,
+                                                            std::int64_t* replayed) {
+  auto live = std::make_shared<Live>(record.user);
+  live->record = record;
+  engine::SessionOptions options;
+  if (!session_options_from(record, live->setup, options, error)) return nullptr;
+  const ActiveRuleBase active = rules_.active();
+  live->engine = std::make_unique<engine::Session>(options, *active.prefilter);
+  live->rule_version = active.version;
+  live->last_activity_s = steady_now_s();
+  // Replay the stored epochs (the checkpoint) in processing order.
+  std::vector<RuleSwitchRecord> switches;
+  const bool ok = replay_stored(
+      record, live->setup, *live->engine, error,
+      [&](const EpochRecord&, const engine::Epoch& epoch) {
+        live->engine->process(epoch);
+        if (replayed) ++*replayed;
+      },
+      &switches);
+  if (!ok) return nullptr;
+  if (!switches.empty()) {
+    live->rule_switch_stored = true;
+    live->rule_version = switches.back().version;  // where the session stands now
+  }
+  return live;
+}
+
+bool SessionManager::replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
+                                   std::string& error,
+                                   const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
+                                   std::vector<RuleSwitchRecord>* switches_out) const {
+  const std::vector<RuleSwitchRecord> switches = storage_.rule_switches(record.id);
+  if (switches_out) *switches_out = switches;
+  std::size_t next_switch = 0;
+  for (std::int64_t after = 0;;) {
+    const auto page = storage_.epochs(record.id, after, std::nullopt, std::nullopt, 2000);
+    if (page.empty()) return true;
+    for (const EpochRecord& e : page) {
+      std::vector<engine::Epoch> decoded;
+      if (auto err = decode_epochs(e.raw_json, decoded); err || decoded.size() != 1) {
+        error = "session " + record.id + " epoch " + std::to_string(e.n) + ": stored epoch does not decode";
+        return false;
+      }
+      if (e.n == 1 && setup.anchor && !decoded[0].anchor) decoded[0].anchor = setup.anchor;
+      for (; next_switch < switches.size() && switches[next_switch].from_n <= e.n; ++next_switch) {
+        auto prefilter = rules_.by_version(switches[next_switch].version, error);
+        if (!prefilter) {
+          error = "session " + record.id + " epoch " + std::to_string(e.n) + ": " + error;
+          return false;
+        }
+        session.set_prefilter(*prefilter);  // kept alive by the rule bases' cache
+      }
+      each(e, decoded[0]);
+      after = e.n;
+    }
+  }
+}
+
+std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const SessionRecord& record,
+                                                                       std::string& error) const {
+  SessionSetup setup;
+  engine::SessionOptions options;
+  if (!session_options_from(record, setup, options, error)) return std::nullopt;
+  options.keep_history = true;
+  engine::Session session(options, *rules_.active().prefilter);
+  std::vector<EpochRecord> records;
+  std::vector<engine::Estimate> estimates;
+  const bool ok = replay_stored(record, setup, session, error, [&](const EpochRecord& e, const engine::Epoch& epoch) {
+    estimates.push_back(session.process(epoch));
+    records.push_back(e);
+  });
+  if (!ok) return std::nullopt;
+  const engine::SmoothedTrack track = engine::smoothed_estimates(session, std::move(estimates));
+  for (std::size_t i = 0; i < records.size(); ++i) {
+    engine::Estimate est = track.estimates[i];
+    est.flags.push_back("SMOOTHED");
+    records[i].estimate_json = encode_estimate(est, false);
+  }
+  return records;
+}
+
+int SessionManager::resume(std::string& error, std::int64_t* epochs_replayed) {
+  int n = 0;
+  for (const SessionRecord& r : storage_.open_sessions()) {
+    std::string why;
+    auto live = build(r, why, epochs_replayed);
+    if (!live) {
+      // One session that cannot be rebuilt (a stored epoch that no longer decodes, a rule base
+      // that is gone) must not keep the service and every other session from starting: it is
+      // closed (reason resume_failed; the log's session_resume_failed event says why), and its
+      // epochs stay stored.
+      log_event("error", "session_resume_failed", {LogField::str("session_id", r.id), LogField::str("error", why)});
+      WriteBatch b;
+      b.close_sessions.push_back({r.id, "resume_failed", unix_now_s()});
+      if (std::string e = storage_.write(std::move(b)); !e.empty()) {
+        error = "session " + r.id + " could not be rebuilt (" + why + ") nor closed: " + e;
+        return -1;
+      }
+      continue;
+    }
+    std::unique_lock lock(map_mutex_);
+    live_[r.id] = live;
+    ++n;
+  }
+  return n;
+}
+
+std::optional<SessionRecord> SessionManager::open(const SessionSetup& setup, const std::string& user,
+                                                  const std::string& key_id, std::string& error) {
+  SessionRecord r;
+  r.id = "s_" + to_hex(random_bytes(12));
+  r.user = user;
+  r.key_id = key_id;
+  r.device_profile = setup.device_profile;
+  r.motion_model = setup.motion_model;
+  SessionSetup stored = setup;
+  stored.user = user;
+  r.setup_json = encode_session_setup(stored);
+  r.created_unix_s = r.updated_unix_s = unix_now_s();
+  auto live = build(r, error, nullptr);
+  if (!live) return std::nullopt;
+  WriteBatch b;
+  b.insert_sessions.push_back(r);
+  if (std::string e = storage_.write(std::move(b)); !e.empty()) {
+    error = e;
+    return std::nullopt;
+  }
+  std::unique_lock lock(map_mutex_);
+  live_[r.id] = live;
+  return r;
+}
+
+SubmitResult SessionManager::submit(const std::string& session_id, const std::vector<EpochInput>& epochs, bool explain) {
+  SubmitResult res;
+  auto live = find(session_id);
+  if (!live) {
+    auto stored = storage_.session(session_id);
+    res.error = stored ? SubmitError::closed : SubmitError::not_found;
+    res.detail = stored ? "session " + session_id + " is closed" : "no session " + session_id;
+    return res;
+  }
+  std::lock_guard lock(live->mutex);
+  if (live->closed) {
+    res.error = SubmitError::closed;
+    res.detail = "session " + session_id + " is closed";
+    return res;
+  }
+  // 1. Validate the whole batch: which epochs are resent, and that the new ones keep time order.
+  std::vector<std::optional<std::string>> stored_answer(epochs.size());
+  std::int64_t last_seq = live->record.last_seq;
+  std::optional<double> last_t = live->record.last_t_s;
+  std::unordered_map<std::int64_t, std::size_t> new_by_seq;  // seq -> index of the new epoch in this batch
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    const engine::Epoch& e = epochs[i].epoch;
+    const auto where = [&] { return "epoch " + std::to_string(i) + (e.seq >= 0 ? " (seq " + std::to_string(e.seq) + ")" : ""); };
+    if (e.seq >= 0 && e.seq <= last_seq) {
+      if (new_by_seq.count(e.seq)) continue;  // repeated within the batch: answered with the first
+      auto rec = storage_.epoch_by_seq(session_id, e.seq);
+      if (!rec) {
+        if (last_t && e.t_s < *last_t) {
+          res.error = SubmitError::time_backwards;
+          char buf[160];
+          std::snprintf(buf, sizeof buf, ": t_s %.6g is before the session's last epoch at t_s %.6g", e.t_s, *last_t);
+          res.detail = where() + buf;
+        } else {
+          res.error = SubmitError::seq_out_of_order;
+          res.detail = where() + ": seq must increase (last seq " + std::to_string(last_seq) + ")";
+        }
+        return res;
+      }
+      stored_answer[i] = rec->estimate_json;
+      continue;
+    }
+    if (last_t && e.t_s < *last_t) {
+      res.error = SubmitError::time_backwards;
+      char buf[160];
+      std::snprintf(buf, sizeof buf, ": t_s %.6g is before the session's last epoch at t_s %.6g", e.t_s, *last_t);
+      res.detail = where() + buf;
+      return res;
+    }
+    if (e.seq >= 0) {
+      last_seq = e.seq;
+      new_by_seq[e.seq] = i;
+    }
+    last_t = e.t_s;
+  }
+  // 2. Process the new epochs on a copy of the engine (kept only if the commit succeeds).
+  auto work = std::make_unique<engine::Session>(*live->engine);
+  SessionRecord progress = live->record;
+  WriteBatch batch;
+  // A rule-base swap takes effect here, at the epoch boundary, and is stored with the epochs.
+  const ActiveRuleBase rules = rules_.active();
+  const bool rule_switch = rules.version != live->rule_version || !live->rule_switch_stored;
+  if (rule_switch) {
+    work->set_prefilter(*rules.prefilter);
+    batch.insert_rule_switches.push_back(RuleSwitchRecord{session_id, progress.epochs + 1, rules.version});
+  }
+  std::vector<std::string> fresh(epochs.size());
+  std::vector<std::string> plain;  // for the listener
+  const double now = unix_now_s();
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    if (stored_answer[i]) continue;
+    const engine::Epoch& in = epochs[i].epoch;
+    if (in.seq >= 0 && in.seq <= progress.last_seq) continue;  // a repeat of a new epoch in this batch
+    engine::Epoch e = in;
+    if (progress.epochs == 0 && live->setup.anchor && !e.anchor) e.anchor = live->setup.anchor;
+    const engine::Estimate est = work->process(e);
+    rules_.count_firings(rules.version, est.reasons);
+    EpochRecord rec;
+    rec.n = ++progress.epochs;
+    rec.seq = in.seq;
+    rec.t_s = in.t_s;
+    rec.raw_json = epochs[i].raw_json;
+    EncodedEstimate encoded = encode_estimate_both(est, true);
+    rec.estimate_json = std::move(encoded.with_explanation);
+    rec.received_unix_s = now;
+    fresh[i] = explain ? rec.estimate_json : encoded.plain;
+    if (listener_) plain.push_back(std::move(encoded.plain));
+    if (in.seq >= 0) progress.last_seq = in.seq;
+    progress.last_t_s = in.t_s;
+    batch.insert_epochs.emplace_back(session_id, std::move(rec));
+    ++res.processed;
+  }
+  if (res.processed > 0) {
+    progress.updated_unix_s = now;
+    batch.update_progress.push_back(progress);
+    if (std::string err = storage_.write(std::move(batch)); !err.empty()) {
+      res.error = SubmitError::storage;
+      res.detail = err;
+      return res;
+    }
+    live->engine = std::move(work);
+    live->record = progress;
+    live->rule_version = rules.version;
+    live->rule_switch_stored = true;
+  }
+  live->last_activity_s = steady_now_s();
+  // 3. Answer in input order.
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    if (stored_answer[i]) {
+      res.estimates.push_back(explain ? *stored_answer[i] : strip_explanation(*stored_answer[i]));
+      ++res.replayed;
+    } else if (!fresh[i].empty()) {
+      res.estimates.push_back(fresh[i]);
+    } else {  // repeated seq within the batch: the answer of its first occurrence
+      const std::size_t first = new_by_seq.at(epochs[i].epoch.seq);
+      res.estimates.push_back(fresh[first]);
+      ++res.replayed;
+    }
+  }
+  if (listener_)
+    for (const std::string& p : plain) listener_(session_id, live->record.user, p);
+  return res;
+}
+
+bool SessionManager::close(const std::string& session_id, const std::string& reason, std::string& error) {
+  auto live = find(session_id);
+  if (!live) {
+    error = "session " + session_id + " is not open";
+    return false;
+  }
+  std::lock_guard lock(live->mutex);
+  if (live->closed) {
+    error = "session " + session_id + " is not open";
+    return false;
+  }
+  WriteBatch b;
+  b.close_sessions.push_back({session_id, reason, unix_now_s()});
+  if (std::string e = storage_.write(std::move(b)); !e.empty()) {
+    error = e;
+    return false;
+  }
+  live->closed = true;
+  std::unique_lock map_lock(map_mutex_);
+  live_.erase(session_id);
+  return true;
+}
+
+void SessionManager::forget(const std::string& session_id) {
+  auto live = find(session_id);
+  if (!live) return;
+  std::lock_guard lock(live->mutex);
+  live->closed = true;
+  std::unique_lock map_lock(map_mutex_);
+  live_.erase(session_id);
+}
+
+int SessionManager::expire_idle() {
+  std::vector<std::string> idle;
+  const double now = steady_now_s();
+  {
+    std::shared_lock lock(map_mutex_);
+    for (const auto& [id, live] : live_) {
+      std::unique_lock session_lock(live->mutex, std::try_to_lock);
+      if (session_lock.owns_lock() && now - live->last_activity_s > options_.idle_timeout_s) idle.push_back(id);
+    }
+  }
+  int n = 0;
+  std::string error;
+  for (const auto& id : idle) n += close(id, "idle", error);
+  return n;
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,123 @@
+#pragma once
+// The live sessions: one engine::Session per open session, its epochs processed in order under the
+// session's own mutex, different sessions in parallel; one shared prefilter for all.
+//
+// Checkpoints: a session's state is never serialised. The engine is deterministic (the same epochs
+// give the same estimates), and every epoch is stored, in processing order, before it is
+// acknowledged; so after a restart resume() rebuilds each open session by replaying its stored
+// epochs through a fresh engine::Session, which leaves it exactly where it stood. The stored
+// epochs are the checkpoint.
+//
+// Rule bases: each session judges its epochs with the rule base that is active when the epoch is
+// processed (RuleBases); a session switches at an epoch boundary, and every switch is stored
+// (rule_switches) with the epochs, so that a replay uses the same rule base for the same epochs.
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <shared_mutex>
+#include <string>
+#include <thread>
+#include <condition_variable>
+#include <unordered_map>
+#include <vector>
+
+#include "engine/epoch.hpp"
+#include "engine/prefilter.hpp"
+#include "engine/session.hpp"
+#include "server/codec/api_json.hpp"
+#include "server/obs/clock.hpp"
+#include "server/app/rule_bases.hpp"
+#include "server/store/storage.hpp"
+
+namespace wikaf::app {
+
+struct EpochInput {
+  engine::Epoch epoch;
+  std::string raw_json;  ///< as received (stored, replayed after a restart)
+};
+
+enum class SubmitError { none, not_found, closed, time_backwards, seq_out_of_order, storage };
+
+struct SubmitResult {
+  SubmitError error = SubmitError::none;
+  std::string detail;                  ///< for errors: which epoch and why
+  std::vector<std::string> estimates;  ///< one per input epoch (explained if asked)
+  std::size_t processed = 0;           ///< new epochs run and stored
+  std::size_t replayed = 0;            ///< resent epochs answered from storage
+};
+
+struct SessionManagerOptions {
+  double idle_timeout_s = 3600.0;   ///< open sessions with no activity for this long are closed
+  double reap_interval_s = 1.0;     ///< how often idle sessions are looked for
+};
+
+class SessionManager {
+ public:
+  /// `rules` must outlive the manager.
+  SessionManager(Storage& storage, RuleBases& rules, SessionManagerOptions options);
+  ~SessionManager();
+
+  /// Opens a session (stored before it is returned).
+  std::optional<SessionRecord> open(const SessionSetup& setup, const std::string& user, const std::string& key_id,
+                                    std::string& error);
+  /// Runs a batch: validated as a whole first (time order, sequence numbers); then the new epochs
+  /// are processed in order, stored in one atomic write, and answered after the commit. Epochs with
+  /// a seq already stored are answered from storage and not processed again.
+  SubmitResult submit(const std::string& session_id, const std::vector<EpochInput>& epochs, bool explain);
+  /// Closes an open session; false if it is not open.
+  bool close(const std::string& session_id, const std::string& reason, std::string& error);
+  /// Forgets a session in memory (after its data was deleted).
+  void forget(const std::string& session_id);
+  /// The session's track smoothed with the RTS smoother: its stored epochs replayed through a
+  /// fresh engine session (deterministic) with history kept, smoothed, and returned as the stored
+  /// records with estimate_json holding the smoothed estimate (without explanation). Open or closed
+  /// sessions alike; nullopt with error if a stored epoch does not decode.
+  std::optional<std::vector<EpochRecord>> smoothed_track(const SessionRecord& record, std::string& error) const;
+  /// Rebuilds every open session from its stored epochs; returns how many, or -1 with error.
+  int resume(std::string& error, std::int64_t* epochs_replayed = nullptr);
+  /// Closes sessions idle for longer than the timeout; returns how many.
+  int expire_idle();
+  std::size_t open_count() const;
+  /// The user of an open session in memory (nullopt if it is not open here).
+  std::optional<std::string> open_session_owner(const std::string& session_id) const;
+  /// Called after each new estimate is committed (session id, user, estimate JSON without explanation).
+  void set_listener(std::function<void(const std::string&, const std::string&, const std::string&)> listener);
+  RuleBases& rules() const { return rules_; }
+
+ private:
+  struct Live;
+  std::shared_ptr<Live> find(const std::string& id) const;
+  std::shared_ptr<Live> build(const SessionRecord& record, std::string& error, std::int64_t* replayed);
+  /// Decodes the session's stored epochs in processing order and hands each to `each` (the
+  /// setup's anchor goes into the first); false with error if one does not decode.
+  /// Before each epoch, `session` is switched to the rule base the epoch was judged by (from the
+  /// stored switches; epochs before the first switch use the active rule base).
+  /// The stored switches go to `switches` when given.
+  bool replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
+                     std::string& error,
+                     const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
+                     std::vector<RuleSwitchRecord>* switches = nullptr) const;
+  void reaper_loop();
+
+  Storage& storage_;
+  RuleBases& rules_;
+  SessionManagerOptions options_;
+  mutable std::shared_mutex map_mutex_;
+  std::unordered_map<std::string, std::shared_ptr<Live>> live_;
+  std::function<void(const std::string&, const std::string&, const std::string&)> listener_;
+  std::mutex reaper_mutex_;
+  std::condition_variable reaper_cv_;
+  bool stopping_ = false;
+  std::thread reaper_;
+};
+
+/// The engine options of a session from its stored setup; false with error if they are invalid.
+/// A session opened in a building gets the building's levels, default floor height and the
+/// characteristic that was active at open, from the snapshot in its setup (not from the building
+/// tables), so a replay after a restart gives the same estimates whatever was calibrated since.
+bool session_options_from(const SessionRecord& record, SessionSetup& setup, engine::SessionOptions& options,
+                          std::string& error);
+
+}  // namespace wikaf::app

@@ -1,0 +1,207 @@
+// wikaf eval LOG...: recorded smartphone walks (GetSensorData logs) through the engine.
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "clients/import/report_html.hpp"
+#include "server/cli/cli_args.hpp"
+#include "tools/eval/log_eval.hpp"
+#include "server/app/prefilters.hpp"
+
+namespace wikaf::app {
+
+namespace {
+
+const char* kEvalLogsHelp =
+    "usage: wikaf eval [--model causal|circular] [--prefilter NAME] [--rules DIR] [--rate-hz HZ]\n"
+    "                  [--out-dir DIR] [--report FILE] [--drop-satless] LOG...\n"
+    "Runs recorded GetSensorData logs (e.g. the IPIN 2023 Track 3 walks) through the in-process engine.\n"
+    "Per log: the first POSI landmark is the start anchor (position, floor, time); everything after it comes\n"
+    "from the phone's sensors. Writes into --out-dir (default: the current directory)\n"
+    "  <log>.estimates.csv  the live filter, t,lat,lon,floor,sigma_m,mode (t = AppTimestamp s, one row per\n"
+    "                       epoch, --rate-hz, default 2, from the first landmark to the last)\n"
+    "  <log>.smoothed.csv   the RTS-smoothed walk, same columns\n"
+    "  <log>.trace.csv      per-epoch filter state (speed, heading, step scale, compass offsets, GNSS\n"
+    "                       innovations and statuses) for diagnosis\n"
+    "and the HTML report --report (default <out-dir>/eval-report.html), one plot per walk.\n"
+    "Prints per log and pooled the competition score (75th percentile of horizontal error + 15 m x floor\n"
+    "error at the landmarks after the first), median, r.m.s. and floor hit rate for the live filter, the\n"
+    "smoothed walk, raw GNSS and steps-and-heading alone.\n"
+    "  --model       causal (default) or circular\n"
+    "  --prefilter   pass-through or clips (default: clips when built in)\n"
+    "  --drop-satless  drop GNSS fixes with no satellites in use (default: keep, as low-quality fixes)\n"
+    "Device profile: the stochastic model is the 'phone' profile (compass offset prior 25 deg, phone\n"
+    "GNSS, Weinberg steps); --profile paper-table1 (or WIKAF_DEVICE_PROFILE=paper-table1) selects the paper's Table 1\n"
+    "instruments instead.\n"
+    "Exit status 0, or 1 when a log cannot be read, has no landmarks, or an output cannot be written.\n";
+
+void print_row(const char* walk, const char* method, const import::ScoreSummary& s) {
+  std::printf("%-26s %-16s %3zu %8.2f %8.2f %8.2f %7.0f %%\n", walk, method, s.count, s.p75_m, s.median_m, s.rms_m,
+              100.0 * s.floor_hit_rate);
+}
+
+void print_header() {
+  std::printf("%-26s %-16s %3s %8s %8s %8s %9s\n", "walk", "method", "n", "score m", "median m", "rms m",
+              "floor hit");
+}
+
+std::string short_name(const std::string& name) {
+  // IPIN2023_T3_TrainingTrial01_repetition01 -> 01_rep01
+  const auto trial = name.find("Trial");
+  const auto rep = name.find("repetition");
+  if (trial != std::string::npos && rep != std::string::npos && rep > trial)
+    return name.substr(trial + 5, 3) + "rep" + name.substr(rep + 10);
+  return name;
+}
+
+}  // namespace
+
+int cmd_eval_logs(const std::vector<std::string>& logs, Args& args) {
+  if (args.flag("help-logs")) {
+    std::fputs(kEvalLogsHelp, stdout);
+    return 0;
+  }
+  for (const char* o : {"scenario", "seeds", "first-seed"}) {
+    if (args.value(o)) {
+      std::fprintf(stderr, "wikaf eval: --%s is for simulated scenarios, not for LOG files\n%s", o, kEvalLogsHelp);
+      return 1;
+    }
+  }
+  for (const char* f : {"no-outliers", "no-disturbances"}) {
+    if (args.flag(f)) {
+      std::fprintf(stderr, "wikaf eval: --%s is for simulated scenarios, not for LOG files\n%s", f, kEvalLogsHelp);
+      return 1;
+    }
+  }
+  std::string error;
+  LogEvalOptions opt;
+  if (!parse_motion_model(args.value_or("model", "causal"), opt.motion_model, error)) {
+    std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+    return 1;
+  }
+  std::string profile_text = args.value_or("profile", "");
+  if (profile_text.empty()) {
+    if (const char* env = std::getenv("WIKAF_DEVICE_PROFILE"); env && *env) profile_text = env;
+  }
+  if (!profile_text.empty() && !engine::parse_device_profile(profile_text, opt.profile, error)) {
+    std::fprintf(stderr, "wikaf eval: --profile: %s\n", error.c_str());
+    return 2;
+  }
+
+  if (auto r = args.value("rate-hz")) {
+    char* end = nullptr;
+    opt.epoch_rate_hz = std::strtod(r->c_str(), &end);
+    if (r->empty() || *end || !(opt.epoch_rate_hz >= 2.0 && opt.epoch_rate_hz <= 100.0)) {
+      std::fprintf(stderr, "wikaf eval: --rate-hz must be a number from 2 to 100\n");
+      return 1;
+    }
+  }
+  opt.drop_no_satellite_fixes = args.flag("drop-satless");
+  const std::string prefilter_name = args.value_or("prefilter", default_prefilter_name());
+  auto prefilter = make_prefilter(prefilter_name, args.value_or("rules", ""), error);
+  if (!prefilter) {
+    std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+    return 1;
+  }
+  const std::filesystem::path out_dir = args.value_or("out-dir", ".");
+  std::error_code ec;
+  std::filesystem::create_directories(out_dir, ec);
+  if (ec || !std::filesystem::is_directory(out_dir)) {
+    std::fprintf(stderr, "wikaf eval: cannot create the output directory '%s'\n", out_dir.string().c_str());
+    return 1;
+  }
+  const std::filesystem::path report_path = args.value_or("report", (out_dir / "eval-report.html").string());
+
+  std::vector<LogEvalResult> results;
+  bool failed = false;
+  for (const std::string& path : logs) {
+    std::optional<LogEvalResult> r = evaluate_log(path, *prefilter, opt, error);
+    if (!r) {
+      std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+      failed = true;
+      continue;
+    }
+    for (const auto& [suffix, rows] : {std::pair{".estimates.csv", &r->live}, std::pair{".smoothed.csv", &r->smoothed}}) {
+      if (!write_track_csv(out_dir / (r->name + suffix), *rows, error)) {
+        std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+        failed = true;
+      }
+    }
+    if (!write_trace_csv(out_dir / (r->name + ".trace.csv"), r->trace, error)) {
+      std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+      failed = true;
+    }
+    results.push_back(std::move(*r));
+  }
+  if (results.empty()) return 1;
+
+  std::printf("wikaf eval: %zu recorded walk(s); model %s, prefilter %s, device profile %s, %.3g Hz epochs\n",
+              results.size(), engine::to_string(opt.motion_model), prefilter->name().c_str(), engine::to_string(opt.profile),
+              opt.epoch_rate_hz);
+  std::printf("score = 75th percentile of (horizontal error + 15 m x |floor error|) at the landmarks after the first\n\n");
+  print_header();
+  std::vector<import::WalkScore> live, smoothed, gnss, pdr;
+  for (const LogEvalResult& r : results) {
+    const std::string n = short_name(r.name);
+    print_row(n.c_str(), "live filter", r.live_score.summary);
+    print_row(n.c_str(), "RTS smoothed", r.smoothed_score.summary);
+    print_row(n.c_str(), "raw GNSS", r.gnss_score.summary);
+    print_row(n.c_str(), "steps + heading", r.pdr_score.summary);
+    live.push_back(r.live_score);
+    smoothed.push_back(r.smoothed_score);
+    gnss.push_back(r.gnss_score);
+    pdr.push_back(r.pdr_score);
+  }
+  const import::ScoreSummary pl = import::pool(live), ps = import::pool(smoothed), pg = import::pool(gnss),
+                             pp = import::pool(pdr);
+  print_row("pooled", "live filter", pl);
+  print_row("pooled", "RTS smoothed", ps);
+  print_row("pooled", "raw GNSS", pg);
+  print_row("pooled", "steps + heading", pp);
+  std::printf("\n");
+  for (const LogEvalResult& r : results) {
+    std::printf("%-26s %s %s, %zu epochs, GNSS fixes used %zu/%zu, filter resets %d, floor changes %d\n",
+                short_name(r.name).c_str(), r.phone.manufacturer.c_str(), r.phone.model.c_str(), r.epochs,
+                r.fixes_used, r.fixes_offered, r.resets, r.floor_transitions);
+  }
+  std::printf("\n%s\n", ipin2023_citation());
+
+  std::vector<import::WalkReport> walks;
+  for (const LogEvalResult& r : results) {
+    import::WalkReport w;
+    w.name = r.name;
+    w.subtitle = r.phone.manufacturer + " " + r.phone.model + ", " + std::to_string(r.epochs) + " epochs, GNSS fixes used " +
+                 std::to_string(r.fixes_used) + "/" + std::to_string(r.fixes_offered);
+    w.landmarks = r.landmarks;
+    w.gnss = r.gnss;
+    w.gnss_rejected = r.gnss_rejected;
+    w.estimate = to_estimate_rows(r.live);
+    w.errors = r.live_score.errors;
+    w.tracks.push_back({"RTS smoothed", "#d62728", to_estimate_rows(r.smoothed), false});
+    w.tracks.push_back({"steps + heading", "#2ca02c", r.pdr_baseline, true});
+    w.scores = {{"live filter", r.live_score.summary},
+                {"RTS smoothed", r.smoothed_score.summary},
+                {"raw GNSS", r.gnss_score.summary},
+                {"steps + heading", r.pdr_score.summary}};
+    walks.push_back(std::move(w));
+  }
+  import::ReportOptions ro;
+  ro.title = "WiKaF evaluation on recorded smartphone walks";
+  ro.intro = std::string("Model ") + engine::to_string(opt.motion_model) + ", prefilter " + prefilter->name() +
+             ", device profile " + engine::to_string(opt.profile) +
+             ". Score: 75th percentile of horizontal error + 15 m x floor error at the landmarks after the first "
+             "(the first landmark is the given start).";
+  ro.citation = ipin2023_citation();
+  ro.pooled = {{"live filter", pl}, {"RTS smoothed", ps}, {"raw GNSS", pg}, {"steps + heading", pp}};
+  if (!import::write_html_report(report_path, walks, ro, &error)) {
+    std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+    return 1;
+  }
+  std::printf("report: %s\n", report_path.string().c_str());
+  return failed ? 1 : 0;
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,63 @@
+// The optional JSON configuration file and the printed configuration (nlohmann_json).
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "server/config/service_config.hpp"
+
+namespace wikaf::app {
+
+using json = nlohmann::json;
+
+bool apply_config_file(ServiceConfig& config, const std::string& text, std::string& error) {
+  const json j = json::parse(text, nullptr, false);
+  if (!j.is_object()) {
+    error = "the configuration file must hold a JSON object";
+    return false;
+  }
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    std::string value;
+    if (it->is_string())
+      value = it->get<std::string>();
+    else if (it->is_boolean())
+      value = it->get<bool>() ? "true" : "false";
+    else if (it->is_number_integer())
+      value = std::to_string(it->get<long long>());
+    else if (it->is_number())
+      value = json(it->get<double>()).dump();
+    else {
+      error = it.key() + ": must be a string, number or boolean";
+      return false;
+    }
+    if (!apply_setting(config, it.key(), value, error)) return false;
+  }
+  return true;
+}
+
+std::string encode_config_masked(const ServiceConfig& c) {
+  json j = {{"listen", c.listen_host + ":" + std::to_string(c.listen_port)},
+            {"ws_port", c.ws_enabled ? json(c.ws_port) : json("off")},
+            {"db", c.db_path},
+            {"prefilter", c.prefilter},
+            {"rules", c.rules_dir},
+            {"dashboard_dir", c.dashboard_dir},
+            {"synchronous", c.synchronous_full ? "full" : "normal"},
+            {"http_threads", c.http_threads},
+            {"ws_workers", c.ws_workers},
+            {"keep_alive_max", c.keep_alive_max_count},
+            {"listen_backlog", c.listen_backlog},
+            {"keep_alive_timeout_s", c.keep_alive_timeout_s},
+            {"read_timeout_s", c.read_timeout_s},
+            {"write_timeout_s", c.write_timeout_s},
+            {"request_deadline_s", c.request_deadline_s},
+            {"max_body_bytes", c.max_body_bytes},
+            {"max_batch_epochs", c.max_batch_epochs},
+            {"idle_timeout_s", c.idle_timeout_s},
+            {"rate_per_s", c.rate_per_s},
+            {"rate_burst", c.rate_burst},
+            {"admin_key", c.admin_key.empty() ? "" : "***"},
+            {"log_level", c.log_level}};
+  return j.dump();
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,117 @@
+#include "server/config/service_config.hpp"
+
+#include <cctype>
+#include <cstdlib>
+#include <cstring>
+
+namespace wikaf::app {
+namespace {
+
+bool to_int(const std::string& v, long long lo, long long hi, long long& out) {
+  char* end = nullptr;
+  out = std::strtoll(v.c_str(), &end, 10);
+  return !v.empty() && !*end && out >= lo && out <= hi;
+}
+
+bool to_double(const std::string& v, double lo, double hi, double& out) {
+  char* end = nullptr;
+  out = std::strtod(v.c_str(), &end);
+  return !v.empty() && !*end && out >= lo && out <= hi;
+}
+
+}  // namespace
+
+bool parse_listen(const std::string& text, std::string& host, int& port, std::string& error) {
+  const auto colon = text.rfind(':');
+  std::string h = colon == std::string::npos ? host : text.substr(0, colon);
+  const std::string p = colon == std::string::npos ? text : text.substr(colon + 1);
+  long long n = 0;
+  if (!to_int(p, 0, 65535, n)) {
+    error = "listen address '" + text + "': the port must be 0..65535";
+    return false;
+  }
+  if (!h.empty()) host = h;
+  port = static_cast<int>(n);
+  return true;
+}
+
+const std::vector<std::string>& setting_names() {
+  static const std::vector<std::string> names = {
+      "listen",         "ws_port",           "db",           "prefilter",      "rules",          "synchronous",
+      "http_threads",   "ws_workers",        "keep_alive_max",    "listen_backlog",    "keep_alive_timeout_s", "read_timeout_s", "write_timeout_s", "request_deadline_s",
+      "max_body_bytes", "max_batch_epochs",  "idle_timeout_s", "rate_per_s",   "rate_burst",     "admin_key",
+      "log_level",      "dashboard_dir"};
+  return names;
+}
+
+bool apply_setting(ServiceConfig& c, const std::string& name, const std::string& value, std::string& error) {
+  long long n = 0;
+  double d = 0;
+  auto bad = [&](const char* what) {
+    error = name + ": " + what + " (got '" + value + "')";
+    return false;
+  };
+  if (name == "listen") return parse_listen(value, c.listen_host, c.listen_port, error);
+  if (name == "ws_port") {
+    if (value == "off" || value == "none" || value == "-1") return c.ws_enabled = false, true;
+    if (!to_int(value, 0, 65535, n)) return bad("must be 0..65535 or off");
+    c.ws_enabled = true;
+    c.ws_port = static_cast<int>(n);
+    return true;
+  }
+  if (name == "db") return value.empty() ? bad("must not be empty") : (c.db_path = value, true);
+  if (name == "prefilter") return c.prefilter = value, true;
+  if (name == "rules") return c.rules_dir = value, true;
+  if (name == "synchronous") {
+    if (value == "full" || value == "FULL") return c.synchronous_full = true, true;
+    if (value == "normal" || value == "NORMAL") return c.synchronous_full = false, true;
+    return bad("must be full or normal");
+  }
+  if (name == "http_threads") return to_int(value, 1, 1024, n) ? (c.http_threads = int(n), true) : bad("must be 1..1024");
+  if (name == "ws_workers") return to_int(value, 1, 1024, n) ? (c.ws_workers = int(n), true) : bad("must be 1..1024");
+  if (name == "keep_alive_max")
+    return to_int(value, 1, 100000, n) ? (c.keep_alive_max_count = int(n), true) : bad("must be 1..100000");
+  if (name == "listen_backlog")
+    return to_int(value, 1, 65535, n) ? (c.listen_backlog = int(n), true) : bad("must be 1..65535");
+  if (name == "keep_alive_timeout_s")
+    return to_double(value, 0.001, 3600, d) ? (c.keep_alive_timeout_s = d, true) : bad("must be 0.001..3600");
+  if (name == "read_timeout_s")
+    return to_double(value, 0.001, 3600, d) ? (c.read_timeout_s = d, true) : bad("must be 0.001..3600");
+  if (name == "request_deadline_s")
+    return to_double(value, 0, 86400, d) ? (c.request_deadline_s = d, true) : bad("must be 0..86400 (0 = off)");
+  if (name == "write_timeout_s")
+    return to_double(value, 0.001, 3600, d) ? (c.write_timeout_s = d, true) : bad("must be 0.001..3600");
+  if (name == "max_body_bytes")
+    return to_int(value, 1024, 1LL << 32, n) ? (c.max_body_bytes = std::size_t(n), true) : bad("must be 1024..4 GiB");
+  if (name == "max_batch_epochs")
+    return to_int(value, 1, 10000000, n) ? (c.max_batch_epochs = std::size_t(n), true) : bad("must be 1..1e7");
+  if (name == "idle_timeout_s")
+    return to_double(value, 0.01, 1e9, d) ? (c.idle_timeout_s = d, true) : bad("must be 0.01..1e9");
+  if (name == "rate_per_s") return to_double(value, 0.001, 1e9, d) ? (c.rate_per_s = d, true) : bad("must be > 0");
+  if (name == "rate_burst") return to_double(value, 1, 1e9, d) ? (c.rate_burst = d, true) : bad("must be >= 1");
+  if (name == "admin_key")
+    return value.size() < 16 ? bad("must have at least 16 characters") : (c.admin_key = value, true);
+  if (name == "log_level") {
+    if (value == "debug" || value == "info" || value == "warn" || value == "error") return c.log_level = value, true;
+    return bad("must be debug, info, warn or error");
+  }
+  if (name == "dashboard_dir") return c.dashboard_dir = value, true;
+  error = "unknown setting '" + name + "'";
+  return false;
+}
+
+bool apply_environment(ServiceConfig& c, std::string& error) {
+  for (const std::string& name : setting_names()) {
+    std::string env = "WIKAF_";
+    for (char ch : name) env.push_back(static_cast<char>(std::toupper(static_cast<unsigned char>(ch))));
+    const char* v = std::getenv(env.c_str());
+    if (!v || !*v) continue;
+    if (!apply_setting(c, name, v, error)) {
+      error = env + ": " + error;
+      return false;
+    }
+  }
+  return true;
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,777 @@
+// SQLite behind the Storage interface: the only file that includes sqlite3.h.
+#include "server/store/storage.hpp"
+
+#include <sqlite3.h>
+
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <future>
+#include <map>
+#include <mutex>
+#include <thread>
+#include <unordered_map>
+
+namespace wikaf::app {
+namespace {
+
+/// Prepared statements kept for reuse, per connection and SQL text: preparing a statement costs
+/// more than running the short queries that every request makes (its key, its session). A
+/// statement is taken out while in use, so two threads never share one.
+class StatementCache {
+ public:
+  sqlite3_stmt* take(sqlite3* db, const char* sql) {
+    {
+      std::lock_guard lock(mutex_);
+      auto it = free_.find(Key{db, sql});
+      if (it != free_.end()) {
+        sqlite3_stmt* stmt = it->second;
+        free_.erase(it);
+        return stmt;
+      }
+    }
+    sqlite3_stmt* stmt = nullptr;
+    if (sqlite3_prepare_v3(db, sql, -1, SQLITE_PREPARE_PERSISTENT, &stmt, nullptr) != SQLITE_OK) {
+      sqlite3_finalize(stmt);
+      return nullptr;
+    }
+    return stmt;
+  }
+  void give_back(sqlite3* db, sqlite3_stmt* stmt) {
+    sqlite3_reset(stmt);
+    sqlite3_clear_bindings(stmt);
+    std::lock_guard lock(mutex_);
+    if (!free_.emplace(Key{db, sqlite3_sql(stmt)}, stmt).second) sqlite3_finalize(stmt);  // one kept per text
+  }
+  /// Finalises the connection's statements; called before it closes.
+  void forget(sqlite3* db) {
+    std::lock_guard lock(mutex_);
+    for (auto it = free_.begin(); it != free_.end();) {
+      if (it->first.first == db) {
+        sqlite3_finalize(it->second);
+        it = free_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+  }
+
+ private:
+  using Key = std::pair<sqlite3*, std::string>;
+  std::mutex mutex_;
+  std::map<Key, sqlite3_stmt*> free_;
+};
+
+StatementCache& statement_cache() {
+  static StatementCache cache;
+  return cache;
+}
+
+/// A prepared statement (from the cache, returned to it when done) with typed binding.
+class Statement {
+ public:
+  Statement(sqlite3* db, const char* sql) : db_(db), stmt_(statement_cache().take(db, sql)) {}
+  ~Statement() {
+    if (stmt_) statement_cache().give_back(db_, stmt_);
+  }
+  Statement(const Statement&) = delete;
+  Statement& operator=(const Statement&) = delete;
+  bool ok() const { return stmt_ != nullptr; }
+  const char* error() const { return sqlite3_errmsg(db_); }
+  Statement& bind(int i, const std::string& s) {
+    sqlite3_bind_text(stmt_, i, s.data(), static_cast<int>(s.size()), SQLITE_TRANSIENT);
+    return *this;
+  }
+  Statement& bind(int i, std::int64_t v) {
+    sqlite3_bind_int64(stmt_, i, v);
+    return *this;
+  }
+  Statement& bind(int i, int v) { return bind(i, static_cast<std::int64_t>(v)); }
+  Statement& bind(int i, double v) {
+    sqlite3_bind_double(stmt_, i, v);
+    return *this;
+  }
+  Statement& bind(int i, std::optional<double> v) {
+    if (v) return bind(i, *v);
+    sqlite3_bind_null(stmt_, i);
+    return *this;
+  }
+  Statement& bind_null(int i) {
+    sqlite3_bind_null(stmt_, i);
+    return *this;
+  }
+  /// SQLITE_ROW, SQLITE_DONE or an error code.
+  int step() { return sqlite3_step(stmt_); }
+  void reset() {
+    sqlite3_reset(stmt_);
+    sqlite3_clear_bindings(stmt_);
+  }
+  std::string text(int col) const {
+    const unsigned char* p = sqlite3_column_text(stmt_, col);
+    return p ? std::string(reinterpret_cast<const char*>(p), static_cast<std::size_t>(sqlite3_column_bytes(stmt_, col)))
+             : std::string();
+  }
+  std::int64_t integer(int col) const { return sqlite3_column_int64(stmt_, col); }
+  double real(int col) const { return sqlite3_column_double(stmt_, col); }
+  bool null(int col) const { return sqlite3_column_type(stmt_, col) == SQLITE_NULL; }
+  std::optional<double> opt_real(int col) const {
+    return null(col) ? std::nullopt : std::optional<double>(real(col));
+  }
+
+ private:
+  sqlite3* db_;
+  sqlite3_stmt* stmt_ = nullptr;
+};
+
+bool exec(sqlite3* db, const std::string& sql, std::string& error) {
+  char* msg = nullptr;
+  if (sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &msg) != SQLITE_OK) {
+    error = msg ? msg : sqlite3_errmsg(db);
+    sqlite3_free(msg);
+    return false;
+  }
+  return true;
+}
+
+sqlite3* open_connection(const std::string& path, bool full, std::string& error) {
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX, nullptr) !=
+      SQLITE_OK) {
+    error = "cannot open database '" + path + "': " + (db ? sqlite3_errmsg(db) : "out of memory");
+    sqlite3_close(db);
+    return nullptr;
+  }
+  sqlite3_busy_timeout(db, 5000);
+  if (!exec(db,
+            std::string("PRAGMA journal_mode=WAL; PRAGMA foreign_keys=ON; PRAGMA synchronous=") +
+                (full ? "FULL" : "NORMAL") + ";",
+            error)) {
+    error = "database '" + path + "': " + error;
+    sqlite3_close(db);
+    return nullptr;
+  }
+  return db;
+}
+
+constexpr const char* kSessionColumns =
+    "id, user_name, key_id, device_profile, motion_model, setup_json, state, close_reason, created_unix_s, "
+    "updated_unix_s, closed_unix_s, epochs, last_seq, last_t_s";
+
+SessionRecord read_session(const Statement& s) {
+  SessionRecord r;
+  r.id = s.text(0);
+  r.user = s.text(1);
+  r.key_id = s.text(2);
+  r.device_profile = s.text(3);
+  r.motion_model = s.text(4);
+  r.setup_json = s.text(5);
+  r.state = s.text(6);
+  r.close_reason = s.text(7);
+  r.created_unix_s = s.real(8);
+  r.updated_unix_s = s.real(9);
+  r.closed_unix_s = s.opt_real(10);
+  r.epochs = s.integer(11);
+  r.last_seq = s.integer(12);
+  r.last_t_s = s.opt_real(13);
+  return r;
+}
+
+constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s";
+
+EpochRecord read_epoch(const Statement& s) {
+  EpochRecord e;
+  e.n = s.integer(0);
+  e.seq = s.null(1) ? -1 : s.integer(1);
+  e.t_s = s.real(2);
+  e.raw_json = s.text(3);
+  e.estimate_json = s.text(4);
+  e.received_unix_s = s.real(5);
+  return e;
+}
+
+constexpr const char* kKeyColumns = "id, hash_hex, role, user_name, label, created_unix_s, revoked_unix_s";
+
+KeyRecord read_key(const Statement& s) {
+  KeyRecord k;
+  k.id = s.text(0);
+  k.hash_hex = s.text(1);
+  k.role = s.text(2);
+  k.user = s.text(3);
+  k.label = s.text(4);
+  k.created_unix_s = s.real(5);
+  k.revoked_unix_s = s.opt_real(6);
+  return k;
+}
+
+constexpr const char* kCharacteristicColumns =
+    "id, building_id, campaign_id, model, has_offset, coefficients_json, covariance_json, t_values_json, t_critical, "
+    "residual_rms_hpa, sigma0_hpa, degrees_of_freedom, readings, levels, reference_height_m, reference_pressure_hpa, "
+    "created_unix_s, active";
+
+CharacteristicRecord read_characteristic(const Statement& s) {
+  CharacteristicRecord c;
+  c.id = s.text(0);
+  c.building_id = s.text(1);
+  c.campaign_id = s.text(2);
+  c.model = s.text(3);
+  c.has_offset = s.integer(4) != 0;
+  c.coefficients_json = s.text(5);
+  c.covariance_json = s.text(6);
+  c.t_values_json = s.text(7);
+  c.t_critical = s.real(8);
+  c.residual_rms_hpa = s.real(9);
+  c.sigma0_hpa = s.real(10);
+  c.degrees_of_freedom = static_cast<int>(s.integer(11));
+  c.readings = static_cast<int>(s.integer(12));
+  c.levels = static_cast<int>(s.integer(13));
+  c.reference_height_m = s.real(14);
+  c.reference_pressure_hpa = s.real(15);
+  c.created_unix_s = s.real(16);
+  c.active = s.integer(17) != 0;
+  return c;
+}
+
+/// The levels of a building, by ordinal.
+std::vector<LevelRecord> read_levels(sqlite3* db, const std::string& building_id) {
+  Statement s(db, "SELECT ordinal, name, height_m FROM levels WHERE building_id = ? ORDER BY ordinal");
+  s.bind(1, building_id);
+  std::vector<LevelRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(LevelRecord{static_cast<int>(s.integer(0)), s.text(1), s.real(2)});
+  return out;
+}
+
+}  // namespace
+
+struct Storage::Impl {
+  StorageOptions options;
+  sqlite3* writer_db = nullptr;
+  sqlite3* reader_db = nullptr;
+  std::mutex reader_mutex;
+
+  // Known keys, by hash, as last read. Every HTTP request and every WebSocket message checks its
+  // key; through the one reader connection that made each of them wait behind any query (a track
+  // export holds it for 60 ms) and behind SQLite's busy waits. A key written here (created or
+  // revoked) clears the cache when its commit is done, so the service's own changes take effect at
+  // once; a change made by another process (`wikaf keys revoke` on the file) within kKeyCacheTtl_s.
+  // Unknown keys are not cached: guessing costs a query, as before, and cannot fill memory.
+  static constexpr double kKeyCacheTtl_s = 1.0;
+  static constexpr std::size_t kKeyCacheMax = 10000;
+  struct CachedKey {
+    KeyRecord record;
+    std::chrono::steady_clock::time_point read_at;
+  };
+  std::mutex key_cache_mutex;
+  std::unordered_map<std::string, CachedKey> key_cache;
+  std::uint64_t key_cache_generation = 0;  ///< a read older than the last clear is not cached
+  void clear_key_cache() {
+    std::lock_guard lock(key_cache_mutex);
+    key_cache.clear();
+    ++key_cache_generation;
+  }
+
+  struct Pending {
+    WriteBatch batch;
+    std::promise<std::string> done;
+    std::chrono::steady_clock::time_point queued_at = std::chrono::steady_clock::now();
+  };
+  std::mutex queue_mutex;
+  std::condition_variable queue_cv;
+  std::deque<std::unique_ptr<Pending>> queue;
+  bool stopping = false;
+  WriterStats stats;
+  std::thread writer;
+
+  /// Runs a statement that returns no rows on the writer's connection; "" or the error.
+  std::string run(const char* sql) {
+    Statement st(writer_db, sql);  // prepared once, then from the statement cache
+    if (!st.ok()) return sqlite3_errmsg(writer_db);
+    const int rc = st.step();
+    return rc == SQLITE_DONE || rc == SQLITE_ROW ? std::string() : std::string(sqlite3_errmsg(writer_db));
+  }
+
+  // Checkpoints run on their own connection and thread, off the commit path: the writer's WAL hook
+  // asks for one when the WAL has grown by kCheckpointPages since the last; a commit never waits
+  // for one. (Durability is the WAL's: a commit is on disk once its frames are, FULL or NORMAL.)
+  static constexpr int kCheckpointPages = 1000;        // SQLite's own auto-checkpoint size
+  static constexpr int kInlineCheckpointPages = 50000;  // the checkpointer falls behind: help it
+  sqlite3* checkpoint_db = nullptr;
+  std::mutex checkpoint_mutex;
+  std::condition_variable checkpoint_cv;
+  bool checkpoint_wanted = false, checkpoint_stopping = false;
+  std::thread checkpointer;
+
+  static int wal_hook(void* arg, sqlite3* db, const char* name, int pages) {
+    auto* self = static_cast<Impl*>(arg);
+    if (pages >= kInlineCheckpointPages) {
+      sqlite3_wal_checkpoint_v2(db, name, SQLITE_CHECKPOINT_PASSIVE, nullptr, nullptr);
+    } else if (pages >= kCheckpointPages) {
+      {
+        std::lock_guard lock(self->checkpoint_mutex);
+        self->checkpoint_wanted = true;
+      }
+      self->checkpoint_cv.notify_one();
+    }
+    return SQLITE_OK;
+  }
+
+  void checkpoint_loop() {
+    for (;;) {
+      {
+        std::unique_lock lock(checkpoint_mutex);
+        checkpoint_cv.wait(lock, [&] { return checkpoint_stopping || checkpoint_wanted; });
+        if (checkpoint_stopping) return;
+        checkpoint_wanted = false;
+      }
+      sqlite3_wal_checkpoint_v2(checkpoint_db, nullptr, SQLITE_CHECKPOINT_PASSIVE, nullptr, nullptr);
+    }
+  }
+
+  ~Impl() {
+    {
+      std::lock_guard lock(queue_mutex);
+      stopping = true;
+    }
+    queue_cv.notify_all();
+    if (writer.joinable()) writer.join();
+    {
+      std::lock_guard lock(checkpoint_mutex);
+      checkpoint_stopping = true;
+    }
+    checkpoint_cv.notify_all();
+    if (checkpointer.joinable()) checkpointer.join();
+    for (sqlite3* db : {checkpoint_db, reader_db, writer_db}) {
+      statement_cache().forget(db);
+      sqlite3_close(db);
+    }
+  }
+
+  bool migrate(int to_version, std::string& error) {
+    if (!exec(writer_db,
+              "CREATE TABLE IF NOT EXISTS schema_migrations (version INTEGER PRIMARY KEY, name TEXT NOT NULL, "
+              "applied_unix_s REAL NOT NULL DEFAULT (strftime('%s','now')))",
+              error))
+      return false;
+    for (const Migration& m : embedded_migrations()) {
+      if (to_version > 0 && m.version > to_version) break;
+      Statement check(writer_db, "SELECT 1 FROM schema_migrations WHERE version = ?");
+      check.bind(1, m.version);
+      if (check.step() == SQLITE_ROW) continue;
+      std::string sql = std::string("BEGIN IMMEDIATE;\n") + m.sql + "\nINSERT INTO schema_migrations (version, name) VALUES (" +
+                        std::to_string(m.version) + ", '" + m.name + "');\nCOMMIT;";
+      if (!exec(writer_db, sql, error)) {
+        std::string ignored;
+        exec(writer_db, "ROLLBACK", ignored);
+        error = std::string("migration ") + m.name + ": " + error;
+        return false;
+      }
+    }
+    return true;
+  }
+
+  /// Applies one batch inside the current transaction; "" or the error.
+  std::string apply(const WriteBatch& b) {
+    for (const SessionRecord& r : b.insert_sessions) {
+      Statement s(writer_db,
+                  "INSERT INTO sessions (id, user_name, key_id, device_profile, motion_model, setup_json, state, "
+                  "close_reason, created_unix_s, updated_unix_s, closed_unix_s, epochs, last_seq, last_t_s) "
+                  "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+      s.bind(1, r.id).bind(2, r.user).bind(3, r.key_id).bind(4, r.device_profile).bind(5, r.motion_model);
+      s.bind(6, r.setup_json).bind(7, r.state).bind(8, r.close_reason).bind(9, r.created_unix_s);
+      s.bind(10, r.updated_unix_s).bind(11, r.closed_unix_s).bind(12, r.epochs).bind(13, r.last_seq);
+      s.bind(14, r.last_t_s);
+      if (s.step() != SQLITE_DONE) return std::string("insert session: ") + s.error();
+    }
+    if (!b.insert_epochs.empty()) {
+      Statement st(writer_db,
+                   "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s) "
+                   "VALUES (?,?,?,?,?,?,?)");
+      Statement* s = &st;
+      if (!s->ok()) return std::string("insert epoch: ") + sqlite3_errmsg(writer_db);
+      for (const auto& [id, e] : b.insert_epochs) {
+        s->bind(1, id).bind(2, e.n);
+        if (e.seq >= 0)
+          s->bind(3, e.seq);
+        else
+          s->bind_null(3);
+        s->bind(4, e.t_s).bind(5, e.raw_json).bind(6, e.estimate_json).bind(7, e.received_unix_s);
+        const int rc = s->step();
+        s->reset();
+        if (rc != SQLITE_DONE) return std::string("insert epoch: ") + sqlite3_errmsg(writer_db);
+      }
+    }
+    for (const SessionRecord& r : b.update_progress) {
+      Statement st(writer_db, "UPDATE sessions SET epochs = ?, last_seq = ?, last_t_s = ?, updated_unix_s = ? WHERE id = ?");
+      Statement* s = &st;
+      if (!s->ok()) return std::string("update session: ") + sqlite3_errmsg(writer_db);
+      s->bind(1, r.epochs).bind(2, r.last_seq).bind(3, r.last_t_s).bind(4, r.updated_unix_s).bind(5, r.id);
+      const int rc = s->step();
+      s->reset();
+      if (rc != SQLITE_DONE) return std::string("update session: ") + sqlite3_errmsg(writer_db);
+    }
+    for (const auto& c : b.close_sessions) {
+      Statement s(writer_db,
+                  "UPDATE sessions SET state = 'closed', close_reason = ?, closed_unix_s = ?, updated_unix_s = ? "
+                  "WHERE id = ? AND state = 'open'");
+      s.bind(1, c.reason).bind(2, c.at_unix_s).bind(3, c.at_unix_s).bind(4, c.id);
+      if (s.step() != SQLITE_DONE) return std::string("close session: ") + s.error();
+    }
+    for (const std::string& id : b.delete_sessions) {
+      Statement e(writer_db, "DELETE FROM epochs WHERE session_id = ?");
+      e.bind(1, id);
+      if (e.step() != SQLITE_DONE) return std::string("delete epochs: ") + e.error();
+      Statement s(writer_db, "DELETE FROM sessions WHERE id = ?");
+      s.bind(1, id);
+      if (s.step() != SQLITE_DONE) return std::string("delete session: ") + s.error();
+    }
+    for (const KeyRecord& k : b.insert_keys) {
+      Statement s(writer_db,
+                  "INSERT INTO api_keys (id, hash_hex, role, user_name, label, created_unix_s, revoked_unix_s) "
+                  "VALUES (?,?,?,?,?,?,?)");
+      s.bind(1, k.id).bind(2, k.hash_hex).bind(3, k.role).bind(4, k.user).bind(5, k.label);
+      s.bind(6, k.created_unix_s).bind(7, k.revoked_unix_s);
+      if (s.step() != SQLITE_DONE) return std::string("insert key: ") + s.error();
+    }
+    for (const auto& r : b.revoke_keys) {
+      Statement s(writer_db, "UPDATE api_keys SET revoked_unix_s = ? WHERE id = ? AND revoked_unix_s IS NULL");
+      s.bind(1, r.at_unix_s).bind(2, r.id);
+      if (s.step() != SQLITE_DONE) return std::string("revoke key: ") + s.error();
+    }
+    for (const BuildingRecord& r : b.insert_buildings) {
+      Statement s(writer_db, "INSERT INTO buildings (id, name, default_floor_height_m, created_unix_s) VALUES (?,?,?,?)");
+      s.bind(1, r.id).bind(2, r.name).bind(3, r.default_floor_height_m).bind(4, r.created_unix_s);
+      if (s.step() != SQLITE_DONE) return std::string("insert building: ") + s.error();
+      for (const LevelRecord& l : r.levels) {
+        Statement ls(writer_db, "INSERT INTO levels (building_id, ordinal, name, height_m) VALUES (?,?,?,?)");
+        ls.bind(1, r.id).bind(2, l.ordinal).bind(3, l.name).bind(4, l.height_m);
+        if (ls.step() != SQLITE_DONE) return std::string("insert level: ") + ls.error();
+      }
+    }
+    for (const CampaignRecord& r : b.insert_campaigns) {
+      Statement s(writer_db,
+                  "INSERT INTO calibration_campaigns (id, building_id, created_unix_s, readings_json) VALUES (?,?,?,?)");
+      s.bind(1, r.id).bind(2, r.building_id).bind(3, r.created_unix_s).bind(4, r.readings_json);
+      if (s.step() != SQLITE_DONE) return std::string("insert campaign: ") + s.error();
+    }
+    for (const CharacteristicRecord& c : b.insert_characteristics) {
+      if (c.active) {
+        Statement d(writer_db, "UPDATE characteristics SET active = 0 WHERE building_id = ? AND active = 1");
+        d.bind(1, c.building_id);
+        if (d.step() != SQLITE_DONE) return std::string("deactivate characteristic: ") + d.error();
+      }
+      Statement s(writer_db, (std::string("INSERT INTO characteristics (") + kCharacteristicColumns +
+                              ") VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)")
+                                 .c_str());
+      s.bind(1, c.id).bind(2, c.building_id).bind(3, c.campaign_id).bind(4, c.model).bind(5, c.has_offset ? 1 : 0);
+      s.bind(6, c.coefficients_json).bind(7, c.covariance_json).bind(8, c.t_values_json).bind(9, c.t_critical);
+      s.bind(10, c.residual_rms_hpa).bind(11, c.sigma0_hpa).bind(12, c.degrees_of_freedom).bind(13, c.readings);
+      s.bind(14, c.levels).bind(15, c.reference_height_m).bind(16, c.reference_pressure_hpa);
+      s.bind(17, c.created_unix_s).bind(18, c.active ? 1 : 0);
+      if (s.step() != SQLITE_DONE) return std::string("insert characteristic: ") + s.error();
+    }
+    return apply_rule_bases(b);
+  }
+
+  std::string apply_rule_bases(const WriteBatch& b) {
+    for (const RuleBaseRecord& r : b.insert_rule_bases) {
+      Statement s(writer_db,
+                  "INSERT OR IGNORE INTO rule_bases (version, prefilter, files_json, tests_json, source, origin, "
+                  "created_unix_s) VALUES (?,?,?,?,?,?,?)");
+      s.bind(1, r.version).bind(2, r.prefilter).bind(3, r.files_json).bind(4, r.tests_json).bind(5, r.source);
+      s.bind(6, r.origin).bind(7, r.created_unix_s);
+      if (s.step() != SQLITE_DONE) return std::string("insert rule base: ") + s.error();
+    }
+    for (const RuleActivationRecord& r : b.insert_rule_activations) {
+      Statement s(writer_db,
+                  "INSERT INTO rule_activations (version, source, activated_by, activated_unix_s, report_json) "
+                  "VALUES (?,?,?,?,?)");
+      s.bind(1, r.version).bind(2, r.source).bind(3, r.activated_by).bind(4, r.activated_unix_s).bind(5, r.report_json);
+      if (s.step() != SQLITE_DONE) return std::string("insert rule activation: ") + s.error();
+    }
+    for (const RuleSwitchRecord& r : b.insert_rule_switches) {
+      Statement s(writer_db, "INSERT OR REPLACE INTO rule_switches (session_id, from_n, version) VALUES (?,?,?)");
+      s.bind(1, r.session_id).bind(2, r.from_n).bind(3, r.version);
+      if (s.step() != SQLITE_DONE) return std::string("insert rule switch: ") + s.error();
+    }
+    return "";
+  }
+
+  void writer_loop() {
+    for (;;) {
+      std::vector<std::unique_ptr<Pending>> group;
+      {
+        std::unique_lock lock(queue_mutex);
+        queue_cv.wait(lock, [&] { return stopping || !queue.empty(); });
+        if (queue.empty()) return;  // stopping and drained
+        while (!queue.empty() && static_cast<int>(group.size()) < options.max_group) {
+          group.push_back(std::move(queue.front()));
+          queue.pop_front();
+        }
+      }
+      std::vector<std::string> results(group.size());
+      const auto begun = std::chrono::steady_clock::now();
+      if (std::string error = run("BEGIN IMMEDIATE"); !error.empty()) {
+        for (auto& p : group) p->done.set_value("begin: " + error);
+        continue;
+      }
+      for (std::size_t i = 0; i < group.size(); ++i) {
+        run("SAVEPOINT batch");
+        results[i] = apply(group[i]->batch);
+        if (!results[i].empty()) run("ROLLBACK TO batch");
+        run("RELEASE batch");
+      }
+      if (std::string error = run("COMMIT"); !error.empty()) {
+        run("ROLLBACK");
+        for (auto& r : results)
+          if (r.empty()) r = "commit: " + error;
+      }
+      {
+        const auto committed = std::chrono::steady_clock::now();
+        std::lock_guard lock(queue_mutex);
+        ++stats.commits;
+        stats.batches += group.size();
+        stats.commit.observe(std::chrono::duration<double>(committed - begun).count());
+        for (const auto& p : group) stats.wait.observe(std::chrono::duration<double>(committed - p->queued_at).count());
+      }
+      for (const auto& p : group)  // before anyone is told: a revoked key is refused from now on
+        if (!p->batch.insert_keys.empty() || !p->batch.revoke_keys.empty()) {
+          clear_key_cache();
+          break;
+        }
+      for (std::size_t i = 0; i < group.size(); ++i) group[i]->done.set_value(results[i]);
+    }
+  }
+};
+
+Storage::Storage(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Storage::~Storage() = default;
+
+std::unique_ptr<Storage> Storage::open(const StorageOptions& options, std::string& error) {
+  auto impl = std::make_unique<Impl>();
+  impl->options = options;
+  impl->writer_db = open_connection(options.path, options.synchronous_full, error);
+  if (!impl->writer_db) return nullptr;
+  if (!impl->migrate(options.migrate_to_version, error)) return nullptr;
+  impl->reader_db = open_connection(options.path, options.synchronous_full, error);
+  if (!impl->reader_db) return nullptr;
+  impl->checkpoint_db = open_connection(options.path, options.synchronous_full, error);
+  if (!impl->checkpoint_db) return nullptr;
+  // The writer keeps more of the tree in memory (16 MB instead of 2 MB) and leaves checkpoints to
+  // the checkpointer (its WAL hook replaces SQLite's auto-checkpoint).
+  if (!exec(impl->writer_db, "PRAGMA cache_size=-16384", error)) return nullptr;
+  Impl* raw = impl.get();
+  sqlite3_wal_hook(impl->writer_db, &Impl::wal_hook, raw);
+  impl->checkpointer = std::thread([raw] { raw->checkpoint_loop(); });
+  impl->writer = std::thread([raw] { raw->writer_loop(); });
+  return std::unique_ptr<Storage>(new Storage(std::move(impl)));
+}
+
+std::string Storage::write(WriteBatch batch) {
+  auto pending = std::make_unique<Impl::Pending>();
+  pending->batch = std::move(batch);
+  auto done = pending->done.get_future();
+  {
+    std::lock_guard lock(impl_->queue_mutex);
+    if (impl_->stopping) return "storage is shutting down";
+    impl_->queue.push_back(std::move(pending));
+  }
+  impl_->queue_cv.notify_one();
+  return done.get();
+}
+
+WriterStats Storage::writer_stats() {
+  std::lock_guard lock(impl_->queue_mutex);
+  return impl_->stats;
+}
+
+int Storage::schema_version() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT COALESCE(MAX(version), 0) FROM schema_migrations");
+  return s.step() == SQLITE_ROW ? static_cast<int>(s.integer(0)) : 0;
+}
+
+bool Storage::ping() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT COUNT(*) FROM sessions WHERE 0");
+  return s.ok() && s.step() == SQLITE_ROW;
+}
+
+std::optional<SessionRecord> Storage::session(const std::string& id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE id = ?").c_str());
+  s.bind(1, id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return read_session(s);
+}
+
+std::vector<SessionRecord> Storage::sessions(const std::string& user, const std::string& state,
+                                             const std::string& after_id, int limit) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kSessionColumns +
+               " FROM sessions WHERE (?1 = '' OR user_name = ?1) AND (?2 = '' OR state = ?2) AND id > ?3 "
+               "ORDER BY id LIMIT ?4")
+                  .c_str());
+  s.bind(1, user).bind(2, state).bind(3, after_id).bind(4, limit);
+  std::vector<SessionRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_session(s));
+  return out;
+}
+
+std::vector<SessionRecord> Storage::open_sessions() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE state = 'open' ORDER BY id").c_str());
+  std::vector<SessionRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_session(s));
+  return out;
+}
+
+std::vector<EpochRecord> Storage::epochs(const std::string& session_id, std::int64_t after_n,
+                                         std::optional<double> from_t_s, std::optional<double> to_t_s,
+                                         std::int64_t limit) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kEpochColumns +
+               " FROM epochs WHERE session_id = ?1 AND n > ?2 AND (?3 IS NULL OR t_s >= ?3) AND (?4 IS NULL OR t_s <= ?4) "
+               "ORDER BY n LIMIT ?5")
+                  .c_str());
+  s.bind(1, session_id).bind(2, after_n).bind(3, from_t_s).bind(4, to_t_s).bind(5, limit);
+  std::vector<EpochRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_epoch(s));
+  return out;
+}
+
+std::optional<EpochRecord> Storage::epoch_by_seq(const std::string& session_id, std::int64_t seq) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kEpochColumns + " FROM epochs WHERE session_id = ? AND seq = ?").c_str());
+  s.bind(1, session_id).bind(2, seq);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return read_epoch(s);
+}
+
+std::optional<KeyRecord> Storage::key_by_hash(const std::string& hash_hex) {
+  const auto now = std::chrono::steady_clock::now();
+  std::uint64_t generation;
+  {
+    std::lock_guard lock(impl_->key_cache_mutex);
+    generation = impl_->key_cache_generation;
+    auto it = impl_->key_cache.find(hash_hex);
+    if (it != impl_->key_cache.end() &&
+        std::chrono::duration<double>(now - it->second.read_at).count() < Impl::kKeyCacheTtl_s)
+      return it->second.record;
+  }
+  std::optional<KeyRecord> rec;
+  {
+    std::lock_guard lock(impl_->reader_mutex);
+    Statement s(impl_->reader_db, (std::string("SELECT ") + kKeyColumns + " FROM api_keys WHERE hash_hex = ?").c_str());
+    s.bind(1, hash_hex);
+    if (s.step() == SQLITE_ROW) rec = read_key(s);
+  }
+  std::lock_guard lock(impl_->key_cache_mutex);
+  if (generation != impl_->key_cache_generation) return rec;  // a key changed meanwhile: do not keep it
+  if (!rec) {
+    impl_->key_cache.erase(hash_hex);
+  } else {
+    if (impl_->key_cache.size() >= Impl::kKeyCacheMax) impl_->key_cache.clear();
+    impl_->key_cache[hash_hex] = Impl::CachedKey{*rec, now};
+  }
+  return rec;
+}
+
+std::vector<KeyRecord> Storage::keys() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kKeyColumns + " FROM api_keys ORDER BY created_unix_s, id").c_str());
+  std::vector<KeyRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_key(s));
+  return out;
+}
+
+int Storage::active_admin_keys() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT COUNT(*) FROM api_keys WHERE role = 'admin' AND revoked_unix_s IS NULL");
+  return s.step() == SQLITE_ROW ? static_cast<int>(s.integer(0)) : 0;
+}
+
+std::optional<BuildingRecord> Storage::building(const std::string& id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT id, name, default_floor_height_m, created_unix_s FROM buildings WHERE id = ?");
+  s.bind(1, id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  BuildingRecord b{s.text(0), s.text(1), s.real(2), s.real(3), {}};
+  b.levels = read_levels(impl_->reader_db, b.id);
+  return b;
+}
+
+std::vector<BuildingRecord> Storage::buildings() {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              "SELECT id, name, default_floor_height_m, created_unix_s FROM buildings ORDER BY created_unix_s, id");
+  std::vector<BuildingRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(BuildingRecord{s.text(0), s.text(1), s.real(2), s.real(3), {}});
+  for (BuildingRecord& b : out) b.levels = read_levels(impl_->reader_db, b.id);
+  return out;
+}
+
+std::vector<CharacteristicRecord> Storage::characteristics(const std::string& building_id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kCharacteristicColumns +
+                                 " FROM characteristics WHERE building_id = ? ORDER BY created_unix_s DESC, rowid DESC")
+                                    .c_str());
+  s.bind(1, building_id);
+  std::vector<CharacteristicRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_characteristic(s));
+  return out;
+}
+
+std::optional<CharacteristicRecord> Storage::active_characteristic(const std::string& building_id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kCharacteristicColumns +
+                                 " FROM characteristics WHERE building_id = ? AND active = 1")
+                                    .c_str());
+  s.bind(1, building_id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return read_characteristic(s);
+}
+
+std::optional<RuleBaseRecord> Storage::rule_base(const std::string& version) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              "SELECT version, prefilter, files_json, tests_json, source, origin, created_unix_s FROM rule_bases "
+              "WHERE version = ?");
+  s.bind(1, version);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return RuleBaseRecord{s.text(0), s.text(1), s.text(2), s.text(3), s.text(4), s.text(5), s.real(6)};
+}
+
+std::vector<RuleActivationRecord> Storage::rule_activations(int limit) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              "SELECT n, version, source, activated_by, activated_unix_s, report_json FROM rule_activations "
+              "ORDER BY n DESC LIMIT ?");
+  s.bind(1, static_cast<std::int64_t>(limit));
+  std::vector<RuleActivationRecord> out;
+  while (s.step() == SQLITE_ROW)
+    out.push_back(RuleActivationRecord{s.integer(0), s.text(1), s.text(2), s.text(3), s.real(4), s.text(5)});
+  return out;
+}
+
+std::vector<RuleSwitchRecord> Storage::rule_switches(const std::string& session_id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT session_id, from_n, version FROM rule_switches WHERE session_id = ? ORDER BY from_n");
+  s.bind(1, session_id);
+  std::vector<RuleSwitchRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(RuleSwitchRecord{s.text(0), s.integer(1), s.text(2)});
+  return out;
+}
+
+std::optional<CampaignRecord> Storage::campaign(const std::string& id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              "SELECT id, building_id, created_unix_s, readings_json FROM calibration_campaigns WHERE id = ?");
+  s.bind(1, id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return CampaignRecord{s.text(0), s.text(1), s.real(2), s.text(3)};
+}
+
+}  // namespace wikaf::app

@@ -1,0 +1,2 @@
+# Offline tools over recorded walks.
+add_subdirectory(eval)

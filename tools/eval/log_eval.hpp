@@ -1,0 +1,98 @@
+#pragma once
+// `wikaf eval LOG...`: recorded smartphone walks (GetSensorData logs, e.g. the IPIN 2023 Track 3
+// dev set) through the in-process engine, scored with the competition's metric beside two
+// baselines (raw GNSS, steps and heading alone). Deterministic: no clocks, no threads.
+//
+// Per log: parse -> adapt to epochs (the first landmark is the start anchor) -> engine::Session
+// (local frame origin at the anchor, history kept for the RTS smoother) plus an engine::FloorTracker
+// fed the same pressures (known floor = the anchor's floor at the start) -> rows (live filter and
+// RTS-smoothed) -> landmark errors.
+#include <cstddef>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "clients/import/getsensordata.hpp"
+#include "clients/import/ipin_score.hpp"
+#include "clients/import/phone_adapter.hpp"
+#include "engine/device_profile.hpp"
+#include "engine/prefilter.hpp"
+#include "engine/session.hpp"
+
+namespace wikaf::app {
+
+struct LogEvalOptions {
+  engine::MotionModelKind motion_model = engine::MotionModelKind::causal;
+  engine::DeviceProfile profile = engine::DeviceProfile::phone;
+  double epoch_rate_hz = 2.0;
+  bool drop_no_satellite_fixes = false;  ///< drop SatInUse = 0 fixes in the adapter
+};
+
+
+/// One output row: the competition columns plus the filter's 1-sigma and mode.
+struct TrackRow {
+  double t_s = 0.0;
+  double lat_deg = 0.0, lon_deg = 0.0;
+  int floor = 0;
+  double sigma_m = 0.0;
+  std::string mode;
+};
+
+/// Per-epoch filter state for diagnosis (`<log>.trace.csv`).
+struct TraceRow {
+  double t_s = 0.0;
+  double east_m = 0.0, north_m = 0.0, sigma_m = 0.0;
+  double speed_mps = 0.0, speed_sigma_mps = 0.0;
+  double heading_deg = 0.0, heading_sigma_deg = 0.0;
+  double step_scale = 1.0;
+  double offset_deg[2] = {0.0, 0.0};
+  double bias_e_m = 0.0, bias_n_m = 0.0;
+  double bias_sigma_pred_m = 0.0, bias_sigma_m = 0.0;  ///< east bias 1-sigma before / after the epoch's updates
+  std::optional<double> compass_deg[2];
+  long long steps_in_epoch = 0;
+  std::optional<double> step_length_m;
+  bool standstill = false;
+  std::string steps_status;       ///< the steps reading's update status ("" if none)
+  std::string gnss_status;        ///< "" (no fix), "applied", "gated", "rejected", ...
+  double gnss_accuracy_m = 0.0;
+  double gnss_innovation_e_m = 0.0, gnss_innovation_n_m = 0.0;  ///< fix - predicted (pos + bias)
+  double gnss_error_m = -1.0;     ///< fix vs. interpolated ground truth (-1 outside the landmarks)
+  double est_error_m = -1.0;      ///< estimate vs. interpolated ground truth
+  std::string mode;
+};
+
+struct LogEvalResult {
+  std::string name;                       ///< the log's file name without extension
+  import::PhoneInfo phone;
+  std::vector<import::Landmark> landmarks;
+  std::vector<import::GnssSample> gnss;   ///< the log's fixes (deduplicated)
+  std::vector<bool> gnss_rejected;        ///< per fix: put into an epoch and not used by the filter
+  std::vector<TrackRow> live;             ///< one per epoch from the first landmark to the last
+  std::vector<TrackRow> smoothed;
+  std::vector<TraceRow> trace;
+  std::vector<import::EstimateRow> gnss_baseline, pdr_baseline;
+  import::WalkScore live_score, smoothed_score, gnss_score, pdr_score;
+  std::size_t epochs = 0;
+  std::size_t fixes_used = 0, fixes_offered = 0;
+  int resets = 0;
+  int floor_transitions = 0;
+};
+
+/// Evaluates one log. nullopt (and error) when the log cannot be read or has no landmarks.
+std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path, const engine::Prefilter& prefilter,
+                                          const LogEvalOptions& options, std::string& error);
+
+/// Writes rows as CSV: t,lat,lon,floor,sigma_m,mode. false (and error) if the file cannot be written.
+bool write_track_csv(const std::filesystem::path& path, const std::vector<TrackRow>& rows, std::string& error);
+bool write_trace_csv(const std::filesystem::path& path, const std::vector<TraceRow>& rows, std::string& error);
+
+std::vector<import::EstimateRow> to_estimate_rows(const std::vector<TrackRow>& rows);
+
+/// The log's name for output files: file name without its extension.
+std::string log_name(const std::filesystem::path& log_path);
+
+/// The data citation printed with the results.
+const char* ipin2023_citation();
+
+}  // namespace wikaf::app
