@@ -118,6 +118,14 @@ std::string utf8_clean(const std::string& in) {
 }
 }  // namespace
 
+HttpResponse problem(const ApiProblem& p) {
+  HttpResponse res = problem(p.status, p.code, p.detail);
+  if (!p.www_authenticate.empty()) res.headers.emplace_back("WWW-Authenticate", p.www_authenticate);
+  if (p.retry_after_s)
+    res.headers.emplace_back("Retry-After", std::to_string(static_cast<long long>(std::ceil(*p.retry_after_s))));
+  return res;
+}
+
 HttpResponse problem(int status, const std::string& code, const std::string& detail,
                      const std::vector<std::pair<std::string, std::string>>& errors) {
   std::vector<std::pair<std::string, std::string>> clean;
@@ -126,25 +134,9 @@ HttpResponse problem(int status, const std::string& code, const std::string& det
                       encode_problem(status, code, title_of(status), utf8_clean(detail), clean), {}};
 }
 
-std::optional<double> RateLimiter::take(const std::string& key) {
-  const auto now = std::chrono::steady_clock::now();
-  std::lock_guard lock(mutex_);
-  auto [it, fresh] = buckets_.try_emplace(key, Bucket{burst_, now});
-  Bucket& b = it->second;
-  if (!fresh) {
-    b.tokens = std::min(burst_, b.tokens + rate_ * std::chrono::duration<double>(now - b.last).count());
-    b.last = now;
-  }
-  if (b.tokens >= 1.0) {
-    b.tokens -= 1.0;
-    return std::nullopt;
-  }
-  return (1.0 - b.tokens) / rate_;
-}
-
-RestApi::RestApi(Storage& storage, SessionManager& sessions, Metrics& metrics, RestApiOptions options)
-    : storage_(storage), sessions_(sessions), metrics_(metrics), options_(options),
-      limiter_(options.rate_per_s, options.rate_burst) {}
+RestApi::RestApi(Storage& storage, SessionManager& sessions, Metrics& metrics, AccessPolicy& policy,
+                 RestApiOptions options)
+    : storage_(storage), sessions_(sessions), metrics_(metrics), policy_(policy), options_(options) {}
 
 const std::vector<RestApi::Route>& RestApi::routes() {
   static const std::vector<Route> all = {
@@ -201,48 +193,20 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
   const auto t0 = std::chrono::steady_clock::now();
   HttpResponse res;
   std::optional<Principal> principal;
-  [&] {
-    for (const char* name : {"key", "api_key", "apikey", "access_token", "token"}) {
-      if (req.query_value(name)) {
-        res = problem(400, "key_in_url", "keys are accepted in the Authorization: Bearer header only");
-        return;
-      }
-    }
-    if (route.access == Access::public_) {
-      res = (this->*route.handler)(req, nullptr);
-      return;
-    }
-    const std::string auth = req.header("authorization");
-    if (auth.rfind("Bearer ", 0) != 0 || auth.size() <= 7) {
-      res = problem(401, "unauthenticated", "an Authorization: Bearer key is required");
-      res.headers.emplace_back("WWW-Authenticate", "Bearer");
-      return;
-    }
-    principal = verify_key(storage_, auth.substr(7));
-    if (!principal) {
-      res = problem(401, "invalid_key", "the key is unknown or revoked");
-      res.headers.emplace_back("WWW-Authenticate", "Bearer error=\"invalid_token\"");
-      return;
-    }
-    if (auto wait_s = limiter_.take(principal->key_id)) {
-      metrics_.add_rate_limited();
-      res = problem(429, "rate_limited", "too many requests for this key");
-      res.headers.emplace_back("Retry-After", std::to_string(static_cast<long long>(std::ceil(*wait_s))));
-      return;
-    }
-    bool allowed = principal->is("admin");
-    switch (route.access) {
-      case Access::reader: allowed = allowed || principal->is("operator") || principal->is("device"); break;
-      case Access::writer: allowed = allowed || principal->is("device"); break;
-      case Access::operator_: allowed = allowed || principal->is("operator"); break;
-      default: break;
-    }
-    if (!allowed) {
-      res = problem(403, "forbidden", "a " + principal->role + " key may not " + req.method + " " + route.pattern);
-      return;
-    }
-    res = (this->*route.handler)(req, &*principal);
-  }();
+  std::optional<ApiProblem> refused = AccessPolicy::key_in_url([&](const std::string& name) {
+    return req.query_value(name).has_value();
+  });
+  if (!refused && route.access != Access::public_) {
+    refused = policy_.authenticate_header(req.header("authorization"), principal);
+    if (!refused) refused = policy_.take_token(*principal);
+    if (!refused)
+      refused = AccessPolicy::require(*principal, route.access,
+                                      "a " + principal->role + " key may not " + req.method + " " + route.pattern);
+  }
+  if (refused)
+    res = problem(*refused);
+  else
+    res = (this->*route.handler)(req, principal ? &*principal : nullptr);
   const double duration_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   metrics_.observe_request(route.pattern, req.method, res.status, duration_s);
   if (options_.log_requests)
@@ -287,13 +251,8 @@ std::optional<SessionRecord> RestApi::visible_session(const HttpRequest& req, co
     out = problem(404, "session_not_found", "no session " + id);
     return std::nullopt;
   }
-  const bool mine = rec->user == p.user;
-  if (p.is("device") && !mine) {
-    out = problem(403, "not_owner", "session " + id + " belongs to another user");
-    return std::nullopt;
-  }
-  if (write && p.is("operator")) {
-    out = problem(403, "forbidden", "operator keys are read-only");
+  if (auto refused = AccessPolicy::may_use_session(p, *rec, write)) {
+    out = problem(*refused);
     return std::nullopt;
   }
   return rec;

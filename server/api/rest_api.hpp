@@ -1,6 +1,7 @@
 #pragma once
-// REST API v1: the routes, their access rules, problem responses, rate limiting and metrics,
-// installed on an HttpServer (transport-neutral: no httplib types here).
+// REST API v1: the routes and their access rules (checked by the AccessPolicy shared with the
+// WebSocket front end), problem responses and metrics, installed on an HttpServer
+// (transport-neutral: no httplib types here).
 //
 // Access: /livez, /readyz, /metrics are public. A device key reaches its own user's sessions;
 // an operator key reads every session; an admin key does everything, including keys and deletion.
@@ -12,6 +13,7 @@
 #include <string>
 #include <unordered_map>
 
+#include "server/api/access_policy.hpp"
 #include "server/transport/http_server.hpp"
 #include "server/app/keys.hpp"
 #include "server/obs/metrics.hpp"
@@ -22,38 +24,19 @@ namespace wikaf::app {
 
 struct RestApiOptions {
   std::size_t max_batch_epochs = 10000;
-  double rate_per_s = 100.0;   ///< token bucket per key
-  double rate_burst = 200.0;
   bool log_requests = true;
-};
-
-/// A token bucket per key: rate tokens per second up to burst.
-class RateLimiter {
- public:
-  RateLimiter(double rate_per_s, double burst) : rate_(rate_per_s), burst_(burst) {}
-  /// Takes a token; if none is left returns the seconds until one will be.
-  std::optional<double> take(const std::string& key);
-
- private:
-  struct Bucket {
-    double tokens;
-    std::chrono::steady_clock::time_point last;
-  };
-  double rate_, burst_;
-  std::mutex mutex_;
-  std::unordered_map<std::string, Bucket> buckets_;
 };
 
 class RestApi {
  public:
-  RestApi(Storage& storage, SessionManager& sessions, Metrics& metrics, RestApiOptions options);
+  /// policy: the key checks, roles and rate limit, shared with the WebSocket front end.
+  RestApi(Storage& storage, SessionManager& sessions, Metrics& metrics, AccessPolicy& policy, RestApiOptions options);
   /// Registers every route and the fallback (404/405/413/500 as problems).
   void install(HttpServer& server);
   /// The routes of the API as (method, pattern), the same list install() registers.
   static std::vector<std::pair<std::string, std::string>> route_table();
 
  private:
-  enum class Access { public_, reader, writer, operator_, admin };
   using Handler = HttpResponse (RestApi::*)(const HttpRequest&, const Principal*);
   struct Route {
     const char* method;
@@ -96,11 +79,12 @@ class RestApi {
   Storage& storage_;
   SessionManager& sessions_;
   Metrics& metrics_;
+  AccessPolicy& policy_;
   RestApiOptions options_;
-  RateLimiter limiter_;
 };
 
 /// A problem+json response.
+HttpResponse problem(const ApiProblem& p);
 HttpResponse problem(int status, const std::string& code, const std::string& detail,
                      const std::vector<std::pair<std::string, std::string>>& errors = {});
 

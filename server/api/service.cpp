@@ -21,6 +21,7 @@ struct Service::Impl {
   std::unique_ptr<RuleBases> rules;
   std::unique_ptr<SessionManager> sessions;
   Metrics metrics;
+  std::unique_ptr<AccessPolicy> policy;  ///< shared by the REST API and the WebSocket front end
   std::unique_ptr<RestApi> api;
   std::unique_ptr<HttpServer> http;
   std::unique_ptr<WsServer> ws;
@@ -73,9 +74,9 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   impl->metrics.set_histogram("wikaf_storage_write_wait_seconds",
                               "Writes (one per request or message), queued to committed.",
                               writer_histogram(&WriterStats::wait));
-  impl->api = std::make_unique<RestApi>(
-      *impl->storage, *impl->sessions, impl->metrics,
-      RestApiOptions{config.max_batch_epochs, config.rate_per_s, config.rate_burst, true});
+  impl->policy = std::make_unique<AccessPolicy>(*impl->storage, impl->metrics, config.rate_per_s, config.rate_burst);
+  impl->api = std::make_unique<RestApi>(*impl->storage, *impl->sessions, impl->metrics, *impl->policy,
+                                        RestApiOptions{config.max_batch_epochs, true});
   HttpServerOptions ho;
   ho.host = config.listen_host;
   ho.port = config.listen_port;
@@ -97,7 +98,7 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
     wo.threads = 2;
     wo.worker_threads = config.ws_workers;
     wo.max_message_bytes = config.max_body_bytes;
-    impl->ws = std::make_unique<WsServer>(wo, *impl->storage, *impl->sessions, impl->metrics);
+    impl->ws = std::make_unique<WsServer>(wo, *impl->storage, *impl->sessions, impl->metrics, *impl->policy);
     if (impl->ws->bind(error) < 0) return nullptr;
     WsServer* ws = impl->ws.get();
     impl->sessions->set_listener([ws](const std::string& id, const std::string& user, const std::string& estimate) {

@@ -1,6 +1,8 @@
 // Boost.Beast behind WsServer / WsClient: the only file that includes Beast.
 #include "server/api/ws_server.hpp"
 
+#include <cmath>
+#include <cstdio>
 #include <boost/asio/connect.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/strand.hpp>
@@ -19,6 +21,7 @@
 #include "server/codec/api_json.hpp"
 #include "server/app/crypto.hpp"
 #include "server/codec/json_codec.hpp"
+#include "server/api/access_policy.hpp"
 #include "server/app/keys.hpp"
 #include "server/obs/log.hpp"
 
@@ -57,6 +60,17 @@ std::string error_message(int status, const std::string& code, const std::string
          ",\"detail\":" + json_quote(detail) + "}";
 }
 
+/// A refusal of the AccessPolicy as an error message; a 429 says when to try again.
+std::string error_message(const ApiProblem& p) {
+  std::string m = error_message(p.status, p.code, p.detail);
+  if (p.retry_after_s) {
+    char wait[32];  // milliseconds, rounded up
+    std::snprintf(wait, sizeof wait, "%.3f", std::ceil(*p.retry_after_s * 1e3) / 1e3);
+    m.insert(m.size() - 1, ",\"retry_after_s\":" + std::string(wait));
+  }
+  return m;
+}
+
 }  // namespace
 
 class WsConnection;
@@ -66,6 +80,7 @@ struct WsServer::Impl : std::enable_shared_from_this<WsServer::Impl> {
   Storage& storage;
   SessionManager& sessions;
   Metrics& metrics;
+  AccessPolicy& policy;
   net::io_context ioc;
   tcp::acceptor acceptor{ioc};
   std::vector<std::thread> threads;
@@ -77,8 +92,8 @@ struct WsServer::Impl : std::enable_shared_from_this<WsServer::Impl> {
   std::mutex subscribers_mutex;
   std::list<std::weak_ptr<WsConnection>> subscribers;
 
-  Impl(WsServerOptions o, Storage& st, SessionManager& se, Metrics& m)
-      : options(std::move(o)), storage(st), sessions(se), metrics(m) {}
+  Impl(WsServerOptions o, Storage& st, SessionManager& se, Metrics& m, AccessPolicy& p)
+      : options(std::move(o)), storage(st), sessions(se), metrics(m), policy(p) {}
   void do_accept();
 };
 
@@ -120,18 +135,14 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       return;
     }
     // A key in the URL (it would end up in proxies' and browsers' logs): refused, as over HTTP.
-    const std::string target(request_.target());
-    for (const char* name : {"key=", "api_key=", "apikey=", "access_token=", "token="}) {
-      const auto at = target.find(name);
-      if (at != std::string::npos && at > 0 && (target[at - 1] == '?' || target[at - 1] == '&')) {
-        auto res = std::make_shared<http::response<http::string_body>>(http::status::bad_request, request_.version());
-        res->set(http::field::content_type, "application/problem+json");
-        res->set(http::field::connection, "close");
-        res->body() = encode_problem(400, "key_in_url", "Bad Request", "keys are accepted in the Authorization: Bearer header only");
-        res->prepare_payload();
-        http::async_write(beast::get_lowest_layer(ws_), *res, [self = shared_from_this(), res](beast::error_code, std::size_t) {});
-        return;
-      }
+    if (auto refused = AccessPolicy::key_in_target(std::string(request_.target()))) {
+      auto res = std::make_shared<http::response<http::string_body>>(http::status::bad_request, request_.version());
+      res->set(http::field::content_type, "application/problem+json");
+      res->set(http::field::connection, "close");
+      res->body() = encode_problem(refused->status, refused->code, "Bad Request", refused->detail);
+      res->prepare_payload();
+      http::async_write(beast::get_lowest_layer(ws_), *res, [self = shared_from_this(), res](beast::error_code, std::size_t) {});
+      return;
     }
     const auto auth = request_[http::field::authorization];
     if (auth.starts_with("Bearer ")) {
@@ -197,9 +208,11 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       session_id_.clear();
       return error_message(401, "invalid_key", "the key is unknown or revoked");
     }
+    // Every message of a key takes a token from the bucket its REST requests use.
+    if (auto refused = server_->policy.take_token(*principal_)) return error_message(*refused);
     if (type == "subscribe") {
-      if (!principal_->is("operator") && !principal_->is("admin"))
-        return error_message(403, "forbidden", "only operator and admin keys may subscribe");
+      if (auto refused = AccessPolicy::require(*principal_, Access::operator_, "only operator and admin keys may subscribe"))
+        return error_message(*refused);
       if (!subscribed_) {
         subscribed_ = true;
         std::lock_guard lock(server_->subscribers_mutex);
@@ -211,9 +224,7 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       const std::string& id = m.session_id;
       auto rec = server_->storage.session(id);
       if (!rec) return error_message(404, "session_not_found", "no session " + id);
-      if (principal_->is("operator")) return error_message(403, "forbidden", "operator keys are read-only");
-      if (principal_->is("device") && rec->user != principal_->user)
-        return error_message(403, "not_owner", "session " + id + " belongs to another user");
+      if (auto refused = AccessPolicy::may_use_session(*principal_, *rec, true)) return error_message(*refused);
       if (rec->state != "open") return error_message(409, "session_closed", "session " + id + " is closed");
       session_id_ = id;
       explain_ = m.explain;
@@ -253,7 +264,8 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
 
   /// Verifies a presented key; keeps its hash so that a revocation reaches open connections.
   std::optional<Principal> authenticate(const std::string& presented) {
-    auto p = verify_key(server_->storage, presented);
+    std::optional<Principal> p;
+    server_->policy.authenticate_key(presented, p);
     key_hash_ = p ? sha256_hex(presented) : std::string();
     return p;
   }
@@ -291,8 +303,9 @@ void WsServer::Impl::do_accept() {
   });
 }
 
-WsServer::WsServer(WsServerOptions options, Storage& storage, SessionManager& sessions, Metrics& metrics)
-    : impl_(std::make_shared<Impl>(std::move(options), storage, sessions, metrics)) {}
+WsServer::WsServer(WsServerOptions options, Storage& storage, SessionManager& sessions, Metrics& metrics,
+                   AccessPolicy& policy)
+    : impl_(std::make_shared<Impl>(std::move(options), storage, sessions, metrics, policy)) {}
 
 WsServer::~WsServer() { stop(); }
 

@@ -11,10 +11,14 @@
 //   {"type":"subscribe"} (operator, admin): every new estimate of every session is pushed as
 //                                                                 {"type":"live","session_id":...,"estimate":{...}}
 //   errors: {"type":"error","status":409,"code":"time_backwards","detail":"..."}; the connection stays.
+//   Each message of an authenticated connection takes a token from its key's bucket, the one its
+//   REST requests use (--rate-per-s, --rate-burst): when it is empty the message is not handled and
+//   the answer is {"type":"error","status":429,"code":"rate_limited",...,"retry_after_s":0.01}.
 #include <cstddef>
 #include <memory>
 #include <string>
 
+#include "server/api/access_policy.hpp"
 #include "server/obs/metrics.hpp"
 #include "server/app/session_manager.hpp"
 #include "server/store/storage.hpp"
@@ -33,7 +37,8 @@ struct WsServerOptions {
 
 class WsServer {
  public:
-  WsServer(WsServerOptions options, Storage& storage, SessionManager& sessions, Metrics& metrics);
+  /// policy: the key checks, roles and rate limit, shared with the REST API.
+  WsServer(WsServerOptions options, Storage& storage, SessionManager& sessions, Metrics& metrics, AccessPolicy& policy);
   ~WsServer();
   WsServer(const WsServer&) = delete;
   WsServer& operator=(const WsServer&) = delete;

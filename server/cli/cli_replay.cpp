@@ -113,6 +113,12 @@ HttpClientResponse call(const ReplayOptions& o, const std::string& method, const
                    {{"Authorization", "Bearer " + o.key}}, 60.0);
 }
 
+/// A WebSocket answer that the key's rate limit refused (the epoch was not handled), and its wait.
+bool is_rate_limited(const std::string& reply) {
+  return json_string_member(reply, "type") == "error" && json_string_member(reply, "code") == "rate_limited";
+}
+double retry_after_s(const std::string& reply) { return std::atof(json_member(reply, "retry_after_s").c_str()); }
+
 /// Waits until the epoch's time in the log (real time, scaled) has come.
 void pace(const ReplayOptions& o, std::chrono::steady_clock::time_point start, double t0_s, double t_s) {
   if (!o.realtime) return;
@@ -141,6 +147,10 @@ std::optional<std::vector<std::string>> send_epochs(const ReplayOptions& o, cons
     for (std::size_t i = 0; i < epochs.size(); ++i) {
       pace(o, start, t0, times[i]);
       if (!ws.send(epochs[i], error) || !ws.receive(reply, 30.0, error)) return std::nullopt;
+      for (int attempt = 0; is_rate_limited(reply) && attempt < 20; ++attempt) {  // the key's rate limit: wait
+        std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.001, retry_after_s(reply))));
+        if (!ws.send(epochs[i], error) || !ws.receive(reply, 30.0, error)) return std::nullopt;
+      }
       if (json_string_member(reply, "type") != "estimate") return error = "epoch " + std::to_string(i) + ": " + reply, std::nullopt;
       out.push_back(json_member(reply, "estimate"));
       progress.update(out.size());

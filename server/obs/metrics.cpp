@@ -49,7 +49,7 @@ std::string Metrics::render() const {
     << "# TYPE wikaf_epochs_processed_total counter\nwikaf_epochs_processed_total " << epochs_processed_.load() << "\n"
     << "# HELP wikaf_epochs_replayed_total Resent epochs answered from storage.\n"
     << "# TYPE wikaf_epochs_replayed_total counter\nwikaf_epochs_replayed_total " << epochs_replayed_.load() << "\n"
-    << "# HELP wikaf_rate_limited_total Requests refused with 429.\n"
+    << "# HELP wikaf_rate_limited_total Requests and WebSocket messages refused with 429 (the key's rate limit).\n"
     << "# TYPE wikaf_rate_limited_total counter\nwikaf_rate_limited_total " << rate_limited_.load() << "\n"
     << "# HELP wikaf_ws_messages_total WebSocket messages received.\n"
     << "# TYPE wikaf_ws_messages_total counter\nwikaf_ws_messages_total " << ws_messages_.load() << "\n";

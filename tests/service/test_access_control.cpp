@@ -99,6 +99,7 @@ TEST_F(AccessControlTest, GuessingAnotherUsersSessionIdsLeaksNothing) {
     tried += 3;
   }
   // Over WebSocket too: attaching to a guessed id never attaches.
+  int ws_rate_limited = 0;
   {
     RawSocket s(server_->ws_port());
     ASSERT_TRUE(ws_handshake(s, bob_));
@@ -109,13 +110,18 @@ TEST_F(AccessControlTest, GuessingAnotherUsersSessionIdsLeaksNothing) {
       ASSERT_EQ(ws_next_frame(s, payload, 5.0), 0x1);
       const json a = json::parse(payload, nullptr, false);
       EXPECT_EQ(a.value("type", ""), "error") << payload;
-      EXPECT_TRUE(a.value("status", 0) == 403 || a.value("status", 0) == 404) << payload;
+      const int status = a.value("status", 0);
+      EXPECT_TRUE(status == 403 || status == 404 || status == 429) << payload;
+      if (status == 429) ++ws_rate_limited;
       ++tried;
     }
-    // Not attached, so an epoch goes nowhere.
+    // The REST guesses used up bob's bucket, and his WebSocket messages take from the same one.
+    EXPECT_GT(ws_rate_limited, 0) << "guessing over the WebSocket is bounded by the same per-key rate limit";
+    // Not attached, so an epoch goes nowhere (or is refused by the rate limit before it is read).
     ASSERT_TRUE(s.send_all(ws_frame(0x1, walk_epochs_json()[20])));
     ASSERT_EQ(ws_next_frame(s, payload, 5.0), 0x1);
-    EXPECT_EQ(json::parse(payload).value("code", ""), "not_attached");
+    const std::string code = json::parse(payload).value("code", "");
+    EXPECT_TRUE(code == "not_attached" || code == "rate_limited") << payload;
   }
   // Listing by user is for operators only.
   expect_no_leak(api_.call("GET", "/v1/sessions?user=alice", bob_), "list alice's sessions");

@@ -102,5 +102,34 @@ TEST_F(WebSocketTest, KeysAndRolesAreEnforced) {
   EXPECT_EQ(exchange(o, "not json").value("status", 0), 400);
 }
 
+TEST_F(WebSocketTest, MessagesTakeTokensFromTheKeysRestBucket) {
+  ServiceConfig c = test_config(dir_);
+  c.rate_per_s = 0.5;
+  c.rate_burst = 4;
+  service_.reset();
+  std::string error;
+  service_ = Service::start(c, error);
+  ASSERT_TRUE(service_) << error;
+  api_.port = service_->http_port();
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);  // token 1 (REST)
+  const auto epochs = walk_epochs_json();
+  WsClient device;
+  ASSERT_TRUE(device.connect("127.0.0.1", service_->ws_port(), "/v1/ws", alice, error)) << error;
+  EXPECT_EQ(receive(device).value("type", ""), "ready");
+  EXPECT_EQ(exchange(device, "{\"type\":\"attach\",\"session_id\":\"" + id + "\"}").value("type", ""), "attached");  // 2
+  EXPECT_EQ(exchange(device, epochs[0]).value("type", ""), "estimate");  // 3
+  EXPECT_EQ(api_.call("GET", "/v1/sessions/" + id, alice).status, 200);  // 4: the same bucket
+  const json refused = exchange(device, epochs[1]);
+  EXPECT_EQ(refused.value("status", 0), 429);
+  EXPECT_EQ(refused.value("code", ""), "rate_limited");
+  EXPECT_GT(refused.value("retry_after_s", 0.0), 0.0);
+  EXPECT_LE(refused.value("retry_after_s", 0.0), 2.0);
+  EXPECT_EQ(api_.call("GET", "/v1/sessions/" + id, alice).status, 429) << "the WebSocket emptied it for REST too";
+  // The refused epoch was not handled: the session holds one epoch.
+  const std::string bob = api_.make_key("operator", "bob");
+  EXPECT_EQ(json::parse(api_.call("GET", "/v1/sessions/" + id, bob).body).value("epochs", -1), 1);
+}
+
 }  // namespace
 }  // namespace wikaf::app
