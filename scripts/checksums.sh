@@ -4,6 +4,7 @@
 #   vienna-*        `wikaf eval` on seeds 1..20 (both models), the knowledge base and pass-through
 #   ipin-*          `wikaf eval LOG...` on the six IPIN dev walks: every estimates, smoothed and
 #                   trace CSV, and the printed scores, for both prefilters
+#   simulate-*      `wikaf simulate --seed 3`, its epochs and truth, and the engine's explained estimates
 #   fingerprints    `wikaf_dump_fingerprints rules/` (every epoch's verdicts, sigmas, flags, reasons)
 #   api-http/ws-*   `wikaf serve` on 127.0.0.1 (port 0, temporary database) and `wikaf replay` of
 #                   the six walks over HTTP batches and over the WebSocket: every estimates CSV
@@ -36,6 +37,8 @@ for pf in clips pass-through; do
     echo "ipin-$pf-$(basename "$f") $(sum < "$f")"
   done
 done
+echo "simulate-seed3 $("$wikaf" simulate --seed 3 2>&1 | sum)"
+echo "simulate-estimate-seed3 $("$wikaf" simulate --seed 3 --estimate --explain 2>&1 | sum)"
 echo "fingerprints $("$dump" "$here/rules" | sum)"
 
 # The service's answers: a real server, a device key, both transports.

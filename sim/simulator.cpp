@@ -75,150 +75,187 @@ GnssErrorSplit gnss_error_split(const GnssBehaviour& b) {
   return {white, std::sqrt(std::max(sigma_axis * sigma_axis - white * white, 0.0)), std::max(b.tau_s, 1e-3)};
 }
 
-std::vector<SimEpoch> simulate(const Scenario& s, const SimulationOptions& opt) {
-  std::vector<SimEpoch> out;
-  if (s.route.empty() || !(s.speed_mps > 0) || !(s.epoch_rate_hz > 0)) return out;
-  Rng rng(opt.seed);
-  const auto geometry = legs(s);
-  const double total_m = route_length_m(s);
-  const double dt = 1.0 / s.epoch_rate_hz;
-  const LocalFrame frame(s.origin.lat_deg, s.origin.lon_deg, s.origin.height_m);
+namespace {
 
-  // Magnetic disturbance events along the walk.
+/// One simulated walk, epoch by epoch. The random draws come in a fixed order (the disturbance
+/// schedule first, then per epoch: each receiver, each compass, each barometer, the steps), so a
+/// seed gives the same walk whichever errors are simulated.
+class WalkSimulator {
+ public:
+  WalkSimulator(const Scenario& s, const SimulationOptions& opt)
+      : s_(s),
+        opt_(opt),
+        rng_(opt.seed),
+        geometry_(legs(s)),
+        total_m_(route_length_m(s)),
+        dt_(1.0 / s.epoch_rate_hz),
+        frame_(s.origin.lat_deg, s.origin.lon_deg, s.origin.height_m) {
+    draw_disturbances();
+    next_step_at_m_ = std::max(0.2, rng_.normal(s.step_length_m, s.step_length_sd_m));
+    p_surface_hpa_ = pressure_at_hpa(opt.sea_level_pressure_hpa, s.origin.height_m, opt.temperature_c);
+    dp_dh_hpa_per_m_ = p_surface_hpa_ * 9.80665 * 0.0289644 / (8.31446 * (opt.temperature_c + 273.15));
+  }
+
+  std::vector<SimEpoch> run() {
+    std::vector<SimEpoch> out;
+    const int n = static_cast<int>(std::floor(total_m_ / s_.speed_mps / dt_)) + 1;
+    out.reserve(n);
+    for (int k = 0; k < n; ++k) out.push_back(epoch(k));
+    return out;
+  }
+
+ private:
   struct Disturbance {
     double start_t_s, duration_s, bias_rad;
   };
-  // The events (and the jumps below) are drawn whether or not they are simulated, so that a walk
-  // without them has the same GNSS noise and steps as the walk with them.
-  std::vector<Disturbance> disturbances;
-  if (s.disturbance_rate_per_100m > 0) {
+
+  /// Magnetic disturbance events along the walk. They (and the jumps) are drawn whether or not they
+  /// are simulated, so that a walk without them has the same GNSS noise and steps as the walk with
+  /// them.
+  void draw_disturbances() {
+    if (!(s_.disturbance_rate_per_100m > 0)) return;
     double d = 0.0;
     while (true) {
-      d += -std::log(1.0 - rng.uniform()) * 100.0 / s.disturbance_rate_per_100m;
-      if (d >= total_m) break;
-      const double sign = rng.bernoulli(0.5) ? 1.0 : -1.0;
-      disturbances.push_back({d / s.speed_mps, rng.uniform(s.disturbance_duration_min_s, s.disturbance_duration_max_s),
-                              sign * rng.uniform(s.disturbance_bias_min_rad, s.disturbance_bias_max_rad)});
+      d += -std::log(1.0 - rng_.uniform()) * 100.0 / s_.disturbance_rate_per_100m;
+      if (d >= total_m_) break;
+      const double sign = rng_.bernoulli(0.5) ? 1.0 : -1.0;
+      disturbances_.push_back({d / s_.speed_mps, rng_.uniform(s_.disturbance_duration_min_s, s_.disturbance_duration_max_s),
+                               sign * rng_.uniform(s_.disturbance_bias_min_rad, s_.disturbance_bias_max_rad)});
     }
-    if (!opt.magnetic_disturbances) disturbances.clear();
+    if (!opt_.magnetic_disturbances) disturbances_.clear();
   }
-  auto disturbance_at = [&](double t) {
+
+  double disturbance_at(double t) const {
     double b = 0.0;
-    for (const Disturbance& e : disturbances)
+    for (const Disturbance& e : disturbances_)
       if (t >= e.start_t_s && t <= e.start_t_s + e.duration_s) b += e.bias_rad * std::sin(kPi * (t - e.start_t_s) / e.duration_s);
     return b;
-  };
+  }
 
-  // Receiver error states (per axis), outlier state.
-  std::array<std::array<double, 2>, kSensorSlots> gm{};
-  std::array<bool, kSensorSlots> gm_started{};
-  std::array<int, kSensorSlots> jump_left{};
-  std::array<std::array<double, 2>, kSensorSlots> jump{};
-  // Compass low-pass states: of the disturbed heading, and of the disturbance alone.
-  std::array<double, kSensorSlots> lp_heading{}, lp_disturbance{};
-  std::array<bool, kSensorSlots> lp_started{};
-  // Steps.
-  double next_step_at_m = std::max(0.2, rng.normal(s.step_length_m, s.step_length_sd_m));
-  std::int64_t step_count = 0;
-  const double p_surface = pressure_at_hpa(opt.sea_level_pressure_hpa, s.origin.height_m, opt.temperature_c);
-  const double dp_dh = p_surface * 9.80665 * 0.0289644 / (8.31446 * (opt.temperature_c + 273.15));  // hPa per m
-
-  const int n = static_cast<int>(std::floor(total_m / s.speed_mps / dt)) + 1;
-  out.reserve(n);
-  for (int k = 0; k < n; ++k) {
+  SimEpoch epoch(int k) {
     SimEpoch se;
-    const double t = k * dt;
-    const double d = std::min(t * s.speed_mps, total_m);
+    const double t = k * dt_;
+    const double d = std::min(t * s_.speed_mps, total_m_);
     SimTruth& tr = se.truth;
     tr.t_s = t;
     tr.distance_m = d;
-    route_point(s, d, tr.y_east_m, tr.x_north_m, tr.heading_rad, tr.leg);
-    tr.gnss_class = class_at(s, tr.leg, d - geometry[tr.leg].start_m);
+    route_point(s_, d, tr.y_east_m, tr.x_north_m, tr.heading_rad, tr.leg);
+    tr.gnss_class = class_at(s_, tr.leg, d - geometry_[tr.leg].start_m);
     Epoch& e = se.epoch;
     e.t_s = t;
     e.seq = k;
-
-    for (int r = 0; r < kSensorSlots; ++r) {
-      const GnssBehaviour& b = s.gnss[static_cast<int>(tr.gnss_class)][r];
-      const GnssErrorSplit split = gnss_error_split(b);
-      const double white = split.white_sigma_m, gm_sigma = split.gm_sigma_m;
-      const double phi = std::exp(-dt / split.tau_s);
-      for (int a = 0; a < 2; ++a) {
-        if (!gm_started[r]) gm[r][a] = rng.normal(0.0, gm_sigma);
-        else gm[r][a] = phi * gm[r][a] + std::sqrt(1.0 - phi * phi) * gm_sigma * rng.normal();
-      }
-      gm_started[r] = true;
-      if (b.availability <= 0 || !rng.bernoulli(b.availability)) {
-        if (jump_left[r] > 0) --jump_left[r];
-        continue;
-      }
-      if (jump_left[r] == 0 && b.outlier_m > 0 && rng.bernoulli(b.outlier_rate)) {
-        const double dir = rng.uniform(-kPi, kPi);
-        jump[r] = {b.outlier_m * std::sin(dir), b.outlier_m * std::cos(dir)};
-        jump_left[r] = 1 + static_cast<int>(rng.uniform() * 3.0);
-      }
-      double ey = gm[r][0] + white * rng.normal(), ex = gm[r][1] + white * rng.normal();
-      if (jump_left[r] > 0) {
-        if (opt.gnss_outliers) {
-          ey += jump[r][0];
-          ex += jump[r][1];
-          tr.gnss_outlier_m[r] = std::hypot(jump[r][0], jump[r][1]);
-        }
-        --jump_left[r];
-      }
-      tr.gnss_delivered[r] = true;
-      const GeoPoint g = frame.to_geo(tr.y_east_m + ey, tr.x_north_m + ex, 0.0);
-      GnssFix f;
-      f.receiver = r;
-      f.lat_deg = g.lat_deg;
-      f.lon_deg = g.lon_deg;
-      f.height_m = g.height_m;  // to_geo gives the ellipsoidal height itself, origin included
-      f.accuracy_m = b.sigma_m;
-      const int cls = static_cast<int>(tr.gnss_class);
-      f.satellites = cls == 0 ? 9 : cls == 1 ? 7 : 5;
-      f.hdop = cls == 0 ? 1.0 : cls == 1 ? 1.7 : 3.2;
-      e.gnss.push_back(f);
-    }
-
+    for (int r = 0; r < kSensorSlots; ++r) gnss_fix(r, tr, e);
     const double bias = disturbance_at(t);
-    for (int c = 0; c < kSensorSlots; ++c) {
-      const CompassBehaviour& cb = s.compass[c];
-      const double target = tr.heading_rad + bias;
-      double reading_rad, disturbance_rad;
-      if (cb.lag_s > 0) {
-        const double g = 1.0 - std::exp(-dt / cb.lag_s);
-        if (!lp_started[c]) lp_heading[c] = target, lp_disturbance[c] = bias;
-        else {
-          lp_heading[c] = wrap_angle_rad(lp_heading[c] + g * wrap_angle_rad(target - lp_heading[c]));
-          lp_disturbance[c] += g * (bias - lp_disturbance[c]);
-        }
-        lp_started[c] = true;
-        reading_rad = lp_heading[c];
-        disturbance_rad = lp_disturbance[c];
-      } else {
-        reading_rad = target;
-        disturbance_rad = bias;
-      }
-      tr.compass_disturbance_rad[c] = disturbance_rad;
-      e.compass.push_back({c, wrap_angle_rad(reading_rad + cb.mounting_offset_rad + rng.normal(0.0, cb.sigma_rad)), {}});
-    }
-
-    const double drift_hpa = s.weather_drift_hpa_per_h * t / 3600.0;
+    for (int c = 0; c < kSensorSlots; ++c) compass_reading(c, bias, tr, e);
+    const double drift_hpa = s_.weather_drift_hpa_per_h * t / 3600.0;
     for (int b = 0; b < kSensorSlots; ++b) {
-      const double p = pressure_at_hpa(opt.sea_level_pressure_hpa, s.origin.height_m + tr.height_m, opt.temperature_c) +
-                       drift_hpa + dp_dh * rng.normal(0.0, s.barometer_sigma_m[b]);
-      e.pressure.push_back({b, p, opt.temperature_c});
+      const double p = pressure_at_hpa(opt_.sea_level_pressure_hpa, s_.origin.height_m + tr.height_m, opt_.temperature_c) +
+                       drift_hpa + dp_dh_hpa_per_m_ * rng_.normal(0.0, s_.barometer_sigma_m[b]);
+      e.pressure.push_back({b, p, opt_.temperature_c});
     }
-
-    while (d >= next_step_at_m) {
-      if (!rng.bernoulli(s.step_miss_rate)) ++step_count;
-      if (rng.bernoulli(s.step_extra_rate)) ++step_count;
-      next_step_at_m += std::max(0.2, rng.normal(s.step_length_m, s.step_length_sd_m));
+    while (d >= next_step_at_m_) {
+      if (!rng_.bernoulli(s_.step_miss_rate)) ++step_count_;
+      if (rng_.bernoulli(s_.step_extra_rate)) ++step_count_;
+      next_step_at_m_ += std::max(0.2, rng_.normal(s_.step_length_m, s_.step_length_sd_m));
     }
-    e.steps = StepReading{step_count, std::nullopt};
-    out.push_back(std::move(se));
+    e.steps = StepReading{step_count_, std::nullopt};
+    return se;
   }
-  return out;
+
+  /// Receiver r: its Gauss-Markov error moves on; if it delivers a fix this epoch, the fix (with a
+  /// jump of several epochs at the outlier rate) goes into e.
+  void gnss_fix(int r, SimTruth& tr, Epoch& e) {
+    const GnssBehaviour& b = s_.gnss[static_cast<int>(tr.gnss_class)][r];
+    const GnssErrorSplit split = gnss_error_split(b);
+    const double white = split.white_sigma_m, gm_sigma = split.gm_sigma_m;
+    const double phi = std::exp(-dt_ / split.tau_s);
+    for (int a = 0; a < 2; ++a) {
+      if (!gm_started_[r]) gm_[r][a] = rng_.normal(0.0, gm_sigma);
+      else gm_[r][a] = phi * gm_[r][a] + std::sqrt(1.0 - phi * phi) * gm_sigma * rng_.normal();
+    }
+    gm_started_[r] = true;
+    if (b.availability <= 0 || !rng_.bernoulli(b.availability)) {
+      if (jump_left_[r] > 0) --jump_left_[r];
+      return;
+    }
+    if (jump_left_[r] == 0 && b.outlier_m > 0 && rng_.bernoulli(b.outlier_rate)) {
+      const double dir = rng_.uniform(-kPi, kPi);
+      jump_[r] = {b.outlier_m * std::sin(dir), b.outlier_m * std::cos(dir)};
+      jump_left_[r] = 1 + static_cast<int>(rng_.uniform() * 3.0);
+    }
+    double ey = gm_[r][0] + white * rng_.normal(), ex = gm_[r][1] + white * rng_.normal();
+    if (jump_left_[r] > 0) {
+      if (opt_.gnss_outliers) {
+        ey += jump_[r][0];
+        ex += jump_[r][1];
+        tr.gnss_outlier_m[r] = std::hypot(jump_[r][0], jump_[r][1]);
+      }
+      --jump_left_[r];
+    }
+    tr.gnss_delivered[r] = true;
+    const GeoPoint g = frame_.to_geo(tr.y_east_m + ey, tr.x_north_m + ex, 0.0);
+    GnssFix f;
+    f.receiver = r;
+    f.lat_deg = g.lat_deg;
+    f.lon_deg = g.lon_deg;
+    f.height_m = g.height_m;  // to_geo gives the ellipsoidal height itself, origin included
+    f.accuracy_m = b.sigma_m;
+    const int cls = static_cast<int>(tr.gnss_class);
+    f.satellites = cls == 0 ? 9 : cls == 1 ? 7 : 5;
+    f.hdop = cls == 0 ? 1.0 : cls == 1 ? 1.7 : 3.2;
+    e.gnss.push_back(f);
+  }
+
+  /// Compass c: the disturbed heading through the compass's low-pass (its lag), its mounting
+  /// offset and noise.
+  void compass_reading(int c, double bias_rad, SimTruth& tr, Epoch& e) {
+    const CompassBehaviour& cb = s_.compass[c];
+    const double target = tr.heading_rad + bias_rad;
+    double reading_rad, disturbance_rad;
+    if (cb.lag_s > 0) {
+      const double g = 1.0 - std::exp(-dt_ / cb.lag_s);
+      if (!lp_started_[c]) lp_heading_[c] = target, lp_disturbance_[c] = bias_rad;
+      else {
+        lp_heading_[c] = wrap_angle_rad(lp_heading_[c] + g * wrap_angle_rad(target - lp_heading_[c]));
+        lp_disturbance_[c] += g * (bias_rad - lp_disturbance_[c]);
+      }
+      lp_started_[c] = true;
+      reading_rad = lp_heading_[c];
+      disturbance_rad = lp_disturbance_[c];
+    } else {
+      reading_rad = target;
+      disturbance_rad = bias_rad;
+    }
+    tr.compass_disturbance_rad[c] = disturbance_rad;
+    e.compass.push_back({c, wrap_angle_rad(reading_rad + cb.mounting_offset_rad + rng_.normal(0.0, cb.sigma_rad)), {}});
+  }
+
+  const Scenario& s_;
+  const SimulationOptions& opt_;
+  Rng rng_;
+  const std::vector<LegGeometry> geometry_;
+  const double total_m_;
+  const double dt_;
+  const LocalFrame frame_;
+  std::vector<Disturbance> disturbances_;
+  // Receiver error states (per axis), outlier state.
+  std::array<std::array<double, 2>, kSensorSlots> gm_{};
+  std::array<bool, kSensorSlots> gm_started_{};
+  std::array<int, kSensorSlots> jump_left_{};
+  std::array<std::array<double, 2>, kSensorSlots> jump_{};
+  // Compass low-pass states: of the disturbed heading, and of the disturbance alone.
+  std::array<double, kSensorSlots> lp_heading_{}, lp_disturbance_{};
+  std::array<bool, kSensorSlots> lp_started_{};
+  double next_step_at_m_ = 0.0;
+  std::int64_t step_count_ = 0;
+  double p_surface_hpa_ = 0.0, dp_dh_hpa_per_m_ = 0.0;  // hPa, hPa per m
+};
+
+}  // namespace
+
+std::vector<SimEpoch> simulate(const Scenario& s, const SimulationOptions& opt) {
+  if (s.route.empty() || !(s.speed_mps > 0) || !(s.epoch_rate_hz > 0)) return {};
+  return WalkSimulator(s, opt).run();
 }
 
 }  // namespace wikaf::engine

@@ -232,6 +232,81 @@ std::optional<SessionRecord> SessionManager::open(const SessionSetup& setup, con
   return r;
 }
 
+namespace {
+
+/// A batch's epochs that were stored before (answered from storage) and its new ones by seq.
+struct BatchPlan {
+  std::vector<std::optional<std::string>> stored_answer;     ///< per epoch: the stored estimate
+  std::unordered_map<std::int64_t, std::size_t> new_by_seq;  ///< seq -> index of the new epoch in the batch
+};
+
+std::string time_backwards_detail(const std::string& where, double t_s, double last_t_s) {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, ": t_s %.6g is before the session's last epoch at t_s %.6g", t_s, last_t_s);
+  return where + buf;
+}
+
+/// Validates a whole batch against the session's progress: which epochs are resent (their stored
+/// answers), and that the new ones keep time and seq order. false with res's error on the first
+/// epoch that does not.
+bool plan_batch(Storage& storage, const std::string& session_id, const SessionRecord& record,
+                const std::vector<EpochInput>& epochs, BatchPlan& plan, SubmitResult& res) {
+  plan.stored_answer.assign(epochs.size(), std::nullopt);
+  std::int64_t last_seq = record.last_seq;
+  std::optional<double> last_t = record.last_t_s;
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    const engine::Epoch& e = epochs[i].epoch;
+    const auto where = [&] { return "epoch " + std::to_string(i) + (e.seq >= 0 ? " (seq " + std::to_string(e.seq) + ")" : ""); };
+    if (e.seq >= 0 && e.seq <= last_seq) {
+      if (plan.new_by_seq.count(e.seq)) continue;  // repeated within the batch: answered with the first
+      auto rec = storage.epoch_by_seq(session_id, e.seq);
+      if (!rec) {
+        if (last_t && e.t_s < *last_t) {
+          res.error = SubmitError::time_backwards;
+          res.detail = time_backwards_detail(where(), e.t_s, *last_t);
+        } else {
+          res.error = SubmitError::seq_out_of_order;
+          res.detail = where() + ": seq must increase (last seq " + std::to_string(last_seq) + ")";
+        }
+        return false;
+      }
+      plan.stored_answer[i] = rec->estimate_json;
+      continue;
+    }
+    if (last_t && e.t_s < *last_t) {
+      res.error = SubmitError::time_backwards;
+      res.detail = time_backwards_detail(where(), e.t_s, *last_t);
+      return false;
+    }
+    if (e.seq >= 0) {
+      last_seq = e.seq;
+      plan.new_by_seq[e.seq] = i;
+    }
+    last_t = e.t_s;
+  }
+  return true;
+}
+
+/// The answers in input order: stored ones (replayed), fresh ones, and a seq repeated within the
+/// batch with its first occurrence's answer.
+void answer_in_order(const std::vector<EpochInput>& epochs, const BatchPlan& plan,
+                     const std::vector<std::string>& fresh, bool explain, SubmitResult& res) {
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    if (plan.stored_answer[i]) {
+      res.estimates.push_back(explain ? *plan.stored_answer[i] : strip_explanation(*plan.stored_answer[i]));
+      ++res.replayed;
+    } else if (!fresh[i].empty()) {
+      res.estimates.push_back(fresh[i]);
+    } else {
+      const std::size_t first = plan.new_by_seq.at(epochs[i].epoch.seq);
+      res.estimates.push_back(fresh[first]);
+      ++res.replayed;
+    }
+  }
+}
+
+}  // namespace
+
 SubmitResult SessionManager::submit(const std::string& session_id, const std::vector<EpochInput>& epochs, bool explain) {
   SubmitResult res;
   auto live = find(session_id);
@@ -248,64 +323,41 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
     return res;
   }
   // 1. Validate the whole batch: which epochs are resent, and that the new ones keep time order.
-  std::vector<std::optional<std::string>> stored_answer(epochs.size());
-  std::int64_t last_seq = live->record.last_seq;
-  std::optional<double> last_t = live->record.last_t_s;
-  std::unordered_map<std::int64_t, std::size_t> new_by_seq;  // seq -> index of the new epoch in this batch
-  for (std::size_t i = 0; i < epochs.size(); ++i) {
-    const engine::Epoch& e = epochs[i].epoch;
-    const auto where = [&] { return "epoch " + std::to_string(i) + (e.seq >= 0 ? " (seq " + std::to_string(e.seq) + ")" : ""); };
-    if (e.seq >= 0 && e.seq <= last_seq) {
-      if (new_by_seq.count(e.seq)) continue;  // repeated within the batch: answered with the first
-      auto rec = storage_.epoch_by_seq(session_id, e.seq);
-      if (!rec) {
-        if (last_t && e.t_s < *last_t) {
-          res.error = SubmitError::time_backwards;
-          char buf[160];
-          std::snprintf(buf, sizeof buf, ": t_s %.6g is before the session's last epoch at t_s %.6g", e.t_s, *last_t);
-          res.detail = where() + buf;
-        } else {
-          res.error = SubmitError::seq_out_of_order;
-          res.detail = where() + ": seq must increase (last seq " + std::to_string(last_seq) + ")";
-        }
-        return res;
-      }
-      stored_answer[i] = rec->estimate_json;
-      continue;
-    }
-    if (last_t && e.t_s < *last_t) {
-      res.error = SubmitError::time_backwards;
-      char buf[160];
-      std::snprintf(buf, sizeof buf, ": t_s %.6g is before the session's last epoch at t_s %.6g", e.t_s, *last_t);
-      res.detail = where() + buf;
-      return res;
-    }
-    if (e.seq >= 0) {
-      last_seq = e.seq;
-      new_by_seq[e.seq] = i;
-    }
-    last_t = e.t_s;
-  }
+  BatchPlan plan;
+  if (!plan_batch(storage_, session_id, live->record, epochs, plan, res)) return res;
   // 2. Process the new epochs on a copy of the engine (kept only if the commit succeeds).
-  auto work = std::make_unique<engine::Session>(*live->engine);
-  SessionRecord progress = live->record;
+  std::vector<std::string> fresh(epochs.size());
+  std::vector<std::string> plain;  // for the listener
+  if (!process_new_epochs(*live, session_id, epochs, plan.stored_answer, explain, fresh, plain, res)) return res;
+  live->last_activity_s = steady_now_s();
+  // 3. Answer in input order.
+  answer_in_order(epochs, plan, fresh, explain, res);
+  if (listener_)
+    for (const std::string& p : plain) listener_(session_id, live->record.user, p);
+  return res;
+}
+
+bool SessionManager::process_new_epochs(Live& live, const std::string& session_id, const std::vector<EpochInput>& epochs,
+                                        const std::vector<std::optional<std::string>>& stored_answer, bool explain,
+                                        std::vector<std::string>& fresh, std::vector<std::string>& plain,
+                                        SubmitResult& res) {
+  auto work = std::make_unique<engine::Session>(*live.engine);
+  SessionRecord progress = live.record;
   WriteBatch batch;
   // A rule-base swap takes effect here, at the epoch boundary, and is stored with the epochs.
   const ActiveRuleBase rules = rules_.active();
-  const bool rule_switch = rules.version != live->rule_version || !live->rule_switch_stored;
+  const bool rule_switch = rules.version != live.rule_version || !live.rule_switch_stored;
   if (rule_switch) {
     work->set_prefilter(*rules.prefilter);
     batch.insert_rule_switches.push_back(RuleSwitchRecord{session_id, progress.epochs + 1, rules.version});
   }
-  std::vector<std::string> fresh(epochs.size());
-  std::vector<std::string> plain;  // for the listener
   const double now = unix_now_s();
   for (std::size_t i = 0; i < epochs.size(); ++i) {
     if (stored_answer[i]) continue;
     const engine::Epoch& in = epochs[i].epoch;
     if (in.seq >= 0 && in.seq <= progress.last_seq) continue;  // a repeat of a new epoch in this batch
     engine::Epoch e = in;
-    if (progress.epochs == 0 && live->setup.anchor && !e.anchor) e.anchor = live->setup.anchor;
+    if (progress.epochs == 0 && live.setup.anchor && !e.anchor) e.anchor = live.setup.anchor;
     const engine::Estimate est = work->process(e);
     rules_.count_firings(rules.version, est.reasons);
     EpochRecord rec;
@@ -323,36 +375,19 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
     batch.insert_epochs.emplace_back(session_id, std::move(rec));
     ++res.processed;
   }
-  if (res.processed > 0) {
-    progress.updated_unix_s = now;
-    batch.update_progress.push_back(progress);
-    if (std::string err = storage_.write(std::move(batch)); !err.empty()) {
-      res.error = SubmitError::storage;
-      res.detail = err;
-      return res;
-    }
-    live->engine = std::move(work);
-    live->record = progress;
-    live->rule_version = rules.version;
-    live->rule_switch_stored = true;
+  if (res.processed == 0) return true;
+  progress.updated_unix_s = now;
+  batch.update_progress.push_back(progress);
+  if (std::string err = storage_.write(std::move(batch)); !err.empty()) {
+    res.error = SubmitError::storage;
+    res.detail = err;
+    return false;
   }
-  live->last_activity_s = steady_now_s();
-  // 3. Answer in input order.
-  for (std::size_t i = 0; i < epochs.size(); ++i) {
-    if (stored_answer[i]) {
-      res.estimates.push_back(explain ? *stored_answer[i] : strip_explanation(*stored_answer[i]));
-      ++res.replayed;
-    } else if (!fresh[i].empty()) {
-      res.estimates.push_back(fresh[i]);
-    } else {  // repeated seq within the batch: the answer of its first occurrence
-      const std::size_t first = new_by_seq.at(epochs[i].epoch.seq);
-      res.estimates.push_back(fresh[first]);
-      ++res.replayed;
-    }
-  }
-  if (listener_)
-    for (const std::string& p : plain) listener_(session_id, live->record.user, p);
-  return res;
+  live.engine = std::move(work);
+  live.record = progress;
+  live.rule_version = rules.version;
+  live.rule_switch_stored = true;
+  return true;
 }
 
 bool SessionManager::close(const std::string& session_id, const std::string& reason, std::string& error) {

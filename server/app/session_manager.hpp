@@ -100,6 +100,13 @@ class SessionManager {
                      const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
                      std::vector<RuleSwitchRecord>* switches = nullptr) const;
   void reaper_loop();
+  /// Runs a batch's new epochs (those without a stored answer) on a copy of the session's engine
+  /// and commits them with the session's progress in one write; the copy replaces the engine only
+  /// after the commit. fresh[i] gets epoch i's answer, plain the unexplained estimates for the
+  /// listener. false with res's error if the write failed (nothing changed then).
+  bool process_new_epochs(Live& live, const std::string& session_id, const std::vector<EpochInput>& epochs,
+                          const std::vector<std::optional<std::string>>& stored_answer, bool explain,
+                          std::vector<std::string>& fresh, std::vector<std::string>& plain, SubmitResult& res);
 
   Storage& storage_;
   RuleBases& rules_;

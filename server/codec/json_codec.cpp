@@ -122,6 +122,142 @@ struct Checker {
 
 constexpr long long kMaxSteps = 1000000000000LL;
 
+/// The member key of an epoch as an array of readings (one per sensor slot at most); null when
+/// absent or null, or (with the error in c) when it is not such an array.
+template <class J>
+const J* reading_array(const J& j, const char* key, Checker& c, const Where& at) {
+  const J* m = member(j, key);
+  if (!m || m->is_null()) return nullptr;
+  if (!m->is_array()) {
+    c.fail(at, key, "must be an array");
+    return nullptr;
+  }
+  if (m->size() > static_cast<size_t>(eng::kSensorSlots)) {
+    c.fail(at, key, "at most " + std::to_string(eng::kSensorSlots) + " readings (one per sensor slot)", true);
+    return nullptr;
+  }
+  return m;
+}
+
+/// A reading's sensor slot (member key, default 0), each slot once per epoch; -1 on an error.
+template <class J>
+int reading_slot(const J& o, const char* key, const Where& w, bool used[eng::kSensorSlots], Checker& c) {
+  long long s = 0;
+  if (!c.integer(o, key, w, s, false, 0, eng::kSensorSlots - 1) && c.error) return -1;
+  if (used[s]) {
+    c.fail(w, key, "two readings for the same sensor slot", true);
+    return -1;
+  }
+  used[s] = true;
+  return static_cast<int>(s);
+}
+
+bool not_an_object(const Where& w, Checker& c) {
+  std::string field = w.str();
+  field.pop_back();  // "gnss[0]", not "gnss[0]."
+  return c.fail(std::move(field), "must be an object");
+}
+
+/// Each element of the reading array key through decode_one(object, where, slots used); false on
+/// the first error.
+template <class J, class F>
+bool decode_readings(const J& j, const char* key, Checker& c, const Where& at, F&& decode_one) {
+  const J* a = reading_array(j, key, c, at);
+  if (!a) return !c.error;
+  bool used[eng::kSensorSlots] = {};
+  for (size_t i = 0; i < a->size(); ++i) {
+    const J& o = element(*a, i);
+    const Where p = at.in(key, static_cast<long>(i));
+    if (!o.is_object()) return not_an_object(p, c);
+    if (!decode_one(o, p, used)) return false;
+  }
+  return !c.error;
+}
+
+template <class J>
+bool decode_gnss_fix(const J& o, const Where& p, bool used[eng::kSensorSlots], Checker& c, eng::Epoch& e) {
+  eng::GnssFix f;
+  if ((f.receiver = reading_slot(o, "receiver", p, used, c)) < 0) return false;
+  if (!c.number(o, "lat_deg", p, f.lat_deg, true, -90, 90)) return false;
+  if (!c.number(o, "lon_deg", p, f.lon_deg, true, -180, 180)) return false;
+  f.height_m = c.opt_number(o, "height_m", p, -1000, 100000);
+  f.accuracy_m = c.opt_number(o, "accuracy_m", p, 0, 1e6);
+  double d;
+  long long n;
+  if (c.integer(o, "satellites", p, n, false, 0, 1000)) f.satellites = static_cast<int>(n);
+  f.hdop = c.opt_number(o, "hdop", p, 0, 1000);
+  f.speed_mps = c.opt_number(o, "speed_mps", p, 0, 1000);
+  if (c.number(o, "course_deg", p, d, false, -360, 360)) f.course_rad = eng::deg_to_rad(d);
+  if (c.error) return false;
+  e.gnss.push_back(f);
+  return true;
+}
+
+template <class J>
+bool decode_compass_reading(const J& o, const Where& p, bool used[eng::kSensorSlots], Checker& c, eng::Epoch& e) {
+  eng::CompassReading r;
+  if ((r.sensor = reading_slot(o, "sensor", p, used, c)) < 0) return false;
+  double v;
+  const bool has_deg = member(o, "azimuth_deg") != nullptr, has_gon = member(o, "azimuth_gon") != nullptr;
+  if (has_deg == has_gon) return c.fail(p, "azimuth_deg", "give exactly one of azimuth_deg and azimuth_gon");
+  if (has_deg) {
+    if (!c.number(o, "azimuth_deg", p, v, true, -360, 360)) return false;
+    r.azimuth_rad = eng::wrap_angle_rad(eng::deg_to_rad(v));
+  } else {
+    if (!c.number(o, "azimuth_gon", p, v, true, -400, 400)) return false;
+    r.azimuth_rad = eng::wrap_angle_rad(eng::gon_to_rad(v));
+  }
+  r.field_ut = c.opt_number(o, "field_ut", p, 0, 10000);
+  if (c.error) return false;
+  e.compass.push_back(r);
+  return true;
+}
+
+template <class J>
+bool decode_pressure_reading(const J& o, const Where& p, bool used[eng::kSensorSlots], Checker& c, eng::Epoch& e) {
+  eng::PressureReading r;
+  if ((r.sensor = reading_slot(o, "sensor", p, used, c)) < 0) return false;
+  if (!c.number(o, "pressure_hpa", p, r.pressure_hpa, true, 100, 1200)) return false;
+  r.temperature_c = c.opt_number(o, "temperature_c", p, -90, 70);
+  if (c.error) return false;
+  e.pressure.push_back(r);
+  return true;
+}
+
+template <class J>
+bool decode_steps(const J& j, Checker& c, const Where& at, eng::Epoch& e) {
+  const J* m = member(j, "steps");
+  if (!m || m->is_null()) return true;
+  const Where p = at.in("steps");
+  if (!m->is_object()) return c.fail(at, "steps", "must be an object");
+  eng::StepReading s;
+  long long n;
+  if (!c.integer(*m, "count", p, n, true, 0, kMaxSteps)) return false;
+  s.count = n;
+  s.step_length_m = c.opt_number(*m, "step_length_m", p, 0.05, 3.0);
+  if (c.error) return false;
+  e.steps = s;
+  return true;
+}
+
+template <class J>
+bool decode_anchor(const J& j, Checker& c, const Where& at, eng::Epoch& e) {
+  const J* m = member(j, "anchor");
+  if (!m || m->is_null()) return true;
+  const Where p = at.in("anchor");
+  if (!m->is_object()) return c.fail(at, "anchor", "must be an object");
+  eng::Anchor a;
+  if (!c.number(*m, "lat_deg", p, a.lat_deg, true, -90, 90)) return false;
+  if (!c.number(*m, "lon_deg", p, a.lon_deg, true, -180, 180)) return false;
+  long long f;
+  if (c.integer(*m, "floor", p, f, false, -200, 300)) a.floor = static_cast<int>(f);
+  double s;
+  if (c.number(*m, "sigma_m", p, s, false, 0.01, 1e5)) a.sigma_m = s;
+  if (c.error) return false;
+  e.anchor = a;
+  return true;
+}
+
 template <class J>
 bool decode_epoch_json(const J& j, eng::Epoch& e, Checker& c, const Where& at) {
   if (!j.is_object()) return c.fail(at.str(), "an epoch must be a JSON object");
@@ -132,123 +268,13 @@ bool decode_epoch_json(const J& j, eng::Epoch& e, Checker& c, const Where& at) {
   long long seq;
   if (c.integer(j, "seq", at, seq, false, 0, (1LL << 53))) e.seq = seq;
   if (c.error) return false;
-
-  auto array_of = [&](const char* key) -> const J* {
-    const J* m = member(j, key);
-    if (!m || m->is_null()) return nullptr;
-    if (!m->is_array()) {
-      c.fail(at, key, "must be an array");
-      return nullptr;
-    }
-    if (m->size() > static_cast<size_t>(eng::kSensorSlots)) {
-      c.fail(at, key, "at most " + std::to_string(eng::kSensorSlots) + " readings (one per sensor slot)", true);
-      return nullptr;
-    }
-    return m;
-  };
-  auto slot = [&](const J& o, const char* key, const Where& w, bool used[eng::kSensorSlots]) -> int {
-    long long s = 0;
-    if (!c.integer(o, key, w, s, false, 0, eng::kSensorSlots - 1) && c.error) return -1;
-    if (used[s]) {
-      c.fail(w, key, "two readings for the same sensor slot", true);
-      return -1;
-    }
-    used[s] = true;
-    return static_cast<int>(s);
-  };
-  auto not_an_object = [&](const Where& w) {
-    std::string field = w.str();
-    field.pop_back();  // "gnss[0]", not "gnss[0]."
-    return c.fail(std::move(field), "must be an object");
-  };
-
-  if (const J* a = array_of("gnss")) {
-    bool used[eng::kSensorSlots] = {};
-    for (size_t i = 0; i < a->size(); ++i) {
-      const J& o = element(*a, i);
-      const Where p = at.in("gnss", static_cast<long>(i));
-      if (!o.is_object()) return not_an_object(p);
-      eng::GnssFix f;
-      if ((f.receiver = slot(o, "receiver", p, used)) < 0) return false;
-      if (!c.number(o, "lat_deg", p, f.lat_deg, true, -90, 90)) return false;
-      if (!c.number(o, "lon_deg", p, f.lon_deg, true, -180, 180)) return false;
-      f.height_m = c.opt_number(o, "height_m", p, -1000, 100000);
-      f.accuracy_m = c.opt_number(o, "accuracy_m", p, 0, 1e6);
-      double d;
-      long long n;
-      if (c.integer(o, "satellites", p, n, false, 0, 1000)) f.satellites = static_cast<int>(n);
-      f.hdop = c.opt_number(o, "hdop", p, 0, 1000);
-      f.speed_mps = c.opt_number(o, "speed_mps", p, 0, 1000);
-      if (c.number(o, "course_deg", p, d, false, -360, 360)) f.course_rad = eng::deg_to_rad(d);
-      if (c.error) return false;
-      e.gnss.push_back(f);
-    }
-  }
-  if (c.error) return false;
-  if (const J* a = array_of("compass")) {
-    bool used[eng::kSensorSlots] = {};
-    for (size_t i = 0; i < a->size(); ++i) {
-      const J& o = element(*a, i);
-      const Where p = at.in("compass", static_cast<long>(i));
-      if (!o.is_object()) return not_an_object(p);
-      eng::CompassReading r;
-      if ((r.sensor = slot(o, "sensor", p, used)) < 0) return false;
-      double v;
-      const bool has_deg = member(o, "azimuth_deg") != nullptr, has_gon = member(o, "azimuth_gon") != nullptr;
-      if (has_deg == has_gon) return c.fail(p, "azimuth_deg", "give exactly one of azimuth_deg and azimuth_gon");
-      if (has_deg) {
-        if (!c.number(o, "azimuth_deg", p, v, true, -360, 360)) return false;
-        r.azimuth_rad = eng::wrap_angle_rad(eng::deg_to_rad(v));
-      } else {
-        if (!c.number(o, "azimuth_gon", p, v, true, -400, 400)) return false;
-        r.azimuth_rad = eng::wrap_angle_rad(eng::gon_to_rad(v));
-      }
-      r.field_ut = c.opt_number(o, "field_ut", p, 0, 10000);
-      if (c.error) return false;
-      e.compass.push_back(r);
-    }
-  }
-  if (c.error) return false;
-  if (const J* a = array_of("pressure")) {
-    bool used[eng::kSensorSlots] = {};
-    for (size_t i = 0; i < a->size(); ++i) {
-      const J& o = element(*a, i);
-      const Where p = at.in("pressure", static_cast<long>(i));
-      if (!o.is_object()) return not_an_object(p);
-      eng::PressureReading r;
-      if ((r.sensor = slot(o, "sensor", p, used)) < 0) return false;
-      if (!c.number(o, "pressure_hpa", p, r.pressure_hpa, true, 100, 1200)) return false;
-      r.temperature_c = c.opt_number(o, "temperature_c", p, -90, 70);
-      if (c.error) return false;
-      e.pressure.push_back(r);
-    }
-  }
-  if (c.error) return false;
-  if (const J* m = member(j, "steps"); m && !m->is_null()) {
-    const Where p = at.in("steps");
-    if (!m->is_object()) return c.fail(at, "steps", "must be an object");
-    eng::StepReading s;
-    long long n;
-    if (!c.integer(*m, "count", p, n, true, 0, kMaxSteps)) return false;
-    s.count = n;
-    s.step_length_m = c.opt_number(*m, "step_length_m", p, 0.05, 3.0);
-    if (c.error) return false;
-    e.steps = s;
-  }
-  if (const J* m = member(j, "anchor"); m && !m->is_null()) {
-    const Where p = at.in("anchor");
-    if (!m->is_object()) return c.fail(at, "anchor", "must be an object");
-    eng::Anchor a;
-    if (!c.number(*m, "lat_deg", p, a.lat_deg, true, -90, 90)) return false;
-    if (!c.number(*m, "lon_deg", p, a.lon_deg, true, -180, 180)) return false;
-    long long f;
-    if (c.integer(*m, "floor", p, f, false, -200, 300)) a.floor = static_cast<int>(f);
-    double s;
-    if (c.number(*m, "sigma_m", p, s, false, 0.01, 1e5)) a.sigma_m = s;
-    if (c.error) return false;
-    e.anchor = a;
-  }
-  return !c.error;
+  using Used = bool[eng::kSensorSlots];
+  return decode_readings(j, "gnss", c, at, [&](const J& o, const Where& p, Used& u) { return decode_gnss_fix(o, p, u, c, e); }) &&
+         decode_readings(j, "compass", c, at,
+                         [&](const J& o, const Where& p, Used& u) { return decode_compass_reading(o, p, u, c, e); }) &&
+         decode_readings(j, "pressure", c, at,
+                         [&](const J& o, const Where& p, Used& u) { return decode_pressure_reading(o, p, u, c, e); }) &&
+         decode_steps(j, c, at, e) && decode_anchor(j, c, at, e) && !c.error;
 }
 
 }  // namespace
