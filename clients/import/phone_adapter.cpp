@@ -248,21 +248,11 @@ std::vector<bool> stale_gnss_fixes(const std::vector<GnssSample>& gnss, double t
   return stale;
 }
 
-AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) {
-  AdaptedLog out;
-  const double rate = options.epoch_rate_hz > 0.0 ? options.epoch_rate_hz : 2.0;
-  const double period = 1.0 / rate;
+namespace {
 
-  out.steps = detect_steps(log.accel, options.steps);
-  out.mag_heading = magnetometer_headings(log.accel, log.mag, options.heading);
-  out.ahrs_heading = ahrs_headings(log.ahrs, options.ahrs_source);
-  // Slot 0 from the gyroscope: a log without one has no slot 0 (its turns are then unknown), never
-  // the magnetometer under the gyroscope's name.
-  const bool gyro_control = options.control_source == ControlHeadingSource::gyroscope;
-  std::vector<HeadingSample> gyro_heading;
-  if (gyro_control) gyro_heading = gyroscope_headings(log.accel, log.gyro, options.heading);
-
-  // GNSS selection: stale and (optionally) no-satellite fixes out.
+/// The fixes an epoch may take, by app time: stale and (optionally) no-satellite fixes left out,
+/// counted in out.
+std::vector<const GnssSample*> selected_fixes(const SensorLog& log, const AdapterOptions& options, AdaptedLog& out) {
   out.gnss_fixes_in = log.gnss.size();
   const std::vector<bool> stale = stale_gnss_fixes(log.gnss, options.stale_fix_tolerance_s);
   std::vector<const GnssSample*> fixes;
@@ -278,25 +268,35 @@ AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) 
   }
   std::stable_sort(fixes.begin(), fixes.end(),
                    [](const GnssSample* a, const GnssSample* b) { return a->app_t_s < b->app_t_s; });
+  return fixes;
+}
 
+std::vector<const PressureSample*> sorted_pressures(const SensorLog& log) {
   std::vector<const PressureSample*> pressures;
   pressures.reserve(log.pressure.size());
   for (const PressureSample& p : log.pressure) pressures.push_back(&p);
   std::stable_sort(pressures.begin(), pressures.end(), [](const PressureSample* a, const PressureSample* b) {
     return a->app_t_s < b->app_t_s;
   });
+  return pressures;
+}
 
-  // Epoch times.
-  if (!log.landmarks.empty()) {
-    const Landmark& first = log.landmarks.front();
-    out.start_landmark = first;
-    engine::Anchor anchor;
-    anchor.lat_deg = first.lat_deg;
-    anchor.lon_deg = first.lon_deg;
-    anchor.floor = first.floor;
-    anchor.sigma_m = options.anchor_sigma_m;
-    out.start_anchor = anchor;
-  }
+/// The start landmark and its anchor into out (when the log has landmarks).
+void take_start_landmark(const SensorLog& log, const AdapterOptions& options, AdaptedLog& out) {
+  if (log.landmarks.empty()) return;
+  const Landmark& first = log.landmarks.front();
+  out.start_landmark = first;
+  engine::Anchor anchor;
+  anchor.lat_deg = first.lat_deg;
+  anchor.lon_deg = first.lon_deg;
+  anchor.floor = first.floor;
+  anchor.sigma_m = options.anchor_sigma_m;
+  out.start_anchor = anchor;
+}
+
+/// The epoch times: a grid at the rate from the start (the anchor's time, or the log's start) to
+/// the end (truncated at max_duration_s), with the anchor's time among them.
+std::vector<double> epoch_times(const SensorLog& log, const AdapterOptions& options, double rate, AdaptedLog& out) {
   const bool anchored = options.start_at_anchor && out.start_landmark.has_value();
   double t_first = anchored ? out.start_landmark->t_s : log.first_t_s;
   double t_last = log.last_t_s;
@@ -322,84 +322,104 @@ AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) 
     auto it = std::lower_bound(times.begin(), times.end(), ta - 1e-9);
     if (it == times.end() || std::abs(*it - ta) > 1e-9) times.insert(it, ta);
   }
+  return times;
+}
 
-  out.start_t_s = out.start_landmark ? out.start_landmark->t_s : (times.empty() ? 0.0 : times.front());
-  out.epochs.reserve(times.size());
-  std::size_t step_i = 0;      // first step with t > previous epoch time
-  std::int64_t step_count = 0;
-  std::size_t fix_i = 0;
-  std::size_t pres_i = 0;
-  bool anchor_done = false;
-  std::optional<double> gyro_alignment_rad;  // slot 1 minus the gyroscope heading at the first epoch
-  double t_prev = times.empty() ? 0.0 : times.front() - period;
-  // Steps, fixes and pressures before the first window count (steps) or are skipped.
-  if (!times.empty()) {
-    while (step_i < out.steps.size() && out.steps[step_i].t_s <= t_prev) {
-      ++step_i;
-      ++step_count;
+/// Builds the epochs window by window (t_prev, t]: cursors into the steps, fixes and pressures,
+/// and the gyroscope's alignment.
+class EpochAssembler {
+ public:
+  EpochAssembler(AdaptedLog& out, const std::vector<const GnssSample*>& fixes,
+                 const std::vector<const PressureSample*>& pressures, const std::vector<HeadingSample>& gyro_heading,
+                 bool gyro_control)
+      : out_(out), fixes_(fixes), pressures_(pressures), gyro_heading_(gyro_heading), gyro_control_(gyro_control) {}
+
+  /// Steps, fixes and pressures up to t_prev (before the first window) count (steps) or are skipped.
+  void skip_to(double t_prev) {
+    while (step_i_ < out_.steps.size() && out_.steps[step_i_].t_s <= t_prev) {
+      ++step_i_;
+      ++step_count_;
     }
-    while (fix_i < fixes.size() && fixes[fix_i]->app_t_s <= t_prev) ++fix_i;
-    while (pres_i < pressures.size() && pressures[pres_i]->app_t_s <= t_prev) ++pres_i;
+    while (fix_i_ < fixes_.size() && fixes_[fix_i_]->app_t_s <= t_prev) ++fix_i_;
+    while (pres_i_ < pressures_.size() && pressures_[pres_i_]->app_t_s <= t_prev) ++pres_i_;
   }
-  for (std::size_t k = 0; k < times.size(); ++k) {
-    const double t = times[k];
+
+  engine::Epoch epoch(std::size_t k, double t_prev, double t) {
     engine::Epoch e;
     e.t_s = t;
     e.seq = static_cast<std::int64_t>(k);
+    add_steps(t, e);
+    add_compasses(t_prev, t, e);
+    add_pressure(t, e);
+    add_fix(t, e);
+    if (!anchor_done_ && out_.start_anchor && std::abs(t - out_.start_t_s) < 1e-9) {
+      e.anchor = out_.start_anchor;
+      anchor_done_ = true;
+    }
+    return e;
+  }
 
+ private:
+  /// The cumulative count at t, with the mean length of the window's steps.
+  void add_steps(double t, engine::Epoch& e) {
     double len_sum = 0.0;
     int len_n = 0;
-    while (step_i < out.steps.size() && out.steps[step_i].t_s <= t) {
-      len_sum += out.steps[step_i].length_m;
+    while (step_i_ < out_.steps.size() && out_.steps[step_i_].t_s <= t) {
+      len_sum += out_.steps[step_i_].length_m;
       ++len_n;
-      ++step_i;
-      ++step_count;
+      ++step_i_;
+      ++step_count_;
     }
     engine::StepReading steps;
-    steps.count = step_count;
+    steps.count = step_count_;
     if (len_n > 0) steps.step_length_m = len_sum / len_n;
     e.steps = steps;
+  }
 
-    if (gyro_control) {
+  void add_compasses(double t_prev, double t, engine::Epoch& e) {
+    if (gyro_control_) {
       // Slot 0 carries the gyroscope's turns. Its absolute value is aligned once, at the first
       // epoch with both headings, with slot 1 (the phone's own orientation), so that a reading of
       // slot 0 still reads as a heading of the phone.
-      if (auto az = circular_mean_rad(gyro_heading, t_prev, t)) {
-        if (!gyro_alignment_rad) {
-          if (auto ref = circular_mean_rad(out.ahrs_heading, t_prev, t)) gyro_alignment_rad = engine::wrap_angle_rad(*ref - *az);
+      if (auto az = circular_mean_rad(gyro_heading_, t_prev, t)) {
+        if (!gyro_alignment_rad_) {
+          if (auto ref = circular_mean_rad(out_.ahrs_heading, t_prev, t)) gyro_alignment_rad_ = engine::wrap_angle_rad(*ref - *az);
         }
-        if (gyro_alignment_rad) {
+        if (gyro_alignment_rad_) {
           engine::CompassReading c;
           c.sensor = 0;
-          c.azimuth_rad = engine::wrap_angle_rad(*az + *gyro_alignment_rad);
+          c.azimuth_rad = engine::wrap_angle_rad(*az + *gyro_alignment_rad_);
           e.compass.push_back(c);
         }
       }
-    } else if (auto az = circular_mean_rad(out.mag_heading, t_prev, t)) {
+    } else if (auto az = circular_mean_rad(out_.mag_heading, t_prev, t)) {
       engine::CompassReading c;
       c.sensor = 0;
       c.azimuth_rad = *az;
       double f = 0.0;
       int n = 0;
-      auto it = std::upper_bound(out.mag_heading.begin(), out.mag_heading.end(), t_prev,
+      auto it = std::upper_bound(out_.mag_heading.begin(), out_.mag_heading.end(), t_prev,
                                  [](double tt, const HeadingSample& h) { return tt < h.t_s; });
-      for (; it != out.mag_heading.end() && it->t_s <= t; ++it, ++n) f += it->field_ut;
+      for (; it != out_.mag_heading.end() && it->t_s <= t; ++it, ++n) f += it->field_ut;
       if (n > 0) c.field_ut = f / n;
       e.compass.push_back(c);
     }
-    if (auto az = circular_mean_rad(out.ahrs_heading, t_prev, t)) {
+    if (auto az = circular_mean_rad(out_.ahrs_heading, t_prev, t)) {
       engine::CompassReading c;
       c.sensor = 1;
       c.azimuth_rad = *az;
       e.compass.push_back(c);
     }
+  }
 
+  /// The window's mean pressure.
+  void add_pressure(double t, engine::Epoch& e) {
     double p_sum = 0.0;
     int p_n = 0;
-    while (pres_i < pressures.size() && pressures[pres_i]->app_t_s <= t) {
-      p_sum += pressures[pres_i]->pressure_hpa;
+    while (pres_i_ < pressures_.size() && pressures_[pres_i_]->app_t_s <= t) {
+      p_sum += pressures_[pres_i_]->pressure_hpa;
       ++p_n;
-      ++pres_i;
+      ++pres_i_;
     }
     if (p_n > 0) {
       engine::PressureReading p;
@@ -407,33 +427,72 @@ AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) 
       p.pressure_hpa = p_sum / p_n;
       e.pressure.push_back(p);
     }
+  }
 
+  /// The window's latest fix (the ones before it are superseded).
+  void add_fix(double t, engine::Epoch& e) {
     const GnssSample* latest = nullptr;
-    while (fix_i < fixes.size() && fixes[fix_i]->app_t_s <= t) {
-      if (latest) ++out.gnss_superseded;
-      latest = fixes[fix_i];
-      ++fix_i;
+    while (fix_i_ < fixes_.size() && fixes_[fix_i_]->app_t_s <= t) {
+      if (latest) ++out_.gnss_superseded;
+      latest = fixes_[fix_i_];
+      ++fix_i_;
     }
-    if (latest) {
-      engine::GnssFix g;
-      g.receiver = 0;
-      g.lat_deg = latest->lat_deg;
-      g.lon_deg = latest->lon_deg;
-      g.height_m = latest->altitude_m;
-      g.accuracy_m = latest->accuracy_m;
-      g.satellites = latest->satellites_in_use;
-      g.speed_mps = latest->speed_mps;
-      if (latest->speed_mps > 0.0) g.course_rad = engine::wrap_angle_rad(engine::deg_to_rad(latest->bearing_deg));
-      e.gnss.push_back(g);
-      ++out.gnss_fixes_used;
-    }
+    if (!latest) return;
+    engine::GnssFix g;
+    g.receiver = 0;
+    g.lat_deg = latest->lat_deg;
+    g.lon_deg = latest->lon_deg;
+    g.height_m = latest->altitude_m;
+    g.accuracy_m = latest->accuracy_m;
+    g.satellites = latest->satellites_in_use;
+    g.speed_mps = latest->speed_mps;
+    if (latest->speed_mps > 0.0) g.course_rad = engine::wrap_angle_rad(engine::deg_to_rad(latest->bearing_deg));
+    e.gnss.push_back(g);
+    ++out_.gnss_fixes_used;
+  }
 
-    if (!anchor_done && out.start_anchor && std::abs(t - out.start_t_s) < 1e-9) {
-      e.anchor = out.start_anchor;
-      anchor_done = true;
-    }
-    out.epochs.push_back(std::move(e));
-    t_prev = t;
+  AdaptedLog& out_;
+  const std::vector<const GnssSample*>& fixes_;
+  const std::vector<const PressureSample*>& pressures_;
+  const std::vector<HeadingSample>& gyro_heading_;
+  const bool gyro_control_;
+  std::size_t step_i_ = 0;  ///< first step with t > previous epoch time
+  std::int64_t step_count_ = 0;
+  std::size_t fix_i_ = 0;
+  std::size_t pres_i_ = 0;
+  bool anchor_done_ = false;
+  std::optional<double> gyro_alignment_rad_;  ///< slot 1 minus the gyroscope heading at the first epoch
+};
+
+}  // namespace
+
+AdaptedLog adapt_phone_log(const SensorLog& log, const AdapterOptions& options) {
+  AdaptedLog out;
+  const double rate = options.epoch_rate_hz > 0.0 ? options.epoch_rate_hz : 2.0;
+  const double period = 1.0 / rate;
+
+  out.steps = detect_steps(log.accel, options.steps);
+  out.mag_heading = magnetometer_headings(log.accel, log.mag, options.heading);
+  out.ahrs_heading = ahrs_headings(log.ahrs, options.ahrs_source);
+  // Slot 0 from the gyroscope: a log without one has no slot 0 (its turns are then unknown), never
+  // the magnetometer under the gyroscope's name.
+  const bool gyro_control = options.control_source == ControlHeadingSource::gyroscope;
+  std::vector<HeadingSample> gyro_heading;
+  if (gyro_control) gyro_heading = gyroscope_headings(log.accel, log.gyro, options.heading);
+
+  const std::vector<const GnssSample*> fixes = selected_fixes(log, options, out);
+  const std::vector<const PressureSample*> pressures = sorted_pressures(log);
+  take_start_landmark(log, options, out);
+  const std::vector<double> times = epoch_times(log, options, rate, out);
+
+  out.start_t_s = out.start_landmark ? out.start_landmark->t_s : (times.empty() ? 0.0 : times.front());
+  out.epochs.reserve(times.size());
+  EpochAssembler assemble(out, fixes, pressures, gyro_heading, gyro_control);
+  double t_prev = times.empty() ? 0.0 : times.front() - period;
+  if (!times.empty()) assemble.skip_to(t_prev);
+  for (std::size_t k = 0; k < times.size(); ++k) {
+    out.epochs.push_back(assemble.epoch(k, t_prev, times[k]));
+    t_prev = times[k];
   }
   return out;
 }
