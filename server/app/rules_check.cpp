@@ -35,9 +35,12 @@ std::optional<double> optional_number(const json& j, const char* key) {
   return it->get<double>();
 }
 
-/// An angle given as NAME_rad, NAME_gon or NAME_deg.
+/// A reading's angle as the wire format gives it: NAME_gon or NAME_deg (radians are the engine's,
+/// not a client's: NAME_rad is refused, as the epoch decoder refuses it).
 std::optional<double> optional_angle(const json& j, const std::string& name) {
-  if (auto v = optional_number(j, (name + "_rad").c_str())) return v;
+  if (j.contains(name + "_rad"))
+    throw std::runtime_error("'" + name + "_rad': a reading's angles come in degrees or gon (" + name + "_deg, " + name +
+                             "_gon), as in the wire format");
   if (auto v = optional_number(j, (name + "_gon").c_str())) return engine::gon_to_rad(*v);
   if (auto v = optional_number(j, (name + "_deg").c_str())) return engine::deg_to_rad(*v);
   return std::nullopt;
@@ -103,7 +106,7 @@ ScenarioInput parse_scenario_input(const json& sc) {
     engine::CompassReading r;
     r.sensor = slot_of(c, "sensor");
     auto az = optional_angle(c, "azimuth");
-    if (!az) throw std::runtime_error("a compass reading needs azimuth_rad, azimuth_gon or azimuth_deg");
+    if (!az) throw std::runtime_error("a compass reading needs azimuth_deg or azimuth_gon");
     r.azimuth_rad = *az;
     r.field_ut = optional_number(c, "field_ut");
     in.epoch.compass.push_back(r);

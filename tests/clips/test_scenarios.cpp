@@ -82,6 +82,24 @@ TEST(RuleCheck, AWrongExpectationInAScenarioFileFails) {
   }
 }
 
+TEST(RuleCheck, ScenarioReadingsTakeTheWireFormatsAngleUnits) {
+  // A reading's angles in degrees or gon, as the epoch decoder takes them; radians are refused.
+  const nlohmann::json deg = {{"epoch", {{"t_s", 1}, {"compass", {{{"sensor", 0}, {"azimuth_deg", 90}}}}}}};
+  EXPECT_NEAR(app::parse_scenario_input(deg).epoch.compass.at(0).azimuth_rad, 1.5707963267948966, 1e-15);
+  const nlohmann::json gon = {{"epoch", {{"t_s", 1}, {"compass", {{{"sensor", 0}, {"azimuth_gon", 100}}}}}}};
+  EXPECT_NEAR(app::parse_scenario_input(gon).epoch.compass.at(0).azimuth_rad, 1.5707963267948966, 1e-15);
+  for (const nlohmann::json& bad :
+       {nlohmann::json{{"epoch", {{"compass", {{{"sensor", 0}, {"azimuth_rad", 1.57}}}}}}},
+        nlohmann::json{{"epoch", {{"gnss", {{{"receiver", 0}, {"course_rad", 1.0}}}}}}}}) {
+    try {
+      app::parse_scenario_input(bad);
+      ADD_FAILURE() << "accepted " << bad.dump();
+    } catch (const std::exception& e) {
+      EXPECT_NE(std::string(e.what()).find("_rad': a reading's angles come in degrees or gon"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(ClipsPrefilter, RawFixesAreMatchedByReceiverNotByIndex) {
   // The session skips fixes it cannot project: gnss_local need not line up with epoch.gnss.
   app::ScenarioInput in;
