@@ -16,6 +16,7 @@
 #include <utility>
 #include <vector>
 
+#include "engine/prefilter_features.hpp"
 #include "engine/units.hpp"
 
 extern "C" {
@@ -163,6 +164,8 @@ struct Tmpl {
   std::set<std::string> offered;  ///< the slots the bridge fills (input_slot asked for them)
 };
 
+struct AnswerFold;
+
 class Env {
  public:
   /// Builds an environment from the rule base's texts; on failure returns null and fills errors.
@@ -174,15 +177,37 @@ class Env {
   Env(const Env&) = delete;
   Env& operator=(const Env&) = delete;
 
-  /// Runs the rules on one epoch and merges their answer into `out` (the a priori decisions).
-  /// Returns false (and the error text) on a runtime error.
   /// "template.slot" for each slot of an input template that the bridge does not fill.
   std::vector<std::string> unfilled_input_slots() const;
+  /// Runs the rules on one epoch and merges their answer into `out` (the a priori decisions).
+  /// Returns false (and the error text) on a runtime error.
   bool run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options,
            std::string& error);
 
  private:
   Env() { ++g_live_environments; }
+
+  // One epoch's input facts, copied from the input, its a priori decisions and its features
+  // (engine/prefilter_features.hpp); each returns null, or what could not be asserted.
+  const char* assert_inputs(const PrefilterInput& in, const PrefilterOutput& apriori,
+                            const engine::PrefilterFeatures& ft, const ClipsPrefilter::Options& options);
+  const char* assert_epoch(const PrefilterInput& in, const PrefilterOutput& apriori,
+                           const engine::PrefilterFeatures& ft, const ClipsPrefilter::Options& options);
+  const char* assert_gnss_fixes(const PrefilterInput& in, const PrefilterOutput& apriori,
+                                const engine::PrefilterFeatures& ft);
+  const char* assert_compass_readings(const PrefilterInput& in, const PrefilterOutput& apriori,
+                                      const engine::PrefilterFeatures& ft);
+  const char* assert_context(const PrefilterInput& in, const ClipsPrefilter::Options& options);
+  const char* assert_prediction(const engine::Prediction& pr);
+  const char* assert_situation(const engine::Situation& s);
+  /// Runs the rules on the asserted facts; false (and the error text) on a runtime error or a loop.
+  bool infer(const ClipsPrefilter::Options& options, std::string& error);
+  /// Reads the rules' verdicts, flags, reasons and situation back into out (the a priori
+  /// decisions): see VerdictFold. False (and the error text) on a verdict the bridge cannot read.
+  bool read_answer(const PrefilterInput& in, const engine::PrefilterFeatures& ft, PrefilterOutput& out,
+                   std::string& error);
+  bool fold_verdict(struct fact* fact, AnswerFold& fold, PrefilterOutput& out, std::string& error) const;
+  void read_situation(struct fact* f, engine::Situation& s) const;
 
   // router and parser callbacks
   static int router_query(void* env, const char* logical_name);
@@ -305,6 +330,11 @@ class Env {
     f->theProposition.theFields[i].value = sym;
   }
   void put_bool(struct fact* f, int i, bool b) { put_symbol(f, i, b ? sym_yes_ : sym_no_); }
+  /// v where it is set, else the slot keeps its default.
+  void put_if(struct fact* f, int i, const std::optional<double>& v) {
+    if (v) put_number(f, i, *v);
+  }
+  /// v where it is set and finite, else nil.
   void put_optional(struct fact* f, int i, const std::optional<double>& v) {
     if (v && std::isfinite(*v)) put_number(f, i, *v);
     else put_symbol(f, i, sym_nil_);
@@ -707,401 +737,350 @@ Verdict parse_verdict(const std::string& s, bool& ok) {
   return Verdict::accept;
 }
 
-int severity(Verdict v) { return v == Verdict::reject ? 2 : v == Verdict::downweight ? 1 : 0; }
+int verdict_severity(Verdict v) { return v == Verdict::reject ? 2 : v == Verdict::downweight ? 1 : 0; }
 
 std::string reading_name(const std::string& sensor, long long slot) {
   if (sensor == "steps") return "steps";
   return sensor + "[" + std::to_string(slot) + "]";
 }
 
-bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options,
-              std::string& error) {
-  captured_.clear();
+/// The rules' verdicts on one reading, folded into one decision. Of the ordinary verdicts the
+/// most severe wins, with the largest sigma of those that keep the reading (accept, downweight).
+/// An escape verdict (a rule that lets a reading through despite the others, e.g. the GNSS gap
+/// escape) overrides them all: the most severe escape verdict wins, a reject softened to a
+/// downweight, with the largest escape sigma (never below the a priori sigma).
+struct VerdictFold {
+  int severity = -1;  // -1: no ordinary verdict
+  double sigma = 0.0;
+  bool escaped = false;
+  Verdict escape_verdict = Verdict::accept;
+  double escape_sigma = 0.0;
+
+  void add(Verdict v, double verdict_sigma, bool escape) {
+    if (escape) {
+      escaped = true;
+      if (verdict_severity(v) >= verdict_severity(escape_verdict))
+        escape_verdict = v == Verdict::reject ? Verdict::downweight : v;
+      escape_sigma = std::max(escape_sigma, verdict_sigma);
+    } else {
+      severity = std::max(severity, verdict_severity(v));
+      if (v != Verdict::reject) sigma = std::max(sigma, verdict_sigma);
+    }
+  }
+
+  /// Into the a priori decision d of a reading shown to the rules (a reading that was not shown
+  /// keeps its a priori decision: reject where there is no reading).
+  void apply(engine::ReadingDecision& d, bool present) const {
+    if (!present) return;
+    if (escaped) {
+      d.verdict = escape_verdict;
+      d.sigma = std::max(d.sigma, escape_sigma);
+      return;
+    }
+    if (severity < 0) return;
+    d.verdict = severity == 2 ? Verdict::reject : severity == 1 ? Verdict::downweight : Verdict::accept;
+    if (sigma > 0.0) d.sigma = sigma;
+  }
+};
+
+/// The folds of every reading of an epoch.
+struct AnswerFold {
+  std::array<VerdictFold, kSlots> gnss{}, compass{}, pressure{};
+  VerdictFold steps;
+
+  /// The fold of a verdict's reading, or null for an unknown sensor or slot.
+  VerdictFold* of(const std::string& sensor, long long slot) {
+    if (sensor == "steps") return &steps;
+    if (slot < 0 || slot >= kSlots) return nullptr;
+    if (sensor == "gnss") return &gnss[slot];
+    if (sensor == "compass") return &compass[slot];
+    if (sensor == "pressure") return &pressure[slot];
+    return nullptr;
+  }
+
+  void apply(const PrefilterInput& in, const engine::PrefilterFeatures& ft, PrefilterOutput& out) const {
+    for (int s = 0; s < kSlots; ++s) {
+      gnss[s].apply(out.gnss[s], ft.gnss[s].present);
+      compass[s].apply(out.compass[s], ft.compass[s].present);
+      pressure[s].apply(out.pressure[s], ft.pressure[s].present);
+    }
+    steps.apply(out.steps, in.epoch.steps.has_value() && in.dt_s > 0.0);
+  }
+};
+
+void add_flag(std::vector<std::string>& flags, const std::string& code) {
+  if (!code.empty() && std::find(flags.begin(), flags.end(), code) == flags.end()) flags.push_back(code);
+}
+
+const char* Env::assert_epoch(const PrefilterInput& in, const PrefilterOutput& apriori,
+                              const engine::PrefilterFeatures& ft, const ClipsPrefilter::Options& options) {
   const engine::Epoch& ep = in.epoch;
-  const engine::SessionKnowledge& cx = in.context;
-  const engine::Prediction& pr = in.prediction;
-  const engine::StochasticModel& m = in.model;
-
-  // --- geometry of the readings (the rules judge it) ------------------------------------------
-  std::array<bool, kSlots> g_present{}, c_present{}, b_present{};
-  std::array<const engine::LocalFix*, kSlots> g_local{};
-  std::array<const engine::GnssFix*, kSlots> g_raw{};
-  for (const engine::LocalFix& lf : in.gnss_local) {
-    if (lf.receiver < 0 || lf.receiver >= kSlots || g_present[lf.receiver]) continue;
-    g_present[lf.receiver] = true;
-    g_local[lf.receiver] = &lf;
-    // The raw fix of the same receiver (at most one per receiver; the session may skip fixes it
-    // cannot project, so gnss_local and epoch.gnss need not line up index by index).
-    for (const engine::GnssFix& g : ep.gnss) {
-      if (g.receiver == lf.receiver) {
-        g_raw[lf.receiver] = &g;
-        break;
-      }
-    }
-  }
-  std::array<const engine::CompassReading*, kSlots> c_raw{};
-  for (const engine::CompassReading& c : ep.compass) {
-    if (c.sensor < 0 || c.sensor >= kSlots || c_present[c.sensor]) continue;
-    // A gyroscope's integrated heading (CompassProfile::gyroscope) is no magnetic compass: its
-    // turns are right, but its absolute value drifts with the integral of the rate bias, which the
-    // filter estimates. The compass rules (against the prediction, the pair, sudden changes, the
-    // field) would read that drift as a disturbance and reject the control turns, so the reading
-    // is not shown to them and its a priori decision stands.
-    if (m.compass[c.sensor].gyroscope) continue;
-    c_present[c.sensor] = true;
-    c_raw[c.sensor] = &c;
-  }
-  std::array<const engine::PressureReading*, kSlots> b_raw{};
-  for (const engine::PressureReading& p : ep.pressure) {
-    if (p.sensor < 0 || p.sensor >= kSlots || b_present[p.sensor]) continue;
-    b_present[p.sensor] = true;
-    b_raw[p.sensor] = &p;
-  }
-
-  // CLIPS cleans its garbage after every top-level assert; one cleanup for the whole epoch instead
-  // (the lock goes with gc, after the epoch's facts are retracted).
-  EnvIncrementGCLocks(env_);
-  struct GcUnlock {
-    void* env;
-    bool locked = true;
-    void release() {
-      if (locked) EnvDecrementGCLocks(env);
-      locked = false;
-    }
-    ~GcUnlock() { release(); }
-  } gc{env_};
-
-  // --- epoch (the paper's Epoche) --------------------------------------------------------------
   struct fact* f = new_fact(epoch_);
   put_integer(f, e_id_, ep.seq);
   put_number(f, e_t_, ep.t_s);
   put_number(f, e_dt_, in.dt_s);
   put_symbol(f, e_profile_, profile_symbol(options.profile));
-  put_number(f, e_step_sigma_, m.steps.step_length_sigma_m);
-  put_bool(f, e_predicted_, pr.valid);
+  put_number(f, e_step_sigma_, in.model.steps.step_length_sigma_m);
+  put_bool(f, e_predicted_, in.prediction.valid);
   for (int s = 0; s < kSlots; ++s) {
-    put_bool(f, e_g_[s][0], g_present[s]);
-    if (g_present[s]) {
-      put_number(f, e_g_[s][1], g_local[s]->y_east_m);
-      put_number(f, e_g_[s][2], g_local[s]->x_north_m);
+    const engine::GnssFixFeatures& g = ft.gnss[s];
+    put_bool(f, e_g_[s][0], g.present);
+    if (g.present) {
+      put_number(f, e_g_[s][1], g.local->y_east_m);
+      put_number(f, e_g_[s][2], g.local->x_north_m);
     }
-    put_bool(f, e_c_[s][0], c_present[s]);
-    if (c_present[s]) put_number(f, e_c_[s][1], c_raw[s]->azimuth_rad);
-    put_bool(f, e_b_[s][0], b_present[s]);
-    if (b_present[s]) {
-      put_number(f, e_b_[s][1], b_raw[s]->pressure_hpa);
-      put_number(f, e_b_[s][2], out.pressure[s].sigma);
-      if (cx.last_pressure_hpa[s]) put_number(f, e_b_[s][3], b_raw[s]->pressure_hpa - *cx.last_pressure_hpa[s]);
+    const engine::CompassFeatures& c = ft.compass[s];
+    put_bool(f, e_c_[s][0], c.present);
+    if (c.present) put_number(f, e_c_[s][1], c.raw->azimuth_rad);
+    const engine::PressureFeatures& b = ft.pressure[s];
+    put_bool(f, e_b_[s][0], b.present);
+    if (b.present) {
+      put_number(f, e_b_[s][1], b.raw->pressure_hpa);
+      put_number(f, e_b_[s][2], apriori.pressure[s].sigma);
+      put_if(f, e_b_[s][3], b.change_hpa);
     }
   }
   put_bool(f, e_steps_, ep.steps.has_value());
-  const double step_length_m =
-      ep.steps && ep.steps->step_length_m ? *ep.steps->step_length_m : m.steps.step_length_m;
-  std::optional<double> step_d_m;  // distance of this epoch's steps
   if (ep.steps) {
     put_integer(f, e_steps_count_, ep.steps->count);
-    if (cx.last_step_count) {
-      const std::int64_t delta = ep.steps->count - *cx.last_step_count;
-      put_integer(f, e_steps_delta_, delta);
-      step_d_m = static_cast<double>(delta) * step_length_m;
-      put_number(f, e_step_d_, *step_d_m);
-      if (in.dt_s > 0.0)
-        put_number(f, e_cadence_, static_cast<double>(delta) / step_count_span_s(ep.t_s, in.dt_s, cx));
+    if (ft.steps.delta) {
+      put_integer(f, e_steps_delta_, *ft.steps.delta);
+      put_if(f, e_step_d_, ft.steps.distance_m);
+      put_if(f, e_cadence_, ft.steps.cadence_hz);
     }
   }
-  put_number(f, e_step_length_, step_length_m);
-  put_number(f, e_steps_sigma_, out.steps.sigma);
-  if (g_present[0] && g_present[1]) {
-    const double dy = g_local[0]->y_east_m - g_local[1]->y_east_m, dx = g_local[0]->x_north_m - g_local[1]->x_north_m;
-    const double var = out.gnss[0].sigma * out.gnss[0].sigma + out.gnss[1].sigma * out.gnss[1].sigma;
-    put_number(f, e_gp_d_, std::hypot(dy, dx));
-    put_number(f, e_gp_t_, var > 0.0 ? (dy * dy + dx * dx) / var : 0.0);
+  put_number(f, e_step_length_, ft.steps.step_length_m);
+  put_number(f, e_steps_sigma_, apriori.steps.sigma);
+  if (ft.gnss_pair) {
+    put_number(f, e_gp_d_, ft.gnss_pair->distance_m);
+    put_number(f, e_gp_t_, ft.gnss_pair->t);
   }
-  std::array<double, kSlots> heading{};  // compass headings corrected by the learned offsets
-  for (int s = 0; s < kSlots; ++s)
-    if (c_present[s]) heading[s] = engine::wrap_angle_rad(c_raw[s]->azimuth_rad - pr.compass_offset_rad[s]);
-  if (c_present[0] && c_present[1]) {
-    const double diff = engine::wrap_angle_rad(heading[0] - heading[1]);
-    const double s0 = out.compass[0].sigma, s1 = out.compass[1].sigma;
-    const double o0 = pr.compass_offset_sigma_rad[0], o1 = pr.compass_offset_sigma_rad[1];
-    const double l0 = cx.compass_lag_error_rad[0], l1 = cx.compass_lag_error_rad[1];
-    const double sigma = std::sqrt(s0 * s0 + s1 * s1 + o0 * o0 + o1 * o1 + l0 * l0 + l1 * l1);
-    put_number(f, e_cp_diff_, diff);
-    put_number(f, e_cp_sigma_, sigma);
-    put_number(f, e_cp_z_, sigma > 0.0 ? std::abs(diff) / sigma : 0.0);
+  if (ft.compass_pair) {
+    put_number(f, e_cp_diff_, ft.compass_pair->difference_rad);
+    put_number(f, e_cp_sigma_, ft.compass_pair->sigma_rad);
+    put_number(f, e_cp_z_, ft.compass_pair->z);
   }
-  if (!assert_fact(f, epoch_)) {
-    error = "could not assert the epoch fact";
-    clear_epoch_facts();
-    return false;
-  }
+  return assert_fact(f, epoch_) ? nullptr : "could not assert the epoch fact";
+}
 
-  // --- GNSS --------------------------------------------------------------------------------------
+const char* Env::assert_gnss_fixes(const PrefilterInput& in, const PrefilterOutput& apriori,
+                                   const engine::PrefilterFeatures& ft) {
   for (int r = 0; r < kSlots; ++r) {
-    if (!g_present[r]) continue;
-    const engine::LocalFix& lf = *g_local[r];
-    const engine::GnssFix* raw = g_raw[r];
-    const double acc = std::max(lf.accuracy_m, m.gnss[r].min_accuracy_m);
-    const double sigma = out.gnss[r].sigma;
-    f = new_fact(gnss_fix_);
+    const engine::GnssFixFeatures& g = ft.gnss[r];
+    if (!g.present) continue;
+    const engine::GnssFix* raw = g.raw;
+    struct fact* f = new_fact(gnss_fix_);
     put_integer(f, gf_r_, r);
-    put_number(f, gf_acc_, acc);
-    put_number(f, gf_sigma_, sigma);
+    put_number(f, gf_acc_, g.accuracy_m);
+    put_number(f, gf_sigma_, apriori.gnss[r].sigma);
     if (raw && raw->satellites) put_integer(f, gf_sats_, *raw->satellites);
     if (raw) {
       put_optional(f, gf_hdop_, raw->hdop);
       put_optional(f, gf_speed_, raw->speed_mps);
       put_optional(f, gf_course_, raw->course_rad);
     }
-    put_integer(f, gf_rej_, cx.consecutive_gnss_rejections[r]);
-    const auto& la = cx.last_accepted_fix[r];
-    put_bool(f, gf_la_, la.valid);
-    if (la.valid) {
-      const double age = ep.t_s - la.t_s;
-      const double w = m.gnss[r].white_sigma_m;
-      const double decorrelated = std::min(1.0, 2.0 * std::max(age, 0.0) / std::max(m.gnss[r].bias_tau_s, 1.0));
-      put_number(f, gf_la_age_, age);
-      const bool prev = cx.epochs_seen > 0 && la.t_s == cx.last_epoch_t_s;
-      put_bool(f, gf_la_prev_, prev);
-      // The steps' distance against the fix's only when both span the same time: the count's span
-      // is this epoch's dt too.
-      if (prev && step_d_m && step_count_span_s(ep.t_s, in.dt_s, cx) == in.dt_s)
-        put_number(f, gf_steps_diff_, std::abs(*step_d_m - std::hypot(lf.y_east_m - la.y_east_m, lf.x_north_m - la.x_north_m)));
-      put_number(f, gf_la_d_, std::hypot(lf.y_east_m - la.y_east_m, lf.x_north_m - la.x_north_m));
-      put_number(f, gf_rel_sigma_, std::sqrt(2.0 * w * w + 0.5 * acc * acc * decorrelated));
+    put_integer(f, gf_rej_, in.context.consecutive_gnss_rejections[r]);
+    put_bool(f, gf_la_, g.last_accepted.has_value());
+    if (const auto& la = g.last_accepted) {
+      put_number(f, gf_la_age_, la->age_s);
+      put_bool(f, gf_la_prev_, la->previous_epoch);
+      put_if(f, gf_steps_diff_, la->steps_difference_m);
+      put_number(f, gf_la_d_, la->distance_m);
+      put_number(f, gf_rel_sigma_, la->relative_sigma_m);
     }
-    const auto& last = cx.last_fix[r];
-    if (last.valid) put_number(f, gf_lf_d_, std::hypot(lf.y_east_m - last.y_east_m, lf.x_north_m - last.x_north_m));
-    if (pr.valid) {
-      const double a = pr.cov_yy_m2 + sigma * sigma, b = pr.cov_yx_m2, c = pr.cov_xx_m2 + sigma * sigma;
-      const double det = a * c - b * b;
-      const double vy = lf.y_east_m - pr.y_east_m, vx = lf.x_north_m - pr.x_north_m;
-      put_number(f, gf_innov_t_, det > 0.0 ? (c * vy * vy - 2.0 * b * vy * vx + a * vx * vx) / det : 0.0);
-      put_number(f, gf_innov_d_, std::hypot(vy, vx));
+    put_if(f, gf_lf_d_, g.last_fix_distance_m);
+    if (g.innovation) {
+      put_number(f, gf_innov_t_, g.innovation->t);
+      put_number(f, gf_innov_d_, g.innovation->distance_m);
     }
-    if (!assert_fact(f, gnss_fix_)) {
-      error = "could not assert a gnss-fix fact";
-      clear_epoch_facts();
-      return false;
-    }
+    if (!assert_fact(f, gnss_fix_)) return "could not assert a gnss-fix fact";
   }
-  // --- compasses -----------------------------------------------------------------------------------
-  int course_r = -1;  // the receiver with the best accuracy that reports speed and course
-  for (int r = 0; r < kSlots; ++r) {
-    if (!g_present[r] || !g_raw[r] || !g_raw[r]->course_rad || !g_raw[r]->speed_mps) continue;
-    if (course_r < 0 || g_local[r]->accuracy_m < g_local[course_r]->accuracy_m) course_r = r;
-  }
+  return nullptr;
+}
+
+const char* Env::assert_compass_readings(const PrefilterInput& in, const PrefilterOutput& apriori,
+                                         const engine::PrefilterFeatures& ft) {
   for (int s = 0; s < kSlots; ++s) {
-    if (!c_present[s]) continue;
-    const engine::CompassReading& c = *c_raw[s];
-    const double sigma = out.compass[s].sigma;
-    const double off_sigma = pr.compass_offset_sigma_rad[s];
-    f = new_fact(compass_reading_);
+    const engine::CompassFeatures& c = ft.compass[s];
+    if (!c.present) continue;
+    struct fact* f = new_fact(compass_reading_);
     put_integer(f, cr_s_, s);
-    put_number(f, cr_h_, heading[s]);
-    put_number(f, cr_sigma_, sigma);
-    put_optional(f, cr_field_, c.field_ut);
-    if (cx.last_compass_rad[s]) put_number(f, cr_moved_, std::abs(engine::wrap_angle_rad(c.azimuth_rad - *cx.last_compass_rad[s])));
-    const double lag = cx.compass_lag_error_rad[s];
-    put_number(f, cr_lag_error_, lag);
-    if (pr.valid) {
-      // Against what the filter predicts this compass reads (its low-pass, offset and their
-      // correlations included) when the session gives it; else against the predicted heading.
-      const double ps = pr.compass_predicted_sigma_rad[s];
-      double e, tot;
-      if (ps > 0.0) {
-        e = engine::wrap_angle_rad(c.azimuth_rad - pr.compass_predicted_rad[s]);
-        tot = std::sqrt(sigma * sigma + ps * ps + lag * lag);
-      } else {
-        e = engine::wrap_angle_rad(heading[s] - pr.heading_rad);
-        tot = std::sqrt(sigma * sigma + pr.heading_sigma_rad * pr.heading_sigma_rad + off_sigma * off_sigma + lag * lag);
-      }
-      put_number(f, cr_e_pred_, e);
-      put_number(f, cr_z_pred_, tot > 0.0 ? std::abs(e) / tot : 0.0);
+    put_number(f, cr_h_, c.heading_rad);
+    put_number(f, cr_sigma_, apriori.compass[s].sigma);
+    put_optional(f, cr_field_, c.raw->field_ut);
+    put_if(f, cr_moved_, c.moved_rad);
+    put_number(f, cr_lag_error_, in.context.compass_lag_error_rad[s]);
+    if (c.prediction) {
+      put_number(f, cr_e_pred_, c.prediction->error_rad);
+      put_number(f, cr_z_pred_, c.prediction->z);
     }
-    put_number(f, cr_off_sigma_, off_sigma);
-    if (course_r >= 0) {
-      put_integer(f, cr_course_r_, course_r);
-      put_number(f, cr_course_speed_, *g_raw[course_r]->speed_mps);
-      put_number(f, cr_e_course_, std::abs(engine::wrap_angle_rad(heading[s] - *g_raw[course_r]->course_rad)));
+    put_number(f, cr_off_sigma_, in.prediction.compass_offset_sigma_rad[s]);
+    if (ft.course_receiver >= 0) {
+      put_integer(f, cr_course_r_, ft.course_receiver);
+      put_number(f, cr_course_speed_, *ft.gnss[ft.course_receiver].raw->speed_mps);
+      put_if(f, cr_e_course_, c.course_error_rad);
     }
-    if (!assert_fact(f, compass_reading_)) {
-      error = "could not assert a compass-reading fact";
-      clear_epoch_facts();
-      return false;
-    }
+    if (!assert_fact(f, compass_reading_)) return "could not assert a compass-reading fact";
   }
-  // --- context -------------------------------------------------------------------------------------
-  if (context_.ptr) {
-    f = new_fact(context_);
-    put_symbol(f, x_profile_, profile_symbol(options.profile));
-    put_integer(f, x_epochs_, cx.epochs_seen);
-    if (cx.epochs_seen > 0) put_number(f, x_last_t_, cx.last_epoch_t_s);
-    put_optional(f, x_pref_, cx.reference_pressure_hpa);
-    if (cx.last_step_count) put_integer(f, x_lsteps_, *cx.last_step_count);
-    put_number(f, x_step_sigma_, m.steps.step_length_sigma_m);
-    if (!assert_fact(f, context_)) {
-      error = "could not assert the context fact";
-      clear_epoch_facts();
-      return false;
-    }
-  }
+  return nullptr;
+}
 
-  // --- prediction ----------------------------------------------------------------------------------
-  if (prediction_.ptr) {
-    f = new_fact(prediction_);
-    put_bool(f, p_valid_, pr.valid);
-    if (pr.valid) {
-      put_number(f, p_y_, pr.y_east_m);
-      put_number(f, p_x_, pr.x_north_m);
-      put_number(f, p_cyy_, pr.cov_yy_m2);
-      put_number(f, p_cyx_, pr.cov_yx_m2);
-      put_number(f, p_cxx_, pr.cov_xx_m2);
-      put_number(f, p_heading_, pr.heading_rad);
-      put_number(f, p_heading_sigma_, pr.heading_sigma_rad);
-      put_number(f, p_speed_, pr.speed_mps);
-      put_number(f, p_speed_sigma_, pr.speed_sigma_mps);
-    }
-    if (!assert_fact(f, prediction_)) {
-      error = "could not assert the prediction fact";
-      clear_epoch_facts();
-      return false;
-    }
-  }
+const char* Env::assert_context(const PrefilterInput& in, const ClipsPrefilter::Options& options) {
+  if (!context_.ptr) return nullptr;
+  const engine::SessionKnowledge& cx = in.context;
+  struct fact* f = new_fact(context_);
+  put_symbol(f, x_profile_, profile_symbol(options.profile));
+  put_integer(f, x_epochs_, cx.epochs_seen);
+  if (cx.epochs_seen > 0) put_number(f, x_last_t_, cx.last_epoch_t_s);
+  put_optional(f, x_pref_, cx.reference_pressure_hpa);
+  if (cx.last_step_count) put_integer(f, x_lsteps_, *cx.last_step_count);
+  put_number(f, x_step_sigma_, in.model.steps.step_length_sigma_m);
+  return assert_fact(f, context_) ? nullptr : "could not assert the context fact";
+}
 
-  // --- a priori situation ----------------------------------------------------------------------
-  f = new_fact(situation_);
-  put_symbol(f, s_class_, enum_symbol(class_symbols_, out.situation.gnss_class));
-  put_bool(f, s_magnetic_, out.situation.magnetic_disturbance);
-  put_bool(f, s_standstill_, out.situation.standstill);
-  put_symbol(f, s_gait_, enum_symbol(gait_symbols_, out.situation.gait));
-  if (!assert_fact(f, situation_)) {
-    error = "could not assert the situation fact";
-    clear_epoch_facts();
-    return false;
+const char* Env::assert_prediction(const engine::Prediction& pr) {
+  if (!prediction_.ptr) return nullptr;
+  struct fact* f = new_fact(prediction_);
+  put_bool(f, p_valid_, pr.valid);
+  if (pr.valid) {
+    put_number(f, p_y_, pr.y_east_m);
+    put_number(f, p_x_, pr.x_north_m);
+    put_number(f, p_cyy_, pr.cov_yy_m2);
+    put_number(f, p_cyx_, pr.cov_yx_m2);
+    put_number(f, p_cxx_, pr.cov_xx_m2);
+    put_number(f, p_heading_, pr.heading_rad);
+    put_number(f, p_heading_sigma_, pr.heading_sigma_rad);
+    put_number(f, p_speed_, pr.speed_mps);
+    put_number(f, p_speed_sigma_, pr.speed_sigma_mps);
   }
+  return assert_fact(f, prediction_) ? nullptr : "could not assert the prediction fact";
+}
 
-  // --- inference -------------------------------------------------------------------------------
-  // The garbage-collection lock stays until the epoch's facts are retracted (gc's destructor):
-  // the rules' own garbage is collected by EnvRun in a frame of its own, and the one cleanup at
-  // the end frees the nodes of this epoch's new values once (a cleanup here would only unmark
-  // them, and their retraction mark them again).
+const char* Env::assert_situation(const engine::Situation& s) {
+  struct fact* f = new_fact(situation_);
+  put_symbol(f, s_class_, enum_symbol(class_symbols_, s.gnss_class));
+  put_bool(f, s_magnetic_, s.magnetic_disturbance);
+  put_bool(f, s_standstill_, s.standstill);
+  put_symbol(f, s_gait_, enum_symbol(gait_symbols_, s.gait));
+  return assert_fact(f, situation_) ? nullptr : "could not assert the situation fact";
+}
+
+const char* Env::assert_inputs(const PrefilterInput& in, const PrefilterOutput& apriori,
+                               const engine::PrefilterFeatures& ft, const ClipsPrefilter::Options& options) {
+  const char* e = assert_epoch(in, apriori, ft, options);
+  if (!e) e = assert_gnss_fixes(in, apriori, ft);
+  if (!e) e = assert_compass_readings(in, apriori, ft);
+  if (!e) e = assert_context(in, options);
+  if (!e) e = assert_prediction(in.prediction);
+  if (!e) e = assert_situation(apriori.situation);
+  return e;
+}
+
+bool Env::infer(const ClipsPrefilter::Options& options, std::string& error) {
   // Most epochs activate no rule (every reading as expected, the default profile): then there is
   // nothing to run, and EnvRun's own bookkeeping (focus, garbage frame, periodic tasks) is skipped.
   const long long fired = GetNumberOfActivations(env_) > 0 ? EnvRun(env_, options.max_rule_firings) : 0;
-  bool failed = false;
   if (GetEvaluationError(env_) || GetHaltExecution(env_) || !captured_.empty()) {
     error = captured_.empty() ? "a rule raised an evaluation error" : trim(captured_);
     SetEvaluationError(env_, FALSE);
     SetHaltExecution(env_, FALSE);
-    failed = true;
-  } else if (options.max_rule_firings > 0 && fired >= options.max_rule_firings) {
+    return false;
+  }
+  if (options.max_rule_firings > 0 && fired >= options.max_rule_firings) {
     error = "the rules fired " + std::to_string(fired) + " times on one epoch (a loop?)";
-    failed = true;
+    return false;
   }
+  return true;
+}
 
-  // --- read the answer back --------------------------------------------------------------------
-  if (!failed) {
-    struct Acc {
-      int severity = -1;
-      double sigma = 0.0;      // largest sigma of the accept/downweight verdicts
-      bool escaped = false;
-      Verdict escape_verdict = Verdict::accept;
-      double escape_sigma = 0.0;
-    };
-    std::array<Acc, kSlots> acc_gnss{}, acc_compass{}, acc_pressure{};
-    Acc acc_steps;
-    std::vector<std::string>& flags = out.flags;
-    const auto add_flag = [&flags](const std::string& code) {
-      if (!code.empty() && std::find(flags.begin(), flags.end(), code) == flags.end()) flags.push_back(code);
-    };
-    struct fact* situation = nullptr;
-    for (void* vf = EnvGetNextFact(env_, nullptr); vf; vf = EnvGetNextFact(env_, vf)) {
-      auto* fact = static_cast<struct fact*>(vf);
-      if (fact->factIndex <= baseline_index_) continue;
-      void* t = fact->whichDeftemplate;
-      if (t == verdict_.ptr) {
-        const std::string sensor = symbol_slot(fact, v_sensor_);
-        const long long idx = integer_slot(fact, v_slot_, 0);
-        bool ok = false;
-        const Verdict v = parse_verdict(symbol_slot(fact, v_verdict_), ok);
-        const std::string code = symbol_slot(fact, v_code_);
-        const std::string rule = symbol_slot(fact, v_rule_);
-        if (!ok) {
-          error = "rule " + rule + " asserted a verdict that is not accept/downweight/reject";
-          failed = true;
-          break;
-        }
-        Acc* acc = nullptr;
-        if (sensor == "steps") acc = &acc_steps;
-        else if (idx >= 0 && idx < kSlots) {
-          if (sensor == "gnss") acc = &acc_gnss[idx];
-          else if (sensor == "compass") acc = &acc_compass[idx];
-          else if (sensor == "pressure") acc = &acc_pressure[idx];
-        }
-        if (!acc) {
-          error = "rule " + rule + " asserted a verdict on an unknown reading " + reading_name(sensor, idx);
-          failed = true;
-          break;
-        }
-        const double sigma = number_slot(fact, v_sigma_, 0.0);
-        if (symbol_slot(fact, v_escape_) == "yes") {
-          acc->escaped = true;
-          if (severity(v) >= severity(acc->escape_verdict)) acc->escape_verdict = v == Verdict::reject ? Verdict::downweight : v;
-          acc->escape_sigma = std::max(acc->escape_sigma, sigma);
-        } else {
-          acc->severity = std::max(acc->severity, severity(v));
-          if (v != Verdict::reject) acc->sigma = std::max(acc->sigma, sigma);
-        }
-        if (v != Verdict::accept || acc->escaped) add_flag(code);
-        out.reasons.push_back({code, rule, reading_name(sensor, idx), symbol_slot(fact, v_text_)});
-      } else if (t == flag_.ptr) {
-        const std::string code = symbol_slot(fact, f_code_);
-        add_flag(code);
-        out.reasons.push_back({code, symbol_slot(fact, f_rule_), symbol_slot(fact, f_reading_),
-                               symbol_slot(fact, f_text_)});
-      } else if (t == reason_.ptr) {
-        out.reasons.push_back({symbol_slot(fact, r_code_), symbol_slot(fact, r_rule_),
-                               symbol_slot(fact, r_reading_), symbol_slot(fact, r_text_)});
-      } else if (t == situation_.ptr) {
-        situation = fact;
-      }
-    }
-    if (!failed) {
-      const auto apply = [](const Acc& a, engine::ReadingDecision& d, bool present) {
-        if (!present) return;  // the a priori decision (reject: no reading) stands
-        if (a.escaped) {
-          d.verdict = a.escape_verdict;
-          d.sigma = std::max(d.sigma, a.escape_sigma);
-          return;
-        }
-        if (a.severity < 0) return;
-        d.verdict = a.severity == 2 ? Verdict::reject : a.severity == 1 ? Verdict::downweight : Verdict::accept;
-        if (a.sigma > 0.0) d.sigma = a.sigma;
-      };
-      for (int s = 0; s < kSlots; ++s) {
-        apply(acc_gnss[s], out.gnss[s], g_present[s]);
-        apply(acc_compass[s], out.compass[s], c_present[s]);
-        apply(acc_pressure[s], out.pressure[s], b_present[s]);
-      }
-      apply(acc_steps, out.steps, ep.steps.has_value() && in.dt_s > 0.0);
-      if (situation) {
-        const std::string c = symbol_slot(situation, s_class_);
-        if (c == "very_good") out.situation.gnss_class = engine::GnssClass::very_good;
-        else if (c == "good") out.situation.gnss_class = engine::GnssClass::good;
-        else if (c == "little") out.situation.gnss_class = engine::GnssClass::little;
-        else if (c == "none") out.situation.gnss_class = engine::GnssClass::none;
-        out.situation.magnetic_disturbance = symbol_slot(situation, s_magnetic_) == "yes";
-        out.situation.standstill = symbol_slot(situation, s_standstill_) == "yes";
-        const std::string g = symbol_slot(situation, s_gait_);
-        if (g == "standing") out.situation.gait = engine::Gait::standing;
-        else if (g == "walking") out.situation.gait = engine::Gait::walking;
-        else if (g == "running") out.situation.gait = engine::Gait::running;
-      }
+bool Env::fold_verdict(struct fact* fact, AnswerFold& fold, PrefilterOutput& out, std::string& error) const {
+  const std::string sensor = symbol_slot(fact, v_sensor_);
+  const long long idx = integer_slot(fact, v_slot_, 0);
+  bool ok = false;
+  const Verdict v = parse_verdict(symbol_slot(fact, v_verdict_), ok);
+  const std::string code = symbol_slot(fact, v_code_);
+  const std::string rule = symbol_slot(fact, v_rule_);
+  if (!ok) {
+    error = "rule " + rule + " asserted a verdict that is not accept/downweight/reject";
+    return false;
+  }
+  VerdictFold* acc = fold.of(sensor, idx);
+  if (!acc) {
+    error = "rule " + rule + " asserted a verdict on an unknown reading " + reading_name(sensor, idx);
+    return false;
+  }
+  acc->add(v, number_slot(fact, v_sigma_, 0.0), symbol_slot(fact, v_escape_) == "yes");
+  if (v != Verdict::accept || acc->escaped) add_flag(out.flags, code);
+  out.reasons.push_back({code, rule, reading_name(sensor, idx), symbol_slot(fact, v_text_)});
+  return true;
+}
+
+void Env::read_situation(struct fact* f, engine::Situation& s) const {
+  const std::string c = symbol_slot(f, s_class_);
+  if (c == "very_good") s.gnss_class = engine::GnssClass::very_good;
+  else if (c == "good") s.gnss_class = engine::GnssClass::good;
+  else if (c == "little") s.gnss_class = engine::GnssClass::little;
+  else if (c == "none") s.gnss_class = engine::GnssClass::none;
+  s.magnetic_disturbance = symbol_slot(f, s_magnetic_) == "yes";
+  s.standstill = symbol_slot(f, s_standstill_) == "yes";
+  const std::string g = symbol_slot(f, s_gait_);
+  if (g == "standing") s.gait = engine::Gait::standing;
+  else if (g == "walking") s.gait = engine::Gait::walking;
+  else if (g == "running") s.gait = engine::Gait::running;
+}
+
+bool Env::read_answer(const PrefilterInput& in, const engine::PrefilterFeatures& ft, PrefilterOutput& out,
+                      std::string& error) {
+  AnswerFold fold;
+  struct fact* situation = nullptr;
+  for (void* vf = EnvGetNextFact(env_, nullptr); vf; vf = EnvGetNextFact(env_, vf)) {
+    auto* fact = static_cast<struct fact*>(vf);
+    if (fact->factIndex <= baseline_index_) continue;
+    void* t = fact->whichDeftemplate;
+    if (t == verdict_.ptr) {
+      if (!fold_verdict(fact, fold, out, error)) return false;
+    } else if (t == flag_.ptr) {
+      const std::string code = symbol_slot(fact, f_code_);
+      add_flag(out.flags, code);
+      out.reasons.push_back(
+          {code, symbol_slot(fact, f_rule_), symbol_slot(fact, f_reading_), symbol_slot(fact, f_text_)});
+    } else if (t == reason_.ptr) {
+      out.reasons.push_back({symbol_slot(fact, r_code_), symbol_slot(fact, r_rule_), symbol_slot(fact, r_reading_),
+                             symbol_slot(fact, r_text_)});
+    } else if (t == situation_.ptr) {
+      situation = fact;
     }
   }
+  fold.apply(in, ft, out);
+  if (situation) read_situation(situation, out.situation);
+  return true;
+}
+
+bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options,
+              std::string& error) {
+  captured_.clear();
+  // out holds the a priori decisions until the answer is read back: the features take their sigmas.
+  const engine::PrefilterFeatures features = engine::prefilter_features(in, out);
+
+  // CLIPS cleans its garbage after every top-level assert; one cleanup for the whole epoch instead.
+  // The lock stays until the epoch's facts are retracted (gc's destructor): the rules' own garbage
+  // is collected by EnvRun in a frame of its own, and the one cleanup at the end frees the nodes of
+  // this epoch's new values once (a cleanup before EnvRun would only unmark them, and their
+  // retraction mark them again).
+  EnvIncrementGCLocks(env_);
+  struct GcUnlock {
+    void* env;
+    ~GcUnlock() { EnvDecrementGCLocks(env); }
+  } gc{env_};
+
+  if (const char* e = assert_inputs(in, out, features, options)) {
+    error = e;
+    clear_epoch_facts();
+    return false;
+  }
+  const bool ok = infer(options, error) && read_answer(in, features, out, error);
   clear_epoch_facts();
-  return !failed;
+  return ok;
 }
 
 // ---- the per-thread pool ----------------------------------------------------------------------
