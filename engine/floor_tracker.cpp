@@ -170,16 +170,7 @@ FloorEstimate FloorTracker::estimate() const {
   return e;
 }
 
-FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
-  const double t_s = input.t_s;
-  std::optional<FloorTransition> transition;
-
-  struct Accepted {
-    int sensor;
-    const PressureReading* reading;
-    double sigma_m;
-  };
-  std::array<Accepted, kSensorSlots> accepted{};
+int FloorTracker::select_readings(const FloorTrackerInput& input, std::array<Accepted, kSensorSlots>& accepted) const {
   int n_accepted = 0;
   for (const PressureReading& r : input.pressure) {
     if (r.sensor < 0 || r.sensor >= kSensorSlots) continue;
@@ -193,45 +184,39 @@ FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
         d.sigma > 0.0 && std::isfinite(d.sigma) ? d.sigma : options_.default_sigma_m[r.sensor];
     accepted[n_accepted++] = {r.sensor, &r, sigma};
   }
+  return n_accepted;
+}
 
-  if (initialised_ && t_s < t_s_) {
-    // Time went backwards: ignore the readings, keep the state.
-    return estimate();
+std::optional<FloorTransition> FloorTracker::start(const FloorTrackerInput& input) {
+  const double t_s = input.t_s;
+  std::optional<FloorTransition> transition;
+  const std::optional<int> known = input.known_floor ? input.known_floor : pending_floor_;
+  pending_floor_.reset();
+  const std::optional<int> start_floor = known ? known : options_.initial_floor;
+  h_m_ = start_floor ? level_height_m(*start_floor) : 0.0;
+  v_mps_ = 0.0;
+  p_hh_ = options_.initial_height_sigma_m * options_.initial_height_sigma_m;
+  p_hv_ = 0.0;
+  p_vv_ = options_.initial_speed_sigma_mps * options_.initial_speed_sigma_mps;
+  t_s_ = t_s;
+  previous_t_s_ = t_s;
+  previous_h_m_ = h_m_;
+  initialised_ = true;
+  stable_since_t_s_ = t_s;
+  last_zero_t_s_ = t_s;
+  if (start_floor) {
+    floor_ = start_floor;
+    anchor_floor_ = *start_floor;
+    if (known) transition = FloorTransition{t_s, t_s, std::nullopt, *start_floor, true};
   }
-  const double dt_s = initialised_ ? t_s - previous_t_s_ : 0.0;
+  return transition;
+}
 
-  if (!initialised_) {
-    if (n_accepted == 0) {
-      if (input.known_floor) pending_floor_ = input.known_floor;
-      return estimate();
-    }
-    const std::optional<int> known = input.known_floor ? input.known_floor : pending_floor_;
-    pending_floor_.reset();
-    const std::optional<int> start_floor = known ? known : options_.initial_floor;
-    h_m_ = start_floor ? level_height_m(*start_floor) : 0.0;
-    v_mps_ = 0.0;
-    p_hh_ = options_.initial_height_sigma_m * options_.initial_height_sigma_m;
-    p_hv_ = 0.0;
-    p_vv_ = options_.initial_speed_sigma_mps * options_.initial_speed_sigma_mps;
-    t_s_ = t_s;
-    previous_t_s_ = t_s;
-    previous_h_m_ = h_m_;
-    initialised_ = true;
-    stable_since_t_s_ = t_s;
-    last_zero_t_s_ = t_s;
-    if (start_floor) {
-      floor_ = start_floor;
-      anchor_floor_ = *start_floor;
-      if (known) transition = FloorTransition{t_s, t_s, std::nullopt, *start_floor, true};
-    }
-  } else {
-    predict(t_s);
-  }
-
-  // Fuse the readings; a barometer seen for the first time is referenced to the current height.
+void FloorTracker::fuse(std::span<const Accepted> accepted, double t_s, double dt_s) {
+  // A barometer seen for the first time is referenced to the current height.
   bool capable_now = false;
   std::array<double, kSensorSlots> reading_height_m{};
-  for (int i = 0; i < n_accepted; ++i) {
+  for (std::size_t i = 0; i < accepted.size(); ++i) {
     const Accepted& a = accepted[i];
     SensorState& s = sensors_[a.sensor];
     if (!s.initialised) {
@@ -250,70 +235,94 @@ FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
   // Align poor barometers to the fused height while a capable one is present.
   if (capable_now && dt_s > 0.0) {
     const double k = std::min(1.0, dt_s / std::max(options_.align_tau_s, 1e-9));
-    for (int i = 0; i < n_accepted; ++i) {
+    for (std::size_t i = 0; i < accepted.size(); ++i) {
       const Accepted& a = accepted[i];
       if (a.sigma_m > options_.max_transition_sigma_m && std::isfinite(reading_height_m[i])) {
         sensors_[a.sensor].offset_m += k * (h_m_ - reading_height_m[i]);
       }
     }
   }
+}
+
+std::optional<FloorTransition> FloorTracker::detect_change(double t_s) {
+  const int n = *floor_;
+  const double lo = band_low_m(n), hi = band_high_m(n);
+  const bool inside = h_m_ >= lo && h_m_ < hi;
+  if (inside) {
+    exit_t_s_.reset();
+  } else if (!exit_t_s_) {
+    // Interpolate the crossing of the band boundary between the previous and this update.
+    const double boundary = h_m_ < lo ? lo : hi;
+    double t_cross = t_s;
+    const bool prev_inside = previous_h_m_ >= lo && previous_h_m_ < hi;
+    if (prev_inside && previous_h_m_ != h_m_) {
+      const double f = std::clamp((boundary - previous_h_m_) / (h_m_ - previous_h_m_), 0.0, 1.0);
+      t_cross = previous_t_s_ + f * (t_s - previous_t_s_);
+    }
+    exit_t_s_ = t_cross;
+  }
+  const double hyst = options_.hysteresis_m;
+  const bool beyond = h_m_ < lo - hyst || h_m_ >= hi + hyst;
+  const bool capable = last_capable_t_s_ && t_s - *last_capable_t_s_ <= options_.capable_timeout_s;
+  if (!(beyond && capable)) {
+    candidate_since_t_s_.reset();
+    return std::nullopt;
+  }
+  if (!candidate_since_t_s_) candidate_since_t_s_ = t_s;
+  if (!(t_s - *candidate_since_t_s_ >= options_.min_dwell_s)) return std::nullopt;
+  const int m = floor_at_height(h_m_);
+  const FloorTransition transition{exit_t_s_.value_or(t_s), t_s, n, m, false};
+  floor_ = m;
+  stable_since_t_s_ = t_s;
+  candidate_since_t_s_.reset();
+  exit_t_s_.reset();
+  return transition;
+}
+
+void FloorTracker::rezero(double t_s, double dt_s, bool standstill) {
+  // Re-zero against weather drift while the floor is known and stable.
+  const double target_m = level_height_m(*floor_);
+  if (!candidate_since_t_s_ && dt_s > 0.0 && t_s - stable_since_t_s_ >= options_.rezero_settle_s &&
+      std::abs(h_m_ - target_m) < options_.rezero_gate_m && std::abs(v_mps_) < options_.rezero_max_speed_mps) {
+    const double tau = standstill ? options_.rezero_tau_standing_s : options_.rezero_tau_walking_s;
+    const double k = std::min(1.0, dt_s / std::max(tau, 1e-9));
+    const double delta = k * (target_m - h_m_);
+    h_m_ += delta;
+    for (auto& s : sensors_) {
+      if (s.initialised) s.offset_m += delta;
+    }
+    // The drift the re-zeroing has not caught up with is about one time constant's worth.
+    last_zero_t_s_ = std::max(last_zero_t_s_, t_s - tau);
+  }
+}
+
+FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
+  const double t_s = input.t_s;
+  std::array<Accepted, kSensorSlots> accepted{};
+  const int n_accepted = select_readings(input, accepted);
+  if (initialised_ && t_s < t_s_) return estimate();  // time went backwards: ignore the readings
+  const double dt_s = initialised_ ? t_s - previous_t_s_ : 0.0;
+
+  std::optional<FloorTransition> transition;
+  if (!initialised_) {
+    if (n_accepted == 0) {
+      if (input.known_floor) pending_floor_ = input.known_floor;
+      return estimate();
+    }
+    transition = start(input);
+  } else {
+    predict(t_s);
+  }
+  fuse(std::span<const Accepted>(accepted.data(), n_accepted), t_s, dt_s);
 
   if (input.known_floor && initialised_ && !transition) {
     const std::optional<int> before = floor_;
     apply_anchor(*input.known_floor, t_s);
     if (before != floor_) transition = FloorTransition{t_s, t_s, before, *floor_, true};
   } else if (floor_ && n_accepted > 0 && !input.known_floor) {
-    const int n = *floor_;
-    const double lo = band_low_m(n), hi = band_high_m(n);
-    const bool inside = h_m_ >= lo && h_m_ < hi;
-    if (inside) {
-      exit_t_s_.reset();
-    } else if (!exit_t_s_) {
-      // Interpolate the crossing of the band boundary between the previous and this update.
-      const double boundary = h_m_ < lo ? lo : hi;
-      double t_cross = t_s;
-      const bool prev_inside = previous_h_m_ >= lo && previous_h_m_ < hi;
-      if (prev_inside && previous_h_m_ != h_m_) {
-        const double f = std::clamp((boundary - previous_h_m_) / (h_m_ - previous_h_m_), 0.0, 1.0);
-        t_cross = previous_t_s_ + f * (t_s - previous_t_s_);
-      }
-      exit_t_s_ = t_cross;
-    }
-    const double hyst = options_.hysteresis_m;
-    const bool beyond = h_m_ < lo - hyst || h_m_ >= hi + hyst;
-    const bool capable =
-        last_capable_t_s_ && t_s - *last_capable_t_s_ <= options_.capable_timeout_s;
-    if (beyond && capable) {
-      if (!candidate_since_t_s_) candidate_since_t_s_ = t_s;
-      if (t_s - *candidate_since_t_s_ >= options_.min_dwell_s) {
-        const int m = floor_at_height(h_m_);
-        transition = FloorTransition{exit_t_s_.value_or(t_s), t_s, n, m, false};
-        floor_ = m;
-        stable_since_t_s_ = t_s;
-        candidate_since_t_s_.reset();
-        exit_t_s_.reset();
-      }
-    } else {
-      candidate_since_t_s_.reset();
-    }
-
-    // Re-zero against weather drift while the floor is known and stable.
-    const double target_m = level_height_m(*floor_);
-    if (!transition && !candidate_since_t_s_ && dt_s > 0.0 &&
-        t_s - stable_since_t_s_ >= options_.rezero_settle_s &&
-        std::abs(h_m_ - target_m) < options_.rezero_gate_m &&
-        std::abs(v_mps_) < options_.rezero_max_speed_mps) {
-      const double tau =
-          input.standstill ? options_.rezero_tau_standing_s : options_.rezero_tau_walking_s;
-      const double k = std::min(1.0, dt_s / std::max(tau, 1e-9));
-      const double delta = k * (target_m - h_m_);
-      h_m_ += delta;
-      for (auto& s : sensors_) {
-        if (s.initialised) s.offset_m += delta;
-      }
-      // The drift the re-zeroing has not caught up with is about one time constant's worth.
-      last_zero_t_s_ = std::max(last_zero_t_s_, t_s - tau);
-    }
+    // (A start on a floor remembered from before the first reading is this update's transition.)
+    if (std::optional<FloorTransition> change = detect_change(t_s)) transition = change;
+    else if (!transition) rezero(t_s, dt_s, input.standstill);
   }
 
   if (n_accepted > 0) {

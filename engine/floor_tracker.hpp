@@ -155,6 +155,21 @@ class FloorTracker {
     double offset_m = 0.0;
   };
 
+  /// A reading the update fuses: not rejected, a valid slot, the first of its barometer.
+  struct Accepted {
+    int sensor;
+    const PressureReading* reading;
+    double sigma_m;
+  };
+  /// The update's steps: the readings to fuse; the start at the first of them (a transition when
+  /// a known floor sets it); fusing them (and aligning the poor barometers to a capable one); a
+  /// floor change after the dwell; re-zeroing on a stable floor.
+  int select_readings(const FloorTrackerInput& input, std::array<Accepted, kSensorSlots>& accepted) const;
+  std::optional<FloorTransition> start(const FloorTrackerInput& input);
+  void fuse(std::span<const Accepted> accepted, double t_s, double dt_s);
+  std::optional<FloorTransition> detect_change(double t_s);
+  void rezero(double t_s, double dt_s, bool standstill);
+
   double sensor_height_m(int sensor, const PressureReading& r) const;
   double band_low_m(int floor) const;
   double band_high_m(int floor) const;
