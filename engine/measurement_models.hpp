@@ -1,6 +1,8 @@
 #pragma once
 // Measurement models as small classes: h(x), its Jacobian H, and which components are angles.
 // R is chosen per reading by the prefilter and passed to Ekf::update alongside.
+#include <initializer_list>
+
 #include <Eigen/Core>
 
 #include "engine/state.hpp"
@@ -11,6 +13,23 @@ inline constexpr int kMaxMeasurementDim = 3;
 using MeasurementVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxMeasurementDim, 1>;
 using MeasurementMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxMeasurementDim, kMaxMeasurementDim>;
 using MeasurementJacobian = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxMeasurementDim, kMaxStates>;
+
+/// z from its components, e.g. measurement_vector({y_east_m, x_north_m}).
+inline MeasurementVector measurement_vector(std::initializer_list<double> values) {
+  MeasurementVector z(static_cast<int>(values.size()));
+  int i = 0;
+  for (double v : values) z(i++) = v;
+  return z;
+}
+
+/// A diagonal R from its variances (units squared of z's components).
+inline MeasurementMatrix diagonal_noise(std::initializer_list<double> variances) {
+  const int m = static_cast<int>(variances.size());
+  MeasurementMatrix R = MeasurementMatrix::Zero(m, m);
+  int i = 0;
+  for (double v : variances) R(i, i) = v, ++i;
+  return R;
+}
 
 class MeasurementModel {
  public:

@@ -3,40 +3,14 @@
 #include <algorithm>
 #include <cmath>
 
+#include "engine/update_anchor.hpp"
+#include "engine/update_compass.hpp"
+#include "engine/update_floor.hpp"
+#include "engine/update_steps.hpp"
+
 namespace wikaf::engine {
 
-const char* to_string(EstimateMode m) {
-  switch (m) {
-    case EstimateMode::uninitialised: return "uninitialised";
-    case EstimateMode::fused: return "fused";
-    case EstimateMode::dead_reckoning: return "dead_reckoning";
-    case EstimateMode::standstill: return "standstill";
-  }
-  return "?";
-}
-
 namespace {
-
-std::string slot_name(const char* kind, int slot) { return std::string(kind) + "[" + std::to_string(slot) + "]"; }
-
-void add_flag(Estimate& est, const char* code) {
-  if (std::find(est.flags.begin(), est.flags.end(), code) == est.flags.end()) est.flags.emplace_back(code);
-}
-
-MeasurementMatrix diag(std::initializer_list<double> variances) {
-  const int m = static_cast<int>(variances.size());
-  MeasurementMatrix R = MeasurementMatrix::Zero(m, m);
-  int i = 0;
-  for (double v : variances) R(i, i) = v, ++i;
-  return R;
-}
-
-MeasurementVector vec(std::initializer_list<double> values) {
-  MeasurementVector z(static_cast<int>(values.size()));
-  int i = 0;
-  for (double v : values) z(i++) = v;
-  return z;
-}
 
 const CompassReading* find_compass(const Epoch& e, int slot) {
   for (const CompassReading& c : e.compass)
@@ -88,6 +62,7 @@ Session::Session(SessionOptions options, const Prefilter& prefilter)
                                          opt_.stochastic.compass[opt_.control_compass]
                                                  .rate_bias_sigma_radps > 0)),
       ekf_(opt_.ekf),
+      gnss_(opt_.gap_escape_rejections),
       floor_tracker_(opt_.floor) {
   if (opt_.origin) frame_.emplace(opt_.origin->lat_deg, opt_.origin->lon_deg, opt_.origin->height_m);
   for (int r = 0; r < kSensorSlots; ++r) {
@@ -296,13 +271,8 @@ Estimate Session::process(const Epoch& epoch) {
   Estimate est;
   est.t_s = epoch.t_s;
   est.seq = epoch.seq;
-  if (!std::isfinite(epoch.t_s)) {
-    add_flag(est, "TIME_INVALID");
-    fill_estimate(est);
-    return est;
-  }
-  if (last_t_s_ && epoch.t_s < *last_t_s_) {
-    add_flag(est, "TIME_BACKWARDS");
+  if (!std::isfinite(epoch.t_s) || (last_t_s_ && epoch.t_s < *last_t_s_)) {
+    add_flag(est, std::isfinite(epoch.t_s) ? "TIME_BACKWARDS" : "TIME_INVALID");
     fill_estimate(est);
     return est;
   }
@@ -315,294 +285,210 @@ Estimate Session::process(const Epoch& epoch) {
                          "a reading with a value that is not a finite number was left out"});
     return e;
   }
-  const double dt = last_t_s_ ? epoch.t_s - *last_t_s_ : 0.0;
+  EpochPass pass;
+  pass.dt_s = last_t_s_ ? epoch.t_s - *last_t_s_ : 0.0;
+  ensure_frame(epoch);
+  pass.fixes = project_fixes(epoch);
+  track_compass_lag(epoch, pass.dt_s);
 
+  const Prediction prediction = predict_tentatively(epoch, pass);
+  const PrefilterInput in{epoch, pass.fixes, prediction, know_, opt_.stochastic, pass.dt_s};
+  pass.verdicts = prefilter_->assess(in);
+  est.situation = pass.verdicts.situation;
+  est.flags = pass.verdicts.flags;
+  est.reasons = pass.verdicts.reasons;
+
+  const bool was_initialised = ekf_.initialised();
+  finalise_prediction(pass, est);
+  if (!ekf_.initialised() && frame_) initialise(epoch, pass.fixes, pass.verdicts, est);
+  pass.fresh = ekf_.initialised() && !was_initialised;
+  if (ekf_.initialised()) {
+    apply_updates(epoch, pass, est);
+    enforce_bounds_and_health(est);
+  }
+  record_history(epoch, pass);
+  if (opt_.track_floor) update_floor(floor_tracker_, epoch, pass.verdicts, know_, est);
+  remember(epoch, pass);
+  fill_estimate(est);
+  set_mode(epoch, pass, est);
+  return est;
+}
+
+void Session::ensure_frame(const Epoch& epoch) {
   // Local frame: configured origin, else the first anchor, else the first fix.
-  if (!frame_) {
-    if (epoch.anchor) frame_.emplace(epoch.anchor->lat_deg, epoch.anchor->lon_deg, 0.0);
-    else if (!epoch.gnss.empty()) frame_.emplace(epoch.gnss.front().lat_deg, epoch.gnss.front().lon_deg, 0.0);
-  }
-  std::vector<LocalFix> fixes;
-  if (frame_) {
-    fixes.reserve(epoch.gnss.size());
-    for (const GnssFix& g : epoch.gnss) {
-      if (g.receiver < 0 || g.receiver >= kSensorSlots) continue;  // values are finite (drop_non_finite)
-      const LocalPoint p = frame_->to_local(g.lat_deg, g.lon_deg);
-      const double acc = g.accuracy_m && *g.accuracy_m > 0
-                             ? *g.accuracy_m
-                             : opt_.stochastic.gnss[g.receiver].default_accuracy_m;
-      fixes.push_back({g.receiver, p.y_east_m, p.x_north_m, acc});
-    }
-  }
+  if (frame_) return;
+  if (epoch.anchor) frame_.emplace(epoch.anchor->lat_deg, epoch.anchor->lon_deg, 0.0);
+  else if (!epoch.gnss.empty()) frame_.emplace(epoch.gnss.front().lat_deg, epoch.gnss.front().lon_deg, 0.0);
+}
 
+std::vector<LocalFix> Session::project_fixes(const Epoch& epoch) const {
+  std::vector<LocalFix> fixes;
+  if (!frame_) return fixes;
+  fixes.reserve(epoch.gnss.size());
+  for (const GnssFix& g : epoch.gnss) {
+    if (g.receiver < 0 || g.receiver >= kSensorSlots) continue;  // values are finite (drop_non_finite)
+    const LocalPoint p = frame_->to_local(g.lat_deg, g.lon_deg);
+    const double acc =
+        g.accuracy_m && *g.accuracy_m > 0 ? *g.accuracy_m : opt_.stochastic.gnss[g.receiver].default_accuracy_m;
+    fixes.push_back({g.receiver, p.y_east_m, p.x_north_m, acc});
+  }
+  return fixes;
+}
+
+void Session::track_compass_lag(const Epoch& epoch, double dt) {
   // Lag of the slow compasses: turns seen by the fastest compass (beyond its noise) decay with
   // each slow compass's time constant.
-  {
-    int fast = -1;
-    for (int c = 0; c < kSensorSlots; ++c)
-      if (opt_.stochastic.compass[c].lag_s <= 0 && find_compass(epoch, c)) fast = c;
-    double turn_rad = 0.0;
-    if (fast >= 0 && know_.last_compass_rad[fast]) {
-      const double noise = 3.0 * std::sqrt(2.0) * opt_.stochastic.compass[fast].sigma_walking_rad;
-      turn_rad = std::max(std::abs(wrap_angle_rad(find_compass(epoch, fast)->azimuth_rad - *know_.last_compass_rad[fast])) - noise, 0.0);
-    }
-    for (int c = 0; c < kSensorSlots; ++c) {
-      const double lag_s = opt_.stochastic.compass[c].lag_s;
-      // A compass whose low-pass is a filter state needs no extra sigma for its lag.
-      const bool modelled = layout_.lowpass[c] >= 0;
-      know_.compass_lag_error_rad[c] =
-          lag_s > 0 && dt > 0 && !modelled ? std::exp(-dt / lag_s) * (know_.compass_lag_error_rad[c] + turn_rad) : 0.0;
-    }
+  int fast = -1;
+  for (int c = 0; c < kSensorSlots; ++c)
+    if (opt_.stochastic.compass[c].lag_s <= 0 && find_compass(epoch, c)) fast = c;
+  double turn_rad = 0.0;
+  if (fast >= 0 && know_.last_compass_rad[fast]) {
+    const double noise = 3.0 * std::sqrt(2.0) * opt_.stochastic.compass[fast].sigma_walking_rad;
+    turn_rad = std::max(
+        std::abs(wrap_angle_rad(find_compass(epoch, fast)->azimuth_rad - *know_.last_compass_rad[fast])) - noise, 0.0);
   }
+  for (int c = 0; c < kSensorSlots; ++c) {
+    const double lag_s = opt_.stochastic.compass[c].lag_s;
+    // A compass whose low-pass is a filter state needs no extra sigma for its lag.
+    const bool modelled = layout_.lowpass[c] >= 0;
+    know_.compass_lag_error_rad[c] =
+        lag_s > 0 && dt > 0 && !modelled ? std::exp(-dt / lag_s) * (know_.compass_lag_error_rad[c] + turn_rad) : 0.0;
+  }
+}
 
+Prediction Session::predict_tentatively(const Epoch& epoch, EpochPass& pass) const {
   // Tentative prediction (control compass assumed usable) for the prefilter.
   const bool causal = opt_.motion_model == MotionModelKind::causal;
-  const CompassReading* control = causal ? find_compass(epoch, opt_.control_compass) : nullptr;
-  const double u_sigma = std::sqrt(2.0) * opt_.stochastic.compass[opt_.control_compass].sigma_walking_rad;
-  double u = 0.0;
-  if (control && last_control_azimuth_rad_) u = wrap_angle_rad(control->azimuth_rad - *last_control_azimuth_rad_);
-  const bool u_known = control && last_control_azimuth_rad_;
-  std::optional<PredictionStep> step;
-  Prediction prediction;
+  pass.control = causal ? find_compass(epoch, opt_.control_compass) : nullptr;
+  pass.u_sigma_rad = std::sqrt(2.0) * opt_.stochastic.compass[opt_.control_compass].sigma_walking_rad;
+  if (pass.control && last_control_azimuth_rad_)
+    pass.u_rad = wrap_angle_rad(pass.control->azimuth_rad - *last_control_azimuth_rad_);
+  pass.u_known = pass.control && last_control_azimuth_rad_;
   // The step speed can be measured in this epoch: the scale is coupled to the walked speed.
-  const bool steps_measured = epoch.steps.has_value() && know_.last_step_count.has_value();
-  if (ekf_.initialised() && dt > 0) {
-    step = predict_step(dt, u, u_known ? u_sigma : opt_.unknown_turn_sigma_rad, u_known, steps_measured);
+  pass.steps_measured = epoch.steps.has_value() && know_.last_step_count.has_value();
+  Prediction prediction;
+  if (ekf_.initialised() && pass.dt_s > 0) {
+    pass.step = predict_step(pass.dt_s, pass.u_rad, pass.u_known ? pass.u_sigma_rad : opt_.unknown_turn_sigma_rad,
+                             pass.u_known, pass.steps_measured);
     if (prefilter_->reads_prediction())
-      prediction = make_prediction(step->x, step->F * ekf_.P() * step->F.transpose() + step->Q);
+      prediction = make_prediction(pass.step->x, pass.step->F * ekf_.P() * pass.step->F.transpose() + pass.step->Q);
   } else if (ekf_.initialised() && prefilter_->reads_prediction()) {
     prediction = make_prediction(ekf_.x(), ekf_.P());
   }
+  return prediction;
+}
 
-  const PrefilterInput in{epoch, fixes, prediction, know_, opt_.stochastic, dt};
-  PrefilterOutput verdicts = prefilter_->assess(in);
-  est.situation = verdicts.situation;
-  est.flags = verdicts.flags;
-  est.reasons = verdicts.reasons;
-
-  // Finalise the prediction: without an accepted control reading the turn is unknown.
-  StateMatrix F_total;
-  const bool was_initialised = ekf_.initialised();
-  if (was_initialised && dt > 0) {
-    const ReadingDecision& cd = verdicts.compass[opt_.control_compass];
-    const bool control_ok = control && cd.verdict != Verdict::reject;
-    if (causal && (!control_ok || !u_known)) {
-      step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad, false, steps_measured);
-    } else if (causal && cd.sigma > 0 && std::abs(std::sqrt(2.0) * cd.sigma - u_sigma) > 1e-12) {
+void Session::finalise_prediction(EpochPass& pass, Estimate& est) {
+  // Without an accepted control reading the turn is unknown.
+  const bool causal = opt_.motion_model == MotionModelKind::causal;
+  const double dt = pass.dt_s;
+  if (ekf_.initialised() && dt > 0) {
+    const ReadingDecision& cd = pass.verdicts.compass[opt_.control_compass];
+    const bool control_ok = pass.control && cd.verdict != Verdict::reject;
+    if (causal && (!control_ok || !pass.u_known)) {
+      pass.step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad, false, pass.steps_measured);
+    } else if (causal && cd.sigma > 0 && std::abs(std::sqrt(2.0) * cd.sigma - pass.u_sigma_rad) > 1e-12) {
       // The prefilter chose this reading's sigma (down-weighted, or standing still): the turn,
       // a difference of two readings, carries about sqrt(2) times it.
-      step = predict_step(dt, u, std::sqrt(2.0) * cd.sigma, true, steps_measured);
+      pass.step = predict_step(dt, pass.u_rad, std::sqrt(2.0) * cd.sigma, true, pass.steps_measured);
     }
-    if (!ekf_.predict(step->x, step->F, step->Q)) {
+    if (!ekf_.predict(pass.step->x, pass.step->F, pass.step->Q)) {
       ekf_.clear();
       ++resets_;
       add_flag(est, "FILTER_RESET");
     }
     aug_noise_.previous_gnss_bias_sigma_m = aug_noise_.gnss_bias_sigma_m;
-    if (opt_.keep_history) F_total = step->F;
-    if (causal && control) {  // the control reading, used as the turn or not
-      est.readings.push_back({slot_name("compass", opt_.control_compass), cd.verdict, cd.sigma, control_ok && u_known,
-                              std::nullopt, 0.0});
+    if (opt_.keep_history) pass.F_total = pass.step->F;
+    if (causal && pass.control) {  // the control reading, used as the turn or not
+      est.readings.push_back({slot_name("compass", opt_.control_compass), cd.verdict, cd.sigma,
+                              control_ok && pass.u_known, std::nullopt, 0.0});
     }
   }
-  // The prediction and its transition, kept only for the smoother's history (a live session keeps
-  // none, and a 15 x 15 copy per epoch is not free).
-  StateVector x_pred;
-  StateMatrix P_pred;
-  if (opt_.keep_history && ekf_.initialised()) x_pred = ekf_.x(), P_pred = ekf_.P();
+  // The prediction, kept only for the smoother's history (a live session keeps none, and a
+  // 15 x 15 copy per epoch is not free).
+  if (opt_.keep_history && ekf_.initialised()) pass.x_pred = ekf_.x(), pass.P_pred = ekf_.P();
+}
 
-  if (!ekf_.initialised() && frame_) initialise(epoch, fixes, verdicts, est);
-  const bool fresh = ekf_.initialised() && !was_initialised;
+void Session::apply_updates(const Epoch& epoch, EpochPass& pass, Estimate& est) {
   // In the epoch that initialises the filter, the readings that set the start are not used twice.
-  const int skip_fix = fresh ? init_fix_receiver_ : -1;
-  const int skip_compass = fresh ? init_compass_ : -1;
-  const bool skip_anchor = fresh && epoch.anchor.has_value();
-
-  // Position variance added by the time-gap escape in this epoch: process noise of this step,
-  // so the smoother must see it in the prediction's covariance too.
-  double escape_inflation_m2 = 0.0;
-  if (ekf_.initialised()) {
-    const double gate = opt_.gate_probability > 0 ? opt_.gate_probability : 0.0;
-    // Anchor: a known point.
-    if (!skip_anchor && epoch.anchor && epoch.anchor->sigma_m > 0) {
-      const LocalPoint p = frame_->to_local(epoch.anchor->lat_deg, epoch.anchor->lon_deg);
-      const double v = 0.5 * epoch.anchor->sigma_m * epoch.anchor->sigma_m;
-      const UpdateResult r = ekf_.update(AnchorMeasurement(layout_), vec({p.y_east_m, p.x_north_m}), diag({v, v}), 0.0);
-      est.readings.push_back({"anchor", Verdict::accept, epoch.anchor->sigma_m, r.status == UpdateStatus::applied,
-                              r.status, r.test_statistic});
-      if (r.status == UpdateStatus::applied) last_position_update_t_s_ = epoch.t_s;
-    }
-    // GNSS fixes.
-    for (const LocalFix& f : fixes) {
-      const int rcv = f.receiver;
-      if (rcv == skip_fix) continue;
-      const ReadingDecision& d = verdicts.gnss[rcv];
-      ReadingOutcome out{slot_name("gnss", rcv), d.verdict, d.sigma, false, std::nullopt, 0.0};
-      if (d.verdict != Verdict::reject && d.sigma > 0) {
-        const GnssReceiverProfile& prof = opt_.stochastic.gnss[rcv];
-        const double sigma0 = std::max(f.accuracy_m * prof.accuracy_scale, prof.min_accuracy_m) / std::sqrt(2.0);
-        const double k = std::max(d.sigma / sigma0, 1e-3);
-        const double white2 = (k * prof.white_sigma_m) * (k * prof.white_sigma_m);
-        aug_noise_.gnss_bias_sigma_m[rcv] = std::sqrt(std::max(sigma0 * sigma0 - prof.white_sigma_m * prof.white_sigma_m, 0.01));
-        const GnssPositionMeasurement model(layout_, rcv);
-        const MeasurementVector z = vec({f.y_east_m, f.x_north_m});
-        const MeasurementMatrix R = diag({white2, white2});
-        double gate_rcv = gate > 0 ? chi2_quantile(2, gate) : 0.0;
-        UpdateResult r = ekf_.update(model, z, R, gate_rcv);
-        if (r.status == UpdateStatus::gated) {
-          // Does this refused fix agree with the receiver's previous refused one? A multipath jump
-          // does not last; a stream of fixes that agree with each other means the filter is wrong.
-          // Compared by innovation: a filter that has drifted sees the same offset again and again.
-          const double gap_s = epoch.t_s - last_gated_t_s_[rcv];
-          const double tolerance_m = 3.0 * std::sqrt(2.0) * std::sqrt(white2) + 0.3 * gap_s + 1.0;
-          const bool agrees = consistent_gated_[rcv] > 0 && gap_s <= 30.0 &&
-                              std::hypot(r.innovation(0) - last_gated_innovation_m_[rcv][0],
-                                         r.innovation(1) - last_gated_innovation_m_[rcv][1]) <= tolerance_m;
-          consistent_gated_[rcv] = agrees ? consistent_gated_[rcv] + 1 : 1;
-          last_gated_innovation_m_[rcv] = {r.innovation(0), r.innovation(1)};
-          last_gated_t_s_[rcv] = epoch.t_s;
-        }
-        if (r.status == UpdateStatus::gated && consistent_gated_[rcv] >= opt_.gap_escape_rejections) {
-          // Time-gap escape: the filter has refused this receiver too long; re-open the position
-          // so that a consistent stream of fixes cannot be locked out.
-          const double add = r.innovation.squaredNorm();
-          ekf_.inflate(layout_.y, add);
-          ekf_.inflate(layout_.x, add);
-          escape_inflation_m2 += add;
-          r = ekf_.update(model, z, R, gate_rcv);
-          add_flag(est, "GNSS_GATE_ESCAPE");
-          est.reasons.push_back({"GNSS_GATE_ESCAPE", "filter.gap_escape", out.reading,
-                                 "the filter had refused this receiver's fixes several times in a row; the position "
-                                 "was re-opened so that the walk follows the fixes again"});
-        }
-        out.update = r.status;
-        out.test_statistic = r.test_statistic;
-        out.used = r.status == UpdateStatus::applied;
-        if (out.used) {
-          consistent_gated_[rcv] = 0;
-          last_position_update_t_s_ = epoch.t_s;
-          know_.consecutive_gnss_rejections[rcv] = 0;
-          know_.last_accepted_fix[rcv] = {true, epoch.t_s, f.y_east_m, f.x_north_m};
-        } else {
-          ++know_.consecutive_gnss_rejections[rcv];
-          if (r.status == UpdateStatus::gated) {
-            add_flag(est, "GNSS_GATED");
-            est.reasons.push_back({"GNSS_GATED", "filter.innovation_gate", out.reading,
-                                   "the fix lies too far from where the walk predicts us (innovation test " +
-                                       std::to_string(r.test_statistic).substr(0, 6) + " > " +
-                                       std::to_string(gate_rcv).substr(0, 6) + ")"});
-          }
-        }
-      } else {
-        ++know_.consecutive_gnss_rejections[rcv];
-      }
-      know_.last_fix[rcv] = {true, epoch.t_s, f.y_east_m, f.x_north_m};
-      est.readings.push_back(std::move(out));
-    }
-    // Compass observations (model (b): all but the control compass).
-    for (const CompassReading& c : epoch.compass) {
-      if (c.sensor < 0 || c.sensor >= kSensorSlots) continue;
-      if ((causal && c.sensor == opt_.control_compass) || c.sensor == skip_compass) continue;
-      // A gyroscope's integrated heading is no absolute heading: only its turns are used (model (b)).
-      if (opt_.stochastic.compass[c.sensor].gyroscope) continue;
-      const ReadingDecision& d = verdicts.compass[c.sensor];
-      ReadingOutcome out{slot_name("compass", c.sensor), d.verdict, d.sigma, false, std::nullopt, 0.0};
-      if (d.verdict != Verdict::reject && d.sigma > 0) {
-        const UpdateResult r = ekf_.update(CompassMeasurement(layout_, c.sensor), vec({c.azimuth_rad}),
-                                           diag({d.sigma * d.sigma}), gate > 0 ? chi2_quantile(1, gate) : 0.0);
-        out.update = r.status;
-        out.test_statistic = r.test_statistic;
-        out.used = r.status == UpdateStatus::applied;
-        if (r.status == UpdateStatus::gated) add_flag(est, "COMPASS_GATED");
-      }
-      est.readings.push_back(std::move(out));
-    }
-    // Steps: speed, or standstill.
-    if (epoch.steps && know_.last_step_count && dt > 0) {
-      const ReadingDecision& d = verdicts.steps;
-      ReadingOutcome out{"steps", d.verdict, d.sigma, false, std::nullopt, 0.0};
-      if (d.verdict != Verdict::reject) {
-        UpdateResult r;
-        if (verdicts.situation.standstill) {
-          const double sv = opt_.standstill_speed_sigma_mps;
-          if (layout_.ar >= 0)
-            r = ekf_.update(StandstillMeasurement(layout_), vec({0.0, 0.0}), diag({sv * sv, 0.05 * 0.05}), 0.0);
-          else
-            r = ekf_.update(StandstillMeasurement(layout_), vec({0.0}), diag({sv * sv}), 0.0);
-        } else if (d.sigma > 0) {
-          // The count difference spans the time since the last epoch that carried a count (the
-          // prefilter's sigma is the speed's over that span too).
-          const double n = static_cast<double>(epoch.steps->count - *know_.last_step_count);
-          const double span_s = step_count_span_s(epoch.t_s, dt, know_);
-          const double len = epoch.steps->step_length_m && *epoch.steps->step_length_m > 0
-                                 ? *epoch.steps->step_length_m
-                                 : opt_.stochastic.steps.step_length_m;
-          r = ekf_.update(StepSpeedMeasurement(layout_), vec({n * len / span_s}), diag({d.sigma * d.sigma}),
-                          gate > 0 ? chi2_quantile(1, gate) : 0.0);
-        }
-        out.update = r.status;
-        out.test_statistic = r.test_statistic;
-        out.used = r.status == UpdateStatus::applied;
-      }
-      est.readings.push_back(std::move(out));
-    }
-    // Physical bounds of a person on foot (the aliasing of a_r / v into whole turns, and
-    // runaway speeds, cannot then arise).
-    for (const StateBound& b : state_bounds()) ekf_.constrain(b);
-    if (!ekf_.healthy()) {
-      ekf_.clear();
-      ++resets_;
-      add_flag(est, "FILTER_RESET");
-      est.reasons.push_back({"FILTER_RESET", "filter.health", "epoch",
-                             "the filter's covariance broke down; it starts again from the next fix"});
+  const int skip_fix = pass.fresh ? init_fix_receiver_ : -1;
+  const int skip_compass = pass.fresh ? init_compass_ : -1;
+  const bool skip_anchor = pass.fresh && epoch.anchor.has_value();
+  const PrefilterOutput& verdicts = pass.verdicts;
+  if (!skip_anchor && epoch.anchor) {
+    if (std::optional<ReadingOutcome> out = update_anchor(ekf_, layout_, *frame_, *epoch.anchor)) {
+      if (out->used) last_position_update_t_s_ = epoch.t_s;
+      est.readings.push_back(std::move(*out));
     }
   }
+  for (const LocalFix& f : pass.fixes) {
+    if (f.receiver == skip_fix) continue;
+    GnssUpdate g = gnss_.update(ekf_, layout_, f, verdicts.gnss[f.receiver], opt_.stochastic.gnss[f.receiver],
+                                epoch.t_s, opt_.gate_probability, know_, est);
+    if (g.bias_sigma_m) aug_noise_.gnss_bias_sigma_m[f.receiver] = *g.bias_sigma_m;
+    // Process noise of this step: the smoother must see it in the prediction's covariance too.
+    pass.escape_inflation_m2 += g.escape_inflation_m2;
+    if (g.outcome.used) last_position_update_t_s_ = epoch.t_s;
+    est.readings.push_back(std::move(g.outcome));
+  }
+  // Compass observations (model (b): all but the control compass).
+  const bool causal = opt_.motion_model == MotionModelKind::causal;
+  for (const CompassReading& c : epoch.compass) {
+    if (c.sensor < 0 || c.sensor >= kSensorSlots) continue;
+    if ((causal && c.sensor == opt_.control_compass) || c.sensor == skip_compass) continue;
+    // A gyroscope's integrated heading is no absolute heading: only its turns are used (model (b)).
+    if (opt_.stochastic.compass[c.sensor].gyroscope) continue;
+    est.readings.push_back(update_compass(ekf_, layout_, c, verdicts.compass[c.sensor], opt_.gate_probability, est));
+  }
+  // Steps: speed, or standstill.
+  if (epoch.steps && know_.last_step_count && pass.dt_s > 0) {
+    const StepsReading reading{epoch.steps->count - *know_.last_step_count,
+                               step_count_span_s(epoch.t_s, pass.dt_s, know_), epoch.steps->step_length_m};
+    const StepsUpdateOptions o{opt_.stochastic.steps.step_length_m, opt_.standstill_speed_sigma_mps,
+                               opt_.gate_probability};
+    est.readings.push_back(update_steps(ekf_, layout_, reading, verdicts.steps, verdicts.situation.standstill, o));
+  }
+}
 
-  if (opt_.keep_history && fresh && ekf_.initialised() && !history_.empty()) {
+void Session::enforce_bounds_and_health(Estimate& est) {
+  // Physical bounds of a person on foot (the aliasing of a_r / v into whole turns, and
+  // runaway speeds, cannot then arise).
+  for (const StateBound& b : state_bounds()) ekf_.constrain(b);
+  if (!ekf_.healthy()) {
+    ekf_.clear();
+    ++resets_;
+    add_flag(est, "FILTER_RESET");
+    est.reasons.push_back({"FILTER_RESET", "filter.health", "epoch",
+                           "the filter's covariance broke down; it starts again from the next fix"});
+  }
+}
+
+void Session::record_history(const Epoch& epoch, const EpochPass& pass) {
+  if (!opt_.keep_history || !ekf_.initialised()) return;
+  if (pass.fresh && !history_.empty()) {
     history_.back().x_filt = ekf_.x();  // the start, with this epoch's other readings applied
     history_.back().P_filt = ekf_.P();
   }
-  if (opt_.keep_history && ekf_.initialised() && !fresh && dt > 0) {
-    FilterStep st;
-    st.t_s = epoch.t_s;
-    st.segment = segment_;
-    st.x_pred = x_pred;
-    st.P_pred = P_pred;
-    st.P_pred(layout_.y, layout_.y) += escape_inflation_m2;
-    st.P_pred(layout_.x, layout_.x) += escape_inflation_m2;
-    st.F = F_total;
-    st.x_filt = ekf_.x();
-    st.P_filt = ekf_.P();
-    history_.push_back(std::move(st));
-  }
+  if (pass.fresh || !(pass.dt_s > 0)) return;
+  FilterStep st;
+  st.t_s = epoch.t_s;
+  st.segment = segment_;
+  st.x_pred = pass.x_pred;
+  st.P_pred = pass.P_pred;
+  st.P_pred(layout_.y, layout_.y) += pass.escape_inflation_m2;
+  st.P_pred(layout_.x, layout_.x) += pass.escape_inflation_m2;
+  st.F = pass.F_total;
+  st.x_filt = ekf_.x();
+  st.P_filt = ekf_.P();
+  history_.push_back(std::move(st));
+}
 
-  // Height and floor from the barometers.
-  if (opt_.track_floor) {
-    FloorTrackerInput fin;
-    fin.t_s = epoch.t_s;
-    fin.pressure = epoch.pressure;
-    fin.decisions = verdicts.pressure;
-    fin.standstill = verdicts.situation.standstill;
-    if (epoch.anchor && epoch.anchor->floor) fin.known_floor = *epoch.anchor->floor;
-    const FloorEstimate fe = floor_tracker_.update(fin);
-    if (fe.valid) {
-      est.height_m = fe.height_m;
-      est.floor = fe.floor;
-      est.floor_probability = fe.floor ? fe.probability : 0.0;
-    }
-    if (fe.transition && !fe.transition->by_anchor) {
-      add_flag(est, "FLOOR_CHANGE");
-      est.reasons.push_back({"FLOOR_CHANGE", "floor_tracker.transition", "pressure",
-                             "the barometric height crossed to floor " + std::to_string(fe.transition->to_floor)});
-    }
-    know_.reference_pressure_hpa = floor_tracker_.reference_pressure_hpa(0);
-  }
-
+void Session::remember(const Epoch& epoch, const EpochPass& pass) {
   // Per-session knowledge for the next epoch. The control turn is formed from two consecutive
   // accepted readings only: over a gap the other compass (or GNSS) has already moved the heading,
   // and a turn spanning the gap would be counted twice.
-  if (control && verdicts.compass[opt_.control_compass].verdict != Verdict::reject)
-    last_control_azimuth_rad_ = control->azimuth_rad;
+  if (pass.control && pass.verdicts.compass[opt_.control_compass].verdict != Verdict::reject)
+    last_control_azimuth_rad_ = pass.control->azimuth_rad;
   else
     last_control_azimuth_rad_.reset();
   for (const CompassReading& c : epoch.compass)
@@ -617,15 +503,14 @@ Estimate Session::process(const Epoch& epoch) {
   know_.last_epoch_t_s = epoch.t_s;
   ++know_.epochs_seen;
   last_t_s_ = epoch.t_s;
+}
 
-  fill_estimate(est);
-  if (est.valid) {
-    if (verdicts.situation.standstill) est.mode = EstimateMode::standstill;
-    else if (epoch.t_s - last_position_update_t_s_ <= opt_.fused_window_s) est.mode = EstimateMode::fused;
-    else est.mode = EstimateMode::dead_reckoning;
-    if (est.mode == EstimateMode::dead_reckoning) add_flag(est, "DEAD_RECKONING");
-  }
-  return est;
+void Session::set_mode(const Epoch& epoch, const EpochPass& pass, Estimate& est) const {
+  if (!est.valid) return;
+  if (pass.verdicts.situation.standstill) est.mode = EstimateMode::standstill;
+  else if (epoch.t_s - last_position_update_t_s_ <= opt_.fused_window_s) est.mode = EstimateMode::fused;
+  else est.mode = EstimateMode::dead_reckoning;
+  if (est.mode == EstimateMode::dead_reckoning) add_flag(est, "DEAD_RECKONING");
 }
 
 void Session::fill_estimate(Estimate& est) const {

@@ -1,6 +1,9 @@
 #pragma once
 // One walker's positioning session: the per-epoch pipeline
-//   project GNSS -> predict -> prefilter -> EKF updates (anchor, GNSS, compass, steps) -> estimate.
+//   project GNSS -> predict -> prefilter -> updaters (anchor, GNSS, compass, steps) -> bounds ->
+//   smoother history -> floor -> estimate.
+// Each sensor's update is its own updater (update_anchor, update_gnss, update_compass,
+// update_steps, update_floor); Ekf is the only code that changes x and P.
 // Pure computation: no I/O, no clocks, no threads; time comes in the epochs.
 #include <cstdint>
 #include <optional>
@@ -9,12 +12,14 @@
 
 #include "engine/ekf.hpp"
 #include "engine/epoch.hpp"
+#include "engine/estimate.hpp"
 #include "engine/floor_tracker.hpp"
 #include "engine/local_frame.hpp"
 #include "engine/motion_models.hpp"
 #include "engine/prefilter.hpp"
 #include "engine/state.hpp"
 #include "engine/stochastic_model.hpp"
+#include "engine/update_gnss.hpp"
 #include "engine/units.hpp"
 
 namespace wikaf::engine {
@@ -44,39 +49,6 @@ struct SessionOptions {
   std::optional<GeoPoint> origin;      ///< local frame origin (default: first anchor or fix)
   bool track_floor = true;             ///< run the barometric floor tracker
   FloorTrackerOptions floor{};         ///< building levels, characteristic, default floor height
-};
-
-enum class EstimateMode { uninitialised, fused, dead_reckoning, standstill };
-const char* to_string(EstimateMode m);
-
-/// What happened to one reading: the prefilter's verdict, then the filter's gate.
-struct ReadingOutcome {
-  std::string reading;                 ///< "gnss[0]", "compass[1]", "steps", "anchor"
-  Verdict verdict = Verdict::accept;
-  double sigma = 0.0;
-  bool used = false;                   ///< entered the filter (as update or control)
-  std::optional<UpdateStatus> update;  ///< the filter's answer, if an update was tried
-  double test_statistic = 0.0;
-};
-
-struct Estimate {
-  double t_s = 0.0;
-  std::int64_t seq = -1;
-  bool valid = false;                  ///< false until the filter has a position
-  double lat_deg = 0.0, lon_deg = 0.0;
-  double y_east_m = 0.0, x_north_m = 0.0;
-  double cov_yy_m2 = 0.0, cov_yx_m2 = 0.0, cov_xx_m2 = 0.0;
-  double sigma_m = 0.0;                ///< 1-sigma horizontal radius (DRMS), m
-  double heading_rad = 0.0, heading_sigma_rad = 0.0;
-  double speed_mps = 0.0, speed_sigma_mps = 0.0;
-  std::optional<double> height_m;      ///< relative height from the barometers, m
-  std::optional<int> floor;
-  double floor_probability = 0.0;
-  EstimateMode mode = EstimateMode::uninitialised;
-  Situation situation{};
-  std::vector<std::string> flags;      ///< stable quality codes
-  std::vector<ReadingOutcome> readings;
-  std::vector<Reason> reasons;         ///< the explanation
 };
 
 /// One filter step kept for the RTS smoother.
@@ -122,6 +94,32 @@ class Session {
   /// steps: this epoch carries a step count to measure the step speed with (else the scale is
   /// held, see from_walked_speed).
   PredictionStep predict_step(double dt_s, double u_rad, double u_sigma_rad, bool control, bool steps) const;
+  /// One epoch's work between the steps of process().
+  struct EpochPass {
+    double dt_s = 0.0;                         ///< since the previous epoch, s (0 for the first)
+    std::vector<LocalFix> fixes;               ///< the epoch's fixes in the local frame
+    const CompassReading* control = nullptr;   ///< model (b): the control compass's reading
+    double u_rad = 0.0;                        ///< its turn since the previous epoch, rad
+    double u_sigma_rad = 0.0;                  ///< the turn's sigma from the profile, rad
+    bool u_known = false;                      ///< a previous control reading to form the turn
+    bool steps_measured = false;               ///< a step count difference in this epoch
+    std::optional<PredictionStep> step;
+    PrefilterOutput verdicts;
+    bool fresh = false;                        ///< the filter was initialised in this epoch
+    StateVector x_pred;                        ///< the prediction (kept for the smoother only)
+    StateMatrix P_pred, F_total;
+    double escape_inflation_m2 = 0.0;          ///< position variance the gap escape added, m^2
+  };
+  void ensure_frame(const Epoch& epoch);
+  std::vector<LocalFix> project_fixes(const Epoch& epoch) const;
+  void track_compass_lag(const Epoch& epoch, double dt_s);
+  Prediction predict_tentatively(const Epoch& epoch, EpochPass& pass) const;
+  void finalise_prediction(EpochPass& pass, Estimate& est);
+  void apply_updates(const Epoch& epoch, EpochPass& pass, Estimate& est);
+  void enforce_bounds_and_health(Estimate& est);
+  void record_history(const Epoch& epoch, const EpochPass& pass);
+  void remember(const Epoch& epoch, const EpochPass& pass);
+  void set_mode(const Epoch& epoch, const EpochPass& pass, Estimate& est) const;
   void initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes, const PrefilterOutput& verdicts,
                   Estimate& est);
   void fill_estimate(Estimate& est) const;
@@ -136,10 +134,7 @@ class Session {
   std::optional<double> last_control_azimuth_rad_;  ///< the control compass in the previous epoch
   int init_fix_receiver_ = -1;   ///< the fix that initialised the filter in this epoch (not reused)
   int init_compass_ = -1;        ///< the compass that gave the initial heading in this epoch
-  /// Per receiver: gated fixes in a row that agree with each other (a stream that insists).
-  std::array<int, kSensorSlots> consistent_gated_{};
-  std::array<std::array<double, 2>, kSensorSlots> last_gated_innovation_m_{};
-  std::array<double, kSensorSlots> last_gated_t_s_{};
+  GnssUpdater gnss_;             ///< the GNSS updater with its gap-escape memory
   std::optional<double> last_t_s_;
   double last_position_update_t_s_ = -1e300;
   AugmentedNoise aug_noise_;
