@@ -16,7 +16,6 @@
 #include <thread>
 #include <vector>
 
-#include "engine/floor_tracker.hpp"
 #include "server/codec/api_json.hpp"
 #include "server/cli/cli_args.hpp"
 #include "server/transport/http_server.hpp"
@@ -223,9 +222,7 @@ bool replay_log(const std::filesystem::path& log_path, const ReplayOptions& o, c
   }
   call(o, "DELETE", "/v1/sessions/" + session_id, "");
 
-  // Rows as `wikaf eval` makes them: the server's floor, else a barometric floor tracker over the
-  // same pressures started on the anchor's floor, else the start floor.
-  engine::FloorTracker floors;
+  // Rows as `wikaf eval` makes them: the server's floor (its session's tracker), else the start floor.
   std::vector<TrackRow> rows;
   for (std::size_t k = 0; k < answers->size(); ++k) {
     engine::Estimate est;
@@ -233,16 +230,8 @@ bool replay_log(const std::filesystem::path& log_path, const ReplayOptions& o, c
       std::fprintf(stderr, "wikaf replay: %s: estimate %zu: %s\n", log_path.c_str(), k, e->text().c_str());
       return false;
     }
-    const engine::Epoch& epoch = adapted.epochs[k];
-    engine::FloorTrackerInput fin;
-    fin.t_s = epoch.t_s;
-    fin.pressure = epoch.pressure;
-    fin.standstill = std::find(est.flags.begin(), est.flags.end(), "STANDSTILL") != est.flags.end() ||
-                     est.mode == engine::EstimateMode::standstill;
-    if (epoch.anchor && epoch.anchor->floor) fin.known_floor = epoch.anchor->floor;
-    const engine::FloorEstimate fe = floors.update(fin);
     if (!est.valid) continue;
-    const int floor = est.floor ? *est.floor : fe.floor ? *fe.floor : start.floor;
+    const int floor = est.floor ? *est.floor : start.floor;
     rows.push_back(TrackRow{est.t_s, est.lat_deg, est.lon_deg, floor, est.sigma_m, engine::to_string(est.mode)});
     if (est.t_s >= last_landmark_t_s) break;
   }

@@ -5,7 +5,6 @@
 #include <cstdio>
 
 
-#include "engine/floor_tracker.hpp"
 #include "engine/smoother.hpp"
 #include "engine/units.hpp"
 
@@ -107,7 +106,6 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
   so.origin = engine::GeoPoint{start.lat_deg, start.lon_deg, 0.0};
   so.keep_history = true;
   engine::Session session(so, prefilter);
-  engine::FloorTracker floors;
   const engine::StateLayout& L = session.layout();
 
   // Fixes by AppTimestamp, to find the log fix behind each epoch's fix.
@@ -125,17 +123,9 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
   for (const engine::Epoch& epoch : adapted.epochs) {
     const engine::Estimate est = session.process(epoch);
 
-    engine::FloorTrackerInput fin;
-    fin.t_s = epoch.t_s;
-    fin.pressure = epoch.pressure;
-    fin.standstill = est.situation.standstill;
-    if (epoch.anchor && epoch.anchor->floor) fin.known_floor = epoch.anchor->floor;
-    const engine::FloorEstimate fe = floors.update(fin);
-    if (fe.transition && !fe.transition->by_anchor) ++res.floor_transitions;
-    int floor = start.floor;
-    if (est.floor) floor = *est.floor;
-    else if (fe.floor) floor = *fe.floor;
-    row_floor.push_back(floor);
+    // The session's own floor (its tracker over the prefilter's pressure decisions), else the start floor.
+    if (std::find(est.flags.begin(), est.flags.end(), "FLOOR_CHANGE") != est.flags.end()) ++res.floor_transitions;
+    row_floor.push_back(est.floor ? *est.floor : start.floor);
 
     // The log fix behind this epoch's fix (the latest with the same position in (t_prev, t]).
     std::optional<std::size_t> fix_index;

@@ -4,9 +4,9 @@
 // baselines (raw GNSS, steps and heading alone). Deterministic: no clocks, no threads.
 //
 // Per log: parse -> adapt to epochs (the first landmark is the start anchor) -> engine::Session
-// (local frame origin at the anchor, history kept for the RTS smoother) plus an engine::FloorTracker
-// fed the same pressures (known floor = the anchor's floor at the start) -> rows (live filter and
-// RTS-smoothed) -> landmark errors.
+// (local frame origin at the anchor, history kept for the RTS smoother; its own floor tracker gives
+// the floor, known at the start from the anchor) -> rows (live filter and RTS-smoothed) -> landmark
+// errors.
 #include <cstddef>
 #include <filesystem>
 #include <optional>
@@ -76,7 +76,7 @@ struct LogEvalResult {
   std::size_t epochs = 0;
   std::size_t fixes_used = 0, fixes_offered = 0;
   int resets = 0;
-  int floor_transitions = 0;
+  int floor_transitions = 0;  ///< floor changes the session detected from pressure (FLOOR_CHANGE)
 };
 
 /// Evaluates one log. nullopt (and error) when the log cannot be read or has no landmarks.
