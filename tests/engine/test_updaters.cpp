@@ -279,8 +279,9 @@ TEST(UpdateSteps, AStepCountMeasuresTheStepSpeed) {
   EXPECT_NEAR(g.x()(kCausal.v), 1.44 / 1.0001, 1e-9);
   // A speed the filter cannot believe is gated: 10 m/s against a prior of 0.1 m/s.
   Ekf h = make_filter(kCausal);
-  EXPECT_EQ(update_steps(h, kCausal, StepsReading{20, 1.0, 0.5}, ReadingDecision{Verdict::accept, 0.01}, false, o).update,
-            UpdateStatus::gated);
+  const ReadingOutcome gated =
+      update_steps(h, kCausal, StepsReading{20, 1.0, 0.5}, ReadingDecision{Verdict::accept, 0.01}, false, o);
+  EXPECT_EQ(gated.update, UpdateStatus::gated);
   EXPECT_EQ(h.x()(kCausal.v), 0.0);
 }
 
