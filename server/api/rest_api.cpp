@@ -264,7 +264,7 @@ HttpResponse RestApi::open_session(const HttpRequest& req, const Principal* p) {
   if (auto e = decode_session_setup(req.body, setup)) return decode_problem(*e);
   if (setup.building)  // only the server fills the snapshot
     return problem(400, "malformed", "building is filled by the server; give building_id",
-                   {{"building", "unknown member"}});
+                   {{"building", "unknown field"}});
   if (!setup.building_id.empty()) {
     auto building = storage_.building(setup.building_id);
     if (!building)

@@ -10,6 +10,7 @@
 #include <stdexcept>
 
 #include "engine/units.hpp"
+#include "server/codec/validation.hpp"
 
 #ifdef WIKAF_HAVE_CLIPS
 #include "engine/clips/clips_prefilter.hpp"
@@ -21,19 +22,17 @@ namespace {
 
 using nlohmann::json;
 
-double number(const json& j, const char* key, double fallback) {
-  auto it = j.find(key);
-  if (it == j.end() || it->is_null()) return fallback;
-  if (!it->is_number()) throw std::runtime_error(std::string("'") + key + "' must be a number");
-  return it->get<double>();
+/// A number member (absent or null: fallback), through the codec's validation idiom; a wrong
+/// type throws with the member's path.
+std::optional<double> optional_number(const json& j, const char* key) {
+  validation::Checker c;
+  double v = 0.0;
+  if (c.number(j, key, validation::Where{}, v, false, -HUGE_VAL, HUGE_VAL)) return v;
+  if (c.error) throw std::runtime_error(c.error->text());
+  return std::nullopt;
 }
 
-std::optional<double> optional_number(const json& j, const char* key) {
-  auto it = j.find(key);
-  if (it == j.end() || it->is_null()) return std::nullopt;
-  if (!it->is_number()) throw std::runtime_error(std::string("'") + key + "' must be a number");
-  return it->get<double>();
-}
+double number(const json& j, const char* key, double fallback) { return optional_number(j, key).value_or(fallback); }
 
 /// A reading's angle as the wire format gives it: NAME_gon or NAME_deg (radians are the engine's,
 /// not a client's: NAME_rad is refused, as the epoch decoder refuses it).
@@ -47,9 +46,11 @@ std::optional<double> optional_angle(const json& j, const std::string& name) {
 }
 
 int slot_of(const json& j, const char* key) {
-  const int s = static_cast<int>(number(j, key, 0));
-  if (s < 0 || s >= engine::kSensorSlots) throw std::runtime_error(std::string("'") + key + "' must be 0 or 1");
-  return s;
+  validation::Checker c;
+  long long s = 0;
+  if (!c.integer(j, key, validation::Where{}, s, false, 0, engine::kSensorSlots - 1) && c.error)
+    throw std::runtime_error(c.error->text());
+  return static_cast<int>(s);
 }
 
 /// A per-slot array [a, b] (null entries allowed) or a single value for slot 0.

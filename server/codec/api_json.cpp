@@ -10,6 +10,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "server/codec/validation.hpp"
+
 #include "server/obs/clock.hpp"
 
 namespace wikaf::app {
@@ -31,17 +33,14 @@ std::string xml_escape(const std::string& s) {
   return o;
 }
 
+/// A required number member in [lo, hi] (the caller has seen that it is there); at is its path.
 std::optional<DecodeError> number_in(const json& j, const char* name, const std::string& at, double lo, double hi,
                                      double& out) {
-  const json& v = j.at(name);
-  if (!v.is_number()) return DecodeError{at + name, "must be a number", false};
-  out = v.get<double>();
-  if (!std::isfinite(out) || out < lo || out > hi) {
-    std::ostringstream m;
-    m << "must be within [" << lo << ", " << hi << "]";
-    return DecodeError{at + name, m.str(), true};
-  }
-  return std::nullopt;
+  validation::Checker c;
+  validation::Where w;
+  w.prefix = at;
+  c.number(j, name, w, out, true, lo, hi);
+  return c.error;
 }
 
 /// An integer JSON value as an int when it lies in [lo, hi] (no wrap-around of larger integers:
@@ -60,13 +59,13 @@ bool int_in(const json& v, int lo, int hi, int& out) {
   return out >= lo;
 }
 
+/// Refuses a member of the object that is not among known; at is the object's path ("origin.").
 std::optional<DecodeError> only_members(const json& j, const std::string& at, std::initializer_list<const char*> known) {
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    bool ok = false;
-    for (const char* k : known) ok = ok || it.key() == k;
-    if (!ok) return DecodeError{at + it.key(), "unknown member", false};
-  }
-  return std::nullopt;
+  validation::Checker c;
+  validation::Where w;
+  w.prefix = at;
+  c.only(j, w, known);
+  return c.error;
 }
 
 json vector3_json(const Eigen::Vector3d& v) { return json::array({v[0], v[1], v[2]}); }
@@ -772,7 +771,8 @@ std::optional<DecodeError> decode_named_list(const json& j, const std::string& a
     const std::string here = at + "[" + std::to_string(i) + "]";
     const json& item = j[i];
     if (!item.is_object()) return DecodeError{here, "must be an object", false};
-    if (auto e = allow_json ? only_members(item, here, {"name", "text", "json"}) : only_members(item, here, {"name", "text"}))
+    if (auto e = allow_json ? only_members(item, here + ".", {"name", "text", "json"})
+                            : only_members(item, here + ".", {"name", "text"}))
       return e;
     if (!item.contains("name") || !item["name"].is_string()) return DecodeError{here + ".name", "must be a string", false};
     NamedText t{item["name"].get<std::string>(), ""};

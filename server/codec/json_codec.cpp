@@ -9,116 +9,20 @@
 #include <sstream>
 
 #include "engine/units.hpp"
+#include "server/codec/validation.hpp"
 
 namespace wikaf::app {
 
 using nlohmann::json;
 using nlohmann::ordered_json;
 namespace eng = wikaf::engine;
+using validation::Checker;
+using validation::Where;
+using validation::element;
+using validation::member;
+using validation::unknown_key;
 
 namespace {
-
-// ---- validation helpers ------------------------------------------------------------------------
-
-/// Where a value sits, turned into text only when an error names it: "", "[3].", "line 2: ",
-/// "[3].gnss[0].", "steps.". Building these eagerly cost an allocation per reading.
-struct Where {
-  long batch_index = -1;         ///< "[i]." (an element of a batch)
-  long line = -1;                ///< "line n: " (JSON lines)
-  const char* member = nullptr;  ///< "gnss", "steps", ...
-  long element = -1;             ///< "[i]" of the member's array
-
-  Where in(const char* m, long e = -1) const {
-    Where w = *this;
-    w.member = m;
-    w.element = e;
-    return w;
-  }
-  std::string str() const {
-    std::string s;
-    if (line >= 0) s += "line " + std::to_string(line) + ": ";
-    if (batch_index >= 0) s += "[" + std::to_string(batch_index) + "].";
-    if (member) {
-      s += member;
-      if (element >= 0) s += "[" + std::to_string(element) + "]";
-      s += '.';
-    }
-    return s;
-  }
-};
-
-// The decoder below reads either nlohmann's DOM (the reference) or the fast path's FlatNode
-// (further down) through these few calls: member lookup, array element, number values, keys.
-const json* member(const json& j, const char* key) {
-  auto it = j.find(key);
-  return it == j.end() ? nullptr : &*it;
-}
-const json& element(const json& j, std::size_t i) { return j[i]; }
-double number_value(const json& j) { return j.get<double>(); }
-long long integer_value(const json& j) { return j.get<long long>(); }
-/// The first key of the object that is not among `known`, if any.
-template <std::size_t N>
-std::optional<std::string> unknown_key(const json& j, const char* const (&known)[N]) {
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    bool ok = false;
-    for (const char* k : known) ok = ok || it.key() == k;
-    if (!ok) return it.key();
-  }
-  return std::nullopt;
-}
-
-struct Checker {
-  std::optional<DecodeError> error;
-
-  bool fail(std::string field, const std::string& message, bool range = false) {
-    if (!error) error = DecodeError{std::move(field), message, range};
-    return false;
-  }
-  bool fail(const Where& w, const char* key, const std::string& message, bool range = false) {
-    if (!error) error = DecodeError{w.str() + key, message, range};
-    return false;
-  }
-
-  template <class J>
-  bool number(const J& obj, const char* key, const Where& w, double& out, bool required, double lo, double hi) {
-    const J* m = member(obj, key);
-    if (!m || m->is_null()) {
-      if (required) return fail(w, key, "is required");
-      return false;
-    }
-    if (!m->is_number()) return fail(w, key, "must be a number");
-    const double v = number_value(*m);
-    if (!std::isfinite(v)) return fail(w, key, "must be finite", true);
-    if (v < lo || v > hi) {
-      std::ostringstream msg;
-      msg << "must be within [" << lo << ", " << hi << "]";
-      return fail(w, key, msg.str(), true);
-    }
-    out = v;
-    return true;
-  }
-
-  template <class J>
-  bool integer(const J& obj, const char* key, const Where& w, long long& out, bool required, long long lo, long long hi) {
-    const J* m = member(obj, key);
-    if (!m || m->is_null()) {
-      if (required) return fail(w, key, "is required");
-      return false;
-    }
-    if (!m->is_number_integer()) return fail(w, key, "must be an integer");
-    const long long v = integer_value(*m);
-    if (v < lo || v > hi) return fail(w, key, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "]", true);
-    out = v;
-    return true;
-  }
-
-  template <class J>
-  std::optional<double> opt_number(const J& obj, const char* key, const Where& w, double lo, double hi) {
-    double v;
-    if (number(obj, key, w, v, false, lo, hi)) return v;
-    return std::nullopt;
-  }
-};
 
 constexpr long long kMaxSteps = 1000000000000LL;
 

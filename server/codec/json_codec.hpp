@@ -7,16 +7,11 @@
 #include <vector>
 
 #include "engine/epoch.hpp"
+#include "server/codec/decode_error.hpp"
 #include "engine/session.hpp"
 
 namespace wikaf::app {
 
-struct DecodeError {
-  std::string field;    ///< JSON path of the offending value ("" for the document)
-  std::string message;  ///< what is wrong
-  bool out_of_range = false;  ///< well-formed but out of range (HTTP 422) rather than malformed (400)
-  std::string text() const { return field.empty() ? message : field + ": " + message; }
-};
 
 /// Parses one epoch object's text.
 std::optional<DecodeError> decode_epoch(const std::string& text, engine::Epoch& out);

@@ -178,5 +178,43 @@ TEST(DecodeClientMessage, MembersAndRefusals) {
   ASSERT_TRUE(m.epoch_error) << "an untyped message is an epoch, and epochs have no unknown fields";
 }
 
+TEST(Validation, OneIdiomForTheWireFormatAndTheApisMessages) {
+  // Unknown members are refused by the same words, with the member's path, in an epoch and in the
+  // API's own messages.
+  engine::Epoch e;
+  auto err = decode_epoch(R"({"t_s": 1, "teleport": true})", e);
+  ASSERT_TRUE(err);
+  EXPECT_EQ(err->text(), "teleport: unknown field");
+  SessionSetup setup;
+  err = decode_session_setup(R"({"origin": {"lat_deg": 48, "lon_deg": 16, "alt": 1}})", setup);
+  ASSERT_TRUE(err);
+  EXPECT_EQ(err->text(), "origin.alt: unknown field");
+  RuleBaseUpload upload;
+  err = decode_rule_upload(R"({"files": [{"name": "a.clp", "text": "", "mode": 1}]})", upload);
+  ASSERT_TRUE(err);
+  EXPECT_EQ(err->text(), "files[0].mode: unknown field");
+  // Ranges in the same words, and 422 rather than 400.
+  err = decode_session_setup(R"({"origin": {"lat_deg": 91, "lon_deg": 16}})", setup);
+  ASSERT_TRUE(err);
+  EXPECT_EQ(err->text(), "origin.lat_deg: must be within [-90, 90]");
+  EXPECT_TRUE(err->out_of_range);
+  err = decode_epoch(R"({"t_s": 1, "gnss": [{"lat_deg": 91, "lon_deg": 16}]})", e);
+  ASSERT_TRUE(err);
+  EXPECT_EQ(err->text(), "gnss[0].lat_deg: must be within [-90, 90]");
+  EXPECT_TRUE(err->out_of_range);
+}
+
+TEST(Validation, AnIntegerAboveTheRangeOfLongLongDoesNotWrapAround) {
+  // 2^64 - 1 read as a long long is -1, which lies in the anchor floor's range [-200, 300].
+  engine::Epoch e;
+  const auto err =
+      decode_epoch(R"({"t_s": 1, "anchor": {"lat_deg": 48, "lon_deg": 16, "floor": 18446744073709551615}})", e);
+  ASSERT_TRUE(err);
+  EXPECT_EQ(err->field, "anchor.floor");
+  EXPECT_TRUE(err->out_of_range);
+  ASSERT_FALSE(decode_epoch(R"({"t_s": 1, "anchor": {"lat_deg": 48, "lon_deg": 16, "floor": 300}})", e));
+  EXPECT_EQ(e.anchor->floor, 300);
+}
+
 }  // namespace
 }  // namespace wikaf::app
