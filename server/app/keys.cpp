@@ -5,10 +5,26 @@
 
 namespace wikaf::app {
 
+namespace {
+
+constexpr std::size_t kPublicIdBytes = 6;     // 12 hex digits
+constexpr std::size_t kSecretBytes = 32;      // 64 hex digits
+constexpr std::string_view kKeyPrefix = "wk_";
+constexpr std::string_view kRecordIdPrefix = "k_";
+
+bool lower_hex(std::string_view text) {
+  for (char c : text)
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  return true;
+}
+
+}  // namespace
+
 NewKey make_key(const std::string& role, const std::string& user, const std::string& label) {
   NewKey k;
-  k.secret = "wk_" + to_hex(random_bytes(32));
-  k.record.id = "k_" + to_hex(random_bytes(6));
+  const std::string public_id = to_hex(random_bytes(kPublicIdBytes));
+  k.secret = std::string(kKeyPrefix) + public_id + "_" + to_hex(random_bytes(kSecretBytes));
+  k.record.id = std::string(kRecordIdPrefix) + public_id;
   k.record.hash_hex = sha256_hex(k.secret);
   k.record.role = role;
   k.record.user = user;
@@ -17,11 +33,28 @@ NewKey make_key(const std::string& role, const std::string& user, const std::str
   return k;
 }
 
+std::optional<std::string> key_id_of(std::string_view presented) {
+  constexpr std::size_t kIdAt = kKeyPrefix.size(), kIdSize = 2 * kPublicIdBytes, kSecretSize = 2 * kSecretBytes;
+  if (presented.size() != kIdAt + kIdSize + 1 + kSecretSize || presented.substr(0, kIdAt) != kKeyPrefix ||
+      presented[kIdAt + kIdSize] != '_')
+    return std::nullopt;
+  const std::string_view id = presented.substr(kIdAt, kIdSize);
+  if (!lower_hex(id) || !lower_hex(presented.substr(kIdAt + kIdSize + 1))) return std::nullopt;
+  return std::string(kRecordIdPrefix) + std::string(id);
+}
+
 std::optional<Principal> verify_key(Storage& storage, const std::string& presented) {
   if (presented.empty() || presented.size() > 512) return std::nullopt;
   const std::string hash = sha256_hex(presented);
-  auto rec = storage.key_by_hash(hash);
-  if (!rec || !constant_time_equal(rec->hash_hex, hash) || rec->revoked_unix_s) return std::nullopt;
+  std::optional<KeyRecord> rec;
+  if (const auto id = key_id_of(presented)) {
+    rec = storage.key_by_id(*id);
+    if (rec && !constant_time_equal(rec->hash_hex, hash)) return std::nullopt;  // the id, not its secret
+  }
+  // Keys issued before key ids and WIKAF_ADMIN_KEY (any text) are found by their hash; so is a key of
+  // the new form whose id is unknown (a WIKAF_ADMIN_KEY may have that form).
+  if (!rec) rec = storage.key_by_hash(hash);
+  if (!rec || rec->revoked_unix_s) return std::nullopt;
   return Principal{rec->id, rec->role, rec->user};
 }
 

@@ -1,9 +1,11 @@
 #pragma once
-// API keys and roles. A key is "wk_" + 64 hex digits (32 random bytes); only its SHA-256 is
+// API keys and roles. A key is "wk_" + its public id (12 hex digits) + "_" + 64 hex digits (32
+// random bytes); its record's id is "k_" + the public id, and only the SHA-256 of the whole key is
 // stored. Roles: device (its own user's sessions), operator (reads everything), admin (keys,
 // deletion, everything). Keys travel only in the Authorization: Bearer header.
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include "server/store/storage.hpp"
 
@@ -23,8 +25,12 @@ struct NewKey {
 
 /// A fresh key (not stored yet).
 NewKey make_key(const std::string& role, const std::string& user, const std::string& label);
-/// The principal of a presented key: looked up by its SHA-256, the hashes compared in constant
-/// time; null for unknown or revoked keys.
+/// The record id ("k_" + 12 hex digits) a key of the form wk_<id>_<64 hex digits> names; null for
+/// any other text (keys issued before key ids, "wk_" + 64 hex digits, and arbitrary WIKAF_ADMIN_KEYs).
+std::optional<std::string> key_id_of(std::string_view presented);
+/// The principal of a presented key; null for unknown or revoked keys. A key with an id is found by
+/// that id and its stored hash compared with the presented key's in constant time (a mismatch is
+/// refused); any other key (issued before key ids, or WIKAF_ADMIN_KEY) is found by its hash.
 std::optional<Principal> verify_key(Storage& storage, const std::string& presented);
 /// Makes sure an admin key exists. With env_key (WIKAF_ADMIN_KEY) that key is registered if it is
 /// not yet; otherwise, if no admin key is active, one is created and its secret returned (to print

@@ -248,7 +248,7 @@ struct Storage::Impl {
   sqlite3* reader_db = nullptr;
   std::mutex reader_mutex;
 
-  // Known keys, by hash, as last read. Every HTTP request and every WebSocket message checks its
+  // Known keys, by id and by hash, as last read. Every HTTP request and every WebSocket message checks its
   // key; through the one reader connection that made each of them wait behind any query (a track
   // export holds it for 60 ms) and behind SQLite's busy waits. A key written here (created or
   // revoked) clears the cache when its commit is done, so the service's own changes take effect at
@@ -267,6 +267,38 @@ struct Storage::Impl {
     std::lock_guard lock(key_cache_mutex);
     key_cache.clear();
     ++key_cache_generation;
+  }
+  /// The key whose id or hash is value, through the cache (entries by "i:" + id and "h:" + hash).
+  enum class KeyColumn { kId, kHash };
+  std::optional<KeyRecord> cached_key(KeyColumn column, const std::string& value) {
+    const std::string cache_key = (column == KeyColumn::kId ? "i:" : "h:") + value;
+    const auto now = std::chrono::steady_clock::now();
+    std::uint64_t generation;
+    {
+      std::lock_guard lock(key_cache_mutex);
+      generation = key_cache_generation;
+      auto it = key_cache.find(cache_key);
+      if (it != key_cache.end() && std::chrono::duration<double>(now - it->second.read_at).count() < kKeyCacheTtl_s)
+        return it->second.record;
+    }
+    std::optional<KeyRecord> rec;
+    {
+      std::lock_guard lock(reader_mutex);
+      const std::string sql = std::string("SELECT ") + kKeyColumns + " FROM api_keys WHERE " +
+                              (column == KeyColumn::kId ? "id" : "hash_hex") + " = ?";
+      Statement s(reader_db, sql.c_str());
+      s.bind(1, value);
+      if (s.step() == SQLITE_ROW) rec = read_key(s);
+    }
+    std::lock_guard lock(key_cache_mutex);
+    if (generation != key_cache_generation) return rec;  // a key changed meanwhile: do not keep it
+    if (!rec) {
+      key_cache.erase(cache_key);
+    } else {
+      if (key_cache.size() >= kKeyCacheMax) key_cache.clear();
+      key_cache[cache_key] = CachedKey{*rec, now};
+    }
+    return rec;
   }
 
   struct Pending {
@@ -651,32 +683,11 @@ std::optional<EpochRecord> Storage::epoch_by_seq(const std::string& session_id, 
 }
 
 std::optional<KeyRecord> Storage::key_by_hash(const std::string& hash_hex) {
-  const auto now = std::chrono::steady_clock::now();
-  std::uint64_t generation;
-  {
-    std::lock_guard lock(impl_->key_cache_mutex);
-    generation = impl_->key_cache_generation;
-    auto it = impl_->key_cache.find(hash_hex);
-    if (it != impl_->key_cache.end() &&
-        std::chrono::duration<double>(now - it->second.read_at).count() < Impl::kKeyCacheTtl_s)
-      return it->second.record;
-  }
-  std::optional<KeyRecord> rec;
-  {
-    std::lock_guard lock(impl_->reader_mutex);
-    Statement s(impl_->reader_db, (std::string("SELECT ") + kKeyColumns + " FROM api_keys WHERE hash_hex = ?").c_str());
-    s.bind(1, hash_hex);
-    if (s.step() == SQLITE_ROW) rec = read_key(s);
-  }
-  std::lock_guard lock(impl_->key_cache_mutex);
-  if (generation != impl_->key_cache_generation) return rec;  // a key changed meanwhile: do not keep it
-  if (!rec) {
-    impl_->key_cache.erase(hash_hex);
-  } else {
-    if (impl_->key_cache.size() >= Impl::kKeyCacheMax) impl_->key_cache.clear();
-    impl_->key_cache[hash_hex] = Impl::CachedKey{*rec, now};
-  }
-  return rec;
+  return impl_->cached_key(Impl::KeyColumn::kHash, hash_hex);
+}
+
+std::optional<KeyRecord> Storage::key_by_id(const std::string& id) {
+  return impl_->cached_key(Impl::KeyColumn::kId, id);
 }
 
 std::vector<KeyRecord> Storage::keys() {

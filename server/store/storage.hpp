@@ -202,7 +202,9 @@ class Storage {
                                   std::optional<double> to_t_s, std::int64_t limit);
   std::optional<EpochRecord> epoch_by_seq(const std::string& session_id, std::int64_t seq);
 
+  /// A key by the SHA-256 of its text (64 hex digits) or by its id; both cached for kKeyCacheTtl_s.
   std::optional<KeyRecord> key_by_hash(const std::string& hash_hex);
+  std::optional<KeyRecord> key_by_id(const std::string& id);
   std::vector<KeyRecord> keys();
   int active_admin_keys();
 

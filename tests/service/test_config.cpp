@@ -61,7 +61,9 @@ TEST(KeysCommand, CreateListRevoke) {
   const auto at = out.find("id ");
   ASSERT_NE(at, std::string::npos) << out;
   const std::string id = out.substr(at + 3, out.find(' ', at + 3) - at - 3);
-  const std::string key = out.substr(out.find("key wk_") + 4, 67);
+  const auto key_at = out.find("key wk_") + 4;
+  const std::string key = out.substr(key_at, out.find_first_of(" \n", key_at) - key_at);
+  ASSERT_EQ(key.size(), 80u) << out;
   ASSERT_EQ(run("list", out), 0);
   EXPECT_NE(out.find(id), std::string::npos);
   EXPECT_NE(out.find("active"), std::string::npos);

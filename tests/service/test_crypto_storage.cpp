@@ -163,14 +163,14 @@ TEST(Storage, GroupCommitsConcurrentWritersAtomically) {
   EXPECT_FALSE(s->epoch_by_seq("s1", 9999));
 }
 
-TEST(Keys, VerifiedByHashAndRevocable) {
+TEST(Keys, VerifiedAndRevocable) {
   TempDir dir;
   std::string error;
   auto s = Storage::open({dir.file("k.db"), false, 16}, error);
   ASSERT_TRUE(s) << error;
   const std::string boot = ensure_bootstrap_admin(*s, "", error);
   ASSERT_EQ(error, "");
-  ASSERT_EQ(boot.size(), 3u + 64u);
+  ASSERT_EQ(boot.size(), 3u + 12u + 1u + 64u) << boot;
   EXPECT_EQ(ensure_bootstrap_admin(*s, "", error), "") << "printed once only";
   auto p = verify_key(*s, boot);
   ASSERT_TRUE(p);
@@ -181,6 +181,112 @@ TEST(Keys, VerifiedByHashAndRevocable) {
   b.revoke_keys.push_back({p->key_id, 1.0});
   ASSERT_EQ(s->write(b), "");
   EXPECT_FALSE(verify_key(*s, boot));
+}
+
+/// Stores a key record and returns "" or the storage's error.
+std::string store_key(Storage& s, const KeyRecord& r) {
+  WriteBatch b;
+  b.insert_keys.push_back(r);
+  return s.write(std::move(b));
+}
+
+/// A key record as make_key wrote it before key ids: "wk_" + 64 hex digits, any "k_" id.
+KeyRecord old_format_record(const std::string& secret, const std::string& id) {
+  KeyRecord r;
+  r.id = id;
+  r.hash_hex = sha256_hex(secret);
+  r.role = "device";
+  r.user = "old";
+  r.created_unix_s = 1.0;
+  return r;
+}
+
+TEST(Keys, NewKeysCarryTheirRecordId) {
+  const NewKey k = make_key("device", "u", "");
+  ASSERT_EQ(k.secret.rfind("wk_", 0), 0u) << k.secret;
+  EXPECT_EQ(key_id_of(k.secret), k.record.id);
+  EXPECT_EQ(k.record.id.size(), 2u + 12u);
+  EXPECT_NE(make_key("device", "u", "").record.id, k.record.id);
+  EXPECT_FALSE(key_id_of("wk_" + std::string(64, 'a'))) << "the form before key ids";
+  EXPECT_FALSE(key_id_of("wk_test_admin_key_0123456789abcdef"));
+  EXPECT_FALSE(key_id_of("wk_0123456789AB_" + std::string(64, 'a'))) << "upper-case id";
+  EXPECT_FALSE(key_id_of(k.secret + "0")) << "longer secret";
+  EXPECT_FALSE(key_id_of(""));
+}
+
+TEST(Keys, ANewKeyIsAcceptedAndOneWithAChangedSecretIsRefused) {
+  TempDir dir;
+  std::string error;
+  auto s = Storage::open({dir.file("k.db"), false, 16}, error);
+  ASSERT_TRUE(s) << error;
+  const NewKey k = make_key("operator", "op", "");
+  ASSERT_EQ(store_key(*s, k.record), "");
+  auto p = verify_key(*s, k.secret);
+  ASSERT_TRUE(p);
+  EXPECT_EQ(p->key_id, k.record.id);
+  EXPECT_EQ(p->role, "operator");
+  for (const std::size_t at : {k.secret.size() - 1, k.secret.size() - 64}) {  // the secret's last and first digit
+    std::string changed = k.secret;
+    changed[at] = changed[at] == '0' ? '1' : '0';
+    ASSERT_EQ(key_id_of(changed), k.record.id) << "same id, other secret";
+    EXPECT_FALSE(verify_key(*s, changed)) << changed;
+  }
+  // Another stored key's secret under this key's id: the id exists, the hash differs.
+  const NewKey other = make_key("admin", "root", "");
+  ASSERT_EQ(store_key(*s, other.record), "");
+  ASSERT_TRUE(verify_key(*s, other.secret));
+  const std::string mixed = k.secret.substr(0, 3 + 12 + 1) + other.secret.substr(3 + 12 + 1);
+  EXPECT_FALSE(verify_key(*s, mixed)) << "a stored secret under another key's id";
+  EXPECT_TRUE(verify_key(*s, k.secret)) << "the refusals cached nothing";
+  WriteBatch b;
+  b.revoke_keys.push_back({k.record.id, 1.0});
+  ASSERT_EQ(s->write(b), "");
+  EXPECT_FALSE(verify_key(*s, k.secret));
+  EXPECT_TRUE(verify_key(*s, other.secret));
+}
+
+TEST(Keys, AKeyWhoseIdExistsButWhoseHashDiffersIsRefused) {
+  TempDir dir;
+  std::string error;
+  auto s = Storage::open({dir.file("k.db"), false, 16}, error);
+  ASSERT_TRUE(s) << error;
+  const std::string presented = "wk_00112233aabb_" + std::string(64, 'c');
+  KeyRecord r = old_format_record(presented, "k_00112233aabb");
+  r.hash_hex = sha256_hex(presented + "x");
+  ASSERT_EQ(store_key(*s, r), "");
+  EXPECT_FALSE(verify_key(*s, presented));
+  r.id = "k_99112233aabb";  // the same key under another id: found by id no longer, by hash
+  r.hash_hex = sha256_hex(presented);
+  ASSERT_EQ(store_key(*s, r), "");
+  EXPECT_FALSE(verify_key(*s, presented)) << "its id's record decides, not a hash match elsewhere";
+}
+
+TEST(Keys, KeysIssuedBeforeKeyIdsAndAnArbitraryAdminKeyKeepWorking) {
+  TempDir dir;
+  std::string error;
+  auto s = Storage::open({dir.file("k.db"), false, 16}, error);
+  ASSERT_TRUE(s) << error;
+  const std::string old_key = "wk_" + to_hex(random_bytes(32));
+  ASSERT_EQ(store_key(*s, old_format_record(old_key, "k_" + to_hex(random_bytes(6)))), "");
+  auto p = verify_key(*s, old_key);
+  ASSERT_TRUE(p);
+  EXPECT_EQ(p->user, "old");
+  std::string changed = old_key;
+  changed.back() = changed.back() == '0' ? '1' : '0';
+  EXPECT_FALSE(verify_key(*s, changed));
+  // WIKAF_ADMIN_KEY: any text, also one of the new form whose id is not stored.
+  for (const std::string env : {std::string("my own admin key"), "wk_abcdefabcdef_" + std::string(64, '7')}) {
+    ASSERT_EQ(ensure_bootstrap_admin(*s, env, error), "");
+    ASSERT_EQ(error, "");
+    auto admin = verify_key(*s, env);
+    ASSERT_TRUE(admin) << env;
+    EXPECT_EQ(admin->role, "admin");
+    EXPECT_FALSE(verify_key(*s, env + "x"));
+  }
+  WriteBatch b;
+  b.revoke_keys.push_back({p->key_id, 1.0});
+  ASSERT_EQ(s->write(b), "");
+  EXPECT_FALSE(verify_key(*s, old_key)) << "revoked";
 }
 
 TEST(Keys, NoCheckAcceptsAKeyAfterItsRevocationReturned) {

@@ -145,7 +145,8 @@ TEST(EndToEnd, FirstStartPrintsTheBootstrapAdminKeyOnce) {
     ASSERT_GT(first.port(), 0) << first.output();
     const auto at = first.output().find("bootstrap admin key (shown once, keep it): wk_");
     ASSERT_NE(at, std::string::npos) << first.output();
-    key = first.output().substr(first.output().find("wk_", at), 67);
+    const auto key_at = first.output().find("wk_", at);
+    key = first.output().substr(key_at, first.output().find_first_of(" \n", key_at) - key_at);
     Api api{first.port()};
     EXPECT_EQ(api.call("GET", "/v1/keys", key).status, 200);
     EXPECT_EQ(first.kill_now(SIGTERM), 0);
