@@ -275,7 +275,7 @@ TEST(Keys, KeysIssuedBeforeKeyIdsAndAnArbitraryAdminKeyKeepWorking) {
   changed.back() = changed.back() == '0' ? '1' : '0';
   EXPECT_FALSE(verify_key(*s, changed));
   // WIKAF_ADMIN_KEY: any text, also one of the new form whose id is not stored.
-  for (const std::string env : {std::string("my own admin key"), "wk_abcdefabcdef_" + std::string(64, '7')}) {
+  for (const std::string& env : {std::string("my own admin key"), "wk_abcdefabcdef_" + std::string(64, '7')}) {
     ASSERT_EQ(ensure_bootstrap_admin(*s, env, error), "");
     ASSERT_EQ(error, "");
     auto admin = verify_key(*s, env);
