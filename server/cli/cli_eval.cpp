@@ -7,34 +7,13 @@
 #include <string>
 
 #include "sim/evaluation.hpp"
-#include "server/cli/cli_args.hpp"
+#include "server/cli/cli_eval.hpp"
+#include "server/cli/cli_parse.hpp"
 #include "server/cli/files.hpp"
 #include "server/codec/json_codec.hpp"
 #include "server/app/prefilters.hpp"
 
 namespace wikaf::app {
-
-int cmd_eval_logs(const std::vector<std::string>& logs, Args& args);
-
-static const char* kEvalHelp =
-    "usage: wikaf eval [--scenario FILE] [--seeds N] [--first-seed N] [--model both|causal|circular]\n"
-    "                  [--prefilter NAME] [--rules DIR] [--compare-prefilter NAME]\n"
-    "       wikaf eval [options] LOG...   (recorded GetSensorData logs; see 'wikaf eval --help-logs')\n"
-    "Runs the scenario (default: $WIKAF_SCENARIO or the shared vienna-tg2) over N seeds (default 20) and\n"
-    "prints per report section the r.m.s. of the filtered track beside the paper's value and the r.m.s.\n"
-    "of GNSS receiver A's fixes as delivered (raw A) and of the ideal causal filter (ideal: it knows the\n"
-    "simulator's GNSS error model and the walked path but for a step-scale and a heading error it has\n"
-    "to learn, with the session's a priori sigmas), for each motion model; the filter's\n"
-    "consistency (average NEES, 2 dof, with its 95 % band); the overshoot after turns (max cross-track\n"
-    "error within 20 m after each turn); and how injected outliers were judged.\n"
-    "NAME: clips (the knowledge base in --rules DIR, default the built-in rules), pass-through\n"
-    "(innovation gating alone) or oracle (knows the simulator's truth and rejects exactly the readings\n"
-    "it disturbed by the outlier thresholds or more, GNSS jumps of 15 m and compass disturbances of\n"
-    "15 gon: what perfect detection by rejection gives). --compare-prefilter NAME runs the walks\n"
-    "with both and prints per section the two live r.m.s. values, the change, and the mean of the\n"
-    "sections (simulated walks only).\n"
-    "Exit status 0 when every section is at or below the paper's value for the better model and the\n"
-    "average NEES lies inside its band (for --prefilter; the compared one does not count); 3 otherwise.\n";
 
 namespace {
 
@@ -124,51 +103,95 @@ void print_comparison(const engine::Scenario& sc, const std::vector<engine::Scen
 
 }  // namespace
 
+namespace {
+
+const char* kEvalDescription =
+    "Runs the scenario over N seeds and prints per report section the r.m.s. of the filtered track beside the\n"
+    "paper's value and the r.m.s. of GNSS receiver A's fixes as delivered (raw A) and of the ideal causal\n"
+    "filter (ideal: it knows the simulator's GNSS error model and the walked path but for a step-scale and a\n"
+    "heading error it has to learn, with the session's a priori sigmas), for each motion model; the filter's\n"
+    "consistency (average NEES, 2 dof, with its 95 % band); the overshoot after turns (max cross-track error\n"
+    "within 20 m after each turn); and how injected outliers were judged.\n"
+    "With LOG... it runs recorded GetSensorData logs instead (see --help-logs).\n"
+    "Prefilter NAME: clips (the knowledge base in --rules DIR, default the built-in rules), pass-through\n"
+    "(innovation gating alone) or oracle (knows the simulator's truth and rejects exactly the readings it\n"
+    "disturbed by the outlier thresholds or more, GNSS jumps of 15 m and compass disturbances of 15 gon:\n"
+    "what perfect detection by rejection gives). --compare-prefilter NAME runs the walks with both and\n"
+    "prints per section the two live r.m.s. values, the change, and the mean of the sections (simulated\n"
+    "walks only).\n"
+    "Exit status 0 when every section is at or below the paper's value for the better model and the average\n"
+    "NEES lies inside its band (for --prefilter; the compared one does not count); 3 otherwise.";
+
+/// Parses wikaf eval's arguments; an exit status when done (help or a usage error).
+std::optional<int> parse_eval_arguments(int argc, char** argv, EvalArguments& a) {
+  CLI::App app{kEvalDescription, "wikaf eval"};
+  configure_parser(app);
+  a.scenario = default_scenario_path();
+  a.prefilter = default_prefilter_name();
+  app.add_option("LOG", a.logs, "recorded GetSensorData logs (instead of the simulated scenario)")->default_str("");
+  CLI::Option* scenario =
+      app.add_option("--scenario", a.scenario, "scenario file ($WIKAF_SCENARIO or the shared vienna-tg2)");
+  CLI::Option* seeds = app.add_option("--seeds", a.seeds, "number of seeds, 1..100000")->transform(kDecimalInteger);
+  CLI::Option* first_seed = app.add_option("--first-seed", a.first_seed, "the first seed")->transform(kDecimalInteger);
+  app.add_option("--model", a.model, "motion model: both, causal or circular (LOGs: causal or circular)")
+      ->default_str("both; causal for LOGs");
+  app.add_option("--prefilter", a.prefilter, "prefilter NAME: clips, pass-through or oracle (simulated walks)");
+  app.add_option("--rules", a.rules, "knowledge base directory for clips (default: the built-in rules)");
+  app.add_option("--compare-prefilter", a.compare_prefilter, "a second prefilter to compare with (simulated walks)");
+  CLI::Option* no_outliers = app.add_flag("--no-outliers", a.no_outliers, "no GNSS outliers (simulated walks)");
+  CLI::Option* no_disturbances =
+      app.add_flag("--no-disturbances", a.no_disturbances, "no magnetic disturbances (simulated walks)");
+  app.add_flag("--help-logs", a.help_logs, "describe the evaluation of recorded logs");
+  app.add_option("--out-dir", a.out_dir, "where the CSV files and the report go (LOGs)");
+  app.add_option("--rate-hz", a.rate_hz, "epoch rate, 2..100 Hz (LOGs)")->default_str("2");
+  app.add_option("--report", a.report, "the HTML report (LOGs)")->default_str("<out-dir>/eval-report.html");
+  app.add_option("--profile", a.profile, "device profile: phone or paper-table1 (LOGs; or $WIKAF_DEVICE_PROFILE)")
+      ->default_str("phone");
+  app.add_flag("--drop-satless", a.drop_satless, "drop GNSS fixes with no satellites in use (LOGs)");
+  if (const auto status = parse_arguments(app, argc, argv)) return status;
+  a.compare_given = app.count("--compare-prefilter") > 0;
+  for (const CLI::Option* o : {scenario, seeds, first_seed, no_outliers, no_disturbances})
+    if (o->count() > 0) a.simulation_only.push_back(o->get_name().substr(2));
+  a.help = app.help();
+  return std::nullopt;
+}
+
+}  // namespace
+
 int cmd_eval(int argc, char** argv) {
-  Args args(argc, argv,
-            {"scenario", "seeds", "first-seed", "model", "prefilter", "compare-prefilter", "rules", "out-dir", "rate-hz",
-             "report", "profile"},
-            {"help", "help-logs", "no-outliers", "no-disturbances", "drop-satless"});
-  if (args.flag("help")) {
-    std::fputs(kEvalHelp, stdout);
-    return 0;
-  }
-  long long seeds = 20, first_seed = 1;
-  if (args.error() || !args.integer("seeds", seeds) || !args.integer("first-seed", first_seed)) {
-    std::fprintf(stderr, "wikaf eval: %s\n%s", args.error()->c_str(), kEvalHelp);
-    return 2;
-  }
-  if (!args.positional().empty() || args.flag("help-logs")) {
-    if (args.value("compare-prefilter")) {
+  EvalArguments a;
+  if (const auto status = parse_eval_arguments(argc, argv, a)) return *status;
+  if (!a.logs.empty() || a.help_logs) {
+    if (a.compare_given) {
       std::fprintf(stderr, "wikaf eval: --compare-prefilter is for simulated walks, not for logs\n");
       return 2;
     }
-    return cmd_eval_logs(args.positional(), args);
+    return cmd_eval_logs(a);
   }
+  const long long seeds = a.seeds, first_seed = a.first_seed;
   if (seeds < 1 || seeds > 100000) {
     std::fprintf(stderr, "wikaf eval: --seeds must be 1..100000\n");
     return 2;
   }
   engine::Scenario scenario;
-  if (!load_scenario(args.value_or("scenario", default_scenario_path()), "wikaf eval", scenario)) return 1;
+  if (!load_scenario(a.scenario, "wikaf eval", scenario)) return 1;
   std::string error;
   const engine::ScenarioEvalOptions defaults;
-  auto prefilter = make_eval_prefilter(args.value_or("prefilter", default_prefilter_name()), args.value_or("rules", ""),
-                                       defaults, error);
+  auto prefilter = make_eval_prefilter(a.prefilter, a.rules, defaults, error);
   if (!prefilter) {
     std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
     return 1;
   }
   std::shared_ptr<const engine::Prefilter> compare;
-  if (const auto name = args.value("compare-prefilter")) {
-    compare = make_eval_prefilter(*name, args.value_or("rules", ""), defaults, error);
+  if (a.compare_given) {
+    compare = make_eval_prefilter(a.compare_prefilter, a.rules, defaults, error);
     if (!compare) {
       std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
       return 1;
     }
   }
   std::vector<engine::MotionModelKind> models;
-  const std::string m = args.value_or("model", "both");
+  const std::string m = a.model.empty() ? "both" : a.model;
   if (m == "both") models = {engine::MotionModelKind::circular, engine::MotionModelKind::causal};
   else {
     engine::MotionModelKind k;
@@ -184,8 +207,8 @@ int cmd_eval(int argc, char** argv) {
     o.seeds = static_cast<int>(seeds);
     o.first_seed = static_cast<std::uint64_t>(first_seed);
     o.session.motion_model = k;
-    o.simulation.gnss_outliers = !args.flag("no-outliers");
-    o.simulation.magnetic_disturbances = !args.flag("no-disturbances");
+    o.simulation.gnss_outliers = !a.no_outliers;
+    o.simulation.magnetic_disturbances = !a.no_disturbances;
     o.reference_columns = evs.empty();  // printed from the first evaluation
     evs.push_back(engine::evaluate_scenario(scenario, *prefilter, o));
     o.reference_columns = false;

@@ -3,11 +3,12 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "clients/import/report_html.hpp"
-#include "server/cli/cli_args.hpp"
+#include "server/cli/cli_eval.hpp"
 #include "tools/eval/log_eval.hpp"
 #include "server/app/prefilters.hpp"
 
@@ -16,8 +17,7 @@ namespace wikaf::app {
 namespace {
 
 const char* kEvalLogsHelp =
-    "usage: wikaf eval [--model causal|circular] [--prefilter NAME] [--rules DIR] [--rate-hz HZ]\n"
-    "                  [--out-dir DIR] [--report FILE] [--drop-satless] LOG...\n"
+    "wikaf eval [options] LOG...\n"
     "Runs recorded GetSensorData logs (e.g. the IPIN 2023 Track 3 walks) through the in-process engine.\n"
     "Per log: the first POSI landmark is the start anchor (position, floor, time); everything after it comes\n"
     "from the phone's sensors. Writes into --out-dir (default: the current directory)\n"
@@ -30,13 +30,13 @@ const char* kEvalLogsHelp =
     "Prints per log and pooled the competition score (75th percentile of horizontal error + 15 m x floor\n"
     "error at the landmarks after the first), median, r.m.s. and floor hit rate for the live filter, the\n"
     "smoothed walk, raw GNSS and steps-and-heading alone.\n"
-    "  --model       causal (default) or circular\n"
-    "  --prefilter   pass-through or clips (default: clips when built in)\n"
-    "  --drop-satless  drop GNSS fixes with no satellites in use (default: keep, as low-quality fixes)\n"
+    "For LOGs --model is causal (default) or circular, --prefilter pass-through or clips (default: clips when\n"
+    "built in), and --drop-satless drops GNSS fixes with no satellites in use (default: keep, as low-quality\n"
+    "fixes).\n"
     "Device profile: the stochastic model is the 'phone' profile (compass offset prior 25 deg, phone\n"
     "GNSS, Weinberg steps); --profile paper-table1 (or WIKAF_DEVICE_PROFILE=paper-table1) selects the paper's Table 1\n"
     "instruments instead.\n"
-    "Exit status 0, or 1 when a log cannot be read, has no landmarks, or an output cannot be written.\n";
+    "Exit status 0, or 1 when a log cannot be read, has no landmarks, or an output cannot be written.\n\n";
 
 void print_row(const char* walk, const char* method, const import::ScoreSummary& s) {
   std::printf("%-26s %-16s %3zu %8.2f %8.2f %8.2f %7.0f %%\n", walk, method, s.count, s.p75_m, s.median_m, s.rms_m,
@@ -57,32 +57,19 @@ std::string short_name(const std::string& name) {
   return name;
 }
 
-}  // namespace
-
-int cmd_eval_logs(const std::vector<std::string>& logs, Args& args) {
-  if (args.flag("help-logs")) {
-    std::fputs(kEvalLogsHelp, stdout);
-    return 0;
-  }
-  for (const char* o : {"scenario", "seeds", "first-seed"}) {
-    if (args.value(o)) {
-      std::fprintf(stderr, "wikaf eval: --%s is for simulated scenarios, not for LOG files\n%s", o, kEvalLogsHelp);
-      return 1;
-    }
-  }
-  for (const char* f : {"no-outliers", "no-disturbances"}) {
-    if (args.flag(f)) {
-      std::fprintf(stderr, "wikaf eval: --%s is for simulated scenarios, not for LOG files\n%s", f, kEvalLogsHelp);
-      return 1;
-    }
+/// The log evaluation's options from the arguments; an exit status when they are wrong for logs.
+std::optional<int> log_options(const EvalArguments& args, LogEvalOptions& opt) {
+  if (!args.simulation_only.empty()) {
+    std::fprintf(stderr, "wikaf eval: --%s is for simulated scenarios, not for LOG files\n%s",
+                 args.simulation_only.front().c_str(), kEvalLogsHelp);
+    return 1;
   }
   std::string error;
-  LogEvalOptions opt;
-  if (!parse_motion_model(args.value_or("model", "causal"), opt.motion_model, error)) {
+  if (!parse_motion_model(args.model.empty() ? "causal" : args.model, opt.motion_model, error)) {
     std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
     return 1;
   }
-  std::string profile_text = args.value_or("profile", "");
+  std::string profile_text = args.profile;
   if (profile_text.empty()) {
     if (const char* env = std::getenv("WIKAF_DEVICE_PROFILE"); env && *env) profile_text = env;
   }
@@ -90,35 +77,26 @@ int cmd_eval_logs(const std::vector<std::string>& logs, Args& args) {
     std::fprintf(stderr, "wikaf eval: --profile: %s\n", error.c_str());
     return 2;
   }
-
-  if (auto r = args.value("rate-hz")) {
+  if (!args.rate_hz.empty()) {
     char* end = nullptr;
-    opt.epoch_rate_hz = std::strtod(r->c_str(), &end);
-    if (r->empty() || *end || !(opt.epoch_rate_hz >= 2.0 && opt.epoch_rate_hz <= 100.0)) {
+    opt.epoch_rate_hz = std::strtod(args.rate_hz.c_str(), &end);
+    if (*end || !(opt.epoch_rate_hz >= 2.0 && opt.epoch_rate_hz <= 100.0)) {
       std::fprintf(stderr, "wikaf eval: --rate-hz must be a number from 2 to 100\n");
       return 1;
     }
   }
-  opt.drop_no_satellite_fixes = args.flag("drop-satless");
-  const std::string prefilter_name = args.value_or("prefilter", default_prefilter_name());
-  auto prefilter = make_prefilter(prefilter_name, args.value_or("rules", ""), error);
-  if (!prefilter) {
-    std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
-    return 1;
-  }
-  const std::filesystem::path out_dir = args.value_or("out-dir", ".");
-  std::error_code ec;
-  std::filesystem::create_directories(out_dir, ec);
-  if (ec || !std::filesystem::is_directory(out_dir)) {
-    std::fprintf(stderr, "wikaf eval: cannot create the output directory '%s'\n", out_dir.string().c_str());
-    return 1;
-  }
-  const std::filesystem::path report_path = args.value_or("report", (out_dir / "eval-report.html").string());
+  opt.drop_no_satellite_fixes = args.drop_satless;
+  return std::nullopt;
+}
 
+/// Evaluates every log and writes its CSV files; false in failed when one could not be read or written.
+std::vector<LogEvalResult> evaluate_logs(const std::vector<std::string>& logs, const engine::Prefilter& prefilter,
+                                         const LogEvalOptions& opt, const std::filesystem::path& out_dir,
+                                         bool& failed) {
+  std::string error;
   std::vector<LogEvalResult> results;
-  bool failed = false;
   for (const std::string& path : logs) {
-    std::optional<LogEvalResult> r = evaluate_log(path, *prefilter, opt, error);
+    std::optional<LogEvalResult> r = evaluate_log(path, prefilter, opt, error);
     if (!r) {
       std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
       failed = true;
@@ -136,11 +114,20 @@ int cmd_eval_logs(const std::vector<std::string>& logs, Args& args) {
     }
     results.push_back(std::move(*r));
   }
-  if (results.empty()) return 1;
+  return results;
+}
 
+/// The pooled scores of the four methods, in the order live, smoothed, raw GNSS, steps + heading.
+struct PooledScores {
+  import::ScoreSummary live, smoothed, gnss, pdr;
+};
+
+/// Prints the score table (per walk and pooled) and the walks' details; returns the pooled scores.
+PooledScores print_scores(const std::vector<LogEvalResult>& results, const LogEvalOptions& opt,
+                          const engine::Prefilter& prefilter) {
   std::printf("wikaf eval: %zu recorded walk(s); model %s, prefilter %s, device profile %s, %.3g Hz epochs\n",
-              results.size(), engine::to_string(opt.motion_model), prefilter->name().c_str(), engine::to_string(opt.profile),
-              opt.epoch_rate_hz);
+              results.size(), engine::to_string(opt.motion_model), prefilter.name().c_str(),
+              engine::to_string(opt.profile), opt.epoch_rate_hz);
   std::printf("score = 75th percentile of (horizontal error + 15 m x |floor error|) at the landmarks after the first\n\n");
   print_header();
   std::vector<import::WalkScore> live, smoothed, gnss, pdr;
@@ -155,12 +142,11 @@ int cmd_eval_logs(const std::vector<std::string>& logs, Args& args) {
     gnss.push_back(r.gnss_score);
     pdr.push_back(r.pdr_score);
   }
-  const import::ScoreSummary pl = import::pool(live), ps = import::pool(smoothed), pg = import::pool(gnss),
-                             pp = import::pool(pdr);
-  print_row("pooled", "live filter", pl);
-  print_row("pooled", "RTS smoothed", ps);
-  print_row("pooled", "raw GNSS", pg);
-  print_row("pooled", "steps + heading", pp);
+  const PooledScores p{import::pool(live), import::pool(smoothed), import::pool(gnss), import::pool(pdr)};
+  print_row("pooled", "live filter", p.live);
+  print_row("pooled", "RTS smoothed", p.smoothed);
+  print_row("pooled", "raw GNSS", p.gnss);
+  print_row("pooled", "steps + heading", p.pdr);
   std::printf("\n");
   for (const LogEvalResult& r : results) {
     std::printf("%-26s %s %s, %zu epochs, GNSS fixes used %zu/%zu, filter resets %d, floor changes %d\n",
@@ -168,7 +154,13 @@ int cmd_eval_logs(const std::vector<std::string>& logs, Args& args) {
                 r.fixes_used, r.fixes_offered, r.resets, r.floor_transitions);
   }
   std::printf("\n%s\n", ipin2023_citation());
+  return p;
+}
 
+/// Writes the HTML report, one plot per walk; false with error on failure.
+bool write_report(const std::filesystem::path& report_path, const std::vector<LogEvalResult>& results,
+                  const PooledScores& pooled, const LogEvalOptions& opt, const engine::Prefilter& prefilter,
+                  std::string& error) {
   std::vector<import::WalkReport> walks;
   for (const LogEvalResult& r : results) {
     import::WalkReport w;
@@ -190,13 +182,46 @@ int cmd_eval_logs(const std::vector<std::string>& logs, Args& args) {
   }
   import::ReportOptions ro;
   ro.title = "WiKaF evaluation on recorded smartphone walks";
-  ro.intro = std::string("Model ") + engine::to_string(opt.motion_model) + ", prefilter " + prefilter->name() +
+  ro.intro = std::string("Model ") + engine::to_string(opt.motion_model) + ", prefilter " + prefilter.name() +
              ", device profile " + engine::to_string(opt.profile) +
              ". Score: 75th percentile of horizontal error + 15 m x floor error at the landmarks after the first "
              "(the first landmark is the given start).";
   ro.citation = ipin2023_citation();
-  ro.pooled = {{"live filter", pl}, {"RTS smoothed", ps}, {"raw GNSS", pg}, {"steps + heading", pp}};
-  if (!import::write_html_report(report_path, walks, ro, &error)) {
+  ro.pooled = {{"live filter", pooled.live}, {"RTS smoothed", pooled.smoothed}, {"raw GNSS", pooled.gnss},
+               {"steps + heading", pooled.pdr}};
+  return import::write_html_report(report_path, walks, ro, &error);
+}
+
+}  // namespace
+
+int cmd_eval_logs(const EvalArguments& args) {
+  if (args.help_logs) {
+    std::fputs(kEvalLogsHelp, stdout);
+    std::fputs(args.help.c_str(), stdout);
+    return 0;
+  }
+  LogEvalOptions opt;
+  if (const auto status = log_options(args, opt)) return *status;
+  std::string error;
+  const std::string prefilter_name = args.prefilter.empty() ? default_prefilter_name() : args.prefilter;
+  auto prefilter = make_prefilter(prefilter_name, args.rules, error);
+  if (!prefilter) {
+    std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
+    return 1;
+  }
+  const std::filesystem::path out_dir = args.out_dir;
+  std::error_code ec;
+  std::filesystem::create_directories(out_dir, ec);
+  if (ec || !std::filesystem::is_directory(out_dir)) {
+    std::fprintf(stderr, "wikaf eval: cannot create the output directory '%s'\n", out_dir.string().c_str());
+    return 1;
+  }
+  const std::filesystem::path report_path = args.report.empty() ? (out_dir / "eval-report.html").string() : args.report;
+  bool failed = false;
+  const std::vector<LogEvalResult> results = evaluate_logs(args.logs, *prefilter, opt, out_dir, failed);
+  if (results.empty()) return 1;
+  const PooledScores pooled = print_scores(results, opt, *prefilter);
+  if (!write_report(report_path, results, pooled, opt, *prefilter, error)) {
     std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
     return 1;
   }

@@ -18,7 +18,7 @@
 
 #include "engine/floor_tracker.hpp"
 #include "server/codec/api_json.hpp"
-#include "server/cli/cli_args.hpp"
+#include "server/cli/cli_parse.hpp"
 #include "server/transport/http_server.hpp"
 #include "server/codec/json_codec.hpp"
 #include "tools/eval/log_eval.hpp"
@@ -27,22 +27,13 @@
 
 namespace wikaf::app {
 
-static const char* kReplayHelp =
-    "usage: wikaf replay LOG... [--url http://HOST:PORT] [--transport http|ws] [--ws-url ws://HOST:PORT/v1/ws]\n"
-    "                    [--batch N] [--realtime] [--speed X] [--out-dir DIR] [--model causal|circular]\n"
-    "                    [--profile phone|paper-table1] [--rate-hz HZ]\n"
+static const char* kReplayDescription =
     "Sends recorded GetSensorData walks to a running 'wikaf serve' and writes the estimates it answers\n"
     "as DIR/<log>.estimates.csv (t,lat,lon,floor,sigma_m,mode; the format of 'wikaf eval LOG'), then\n"
     "prints the competition score of each walk. The epochs are made exactly as 'wikaf eval' makes them,\n"
     "so the estimates equal eval's when the server runs the same prefilter.\n"
-    "  --url        the REST address (default http://127.0.0.1:8080)\n"
-    "  --transport  http: POST batches of --batch epochs (default 100; 1 with --realtime);\n"
-    "               ws: one epoch per WebSocket message (--ws-url, default ws://HOST:8081/v1/ws)\n"
-    "  --realtime   send each epoch at its time in the log (times --speed, default 1); otherwise as\n"
-    "               fast as the server answers\n"
-    "  --out-dir    where the CSV files go (default: the current directory)\n"
     "The key comes from $WIKAF_KEY (a device key; keys are not taken on the command line, where other\n"
-    "users of the machine could read them).\n";
+    "users of the machine could read them).";
 
 namespace {
 
@@ -262,52 +253,62 @@ bool replay_log(const std::filesystem::path& log_path, const ReplayOptions& o, c
 }  // namespace
 
 int cmd_replay(int argc, char** argv) {
-  Args args(argc, argv, {"url", "transport", "ws-url", "batch", "speed", "out-dir", "model", "profile", "rate-hz"},
-            {"realtime", "help"});
-  if (args.flag("help")) {
-    std::fputs(kReplayHelp, stdout);
-    return 0;
-  }
-  ReplayOptions o;
+  CLI::App app{kReplayDescription, "wikaf replay"};
+  configure_parser(app);
+  std::vector<std::string> logs;
+  std::string url = "http://127.0.0.1:8080", transport = "http", ws_url, speed, out_dir_text = ".", model = "causal",
+              profile = "phone", rate_hz;
   long long batch = -1;
-  if (args.error() || !args.integer("batch", batch) || args.positional().empty()) {
-    std::fprintf(stderr, "wikaf replay: %s\n%s", args.error() ? args.error()->c_str() : "no LOG given", kReplayHelp);
-    return 2;
-  }
-  if (!parse_url(args.value_or("url", "http://127.0.0.1:8080"), "http", o.rest)) {
+  bool realtime = false;
+  app.add_option("LOG", logs, "recorded GetSensorData logs")->required()->default_str("");
+  app.add_option("--url", url, "the REST address");
+  app.add_option("--transport", transport, "http: POST batches of --batch epochs; ws: one epoch per WebSocket message");
+  app.add_option("--ws-url", ws_url, "the WebSocket address")->default_str("ws://HOST:8081/v1/ws, HOST from --url");
+  app.add_option("--batch", batch, "epochs per HTTP batch")
+      ->transform(kDecimalInteger)
+      ->default_str("100; 1 with --realtime");
+  app.add_flag("--realtime", realtime,
+               "send each epoch at its time in the log (times --speed); else as fast as the server answers");
+  app.add_option("--speed", speed, "real-time factor, (0, 1000]")->default_str("1");
+  app.add_option("--out-dir", out_dir_text, "where the CSV files go");
+  app.add_option("--model", model, "motion model: causal or circular");
+  app.add_option("--profile", profile, "device profile: phone or paper-table1");
+  app.add_option("--rate-hz", rate_hz, "epoch rate, 2..100 Hz")->default_str("2");
+  if (const auto status = parse_arguments(app, argc, argv)) return *status;
+  ReplayOptions o;
+  if (!parse_url(url, "http", o.rest)) {
     std::fprintf(stderr, "wikaf replay: --url must be http://HOST:PORT\n");
     return 2;
   }
-  const std::string transport = args.value_or("transport", "http");
   if (transport != "http" && transport != "ws") {
     std::fprintf(stderr, "wikaf replay: --transport must be http or ws\n");
     return 2;
   }
   o.use_ws = transport == "ws";
-  if (!parse_url(args.value_or("ws-url", "ws://" + o.rest.host + ":8081/v1/ws"), "ws", o.ws)) {
+  if (!parse_url(ws_url.empty() ? "ws://" + o.rest.host + ":8081/v1/ws" : ws_url, "ws", o.ws)) {
     std::fprintf(stderr, "wikaf replay: --ws-url must be ws://HOST:PORT/PATH\n");
     return 2;
   }
-  o.realtime = args.flag("realtime");
+  o.realtime = realtime;
   o.batch = batch > 0 ? static_cast<std::size_t>(batch) : o.realtime ? 1 : 100;
-  if (auto v = args.value("speed")) {
-    o.speed = std::atof(v->c_str());
+  if (!speed.empty()) {
+    o.speed = std::atof(speed.c_str());
     if (!(o.speed > 0.0 && o.speed <= 1000.0)) {
       std::fprintf(stderr, "wikaf replay: --speed must be a number in (0, 1000]\n");
       return 2;
     }
   }
   std::string error;
-  o.motion_model = args.value_or("model", "causal");
+  o.motion_model = model;
   if (!parse_motion_model(o.motion_model, o.eval.motion_model, error) ||
-      !engine::parse_device_profile(args.value_or("profile", "phone"), o.eval.profile, error)) {
+      !engine::parse_device_profile(profile, o.eval.profile, error)) {
     std::fprintf(stderr, "wikaf replay: %s\n", error.c_str());
     return 2;
   }
   o.motion_model = engine::to_string(o.eval.motion_model);
   o.device_profile = engine::to_string(o.eval.profile);
-  if (auto r = args.value("rate-hz")) {
-    o.eval.epoch_rate_hz = std::atof(r->c_str());
+  if (!rate_hz.empty()) {
+    o.eval.epoch_rate_hz = std::atof(rate_hz.c_str());
     if (!(o.eval.epoch_rate_hz >= 2.0 && o.eval.epoch_rate_hz <= 100.0)) {
       std::fprintf(stderr, "wikaf replay: --rate-hz must be a number from 2 to 100\n");
       return 2;
@@ -318,12 +319,12 @@ int cmd_replay(int argc, char** argv) {
     std::fprintf(stderr, "wikaf replay: set WIKAF_KEY to a device key (wikaf keys create --role device --user NAME)\n");
     return 2;
   }
-  const std::filesystem::path out_dir = args.value_or("out-dir", ".");
+  const std::filesystem::path out_dir = out_dir_text;
   std::error_code ec;
   std::filesystem::create_directories(out_dir, ec);
   std::vector<import::WalkScore> scores;
   int failed = 0;
-  for (const std::string& log : args.positional()) failed += !replay_log(log, o, out_dir, scores);
+  for (const std::string& log : logs) failed += !replay_log(log, o, out_dir, scores);
   if (scores.size() > 1) {
     const import::ScoreSummary pooled = import::pool(scores);
     std::printf("%-16s score %.2f m  median %.2f m  floors %.0f %%\n", "pooled", pooled.p75_m, pooled.median_m,

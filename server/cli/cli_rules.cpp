@@ -8,7 +8,7 @@
 #include "server/codec/json_codec.hpp"
 #include "sim/rules_compare.hpp"
 
-#include "server/cli/cli_args.hpp"
+#include "server/cli/cli_parse.hpp"
 #include "server/app/prefilters.hpp"
 #ifdef WIKAF_HAVE_CLIPS
 #include "server/app/rules_check.hpp"
@@ -16,22 +16,26 @@
 
 namespace wikaf::app {
 
-static const char* kRulesHelp =
-    "usage: wikaf rules check [DIR] [--verbose]\n"
-    "       wikaf rules check DIR --against CURRENT [--scenario FILE] [--seeds N] [--walk EPOCHS.jsonl]\n"
-    "                         [--model causal|circular] [--list N]\n"
+static const char* kRulesDescription =
     "Loads the knowledge base in DIR (default: $WIKAF_RULES_DIR or the built-in rules), reports parse\n"
     "errors with file and line, and runs its scenario tests (DIR/tests/*.json: epochs in, expected\n"
     "verdicts out). Exit status 0 when it loads and every scenario passes, 1 otherwise.\n"
     "With --against CURRENT (a rule base directory, or 'builtin'), DIR is the candidate: both judge the\n"
-    "same walks side by side, N seeds of the scenario (default 5 of $WIKAF_SCENARIO or vienna-tg2) or a\n"
-    "stored walk (epochs as JSON lines, e.g. from 'wikaf simulate'), and the epochs whose verdicts\n"
-    "changed are listed (the first N, default 30) with the accuracy of both tracks.\n";
+    "same walks side by side, N seeds of the scenario or a stored walk (epochs as JSON lines, e.g. from\n"
+    "'wikaf simulate'), and the epochs whose verdicts changed are listed (the first N) with the accuracy\n"
+    "of both tracks.";
+
+/// wikaf rules check's arguments.
+struct RulesArguments {
+  std::string dir, against, scenario, walk, model = "causal";
+  long long seeds = 5, list = 30;
+  bool verbose = false, seeds_given = false;
+};
 
 #ifdef WIKAF_HAVE_CLIPS
 namespace {
 
-int compare_with(const std::string& candidate_dir, const std::string& against, Args& args) {
+int compare_with(const std::string& candidate_dir, const std::string& against, const RulesArguments& args) {
   std::string error;
   const auto current = make_prefilter("clips", against == "builtin" ? default_rules_dir() : against, error);
   const auto candidate = current ? make_prefilter("clips", candidate_dir, error) : nullptr;
@@ -39,18 +43,20 @@ int compare_with(const std::string& candidate_dir, const std::string& against, A
     std::fprintf(stderr, "wikaf rules: %s\n", error.c_str());
     return 1;
   }
-  long long seeds = 5, list = 30;
-  if (!args.integer("seeds", seeds) || !args.integer("list", list) || seeds < 0 || seeds > 1000 || list < 0) {
+  long long seeds = args.seeds;
+  const long long list = args.list;
+  if (seeds < 0 || seeds > 1000 || list < 0) {
     std::fprintf(stderr, "wikaf rules: --seeds must be 0..1000 and --list at least 0\n");
     return 1;
   }
   engine::SessionOptions options;
-  if (!parse_motion_model(args.value_or("model", "causal"), options.motion_model, error)) {
+  if (!parse_motion_model(args.model, options.motion_model, error)) {
     std::fprintf(stderr, "wikaf rules: %s\n", error.c_str());
     return 1;
   }
   std::vector<ReplayWalk> walks;
-  if (auto file = args.value("walk")) {
+  if (!args.walk.empty()) {
+    const std::string* file = &args.walk;
     const auto text = read_file(*file);
     ReplayWalk w;
     w.name = *file;
@@ -59,11 +65,11 @@ int compare_with(const std::string& candidate_dir, const std::string& against, A
       return 1;
     }
     walks.push_back(std::move(w));
-    if (!args.value("seeds")) seeds = 0;
+    if (!args.seeds_given) seeds = 0;
   }
   if (seeds > 0) {
     engine::Scenario scenario;
-    if (!load_scenario(args.value_or("scenario", default_scenario_path()), "wikaf rules", scenario)) return 1;
+    if (!load_scenario(args.scenario, "wikaf rules", scenario)) return 1;
     options.origin = scenario.origin;
     for (long long seed = 1; seed <= seeds; ++seed) {
       engine::SimulationOptions so;
@@ -88,23 +94,32 @@ int compare_with(const std::string& candidate_dir, const std::string& against, A
 #endif
 
 int cmd_rules(int argc, char** argv) {
-  Args args(argc, argv, {"against", "scenario", "seeds", "walk", "model", "list"}, {"verbose", "help"});
-  if (args.flag("help")) {
-    std::fputs(kRulesHelp, stdout);
-    return 0;
-  }
-  if (args.error() || args.positional().empty() || args.positional()[0] != "check" || args.positional().size() > 2) {
-    std::fprintf(stderr, "wikaf rules: %s\n%s", args.error() ? args.error()->c_str() : "expected 'check [DIR]'",
-                 kRulesHelp);
-    return 2;
-  }
+  CLI::App app{kRulesDescription, "wikaf rules"};
+  configure_parser(app);
+  app.require_subcommand(1);
+  CLI::App* check = app.add_subcommand("check", "check a knowledge base; with --against, compare it with another");
+  configure_parser(*check);
+  check->footer(kRulesDescription);
+  RulesArguments a;
+  a.scenario = default_scenario_path();
+  check->add_option("DIR", a.dir, "the knowledge base ($WIKAF_RULES_DIR or the built-in rules)");
+  check->add_flag("--verbose", a.verbose, "list every scenario test");
+  check->add_option("--against", a.against, "the current rule base to compare with: a directory or 'builtin'");
+  check->add_option("--scenario", a.scenario, "scenario of the compared walks ($WIKAF_SCENARIO or vienna-tg2)");
+  CLI::Option* seeds = check->add_option("--seeds", a.seeds, "seeds of the scenario, 0..1000 (0 with --walk)")
+                           ->transform(kDecimalInteger);
+  check->add_option("--walk", a.walk, "a stored walk, epochs as JSON lines");
+  check->add_option("--model", a.model, "motion model: causal or circular");
+  check->add_option("--list", a.list, "how many changed epochs to list")->transform(kDecimalInteger);
+  if (const auto status = parse_arguments(app, argc, argv)) return *status;
+  a.seeds_given = seeds->count() > 0;
 #ifdef WIKAF_HAVE_CLIPS
-  const std::string dir = args.positional().size() == 2 ? args.positional()[1] : default_rules_dir();
+  const std::string dir = a.dir.empty() ? default_rules_dir() : a.dir;
   const RuleCheckReport report = check_rule_base(dir);
-  std::fputs(report.to_text(args.flag("verbose")).c_str(), stdout);
-  if (auto against = args.value("against")) {
+  std::fputs(report.to_text(a.verbose).c_str(), stdout);
+  if (check->count("--against") > 0) {
     if (!report.loaded) return 1;
-    if (compare_with(dir, *against, args) != 0) return 2;
+    if (compare_with(dir, a.against, a) != 0) return 2;
   }
   return report.ok() ? 0 : 1;
 #else

@@ -6,10 +6,10 @@
 #include <pthread.h>
 #include <sys/prctl.h>
 #include <unistd.h>
-#include <set>
+#include <map>
 
 #include "server/codec/api_json.hpp"
-#include "server/cli/cli_args.hpp"
+#include "server/cli/cli_parse.hpp"
 #include "server/cli/files.hpp"
 #include "server/obs/log.hpp"
 #include "server/api/service.hpp"
@@ -17,48 +17,74 @@
 
 namespace wikaf::app {
 
-static const char* kServeHelp =
-    "usage: wikaf serve [--listen HOST:PORT] [--ws-port PORT|off] [--db FILE] [--prefilter NAME] [--rules DIR]\n"
-    "                   [--config FILE] [--synchronous full|normal] [--http-threads N] [--ws-workers N] [--keep-alive-max N]\n"
-    "                   [--listen-backlog N] [--keep-alive-timeout-s S] [--read-timeout-s S] [--write-timeout-s S] [--request-deadline-s S] [--max-body-bytes N]\n"
-    "                   [--max-batch-epochs N] [--idle-timeout-s S] [--rate-per-s R] [--rate-burst N]\n"
-    "                   [--log-level debug|info|warn|error] [--dashboard-dir DIR|off] [--exit-with-parent]\n"
-    "Serves the REST API v1 (default 127.0.0.1:8080; port 0 picks a free one) and the WebSocket stream\n"
-    "(default port 8081 on the same host). The database defaults to wikaf.db in the current directory\n"
-    "or $WIKAF_DB. Every setting also comes from a JSON file (--config, $WIKAF_CONFIG) with the\n"
-    "setting's name (listen, ws_port, db, ...), or from WIKAF_<NAME> (e.g. WIKAF_LISTEN, WIKAF_DB).\n"
-    "The operator dashboard is served at /dashboard/ from --dashboard-dir (default: the one built\n"
-    "next to the binary or installed in share/wikaf/dashboard; off = not served).\n"
+static const char* kServeDescription =
+    "Serves the REST API v1 (port 0 picks a free one) and the WebSocket stream on the same host. Every\n"
+    "setting also comes from a JSON file (--config, $WIKAF_CONFIG) with the setting's name (listen,\n"
+    "ws_port, db, ...), or from WIKAF_<NAME> (e.g. WIKAF_LISTEN, WIKAF_DB); the flags come last.\n"
+    "The operator dashboard is served at /dashboard/ from --dashboard-dir.\n"
     "The first start prints a bootstrap admin key once (or registers $WIKAF_ADMIN_KEY).\n"
     "Stops on SIGINT or SIGTERM; with --exit-with-parent also when the process that started it ends\n"
-    "(for test harnesses and supervisors, so that no server outlives them).\n";
+    "(for test harnesses and supervisors, so that no server outlives them).";
+
+namespace {
+
+/// What each setting of setting_names() means on the command line (admin_key never is one).
+const std::map<std::string, const char*>& setting_help() {
+  static const std::map<std::string, const char*> help = {
+      {"listen", "HOST:PORT of the REST API"},
+      {"ws_port", "WebSocket port on the same host, or off"},
+      {"db", "the SQLite database"},
+      {"prefilter", "prefilter: clips or pass-through (default: clips when built in)"},
+      {"rules", "knowledge base directory for clips (default: the built-in rules)"},
+      {"synchronous", "SQLite synchronous: full or normal"},
+      {"http_threads", "HTTP worker threads"},
+      {"ws_workers", "threads that handle WebSocket messages"},
+      {"keep_alive_max", "requests per keep-alive connection"},
+      {"listen_backlog", "pending TCP connections"},
+      {"keep_alive_timeout_s", "keep-alive timeout, s"},
+      {"read_timeout_s", "read timeout, s"},
+      {"write_timeout_s", "write timeout, s"},
+      {"request_deadline_s", "a complete request within this, s, else the connection is cut (0 = off)"},
+      {"max_body_bytes", "largest request body, bytes"},
+      {"max_batch_epochs", "most epochs in one batch"},
+      {"idle_timeout_s", "open sessions with no epoch for this long are closed, s"},
+      {"rate_per_s", "requests per second and key (token bucket refill)"},
+      {"rate_burst", "token bucket capacity per key"},
+      {"log_level", "debug, info, warn or error"},
+      {"dashboard_dir", "the dashboard's files, or off (default: built next to the binary or installed)"},
+  };
+  return help;
+}
+
+}  // namespace
 
 int cmd_serve(int argc, char** argv) {
-  std::set<std::string> value_options = {"config"};
-  for (std::string name : setting_names()) {
+  CLI::App app{kServeDescription, "wikaf serve"};
+  configure_parser(app);
+  const ServiceConfig defaults;
+  std::string config_file;
+  bool exit_with_parent = false;
+  app.add_option("--config", config_file, "a JSON configuration file (or $WIKAF_CONFIG)");
+  std::map<std::string, std::string> values;  // by setting name, the flags given
+  std::map<std::string, CLI::Option*> flags;
+  for (const std::string& name : setting_names()) {
     if (name == "admin_key") continue;  // secrets never on the command line
-    for (char& c : name)
+    std::string flag = name;
+    for (char& c : flag)
       if (c == '_') c = '-';
-    value_options.insert(name);
+    const auto help = setting_help().find(name);
+    flags[name] = app.add_option("--" + flag, values[name], help == setting_help().end() ? "" : help->second)
+                      ->default_str(setting_text(defaults, name));
   }
-  Args args(argc, argv, value_options, {"help", "exit-with-parent"});
-  if (args.flag("help")) {
-    std::fputs(kServeHelp, stdout);
-    return 0;
-  }
-  if (args.flag("exit-with-parent")) {
+  app.add_flag("--exit-with-parent", exit_with_parent, "stop when the process that started this one ends");
+  if (const auto status = parse_arguments(app, argc, argv)) return *status;
+  if (exit_with_parent) {
     const pid_t parent = getppid();
     prctl(PR_SET_PDEATHSIG, SIGTERM);  // a clean stop when the parent goes...
     if (getppid() != parent) return 1;  // ...including before this line
   }
-  if (args.error() || !args.positional().empty()) {
-    std::fprintf(stderr, "wikaf serve: %s\n%s", args.error() ? args.error()->c_str() : "unexpected argument",
-                 kServeHelp);
-    return 2;
-  }
   ServiceConfig config;
   std::string error;
-  std::string config_file = args.value_or("config", "");
   if (config_file.empty())
     if (const char* env = std::getenv("WIKAF_CONFIG"); env && *env) config_file = env;
   if (!config_file.empty()) {
@@ -76,12 +102,11 @@ int cmd_serve(int argc, char** argv) {
     std::fprintf(stderr, "wikaf serve: %s\n", error.c_str());
     return 2;
   }
-  for (const std::string& name : setting_names()) {
-    std::string flag = name;
-    for (char& c : flag)
-      if (c == '_') c = '-';
-    if (auto v = args.value(flag); v && !apply_setting(config, name, *v, error)) {
-      std::fprintf(stderr, "wikaf serve: --%s: %s\n", flag.c_str(), error.c_str());
+  for (const std::string& name : setting_names()) {  // in the order of setting_names(), as before
+    const auto flag = flags.find(name);
+    if (flag == flags.end() || flag->second->count() == 0) continue;
+    if (!apply_setting(config, name, values[name], error)) {
+      std::fprintf(stderr, "wikaf serve: %s: %s\n", flag->second->get_name().c_str(), error.c_str());
       return 2;
     }
   }

@@ -9,7 +9,7 @@
 #include "sim/evaluation.hpp"
 #include "engine/session.hpp"
 #include "sim/simulator.hpp"
-#include "server/cli/cli_args.hpp"
+#include "server/cli/cli_parse.hpp"
 #include "server/cli/files.hpp"
 #include "server/codec/json_codec.hpp"
 #include "server/codec/scenario_json.hpp"
@@ -17,44 +17,46 @@
 
 namespace wikaf::app {
 
-static const char* kSimulateHelp =
-    "usage: wikaf simulate [--scenario FILE] [--seed N] [--out FILE] [--no-outliers] [--no-disturbances]\n"
-    "                      [--estimate [--model causal|circular] [--prefilter NAME] [--explain]]\n"
-    "Simulates a walk of the scenario (default: $WIKAF_SCENARIO or the shared vienna-tg2 scenario).\n"
-    "Without --estimate: writes one JSON line per epoch, {\"epoch\": {...}, \"truth\": {...}}, to --out or stdout.\n"
-    "With --estimate: runs the engine on the walk and prints one line per estimate and a summary.\n";
-
 int cmd_simulate(int argc, char** argv) {
-  Args args(argc, argv, {"scenario", "seed", "out", "model", "prefilter", "rules"},
-            {"no-outliers", "no-disturbances", "estimate", "explain", "help"});
+  CLI::App app{"Simulates a walk of the scenario. Without --estimate: writes one JSON line per epoch,\n"
+               "{\"epoch\": {...}, \"truth\": {...}}, to --out or stdout. With --estimate: runs the engine on\n"
+               "the walk and prints one line per estimate and a summary.",
+               "wikaf simulate"};
+  configure_parser(app);
+  std::string scenario_path = default_scenario_path(), out_path, model = "causal",
+              prefilter_name = default_prefilter_name(), rules_dir;
   long long seed = 1;
-  if (args.flag("help")) {
-    std::fputs(kSimulateHelp, stdout);
-    return 0;
-  }
-  if (args.error() || !args.integer("seed", seed)) {
-    std::fprintf(stderr, "wikaf simulate: %s\n%s", args.error()->c_str(), kSimulateHelp);
-    return 2;
-  }
+  bool no_outliers = false, no_disturbances = false, estimate = false, explain = false;
+  app.add_option("--scenario", scenario_path, "scenario file ($WIKAF_SCENARIO or the shared vienna-tg2)");
+  app.add_option("--seed", seed, "the simulator's seed")->transform(kDecimalInteger);
+  app.add_option("--out", out_path, "output file (default: stdout)");
+  app.add_flag("--no-outliers", no_outliers, "no GNSS outliers");
+  app.add_flag("--no-disturbances", no_disturbances, "no magnetic disturbances");
+  app.add_flag("--estimate", estimate, "run the engine on the walk");
+  app.add_option("--model", model, "motion model, causal or circular (with --estimate)");
+  app.add_option("--prefilter", prefilter_name, "prefilter: clips or pass-through (with --estimate)");
+  app.add_option("--rules", rules_dir, "knowledge base directory for clips (default: the built-in rules)");
+  app.add_flag("--explain", explain, "print each estimate as JSON with its explanation (with --estimate)");
+  if (const auto status = parse_arguments(app, argc, argv)) return *status;
   engine::Scenario scenario;
-  if (!load_scenario(args.value_or("scenario", default_scenario_path()), "wikaf simulate", scenario)) return 1;
+  if (!load_scenario(scenario_path, "wikaf simulate", scenario)) return 1;
   engine::SimulationOptions so;
   so.seed = static_cast<std::uint64_t>(seed);
-  so.gnss_outliers = !args.flag("no-outliers");
-  so.magnetic_disturbances = !args.flag("no-disturbances");
+  so.gnss_outliers = !no_outliers;
+  so.magnetic_disturbances = !no_disturbances;
   const auto walk = engine::simulate(scenario, so);
 
   std::ofstream file;
   std::ostream* out = &std::cout;
-  if (auto o = args.value("out")) {
-    file.open(*o);
+  if (!out_path.empty()) {
+    file.open(out_path);
     if (!file) {
-      std::fprintf(stderr, "wikaf simulate: cannot write '%s'\n", o->c_str());
+      std::fprintf(stderr, "wikaf simulate: cannot write '%s'\n", out_path.c_str());
       return 1;
     }
     out = &file;
   }
-  if (!args.flag("estimate")) {
+  if (!estimate) {
     for (const auto& se : walk) *out << "{\"epoch\":" << encode_epoch(se.epoch) << ",\"truth\":" << encode_truth(se.truth) << "}\n";
     std::fprintf(stderr, "wikaf simulate: %s seed %lld: %zu epochs, %.0f m\n", scenario.name.c_str(), seed, walk.size(),
                  engine::route_length_m(scenario));
@@ -62,11 +64,11 @@ int cmd_simulate(int argc, char** argv) {
   }
   engine::SessionOptions sopt;
   std::string error;
-  if (!parse_motion_model(args.value_or("model", "causal"), sopt.motion_model, error)) {
+  if (!parse_motion_model(model, sopt.motion_model, error)) {
     std::fprintf(stderr, "wikaf simulate: %s\n", error.c_str());
     return 2;
   }
-  auto prefilter = make_prefilter(args.value_or("prefilter", default_prefilter_name()), args.value_or("rules", ""), error);
+  auto prefilter = make_prefilter(prefilter_name, rules_dir, error);
   if (!prefilter) {
     std::fprintf(stderr, "wikaf simulate: %s\n", error.c_str());
     return 1;
@@ -78,7 +80,7 @@ int cmd_simulate(int argc, char** argv) {
   char line[512];
   for (const auto& se : walk) {
     const engine::Estimate e = session.process(se.epoch);
-    if (args.flag("explain")) {
+    if (explain) {
       *out << encode_estimate(e, true) << "\n";
     } else {
       const double err = e.valid ? engine::horizontal_error_m(e, se.truth) : NAN;

@@ -60,4 +60,11 @@ std::string encode_config_masked(const ServiceConfig& c) {
   return j.dump();
 }
 
+std::string setting_text(const ServiceConfig& config, const std::string& name) {
+  const json j = json::parse(encode_config_masked(config));
+  const auto it = j.find(name);
+  if (it == j.end()) return "";
+  return it->is_string() ? it->get<std::string>() : it->dump();
+}
+
 }  // namespace wikaf::app

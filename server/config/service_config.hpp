@@ -51,5 +51,8 @@ const std::vector<std::string>& setting_names();
 bool apply_config_file(ServiceConfig& config, const std::string& text, std::string& error);
 /// The configuration as one JSON object, secrets masked.
 std::string encode_config_masked(const ServiceConfig& config);
+/// One setting's value as text, as a file or WIKAF_<NAME> would give it (secrets masked), e.g.
+/// "127.0.0.1:8080" for listen, "8081" for ws_port; "" for an empty or unknown setting.
+std::string setting_text(const ServiceConfig& config, const std::string& name);
 
 }  // namespace wikaf::app

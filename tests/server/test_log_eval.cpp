@@ -9,12 +9,10 @@
 #include <vector>
 
 #include "clients/import/ipin_score.hpp"
-#include "server/cli/cli_args.hpp"
 #include "tools/eval/log_eval.hpp"
 #include "tests/clients/synthetic_log.hpp"
 
 namespace wikaf::app {
-int cmd_eval_logs(const std::vector<std::string>& logs, Args& args);
 int cmd_eval(int argc, char** argv);
 }
 
@@ -141,10 +139,7 @@ TEST_F(LogEvalTest, CommandWritesFilesAndReport) {
   std::vector<std::string> argv_s = {"eval", "--out-dir", out, log};
   std::vector<char*> argv;
   for (auto& s : argv_s) argv.push_back(s.data());
-  app::Args args(static_cast<int>(argv.size()), argv.data(), {"model", "prefilter", "rules", "out-dir", "rate-hz", "report"},
-                 {"help-logs", "drop-satless"});
-  ASSERT_FALSE(args.error());
-  EXPECT_EQ(app::cmd_eval_logs(args.positional(), args), 0);
+  EXPECT_EQ(app::cmd_eval(static_cast<int>(argv.size()), argv.data()), 0);
   EXPECT_TRUE(fs::exists(dir_ / "out" / "walk.estimates.csv"));
   EXPECT_TRUE(fs::exists(dir_ / "out" / "walk.smoothed.csv"));
   EXPECT_TRUE(fs::exists(dir_ / "out" / "eval-report.html"));
@@ -154,8 +149,7 @@ TEST_F(LogEvalTest, CommandFailsOnAMissingLog) {
   std::vector<std::string> argv_s = {"eval", "--out-dir", (dir_ / "out").string(), (dir_ / "nope.txt").string()};
   std::vector<char*> argv;
   for (auto& s : argv_s) argv.push_back(s.data());
-  app::Args args(static_cast<int>(argv.size()), argv.data(), {"out-dir"}, {"help-logs"});
-  EXPECT_EQ(app::cmd_eval_logs(args.positional(), args), 1);
+  EXPECT_EQ(app::cmd_eval(static_cast<int>(argv.size()), argv.data()), 1);
 }
 
 // wikaf eval on a scenario: --prefilter oracle and --compare-prefilter print the comparison table;

@@ -13,14 +13,13 @@
 #include <vector>
 
 #include "server/codec/api_json.hpp"
-#include "server/cli/cli_args.hpp"
 #include "server/transport/http_server.hpp"
 #include "server/app/prefilters.hpp"
 #include "server/api/service.hpp"
 #include "tests/clients/synthetic_log.hpp"
 
 namespace wikaf::app {
-int cmd_eval_logs(const std::vector<std::string>& logs, Args& args);
+int cmd_eval(int argc, char** argv);
 int cmd_replay(int argc, char** argv);
 }  // namespace wikaf::app
 
@@ -81,8 +80,7 @@ class ReplayTest : public ::testing::Test {
                                        app::default_prefilter_name(), log_};
     std::vector<char*> argv;
     for (auto& s : argv_s) argv.push_back(s.data());
-    app::Args args(static_cast<int>(argv.size()), argv.data(), {"out-dir", "prefilter"}, {});
-    ASSERT_EQ(app::cmd_eval_logs(args.positional(), args), 0);
+    ASSERT_EQ(app::cmd_eval(static_cast<int>(argv.size()), argv.data()), 0);
     eval_csv_ = read_text(dir_ / "eval" / "walk.estimates.csv");
     ASSERT_GT(std::count(eval_csv_.begin(), eval_csv_.end(), '\n'), 50);
   }

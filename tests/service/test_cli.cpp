@@ -1,0 +1,66 @@
+// The wikaf command line (CLI11): usage errors exit 2 with a message naming the option, every
+// --help shows the defaults, wikaf --help lists the subcommands.
+#include <gtest/gtest.h>
+
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <string>
+
+namespace {
+
+/// Runs `wikaf ARGS` with stdout and stderr captured; returns the exit status (-1 if not run).
+int run_wikaf(const std::string& args, std::string& out) {
+  out.clear();
+  FILE* p = popen((std::string(WIKAF_BINARY) + " " + args + " 2>&1").c_str(), "r");
+  if (!p) return -1;
+  char buf[4096];
+  while (fgets(buf, sizeof buf, p)) out += buf;
+  const int status = pclose(p);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST(Cli, AnUnknownOptionExits2AndIsNamed) {
+  std::string out;
+  // Each would fail at once (exit 1) if the unknown option were accepted: nothing runs for long.
+  for (const char* command : {"simulate --scenario /nonexistent/s.json", "eval --scenario /nonexistent/s.json",
+                              "eval /nonexistent/some.log", "replay /nonexistent/some.log", "rules check /nonexistent",
+                              "serve --listen 127.0.0.1:0 --ws-port off --db /nonexistent/w.db",
+                              "keys list --db /nonexistent/k.db",
+                              "keys create --role device --user u --db /nonexistent/k.db"}) {
+    EXPECT_EQ(run_wikaf(std::string(command) + " --no-such-option", out), 2) << command << ": " << out;
+    EXPECT_NE(out.find("--no-such-option"), std::string::npos) << command << ": " << out;
+  }
+  EXPECT_EQ(run_wikaf("eval --seeds twenty --scenario /nonexistent/s.json", out), 2) << out;
+  EXPECT_NE(out.find("--seeds"), std::string::npos) << out;
+  EXPECT_EQ(run_wikaf("serve --listen", out), 2) << "a value is missing: " << out;
+  EXPECT_EQ(run_wikaf("keys", out), 2) << "no action: " << out;
+  EXPECT_EQ(run_wikaf("keys create --role king --user x --db /nonexistent/k.db", out), 2) << out;
+  EXPECT_NE(out.find("--role"), std::string::npos) << out;
+  EXPECT_EQ(run_wikaf("replay", out), 2) << "no LOG: " << out;
+  EXPECT_EQ(run_wikaf("no-such-command", out), 2) << out;
+}
+
+TEST(Cli, EveryHelpShowsItsDefaults) {
+  std::string out;
+  ASSERT_EQ(run_wikaf("serve --help", out), 0) << out;
+  EXPECT_NE(out.find("--listen"), std::string::npos) << out;
+  EXPECT_NE(out.find("127.0.0.1:8080"), std::string::npos) << out;
+  EXPECT_NE(out.find("8081"), std::string::npos) << out;
+  EXPECT_EQ(out.find("--admin-key"), std::string::npos) << "secrets never on the command line";
+  ASSERT_EQ(run_wikaf("eval --help", out), 0) << out;
+  EXPECT_NE(out.find("--seeds INT=20"), std::string::npos) << out;
+  ASSERT_EQ(run_wikaf("replay --help", out), 0) << out;
+  EXPECT_NE(out.find("http://127.0.0.1:8080"), std::string::npos) << out;
+  ASSERT_EQ(run_wikaf("simulate --help", out), 0) << out;
+  EXPECT_NE(out.find("--seed INT=1"), std::string::npos) << out;
+  ASSERT_EQ(run_wikaf("keys create --help", out), 0) << out;
+  EXPECT_NE(out.find("wikaf.db"), std::string::npos) << out;
+  ASSERT_EQ(run_wikaf("rules check --help", out), 0) << out;
+  EXPECT_NE(out.find("--list INT=30"), std::string::npos) << out;
+  ASSERT_EQ(run_wikaf("--help", out), 0) << out;
+  for (const char* command : {"simulate", "eval", "rules", "serve", "keys", "replay"})
+    EXPECT_NE(out.find(std::string("  ") + command + " "), std::string::npos) << command << ": " << out;
+}
+
+}  // namespace
