@@ -288,7 +288,7 @@ paths:
         "404": {$ref: "#/components/responses/Problem"}
 components:
   securitySchemes:
-    bearer: {type: http, scheme: bearer, description: "wk_ followed by 64 hex digits"}
+    bearer: {type: http, scheme: bearer, description: "wk_<12 hex id>_<64 hex>; keys issued before ids: wk_<64 hex>"}
   responses:
     Problem:
       description: RFC 9457 problem details
