@@ -61,10 +61,120 @@ class GroundTruth {
 
 double to_deg(double rad) { return rad / engine::kRadPerDeg; }
 
-}  // namespace
+/// The log fix behind each epoch's fix: the log's fixes by AppTimestamp, walked once.
+class FixMatcher {
+ public:
+  explicit FixMatcher(const std::vector<import::GnssSample>& gnss) : gnss_(gnss), order_(gnss.size()) {
+    for (std::size_t i = 0; i < order_.size(); ++i) order_[i] = i;
+    std::stable_sort(order_.begin(), order_.end(),
+                     [&](std::size_t a, std::size_t b) { return gnss_[a].app_t_s < gnss_[b].app_t_s; });
+  }
+  /// The latest log fix in (t_prev_s, epoch.t_s] at the epoch's fix position, if any.
+  std::optional<std::size_t> next(const engine::Epoch& epoch, double t_prev_s) {
+    std::optional<std::size_t> fix_index;
+    while (cursor_ < order_.size() && gnss_[order_[cursor_]].app_t_s <= epoch.t_s) {
+      const import::GnssSample& g = gnss_[order_[cursor_]];
+      if (!epoch.gnss.empty() && g.app_t_s > t_prev_s && g.lat_deg == epoch.gnss.front().lat_deg &&
+          g.lon_deg == epoch.gnss.front().lon_deg)
+        fix_index = order_[cursor_];
+      ++cursor_;
+    }
+    return fix_index;
+  }
 
-std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path, const engine::Prefilter& prefilter,
-                                          const LogEvalOptions& options, std::string& error) {
+ private:
+  const std::vector<import::GnssSample>& gnss_;
+  std::vector<std::size_t> order_;
+  std::size_t cursor_ = 0;
+};
+
+/// The filter's state after an epoch, against the ground truth (the trace row's filter columns).
+void trace_filter_state(const engine::Session& session, const engine::Epoch& epoch, const GroundTruth& truth,
+                        TraceRow& tr) {
+  const engine::StateLayout& L = session.layout();
+  const engine::StateVector& x = session.filter().x();
+  const engine::StateMatrix& P = session.filter().P();
+  tr.east_m = x(L.y);
+  tr.north_m = x(L.x);
+  tr.sigma_m = std::sqrt(P(L.y, L.y) + P(L.x, L.x));
+  tr.speed_mps = engine::walked_speed_mps(x, L);
+  tr.speed_sigma_mps = engine::walked_speed_sigma_mps(x, P, L);
+  tr.heading_deg = to_deg(engine::wrap_angle_rad(x(L.alpha)));
+  tr.heading_sigma_deg = to_deg(std::sqrt(P(L.alpha, L.alpha)));
+  tr.step_scale = x(L.scale);
+  for (int c = 0; c < 2; ++c) tr.offset_deg[c] = to_deg(x(L.offset[c]));
+  tr.bias_e_m = x(L.bias_e[0]);
+  tr.bias_n_m = x(L.bias_n[0]);
+  tr.bias_sigma_m = std::sqrt(P(L.bias_e[0], L.bias_e[0]));
+  if (!session.history().empty() && session.history().back().t_s == epoch.t_s)
+    tr.bias_sigma_pred_m = std::sqrt(session.history().back().P_pred(L.bias_e[0], L.bias_e[0]));
+  double te = 0, tn = 0;
+  if (truth.at(epoch.t_s, te, tn)) tr.est_error_m = std::hypot(tr.east_m - te, tr.north_m - tn);
+  if (epoch.gnss.empty() || !session.frame()) return;
+  const engine::LocalPoint p = session.frame()->to_local(epoch.gnss.front().lat_deg, epoch.gnss.front().lon_deg);
+  tr.gnss_accuracy_m = epoch.gnss.front().accuracy_m.value_or(0.0);
+  const auto& hist = session.history();
+  if (!hist.empty() && hist.back().t_s == epoch.t_s) {
+    const engine::StateVector& xp = hist.back().x_pred;
+    tr.gnss_innovation_e_m = p.y_east_m - (xp(L.y) + xp(L.bias_e[0]));
+    tr.gnss_innovation_n_m = p.x_north_m - (xp(L.x) + xp(L.bias_n[0]));
+  }
+  if (truth.at(epoch.t_s, te, tn)) tr.gnss_error_m = std::hypot(p.y_east_m - te, p.x_north_m - tn);
+}
+
+/// One epoch's trace row; counts the fixes offered and used, and marks the log fix the filter did
+/// not use.
+TraceRow trace_row(const engine::Session& session, const engine::Epoch& epoch, const engine::Estimate& est,
+                   const GroundTruth& truth, std::optional<std::size_t> fix_index,
+                   std::optional<std::int64_t>& previous_count, LogEvalResult& res) {
+  TraceRow tr;
+  tr.t_s = epoch.t_s;
+  tr.mode = engine::to_string(est.mode);
+  tr.standstill = est.situation.standstill;
+  for (const engine::CompassReading& c : epoch.compass)
+    if (c.sensor >= 0 && c.sensor < 2) tr.compass_deg[c.sensor] = to_deg(c.azimuth_rad);
+  if (epoch.steps) {
+    if (previous_count) tr.steps_in_epoch = epoch.steps->count - *previous_count;
+    tr.step_length_m = epoch.steps->step_length_m;
+    previous_count = epoch.steps->count;
+  }
+  for (const engine::ReadingOutcome& r : est.readings) {
+    if (r.reading == "steps") tr.steps_status = r.update ? engine::to_string(*r.update) : engine::to_string(r.verdict);
+    if (r.reading != "gnss[0]") continue;
+    ++res.fixes_offered;
+    if (r.used) ++res.fixes_used;
+    tr.gnss_status = r.update ? engine::to_string(*r.update) : engine::to_string(r.verdict);
+    if (fix_index && !r.used) res.gnss_rejected[*fix_index] = true;
+  }
+  if (session.filter().initialised()) trace_filter_state(session, epoch, truth, tr);
+  return tr;
+}
+
+/// The live and smoothed rows from the first landmark to the last (one epoch beyond it, so that it
+/// is interpolated).
+void track_rows(const engine::Session& session, const std::vector<engine::Estimate>& estimates,
+                const std::vector<int>& row_floor, double last_landmark_t_s, LogEvalResult& res) {
+  const engine::SmoothedTrack track = engine::smoothed_estimates(session, estimates);
+  for (std::size_t k = 0; k < estimates.size(); ++k) {
+    const engine::Estimate& est = estimates[k];
+    if (!est.valid) continue;
+    TrackRow live{est.t_s, est.lat_deg, est.lon_deg, row_floor[k], est.sigma_m, engine::to_string(est.mode)};
+    TrackRow sm = live;
+    if (track.smoothed[k]) {
+      const engine::Estimate& s = track.estimates[k];
+      sm.lat_deg = s.lat_deg;
+      sm.lon_deg = s.lon_deg;
+      sm.sigma_m = s.sigma_m;
+    }
+    res.live.push_back(live);
+    res.smoothed.push_back(sm);
+    if (est.t_s >= last_landmark_t_s) break;
+  }
+}
+
+/// The log read and adapted to epochs; nullopt with error when it cannot be evaluated.
+std::optional<import::SensorLog> read_log(const std::filesystem::path& log_path, const LogEvalOptions& options,
+                                          std::string& error) {
   std::string read_error;
   std::optional<import::SensorLog> log = import::load_getsensordata(log_path, {}, &read_error);
   if (!log) {
@@ -79,6 +189,15 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
     error = "the epoch rate must be 2..100 Hz";
     return std::nullopt;
   }
+  return log;
+}
+
+}  // namespace
+
+std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path, const engine::Prefilter& prefilter,
+                                          const LogEvalOptions& options, std::string& error) {
+  std::optional<import::SensorLog> log = read_log(log_path, options, error);
+  if (!log) return std::nullopt;
   import::AdapterOptions adapter;
   adapter.epoch_rate_hz = options.epoch_rate_hz;
   adapter.drop_no_satellite_fixes = options.drop_no_satellite_fixes;
@@ -106,14 +225,7 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
   so.origin = engine::GeoPoint{start.lat_deg, start.lon_deg, 0.0};
   so.keep_history = true;
   engine::Session session(so, prefilter);
-  const engine::StateLayout& L = session.layout();
-
-  // Fixes by AppTimestamp, to find the log fix behind each epoch's fix.
-  std::vector<std::size_t> fix_order(log->gnss.size());
-  for (std::size_t i = 0; i < fix_order.size(); ++i) fix_order[i] = i;
-  std::stable_sort(fix_order.begin(), fix_order.end(),
-                   [&](std::size_t a, std::size_t b) { return log->gnss[a].app_t_s < log->gnss[b].app_t_s; });
-  std::size_t fix_cursor = 0;
+  FixMatcher fixes(log->gnss);
 
   std::vector<engine::Estimate> estimates;
   estimates.reserve(adapted.epochs.size());
@@ -122,94 +234,16 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
   double t_prev = -1e300;
   for (const engine::Epoch& epoch : adapted.epochs) {
     const engine::Estimate est = session.process(epoch);
-
     // The session's own floor (its tracker over the prefilter's pressure decisions), else the start floor.
     if (std::find(est.flags.begin(), est.flags.end(), "FLOOR_CHANGE") != est.flags.end()) ++res.floor_transitions;
     row_floor.push_back(est.floor ? *est.floor : start.floor);
-
-    // The log fix behind this epoch's fix (the latest with the same position in (t_prev, t]).
-    std::optional<std::size_t> fix_index;
-    while (fix_cursor < fix_order.size() && log->gnss[fix_order[fix_cursor]].app_t_s <= epoch.t_s) {
-      const import::GnssSample& g = log->gnss[fix_order[fix_cursor]];
-      if (!epoch.gnss.empty() && g.app_t_s > t_prev && g.lat_deg == epoch.gnss.front().lat_deg &&
-          g.lon_deg == epoch.gnss.front().lon_deg)
-        fix_index = fix_order[fix_cursor];
-      ++fix_cursor;
-    }
-
-    TraceRow tr;
-    tr.t_s = epoch.t_s;
-    tr.mode = engine::to_string(est.mode);
-    tr.standstill = est.situation.standstill;
-    for (const engine::CompassReading& c : epoch.compass)
-      if (c.sensor >= 0 && c.sensor < 2) tr.compass_deg[c.sensor] = to_deg(c.azimuth_rad);
-    if (epoch.steps) {
-      if (previous_count) tr.steps_in_epoch = epoch.steps->count - *previous_count;
-      tr.step_length_m = epoch.steps->step_length_m;
-      previous_count = epoch.steps->count;
-    }
-    for (const engine::ReadingOutcome& r : est.readings) {
-      if (r.reading == "steps") tr.steps_status = r.update ? engine::to_string(*r.update) : engine::to_string(r.verdict);
-      if (r.reading != "gnss[0]") continue;
-      ++res.fixes_offered;
-      if (r.used) ++res.fixes_used;
-      tr.gnss_status = r.update ? engine::to_string(*r.update) : engine::to_string(r.verdict);
-      if (fix_index && !r.used) res.gnss_rejected[*fix_index] = true;
-    }
-    if (session.filter().initialised()) {
-      const engine::StateVector& x = session.filter().x();
-      const engine::StateMatrix& P = session.filter().P();
-      tr.east_m = x(L.y);
-      tr.north_m = x(L.x);
-      tr.sigma_m = std::sqrt(P(L.y, L.y) + P(L.x, L.x));
-      tr.speed_mps = engine::walked_speed_mps(x, L);
-      tr.speed_sigma_mps = engine::walked_speed_sigma_mps(x, P, L);
-      tr.heading_deg = to_deg(engine::wrap_angle_rad(x(L.alpha)));
-      tr.heading_sigma_deg = to_deg(std::sqrt(P(L.alpha, L.alpha)));
-      tr.step_scale = x(L.scale);
-      for (int c = 0; c < 2; ++c) tr.offset_deg[c] = to_deg(x(L.offset[c]));
-      tr.bias_e_m = x(L.bias_e[0]);
-      tr.bias_n_m = x(L.bias_n[0]);
-      tr.bias_sigma_m = std::sqrt(P(L.bias_e[0], L.bias_e[0]));
-      if (!session.history().empty() && session.history().back().t_s == epoch.t_s)
-        tr.bias_sigma_pred_m = std::sqrt(session.history().back().P_pred(L.bias_e[0], L.bias_e[0]));
-      double te = 0, tn = 0;
-      if (truth.at(epoch.t_s, te, tn)) tr.est_error_m = std::hypot(tr.east_m - te, tr.north_m - tn);
-      if (!epoch.gnss.empty() && session.frame()) {
-        const engine::LocalPoint p = session.frame()->to_local(epoch.gnss.front().lat_deg, epoch.gnss.front().lon_deg);
-        tr.gnss_accuracy_m = epoch.gnss.front().accuracy_m.value_or(0.0);
-        const auto& hist = session.history();
-        if (!hist.empty() && hist.back().t_s == epoch.t_s) {
-          const engine::StateVector& xp = hist.back().x_pred;
-          tr.gnss_innovation_e_m = p.y_east_m - (xp(L.y) + xp(L.bias_e[0]));
-          tr.gnss_innovation_n_m = p.x_north_m - (xp(L.x) + xp(L.bias_n[0]));
-        }
-        if (truth.at(epoch.t_s, te, tn)) tr.gnss_error_m = std::hypot(p.y_east_m - te, p.x_north_m - tn);
-      }
-    }
-    res.trace.push_back(std::move(tr));
+    const std::optional<std::size_t> fix_index = fixes.next(epoch, t_prev);
+    res.trace.push_back(trace_row(session, epoch, est, truth, fix_index, previous_count, res));
     estimates.push_back(est);
     t_prev = epoch.t_s;
   }
   res.resets = session.resets();
-
-  // Rows from the first landmark to the last (one epoch beyond it, so that it is interpolated).
-  const engine::SmoothedTrack track = engine::smoothed_estimates(session, estimates);
-  for (std::size_t k = 0; k < estimates.size(); ++k) {
-    const engine::Estimate& est = estimates[k];
-    if (!est.valid) continue;
-    TrackRow live{est.t_s, est.lat_deg, est.lon_deg, row_floor[k], est.sigma_m, engine::to_string(est.mode)};
-    TrackRow sm = live;
-    if (track.smoothed[k]) {
-      const engine::Estimate& s = track.estimates[k];
-      sm.lat_deg = s.lat_deg;
-      sm.lon_deg = s.lon_deg;
-      sm.sigma_m = s.sigma_m;
-    }
-    res.live.push_back(live);
-    res.smoothed.push_back(sm);
-    if (est.t_s >= last_landmark_t_s) break;
-  }
+  track_rows(session, estimates, row_floor, last_landmark_t_s, res);
 
   res.gnss_baseline = import::raw_gnss_baseline(*log);
   res.pdr_baseline = import::pdr_baseline(*log, adapted);
