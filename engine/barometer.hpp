@@ -64,15 +64,13 @@ double height_difference_hypsometric_m(double p_from_hpa, double p_to_hpa, const
 double height_difference_jordan_m(double p_from_hpa, double p_to_hpa, const AirState& air);
 
 /// (3) Jordan's Central-European approximation, h_to - h_from in metres.
-double height_difference_central_european_m(double p_from_hpa, double p_to_hpa,
-                                            double temperature_c);
+double height_difference_central_european_m(double p_from_hpa, double p_to_hpa, double temperature_c);
 
 /// Which formula a component should use.
 enum class HeightFormula { hypsometric, jordan, central_european };
 const char* to_string(HeightFormula f);
 
 /// Dispatches to one of the three formulas (central_european uses only air.temperature_c).
-double height_difference_m(HeightFormula formula, double p_from_hpa, double p_to_hpa,
-                           const AirState& air);
+double height_difference_m(HeightFormula formula, double p_from_hpa, double p_to_hpa, const AirState& air);
 
 }  // namespace wikaf::engine

@@ -28,8 +28,7 @@ std::vector<Level> group_levels(std::span<const CharacteristicPoint> points, dou
     if (levels.empty() || p.height_change_m - last_h > tolerance_m) levels.push_back({});
     Level& l = levels.back();
     l.height_change_m = (l.height_change_m * l.count + p.height_change_m) / (l.count + 1);
-    l.mean_pressure_change_hpa =
-        (l.mean_pressure_change_hpa * l.count + p.pressure_change_hpa) / (l.count + 1);
+    l.mean_pressure_change_hpa = (l.mean_pressure_change_hpa * l.count + p.pressure_change_hpa) / (l.count + 1);
     ++l.count;
     last_h = p.height_change_m;
   }
@@ -37,8 +36,7 @@ std::vector<Level> group_levels(std::span<const CharacteristicPoint> points, dou
 }
 
 // Model value and partial derivatives with respect to [b, a, c].
-double model_value(CharacteristicModel m, const Eigen::Vector3d& x, double dh,
-                   Eigen::Vector3d* jacobian) {
+double model_value(CharacteristicModel m, const Eigen::Vector3d& x, double dh, Eigen::Vector3d* jacobian) {
   const double b = x[kOffset], a = x[kSlope], c = x[kCurvature];
   switch (m) {
     case CharacteristicModel::linear:
@@ -64,9 +62,8 @@ struct FitOutcome {
 
 // Least-squares fit of one model with the given active coefficients (Gauss-Newton; one step is
 // exact for the models linear in their coefficients).
-FitOutcome fit_model(std::span<const CharacteristicPoint> points, CharacteristicModel model,
-                     bool with_offset, int levels, const CharacteristicOptions& options,
-                     const Eigen::Vector3d& start) {
+FitOutcome fit_model(std::span<const CharacteristicPoint> points, CharacteristicModel model, bool with_offset,
+                     int levels, const CharacteristicOptions& options, const Eigen::Vector3d& start) {
   FitOutcome out;
   std::array<int, 3> active{};
   int k = 0;
@@ -150,9 +147,7 @@ FitOutcome fit_model(std::span<const CharacteristicPoint> points, Characteristic
   return out;
 }
 
-bool significant(const Characteristic& c, int idx) {
-  return std::abs(c.t_values[idx]) > c.t_critical;
-}
+bool significant(const Characteristic& c, int idx) { return std::abs(c.t_values[idx]) > c.t_critical; }
 
 CharacteristicResult failure(CharacteristicError e, std::string message) {
   CharacteristicResult r;
@@ -165,32 +160,22 @@ CharacteristicResult failure(CharacteristicError e, std::string message) {
 
 const char* to_string(CharacteristicModel m) {
   switch (m) {
-    case CharacteristicModel::linear:
-      return "linear";
-    case CharacteristicModel::parabolic:
-      return "parabolic";
-    case CharacteristicModel::hyperbolic:
-      return "hyperbolic";
+    case CharacteristicModel::linear: return "linear";
+    case CharacteristicModel::parabolic: return "parabolic";
+    case CharacteristicModel::hyperbolic: return "hyperbolic";
   }
   return "unknown";
 }
 
 const char* to_string(CharacteristicError e) {
   switch (e) {
-    case CharacteristicError::none:
-      return "none";
-    case CharacteristicError::invalid_reading:
-      return "invalid_reading";
-    case CharacteristicError::too_few_readings:
-      return "too_few_readings";
-    case CharacteristicError::one_level_only:
-      return "one_level_only";
-    case CharacteristicError::non_monotonic:
-      return "non_monotonic";
-    case CharacteristicError::slope_not_significant:
-      return "slope_not_significant";
-    case CharacteristicError::singular:
-      return "singular";
+    case CharacteristicError::none: return "none";
+    case CharacteristicError::invalid_reading: return "invalid_reading";
+    case CharacteristicError::too_few_readings: return "too_few_readings";
+    case CharacteristicError::one_level_only: return "one_level_only";
+    case CharacteristicError::non_monotonic: return "non_monotonic";
+    case CharacteristicError::slope_not_significant: return "slope_not_significant";
+    case CharacteristicError::singular: return "singular";
   }
   return "unknown";
 }
@@ -233,8 +218,7 @@ std::optional<double> height_change_m(const Characteristic& c, double pressure_c
 }
 
 std::vector<CharacteristicPoint> characteristic_points(std::span<const CalibrationReading> readings,
-                                                       const CharacteristicOptions& options,
-                                                       double* reference_height_m,
+                                                       const CharacteristicOptions& options, double* reference_height_m,
                                                        double* reference_pressure_hpa) {
   std::vector<CharacteristicPoint> points;
   if (readings.empty()) return points;
@@ -274,26 +258,25 @@ CharacteristicResult fit_characteristic(std::span<const CharacteristicPoint> poi
   }
   const int n = static_cast<int>(points.size());
   if (n < std::max(3, options.min_readings)) {
-    return failure(CharacteristicError::too_few_readings,
-                   "too few readings: " + std::to_string(n) + ", need at least " +
-                       std::to_string(std::max(3, options.min_readings)));
+    return failure(CharacteristicError::too_few_readings, "too few readings: " + std::to_string(n) +
+                                                              ", need at least " +
+                                                              std::to_string(std::max(3, options.min_readings)));
   }
   const std::vector<Level> levels = group_levels(points, options.level_tolerance_m);
   const int level_count = static_cast<int>(levels.size());
   if (level_count < std::max(2, options.min_levels)) {
-    return failure(CharacteristicError::one_level_only,
-                   level_count == 1 ? "all readings are on one level: a characteristic needs "
-                                      "readings on at least two levels"
-                                    : "too few levels: " + std::to_string(level_count));
+    return failure(CharacteristicError::one_level_only, level_count == 1
+                                                            ? "all readings are on one level: a characteristic needs "
+                                                              "readings on at least two levels"
+                                                            : "too few levels: " + std::to_string(level_count));
   }
   for (std::size_t i = 1; i < levels.size(); ++i) {
     if (!(levels[i].mean_pressure_change_hpa > levels[i - 1].mean_pressure_change_hpa)) {
-      return failure(
-          CharacteristicError::non_monotonic,
-          "pressure is not monotonic in height: the level at " +
-              std::to_string(levels[i].height_change_m) + " m has a mean pressure drop of " +
-              std::to_string(levels[i].mean_pressure_change_hpa) + " hPa, not above the " +
-              std::to_string(levels[i - 1].mean_pressure_change_hpa) + " hPa of the level below");
+      return failure(CharacteristicError::non_monotonic,
+                     "pressure is not monotonic in height: the level at " + std::to_string(levels[i].height_change_m) +
+                         " m has a mean pressure drop of " + std::to_string(levels[i].mean_pressure_change_hpa) +
+                         " hPa, not above the " + std::to_string(levels[i - 1].mean_pressure_change_hpa) +
+                         " hPa of the level below");
     }
   }
 
@@ -304,29 +287,25 @@ CharacteristicResult fit_characteristic(std::span<const CharacteristicPoint> poi
   candidates[1].characteristic.model = CharacteristicModel::parabolic;
   candidates[2].characteristic.model = CharacteristicModel::hyperbolic;
 
-  const FitOutcome linear = fit_model(points, CharacteristicModel::linear, true, level_count,
-                                      options, Eigen::Vector3d::Zero());
+  const FitOutcome linear =
+      fit_model(points, CharacteristicModel::linear, true, level_count, options, Eigen::Vector3d::Zero());
   if (!linear.ok) {
     const bool dof = linear.note.find("degree of freedom") != std::string::npos;
-    return failure(dof ? CharacteristicError::too_few_readings : CharacteristicError::singular,
-                   linear.note);
+    return failure(dof ? CharacteristicError::too_few_readings : CharacteristicError::singular, linear.note);
   }
   candidates[0] = {linear.characteristic, true, true, ""};
   if (!significant(linear.characteristic, kSlope)) {
     candidates[0].accepted = false;
-    CharacteristicResult r =
-        failure(CharacteristicError::slope_not_significant,
-                "the slope is not significant (t = " +
-                    std::to_string(linear.characteristic.t_values[kSlope]) + ", critical " +
-                    std::to_string(linear.characteristic.t_critical) +
-                    "): the readings do not show pressure following height");
+    CharacteristicResult r = failure(
+        CharacteristicError::slope_not_significant,
+        "the slope is not significant (t = " + std::to_string(linear.characteristic.t_values[kSlope]) + ", critical " +
+            std::to_string(linear.characteristic.t_critical) + "): the readings do not show pressure following height");
     r.fit.candidates = candidates;
     return r;
   }
 
   Characteristic chosen = linear.characteristic;
-  const CharacteristicModel extended[2] = {CharacteristicModel::parabolic,
-                                           CharacteristicModel::hyperbolic};
+  const CharacteristicModel extended[2] = {CharacteristicModel::parabolic, CharacteristicModel::hyperbolic};
   const bool enabled[2] = {options.try_parabolic, options.try_hyperbolic};
   for (int i = 0; i < 2; ++i) {
     CandidateFit& cand = candidates[1 + i];
@@ -338,8 +317,7 @@ CharacteristicResult fit_characteristic(std::span<const CharacteristicPoint> poi
       cand.note = "needs readings on at least three levels";
       continue;
     }
-    const FitOutcome f = fit_model(points, extended[i], true, level_count, options,
-                                   linear.characteristic.coefficients);
+    const FitOutcome f = fit_model(points, extended[i], true, level_count, options, linear.characteristic.coefficients);
     if (!f.ok) {
       cand.note = f.note;
       continue;
@@ -348,25 +326,23 @@ CharacteristicResult fit_characteristic(std::span<const CharacteristicPoint> poi
     cand.fitted = true;
     cand.accepted = significant(f.characteristic, kCurvature);
     cand.note = cand.accepted ? "curvature significant" : "curvature not significant";
-    if (cand.accepted && (chosen.model == CharacteristicModel::linear ||
-                          f.characteristic.residual_rms_hpa < chosen.residual_rms_hpa)) {
+    if (cand.accepted &&
+        (chosen.model == CharacteristicModel::linear || f.characteristic.residual_rms_hpa < chosen.residual_rms_hpa)) {
       chosen = f.characteristic;
     }
   }
 
   if (!options.keep_offset && !significant(chosen, kOffset)) {
-    const FitOutcome f =
-        fit_model(points, chosen.model, false, level_count, options, chosen.coefficients);
-    if (f.ok && (f.characteristic.model == CharacteristicModel::linear ||
-                 significant(f.characteristic, kCurvature))) {
+    const FitOutcome f = fit_model(points, chosen.model, false, level_count, options, chosen.coefficients);
+    if (f.ok && (f.characteristic.model == CharacteristicModel::linear || significant(f.characteristic, kCurvature))) {
       chosen = f.characteristic;
     } else if (f.ok) {
       // The curvature does not survive without the offset: back to the linear model, whose
       // offset is tested on its own.
       chosen = linear.characteristic;
       if (!significant(chosen, kOffset)) {
-        const FitOutcome g = fit_model(points, CharacteristicModel::linear, false, level_count,
-                                       options, chosen.coefficients);
+        const FitOutcome g =
+            fit_model(points, CharacteristicModel::linear, false, level_count, options, chosen.coefficients);
         if (g.ok) chosen = g.characteristic;
       }
     }
@@ -379,15 +355,12 @@ CharacteristicResult fit_characteristic(std::span<const CalibrationReading> read
                                         const CharacteristicOptions& options) {
   for (const auto& r : readings) {
     if (!std::isfinite(r.height_m) || !std::isfinite(r.pressure_hpa) || r.pressure_hpa <= 0.0) {
-      return failure(CharacteristicError::invalid_reading,
-                     "a reading has a NaN, infinite or non-positive value");
+      return failure(CharacteristicError::invalid_reading, "a reading has a NaN, infinite or non-positive value");
     }
   }
   double h_ref = 0.0, p_ref = 0.0;
-  const std::vector<CharacteristicPoint> points =
-      characteristic_points(readings, options, &h_ref, &p_ref);
-  CharacteristicResult r =
-      fit_characteristic(std::span<const CharacteristicPoint>(points), options);
+  const std::vector<CharacteristicPoint> points = characteristic_points(readings, options, &h_ref, &p_ref);
+  CharacteristicResult r = fit_characteristic(std::span<const CharacteristicPoint>(points), options);
   r.fit.characteristic.reference_height_m = h_ref;
   r.fit.characteristic.reference_pressure_hpa = p_ref;
   return r;

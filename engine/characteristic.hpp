@@ -64,8 +64,8 @@ struct Characteristic {
   Eigen::Vector3d t_values = Eigen::Vector3d::Zero();
   double t_critical = 0.0;        ///< two-sided Student-t quantile at alpha with dof
   double residual_rms_hpa = 0.0;  ///< sqrt(sum v^2 / n), hPa
-  double sigma0_hpa = 0.0;     ///< a posteriori standard deviation of one reading, sqrt(v'v / dof)
-  int degrees_of_freedom = 0;  ///< n - number of estimated coefficients
+  double sigma0_hpa = 0.0;        ///< a posteriori standard deviation of one reading, sqrt(v'v / dof)
+  int degrees_of_freedom = 0;     ///< n - number of estimated coefficients
   int readings = 0;
   int levels = 0;
   double reference_height_m = 0.0;      ///< h_ref of the campaign (when fitted from readings)

@@ -47,11 +47,16 @@ SessionOptions session_options_for(DeviceProfile profile, MotionModelKind model)
   // while the phone's tilt stays within a few degrees), so slot 1's offset random-walks with the
   // distance walked (kPhoneOffsetDriftRad2PerM), not with time.
   StochasticModel& m = o.stochastic;
-  m.compass[0] = {.sigma_walking_rad = deg_to_rad(1.0), .sigma_static_rad = deg_to_rad(1.0),
-                  .lag_s = 0.0, .offset_sigma_rad = deg_to_rad(20.0), .gyroscope = true,
+  m.compass[0] = {.sigma_walking_rad = deg_to_rad(1.0),
+                  .sigma_static_rad = deg_to_rad(1.0),
+                  .lag_s = 0.0,
+                  .offset_sigma_rad = deg_to_rad(20.0),
+                  .gyroscope = true,
                   .rate_bias_sigma_radps = deg_to_rad(1.0)};
-  m.compass[1] = {.sigma_walking_rad = deg_to_rad(6.0), .sigma_static_rad = deg_to_rad(2.0),
-                  .lag_s = 0.0, .offset_sigma_rad = deg_to_rad(20.0),
+  m.compass[1] = {.sigma_walking_rad = deg_to_rad(6.0),
+                  .sigma_static_rad = deg_to_rad(2.0),
+                  .lag_s = 0.0,
+                  .offset_sigma_rad = deg_to_rad(20.0),
                   .offset_drift_rad2_per_m = kPhoneOffsetDriftRad2PerM};
   // GNSS: Android's accuracy (a 68 % radius) of 4-20 m indoors; 1.5 m of it is white, the rest is
   // the slowly varying part (multipath, the location provider's smoothing).

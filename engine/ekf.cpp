@@ -110,12 +110,14 @@ bool positive_definite(const StateMatrix& P) {
 }  // namespace
 
 bool Ekf::check(const StateVector& x, const StateMatrix& P) const {
-  if (!all_finite(x.data(), static_cast<int>(x.size())) || !all_finite(P.data(), static_cast<int>(P.size()))) return false;
+  if (!all_finite(x.data(), static_cast<int>(x.size())) || !all_finite(P.data(), static_cast<int>(P.size())))
+    return false;
   if (!positive_definite(P)) return false;
   for (int i = 0; i < P.rows(); ++i) {
     if (!(P(i, i) > 0.0)) return false;
   }
-  if (P(layout_.y, layout_.y) > opt_.max_position_variance_m2 || P(layout_.x, layout_.x) > opt_.max_position_variance_m2)
+  if (P(layout_.y, layout_.y) > opt_.max_position_variance_m2 ||
+      P(layout_.x, layout_.x) > opt_.max_position_variance_m2)
     return false;
   return true;
 }

@@ -27,8 +27,8 @@ struct UpdateResult {
 };
 
 struct EkfOptions {
-  double min_variance = 1e-12;             ///< R's diagonal is floored here
-  double max_position_variance_m2 = 1e8;   ///< beyond this (10 km 1-sigma) the filter has diverged
+  double min_variance = 1e-12;            ///< R's diagonal is floored here
+  double max_position_variance_m2 = 1e8;  ///< beyond this (10 km 1-sigma) the filter has diverged
 };
 
 class Ekf {

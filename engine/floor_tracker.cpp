@@ -13,9 +13,7 @@ FloorTracker::FloorTracker(FloorTrackerOptions options) : options_(std::move(opt
   std::sort(sorted_levels_.begin(), sorted_levels_.end(),
             [](const LevelHeight& a, const LevelHeight& b) { return a.ordinal < b.ordinal; });
   sorted_levels_.erase(std::unique(sorted_levels_.begin(), sorted_levels_.end(),
-                                   [](const LevelHeight& a, const LevelHeight& b) {
-                                     return a.ordinal == b.ordinal;
-                                   }),
+                                   [](const LevelHeight& a, const LevelHeight& b) { return a.ordinal == b.ordinal; }),
                        sorted_levels_.end());
   // Level heights must increase with the ordinal; drop entries that would fold the table.
   std::vector<LevelHeight> monotonic;
@@ -41,13 +39,9 @@ double FloorTracker::level_height_m(int ordinal) const {
   return lo->height_m + f * (hi->height_m - lo->height_m);
 }
 
-double FloorTracker::band_low_m(int floor) const {
-  return 0.5 * (level_height_m(floor - 1) + level_height_m(floor));
-}
+double FloorTracker::band_low_m(int floor) const { return 0.5 * (level_height_m(floor - 1) + level_height_m(floor)); }
 
-double FloorTracker::band_high_m(int floor) const {
-  return 0.5 * (level_height_m(floor) + level_height_m(floor + 1));
-}
+double FloorTracker::band_high_m(int floor) const { return 0.5 * (level_height_m(floor) + level_height_m(floor + 1)); }
 
 int FloorTracker::floor_at_height(double height_m) const {
   if (!std::isfinite(height_m)) return 0;
@@ -95,8 +89,7 @@ double FloorTracker::sensor_height_m(int sensor, const PressureReading& r) const
     const double dp_hpa = dp_ref_hpa + (s.reference_pressure_hpa - r.pressure_hpa);
     if (const auto dh = height_change_m(c, dp_hpa)) return c.reference_height_m + *dh + s.offset_m;
   }
-  return s.reference_height_m +
-         height_difference_m(options_.formula, s.reference_pressure_hpa, r.pressure_hpa, air) +
+  return s.reference_height_m + height_difference_m(options_.formula, s.reference_pressure_hpa, r.pressure_hpa, air) +
          s.offset_m;
 }
 
@@ -155,8 +148,7 @@ double FloorTracker::floor_probability(int floor) const {
     var += l * l;
   }
   const double sigma = std::sqrt(std::max(var, 1e-12));
-  return normal_cdf((band_high_m(floor) - h_m_) / sigma) -
-         normal_cdf((band_low_m(floor) - h_m_) / sigma);
+  return normal_cdf((band_high_m(floor) - h_m_) / sigma) - normal_cdf((band_low_m(floor) - h_m_) / sigma);
 }
 
 FloorEstimate FloorTracker::estimate() const {
@@ -180,8 +172,7 @@ int FloorTracker::select_readings(const FloorTrackerInput& input, std::array<Acc
     bool duplicate = false;
     for (int i = 0; i < n_accepted; ++i) duplicate |= accepted[i].sensor == r.sensor;
     if (duplicate || n_accepted >= kSensorSlots) continue;
-    const double sigma =
-        d.sigma > 0.0 && std::isfinite(d.sigma) ? d.sigma : options_.default_sigma_m[r.sensor];
+    const double sigma = d.sigma > 0.0 && std::isfinite(d.sigma) ? d.sigma : options_.default_sigma_m[r.sensor];
     accepted[n_accepted++] = {r.sensor, &r, sigma};
   }
   return n_accepted;
@@ -321,8 +312,10 @@ FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
     if (before != floor_) transition = FloorTransition{t_s, t_s, before, *floor_, true};
   } else if (floor_ && n_accepted > 0 && !input.known_floor) {
     // (A start on a floor remembered from before the first reading is this update's transition.)
-    if (std::optional<FloorTransition> change = detect_change(t_s)) transition = change;
-    else if (!transition) rezero(t_s, dt_s, input.standstill);
+    if (std::optional<FloorTransition> change = detect_change(t_s))
+      transition = change;
+    else if (!transition)
+      rezero(t_s, dt_s, input.standstill);
   }
 
   if (n_accepted > 0) {

@@ -60,14 +60,14 @@ struct FloorTrackerOptions {
   /// the datum of `levels`).
   std::optional<Characteristic> characteristic;
   HeightFormula formula = HeightFormula::central_european;  ///< standard formula otherwise
-  AirState air{};                        ///< air for the formula (temperature, humidity, latitude)
-  bool use_reading_temperature = false;  ///< use PressureReading::temperature_c when present
-                                         ///< (a phone's is the device's, not the air's)
+  AirState air{};                                           ///< air for the formula (temperature, humidity, latitude)
+  bool use_reading_temperature = false;                     ///< use PressureReading::temperature_c when present
+                                                            ///< (a phone's is the device's, not the air's)
 
   double hysteresis_m = 0.6;            ///< beyond the floor's band by this much to change floor, m
   double min_dwell_s = 2.0;             ///< ... continuously for this long, s
   double max_transition_sigma_m = 0.6;  ///< readings with a larger sigma cannot move a floor, m
-  double capable_timeout_s = 5.0;  ///< a capable reading must be this recent to change floor, s
+  double capable_timeout_s = 5.0;       ///< a capable reading must be this recent to change floor, s
   /// Default 1-sigma per barometer slot when the decision's sigma is not positive, m.
   std::array<double, kSensorSlots> default_sigma_m{0.3, 1.0};
 
@@ -112,12 +112,12 @@ struct FloorTrackerInput {
 };
 
 struct FloorEstimate {
-  bool valid = false;               ///< false until a barometer reading has been fused
-  std::optional<int> floor;         ///< nullopt while no floor is known
-  double probability = 0.0;         ///< probability of being on `floor` (0 if unknown)
-  double height_m = 0.0;            ///< fused height (see the header comment for the datum), m
-  double height_sigma_m = 0.0;      ///< its 1-sigma (filter only, without the model part), m
-  double vertical_speed_mps = 0.0;  ///< fused vertical speed, m/s
+  bool valid = false;                         ///< false until a barometer reading has been fused
+  std::optional<int> floor;                   ///< nullopt while no floor is known
+  double probability = 0.0;                   ///< probability of being on `floor` (0 if unknown)
+  double height_m = 0.0;                      ///< fused height (see the header comment for the datum), m
+  double height_sigma_m = 0.0;                ///< its 1-sigma (filter only, without the model part), m
+  double vertical_speed_mps = 0.0;            ///< fused vertical speed, m/s
   std::optional<FloorTransition> transition;  ///< a floor change in this update
 };
 

@@ -9,7 +9,8 @@ struct LocalFrame::Impl {
 };
 
 LocalFrame::LocalFrame(double origin_lat_deg, double origin_lon_deg, double origin_height_m)
-    : impl_(std::make_unique<Impl>(Impl{GeographicLib::LocalCartesian(origin_lat_deg, origin_lon_deg, origin_height_m)})),
+    : impl_(
+          std::make_unique<Impl>(Impl{GeographicLib::LocalCartesian(origin_lat_deg, origin_lon_deg, origin_height_m)})),
       origin_{origin_lat_deg, origin_lon_deg, origin_height_m} {}
 
 LocalFrame::~LocalFrame() = default;

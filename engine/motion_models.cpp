@@ -142,8 +142,8 @@ void lowpass_transition(const StateLayout& s, const std::array<double, 2>& lag_s
   }
 }
 
-void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, double dt, StateVector& x,
-                          StateMatrix& F, StateMatrix& Q) {
+void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, double dt, StateVector& x, StateMatrix& F,
+                          StateMatrix& Q) {
   for (int r = 0; r < 2; ++r) {
     const double tau = std::max(noise.gnss_bias_tau_s[r], 1e-3);
     const double phi = std::exp(-dt / tau);
@@ -165,8 +165,8 @@ StateVector to_walked_speed(const StateLayout& s, const StateVector& x) {
   return xm;
 }
 
-void from_walked_speed(const StateLayout& s, const StateVector& x, StateVector& x_pred, StateMatrix& F,
-                       StateMatrix& Q, bool scale_coupled) {
+void from_walked_speed(const StateLayout& s, const StateVector& x, StateVector& x_pred, StateMatrix& F, StateMatrix& Q,
+                       bool scale_coupled) {
   const int v = s.v, k = s.scale;
   // F J_T: J_T is the identity but for d(k w)/dw = k and d(k w)/dk = w (0 when k is held).
   if (scale_coupled) F.col(k) += x(v) * F.col(v);

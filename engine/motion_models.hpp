@@ -9,12 +9,12 @@
 namespace wikaf::engine {
 
 struct MotionNoiseOptions {
-  double tangential_accel_sigma_mps2 = 0.35;   ///< white tangential acceleration
-  double radial_jerk_sigma_mps3 = 0.8;         ///< model (a): white radial jerk
-  double heading_rate_sigma_rad_s = 0.01;      ///< model (b): unmodelled heading change
-  double standstill_speed_mps = 0.2;           ///< model (a): v0 in the turn rate a_r v/(v^2+v0^2)
-  double radial_accel_max_mps2 = 3.0;          ///< model (a): |a_r| bound of a walking person
-  double speed_max_mps = 8.0;                  ///< bound on |v_t| of a person on foot
+  double tangential_accel_sigma_mps2 = 0.35;  ///< white tangential acceleration
+  double radial_jerk_sigma_mps3 = 0.8;        ///< model (a): white radial jerk
+  double heading_rate_sigma_rad_s = 0.01;     ///< model (b): unmodelled heading change
+  double standstill_speed_mps = 0.2;          ///< model (a): v0 in the turn rate a_r v/(v^2+v0^2)
+  double radial_accel_max_mps2 = 3.0;         ///< model (a): |a_r| bound of a walking person
+  double speed_max_mps = 8.0;                 ///< bound on |v_t| of a person on foot
 };
 
 /// Model (a), Wang's kinematic uniform circular motion:
@@ -66,8 +66,8 @@ struct AugmentedNoise {
   /// The stationary sigma of the previous step: when it grew (the receiver's class got worse),
   /// the error variance is raised by the difference.
   std::array<double, 2> previous_gnss_bias_sigma_m{2.0, 5.0};
-  double offset_drift_rad2_per_s = 1e-7;              ///< random walk of the compass offsets
-  double scale_drift_per_s = 1e-5;                    ///< random walk (variance per s) of the step scale
+  double offset_drift_rad2_per_s = 1e-7;  ///< random walk of the compass offsets
+  double scale_drift_per_s = 1e-5;        ///< random walk (variance per s) of the step scale
 };
 
 /// Applies the Gauss-Markov GNSS errors and the random walks of offsets and scale to x, F and Q.
@@ -85,7 +85,7 @@ void augmented_transition(const StateLayout& s, const AugmentedNoise& noise, dou
 /// constant in the mapping, so that what only the product shows (GNSS without steps) does not
 /// move the scale along the direction no measurement sees.
 StateVector to_walked_speed(const StateLayout& s, const StateVector& x);
-void from_walked_speed(const StateLayout& s, const StateVector& x, StateVector& x_pred, StateMatrix& F,
-                       StateMatrix& Q, bool scale_coupled = true);
+void from_walked_speed(const StateLayout& s, const StateVector& x, StateVector& x_pred, StateMatrix& F, StateMatrix& Q,
+                       bool scale_coupled = true);
 
 }  // namespace wikaf::engine

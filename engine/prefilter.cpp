@@ -45,24 +45,27 @@ PrefilterOutput default_decisions(const PrefilterInput& in) {
     out.gnss[f.receiver] = {Verdict::accept, accuracy_m / std::sqrt(2.0)};
     best_accuracy_m = std::min(best_accuracy_m, accuracy_m);
   }
-  if (!std::isfinite(best_accuracy_m)) out.situation.gnss_class = GnssClass::none;
-  else if (best_accuracy_m <= 1.8) out.situation.gnss_class = GnssClass::very_good;
-  else if (best_accuracy_m <= 3.5) out.situation.gnss_class = GnssClass::good;
-  else out.situation.gnss_class = GnssClass::little;
+  if (!std::isfinite(best_accuracy_m))
+    out.situation.gnss_class = GnssClass::none;
+  else if (best_accuracy_m <= 1.8)
+    out.situation.gnss_class = GnssClass::very_good;
+  else if (best_accuracy_m <= 3.5)
+    out.situation.gnss_class = GnssClass::good;
+  else
+    out.situation.gnss_class = GnssClass::little;
 
   // Steps: standstill when the count has not moved since the previous epoch.
   double steps_in_epoch = 0.0;
   if (in.epoch.steps && in.context.last_step_count) {
     steps_in_epoch = static_cast<double>(in.epoch.steps->count - *in.context.last_step_count);
     // Standing still: no step for standstill_after_s (at 2 Hz a walker's epoch often has no step).
-    out.situation.standstill = steps_in_epoch == 0.0 && in.dt_s > 0.0 &&
-                               in.epoch.t_s - in.context.last_step_t_s >= m.steps.standstill_after_s;
+    out.situation.standstill =
+        steps_in_epoch == 0.0 && in.dt_s > 0.0 && in.epoch.t_s - in.context.last_step_t_s >= m.steps.standstill_after_s;
   }
   out.situation.gait = out.situation.standstill ? Gait::standing : Gait::walking;
   if (in.dt_s > 0.0) {
-    const double step_length_m = in.epoch.steps && in.epoch.steps->step_length_m
-                                     ? *in.epoch.steps->step_length_m
-                                     : m.steps.step_length_m;
+    const double step_length_m =
+        in.epoch.steps && in.epoch.steps->step_length_m ? *in.epoch.steps->step_length_m : m.steps.step_length_m;
     // The count difference spans the time since the last count (dt, or longer).
     const double span_s = step_count_span_s(in.epoch.t_s, in.dt_s, in.context);
     if (steps_in_epoch / span_s > 2.6) out.situation.gait = Gait::running;

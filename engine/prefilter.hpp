@@ -55,7 +55,7 @@ struct LocalFix {
 
 /// The filter's prediction for this epoch's time, before any update.
 struct Prediction {
-  bool valid = false;            ///< false before the filter is initialised
+  bool valid = false;  ///< false before the filter is initialised
   double y_east_m = 0.0;
   double x_north_m = 0.0;
   double cov_yy_m2 = 0.0, cov_yx_m2 = 0.0, cov_xx_m2 = 0.0;
@@ -63,7 +63,7 @@ struct Prediction {
   double heading_sigma_rad = 0.0;
   double speed_mps = 0.0;
   double speed_sigma_mps = 0.0;
-  std::array<double, kSensorSlots> compass_offset_rad{};   ///< learned mounting offsets
+  std::array<double, kSensorSlots> compass_offset_rad{};  ///< learned mounting offsets
   std::array<double, kSensorSlots> compass_offset_sigma_rad{};
   /// What each compass should read now according to the filter (heading, or for a sluggish
   /// compass its low-pass state, plus the mounting offset), and the 1-sigma of that prediction
@@ -78,8 +78,8 @@ struct SessionKnowledge {
     bool valid = false;
     double t_s = 0.0, y_east_m = 0.0, x_north_m = 0.0;
   };
-  std::array<Fix, kSensorSlots> last_accepted_fix{};     ///< last accepted fix per receiver
-  std::array<Fix, kSensorSlots> last_fix{};              ///< last fix seen (accepted or not)
+  std::array<Fix, kSensorSlots> last_accepted_fix{};  ///< last accepted fix per receiver
+  std::array<Fix, kSensorSlots> last_fix{};           ///< last fix seen (accepted or not)
   std::array<int, kSensorSlots> consecutive_gnss_rejections{};
   std::array<std::optional<double>, kSensorSlots> last_compass_rad{};
   std::array<std::optional<double>, kSensorSlots> last_pressure_hpa{};
@@ -87,7 +87,7 @@ struct SessionKnowledge {
   /// saw (beyond its noise), decaying with the slow compass's time constant. Set by the session
   /// for the current epoch before the prefilter runs.
   std::array<double, kSensorSlots> compass_lag_error_rad{};
-  std::optional<double> reference_pressure_hpa;          ///< floor tracker's reference
+  std::optional<double> reference_pressure_hpa;  ///< floor tracker's reference
   std::optional<std::int64_t> last_step_count;
   double last_step_t_s = 0.0;
   /// Time of the last epoch that carried a step count (unset: taken as the previous epoch).
@@ -111,7 +111,7 @@ struct PrefilterInput {
   const Prediction& prediction;
   const SessionKnowledge& context;
   const StochasticModel& model;
-  double dt_s;                              ///< time since the previous epoch (0 for the first)
+  double dt_s;  ///< time since the previous epoch (0 for the first)
 };
 
 struct PrefilterOutput {
@@ -120,8 +120,8 @@ struct PrefilterOutput {
   std::array<ReadingDecision, kSensorSlots> pressure{};  ///< indexed by barometer slot
   ReadingDecision steps{};
   Situation situation{};
-  std::vector<std::string> flags;                        ///< stable quality codes
-  std::vector<Reason> reasons;                           ///< the explanation
+  std::vector<std::string> flags;  ///< stable quality codes
+  std::vector<Reason> reasons;     ///< the explanation
 };
 
 class Prefilter {

@@ -71,23 +71,23 @@ CompassPairTest compass_pair_test(const std::array<double, kSensorSlots>& headin
 
 /// A fix against the receiver's last accepted fix.
 struct LastAcceptedFixFeatures {
-  double age_s = 0.0;              ///< t - the last accepted fix's t
-  bool previous_epoch = false;     ///< the last accepted fix is the previous epoch's
-  double distance_m = 0.0;         ///< distance to it
-  double relative_sigma_m = 0.0;   ///< gnss_relative_sigma_m
+  double age_s = 0.0;             ///< t - the last accepted fix's t
+  bool previous_epoch = false;    ///< the last accepted fix is the previous epoch's
+  double distance_m = 0.0;        ///< distance to it
+  double relative_sigma_m = 0.0;  ///< gnss_relative_sigma_m
   /// |steps' distance - distance| where both span the same time (previous epoch, the step count's
   /// span is dt), m.
   std::optional<double> steps_difference_m;
 };
 
 struct GnssFixFeatures {
-  bool present = false;                ///< a projected fix of this receiver (the first of its slot)
-  const LocalFix* local = nullptr;     ///< into PrefilterInput::gnss_local (when present)
-  const GnssFix* raw = nullptr;        ///< into epoch.gnss, the same receiver's fix (may be null)
-  double accuracy_m = 0.0;             ///< reported accuracy floored by the profile's minimum, m
+  bool present = false;             ///< a projected fix of this receiver (the first of its slot)
+  const LocalFix* local = nullptr;  ///< into PrefilterInput::gnss_local (when present)
+  const GnssFix* raw = nullptr;     ///< into epoch.gnss, the same receiver's fix (may be null)
+  double accuracy_m = 0.0;          ///< reported accuracy floored by the profile's minimum, m
   std::optional<LastAcceptedFixFeatures> last_accepted;
-  std::optional<double> last_fix_distance_m;       ///< to the receiver's last fix (accepted or not)
-  std::optional<GnssInnovationTest> innovation;    ///< when the prediction is valid
+  std::optional<double> last_fix_distance_m;     ///< to the receiver's last fix (accepted or not)
+  std::optional<GnssInnovationTest> innovation;  ///< when the prediction is valid
 };
 
 struct CompassFeatures {
@@ -95,24 +95,24 @@ struct CompassFeatures {
   /// absolute value drifts with the integral of the rate bias, which the compass rules would read
   /// as a disturbance, so its a priori decision stands.
   bool present = false;
-  const CompassReading* raw = nullptr;           ///< into epoch.compass (when present)
-  double heading_rad = 0.0;                      ///< azimuth - learned offset, wrapped
-  std::optional<double> moved_rad;               ///< |change since the last reading|, wrapped
+  const CompassReading* raw = nullptr;              ///< into epoch.compass (when present)
+  double heading_rad = 0.0;                         ///< azimuth - learned offset, wrapped
+  std::optional<double> moved_rad;                  ///< |change since the last reading|, wrapped
   std::optional<CompassPredictionTest> prediction;  ///< when the prediction is valid
-  std::optional<double> course_error_rad;        ///< |heading - course of course_receiver|, wrapped
+  std::optional<double> course_error_rad;           ///< |heading - course of course_receiver|, wrapped
 };
 
 struct PressureFeatures {
   bool present = false;
-  const PressureReading* raw = nullptr;   ///< into epoch.pressure (when present)
-  std::optional<double> change_hpa;       ///< since the last reading of the slot
+  const PressureReading* raw = nullptr;  ///< into epoch.pressure (when present)
+  std::optional<double> change_hpa;      ///< since the last reading of the slot
 };
 
 struct StepFeatures {
-  double step_length_m = 0.0;             ///< the reading's, else the profile's
-  std::optional<std::int64_t> delta;      ///< steps since the last count
-  std::optional<double> distance_m;       ///< delta * step length
-  std::optional<double> cadence_hz;       ///< delta / step_count_span_s, steps per second (dt > 0)
+  double step_length_m = 0.0;         ///< the reading's, else the profile's
+  std::optional<std::int64_t> delta;  ///< steps since the last count
+  std::optional<double> distance_m;   ///< delta * step length
+  std::optional<double> cadence_hz;   ///< delta / step_count_span_s, steps per second (dt > 0)
 };
 
 /// Everything computed for one epoch. The pointers point into the PrefilterInput's epoch and

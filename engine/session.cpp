@@ -25,13 +25,16 @@ bool finite_or_absent(const std::optional<double>& v) { return !v || std::isfini
 bool drop_non_finite(const Epoch& in, Epoch& out) {
   bool bad = false;
   for (const CompassReading& c : in.compass) bad |= !std::isfinite(c.azimuth_rad) || !finite_or_absent(c.field_ut);
-  for (const PressureReading& p : in.pressure) bad |= !std::isfinite(p.pressure_hpa) || !finite_or_absent(p.temperature_c);
+  for (const PressureReading& p : in.pressure)
+    bad |= !std::isfinite(p.pressure_hpa) || !finite_or_absent(p.temperature_c);
   for (const GnssFix& g : in.gnss)
     bad |= !std::isfinite(g.lat_deg) || !std::isfinite(g.lon_deg) || !finite_or_absent(g.height_m) ||
            !finite_or_absent(g.accuracy_m) || !finite_or_absent(g.hdop) || !finite_or_absent(g.speed_mps) ||
            !finite_or_absent(g.course_rad);
   if (in.steps) bad |= !finite_or_absent(in.steps->step_length_m);
-  if (in.anchor) bad |= !std::isfinite(in.anchor->lat_deg) || !std::isfinite(in.anchor->lon_deg) || !std::isfinite(in.anchor->sigma_m);
+  if (in.anchor)
+    bad |=
+        !std::isfinite(in.anchor->lat_deg) || !std::isfinite(in.anchor->lon_deg) || !std::isfinite(in.anchor->sigma_m);
   if (!bad) return false;
   out = in;
   const auto clear = [](std::optional<double>& v) {
@@ -42,9 +45,11 @@ bool drop_non_finite(const Epoch& in, Epoch& out) {
   std::erase_if(out.pressure, [](const PressureReading& p) { return !std::isfinite(p.pressure_hpa); });
   for (PressureReading& p : out.pressure) clear(p.temperature_c);
   std::erase_if(out.gnss, [](const GnssFix& g) { return !std::isfinite(g.lat_deg) || !std::isfinite(g.lon_deg); });
-  for (GnssFix& g : out.gnss) clear(g.height_m), clear(g.accuracy_m), clear(g.hdop), clear(g.speed_mps), clear(g.course_rad);
+  for (GnssFix& g : out.gnss)
+    clear(g.height_m), clear(g.accuracy_m), clear(g.hdop), clear(g.speed_mps), clear(g.course_rad);
   if (out.steps) clear(out.steps->step_length_m);
-  if (out.anchor && !(std::isfinite(out.anchor->lat_deg) && std::isfinite(out.anchor->lon_deg) && std::isfinite(out.anchor->sigma_m)))
+  if (out.anchor &&
+      !(std::isfinite(out.anchor->lat_deg) && std::isfinite(out.anchor->lon_deg) && std::isfinite(out.anchor->sigma_m)))
     out.anchor.reset();
   return true;
 }
@@ -54,13 +59,13 @@ bool drop_non_finite(const Epoch& in, Epoch& out) {
 Session::Session(SessionOptions options, const Prefilter& prefilter)
     : opt_(std::move(options)),
       prefilter_(&prefilter),
-      layout_(StateLayout::for_model(opt_.motion_model, {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
-                                                         opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag},
+      layout_(StateLayout::for_model(opt_.motion_model,
+                                     {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
+                                      opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag},
                                      opt_.model_magnetic_disturbance && opt_.stochastic.magnetic.sigma_rad > 0 &&
                                          opt_.stochastic.magnetic.tau_s > 0,
                                      opt_.stochastic.compass[opt_.control_compass].gyroscope &&
-                                         opt_.stochastic.compass[opt_.control_compass]
-                                                 .rate_bias_sigma_radps > 0)),
+                                         opt_.stochastic.compass[opt_.control_compass].rate_bias_sigma_radps > 0)),
       ekf_(opt_.ekf),
       gnss_(opt_.gap_escape_rejections),
       floor_tracker_(opt_.floor) {
@@ -91,7 +96,8 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
   // The magnetic disturbance: d+ = phi d + w, w ~ N(0, (1 - phi^2) sigma^2).
   const int d = layout_.disturbance;
   const double phi = d >= 0 ? std::exp(-dt / opt_.stochastic.magnetic.tau_s) : 1.0;
-  const double q_w = d >= 0 ? (1.0 - phi * phi) * opt_.stochastic.magnetic.sigma_rad * opt_.stochastic.magnetic.sigma_rad : 0.0;
+  const double q_w =
+      d >= 0 ? (1.0 - phi * phi) * opt_.stochastic.magnetic.sigma_rad * opt_.stochastic.magnetic.sigma_rad : 0.0;
   bool disturbance_done = false;
   if (opt_.motion_model == MotionModelKind::circular) {
     const CircularMotionModel m(layout_, opt_.motion_noise);
@@ -317,8 +323,10 @@ Estimate Session::process(const Epoch& epoch) {
 void Session::ensure_frame(const Epoch& epoch) {
   // Local frame: configured origin, else the first anchor, else the first fix.
   if (frame_) return;
-  if (epoch.anchor) frame_.emplace(epoch.anchor->lat_deg, epoch.anchor->lon_deg, 0.0);
-  else if (!epoch.gnss.empty()) frame_.emplace(epoch.gnss.front().lat_deg, epoch.gnss.front().lon_deg, 0.0);
+  if (epoch.anchor)
+    frame_.emplace(epoch.anchor->lat_deg, epoch.anchor->lon_deg, 0.0);
+  else if (!epoch.gnss.empty())
+    frame_.emplace(epoch.gnss.front().lat_deg, epoch.gnss.front().lon_deg, 0.0);
 }
 
 std::vector<LocalFix> Session::project_fixes(const Epoch& epoch) const {
@@ -507,9 +515,12 @@ void Session::remember(const Epoch& epoch, const EpochPass& pass) {
 
 void Session::set_mode(const Epoch& epoch, const EpochPass& pass, Estimate& est) const {
   if (!est.valid) return;
-  if (pass.verdicts.situation.standstill) est.mode = EstimateMode::standstill;
-  else if (epoch.t_s - last_position_update_t_s_ <= opt_.fused_window_s) est.mode = EstimateMode::fused;
-  else est.mode = EstimateMode::dead_reckoning;
+  if (pass.verdicts.situation.standstill)
+    est.mode = EstimateMode::standstill;
+  else if (epoch.t_s - last_position_update_t_s_ <= opt_.fused_window_s)
+    est.mode = EstimateMode::fused;
+  else
+    est.mode = EstimateMode::dead_reckoning;
   if (est.mode == EstimateMode::dead_reckoning) add_flag(est, "DEAD_RECKONING");
 }
 

@@ -33,31 +33,31 @@ struct SessionOptions {
   StochasticModel stochastic = paper_table1_model();
   MotionNoiseOptions motion_noise{};
   EkfOptions ekf{};
-  int control_compass = 0;             ///< model (b): compass whose turn is the control input
-  double unknown_turn_sigma_rad = 0.5; ///< model (b): turn sigma when the control compass is missing
-  double gate_probability = 0.999;     ///< chi-square innovation gate (0 = no gate)
-  int gap_escape_rejections = 5;       ///< mutually consistent gated fixes in a row before the
-                                       ///< position is re-opened (the time-gap escape)
-  double fused_window_s = 3.0;         ///< "fused" while a position update is this recent
+  int control_compass = 0;              ///< model (b): compass whose turn is the control input
+  double unknown_turn_sigma_rad = 0.5;  ///< model (b): turn sigma when the control compass is missing
+  double gate_probability = 0.999;      ///< chi-square innovation gate (0 = no gate)
+  int gap_escape_rejections = 5;        ///< mutually consistent gated fixes in a row before the
+                                        ///< position is re-opened (the time-gap escape)
+  double fused_window_s = 3.0;          ///< "fused" while a position update is this recent
   double initial_speed_sigma_mps = 1.0;
   double initial_heading_sigma_rad = gon_to_rad(30.0);  ///< heading from a compass at start
   double standstill_speed_sigma_mps = 0.02;
-  bool estimate_step_scale = true;     ///< learn the step-length scale (else held at 1)
-  bool model_compass_lag = true;       ///< a low-pass state for each compass with lag_s > 0
+  bool estimate_step_scale = true;         ///< learn the step-length scale (else held at 1)
+  bool model_compass_lag = true;           ///< a low-pass state for each compass with lag_s > 0
   bool model_magnetic_disturbance = true;  ///< a disturbance state when stochastic.magnetic.sigma_rad > 0
-  bool keep_history = false;           ///< keep what the RTS smoother needs
-  std::optional<GeoPoint> origin;      ///< local frame origin (default: first anchor or fix)
-  bool track_floor = true;             ///< run the barometric floor tracker
-  FloorTrackerOptions floor{};         ///< building levels, characteristic, default floor height
+  bool keep_history = false;               ///< keep what the RTS smoother needs
+  std::optional<GeoPoint> origin;          ///< local frame origin (default: first anchor or fix)
+  bool track_floor = true;                 ///< run the barometric floor tracker
+  FloorTrackerOptions floor{};             ///< building levels, characteristic, default floor height
 };
 
 /// One filter step kept for the RTS smoother.
 struct FilterStep {
   double t_s = 0.0;
-  int segment = 0;                     ///< increases at every (re)initialisation
+  int segment = 0;  ///< increases at every (re)initialisation
   StateVector x_pred, x_filt;
   StateMatrix P_pred, P_filt;
-  StateMatrix F;                       ///< transition Jacobian from the previous step
+  StateMatrix F;  ///< transition Jacobian from the previous step
 };
 
 class Session {
@@ -96,19 +96,19 @@ class Session {
   PredictionStep predict_step(double dt_s, double u_rad, double u_sigma_rad, bool control, bool steps) const;
   /// One epoch's work between the steps of process().
   struct EpochPass {
-    double dt_s = 0.0;                         ///< since the previous epoch, s (0 for the first)
-    std::vector<LocalFix> fixes;               ///< the epoch's fixes in the local frame
-    const CompassReading* control = nullptr;   ///< model (b): the control compass's reading
-    double u_rad = 0.0;                        ///< its turn since the previous epoch, rad
-    double u_sigma_rad = 0.0;                  ///< the turn's sigma from the profile, rad
-    bool u_known = false;                      ///< a previous control reading to form the turn
-    bool steps_measured = false;               ///< a step count difference in this epoch
+    double dt_s = 0.0;                        ///< since the previous epoch, s (0 for the first)
+    std::vector<LocalFix> fixes;              ///< the epoch's fixes in the local frame
+    const CompassReading* control = nullptr;  ///< model (b): the control compass's reading
+    double u_rad = 0.0;                       ///< its turn since the previous epoch, rad
+    double u_sigma_rad = 0.0;                 ///< the turn's sigma from the profile, rad
+    bool u_known = false;                     ///< a previous control reading to form the turn
+    bool steps_measured = false;              ///< a step count difference in this epoch
     std::optional<PredictionStep> step;
     PrefilterOutput verdicts;
-    bool fresh = false;                        ///< the filter was initialised in this epoch
-    StateVector x_pred;                        ///< the prediction (kept for the smoother only)
+    bool fresh = false;  ///< the filter was initialised in this epoch
+    StateVector x_pred;  ///< the prediction (kept for the smoother only)
     StateMatrix P_pred, F_total;
-    double escape_inflation_m2 = 0.0;          ///< position variance the gap escape added, m^2
+    double escape_inflation_m2 = 0.0;  ///< position variance the gap escape added, m^2
   };
   void ensure_frame(const Epoch& epoch);
   std::vector<LocalFix> project_fixes(const Epoch& epoch) const;
@@ -132,9 +132,9 @@ class Session {
   std::optional<LocalFrame> frame_;
   SessionKnowledge know_;
   std::optional<double> last_control_azimuth_rad_;  ///< the control compass in the previous epoch
-  int init_fix_receiver_ = -1;   ///< the fix that initialised the filter in this epoch (not reused)
-  int init_compass_ = -1;        ///< the compass that gave the initial heading in this epoch
-  GnssUpdater gnss_;             ///< the GNSS updater with its gap-escape memory
+  int init_fix_receiver_ = -1;                      ///< the fix that initialised the filter in this epoch (not reused)
+  int init_compass_ = -1;                           ///< the compass that gave the initial heading in this epoch
+  GnssUpdater gnss_;                                ///< the GNSS updater with its gap-escape memory
   std::optional<double> last_t_s_;
   double last_position_update_t_s_ = -1e300;
   AugmentedNoise aug_noise_;

@@ -71,8 +71,8 @@ inline double tree1(const double* a, const double* b) {
 /// a zero term counts) or a zero term is not a number (`b_finite`: none is); those rows are summed
 /// over all terms.
 template <int N>
-inline void tree_product(const double* a0, const double* a1, const double* b, double* out,
-                         const int* single = nullptr, bool b_finite = true) {
+inline void tree_product(const double* a0, const double* a1, const double* b, double* out, const int* single = nullptr,
+                         bool b_finite = true) {
   for (int i = 0; i < N; ++i) {
     double* o = out + i * N;
     double ai[N];
@@ -210,8 +210,7 @@ inline bool cholesky_lower(double* A) {
 template <int N>
 inline void prefetch_step(const FilterStep& f) {
   __builtin_prefetch(&f.segment);
-  for (const StateVector* v : {&f.x_pred, &f.x_filt})
-    __builtin_prefetch(v->data());
+  for (const StateVector* v : {&f.x_pred, &f.x_filt}) __builtin_prefetch(v->data());
   for (const StateMatrix* m : {&f.P_pred, &f.P_filt, &f.F}) {
     const char* p = reinterpret_cast<const char*>(m->data());
     for (int b = 0; b < N * N * 8; b += 64) __builtin_prefetch(p + b);
@@ -463,8 +462,10 @@ std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const St
   if (h.empty()) return out;
   with_state_size(s.size, [&](auto n) {
     constexpr int N = decltype(n)::value;
-    if constexpr (N == Eigen::Dynamic) smooth_eigen<N>(h, s, bounds, out);
-    else smooth_fixed<N>(h, s, bounds, out);
+    if constexpr (N == Eigen::Dynamic)
+      smooth_eigen<N>(h, s, bounds, out);
+    else
+      smooth_fixed<N>(h, s, bounds, out);
   });
   return out;
 }

@@ -95,9 +95,7 @@ void StateLayout::wrap_angles(StateVector& x) const {
     if (lowpass[c] >= 0) x(lowpass[c]) = wrap_angle_rad(x(lowpass[c]));
 }
 
-const char* to_string(MotionModelKind k) {
-  return k == MotionModelKind::circular ? "circular" : "causal";
-}
+const char* to_string(MotionModelKind k) { return k == MotionModelKind::circular ? "circular" : "causal"; }
 
 StateLayout StateLayout::for_model(MotionModelKind kind, std::array<bool, 2> compass_lowpass, bool magnetic_disturbance,
                                    bool control_rate_bias) {

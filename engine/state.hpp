@@ -48,14 +48,14 @@ const char* to_string(MotionModelKind k);
 
 struct StateLayout {
   int y = 0, x = 1, alpha = 2, v = 3;
-  int ar = -1;                         ///< radial acceleration, model (a) only
-  int bias_e[2] = {-1, -1};            ///< GNSS error east per receiver
-  int bias_n[2] = {-1, -1};            ///< GNSS error north per receiver
-  int offset[2] = {-1, -1};            ///< compass mounting offset per compass
-  int scale = -1;                      ///< step-length scale
-  int lowpass[2] = {-1, -1};           ///< low-pass output per sluggish compass
-  int disturbance = -1;                ///< magnetic disturbance seen by both compasses, rad
-  int rate_bias = -1;                  ///< model (b): rate bias of a gyroscope control turn, rad/s
+  int ar = -1;                ///< radial acceleration, model (a) only
+  int bias_e[2] = {-1, -1};   ///< GNSS error east per receiver
+  int bias_n[2] = {-1, -1};   ///< GNSS error north per receiver
+  int offset[2] = {-1, -1};   ///< compass mounting offset per compass
+  int scale = -1;             ///< step-length scale
+  int lowpass[2] = {-1, -1};  ///< low-pass output per sluggish compass
+  int disturbance = -1;       ///< magnetic disturbance seen by both compasses, rad
+  int rate_bias = -1;         ///< model (b): rate bias of a gyroscope control turn, rad/s
   int size = 0;
   int kinematic_size = 0;
 

@@ -62,10 +62,9 @@ bool valid_probability(double p) { return p > 0.0 && p < 1.0; }
 double log_gamma(double x) {
   if (!(x > 0.0)) return kNaN;
   // Lanczos, g = 7, n = 9 (Godfrey's coefficients).
-  static constexpr double kCoefficients[9] = {
-      0.99999999999980993,  676.5203681218851,     -1259.1392167224028,
-      771.32342877765313,   -176.61502916214059,   12.507343278686905,
-      -0.13857109526572012, 9.9843695780195716e-6, 1.5056327351493116e-7};
+  static constexpr double kCoefficients[9] = {0.99999999999980993,  676.5203681218851,     -1259.1392167224028,
+                                              771.32342877765313,   -176.61502916214059,   12.507343278686905,
+                                              -0.13857109526572012, 9.9843695780195716e-6, 1.5056327351493116e-7};
   if (x < 0.5) {
     // Reflection: Gamma(x) Gamma(1 - x) = pi / sin(pi x), with 0 < x < 0.5 so sin > 0.
     constexpr double kPiLocal = 3.14159265358979323846;
@@ -83,8 +82,7 @@ double regularized_incomplete_beta(double a, double b, double x) {
   if (!(a > 0.0) || !(b > 0.0) || !(x >= 0.0) || !(x <= 1.0)) return kNaN;
   if (x == 0.0) return 0.0;
   if (x == 1.0) return 1.0;
-  const double log_front =
-      log_gamma(a + b) - log_gamma(a) - log_gamma(b) + a * std::log(x) + b * std::log1p(-x);
+  const double log_front = log_gamma(a + b) - log_gamma(a) - log_gamma(b) + a * std::log(x) + b * std::log1p(-x);
   const double front = std::exp(log_front);
   if (x < (a + 1.0) / (a + b + 2.0)) return front * beta_continued_fraction(a, b, x) / a;
   return 1.0 - front * beta_continued_fraction(b, a, 1.0 - x) / b;

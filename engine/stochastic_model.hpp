@@ -18,10 +18,10 @@ struct GnssReceiverProfile {
 };
 
 struct CompassProfile {
-  double sigma_walking_rad = 0.0;   ///< 1-sigma azimuth noise while walking, rad
-  double sigma_static_rad = 0.0;    ///< 1-sigma azimuth noise standing still, rad
-  double lag_s = 0.0;               ///< low-pass time constant of the instrument, s
-  double offset_sigma_rad = 0.0;    ///< a priori 1-sigma of the mounting offset, rad
+  double sigma_walking_rad = 0.0;  ///< 1-sigma azimuth noise while walking, rad
+  double sigma_static_rad = 0.0;   ///< 1-sigma azimuth noise standing still, rad
+  double lag_s = 0.0;              ///< low-pass time constant of the instrument, s
+  double offset_sigma_rad = 0.0;   ///< a priori 1-sigma of the mounting offset, rad
   /// Random walk of the offset per metre walked, rad^2/m (0: only the slow drift in time). Indoors
   /// the field a compass measures is bent by the building, differently from place to place: the
   /// offset between compass and walking direction then changes with the distance walked, and not
@@ -39,8 +39,8 @@ struct CompassProfile {
 /// Modelled as one first-order Gauss-Markov angle: its r.m.s. and correlation time follow from
 /// how often, how strong and how long the disturbances are (sigma 0 = not modelled).
 struct MagneticDisturbanceProfile {
-  double sigma_rad = 0.0;           ///< r.m.s. over the walk, rad
-  double tau_s = 0.0;               ///< correlation time, s
+  double sigma_rad = 0.0;  ///< r.m.s. over the walk, rad
+  double tau_s = 0.0;      ///< correlation time, s
 };
 
 /// sigma and tau of the Gauss-Markov process with the same variance and the same integral of the
@@ -50,14 +50,14 @@ MagneticDisturbanceProfile half_sine_disturbances(double rate_per_m, double spee
                                                   double amp_max_rad, double d_min_s, double d_max_s);
 
 struct BarometerProfile {
-  double sigma_m = 0.3;             ///< 1-sigma height noise of one reading, m
+  double sigma_m = 0.3;  ///< 1-sigma height noise of one reading, m
 };
 
 struct StepProfile {
-  double step_length_m = 0.72;      ///< default step length when the device gives none, m
-  double step_length_sigma_m = 0.05;///< 1-sigma of a single step's length, m
-  double scale_sigma = 0.10;        ///< a priori 1-sigma of the step-length scale factor
-  double standstill_after_s = 1.5;  ///< no step for this long means standing still, s
+  double step_length_m = 0.72;        ///< default step length when the device gives none, m
+  double step_length_sigma_m = 0.05;  ///< 1-sigma of a single step's length, m
+  double scale_sigma = 0.10;          ///< a priori 1-sigma of the step-length scale factor
+  double standstill_after_s = 1.5;    ///< no step for this long means standing still, s
 };
 
 struct StochasticModel {

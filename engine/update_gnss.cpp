@@ -22,9 +22,9 @@ bool GapEscape::refused(int r, double t_s, double innovation_east_m, double inno
   return consistent_[r] >= rejections_;
 }
 
-GnssUpdate GnssUpdater::update(Ekf& ekf, const StateLayout& layout, const LocalFix& fix,
-                               const ReadingDecision& d, const GnssReceiverProfile& prof, double t_s,
-                               double gate_probability, SessionKnowledge& know, Estimate& est) {
+GnssUpdate GnssUpdater::update(Ekf& ekf, const StateLayout& layout, const LocalFix& fix, const ReadingDecision& d,
+                               const GnssReceiverProfile& prof, double t_s, double gate_probability,
+                               SessionKnowledge& know, Estimate& est) {
   const int rcv = fix.receiver;
   GnssUpdate g;
   ReadingOutcome& out = g.outcome;

@@ -40,8 +40,7 @@ class GapEscape {
   /// previous refused fix when that one is at most kGapEscapeMaxGapS old and the innovations
   /// differ by at most 3 sqrt(2) white sigma + 0.3 m/s x gap + 1 m. Returns true when this makes
   /// `rejections` agreeing refusals in a row: the position is to be re-opened.
-  bool refused(int receiver, double t_s, double innovation_east_m, double innovation_north_m,
-               double white_variance_m2);
+  bool refused(int receiver, double t_s, double innovation_east_m, double innovation_north_m, double white_variance_m2);
   /// A fix of `receiver` was applied: the count starts again.
   void applied(int receiver) { consistent_[receiver] = 0; }
   /// Agreeing refused fixes in a row of `receiver`.

@@ -4,8 +4,8 @@
 
 namespace wikaf::engine {
 
-ReadingOutcome update_steps(Ekf& ekf, const StateLayout& layout, const StepsReading& reading,
-                            const ReadingDecision& d, bool standstill, const StepsUpdateOptions& o) {
+ReadingOutcome update_steps(Ekf& ekf, const StateLayout& layout, const StepsReading& reading, const ReadingDecision& d,
+                            bool standstill, const StepsUpdateOptions& o) {
   ReadingOutcome out{"steps", d.verdict, d.sigma, false, std::nullopt, 0.0};
   if (d.verdict == Verdict::reject) return out;
   UpdateResult r;

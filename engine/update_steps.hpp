@@ -18,15 +18,15 @@
 namespace wikaf::engine {
 
 struct StepsReading {
-  std::int64_t steps = 0;                ///< count difference since the last epoch that carried a count
-  double span_s = 0.0;                   ///< the time that difference spans, s (> 0)
-  std::optional<double> step_length_m;   ///< the device's step length, m (used when positive)
+  std::int64_t steps = 0;               ///< count difference since the last epoch that carried a count
+  double span_s = 0.0;                  ///< the time that difference spans, s (> 0)
+  std::optional<double> step_length_m;  ///< the device's step length, m (used when positive)
 };
 
 struct StepsUpdateOptions {
-  double default_step_length_m = 0.72;    ///< without the device's own, m (StepProfile::step_length_m)
+  double default_step_length_m = 0.72;  ///< without the device's own, m (StepProfile::step_length_m)
   double standstill_speed_sigma_mps = 0.02;
-  double gate_probability = 0.999;        ///< <= 0: no gate
+  double gate_probability = 0.999;  ///< <= 0: no gate
 };
 
 /// Updates the filter with a step count (the filter must be initialised). A rejected count is

@@ -12,6 +12,7 @@ packages=(
   libcpp-httplib-dev nlohmann-json3-dev libsqlite3-dev
   libboost-dev libboost-system-dev libssl-dev libcli11-dev
   libgtest-dev libgmock-dev
+  clang-format
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -3,6 +3,8 @@
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 "$here/scripts/setup.sh" RelWithDebInfo
+# The C++ style: every file as .clang-format says (scripts/format.sh rewrites them).
+"$here/scripts/format.sh" --check
 jobs=$(nproc 2>/dev/null || echo 2)
 ctest --test-dir "$here/build" --output-on-failure -j"$jobs" --timeout 600
 # A short fuzz run of every fuzz target (10 s each, libFuzzer under ASan and UBSan, built with clang

@@ -40,8 +40,10 @@ void count(ReadingCounts& c, bool outlier, const ReadingOutcome* r) {
     if (r->verdict != Verdict::accept || gated) ++c.outliers_caught;
   } else {
     ++c.clean;
-    if (r->verdict == Verdict::reject || gated) ++c.clean_rejected;
-    else if (r->verdict == Verdict::downweight) ++c.clean_downweighted;
+    if (r->verdict == Verdict::reject || gated)
+      ++c.clean_rejected;
+    else if (r->verdict == Verdict::downweight)
+      ++c.clean_downweighted;
   }
 }
 
@@ -137,7 +139,8 @@ class EvaluationSums {
       add_references(run.walk[i], run.ideal[i]);
       const Estimate& e = run.estimates[i];
       if (!e.valid) continue;
-      add_estimate(i, e, run.smoothed.smoothed[i] ? &run.smoothed.estimates[i] : nullptr, run.walk[i].truth, corner_max, ev);
+      add_estimate(i, e, run.smoothed.smoothed[i] ? &run.smoothed.estimates[i] : nullptr, run.walk[i].truth, corner_max,
+                   ev);
     }
     for (double m : corner_max) {
       corner_sum_ += m;
@@ -236,7 +239,8 @@ class EvaluationSums {
     }
     for (int r = 0; r < kSensorSlots; ++r) {
       if (!t.gnss_delivered[r]) continue;
-      count(ev.gnss, injected_jump(t, r, opt_.gnss_jump_threshold_m), find_reading(e, "gnss[" + std::to_string(r) + "]"));
+      count(ev.gnss, injected_jump(t, r, opt_.gnss_jump_threshold_m),
+            find_reading(e, "gnss[" + std::to_string(r) + "]"));
     }
     for (int c = 0; c < kSensorSlots; ++c) {
       count(ev.compass, injected_disturbance(t, c, opt_.compass_disturbance_threshold_rad),
@@ -261,7 +265,8 @@ class EvaluationSums {
 
 }  // namespace
 
-ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& prefilter, const ScenarioEvalOptions& opt) {
+ScenarioEvaluation evaluate_scenario(const Scenario& scenario, const Prefilter& prefilter,
+                                     const ScenarioEvalOptions& opt) {
   ScenarioEvaluation ev;
   ev.model = opt.session.motion_model;
   ev.prefilter = prefilter.name();

@@ -18,8 +18,8 @@ struct ScenarioEvalOptions {
   std::uint64_t first_seed = 1;
   SessionOptions session{};
   SimulationOptions simulation{};
-  double corner_window_m = 20.0;       ///< overshoot: look this far past each turn
-  double gnss_jump_threshold_m = 15.0; ///< injected jumps at least this large count as outliers
+  double corner_window_m = 20.0;        ///< overshoot: look this far past each turn
+  double gnss_jump_threshold_m = 15.0;  ///< injected jumps at least this large count as outliers
   double compass_disturbance_threshold_rad = 15.0 * kRadPerGon;
   /// Compute the columns that depend on neither the model nor the prefilter (raw_gnss_a_rms_m,
   /// ideal_rms_m; NaN when off): one evaluation of a set over the same seeds is enough.
@@ -30,8 +30,8 @@ struct SectionResult {
   std::string name;
   std::string paper_gnss;
   double paper_rms_m = 0.0;
-  double rms_m = 0.0;                  ///< live filter, horizontal r.m.s. over all seeds
-  double smoothed_rms_m = 0.0;         ///< RTS smoother
+  double rms_m = 0.0;           ///< live filter, horizontal r.m.s. over all seeds
+  double smoothed_rms_m = 0.0;  ///< RTS smoother
   /// The fixes of GNSS receiver A (slot 0) as delivered, outliers included: what the section
   /// offers without a filter (NaN where it delivered none).
   double raw_gnss_a_rms_m = 0.0;
@@ -54,8 +54,8 @@ struct ScenarioEvaluation {
   std::vector<SectionResult> sections;
   double walk_rms_m = 0.0;
   double walk_smoothed_rms_m = 0.0;
-  double mean_sigma_m = 0.0;           ///< mean reported 1-sigma radius
-  double anees = 0.0;                  ///< mean over epochs of the per-epoch NEES averaged over seeds (2 dof)
+  double mean_sigma_m = 0.0;  ///< mean reported 1-sigma radius
+  double anees = 0.0;         ///< mean over epochs of the per-epoch NEES averaged over seeds (2 dof)
   double nees_band_low = 0.0, nees_band_high = 0.0;  ///< 95 % band of the per-epoch average
   double fraction_epochs_in_band = 0.0;
   double corner_cross_track_mean_m = 0.0;  ///< mean over turns and seeds of the max cross-track error

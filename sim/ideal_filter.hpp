@@ -25,8 +25,8 @@
 namespace wikaf::engine {
 
 struct IdealFilterOptions {
-  double scale_sigma = 0.10;        ///< a priori 1-sigma of the step-length scale factor
-  double heading_sigma_rad = 0.0;   ///< a priori 1-sigma of the heading (the mounting offsets)
+  double scale_sigma = 0.10;       ///< a priori 1-sigma of the step-length scale factor
+  double heading_sigma_rad = 0.0;  ///< a priori 1-sigma of the heading (the mounting offsets)
   /// The errors of the path the estimator is given: its steps are (1 + scale_error) times the
   /// true ones, turned by heading_error_rad (clockwise). 0: the true path.
   double scale_error = 0.0;
@@ -35,7 +35,7 @@ struct IdealFilterOptions {
 
 /// The ideal filter's estimate at one epoch: its error against the truth and its covariance.
 struct IdealFilterEpoch {
-  double error_east_m = NAN, error_north_m = NAN;        ///< NaN before its first fix
+  double error_east_m = NAN, error_north_m = NAN;  ///< NaN before its first fix
   double cov_ee_m2 = NAN, cov_en_m2 = NAN, cov_nn_m2 = NAN;
   double error_m() const { return std::hypot(error_east_m, error_north_m); }
 };

@@ -78,8 +78,10 @@ std::string comparison_text(const RuleComparison& c) {
   o += line;
   const auto metres = [](const std::optional<double>& v) {
     char b[32];
-    if (v) std::snprintf(b, sizeof b, "%.2f m", *v);
-    else std::snprintf(b, sizeof b, "-");
+    if (v)
+      std::snprintf(b, sizeof b, "%.2f m", *v);
+    else
+      std::snprintf(b, sizeof b, "-");
     return std::string(b);
   };
   for (const auto& w : c.walks) {

@@ -26,10 +26,10 @@ struct VerdictChange {
   std::string walk;
   std::size_t epoch_index = 0;
   double t_s = 0.0;
-  std::string reading;                  ///< "gnss[0]", "compass[1]", ...
+  std::string reading;  ///< "gnss[0]", "compass[1]", ...
   engine::Verdict current = engine::Verdict::accept;
   engine::Verdict candidate = engine::Verdict::accept;
-  std::string candidate_codes;          ///< the candidate's reason codes for that reading
+  std::string candidate_codes;  ///< the candidate's reason codes for that reading
 };
 
 struct WalkComparison {
@@ -39,13 +39,13 @@ struct WalkComparison {
   std::size_t changed = 0;              ///< readings whose verdict changed
   std::optional<double> current_rms_m;  ///< horizontal r.m.s. against the truth
   std::optional<double> candidate_rms_m;
-  double track_difference_mean_m = 0.0; ///< between the two live estimates
+  double track_difference_mean_m = 0.0;  ///< between the two live estimates
   double track_difference_max_m = 0.0;
 };
 
 struct RuleComparison {
   std::vector<WalkComparison> walks;
-  std::vector<VerdictChange> changes;   ///< the first `max_listed` changes, in walk order
+  std::vector<VerdictChange> changes;  ///< the first `max_listed` changes, in walk order
   std::size_t readings = 0, changed = 0;
   std::optional<double> current_rms_m, candidate_rms_m;  ///< over all walks with truth
 };

@@ -119,7 +119,8 @@ class WalkSimulator {
       d += -std::log(1.0 - rng_.uniform()) * 100.0 / s_.disturbance_rate_per_100m;
       if (d >= total_m_) break;
       const double sign = rng_.bernoulli(0.5) ? 1.0 : -1.0;
-      disturbances_.push_back({d / s_.speed_mps, rng_.uniform(s_.disturbance_duration_min_s, s_.disturbance_duration_max_s),
+      disturbances_.push_back({d / s_.speed_mps,
+                               rng_.uniform(s_.disturbance_duration_min_s, s_.disturbance_duration_max_s),
                                sign * rng_.uniform(s_.disturbance_bias_min_rad, s_.disturbance_bias_max_rad)});
     }
     if (!opt_.magnetic_disturbances) disturbances_.clear();
@@ -128,7 +129,8 @@ class WalkSimulator {
   double disturbance_at(double t) const {
     double b = 0.0;
     for (const Disturbance& e : disturbances_)
-      if (t >= e.start_t_s && t <= e.start_t_s + e.duration_s) b += e.bias_rad * std::sin(kPi * (t - e.start_t_s) / e.duration_s);
+      if (t >= e.start_t_s && t <= e.start_t_s + e.duration_s)
+        b += e.bias_rad * std::sin(kPi * (t - e.start_t_s) / e.duration_s);
     return b;
   }
 
@@ -149,8 +151,9 @@ class WalkSimulator {
     for (int c = 0; c < kSensorSlots; ++c) compass_reading(c, bias, tr, e);
     const double drift_hpa = s_.weather_drift_hpa_per_h * t / 3600.0;
     for (int b = 0; b < kSensorSlots; ++b) {
-      const double p = pressure_at_hpa(opt_.sea_level_pressure_hpa, s_.origin.height_m + tr.height_m, opt_.temperature_c) +
-                       drift_hpa + dp_dh_hpa_per_m_ * rng_.normal(0.0, s_.barometer_sigma_m[b]);
+      const double p =
+          pressure_at_hpa(opt_.sea_level_pressure_hpa, s_.origin.height_m + tr.height_m, opt_.temperature_c) +
+          drift_hpa + dp_dh_hpa_per_m_ * rng_.normal(0.0, s_.barometer_sigma_m[b]);
       e.pressure.push_back({b, p, opt_.temperature_c});
     }
     while (d >= next_step_at_m_) {
@@ -170,8 +173,10 @@ class WalkSimulator {
     const double white = split.white_sigma_m, gm_sigma = split.gm_sigma_m;
     const double phi = std::exp(-dt_ / split.tau_s);
     for (int a = 0; a < 2; ++a) {
-      if (!gm_started_[r]) gm_[r][a] = rng_.normal(0.0, gm_sigma);
-      else gm_[r][a] = phi * gm_[r][a] + std::sqrt(1.0 - phi * phi) * gm_sigma * rng_.normal();
+      if (!gm_started_[r])
+        gm_[r][a] = rng_.normal(0.0, gm_sigma);
+      else
+        gm_[r][a] = phi * gm_[r][a] + std::sqrt(1.0 - phi * phi) * gm_sigma * rng_.normal();
     }
     gm_started_[r] = true;
     if (b.availability <= 0 || !rng_.bernoulli(b.availability)) {
@@ -214,7 +219,8 @@ class WalkSimulator {
     double reading_rad, disturbance_rad;
     if (cb.lag_s > 0) {
       const double g = 1.0 - std::exp(-dt_ / cb.lag_s);
-      if (!lp_started_[c]) lp_heading_[c] = target, lp_disturbance_[c] = bias_rad;
+      if (!lp_started_[c])
+        lp_heading_[c] = target, lp_disturbance_[c] = bias_rad;
       else {
         lp_heading_[c] = wrap_angle_rad(lp_heading_[c] + g * wrap_angle_rad(target - lp_heading_[c]));
         lp_disturbance_[c] += g * (bias_rad - lp_disturbance_[c]);

@@ -24,7 +24,7 @@
 namespace wikaf::engine {
 
 struct GnssBehaviour {
-  double sigma_m = 0.0;        ///< horizontal 1-sigma (DRMS), m
+  double sigma_m = 0.0;  ///< horizontal 1-sigma (DRMS), m
   double tau_s = 30.0;
   double availability = 0.0;
   double outlier_rate = 0.0;
@@ -48,7 +48,7 @@ struct ScenarioLeg {
     double until_m;
     GnssClass gnss_class;
   };
-  std::vector<Stretch> gnss;   ///< class up to each distance along the leg
+  std::vector<Stretch> gnss;  ///< class up to each distance along the leg
 };
 
 struct ReportSection {
@@ -98,13 +98,13 @@ struct SimTruth {
   double t_s = 0.0;
   double y_east_m = 0.0, x_north_m = 0.0;
   double heading_rad = 0.0;
-  double distance_m = 0.0;            ///< along the walk
+  double distance_m = 0.0;  ///< along the walk
   double height_m = 0.0;
   int leg = 0;
   GnssClass gnss_class = GnssClass::none;
   std::array<bool, kSensorSlots> gnss_delivered{};
-  std::array<double, kSensorSlots> gnss_outlier_m{};        ///< injected jump size (0 = none)
-  std::array<double, kSensorSlots> compass_disturbance_rad{}; ///< disturbance in each reading
+  std::array<double, kSensorSlots> gnss_outlier_m{};           ///< injected jump size (0 = none)
+  std::array<double, kSensorSlots> compass_disturbance_rad{};  ///< disturbance in each reading
 };
 
 struct SimEpoch {

@@ -46,12 +46,18 @@ class LineParser {
       if (line.substr(0, key.size()) != key) return std::nullopt;
       return std::string(trim(line.substr(key.size())));
     };
-    if (auto v = value_after("Manufacturer:")) log_.phone.manufacturer = *v;
-    else if (auto v2 = value_after("Model:")) log_.phone.model = *v2;
-    else if (auto v3 = value_after("API Android version:")) log_.phone.api_level = *v3;
-    else if (auto v4 = value_after("Android version Release:")) log_.phone.android_release = *v4;
-    else if (auto v5 = value_after("Date of creation:")) log_.phone.creation_date = *v5;
-    else if (line.substr(0, 8) == "Version ") log_.phone.app_version = std::string(line);
+    if (auto v = value_after("Manufacturer:"))
+      log_.phone.manufacturer = *v;
+    else if (auto v2 = value_after("Model:"))
+      log_.phone.model = *v2;
+    else if (auto v3 = value_after("API Android version:"))
+      log_.phone.api_level = *v3;
+    else if (auto v4 = value_after("Android version Release:"))
+      log_.phone.android_release = *v4;
+    else if (auto v5 = value_after("Date of creation:"))
+      log_.phone.creation_date = *v5;
+    else if (line.substr(0, 8) == "Version ")
+      log_.phone.app_version = std::string(line);
   }
 
   void data_line(std::string_view line, std::size_t line_no) {
@@ -61,16 +67,21 @@ class LineParser {
     line_no_ = line_no;
     type_ = type;
     n_ = n;
-    if (type == "ACCE") return inertial(log_.accel, [](AccelSample& s) -> auto& { return s.accel_mps2; });
-    if (type == "GYRO") return inertial(log_.gyro, [](GyroSample& s) -> auto& { return s.rate_radps; });
-    if (type == "MAGN") return inertial(log_.mag, [](MagSample& s) -> auto& { return s.field_ut; });
+    if (type == "ACCE")
+      return inertial(
+          log_.accel, [](AccelSample & s) -> auto& { return s.accel_mps2; });
+    if (type == "GYRO")
+      return inertial(
+          log_.gyro, [](GyroSample & s) -> auto& { return s.rate_radps; });
+    if (type == "MAGN")
+      return inertial(
+          log_.mag, [](MagSample & s) -> auto& { return s.field_ut; });
     if (type == "AHRS") return ahrs();
     if (type == "PRES") return pressure();
     if (type == "GNSS") return gnss(line);
     if (type == "POSI") return posi();
-    if (type == "WIFI" || type == "BLE4" || type == "LIGH" || type == "PROX" || type == "SOUN" ||
-        type == "BLUE" || type == "HUMI" || type == "TEMP" || type == "RFID" || type == "IMUX" ||
-        type == "IMUL" || type == "IMUI") {
+    if (type == "WIFI" || type == "BLE4" || type == "LIGH" || type == "PROX" || type == "SOUN" || type == "BLUE" ||
+        type == "HUMI" || type == "TEMP" || type == "RFID" || type == "IMUX" || type == "IMUL" || type == "IMUI") {
       return;  // known, not used by the adapter
     }
     ++log_.unknown_type_lines;
@@ -86,8 +97,7 @@ class LineParser {
 
   bool need(std::size_t fields) {
     if (n_ >= fields) return true;
-    issue("expected at least " + std::to_string(fields - 1) + " fields after the tag, found " +
-          std::to_string(n_ - 1));
+    issue("expected at least " + std::to_string(fields - 1) + " fields after the tag, found " + std::to_string(n_ - 1));
     return false;
   }
 
@@ -150,8 +160,8 @@ class LineParser {
     if (!need(6)) return;
     Sample s;
     auto& v = vec(s);
-    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, v[0]) || !num(4, v[1]) ||
-        !num(5, v[2]) || !opt_integer(6, s.accuracy)) {
+    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, v[0]) || !num(4, v[1]) || !num(5, v[2]) ||
+        !opt_integer(6, s.accuracy)) {
       return;
     }
     seen_time(s.app_t_s);
@@ -161,13 +171,12 @@ class LineParser {
   void ahrs() {
     if (!need(6)) return;
     AhrsSample s;
-    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, s.pitch_x_deg) ||
-        !num(4, s.roll_y_deg) || !num(5, s.yaw_z_deg)) {
+    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, s.pitch_x_deg) || !num(4, s.roll_y_deg) ||
+        !num(5, s.yaw_z_deg)) {
       return;
     }
     if (n_ >= 9) {
-      if (!num(6, s.quat_xyz[0]) || !num(7, s.quat_xyz[1]) || !num(8, s.quat_xyz[2]) ||
-          !opt_integer(9, s.accuracy)) {
+      if (!num(6, s.quat_xyz[0]) || !num(7, s.quat_xyz[1]) || !num(8, s.quat_xyz[2]) || !opt_integer(9, s.accuracy)) {
         return;
       }
     }
@@ -178,8 +187,7 @@ class LineParser {
   void pressure() {
     if (!need(4)) return;
     PressureSample s;
-    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, s.pressure_hpa) ||
-        !opt_integer(4, s.accuracy)) {
+    if (!app_time(1, s.app_t_s) || !num(2, s.sensor_t_s) || !num(3, s.pressure_hpa) || !opt_integer(4, s.accuracy)) {
       return;
     }
     seen_time(s.app_t_s);
@@ -197,9 +205,8 @@ class LineParser {
     rest = trim(rest);
     GnssSample s;
     if (!app_time(1, s.app_t_s) || !num(2, s.utc_s) || !num(3, s.lat_deg) || !num(4, s.lon_deg) ||
-        !num(5, s.altitude_m) || !num(6, s.bearing_deg) || !num(7, s.accuracy_m) ||
-        !num(8, s.speed_mps) || !integer(9, s.satellites_in_view) ||
-        !integer(10, s.satellites_in_use)) {
+        !num(5, s.altitude_m) || !num(6, s.bearing_deg) || !num(7, s.accuracy_m) || !num(8, s.speed_mps) ||
+        !integer(9, s.satellites_in_view) || !integer(10, s.satellites_in_use)) {
       return;
     }
     if (std::abs(s.lat_deg) > 90.0 || std::abs(s.lon_deg) > 180.0) {
@@ -300,8 +307,8 @@ SensorLog parse_getsensordata(std::string_view text, const ParseOptions& options
   return log;
 }
 
-std::optional<SensorLog> load_getsensordata(const std::filesystem::path& path,
-                                            const ParseOptions& options, std::string* error) {
+std::optional<SensorLog> load_getsensordata(const std::filesystem::path& path, const ParseOptions& options,
+                                            std::string* error) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {
     if (error) *error = "cannot open " + path.string();

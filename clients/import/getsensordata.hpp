@@ -83,13 +83,13 @@ struct PressureSample {
 
 /// GNSS: one (deduplicated) Android location fix.
 struct GnssSample {
-  double app_t_s = 0.0;     ///< AppTimestamp of the first copy of the line
-  double utc_s = 0.0;       ///< fix time, unix seconds (phone clock; see SOURCE.md)
+  double app_t_s = 0.0;  ///< AppTimestamp of the first copy of the line
+  double utc_s = 0.0;    ///< fix time, unix seconds (phone clock; see SOURCE.md)
   double lat_deg = 0.0;
   double lon_deg = 0.0;
-  double altitude_m = 0.0;  ///< Android altitude (WGS84 ellipsoidal height)
-  double bearing_deg = 0.0; ///< course over ground, degrees clockwise from north (0 if unknown)
-  double accuracy_m = 0.0;  ///< Android horizontal accuracy
+  double altitude_m = 0.0;   ///< Android altitude (WGS84 ellipsoidal height)
+  double bearing_deg = 0.0;  ///< course over ground, degrees clockwise from north (0 if unknown)
+  double accuracy_m = 0.0;   ///< Android horizontal accuracy
   double speed_mps = 0.0;
   int satellites_in_view = 0;
   int satellites_in_use = 0;  ///< 0: not a satellite fix (network/fused); treat as low quality
@@ -101,15 +101,15 @@ struct Landmark {
   int counter = 0;
   double lat_deg = 0.0;
   double lon_deg = 0.0;
-  int floor = 0;     ///< 0 = ground, -1 = mezzanine, -2 = basement (IPIN 2023)
+  int floor = 0;  ///< 0 = ground, -1 = mezzanine, -2 = basement (IPIN 2023)
   int building = 0;
 };
 
 /// A line that could not be used.
 struct ParseIssue {
-  std::size_t line = 0;   ///< 1-based line number
-  std::string type;       ///< the line's type tag (may be empty)
-  std::string message;    ///< what was wrong
+  std::size_t line = 0;  ///< 1-based line number
+  std::string type;      ///< the line's type tag (may be empty)
+  std::string message;   ///< what was wrong
 };
 
 struct ParseOptions {
@@ -126,17 +126,17 @@ struct SensorLog {
   std::vector<MagSample> mag;
   std::vector<AhrsSample> ahrs;
   std::vector<PressureSample> pressure;
-  std::vector<GnssSample> gnss;          ///< deduplicated (if ParseOptions::deduplicate_gnss)
-  std::vector<Landmark> landmarks;       ///< in file order
+  std::vector<GnssSample> gnss;     ///< deduplicated (if ParseOptions::deduplicate_gnss)
+  std::vector<Landmark> landmarks;  ///< in file order
 
-  std::size_t line_count = 0;            ///< lines read (including header and blank lines)
+  std::size_t line_count = 0;  ///< lines read (including header and blank lines)
   std::size_t header_lines = 0;
   std::size_t blank_lines = 0;
   std::size_t duplicate_gnss_lines = 0;  ///< GNSS lines dropped as duplicates
   std::size_t malformed_lines = 0;       ///< lines of a known type that could not be parsed
   std::size_t unknown_type_lines = 0;
   std::map<std::string, std::size_t> type_counts;  ///< data lines per type tag (known or not)
-  std::vector<ParseIssue> issues;        ///< first ParseOptions::max_issues_kept problems
+  std::vector<ParseIssue> issues;                  ///< first ParseOptions::max_issues_kept problems
 
   /// AppTimestamp range over all parsed samples (0, 0 if there are none).
   double first_t_s = 0.0;
@@ -148,8 +148,7 @@ SensorLog parse_getsensordata(std::string_view text, const ParseOptions& options
 
 /// Reads and parses a log file. Returns std::nullopt (and sets *error if given) when the file
 /// cannot be read; bad content never makes it fail (see SensorLog::issues).
-std::optional<SensorLog> load_getsensordata(const std::filesystem::path& path,
-                                            const ParseOptions& options = {},
+std::optional<SensorLog> load_getsensordata(const std::filesystem::path& path, const ParseOptions& options = {},
                                             std::string* error = nullptr);
 
 /// Locale-independent number parsing (std::from_chars) of a trimmed field; nullopt if the field is

@@ -20,8 +20,8 @@ constexpr double kWgs84E2 = kWgs84F * (2.0 - kWgs84F);
 LocalPlane::LocalPlane(double lat0_deg, double lon0_deg) : lat0_deg_(lat0_deg), lon0_deg_(lon0_deg) {
   const double s = std::sin(engine::deg_to_rad(lat0_deg));
   const double w = std::sqrt(1.0 - kWgs84E2 * s * s);
-  m_per_rad_north_ = kWgs84A * (1.0 - kWgs84E2) / (w * w * w);               // meridional M
-  m_per_rad_east_ = kWgs84A / w * std::cos(engine::deg_to_rad(lat0_deg));     // N cos(phi)
+  m_per_rad_north_ = kWgs84A * (1.0 - kWgs84E2) / (w * w * w);             // meridional M
+  m_per_rad_east_ = kWgs84A / w * std::cos(engine::deg_to_rad(lat0_deg));  // N cos(phi)
 }
 
 void LocalPlane::to_local(double lat_deg, double lon_deg, double& east_m, double& north_m) const {
@@ -41,8 +41,8 @@ double horizontal_distance_m(double lat1_deg, double lon1_deg, double lat2_deg, 
   return std::hypot(e, n);
 }
 
-std::optional<std::vector<EstimateRow>> read_estimates_csv(const std::filesystem::path& path,
-                                                           std::string* error, std::size_t* bad_rows) {
+std::optional<std::vector<EstimateRow>> read_estimates_csv(const std::filesystem::path& path, std::string* error,
+                                                           std::size_t* bad_rows) {
   std::ifstream in(path);
   if (!in) {
     if (error) *error = "cannot open " + path.string();
@@ -100,20 +100,18 @@ double percentile(std::vector<double> values, double p) {
   return values[lo] + (h - static_cast<double>(lo)) * (values[hi] - values[lo]);
 }
 
-std::vector<LandmarkError> landmark_errors(std::vector<EstimateRow> rows,
-                                           const std::vector<Landmark>& landmarks) {
+std::vector<LandmarkError> landmark_errors(std::vector<EstimateRow> rows, const std::vector<Landmark>& landmarks) {
   std::vector<LandmarkError> out;
   if (rows.empty() || landmarks.size() < 2) return out;
-  std::stable_sort(rows.begin(), rows.end(),
-                   [](const EstimateRow& a, const EstimateRow& b) { return a.t_s < b.t_s; });
+  std::stable_sort(rows.begin(), rows.end(), [](const EstimateRow& a, const EstimateRow& b) { return a.t_s < b.t_s; });
   for (std::size_t i = 1; i < landmarks.size(); ++i) {
     const Landmark& m = landmarks[i];
     LandmarkError e;
     e.counter = m.counter;
     e.t_s = m.t_s;
     e.floor_true = m.floor;
-    auto it = std::lower_bound(rows.begin(), rows.end(), m.t_s,
-                               [](const EstimateRow& r, double t) { return r.t_s < t; });
+    auto it =
+        std::lower_bound(rows.begin(), rows.end(), m.t_s, [](const EstimateRow& r, double t) { return r.t_s < t; });
     if (it == rows.begin()) {
       e.est_lat_deg = rows.front().lat_deg;
       e.est_lon_deg = rows.front().lon_deg;
@@ -224,16 +222,15 @@ std::vector<EstimateRow> pdr_baseline(const SensorLog& log, const AdaptedLog& ad
   std::vector<EstimateRow> rows;
   if (log.landmarks.empty()) return rows;
   const Landmark& start = log.landmarks.front();
-  const std::vector<HeadingSample>& heading =
-      options.compass == 0 ? adapted.mag_heading : adapted.ahrs_heading;
+  const std::vector<HeadingSample>& heading = options.compass == 0 ? adapted.mag_heading : adapted.ahrs_heading;
   LocalPlane plane(start.lat_deg, start.lon_deg);
   double east = 0.0, north = 0.0;
   rows.push_back(EstimateRow{start.t_s, start.lat_deg, start.lon_deg, start.floor});
   std::optional<double> last_az;
   for (const StepEvent& s : adapted.steps) {
     if (s.t_s <= start.t_s) continue;
-    std::optional<double> az = circular_mean_rad(heading, s.t_s - options.heading_window_s,
-                                                 s.t_s + options.heading_window_s);
+    std::optional<double> az =
+        circular_mean_rad(heading, s.t_s - options.heading_window_s, s.t_s + options.heading_window_s);
     if (!az) az = last_az;
     if (!az) continue;
     last_az = az;

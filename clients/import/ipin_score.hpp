@@ -61,27 +61,27 @@ std::optional<std::vector<EstimateRow>> read_estimates_csv(const std::filesystem
                                                            std::size_t* bad_rows = nullptr);
 
 struct LandmarkError {
-  int counter = 0;               ///< the landmark's POSI counter
+  int counter = 0;  ///< the landmark's POSI counter
   double t_s = 0.0;
   double horizontal_m = 0.0;
   int floor_true = 0;
   int floor_estimated = 0;
-  double error_m = 0.0;          ///< horizontal_m + 15 |floor error|
-  bool extrapolated = false;     ///< the landmark's time lies outside the rows' time span
-  double est_lat_deg = 0.0;      ///< the interpolated estimate
+  double error_m = 0.0;       ///< horizontal_m + 15 |floor error|
+  bool extrapolated = false;  ///< the landmark's time lies outside the rows' time span
+  double est_lat_deg = 0.0;   ///< the interpolated estimate
   double est_lon_deg = 0.0;
 };
 
 struct ScoreSummary {
-  std::size_t count = 0;         ///< landmarks scored
-  std::size_t missing = 0;       ///< landmarks not scored (no estimate rows)
-  double p75_m = 0.0;            ///< the competition score
+  std::size_t count = 0;    ///< landmarks scored
+  std::size_t missing = 0;  ///< landmarks not scored (no estimate rows)
+  double p75_m = 0.0;       ///< the competition score
   double median_m = 0.0;
   double rms_m = 0.0;
   double mean_m = 0.0;
   double max_m = 0.0;
-  double floor_hit_rate = 0.0;   ///< fraction of landmarks with the right floor
-  double horizontal_p75_m = 0.0; ///< 75th percentile of the horizontal part alone
+  double floor_hit_rate = 0.0;    ///< fraction of landmarks with the right floor
+  double horizontal_p75_m = 0.0;  ///< 75th percentile of the horizontal part alone
 };
 
 struct WalkScore {
@@ -96,8 +96,7 @@ double percentile(std::vector<double> values, double p);
 
 /// Errors at every landmark after the first. Rows must be sorted by time (they are sorted here
 /// if not). With no rows, every landmark counts as missing (no errors returned).
-std::vector<LandmarkError> landmark_errors(std::vector<EstimateRow> rows,
-                                           const std::vector<Landmark>& landmarks);
+std::vector<LandmarkError> landmark_errors(std::vector<EstimateRow> rows, const std::vector<Landmark>& landmarks);
 
 ScoreSummary summarize(const std::vector<LandmarkError>& errors, std::size_t missing = 0);
 
@@ -111,23 +110,22 @@ ScoreSummary pool(const std::vector<WalkScore>& walks);
 // ---- Baselines ------------------------------------------------------------------------------
 
 struct GnssBaselineOptions {
-  bool use_no_satellite_fixes = false; ///< SatInUse = 0 fixes count as fixes (default: not; they
-                                       ///< are not satellite fixes, SOURCE.md)
-  bool drop_stale_fixes = true;        ///< skip stale fixes (stale_gnss_fixes), as the adapter does
+  bool use_no_satellite_fixes = false;  ///< SatInUse = 0 fixes count as fixes (default: not; they
+                                        ///< are not satellite fixes, SOURCE.md)
+  bool drop_stale_fixes = true;         ///< skip stale fixes (stale_gnss_fixes), as the adapter does
   double stale_fix_tolerance_s = 2.0;
 };
 
 /// Raw GNSS baseline: at every landmark time the latest fix at or before it (the start landmark's
 /// position while there is none yet), floor = the start landmark's floor. Rows at the landmark
 /// times (so interpolation reproduces "the latest fix" exactly).
-std::vector<EstimateRow> raw_gnss_baseline(const SensorLog& log,
-                                           const GnssBaselineOptions& options = {});
+std::vector<EstimateRow> raw_gnss_baseline(const SensorLog& log, const GnssBaselineOptions& options = {});
 
 struct PdrBaselineOptions {
-  int compass = 1;                 ///< heading source: 0 = magnetometer, 1 = AHRS
-  double heading_offset_rad = 0.0; ///< added to the compass (mounting offset, declination)
-  double heading_window_s = 0.25;  ///< heading = circular mean over +-window around each step
-  double step_length_scale = 1.0;  ///< multiplies the Weinberg lengths
+  int compass = 1;                  ///< heading source: 0 = magnetometer, 1 = AHRS
+  double heading_offset_rad = 0.0;  ///< added to the compass (mounting offset, declination)
+  double heading_window_s = 0.25;   ///< heading = circular mean over +-window around each step
+  double step_length_scale = 1.0;   ///< multiplies the Weinberg lengths
 };
 
 /// Steps-and-heading baseline (pedestrian dead reckoning, no GNSS): from the first landmark, every

@@ -55,8 +55,7 @@ double forward_azimuth_rad(const Vec3& east, const Vec3& north) {
 
 }  // namespace
 
-std::vector<StepEvent> detect_steps(const std::vector<AccelSample>& accel,
-                                    const StepOptions& options) {
+std::vector<StepEvent> detect_steps(const std::vector<AccelSample>& accel, const StepOptions& options) {
   std::vector<StepEvent> steps;
   if (accel.size() < 3) return steps;
   const double tau = options.lowpass_hz > 0.0 ? 1.0 / (2.0 * engine::kPi * options.lowpass_hz) : 0.0;
@@ -64,11 +63,11 @@ std::vector<StepEvent> detect_steps(const std::vector<AccelSample>& accel,
   double f2 = f1;
   double baseline = f1;
   // Peak search state.
-  bool armed = true;          // the signal fell below the baseline since the last peak
-  bool in_peak = false;       // above baseline + threshold, tracking the maximum
+  bool armed = true;     // the signal fell below the baseline since the last peak
+  bool in_peak = false;  // above baseline + threshold, tracking the maximum
   double peak_value = 0.0;
   double peak_t_s = 0.0;
-  double valley_value = f2;   // lowest value since the last step
+  double valley_value = f2;  // lowest value since the last step
   double valley_t_s = accel[0].app_t_s;
   double last_step_t_s = -std::numeric_limits<double>::infinity();
   // Warm-up: the filters start at the first sample; skip peaks during the first 0.5 s.
@@ -133,8 +132,7 @@ std::vector<StepEvent> detect_steps(const std::vector<AccelSample>& accel,
 }
 
 std::vector<HeadingSample> magnetometer_headings(const std::vector<AccelSample>& accel,
-                                                 const std::vector<MagSample>& mag,
-                                                 const HeadingOptions& options) {
+                                                 const std::vector<MagSample>& mag, const HeadingOptions& options) {
   std::vector<HeadingSample> out;
   if (accel.empty()) return out;
   out.reserve(mag.size());
@@ -143,7 +141,7 @@ std::vector<HeadingSample> magnetometer_headings(const std::vector<AccelSample>&
   for (const MagSample& m : mag) {
     while (j + 1 < accel.size() && accel[j + 1].app_t_s <= m.app_t_s) ++j;
     if (accel[j].app_t_s > m.app_t_s + 0.1) continue;  // before the first accelerometer sample
-    const Vec3& up = gravity[j];  // the accelerometer measures the reaction to gravity: up
+    const Vec3& up = gravity[j];                       // the accelerometer measures the reaction to gravity: up
     Vec3 east = cross(m.field_ut, up);
     double east_norm = norm(east);
     double up_norm = norm(up);
@@ -161,8 +159,7 @@ std::vector<HeadingSample> magnetometer_headings(const std::vector<AccelSample>&
 }
 
 std::vector<HeadingSample> gyroscope_headings(const std::vector<AccelSample>& accel,
-                                              const std::vector<GyroSample>& gyro,
-                                              const HeadingOptions& options) {
+                                              const std::vector<GyroSample>& gyro, const HeadingOptions& options) {
   std::vector<HeadingSample> out;
   if (accel.empty()) return out;
   out.reserve(gyro.size());
@@ -186,17 +183,14 @@ std::vector<HeadingSample> gyroscope_headings(const std::vector<AccelSample>& ac
   return out;
 }
 
-std::vector<HeadingSample> ahrs_headings(const std::vector<AhrsSample>& ahrs,
-                                         AhrsHeadingSource source) {
+std::vector<HeadingSample> ahrs_headings(const std::vector<AhrsSample>& ahrs, AhrsHeadingSource source) {
   std::vector<HeadingSample> out;
   out.reserve(ahrs.size());
   for (const AhrsSample& s : ahrs) {
     HeadingSample h;
     h.t_s = s.app_t_s;
     switch (source) {
-      case AhrsHeadingSource::yaw:
-        h.azimuth_rad = engine::wrap_angle_rad(engine::deg_to_rad(s.yaw_z_deg));
-        break;
+      case AhrsHeadingSource::yaw: h.azimuth_rad = engine::wrap_angle_rad(engine::deg_to_rad(s.yaw_z_deg)); break;
       case AhrsHeadingSource::yaw_negated:
         h.azimuth_rad = engine::wrap_angle_rad(-engine::deg_to_rad(s.yaw_z_deg));
         break;
@@ -218,8 +212,7 @@ std::vector<HeadingSample> ahrs_headings(const std::vector<AhrsSample>& ahrs,
   return out;
 }
 
-std::optional<double> circular_mean_rad(const std::vector<HeadingSample>& samples, double t0_s,
-                                        double t1_s) {
+std::optional<double> circular_mean_rad(const std::vector<HeadingSample>& samples, double t0_s, double t1_s) {
   auto it = std::upper_bound(samples.begin(), samples.end(), t0_s,
                              [](double t, const HeadingSample& h) { return t < h.t_s; });
   double s = 0.0, c = 0.0;
@@ -275,9 +268,8 @@ std::vector<const PressureSample*> sorted_pressures(const SensorLog& log) {
   std::vector<const PressureSample*> pressures;
   pressures.reserve(log.pressure.size());
   for (const PressureSample& p : log.pressure) pressures.push_back(&p);
-  std::stable_sort(pressures.begin(), pressures.end(), [](const PressureSample* a, const PressureSample* b) {
-    return a->app_t_s < b->app_t_s;
-  });
+  std::stable_sort(pressures.begin(), pressures.end(),
+                   [](const PressureSample* a, const PressureSample* b) { return a->app_t_s < b->app_t_s; });
   return pressures;
 }
 
@@ -382,13 +374,16 @@ class EpochAssembler {
       // epoch with both headings, with slot 1 (the phone's own orientation), so that a reading of
       // slot 0 still reads as a heading of the phone.
       if (auto az = circular_mean_rad(gyro_heading_, t_prev, t)) {
-        if (!gyro_alignment_rad_) {
-          if (auto ref = circular_mean_rad(out_.ahrs_heading, t_prev, t)) gyro_alignment_rad_ = engine::wrap_angle_rad(*ref - *az);
+        if (!gyro_aligned_) {
+          if (auto ref = circular_mean_rad(out_.ahrs_heading, t_prev, t)) {
+            gyro_alignment_rad_ = engine::wrap_angle_rad(*ref - *az);
+            gyro_aligned_ = true;
+          }
         }
-        if (gyro_alignment_rad_) {
+        if (gyro_aligned_) {
           engine::CompassReading c;
           c.sensor = 0;
-          c.azimuth_rad = engine::wrap_angle_rad(*az + *gyro_alignment_rad_);
+          c.azimuth_rad = engine::wrap_angle_rad(*az + gyro_alignment_rad_);
           e.compass.push_back(c);
         }
       }
@@ -461,7 +456,8 @@ class EpochAssembler {
   std::size_t fix_i_ = 0;
   std::size_t pres_i_ = 0;
   bool anchor_done_ = false;
-  std::optional<double> gyro_alignment_rad_;  ///< slot 1 minus the gyroscope heading at the first epoch
+  bool gyro_aligned_ = false;
+  double gyro_alignment_rad_ = 0.0;  ///< slot 1 minus the gyroscope heading at the first epoch
 };
 
 }  // namespace

@@ -44,11 +44,10 @@ std::string score_table(const std::vector<ReportScore>& scores) {
       "<th>horizontal p75 m</th><th>floor hit</th><th>landmarks</th></tr>\n";
   for (const ReportScore& r : scores) {
     const ScoreSummary& x = r.summary;
-    s += "<tr><td>" + html_escape(r.label) + "</td><td><b>" + num(x.p75_m) + "</b></td><td>" +
-         num(x.median_m) + "</td><td>" + num(x.rms_m) + "</td><td>" + num(x.max_m) + "</td><td>" +
-         num(x.horizontal_p75_m) + "</td><td>" + num(100.0 * x.floor_hit_rate, 0) + " %</td><td>" +
-         std::to_string(x.count) + (x.missing ? " (+" + std::to_string(x.missing) + " missing)" : "") +
-         "</td></tr>\n";
+    s += "<tr><td>" + html_escape(r.label) + "</td><td><b>" + num(x.p75_m) + "</b></td><td>" + num(x.median_m) +
+         "</td><td>" + num(x.rms_m) + "</td><td>" + num(x.max_m) + "</td><td>" + num(x.horizontal_p75_m) + "</td><td>" +
+         num(100.0 * x.floor_hit_rate, 0) + " %</td><td>" + std::to_string(x.count) +
+         (x.missing ? " (+" + std::to_string(x.missing) + " missing)" : "") + "</td></tr>\n";
   }
   s += "</table>\n";
   return s;
@@ -64,8 +63,8 @@ std::string polyline(const View& v, const LocalPlane& plane, const std::vector<E
     plane.to_local(r.lat_deg, r.lon_deg, e, n);
     pts += num(v.x(e)) + "," + num(v.y(n)) + " ";
   }
-  return "<polyline fill=\"none\" stroke=\"" + html_escape(color) + "\" stroke-width=\"" + num(width) +
-         "\"" + (dashed ? " stroke-dasharray=\"6 4\"" : "") + " points=\"" + pts + "\"/>\n";
+  return "<polyline fill=\"none\" stroke=\"" + html_escape(color) + "\" stroke-width=\"" + num(width) + "\"" +
+         (dashed ? " stroke-dasharray=\"6 4\"" : "") + " points=\"" + pts + "\"/>\n";
 }
 
 std::string walk_svg(const WalkReport& w, const ReportOptions& o) {
@@ -96,8 +95,8 @@ std::string walk_svg(const WalkReport& w, const ReportOptions& o) {
   v.e0 = 0.5 * (box.min_e + box.max_e) - 0.5 * span;
   v.n0 = 0.5 * (box.min_n + box.max_n) - 0.5 * span;
 
-  std::string s = "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" + num(size, 0) + "\" height=\"" +
-                  num(size, 0) + "\" viewBox=\"0 0 " + num(size, 0) + " " + num(size, 0) +
+  std::string s = "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" + num(size, 0) + "\" height=\"" + num(size, 0) +
+                  "\" viewBox=\"0 0 " + num(size, 0) + " " + num(size, 0) +
                   "\" style=\"background:#fff;border:1px solid #ccc\">\n";
   // Grid every 10 m.
   const double grid = span > 300 ? 50.0 : 10.0;
@@ -108,10 +107,9 @@ std::string walk_svg(const WalkReport& w, const ReportOptions& o) {
     s += "<line x1=\"0\" y1=\"" + num(v.y(n)) + "\" x2=\"" + num(size, 0) + "\" y2=\"" + num(v.y(n)) +
          "\" stroke=\"#eee\"/>\n";
   // Scale bar and north arrow.
-  s += "<line x1=\"" + num(v.pad) + "\" y1=\"" + num(size - 8) + "\" x2=\"" + num(v.pad + grid * v.scale) +
-       "\" y2=\"" + num(size - 8) + "\" stroke=\"#000\" stroke-width=\"2\"/><text x=\"" +
-       num(v.pad + grid * v.scale + 4) + "\" y=\"" + num(size - 4) + "\" font-size=\"11\">" + num(grid, 0) +
-       " m</text>\n";
+  s += "<line x1=\"" + num(v.pad) + "\" y1=\"" + num(size - 8) + "\" x2=\"" + num(v.pad + grid * v.scale) + "\" y2=\"" +
+       num(size - 8) + "\" stroke=\"#000\" stroke-width=\"2\"/><text x=\"" + num(v.pad + grid * v.scale + 4) +
+       "\" y=\"" + num(size - 4) + "\" font-size=\"11\">" + num(grid, 0) + " m</text>\n";
   s += "<text x=\"" + num(size - 18) + "\" y=\"16\" font-size=\"13\">N&#8593;</text>\n";
 
   // Raw GNSS fixes.
@@ -123,7 +121,8 @@ std::string walk_svg(const WalkReport& w, const ReportOptions& o) {
     if (x < 0 || y < 0 || x > size || y > size) continue;
     const bool rejected = i < w.gnss_rejected.size() && w.gnss_rejected[i];
     if (rejected) {
-      s += "<path d=\"M" + num(x - 3) + "," + num(y - 3) + "l6,6m0,-6l-6,6\" stroke=\"#d62728\" stroke-width=\"1.2\"/>\n";
+      s += "<path d=\"M" + num(x - 3) + "," + num(y - 3) +
+           "l6,6m0,-6l-6,6\" stroke=\"#d62728\" stroke-width=\"1.2\"/>\n";
     } else if (g.satellites_in_use == 0) {
       s += "<circle cx=\"" + num(x) + "\" cy=\"" + num(y) + "\" r=\"2.5\" fill=\"none\" stroke=\"#ff7f0e\"/>\n";
     } else {
@@ -154,11 +153,12 @@ std::string walk_svg(const WalkReport& w, const ReportOptions& o) {
     double e, n;
     plane.to_local(m.lat_deg, m.lon_deg, e, n);
     const double x = v.x(e), y = v.y(n);
-    s += std::string("<") + (i == 0 ? "rect x=\"" + num(x - 5) + "\" y=\"" + num(y - 5) + "\" width=\"10\" height=\"10\""
-                                    : "circle cx=\"" + num(x) + "\" cy=\"" + num(y) + "\" r=\"4\"") +
+    s += std::string("<") +
+         (i == 0 ? "rect x=\"" + num(x - 5) + "\" y=\"" + num(y - 5) + "\" width=\"10\" height=\"10\""
+                 : "circle cx=\"" + num(x) + "\" cy=\"" + num(y) + "\" r=\"4\"") +
          " fill=\"#2ca02c\" stroke=\"#000\" stroke-width=\"0.5\"><title>landmark " + std::to_string(m.counter) +
-         ", t = " + num(m.t_s) + " s, floor " + std::to_string(m.floor) + "</title></" +
-         (i == 0 ? "rect" : "circle") + ">\n";
+         ", t = " + num(m.t_s) + " s, floor " + std::to_string(m.floor) + "</title></" + (i == 0 ? "rect" : "circle") +
+         ">\n";
     s += "<text x=\"" + num(x + 6) + "\" y=\"" + num(y - 6) + "\" font-size=\"10\">" + std::to_string(m.counter) +
          (m.floor != w.landmarks.front().floor || i == 0 ? " (F" + std::to_string(m.floor) + ")" : "") + "</text>\n";
   }
@@ -202,13 +202,13 @@ std::string html_escape(const std::string& text) {
 }
 
 std::string render_html_report(const std::vector<WalkReport>& walks, const ReportOptions& options) {
-  std::string s =
-      "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>" + html_escape(options.title) +
-      "</title>\n<style>body{font-family:sans-serif;margin:2em;max-width:1100px}"
-      "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;"
-      "text-align:right}td:first-child{text-align:left}h2{margin-top:2em}.sub{color:#555}</style>\n"
-      "</head><body>\n<h1>" +
-      html_escape(options.title) + "</h1>\n";
+  std::string s = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>" +
+                  html_escape(options.title) +
+                  "</title>\n<style>body{font-family:sans-serif;margin:2em;max-width:1100px}"
+                  "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;"
+                  "text-align:right}td:first-child{text-align:left}h2{margin-top:2em}.sub{color:#555}</style>\n"
+                  "</head><body>\n<h1>" +
+                  html_escape(options.title) + "</h1>\n";
   if (!options.intro.empty()) s += "<p>" + html_escape(options.intro) + "</p>\n";
   s += "<p class=\"sub\">Error per landmark after the first = horizontal distance + 15 m &#215; |floor error|; "
        "score = 75th percentile (linear interpolation between order statistics).</p>\n";

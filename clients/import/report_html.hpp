@@ -14,37 +14,37 @@
 namespace wikaf::import {
 
 struct ReportTrack {
-  std::string label;          ///< legend text, e.g. "RTS smoothed"
-  std::string color = "#888"; ///< any CSS colour
+  std::string label;           ///< legend text, e.g. "RTS smoothed"
+  std::string color = "#888";  ///< any CSS colour
   std::vector<EstimateRow> rows;
   bool dashed = false;
 };
 
 struct ReportScore {
-  std::string label;          ///< e.g. "live filter", "raw GNSS", "steps + heading"
+  std::string label;  ///< e.g. "live filter", "raw GNSS", "steps + heading"
   ScoreSummary summary;
 };
 
 struct WalkReport {
-  std::string name;                    ///< e.g. the log's file name
-  std::string subtitle;                ///< free text (phone model, notes)
-  std::vector<Landmark> landmarks;     ///< ground truth (the first is the start)
-  std::vector<GnssSample> gnss;        ///< raw fixes as imported
-  std::vector<bool> gnss_rejected;     ///< one per fix (true = rejected by the prefilter); may be
-                                       ///< empty (none rejected) or shorter (the rest: accepted)
-  std::vector<EstimateRow> estimate;   ///< the main estimate (drawn in blue)
-  std::vector<LandmarkError> errors;   ///< the estimate's landmark errors (error lines); optional
-  std::vector<ReportTrack> tracks;     ///< further tracks (smoothed, baselines)
-  std::vector<ReportScore> scores;     ///< table rows
+  std::string name;                   ///< e.g. the log's file name
+  std::string subtitle;               ///< free text (phone model, notes)
+  std::vector<Landmark> landmarks;    ///< ground truth (the first is the start)
+  std::vector<GnssSample> gnss;       ///< raw fixes as imported
+  std::vector<bool> gnss_rejected;    ///< one per fix (true = rejected by the prefilter); may be
+                                      ///< empty (none rejected) or shorter (the rest: accepted)
+  std::vector<EstimateRow> estimate;  ///< the main estimate (drawn in blue)
+  std::vector<LandmarkError> errors;  ///< the estimate's landmark errors (error lines); optional
+  std::vector<ReportTrack> tracks;    ///< further tracks (smoothed, baselines)
+  std::vector<ReportScore> scores;    ///< table rows
 };
 
 struct ReportOptions {
   std::string title = "WiKaF evaluation";
-  std::string intro;                   ///< paragraph under the title (plain text, escaped)
-  std::string citation;                ///< data citation (plain text, escaped)
-  std::vector<ReportScore> pooled;     ///< pooled table at the top
-  int plot_size_px = 640;              ///< width and height of each plot
-  double margin_m = 5.0;               ///< around the ground truth and estimate extent
+  std::string intro;                ///< paragraph under the title (plain text, escaped)
+  std::string citation;             ///< data citation (plain text, escaped)
+  std::vector<ReportScore> pooled;  ///< pooled table at the top
+  int plot_size_px = 640;           ///< width and height of each plot
+  double margin_m = 5.0;            ///< around the ground truth and estimate extent
 };
 
 /// The whole report as one HTML string.

@@ -181,8 +181,7 @@ class Env {
   std::vector<std::string> unfilled_input_slots() const;
   /// Runs the rules on one epoch and merges their answer into `out` (the a priori decisions).
   /// Returns false (and the error text) on a runtime error.
-  bool run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options,
-           std::string& error);
+  bool run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options, std::string& error);
 
  private:
   Env() { ++g_live_environments; }
@@ -336,8 +335,10 @@ class Env {
   }
   /// v where it is set and finite, else nil.
   void put_optional(struct fact* f, int i, const std::optional<double>& v) {
-    if (v && std::isfinite(*v)) put_number(f, i, *v);
-    else put_symbol(f, i, sym_nil_);
+    if (v && std::isfinite(*v))
+      put_number(f, i, *v);
+    else
+      put_symbol(f, i, sym_nil_);
   }
   bool assert_fact(struct fact* f, const Tmpl& t);
 
@@ -346,7 +347,7 @@ class Env {
   long long integer_slot(struct fact* f, int i, long long fallback) const;
 
   void* env_ = nullptr;
-  std::string captured_;                 // werror / wwarning output since the last clear
+  std::string captured_;  // werror / wwarning output since the last clear
   std::vector<LoadError>* load_errors_ = nullptr;
   std::string current_file_;
 
@@ -368,17 +369,18 @@ class Env {
       e_step_d_ = 0;
   // gnss-fix
   int gf_r_ = 0, gf_acc_ = 0, gf_sigma_ = 0, gf_sats_ = 0, gf_hdop_ = 0, gf_speed_ = 0, gf_course_ = 0, gf_rej_ = 0,
-      gf_la_ = 0, gf_la_prev_ = 0, gf_steps_diff_ = 0, gf_la_age_ = 0, gf_la_d_ = 0, gf_rel_sigma_ = 0, gf_lf_d_ = 0, gf_innov_t_ = 0, gf_innov_d_ = 0;
+      gf_la_ = 0, gf_la_prev_ = 0, gf_steps_diff_ = 0, gf_la_age_ = 0, gf_la_d_ = 0, gf_rel_sigma_ = 0, gf_lf_d_ = 0,
+      gf_innov_t_ = 0, gf_innov_d_ = 0;
   int e_profile_ = -1, e_step_sigma_ = -1, e_predicted_ = -1;  // context and prediction in the epoch
   int e_gp_d_ = 0, e_gp_t_ = 0, e_cp_diff_ = 0, e_cp_sigma_ = 0, e_cp_z_ = 0;
   // compass-reading
-  int cr_s_ = 0, cr_h_ = 0, cr_sigma_ = 0, cr_field_ = 0, cr_moved_ = 0, cr_e_pred_ = 0, cr_z_pred_ = 0, cr_off_sigma_ = 0,
-      cr_course_r_ = 0, cr_course_speed_ = 0, cr_e_course_ = 0, cr_lag_error_ = 0;
+  int cr_s_ = 0, cr_h_ = 0, cr_sigma_ = 0, cr_field_ = 0, cr_moved_ = 0, cr_e_pred_ = 0, cr_z_pred_ = 0,
+      cr_off_sigma_ = 0, cr_course_r_ = 0, cr_course_speed_ = 0, cr_e_course_ = 0, cr_lag_error_ = 0;
   // context slots
   int x_profile_ = 0, x_epochs_ = 0, x_last_t_ = 0, x_pref_ = 0, x_lsteps_ = 0, x_step_sigma_ = 0;
   // prediction slots
-  int p_valid_ = 0, p_y_ = 0, p_x_ = 0, p_cyy_ = 0, p_cyx_ = 0, p_cxx_ = 0, p_heading_ = 0,
-      p_heading_sigma_ = 0, p_speed_ = 0, p_speed_sigma_ = 0;
+  int p_valid_ = 0, p_y_ = 0, p_x_ = 0, p_cyy_ = 0, p_cyx_ = 0, p_cxx_ = 0, p_heading_ = 0, p_heading_sigma_ = 0,
+      p_speed_ = 0, p_speed_sigma_ = 0;
   // situation slots
   int s_class_ = 0, s_magnetic_ = 0, s_standstill_ = 0, s_gait_ = 0;
   // verdict, flag, reason slots
@@ -467,8 +469,7 @@ std::unique_ptr<Env> Env::create(const ClipsPrefilter::Impl& rb, std::vector<Loa
   }
   SetEnvironmentContext(e->env_, e.get());
   EnvSetFactDuplication(e->env_, TRUE);  // every epoch's facts are new; skip CLIPS's duplicate search
-  EnvAddRouter(e->env_, const_cast<char*>(kCaptureRouter), 40, router_query, router_print, nullptr, nullptr,
-               nullptr);
+  EnvAddRouter(e->env_, const_cast<char*>(kCaptureRouter), 40, router_query, router_print, nullptr, nullptr, nullptr);
   EnvSetParserErrorCallback(e->env_, parser_error);
   e->load_errors_ = &errors;
   const std::size_t errors_before = errors.size();
@@ -515,9 +516,9 @@ bool Env::resolve_template(Tmpl& t, const char* name, std::vector<LoadError>& er
 int Env::slot(const Tmpl& t, const std::string& name, std::vector<LoadError>& errors) const {
   auto it = t.index.find(name);
   if (it == t.index.end()) {
-    errors.push_back({"templates.clp", 0,
-                      std::string("deftemplate '") +
-                          EnvGetDeftemplateName(env_, t.ptr) + "' lacks the slot '" + name + "'"});
+    errors.push_back(
+        {"templates.clp", 0,
+         std::string("deftemplate '") + EnvGetDeftemplateName(env_, t.ptr) + "' lacks the slot '" + name + "'"});
     return 0;
   }
   return it->second;
@@ -531,8 +532,11 @@ int Env::input_slot(Tmpl& t, const std::string& name) {
 
 std::vector<std::string> Env::unfilled_input_slots() const {
   std::vector<std::string> out;
-  for (auto [t, name] : {std::pair{&epoch_, "epoch"}, {&gnss_fix_, "gnss-fix"}, {&compass_reading_, "compass-reading"},
-                         {&context_, "context"}, {&prediction_, "prediction"}}) {
+  for (auto [t, name] : {std::pair{&epoch_, "epoch"},
+                         {&gnss_fix_, "gnss-fix"},
+                         {&compass_reading_, "compass-reading"},
+                         {&context_, "context"},
+                         {&prediction_, "prediction"}}) {
     if (!t->ptr) continue;
     std::vector<std::string> mine;
     for (const auto& [slot_name, index] : t->index)
@@ -555,9 +559,13 @@ void* Env::symbol(const char* name) {
 bool Env::resolve(std::vector<LoadError>& errors) {
   const std::size_t before = errors.size();
   bool ok = true;
-  for (auto [t, name] : {std::pair{&epoch_, "epoch"}, {&gnss_fix_, "gnss-fix"}, {&compass_reading_, "compass-reading"},
-                         {&situation_, "situation"}, {&verdict_, "verdict"},
-                         {&flag_, "flag"}, {&reason_, "reason"}}) {
+  for (auto [t, name] : {std::pair{&epoch_, "epoch"},
+                         {&gnss_fix_, "gnss-fix"},
+                         {&compass_reading_, "compass-reading"},
+                         {&situation_, "situation"},
+                         {&verdict_, "verdict"},
+                         {&flag_, "flag"},
+                         {&reason_, "reason"}}) {
     ok = resolve_template(*t, name, errors) && ok;
   }
   if (!ok) return false;
@@ -576,8 +584,8 @@ bool Env::resolve(std::vector<LoadError>& errors) {
     const std::string n = std::to_string(s);
     e_g_[s] = {input_slot(epoch_, "g" + n), input_slot(epoch_, "g" + n + "-y"), input_slot(epoch_, "g" + n + "-x")};
     e_c_[s] = {input_slot(epoch_, "c" + n), input_slot(epoch_, "c" + n + "-az")};
-    e_b_[s] = {input_slot(epoch_, "b" + n), input_slot(epoch_, "b" + n + "-p"),
-               input_slot(epoch_, "b" + n + "-sigma"), input_slot(epoch_, "b" + n + "-change")};
+    e_b_[s] = {input_slot(epoch_, "b" + n), input_slot(epoch_, "b" + n + "-p"), input_slot(epoch_, "b" + n + "-sigma"),
+               input_slot(epoch_, "b" + n + "-change")};
   }
   e_steps_ = input_slot(epoch_, "steps");
   e_steps_count_ = input_slot(epoch_, "steps-count");
@@ -683,8 +691,10 @@ void Env::clear_epoch_facts() {
   scratch_.clear();
   std::size_t kept = 0;
   for (void* f = EnvGetNextFact(env_, nullptr); f; f = EnvGetNextFact(env_, f)) {
-    if (EnvFactIndex(env_, f) > baseline_index_) scratch_.push_back(f);
-    else ++kept;
+    if (EnvFactIndex(env_, f) > baseline_index_)
+      scratch_.push_back(f);
+    else
+      ++kept;
   }
   if (kept != baseline_count_) {
     // A rule retracted or modified one of the rule base's own facts: start from a clean reset.
@@ -1017,16 +1027,23 @@ bool Env::fold_verdict(struct fact* fact, AnswerFold& fold, PrefilterOutput& out
 
 void Env::read_situation(struct fact* f, engine::Situation& s) const {
   const std::string c = symbol_slot(f, s_class_);
-  if (c == "very_good") s.gnss_class = engine::GnssClass::very_good;
-  else if (c == "good") s.gnss_class = engine::GnssClass::good;
-  else if (c == "little") s.gnss_class = engine::GnssClass::little;
-  else if (c == "none") s.gnss_class = engine::GnssClass::none;
+  if (c == "very_good")
+    s.gnss_class = engine::GnssClass::very_good;
+  else if (c == "good")
+    s.gnss_class = engine::GnssClass::good;
+  else if (c == "little")
+    s.gnss_class = engine::GnssClass::little;
+  else if (c == "none")
+    s.gnss_class = engine::GnssClass::none;
   s.magnetic_disturbance = symbol_slot(f, s_magnetic_) == "yes";
   s.standstill = symbol_slot(f, s_standstill_) == "yes";
   const std::string g = symbol_slot(f, s_gait_);
-  if (g == "standing") s.gait = engine::Gait::standing;
-  else if (g == "walking") s.gait = engine::Gait::walking;
-  else if (g == "running") s.gait = engine::Gait::running;
+  if (g == "standing")
+    s.gait = engine::Gait::standing;
+  else if (g == "walking")
+    s.gait = engine::Gait::walking;
+  else if (g == "running")
+    s.gait = engine::Gait::running;
 }
 
 bool Env::read_answer(const PrefilterInput& in, const engine::PrefilterFeatures& ft, PrefilterOutput& out,
@@ -1095,8 +1112,7 @@ thread_local std::vector<CacheEntry> t_environments;
 
 Env* cached_environment(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
   // Drop the environments of rule bases that no longer exist (swapped out): a few atomic loads.
-  if (t_environments.size() > 1)
-    std::erase_if(t_environments, [](const CacheEntry& e) { return e.owner.expired(); });
+  if (t_environments.size() > 1) std::erase_if(t_environments, [](const CacheEntry& e) { return e.owner.expired(); });
   for (CacheEntry& e : t_environments) {
     if (e.generation == rb->generation) return e.env.get();
   }
@@ -1127,14 +1143,14 @@ Env& environment_for(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
 
 ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir) : ClipsPrefilter(dir, Options{}) {}
 
-ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir, Options options)
-    : impl_(std::make_shared<Impl>()) {
+ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir, Options options) : impl_(std::make_shared<Impl>()) {
   impl_->options = std::move(options);
   impl_->files = rule_files(dir);
   for (const auto& p : impl_->files) impl_->sources.emplace_back(p.string(), read_text(p));
   // The version depends on the files' names and texts, not on the directory they were read from.
   std::vector<std::pair<std::string, std::string>> named;
-  for (const auto& [path, text] : impl_->sources) named.emplace_back(std::filesystem::path(path).filename().string(), text);
+  for (const auto& [path, text] : impl_->sources)
+    named.emplace_back(std::filesystem::path(path).filename().string(), text);
   impl_->version = fnv1a_hex(named);
   impl_->generation = g_next_generation.fetch_add(1);
   std::vector<LoadError> errors;
@@ -1167,7 +1183,8 @@ engine::PrefilterOutput ClipsPrefilter::assess(const engine::PrefilterInput& in)
     out.flags.push_back("RULE_ERROR");
     out.reasons.push_back({"RULE_ERROR", "clips-bridge", "epoch",
                            "The knowledge base failed on this epoch, so its readings were passed on "
-                           "unchecked: " + error});
+                           "unchecked: " +
+                               error});
   }
   return out;
 }

@@ -37,7 +37,8 @@ AccessPolicy::AccessPolicy(Storage& storage, Metrics& metrics, double rate_per_s
 std::optional<ApiProblem> AccessPolicy::key_in_url(const std::function<bool(const std::string&)>& has_parameter) {
   for (const char* name : kKeyParameterNames)
     if (has_parameter(name))
-      return ApiProblem{400, "key_in_url", "keys are accepted in the Authorization: Bearer header only", "", std::nullopt};
+      return ApiProblem{400, "key_in_url", "keys are accepted in the Authorization: Bearer header only", "",
+                        std::nullopt};
   return std::nullopt;
 }
 
@@ -54,7 +55,8 @@ std::optional<ApiProblem> AccessPolicy::key_in_target(const std::string& target)
     if (amp == std::string_view::npos) break;
     query.remove_prefix(amp + 1);
   }
-  return key_in_url([&](const std::string& name) { return std::find(names.begin(), names.end(), name) != names.end(); });
+  return key_in_url(
+      [&](const std::string& name) { return std::find(names.begin(), names.end(), name) != names.end(); });
 }
 
 std::optional<ApiProblem> AccessPolicy::authenticate_header(const std::string& authorization,

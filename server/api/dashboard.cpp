@@ -39,8 +39,8 @@ bool mount_dashboard(HttpServer& server, const std::string& setting, int ws_port
   const std::string dir = resolve_dashboard_dir(setting);
   if (dir.empty() || !has_index(dir)) {
     const std::string why = setting == "off" || setting == "none" ? "turned off (dashboard_dir=off)"
-                            : setting.empty() ? "no built dashboard next to the binary"
-                                              : "no index.html in " + setting;
+                            : setting.empty()                     ? "no built dashboard next to the binary"
+                                                                  : "no index.html in " + setting;
     log_event("info", "dashboard_off", {LogField::str("reason", why)});
     return false;
   }

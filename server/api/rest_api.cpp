@@ -32,7 +32,9 @@ const char* title_of(int status) {
   }
 }
 
-HttpResponse json_response(int status, std::string body) { return HttpResponse{status, "application/json", std::move(body), {}}; }
+HttpResponse json_response(int status, std::string body) {
+  return HttpResponse{status, "application/json", std::move(body), {}};
+}
 
 /// The media type without parameters, lower case.
 std::string media_type(const HttpRequest& req) {
@@ -130,8 +132,10 @@ HttpResponse problem(int status, const std::string& code, const std::string& det
                      const std::vector<std::pair<std::string, std::string>>& errors) {
   std::vector<std::pair<std::string, std::string>> clean;
   for (const auto& [field, message] : errors) clean.emplace_back(utf8_clean(field), utf8_clean(message));
-  return HttpResponse{status, "application/problem+json",
-                      encode_problem(status, code, title_of(status), utf8_clean(detail), clean), {}};
+  return HttpResponse{status,
+                      "application/problem+json",
+                      encode_problem(status, code, title_of(status), utf8_clean(detail), clean),
+                      {}};
 }
 
 RestApi::RestApi(Storage& storage, SessionManager& sessions, Metrics& metrics, AccessPolicy& policy,
@@ -193,9 +197,8 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
   const auto t0 = std::chrono::steady_clock::now();
   HttpResponse res;
   std::optional<Principal> principal;
-  std::optional<ApiProblem> refused = AccessPolicy::key_in_url([&](const std::string& name) {
-    return req.query_value(name).has_value();
-  });
+  std::optional<ApiProblem> refused =
+      AccessPolicy::key_in_url([&](const std::string& name) { return req.query_value(name).has_value(); });
   if (!refused && route.access != Access::public_) {
     refused = policy_.authenticate_header(req.header("authorization"), principal);
     if (!refused) refused = policy_.take_token(*principal);
@@ -213,8 +216,8 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
     log_event(res.status >= 500 ? "error" : "info", "http_request",
               {LogField::str("method", req.method), LogField::str("route", route.pattern),
                LogField::str("path", loggable_path(req.path)), LogField::num("status", res.status),
-               LogField::num("duration_ms", std::round(duration_s * 1e6) / 1e3), LogField::str("key_id", principal ? principal->key_id : ""),
-               LogField::str("remote", req.remote_addr)});
+               LogField::num("duration_ms", std::round(duration_s * 1e6) / 1e3),
+               LogField::str("key_id", principal ? principal->key_id : ""), LogField::str("remote", req.remote_addr)});
   return res;
 }
 
@@ -224,8 +227,9 @@ HttpResponse RestApi::readyz(const HttpRequest&, const Principal*) {
   const bool db = storage_.ping();
   const std::string prefilter = sessions_.rules().active().prefilter->name();
   const std::string body = std::string("{\"status\":\"") + (db ? "ready" : "not_ready") + "\",\"database\":\"" +
-                           (db ? "ok" : "unreachable") + "\",\"schema_version\":" +
-                           std::to_string(db ? storage_.schema_version() : 0) + ",\"prefilter\":\"" + prefilter + "\"}";
+                           (db ? "ok" : "unreachable") +
+                           "\",\"schema_version\":" + std::to_string(db ? storage_.schema_version() : 0) +
+                           ",\"prefilter\":\"" + prefilter + "\"}";
   if (!db) return HttpResponse{503, "application/json", body, {}};
   return json_response(200, body);
 }
@@ -277,15 +281,15 @@ HttpResponse RestApi::open_session(const HttpRequest& req, const Principal* p) {
   }
   std::string user = p->user;
   if (!setup.user.empty() && setup.user != p->user) {
-    if (!p->is("admin"))
-      return problem(403, "forbidden_user", "a device key opens sessions for its own user only");
+    if (!p->is("admin")) return problem(403, "forbidden_user", "a device key opens sessions for its own user only");
     user = setup.user;
   }
   std::string error;
   auto rec = sessions_.open(setup, user, p->key_id, error);
   if (!rec) return problem(503, "storage_unavailable", error);
-  log_event("info", "session_open", {LogField::str("session_id", rec->id), LogField::str("key_id", p->key_id),
-                                     LogField::str("motion_model", rec->motion_model)});
+  log_event("info", "session_open",
+            {LogField::str("session_id", rec->id), LogField::str("key_id", p->key_id),
+             LogField::str("motion_model", rec->motion_model)});
   HttpResponse res = json_response(201, encode_session(*rec));
   res.headers.emplace_back("Location", "/v1/sessions/" + rec->id);
   return res;
@@ -372,8 +376,10 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
   auto rec = visible_session(req, *p, false, out);
   if (!rec) return out;
   std::optional<double> from, to;
-  if (!query_number(req, "from", from)) return problem(400, "malformed", "from must be a number (t_s)", {{"from", "must be a number"}});
-  if (!query_number(req, "to", to)) return problem(400, "malformed", "to must be a number (t_s)", {{"to", "must be a number"}});
+  if (!query_number(req, "from", from))
+    return problem(400, "malformed", "from must be a number (t_s)", {{"from", "must be a number"}});
+  if (!query_number(req, "to", to))
+    return problem(400, "malformed", "to must be a number (t_s)", {{"to", "must be a number"}});
   long long limit = 1000, cursor = 0;
   if (!query_integer(req, "limit", 1, 10000, limit))
     return problem(422, "out_of_range", "limit must be an integer 1..10000", {{"limit", "must be within [1, 10000]"}});
@@ -437,8 +443,9 @@ HttpResponse RestApi::create_key(const HttpRequest& req, const Principal* p) {
   WriteBatch b;
   b.insert_keys.push_back(k.record);
   if (std::string e = storage_.write(std::move(b)); !e.empty()) return problem(503, "storage_unavailable", e);
-  log_event("info", "key_create", {LogField::str("new_key_id", k.record.id), LogField::str("role", role),
-                                   LogField::str("key_id", p->key_id)});
+  log_event(
+      "info", "key_create",
+      {LogField::str("new_key_id", k.record.id), LogField::str("role", role), LogField::str("key_id", p->key_id)});
   HttpResponse res = json_response(201, encode_key(k.record, k.secret));
   res.headers.emplace_back("Location", "/v1/keys/" + k.record.id);
   return res;
@@ -501,7 +508,8 @@ HttpResponse RestApi::post_calibration(const HttpRequest& req, const Principal* 
   std::vector<engine::CalibrationReading> readings;
   engine::CharacteristicOptions fit_options;
   std::string readings_json;
-  if (auto e = decode_calibration_request(req.body, *b, readings, fit_options, readings_json)) return decode_problem(*e);
+  if (auto e = decode_calibration_request(req.body, *b, readings, fit_options, readings_json))
+    return decode_problem(*e);
   const engine::CharacteristicResult fit =
       engine::fit_characteristic(std::span<const engine::CalibrationReading>(readings), fit_options);
   if (!fit.ok())  // nothing is stored: the previous characteristic stays active
@@ -544,15 +552,15 @@ HttpResponse candidate_response(const RuleCandidateResult& r, bool activating) {
     case S::activated: return json_response(201, encode_rule_candidate(r));
     case S::unchanged: return json_response(200, encode_rule_candidate(r));
     case S::invalid:
-      return HttpResponse{422, "application/problem+json",
-                          encode_rule_problem(422, "rule_base_invalid", title_of(422), r), {}};
+      return HttpResponse{
+          422, "application/problem+json", encode_rule_problem(422, "rule_base_invalid", title_of(422), r), {}};
     case S::failed_check:
       if (!activating) return json_response(200, encode_rule_candidate(r));
-      return HttpResponse{422, "application/problem+json",
-                          encode_rule_problem(422, "rule_check_failed", title_of(422), r), {}};
+      return HttpResponse{
+          422, "application/problem+json", encode_rule_problem(422, "rule_check_failed", title_of(422), r), {}};
     case S::not_swappable:
-      return HttpResponse{409, "application/problem+json",
-                          encode_rule_problem(409, "rules_not_swappable", title_of(409), r), {}};
+      return HttpResponse{
+          409, "application/problem+json", encode_rule_problem(409, "rules_not_swappable", title_of(409), r), {}};
     case S::storage_error: break;
   }
   return problem(503, "storage_unavailable", r.detail);
@@ -565,8 +573,7 @@ HttpResponse RestApi::get_rules(const HttpRequest&, const Principal*) {
   const ActiveRuleBase active = rules.active();
   const std::string name = active.version == "pass-through" ? "pass-through" : "clips";
   return json_response(200, encode_rule_status(name, rules.swappable(), active.version, active.files, active.activation,
-                                               rules.firings(active.version),
-                                               storage_.rule_activations(20)));
+                                               rules.firings(active.version), storage_.rule_activations(20)));
 }
 
 HttpResponse RestApi::get_rule_version(const HttpRequest& req, const Principal*) {

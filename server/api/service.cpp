@@ -57,8 +57,9 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   const std::string prefilter_name = config.prefilter.empty() ? default_prefilter_name() : config.prefilter;
   impl->rules = RuleBases::open(*impl->storage, prefilter_name, config.rules_dir, error);
   if (!impl->rules) return nullptr;
-  impl->sessions =
-      std::make_unique<SessionManager>(*impl->storage, *impl->rules, SessionManagerOptions{config.idle_timeout_s, std::min(1.0, config.idle_timeout_s / 2)});
+  impl->sessions = std::make_unique<SessionManager>(
+      *impl->storage, *impl->rules,
+      SessionManagerOptions{config.idle_timeout_s, std::min(1.0, config.idle_timeout_s / 2)});
   impl->resumed = impl->sessions->resume(error, &impl->resumed_epochs);
   if (impl->resumed < 0) return nullptr;
   SessionManager* sessions = impl->sessions.get();

@@ -20,7 +20,7 @@ class Service {
   Service& operator=(const Service&) = delete;
 
   int http_port() const;
-  int ws_port() const;            ///< -1 when WebSocket is off
+  int ws_port() const;  ///< -1 when WebSocket is off
   /// The bootstrap admin key when this start generated one ("" otherwise): print it once.
   const std::string& bootstrap_key() const;
   int resumed_sessions() const;

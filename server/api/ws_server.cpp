@@ -42,8 +42,10 @@ bool too_deep(const std::string& text) {
   for (std::size_t i = 0; i < text.size(); ++i) {
     const char c = text[i];
     if (in_string) {
-      if (c == '\\') ++i;
-      else if (c == '"') in_string = false;
+      if (c == '\\')
+        ++i;
+      else if (c == '"')
+        in_string = false;
     } else if (c == '"') {
       in_string = true;
     } else if (c == '[' || c == '{') {
@@ -129,9 +131,11 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       auto res = std::make_shared<http::response<http::string_body>>(http::status::bad_request, request_.version());
       res->set(http::field::content_type, "application/problem+json");
       res->set(http::field::connection, "close");
-      res->body() = encode_problem(400, "malformed", "Bad Request", "this port speaks WebSocket only (GET /v1/ws with an Upgrade)");
+      res->body() = encode_problem(400, "malformed", "Bad Request",
+                                   "this port speaks WebSocket only (GET /v1/ws with an Upgrade)");
       res->prepare_payload();
-      http::async_write(beast::get_lowest_layer(ws_), *res, [self = shared_from_this(), res](beast::error_code, std::size_t) {});
+      http::async_write(beast::get_lowest_layer(ws_), *res,
+                        [self = shared_from_this(), res](beast::error_code, std::size_t) {});
       return;
     }
     // A key in the URL (it would end up in proxies' and browsers' logs): refused, as over HTTP.
@@ -141,7 +145,8 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       res->set(http::field::connection, "close");
       res->body() = encode_problem(refused->status, refused->code, "Bad Request", refused->detail);
       res->prepare_payload();
-      http::async_write(beast::get_lowest_layer(ws_), *res, [self = shared_from_this(), res](beast::error_code, std::size_t) {});
+      http::async_write(beast::get_lowest_layer(ws_), *res,
+                        [self = shared_from_this(), res](beast::error_code, std::size_t) {});
       return;
     }
     const auto auth = request_[http::field::authorization];
@@ -211,7 +216,8 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
     // Every message of a key takes a token from the bucket its REST requests use.
     if (auto refused = server_->policy.take_token(*principal_)) return error_message(*refused);
     if (type == "subscribe") {
-      if (auto refused = AccessPolicy::require(*principal_, Access::operator_, "only operator and admin keys may subscribe"))
+      if (auto refused =
+              AccessPolicy::require(*principal_, Access::operator_, "only operator and admin keys may subscribe"))
         return error_message(*refused);
       if (!subscribed_) {
         subscribed_ = true;
@@ -253,7 +259,8 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
 
   void do_write() {
     ws_.text(true);
-    ws_.async_write(net::buffer(queue_.front()), beast::bind_front_handler(&WsConnection::on_write, shared_from_this()));
+    ws_.async_write(net::buffer(queue_.front()),
+                    beast::bind_front_handler(&WsConnection::on_write, shared_from_this()));
   }
 
   void on_write(beast::error_code ec, std::size_t) {
@@ -331,7 +338,8 @@ int WsServer::bind(std::string& error) {
 }
 
 void WsServer::start() {
-  impl_->workers = std::make_unique<net::thread_pool>(static_cast<std::size_t>(std::max(1, impl_->options.worker_threads)));
+  impl_->workers =
+      std::make_unique<net::thread_pool>(static_cast<std::size_t>(std::max(1, impl_->options.worker_threads)));
   impl_->do_accept();
   for (int i = 0; i < std::max(1, impl_->options.threads); ++i)
     impl_->threads.emplace_back([impl = impl_] { impl->ioc.run(); });
@@ -358,8 +366,8 @@ int WsServer::port() const { return impl_->port; }
 std::size_t WsServer::connections() const { return impl_->open_connections.load(); }
 
 void WsServer::publish(const std::string& session_id, const std::string& user, const std::string& estimate_json) {
-  const std::string msg = "{\"type\":\"live\",\"session_id\":" + json_quote(session_id) + ",\"user\":" +
-                          json_quote(user) + ",\"estimate\":" + estimate_json + "}";
+  const std::string msg = "{\"type\":\"live\",\"session_id\":" + json_quote(session_id) +
+                          ",\"user\":" + json_quote(user) + ",\"estimate\":" + estimate_json + "}";
   std::lock_guard lock(impl_->subscribers_mutex);
   for (auto it = impl_->subscribers.begin(); it != impl_->subscribers.end();) {
     if (auto c = it->lock()) {
@@ -413,7 +421,8 @@ bool WsClient::receive(std::string& text, double timeout_s, std::string& error) 
   beast::error_code result = net::error::would_block;
   impl_->ws.async_read(buffer, [&](beast::error_code ec, std::size_t) { result = ec; });
   impl_->ioc.restart();
-  impl_->ioc.run_for(std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(timeout_s)));
+  impl_->ioc.run_for(
+      std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(timeout_s)));
   if (result == net::error::would_block) {
     beast::error_code ignored;
     impl_->ws.next_layer().cancel(ignored);

@@ -28,8 +28,9 @@ namespace wikaf::app {
 struct WsServerOptions {
   std::string host = "127.0.0.1";
   int port = 8081;  ///< 0 = any free port
-  int threads = 2;          ///< I/O threads
-  int worker_threads = 32;  ///< threads that handle messages (each waits for its commit; more in flight, larger group commits)
+  int threads = 2;  ///< I/O threads
+  int worker_threads =
+      32;  ///< threads that handle messages (each waits for its commit; more in flight, larger group commits)
   std::size_t max_message_bytes = 1u << 20;
   double handshake_timeout_s = 10.0;
   double idle_timeout_s = 300.0;  ///< a connection with no traffic (pings included) is dropped

@@ -7,8 +7,8 @@ namespace wikaf::app {
 
 namespace {
 
-constexpr std::size_t kPublicIdBytes = 6;     // 12 hex digits
-constexpr std::size_t kSecretBytes = 32;      // 64 hex digits
+constexpr std::size_t kPublicIdBytes = 6;  // 12 hex digits
+constexpr std::size_t kSecretBytes = 32;   // 64 hex digits
 constexpr std::string_view kKeyPrefix = "wk_";
 constexpr std::string_view kRecordIdPrefix = "k_";
 

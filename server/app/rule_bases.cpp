@@ -39,14 +39,44 @@ bool valid_name(const std::string& name, std::string_view extension) {
 
 /// CLIPS functions an uploaded rule base may not call: they reach files, the shell, stdin or the
 /// environment itself (which the bridge owns).
-constexpr std::array<std::string_view, 38> kForbiddenFunctions = {
-    "system",        "open",         "close",          "remove",          "rename",        "load",
-    "load*",         "load-facts",   "load-instances", "restore-instances", "bload",       "bload-instances",
-    "bsave",         "bsave-instances", "save",        "save-facts",      "save-instances", "batch",
-    "batch*",        "dribble-on",   "dribble-off",    "eval",            "build",         "exit",
-    "clear",         "reset",        "run",            "halt",            "read",          "readline",
-    "get-char",      "read-number",  "printout",       "undefrule",       "undeftemplate", "undeffunction",
-    "set-strategy",  "unwatch"};
+constexpr std::array<std::string_view, 38> kForbiddenFunctions = {"system",
+                                                                  "open",
+                                                                  "close",
+                                                                  "remove",
+                                                                  "rename",
+                                                                  "load",
+                                                                  "load*",
+                                                                  "load-facts",
+                                                                  "load-instances",
+                                                                  "restore-instances",
+                                                                  "bload",
+                                                                  "bload-instances",
+                                                                  "bsave",
+                                                                  "bsave-instances",
+                                                                  "save",
+                                                                  "save-facts",
+                                                                  "save-instances",
+                                                                  "batch",
+                                                                  "batch*",
+                                                                  "dribble-on",
+                                                                  "dribble-off",
+                                                                  "eval",
+                                                                  "build",
+                                                                  "exit",
+                                                                  "clear",
+                                                                  "reset",
+                                                                  "run",
+                                                                  "halt",
+                                                                  "read",
+                                                                  "readline",
+                                                                  "get-char",
+                                                                  "read-number",
+                                                                  "printout",
+                                                                  "undefrule",
+                                                                  "undeftemplate",
+                                                                  "undeffunction",
+                                                                  "set-strategy",
+                                                                  "unwatch"};
 
 bool symbol_char(char c) {
   return !std::isspace(static_cast<unsigned char>(c)) && c != '(' && c != ')' && c != '"' && c != ';' && c != '&' &&
@@ -74,8 +104,8 @@ void scan_calls(const NamedText& file, std::vector<std::string>& problems) {
       std::size_t k = j;
       while (k < t.size() && symbol_char(t[k])) ++k;
       const std::string_view name(t.data() + j, k - j);
-      const bool forbidden = std::find(kForbiddenFunctions.begin(), kForbiddenFunctions.end(), name) !=
-                             kForbiddenFunctions.end();
+      const bool forbidden =
+          std::find(kForbiddenFunctions.begin(), kForbiddenFunctions.end(), name) != kForbiddenFunctions.end();
       if (forbidden) {
         problems.push_back(file.name + ":" + std::to_string(line) + ": the function '" + std::string(name) +
                            "' is not allowed in an uploaded rule base");
@@ -174,10 +204,12 @@ std::vector<std::string> validate_rule_upload(const RuleBaseUpload& upload) {
                          std::string(extension));
       return false;
     }
-    if (!seen.insert(where.substr(0, 5) + item.name).second) problems.push_back(where + ".name: '" + item.name + "' twice");
+    if (!seen.insert(where.substr(0, 5) + item.name).second)
+      problems.push_back(where + ".name: '" + item.name + "' twice");
     if (item.text.size() > kMaxRuleFileBytes)
       problems.push_back(where + ": " + item.name + " is larger than " + std::to_string(kMaxRuleFileBytes) + " bytes");
-    if (item.text.find('\0') != std::string::npos) problems.push_back(where + ": " + item.name + " contains a NUL byte");
+    if (item.text.find('\0') != std::string::npos)
+      problems.push_back(where + ": " + item.name + " contains a NUL byte");
     return true;
   };
   for (std::size_t i = 0; i < upload.files.size() && i < kMaxRuleFiles; ++i)
@@ -231,7 +263,8 @@ std::unique_ptr<RuleBases> RuleBases::open(Storage& storage, const std::string& 
       std::vector<NamedText> up_files;
       if (auto r = storage.rule_base(last[0].version)) decode_named_texts(r->files_json, up_files);
       rb->active_ = ActiveRuleBase{last[0].version, uploaded, last[0], names_of(up_files)};
-      log_event("info", "rules_restored", {LogField::str("version", last[0].version), LogField::str("configured", record.version)});
+      log_event("info", "rules_restored",
+                {LogField::str("version", last[0].version), LogField::str("configured", record.version)});
       return rb;
     }
     log_event("warn", "rules_restore_failed", {LogField::str("version", last[0].version), LogField::str("error", why)});
@@ -285,7 +318,8 @@ std::shared_ptr<const engine::Prefilter> RuleBases::by_version(const std::string
   } else {
 #ifdef WIKAF_HAVE_CLIPS
     std::vector<NamedText> files;
-    if (!decode_named_texts(r->files_json, files)) return error = "rule base " + version + ": stored files unreadable", nullptr;
+    if (!decode_named_texts(r->files_json, files))
+      return error = "rule base " + version + ": stored files unreadable", nullptr;
     RuleDir dir;
     if (!dir.fill(files, {}, error)) return nullptr;
     clips::LoadResult loaded = clips::ClipsPrefilter::load(dir.path());
@@ -337,10 +371,10 @@ RuleCandidateResult RuleBases::check_locked(const RuleBaseUpload& upload,
   r.version = report.version;
   if (!report.ok()) {
     r.status = RuleCandidateResult::Status::failed_check;
-    r.detail = !report.loaded ? "the rule base does not load: " + (report.load_errors.empty() ? std::string("?")
-                                                                                             : report.load_errors.front())
+    r.detail = !report.loaded ? "the rule base does not load: " +
+                                    (report.load_errors.empty() ? std::string("?") : report.load_errors.front())
                : report.failed() > 0 ? std::to_string(report.failed()) + " of " +
-                                            std::to_string(report.scenarios.size()) + " scenario tests failed"
+                                           std::to_string(report.scenarios.size()) + " scenario tests failed"
                : report.scenarios.empty() ? std::string("the rule base has no scenario tests")
                                           : "rule files without scenario tests: " + report.untested_files.front();
     return r;
@@ -378,8 +412,8 @@ RuleCandidateResult RuleBases::activate(const RuleBaseUpload& upload, const std:
   std::vector<NamedText> tests = upload.tests;
   if (tests.empty())
     if (auto rec = storage_->rule_base(active().version)) decode_named_texts(rec->tests_json, tests);
-  RuleBaseRecord record{r.version, "clips", encode_named_texts(upload.files), encode_named_texts(tests),
-                        "upload", key_id, unix_now_s()};
+  RuleBaseRecord record{r.version, "clips",     encode_named_texts(upload.files), encode_named_texts(tests), "upload",
+                        key_id,    unix_now_s()};
   RuleActivationRecord activation;
   activation.version = r.version;
   activation.source = "upload";

@@ -63,12 +63,13 @@ class RuleBases {
 
  private:
   RuleBases() = default;
-  RuleCandidateResult check_locked(const RuleBaseUpload& upload, std::shared_ptr<const engine::Prefilter>* loaded) const;
+  RuleCandidateResult check_locked(const RuleBaseUpload& upload,
+                                   std::shared_ptr<const engine::Prefilter>* loaded) const;
 
   Storage* storage_ = nullptr;
   std::string prefilter_name_;
-  mutable std::mutex mutex_;     ///< guards active_, cache_, firings_
-  std::mutex activate_mutex_;    ///< one activation at a time
+  mutable std::mutex mutex_;   ///< guards active_, cache_, firings_
+  std::mutex activate_mutex_;  ///< one activation at a time
   ActiveRuleBase active_;
   std::map<std::string, std::shared_ptr<const engine::Prefilter>> cache_;
   std::map<std::string, std::map<std::string, std::uint64_t>> firings_;

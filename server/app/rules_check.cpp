@@ -38,8 +38,8 @@ double number(const json& j, const char* key, double fallback) { return optional
 /// not a client's: NAME_rad is refused, as the epoch decoder refuses it).
 std::optional<double> optional_angle(const json& j, const std::string& name) {
   if (j.contains(name + "_rad"))
-    throw std::runtime_error("'" + name + "_rad': a reading's angles come in degrees or gon (" + name + "_deg, " + name +
-                             "_gon), as in the wire format");
+    throw std::runtime_error("'" + name + "_rad': a reading's angles come in degrees or gon (" + name + "_deg, " +
+                             name + "_gon), as in the wire format");
   if (auto v = optional_number(j, (name + "_gon").c_str())) return engine::gon_to_rad(*v);
   if (auto v = optional_number(j, (name + "_deg").c_str())) return engine::deg_to_rad(*v);
   return std::nullopt;
@@ -193,7 +193,8 @@ std::vector<std::string> check_expectations(const json& expect, const engine::Pr
     if (auto v = optional_number(e, "sigma_max"); v && !(d.sigma <= *v))
       failures.push_back(reading + ": expected sigma <= " + std::to_string(*v) + ", got " + std::to_string(d.sigma));
   };
-  const auto check_slots = [&](const char* sensor, const std::array<engine::ReadingDecision, engine::kSensorSlots>& ds) {
+  const auto check_slots = [&](const char* sensor,
+                               const std::array<engine::ReadingDecision, engine::kSensorSlots>& ds) {
     auto it = expect.find(sensor);
     if (it == expect.end()) return;
     for (const auto& [key, e] : it->items()) {
@@ -211,15 +212,18 @@ std::vector<std::string> check_expectations(const json& expect, const engine::Pr
   if (auto it = expect.find("steps"); it != expect.end()) check_decision("steps", *it, out.steps);
   if (auto it = expect.find("situation"); it != expect.end()) {
     const json& s = *it;
-    if (auto c = s.find("gnss_class"); c != s.end() && c->get<std::string>() != engine::to_string(out.situation.gnss_class))
+    if (auto c = s.find("gnss_class");
+        c != s.end() && c->get<std::string>() != engine::to_string(out.situation.gnss_class))
       failures.push_back("situation: expected GNSS class " + c->get<std::string>() + ", got " +
                          engine::to_string(out.situation.gnss_class));
     if (auto m = s.find("magnetic_disturbance"); m != s.end() && m->get<bool>() != out.situation.magnetic_disturbance)
-      failures.push_back(std::string("situation: expected magnetic_disturbance ") + (m->get<bool>() ? "true" : "false"));
+      failures.push_back(std::string("situation: expected magnetic_disturbance ") +
+                         (m->get<bool>() ? "true" : "false"));
     if (auto m = s.find("standstill"); m != s.end() && m->get<bool>() != out.situation.standstill)
       failures.push_back(std::string("situation: expected standstill ") + (m->get<bool>() ? "true" : "false"));
     if (auto g = s.find("gait"); g != s.end() && g->get<std::string>() != engine::to_string(out.situation.gait))
-      failures.push_back("situation: expected gait " + g->get<std::string>() + ", got " + engine::to_string(out.situation.gait));
+      failures.push_back("situation: expected gait " + g->get<std::string>() + ", got " +
+                         engine::to_string(out.situation.gait));
   }
   const auto has_flag = [&out](const std::string& code) {
     return std::find(out.flags.begin(), out.flags.end(), code) != out.flags.end();
@@ -235,7 +239,8 @@ std::vector<std::string> check_expectations(const json& expect, const engine::Pr
       if (!want.count(f)) failures.push_back("unexpected flag " + f);
   }
   for (const json& f : expect.value("reasons", json::array()))
-    if (!has_reason("", f.get<std::string>())) failures.push_back("expected a reason with code " + f.get<std::string>());
+    if (!has_reason("", f.get<std::string>()))
+      failures.push_back("expected a reason with code " + f.get<std::string>());
   if (expect.value("no_empty_texts", true)) {
     for (const engine::Reason& r : out.reasons)
       if (r.text.empty()) failures.push_back("the reason " + r.code + " (rule " + r.rule + ") has no text");
@@ -244,13 +249,15 @@ std::vector<std::string> check_expectations(const json& expect, const engine::Pr
     std::string got = "got flags [";
     for (std::size_t i = 0; i < out.flags.size(); ++i) got += (i ? ", " : "") + out.flags[i];
     got += "]";
-    for (const engine::Reason& r : out.reasons) got += "\n      " + r.reading + " " + r.code + " (" + r.rule + "): " + r.text;
+    for (const engine::Reason& r : out.reasons)
+      got += "\n      " + r.reading + " " + r.code + " (" + r.rule + "): " + r.text;
     failures.push_back(got);
   }
   return failures;
 }
 
-std::vector<ScenarioResult> run_scenario_file(const std::filesystem::path& file, const PrefilterForProfile& prefilter_for) {
+std::vector<ScenarioResult> run_scenario_file(const std::filesystem::path& file,
+                                              const PrefilterForProfile& prefilter_for) {
   std::vector<ScenarioResult> results;
   json doc;
   try {
@@ -301,12 +308,11 @@ std::vector<ScenarioResult> run_scenario_file(const std::filesystem::path& file,
 }
 
 std::size_t RuleCheckReport::passed() const {
-  return static_cast<std::size_t>(std::count_if(scenarios.begin(), scenarios.end(), [](const auto& s) { return s.passed; }));
+  return static_cast<std::size_t>(
+      std::count_if(scenarios.begin(), scenarios.end(), [](const auto& s) { return s.passed; }));
 }
 std::size_t RuleCheckReport::failed() const { return scenarios.size() - passed(); }
-bool RuleCheckReport::ok() const {
-  return loaded && !scenarios.empty() && failed() == 0 && untested_files.empty();
-}
+bool RuleCheckReport::ok() const { return loaded && !scenarios.empty() && failed() == 0 && untested_files.empty(); }
 
 std::string RuleCheckReport::to_text(bool verbose) const {
   std::ostringstream o;
@@ -342,12 +348,11 @@ std::string RuleCheckReport::to_json() const {
   const std::string prefix = dir.string() + "/";
   for (std::string& e : errors)
     for (std::size_t at; !dir.empty() && (at = e.find(prefix)) != std::string::npos;) e.erase(at, prefix.size());
-  const nlohmann::json j = {{"loaded", loaded},       {"ok", ok()},
-                            {"version", version},     {"files", files},
+  const nlohmann::json j = {{"loaded", loaded},      {"ok", ok()},
+                            {"version", version},    {"files", files},
                             {"load_errors", errors}, {"untested_files", untested_files},
-                            {"warnings", warnings},
-                            {"passed", passed()},     {"failed", failed()},
-                            {"scenarios", scenarios_json}};
+                            {"warnings", warnings},  {"passed", passed()},
+                            {"failed", failed()},    {"scenarios", scenarios_json}};
   return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
@@ -414,7 +419,8 @@ RuleCheckReport check_rule_base(const std::filesystem::path& dir, const RuleChec
       clips::ClipsOptions o;
       o.profile = profile;
       clips::LoadResult r = clips::ClipsPrefilter::load(dir, o);
-      if (!r.ok()) throw std::runtime_error("the rule base does not load for profile " + profile + ": " + r.error_text());
+      if (!r.ok())
+        throw std::runtime_error("the rule base does not load for profile " + profile + ": " + r.error_text());
       it = by_profile.emplace(profile, r.prefilter).first;
     }
     return *it->second;

@@ -37,8 +37,8 @@ ScenarioInput parse_scenario_input(const nlohmann::json& scenario);
 std::vector<std::string> check_expectations(const nlohmann::json& expect, const engine::PrefilterOutput& out);
 
 struct ScenarioResult {
-  std::string file;   ///< the scenario file
-  std::string name;   ///< the scenario's name
+  std::string file;  ///< the scenario file
+  std::string name;  ///< the scenario's name
   bool passed = false;
   std::vector<std::string> failures;
   std::vector<std::string> explanation;  ///< the prefilter's flags and reasons, one per line
@@ -54,11 +54,11 @@ std::vector<ScenarioResult> run_scenario_file(const std::filesystem::path& file,
 struct RuleCheckReport {
   std::filesystem::path dir;
   bool loaded = false;
-  std::string version;                       ///< content hash of the rule base
-  std::vector<std::string> files;            ///< .clp files in load order
-  std::vector<std::string> load_errors;      ///< "file:line: message"
+  std::string version;                   ///< content hash of the rule base
+  std::vector<std::string> files;        ///< .clp files in load order
+  std::vector<std::string> load_errors;  ///< "file:line: message"
   std::vector<ScenarioResult> scenarios;
-  std::vector<std::string> untested_files;   ///< .clp files no scenario file names in "rule_file"
+  std::vector<std::string> untested_files;  ///< .clp files no scenario file names in "rule_file"
   /// Not errors (ok() ignores them): e.g. a slot of an input template that the bridge does not
   /// fill and no rule's action sets, so a rule reading it sees only its default (a misspelt name?).
   std::vector<std::string> warnings;

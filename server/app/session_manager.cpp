@@ -25,12 +25,12 @@ struct SessionManager::Live {
   explicit Live(std::string user) : owner(std::move(user)) {}
   const std::string owner;  ///< record.user, readable without the mutex
   std::mutex mutex;
-  SessionRecord record;   ///< progress as committed
+  SessionRecord record;  ///< progress as committed
   SessionSetup setup;
   std::unique_ptr<engine::Session> engine;
-  std::string rule_version;      ///< the rule base judging this session's epochs
+  std::string rule_version;         ///< the rule base judging this session's epochs
   bool rule_switch_stored = false;  ///< whether that choice is stored (at least one switch row)
-  double last_activity_s = 0.0;  ///< steady clock
+  double last_activity_s = 0.0;     ///< steady clock
   bool closed = false;
 };
 
@@ -43,7 +43,8 @@ bool session_options_from(const SessionRecord& record, SessionSetup& setup, engi
   if (!parse_motion_model(record.motion_model, options.motion_model, error)) return false;
   // The device profile's stochastic model: the paper's instruments, or a handheld phone (the same
   // options as `wikaf eval LOG --profile phone`).
-  if (setup.device_profile == "phone") options = engine::session_options_for(engine::DeviceProfile::phone, options.motion_model);
+  if (setup.device_profile == "phone")
+    options = engine::session_options_for(engine::DeviceProfile::phone, options.motion_model);
   options.origin = setup.origin;
   if (setup.building) {  // the building as it stood when the session was opened (its snapshot)
     options.floor.levels = setup.building->levels;
@@ -256,7 +257,9 @@ bool plan_batch(Storage& storage, const std::string& session_id, const SessionRe
   std::optional<double> last_t = record.last_t_s;
   for (std::size_t i = 0; i < epochs.size(); ++i) {
     const engine::Epoch& e = epochs[i].epoch;
-    const auto where = [&] { return "epoch " + std::to_string(i) + (e.seq >= 0 ? " (seq " + std::to_string(e.seq) + ")" : ""); };
+    const auto where = [&] {
+      return "epoch " + std::to_string(i) + (e.seq >= 0 ? " (seq " + std::to_string(e.seq) + ")" : "");
+    };
     if (e.seq >= 0 && e.seq <= last_seq) {
       if (plan.new_by_seq.count(e.seq)) continue;  // repeated within the batch: answered with the first
       auto rec = storage.epoch_by_seq(session_id, e.seq);
@@ -307,7 +310,8 @@ void answer_in_order(const std::vector<EpochInput>& epochs, const BatchPlan& pla
 
 }  // namespace
 
-SubmitResult SessionManager::submit(const std::string& session_id, const std::vector<EpochInput>& epochs, bool explain) {
+SubmitResult SessionManager::submit(const std::string& session_id, const std::vector<EpochInput>& epochs,
+                                    bool explain) {
   SubmitResult res;
   auto live = find(session_id);
   if (!live) {
@@ -337,7 +341,8 @@ SubmitResult SessionManager::submit(const std::string& session_id, const std::ve
   return res;
 }
 
-bool SessionManager::process_new_epochs(Live& live, const std::string& session_id, const std::vector<EpochInput>& epochs,
+bool SessionManager::process_new_epochs(Live& live, const std::string& session_id,
+                                        const std::vector<EpochInput>& epochs,
                                         const std::vector<std::optional<std::string>>& stored_answer, bool explain,
                                         std::vector<std::string>& fresh, std::vector<std::string>& plain,
                                         SubmitResult& res) {

@@ -49,8 +49,8 @@ struct SubmitResult {
 };
 
 struct SessionManagerOptions {
-  double idle_timeout_s = 3600.0;   ///< open sessions with no activity for this long are closed
-  double reap_interval_s = 1.0;     ///< how often idle sessions are looked for
+  double idle_timeout_s = 3600.0;  ///< open sessions with no activity for this long are closed
+  double reap_interval_s = 1.0;    ///< how often idle sessions are looked for
 };
 
 class SessionManager {
@@ -96,8 +96,7 @@ class SessionManager {
   /// stored switches; epochs before the first switch use the active rule base).
   /// The stored switches go to `switches` when given.
   bool replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
-                     std::string& error,
-                     const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
+                     std::string& error, const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
                      std::vector<RuleSwitchRecord>* switches = nullptr) const;
   void reaper_loop();
   /// Runs a batch's new epochs (those without a stored answer) on a copy of the session's engine

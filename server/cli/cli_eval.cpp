@@ -19,7 +19,8 @@ namespace {
 
 void print_table(const engine::Scenario& sc, const std::vector<engine::ScenarioEvaluation>& evs) {
   std::printf("%-24s %-10s %7s %7s %7s", "section", "GNSS", "paper", "raw A", "ideal");
-  for (const auto& e : evs) std::printf("  %11s %9s", (std::string(engine::to_string(e.model)) + " live").c_str(), "smoothed");
+  for (const auto& e : evs)
+    std::printf("  %11s %9s", (std::string(engine::to_string(e.model)) + " live").c_str(), "smoothed");
   std::printf("\n");
   for (size_t s = 0; s < sc.sections.size(); ++s) {
     std::printf("%-24s %-10s %5.2f m", sc.sections[s].name.c_str(), sc.sections[s].paper_gnss.c_str(),
@@ -38,21 +39,23 @@ void print_table(const engine::Scenario& sc, const std::vector<engine::ScenarioE
   for (const auto& e : evs) std::printf("  %9.2f m %7.2f m", e.walk_rms_m, e.walk_smoothed_rms_m);
   std::printf("\n\n");
   for (const auto& e : evs) {
-    std::printf("%-8s prefilter %-12s NEES avg %.2f (95 %% band %.2f..%.2f, %.0f %% of epochs inside); mean 1-sigma %.2f m; "
-                "resets %d\n",
-                engine::to_string(e.model), e.prefilter.c_str(), e.anees, e.nees_band_low, e.nees_band_high,
-                100.0 * e.fraction_epochs_in_band, e.mean_sigma_m, e.resets);
+    std::printf(
+        "%-8s prefilter %-12s NEES avg %.2f (95 %% band %.2f..%.2f, %.0f %% of epochs inside); mean 1-sigma %.2f m; "
+        "resets %d\n",
+        engine::to_string(e.model), e.prefilter.c_str(), e.anees, e.nees_band_low, e.nees_band_high,
+        100.0 * e.fraction_epochs_in_band, e.mean_sigma_m, e.resets);
     std::printf("%-8s corners: max cross-track error within 20 m after each turn: mean %.2f m, worst %.2f m\n",
                 engine::to_string(e.model), e.corner_cross_track_mean_m, e.corner_cross_track_max_m);
     auto pct = [](long a, long b) { return b ? 100.0 * a / b : NAN; };
-    std::printf("%-8s GNSS jumps >= 15 m caught %ld/%ld (%.1f %%), clean fixes rejected %ld/%ld (%.2f %%), "
-                "down-weighted %.2f %%; compass disturbances >= 15 gon caught %ld/%ld (%.1f %%), clean readings "
-                "rejected %.2f %%, down-weighted %.2f %%\n",
-                engine::to_string(e.model), e.gnss.outliers_caught, e.gnss.outliers, pct(e.gnss.outliers_caught, e.gnss.outliers),
-                e.gnss.clean_rejected, e.gnss.clean, pct(e.gnss.clean_rejected, e.gnss.clean),
-                pct(e.gnss.clean_downweighted, e.gnss.clean), e.compass.outliers_caught, e.compass.outliers,
-                pct(e.compass.outliers_caught, e.compass.outliers), pct(e.compass.clean_rejected, e.compass.clean),
-                pct(e.compass.clean_downweighted, e.compass.clean));
+    std::printf(
+        "%-8s GNSS jumps >= 15 m caught %ld/%ld (%.1f %%), clean fixes rejected %ld/%ld (%.2f %%), "
+        "down-weighted %.2f %%; compass disturbances >= 15 gon caught %ld/%ld (%.1f %%), clean readings "
+        "rejected %.2f %%, down-weighted %.2f %%\n",
+        engine::to_string(e.model), e.gnss.outliers_caught, e.gnss.outliers,
+        pct(e.gnss.outliers_caught, e.gnss.outliers), e.gnss.clean_rejected, e.gnss.clean,
+        pct(e.gnss.clean_rejected, e.gnss.clean), pct(e.gnss.clean_downweighted, e.gnss.clean),
+        e.compass.outliers_caught, e.compass.outliers, pct(e.compass.outliers_caught, e.compass.outliers),
+        pct(e.compass.clean_rejected, e.compass.clean), pct(e.compass.clean_downweighted, e.compass.clean));
   }
 }
 
@@ -192,7 +195,8 @@ int cmd_eval(int argc, char** argv) {
   }
   std::vector<engine::MotionModelKind> models;
   const std::string m = a.model.empty() ? "both" : a.model;
-  if (m == "both") models = {engine::MotionModelKind::circular, engine::MotionModelKind::causal};
+  if (m == "both")
+    models = {engine::MotionModelKind::circular, engine::MotionModelKind::causal};
   else {
     engine::MotionModelKind k;
     if (!parse_motion_model(m, k, error)) {

@@ -7,11 +7,11 @@
 namespace wikaf::app {
 
 struct EvalArguments {
-  std::vector<std::string> logs;           ///< LOG...; empty = simulated scenarios
+  std::vector<std::string> logs;  ///< LOG...; empty = simulated scenarios
   std::string scenario, model, prefilter, compare_prefilter, rules, out_dir = ".", rate_hz, report, profile;
   long long seeds = 20, first_seed = 1;
   bool help_logs = false, no_outliers = false, no_disturbances = false, drop_satless = false;
-  bool compare_given = false;              ///< --compare-prefilter was given
+  bool compare_given = false;                ///< --compare-prefilter was given
   std::vector<std::string> simulation_only;  ///< the options given that are for simulated walks, e.g. "seeds"
   std::string help;                          ///< the options with their defaults, as --help prints them
 };

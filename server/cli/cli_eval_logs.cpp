@@ -44,8 +44,7 @@ void print_row(const char* walk, const char* method, const import::ScoreSummary&
 }
 
 void print_header() {
-  std::printf("%-26s %-16s %3s %8s %8s %8s %9s\n", "walk", "method", "n", "score m", "median m", "rms m",
-              "floor hit");
+  std::printf("%-26s %-16s %3s %8s %8s %8s %9s\n", "walk", "method", "n", "score m", "median m", "rms m", "floor hit");
 }
 
 std::string short_name(const std::string& name) {
@@ -102,7 +101,8 @@ std::vector<LogEvalResult> evaluate_logs(const std::vector<std::string>& logs, c
       failed = true;
       continue;
     }
-    for (const auto& [suffix, rows] : {std::pair{".estimates.csv", &r->live}, std::pair{".smoothed.csv", &r->smoothed}}) {
+    for (const auto& [suffix, rows] :
+         {std::pair{".estimates.csv", &r->live}, std::pair{".smoothed.csv", &r->smoothed}}) {
       if (!write_track_csv(out_dir / (r->name + suffix), *rows, error)) {
         std::fprintf(stderr, "wikaf eval: %s\n", error.c_str());
         failed = true;
@@ -128,7 +128,8 @@ PooledScores print_scores(const std::vector<LogEvalResult>& results, const LogEv
   std::printf("wikaf eval: %zu recorded walk(s); model %s, prefilter %s, device profile %s, %.3g Hz epochs\n",
               results.size(), engine::to_string(opt.motion_model), prefilter.name().c_str(),
               engine::to_string(opt.profile), opt.epoch_rate_hz);
-  std::printf("score = 75th percentile of (horizontal error + 15 m x |floor error|) at the landmarks after the first\n\n");
+  std::printf(
+      "score = 75th percentile of (horizontal error + 15 m x |floor error|) at the landmarks after the first\n\n");
   print_header();
   std::vector<import::WalkScore> live, smoothed, gnss, pdr;
   for (const LogEvalResult& r : results) {
@@ -150,8 +151,8 @@ PooledScores print_scores(const std::vector<LogEvalResult>& results, const LogEv
   std::printf("\n");
   for (const LogEvalResult& r : results) {
     std::printf("%-26s %s %s, %zu epochs, GNSS fixes used %zu/%zu, filter resets %d, floor changes %d\n",
-                short_name(r.name).c_str(), r.phone.manufacturer.c_str(), r.phone.model.c_str(), r.epochs,
-                r.fixes_used, r.fixes_offered, r.resets, r.floor_transitions);
+                short_name(r.name).c_str(), r.phone.manufacturer.c_str(), r.phone.model.c_str(), r.epochs, r.fixes_used,
+                r.fixes_offered, r.resets, r.floor_transitions);
   }
   std::printf("\n%s\n", ipin2023_citation());
   return p;
@@ -165,8 +166,8 @@ bool write_report(const std::filesystem::path& report_path, const std::vector<Lo
   for (const LogEvalResult& r : results) {
     import::WalkReport w;
     w.name = r.name;
-    w.subtitle = r.phone.manufacturer + " " + r.phone.model + ", " + std::to_string(r.epochs) + " epochs, GNSS fixes used " +
-                 std::to_string(r.fixes_used) + "/" + std::to_string(r.fixes_offered);
+    w.subtitle = r.phone.manufacturer + " " + r.phone.model + ", " + std::to_string(r.epochs) +
+                 " epochs, GNSS fixes used " + std::to_string(r.fixes_used) + "/" + std::to_string(r.fixes_offered);
     w.landmarks = r.landmarks;
     w.gnss = r.gnss;
     w.gnss_rejected = r.gnss_rejected;
@@ -187,7 +188,9 @@ bool write_report(const std::filesystem::path& report_path, const std::vector<Lo
              ". Score: 75th percentile of horizontal error + 15 m x floor error at the landmarks after the first "
              "(the first landmark is the given start).";
   ro.citation = ipin2023_citation();
-  ro.pooled = {{"live filter", pooled.live}, {"RTS smoothed", pooled.smoothed}, {"raw GNSS", pooled.gnss},
+  ro.pooled = {{"live filter", pooled.live},
+               {"RTS smoothed", pooled.smoothed},
+               {"raw GNSS", pooled.gnss},
                {"steps + heading", pooled.pdr}};
   return import::write_html_report(report_path, walks, ro, &error);
 }

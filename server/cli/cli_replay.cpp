@@ -69,8 +69,8 @@ class Progress {
     if (tty_) {
       const int width = 30, filled = total_ ? static_cast<int>(width * done / total_) : width;
       std::fprintf(stderr, "\r%-16s [%s%s] %3d %% %zu/%zu epochs", name_.c_str(), std::string(filled, '#').c_str(),
-                   std::string(width - filled, ' ').c_str(), total_ ? static_cast<int>(100 * done / total_) : 100,
-                   done, total_);
+                   std::string(width - filled, ' ').c_str(), total_ ? static_cast<int>(100 * done / total_) : 100, done,
+                   total_);
       if (done == total_) std::fputc('\n', stderr);
     } else if (tenth != last_tenth_) {
       std::fprintf(stderr, "%s: %zu/%zu epochs\n", name_.c_str(), done, total_);
@@ -141,7 +141,8 @@ std::optional<std::vector<std::string>> send_epochs(const ReplayOptions& o, cons
         std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.001, retry_after_s(reply))));
         if (!ws.send(epochs[i], error) || !ws.receive(reply, 30.0, error)) return std::nullopt;
       }
-      if (json_string_member(reply, "type") != "estimate") return error = "epoch " + std::to_string(i) + ": " + reply, std::nullopt;
+      if (json_string_member(reply, "type") != "estimate")
+        return error = "epoch " + std::to_string(i) + ": " + reply, std::nullopt;
       out.push_back(json_member(reply, "estimate"));
       progress.update(out.size());
     }
@@ -161,7 +162,9 @@ std::optional<std::vector<std::string>> send_epochs(const ReplayOptions& o, cons
       std::this_thread::sleep_for(std::chrono::duration<double>(wait_s));
       r = call(o, "POST", path, body);  // a resent batch is answered again, not processed twice
     }
-    if (r.status != 200) return error = "POST " + path + ": " + (r.status ? std::to_string(r.status) + " " + r.body : r.error), std::nullopt;
+    if (r.status != 200)
+      return error = "POST " + path + ": " + (r.status ? std::to_string(r.status) + " " + r.body : r.error),
+             std::nullopt;
     std::vector<std::string> items;
     if (auto e = split_estimate_batch(r.body, items); e || items.size() != to - from)
       return error = "POST " + path + ": the answer does not hold one estimate per epoch", std::nullopt;

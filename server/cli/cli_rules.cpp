@@ -85,8 +85,9 @@ int compare_with(const std::string& candidate_dir, const std::string& against, c
   }
   std::printf("\nside by side: current %s, candidate %s (%s model)\n", current->name().c_str(),
               candidate->name().c_str(), engine::to_string(options.motion_model));
-  std::fputs(comparison_text(compare_rule_bases(*current, *candidate, walks, options, static_cast<std::size_t>(list))).c_str(),
-             stdout);
+  std::fputs(
+      comparison_text(compare_rule_bases(*current, *candidate, walks, options, static_cast<std::size_t>(list))).c_str(),
+      stdout);
   return 0;
 }
 

@@ -80,7 +80,7 @@ int cmd_serve(int argc, char** argv) {
   if (const auto status = parse_arguments(app, argc, argv)) return *status;
   if (exit_with_parent) {
     const pid_t parent = getppid();
-    prctl(PR_SET_PDEATHSIG, SIGTERM);  // a clean stop when the parent goes...
+    prctl(PR_SET_PDEATHSIG, SIGTERM);   // a clean stop when the parent goes...
     if (getppid() != parent) return 1;  // ...including before this line
   }
   ServiceConfig config;

@@ -18,10 +18,11 @@
 namespace wikaf::app {
 
 int cmd_simulate(int argc, char** argv) {
-  CLI::App app{"Simulates a walk of the scenario. Without --estimate: writes one JSON line per epoch,\n"
-               "{\"epoch\": {...}, \"truth\": {...}}, to --out or stdout. With --estimate: runs the engine on\n"
-               "the walk and prints one line per estimate and a summary.",
-               "wikaf simulate"};
+  CLI::App app{
+      "Simulates a walk of the scenario. Without --estimate: writes one JSON line per epoch,\n"
+      "{\"epoch\": {...}, \"truth\": {...}}, to --out or stdout. With --estimate: runs the engine on\n"
+      "the walk and prints one line per estimate and a summary.",
+      "wikaf simulate"};
   configure_parser(app);
   std::string scenario_path = default_scenario_path(), out_path, model = "causal",
               prefilter_name = default_prefilter_name(), rules_dir;
@@ -57,7 +58,8 @@ int cmd_simulate(int argc, char** argv) {
     out = &file;
   }
   if (!estimate) {
-    for (const auto& se : walk) *out << "{\"epoch\":" << encode_epoch(se.epoch) << ",\"truth\":" << encode_truth(se.truth) << "}\n";
+    for (const auto& se : walk)
+      *out << "{\"epoch\":" << encode_epoch(se.epoch) << ",\"truth\":" << encode_truth(se.truth) << "}\n";
     std::fprintf(stderr, "wikaf simulate: %s seed %lld: %zu epochs, %.0f m\n", scenario.name.c_str(), seed, walk.size(),
                  engine::route_length_m(scenario));
     return 0;
@@ -99,8 +101,8 @@ int cmd_simulate(int argc, char** argv) {
   std::fprintf(stderr,
                "summary: %s seed %lld, model %s, prefilter %s: %zu epochs, %d estimates, r.m.s. error %.2f m, "
                "%d epochs dead reckoning, %d filter resets\n",
-               scenario.name.c_str(), seed, engine::to_string(sopt.motion_model), prefilter->name().c_str(), walk.size(),
-               n, n ? std::sqrt(sum2 / n) : NAN, dr, session.resets());
+               scenario.name.c_str(), seed, engine::to_string(sopt.motion_model), prefilter->name().c_str(),
+               walk.size(), n, n ? std::sqrt(sum2 / n) : NAN, dr, session.resets());
   return 0;
 }
 

@@ -60,7 +60,8 @@ bool int_in(const json& v, int lo, int hi, int& out) {
 }
 
 /// Refuses a member of the object that is not among known; at is the object's path ("origin.").
-std::optional<DecodeError> only_members(const json& j, const std::string& at, std::initializer_list<const char*> known) {
+std::optional<DecodeError> only_members(const json& j, const std::string& at,
+                                        std::initializer_list<const char*> known) {
   validation::Checker c;
   validation::Where w;
   w.prefix = at;
@@ -133,7 +134,8 @@ json engine_characteristic_json(const engine::Characteristic& c) {
 }
 
 bool engine_characteristic_from(const json& j, engine::Characteristic& c) {
-  if (!j.is_object() || !j.contains("model") || !j["model"].is_string() || !model_from(j["model"], c.model)) return false;
+  if (!j.is_object() || !j.contains("model") || !j["model"].is_string() || !model_from(j["model"], c.model))
+    return false;
   if (!j.contains("coefficients") || !vector3_from(j["coefficients"], c.coefficients)) return false;
   if (j.contains("covariance") && !matrix3_from(j["covariance"], c.covariance)) return false;
   if (j.contains("t_values") && !vector3_from(j["t_values"], c.t_values)) return false;
@@ -195,7 +197,8 @@ json characteristic_json(const CharacteristicRecord& r, const std::string* campa
 json setup_json(const SessionSetup& s) {
   json j = {{"device_profile", s.device_profile}, {"motion_model", s.motion_model}};
   if (!s.user.empty()) j["user"] = s.user;
-  if (s.origin) j["origin"] = {{"lat_deg", s.origin->lat_deg}, {"lon_deg", s.origin->lon_deg}, {"height_m", s.origin->height_m}};
+  if (s.origin)
+    j["origin"] = {{"lat_deg", s.origin->lat_deg}, {"lon_deg", s.origin->lon_deg}, {"height_m", s.origin->height_m}};
   if (s.anchor) {
     j["anchor"] = {{"lat_deg", s.anchor->lat_deg}, {"lon_deg", s.anchor->lon_deg}, {"sigma_m", s.anchor->sigma_m}};
     if (s.anchor->floor) j["anchor"]["floor"] = *s.anchor->floor;
@@ -250,8 +253,9 @@ std::optional<DecodeError> decode_session_setup(const std::string& text, Session
   const json j = json::parse(text, nullptr, false);
   if (j.is_discarded()) return DecodeError{"", "not valid JSON", false};
   if (!j.is_object()) return DecodeError{"", "must be a JSON object", false};
-  if (auto e = only_members(j, "", {"user", "device_profile", "motion_model", "origin", "anchor", "t0_unix_s",
-                                   "building_id", "building"}))
+  if (auto e = only_members(
+          j, "",
+          {"user", "device_profile", "motion_model", "origin", "anchor", "t0_unix_s", "building_id", "building"}))
     return e;
   if (j.contains("user")) {
     if (!j["user"].is_string()) return DecodeError{"user", "must be a string", false};
@@ -278,7 +282,8 @@ std::optional<DecodeError> decode_session_setup(const std::string& text, Session
     const json& o = j["origin"];
     if (!o.is_object()) return DecodeError{"origin", "must be an object", false};
     if (auto e = only_members(o, "origin.", {"lat_deg", "lon_deg", "height_m"})) return e;
-    if (!o.contains("lat_deg") || !o.contains("lon_deg")) return DecodeError{"origin", "needs lat_deg and lon_deg", false};
+    if (!o.contains("lat_deg") || !o.contains("lon_deg"))
+      return DecodeError{"origin", "needs lat_deg and lon_deg", false};
     engine::GeoPoint g;
     if (auto e = number_in(o, "lat_deg", "origin.", -90, 90, g.lat_deg)) return e;
     if (auto e = number_in(o, "lon_deg", "origin.", -180, 180, g.lon_deg)) return e;
@@ -290,7 +295,8 @@ std::optional<DecodeError> decode_session_setup(const std::string& text, Session
     const json& o = j["anchor"];
     if (!o.is_object()) return DecodeError{"anchor", "must be an object", false};
     if (auto e = only_members(o, "anchor.", {"lat_deg", "lon_deg", "floor", "sigma_m"})) return e;
-    if (!o.contains("lat_deg") || !o.contains("lon_deg")) return DecodeError{"anchor", "needs lat_deg and lon_deg", false};
+    if (!o.contains("lat_deg") || !o.contains("lon_deg"))
+      return DecodeError{"anchor", "needs lat_deg and lon_deg", false};
     engine::Anchor a;
     if (auto e = number_in(o, "lat_deg", "anchor.", -90, 90, a.lat_deg)) return e;
     if (auto e = number_in(o, "lon_deg", "anchor.", -180, 180, a.lon_deg)) return e;
@@ -312,31 +318,32 @@ std::optional<DecodeError> decode_session_setup(const std::string& text, Session
   if (j.contains("building_id")) {
     if (!j["building_id"].is_string()) return DecodeError{"building_id", "must be a string", false};
     s.building_id = j["building_id"].get<std::string>();
-    if (s.building_id.empty() || s.building_id.size() > 64) return DecodeError{"building_id", "must have 1..64 characters", true};
+    if (s.building_id.empty() || s.building_id.size() > 64)
+      return DecodeError{"building_id", "must have 1..64 characters", true};
   }
   if (j.contains("building")) try {  // the server's snapshot (stored setups only; refused at open)
-    const json& b = j["building"];
-    if (!b.is_object() || !b.contains("levels") || !b["levels"].is_array())
-      return DecodeError{"building", "must be an object with levels", false};
-    BuildingSnapshot snap;
-    snap.default_floor_height_m = b.value("default_floor_height_m", 3.0);
-    for (const json& l : b["levels"]) {
-      if (!l.is_object() || !l.contains("ordinal") || !l["ordinal"].is_number_integer() || !l.contains("height_m") ||
-          !l["height_m"].is_number())
-        return DecodeError{"building.levels", "each needs an integer ordinal and a height_m", false};
-      snap.levels.push_back(engine::LevelHeight{l["ordinal"].get<int>(), l["height_m"].get<double>()});
+      const json& b = j["building"];
+      if (!b.is_object() || !b.contains("levels") || !b["levels"].is_array())
+        return DecodeError{"building", "must be an object with levels", false};
+      BuildingSnapshot snap;
+      snap.default_floor_height_m = b.value("default_floor_height_m", 3.0);
+      for (const json& l : b["levels"]) {
+        if (!l.is_object() || !l.contains("ordinal") || !l["ordinal"].is_number_integer() || !l.contains("height_m") ||
+            !l["height_m"].is_number())
+          return DecodeError{"building.levels", "each needs an integer ordinal and a height_m", false};
+        snap.levels.push_back(engine::LevelHeight{l["ordinal"].get<int>(), l["height_m"].get<double>()});
+      }
+      if (b.contains("characteristic")) {
+        engine::Characteristic c;
+        if (!engine_characteristic_from(b["characteristic"], c))
+          return DecodeError{"building.characteristic", "not a characteristic", false};
+        snap.characteristic = c;
+        snap.characteristic_id = b["characteristic"].value("id", "");
+      }
+      s.building = snap;
+    } catch (const json::exception&) {
+      return DecodeError{"building", "not a building snapshot", false};
     }
-    if (b.contains("characteristic")) {
-      engine::Characteristic c;
-      if (!engine_characteristic_from(b["characteristic"], c))
-        return DecodeError{"building.characteristic", "not a characteristic", false};
-      snap.characteristic = c;
-      snap.characteristic_id = b["characteristic"].value("id", "");
-    }
-    s.building = snap;
-  } catch (const json::exception&) {
-    return DecodeError{"building", "not a building snapshot", false};
-  }
   return std::nullopt;
 }
 
@@ -364,7 +371,8 @@ std::optional<DecodeError> decode_building_request(const std::string& text, Buil
         return DecodeError{at + "ordinal", "is required (an integer)", false};
       if (!l.contains("height_m")) return DecodeError{at + "height_m", "is required (a number)", false};
       LevelRecord r;
-      if (!int_in(l["ordinal"], -20, 200, r.ordinal)) return DecodeError{at + "ordinal", "must be within [-20, 200]", true};
+      if (!int_in(l["ordinal"], -20, 200, r.ordinal))
+        return DecodeError{at + "ordinal", "must be within [-20, 200]", true};
       if (auto e = number_in(l, "height_m", at, -1000, 2000, r.height_m)) return e;
       if (l.contains("name")) {
         if (!l["name"].is_string()) return DecodeError{at + "name", "must be a string", false};
@@ -389,8 +397,8 @@ std::string encode_building(const BuildingRecord& b, const std::optional<Charact
                             const std::map<std::string, std::string>& campaigns) {
   json j = building_json(b);
   const auto campaign = active ? campaigns.find(active->campaign_id) : campaigns.end();
-  j["characteristic"] = active ? characteristic_json(*active, campaign != campaigns.end() ? &campaign->second : nullptr)
-                               : json(nullptr);
+  j["characteristic"] =
+      active ? characteristic_json(*active, campaign != campaigns.end() ? &campaign->second : nullptr) : json(nullptr);
   return j.dump();
 }
 
@@ -564,12 +572,16 @@ std::string strip_explanation(const std::string& estimate_json) {
   for (std::size_t i = 0; i < s.size(); ++i) {
     const char c = s[i];
     if (in_string) {
-      if (c == '\\') ++i;
-      else if (c == '"') in_string = false;
+      if (c == '\\')
+        ++i;
+      else if (c == '"')
+        in_string = false;
       continue;
     }
-    if (c == '{' || c == '[') ++depth;
-    else if (c == '}' || c == ']') --depth;
+    if (c == '{' || c == '[')
+      ++depth;
+    else if (c == '}' || c == ']')
+      --depth;
     else if (c == '"') {
       if (depth == 1 && (s[i - 1] == '{' || s[i - 1] == ',') && s.compare(i, kKeyLen, kKey) == 0) {
         // The value: from after the colon to its end at depth 1.
@@ -579,16 +591,21 @@ std::string strip_explanation(const std::string& estimate_json) {
         for (; j < s.size(); ++j) {
           const char v = s[j];
           if (str) {
-            if (v == '\\') ++j;
-            else if (v == '"') str = false;
+            if (v == '\\')
+              ++j;
+            else if (v == '"')
+              str = false;
             continue;
           }
-          if (v == '"') str = true;
-          else if (v == '{' || v == '[') ++d;
+          if (v == '"')
+            str = true;
+          else if (v == '{' || v == '[')
+            ++d;
           else if (v == '}' || v == ']') {
             if (d == 0) break;  // the enclosing object's end
             --d;
-          } else if (v == ',' && d == 0) break;
+          } else if (v == ',' && d == 0)
+            break;
         }
         if (j >= s.size()) return s;
         // Remove ",member" (or "member," when it is the first).
@@ -643,8 +660,8 @@ std::string export_geojson(const SessionRecord& s, const std::vector<TrackItem>&
     props["heading_deg"] = e["heading_deg"];
     props["speed_mps"] = e["speed_mps"];
     props["flags"] = e["flags"];
-    features.push_back({{"type", "Feature"}, {"geometry", {{"type", "Point"}, {"coordinates", {lon, lat}}}},
-                        {"properties", props}});
+    features.push_back(
+        {{"type", "Feature"}, {"geometry", {{"type", "Point"}, {"coordinates", {lon, lat}}}}, {"properties", props}});
     line.push_back({lon, lat});
   }
   if (line.size() >= 2)
@@ -710,7 +727,8 @@ std::optional<DecodeError> decode_key_request(const std::string& text, std::stri
     if (!j["user"].is_string()) return DecodeError{"user", "must be a string", false};
     user = j["user"].get<std::string>();
   }
-  if (user.empty() || user.size() > 128) return DecodeError{"user", "must have 1..128 characters", !j.contains("user") ? false : true};
+  if (user.empty() || user.size() > 128)
+    return DecodeError{"user", "must have 1..128 characters", !j.contains("user") ? false : true};
   if (j.contains("label")) {
     if (!j["label"].is_string()) return DecodeError{"label", "must be a string", false};
     label = j["label"].get<std::string>();
@@ -719,7 +737,11 @@ std::optional<DecodeError> decode_key_request(const std::string& text, std::stri
 }
 
 std::string encode_key(const KeyRecord& k, const std::string& secret) {
-  json j = {{"id", k.id}, {"role", k.role}, {"user", k.user}, {"label", k.label}, {"created", iso_time(k.created_unix_s)},
+  json j = {{"id", k.id},
+            {"role", k.role},
+            {"user", k.user},
+            {"label", k.label},
+            {"created", iso_time(k.created_unix_s)},
             {"revoked", k.revoked_unix_s.has_value()}};
   if (k.revoked_unix_s) j["revoked_at"] = iso_time(*k.revoked_unix_s);
   if (!secret.empty()) j["key"] = secret;
@@ -746,7 +768,9 @@ std::string json_member(const std::string& text, const std::string& name) {
 
 bool json_is_object(const std::string& text) { return json::parse(text, nullptr, false).is_object(); }
 
-std::string json_quote(const std::string& text) { return json(text).dump(-1, ' ', false, json::error_handler_t::replace); }
+std::string json_quote(const std::string& text) {
+  return json(text).dump(-1, ' ', false, json::error_handler_t::replace);
+}
 
 bool json_equal(const std::string& a, const std::string& b) {
   const json ja = json::parse(a, nullptr, false), jb = json::parse(b, nullptr, false);
@@ -774,7 +798,8 @@ std::optional<DecodeError> decode_named_list(const json& j, const std::string& a
     if (auto e = allow_json ? only_members(item, here + ".", {"name", "text", "json"})
                             : only_members(item, here + ".", {"name", "text"}))
       return e;
-    if (!item.contains("name") || !item["name"].is_string()) return DecodeError{here + ".name", "must be a string", false};
+    if (!item.contains("name") || !item["name"].is_string())
+      return DecodeError{here + ".name", "must be a string", false};
     NamedText t{item["name"].get<std::string>(), ""};
     const bool has_text = item.contains("text"), has_json = allow_json && item.contains("json");
     if (has_text == has_json)
@@ -840,7 +865,8 @@ std::optional<DecodeError> decode_rule_upload(const std::string& text, RuleBaseU
 }
 
 std::string encode_rule_status(const std::string& prefilter_name, bool swappable, const std::string& active_version,
-                               const std::vector<std::string>& active_files, const RuleActivationRecord& active_activation,
+                               const std::vector<std::string>& active_files,
+                               const RuleActivationRecord& active_activation,
                                const std::map<std::string, std::uint64_t>& firings,
                                const std::vector<RuleActivationRecord>& activations) {
   std::vector<std::pair<std::string, std::uint64_t>> by_count(firings.begin(), firings.end());

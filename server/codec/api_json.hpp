@@ -25,19 +25,19 @@ namespace wikaf::app {
 struct BuildingSnapshot {
   double default_floor_height_m = 3.0;
   std::vector<engine::LevelHeight> levels;
-  std::string characteristic_id;                        ///< "" = none active at open
+  std::string characteristic_id;  ///< "" = none active at open
   std::optional<engine::Characteristic> characteristic;
 };
 
 /// What a client gives when opening a session (POST /v1/sessions), stored as setup_json.
 struct SessionSetup {
-  std::string user;                          ///< "" = the key's user
+  std::string user;  ///< "" = the key's user
   std::string device_profile = "paper-table1";
-  std::string motion_model = "causal";       ///< "causal" | "circular"
-  std::optional<engine::GeoPoint> origin;    ///< local frame origin (default: first anchor or fix)
-  std::optional<engine::Anchor> anchor;      ///< known start point, applied to the first epoch
-  std::optional<double> t0_unix_s;           ///< wall-clock time of t_s = 0 (for GPX/GeoJSON times)
-  std::string building_id;                   ///< "" = no building (default floor height)
+  std::string motion_model = "causal";     ///< "causal" | "circular"
+  std::optional<engine::GeoPoint> origin;  ///< local frame origin (default: first anchor or fix)
+  std::optional<engine::Anchor> anchor;    ///< known start point, applied to the first epoch
+  std::optional<double> t0_unix_s;         ///< wall-clock time of t_s = 0 (for GPX/GeoJSON times)
+  std::string building_id;                 ///< "" = no building (default floor height)
   /// Filled by the server at open from building_id (a client's "building" member is replaced).
   std::optional<BuildingSnapshot> building;
 };
@@ -116,7 +116,8 @@ bool decode_named_texts(const std::string& text, std::vector<NamedText>& out);
 std::optional<DecodeError> decode_rule_upload(const std::string& text, RuleBaseUpload& out);
 /// The active rule base: its version, its .clp files in load order and how it became active.
 std::string encode_rule_status(const std::string& prefilter_name, bool swappable, const std::string& active_version,
-                               const std::vector<std::string>& active_files, const RuleActivationRecord& active_activation,
+                               const std::vector<std::string>& active_files,
+                               const RuleActivationRecord& active_activation,
                                const std::map<std::string, std::uint64_t>& firings,
                                const std::vector<RuleActivationRecord>& activations);
 std::string encode_rule_base(const RuleBaseRecord& r, bool active);

@@ -5,8 +5,8 @@
 namespace wikaf::app {
 
 struct DecodeError {
-  std::string field;    ///< JSON path of the offending value ("" for the document)
-  std::string message;  ///< what is wrong
+  std::string field;          ///< JSON path of the offending value ("" for the document)
+  std::string message;        ///< what is wrong
   bool out_of_range = false;  ///< well-formed but out of range (HTTP 422) rather than malformed (400)
   std::string text() const { return field.empty() ? message : field + ": " + message; }
 };

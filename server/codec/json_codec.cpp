@@ -17,10 +17,10 @@ using nlohmann::json;
 using nlohmann::ordered_json;
 namespace eng = wikaf::engine;
 using validation::Checker;
-using validation::Where;
 using validation::element;
 using validation::member;
 using validation::unknown_key;
+using validation::Where;
 
 namespace {
 
@@ -173,7 +173,8 @@ bool decode_epoch_json(const J& j, eng::Epoch& e, Checker& c, const Where& at) {
   if (c.integer(j, "seq", at, seq, false, 0, (1LL << 53))) e.seq = seq;
   if (c.error) return false;
   using Used = bool[eng::kSensorSlots];
-  return decode_readings(j, "gnss", c, at, [&](const J& o, const Where& p, Used& u) { return decode_gnss_fix(o, p, u, c, e); }) &&
+  return decode_readings(j, "gnss", c, at,
+                         [&](const J& o, const Where& p, Used& u) { return decode_gnss_fix(o, p, u, c, e); }) &&
          decode_readings(j, "compass", c, at,
                          [&](const J& o, const Where& p, Used& u) { return decode_compass_reading(o, p, u, c, e); }) &&
          decode_readings(j, "pressure", c, at,
@@ -215,15 +216,15 @@ constexpr int kMaxFlatNestedElements = 8;
 struct FlatNode {
   enum class Kind : std::uint8_t { null, boolean, integer, real, string, array, object };
   Kind kind = Kind::null;
-  bool truth = false;        ///< a boolean's value
-  long long integer = 0;     ///< an integer's value
-  double real = 0.0;         ///< a number with a fraction or exponent
-  std::string_view text;     ///< a string's content
-  std::string_view key;      ///< the key of an object member
-  std::string_view source;   ///< the value's own text in the document
-  int first = -1;            ///< first child (array element or object member)
-  int next = -1;             ///< next sibling
-  int count = 0;             ///< number of children
+  bool truth = false;       ///< a boolean's value
+  long long integer = 0;    ///< an integer's value
+  double real = 0.0;        ///< a number with a fraction or exponent
+  std::string_view text;    ///< a string's content
+  std::string_view key;     ///< the key of an object member
+  std::string_view source;  ///< the value's own text in the document
+  int first = -1;           ///< first child (array element or object member)
+  int next = -1;            ///< next sibling
+  int count = 0;            ///< number of children
   const std::vector<FlatNode>* arena = nullptr;
 
   bool is_null() const { return kind == Kind::null; }
@@ -311,8 +312,10 @@ class FlatParser {
               if (arena_[c].key == key) return -1;  // a duplicate key: nlohmann keeps the last one
             arena_[child].key = key;
           }
-          if (last < 0) arena_[idx].first = child;
-          else arena_[last].next = child;
+          if (last < 0)
+            arena_[idx].first = child;
+          else
+            arena_[last].next = child;
           last = child;
           ++arena_[idx].count;
           skip_whitespace();
@@ -557,12 +560,17 @@ bool split_array_elements(const std::string& s, std::size_t open_bracket, std::v
     const char c = s[i];
     if (in_string) {
       cur.push_back(c);
-      if (c == '\\' && i + 1 < s.size()) cur.push_back(s[++i]);
-      else if (c == '"') in_string = false;
+      if (c == '\\' && i + 1 < s.size())
+        cur.push_back(s[++i]);
+      else if (c == '"')
+        in_string = false;
       continue;
     }
     switch (c) {
-      case ' ': case '\t': case '\r': case '\n': continue;
+      case ' ':
+      case '\t':
+      case '\r':
+      case '\n': continue;
       case '"': {  // a key: copied up to its closing quote at once
         const std::size_t end = s.find_first_of("\"\\", i + 1);
         if (end == std::string::npos) return false;
@@ -571,8 +579,10 @@ bool split_array_elements(const std::string& s, std::size_t open_bracket, std::v
         in_string = true;
         continue;
       }
-      case '{': case '[': ++depth; break;
-      case '}': case ']':
+      case '{':
+      case '[': ++depth; break;
+      case '}':
+      case ']':
         if (depth == 0) {
           if (!cur.empty()) out.push_back(std::move(cur));
           return true;
@@ -793,7 +803,9 @@ class JsonWriter {
     return *this;
   }
   template <class T>
-  JsonWriter& member(std::string_view k, const T& v) { return key(k).value(v); }
+  JsonWriter& member(std::string_view k, const T& v) {
+    return key(k).value(v);
+  }
 
  private:
   void value_start() {
@@ -887,7 +899,8 @@ EncodedEstimate encode_estimate_both(const eng::Estimate& e, bool with_explanati
     w.member("x_north_m", e.x_north_m).member("sigma_m", e.sigma_m);
     w.key("cov_m2").open_object().member("yy", e.cov_yy_m2).member("yx", e.cov_yx_m2).member("xx", e.cov_xx_m2);
     w.close_object();
-    w.member("heading_deg", eng::rad_to_deg(e.heading_rad)).member("heading_sigma_deg", eng::rad_to_deg(e.heading_sigma_rad));
+    w.member("heading_deg", eng::rad_to_deg(e.heading_rad))
+        .member("heading_sigma_deg", eng::rad_to_deg(e.heading_sigma_rad));
     w.member("speed_mps", e.speed_mps).member("speed_sigma_mps", e.speed_sigma_mps);
   }
   if (e.height_m) w.member("height_m", *e.height_m);
@@ -913,7 +926,12 @@ EncodedEstimate encode_estimate_both(const eng::Estimate& e, bool with_explanati
     }
     x.close_array().key("reasons").open_array();
     for (const eng::Reason& r : e.reasons)
-      x.open_object().member("code", r.code).member("rule", r.rule).member("reading", r.reading).member("text", r.text).close_object();
+      x.open_object()
+          .member("code", r.code)
+          .member("rule", r.rule)
+          .member("reading", r.reading)
+          .member("text", r.text)
+          .close_object();
     x.close_array().close_object().close_object();
   }
   return both;
@@ -933,8 +951,8 @@ std::optional<DecodeError> decode_estimate(const std::string& text, eng::Estimat
   if (j.contains("seq") && j["seq"].is_number_integer()) out.seq = j["seq"].get<std::int64_t>();
   out.valid = j.value("valid", false);
   if (!number("lat_deg", out.lat_deg) || !number("lon_deg", out.lon_deg) || !number("y_east_m", out.y_east_m) ||
-      !number("x_north_m", out.x_north_m) || !number("sigma_m", out.sigma_m) ||
-      !number("speed_mps", out.speed_mps) || !number("speed_sigma_mps", out.speed_sigma_mps))
+      !number("x_north_m", out.x_north_m) || !number("sigma_m", out.sigma_m) || !number("speed_mps", out.speed_mps) ||
+      !number("speed_sigma_mps", out.speed_sigma_mps))
     return DecodeError{"", "a number member is not a number", false};
   double heading_deg = 0.0, heading_sigma_deg = 0.0;
   if (!number("heading_deg", heading_deg) || !number("heading_sigma_deg", heading_sigma_deg))

@@ -12,7 +12,6 @@
 
 namespace wikaf::app {
 
-
 /// Parses one epoch object's text.
 std::optional<DecodeError> decode_epoch(const std::string& text, engine::Epoch& out);
 

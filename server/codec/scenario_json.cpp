@@ -52,7 +52,8 @@ std::optional<DecodeError> decode_scenario(const std::string& text, eng::Scenari
       for (const auto& st : leg.at("gnss")) {
         bool ok;
         const eng::GnssClass cls = class_from_name(st.at("class").get<std::string>(), ok);
-        if (!ok) return DecodeError{"route.gnss.class", "unknown GNSS class '" + st.at("class").get<std::string>() + "'"};
+        if (!ok)
+          return DecodeError{"route.gnss.class", "unknown GNSS class '" + st.at("class").get<std::string>() + "'"};
         l.gnss.push_back({st.at("until_m").get<double>(), cls});
       }
       s.route.push_back(std::move(l));
@@ -106,8 +107,8 @@ std::optional<DecodeError> decode_scenario(const std::string& text, eng::Scenari
     }
     s.epoch_rate_hz = j.value("epoch_rate_hz", 1.0);
     for (const auto& r : j.value("report_sections", ordered_json::array())) {
-      s.sections.push_back({r.value("name", ""), r.value("from_m", 0.0), r.value("to_m", 0.0), r.value("paper_gnss", ""),
-                            r.value("paper_rms_m", 0.0)});
+      s.sections.push_back({r.value("name", ""), r.value("from_m", 0.0), r.value("to_m", 0.0),
+                            r.value("paper_gnss", ""), r.value("paper_rms_m", 0.0)});
     }
   } catch (const std::exception& ex) {
     return DecodeError{"", std::string("scenario: ") + ex.what(), false};

@@ -107,7 +107,8 @@ struct Checker {
   }
 
   template <class J>
-  bool integer(const J& obj, const char* key, const Where& w, long long& out, bool required, long long lo, long long hi) {
+  bool integer(const J& obj, const char* key, const Where& w, long long& out, bool required, long long lo,
+               long long hi) {
     const J* m = member(obj, key);
     if (!m || m->is_null()) {
       if (required) return fail(w, key, "is required");
@@ -115,7 +116,8 @@ struct Checker {
     }
     if (!m->is_number_integer()) return fail(w, key, "must be an integer");
     const long long v = integer_value(*m);
-    if (v < lo || v > hi) return fail(w, key, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "]", true);
+    if (v < lo || v > hi)
+      return fail(w, key, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "]", true);
     out = v;
     return true;
   }

@@ -36,11 +36,28 @@ bool parse_listen(const std::string& text, std::string& host, int& port, std::st
 }
 
 const std::vector<std::string>& setting_names() {
-  static const std::vector<std::string> names = {
-      "listen",         "ws_port",           "db",           "prefilter",      "rules",          "synchronous",
-      "http_threads",   "ws_workers",        "keep_alive_max",    "listen_backlog",    "keep_alive_timeout_s", "read_timeout_s", "write_timeout_s", "request_deadline_s",
-      "max_body_bytes", "max_batch_epochs",  "idle_timeout_s", "rate_per_s",   "rate_burst",     "admin_key",
-      "log_level",      "dashboard_dir"};
+  static const std::vector<std::string> names = {"listen",
+                                                 "ws_port",
+                                                 "db",
+                                                 "prefilter",
+                                                 "rules",
+                                                 "synchronous",
+                                                 "http_threads",
+                                                 "ws_workers",
+                                                 "keep_alive_max",
+                                                 "listen_backlog",
+                                                 "keep_alive_timeout_s",
+                                                 "read_timeout_s",
+                                                 "write_timeout_s",
+                                                 "request_deadline_s",
+                                                 "max_body_bytes",
+                                                 "max_batch_epochs",
+                                                 "idle_timeout_s",
+                                                 "rate_per_s",
+                                                 "rate_burst",
+                                                 "admin_key",
+                                                 "log_level",
+                                                 "dashboard_dir"};
   return names;
 }
 
@@ -67,7 +84,8 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
     if (value == "normal" || value == "NORMAL") return c.synchronous_full = false, true;
     return bad("must be full or normal");
   }
-  if (name == "http_threads") return to_int(value, 1, 1024, n) ? (c.http_threads = int(n), true) : bad("must be 1..1024");
+  if (name == "http_threads")
+    return to_int(value, 1, 1024, n) ? (c.http_threads = int(n), true) : bad("must be 1..1024");
   if (name == "ws_workers") return to_int(value, 1, 1024, n) ? (c.ws_workers = int(n), true) : bad("must be 1..1024");
   if (name == "keep_alive_max")
     return to_int(value, 1, 100000, n) ? (c.keep_alive_max_count = int(n), true) : bad("must be 1..100000");

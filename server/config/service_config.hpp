@@ -10,28 +10,28 @@ namespace wikaf::app {
 
 struct ServiceConfig {
   std::string listen_host = "127.0.0.1";
-  int listen_port = 8080;               ///< 0 = any free port (printed at start)
+  int listen_port = 8080;  ///< 0 = any free port (printed at start)
   bool ws_enabled = true;
-  int ws_port = 8081;                   ///< WebSocket port on listen_host; 0 = any free port
+  int ws_port = 8081;  ///< WebSocket port on listen_host; 0 = any free port
   std::string db_path = "wikaf.db";
-  std::string prefilter;                ///< "" = default_prefilter_name()
-  std::string rules_dir;                ///< "" = the built-in rules
-  bool synchronous_full = true;         ///< SQLite synchronous=FULL (else NORMAL)
-  int http_threads = 8;                 ///< worker threads (one per keep-alive connection)
-  int ws_workers = 32;                  ///< threads that handle WebSocket messages (each waits for its commit)
-  int keep_alive_max_count = 100;       ///< requests per keep-alive connection
-  int listen_backlog = 128;             ///< pending TCP connections
+  std::string prefilter;           ///< "" = default_prefilter_name()
+  std::string rules_dir;           ///< "" = the built-in rules
+  bool synchronous_full = true;    ///< SQLite synchronous=FULL (else NORMAL)
+  int http_threads = 8;            ///< worker threads (one per keep-alive connection)
+  int ws_workers = 32;             ///< threads that handle WebSocket messages (each waits for its commit)
+  int keep_alive_max_count = 100;  ///< requests per keep-alive connection
+  int listen_backlog = 128;        ///< pending TCP connections
   double keep_alive_timeout_s = 5.0;
   double read_timeout_s = 5.0;
   double write_timeout_s = 5.0;
   double request_deadline_s = 30.0;  ///< a complete request within this, else the connection is cut (0 = off)
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;
-  double idle_timeout_s = 3600.0;       ///< open sessions with no epoch for this long are closed
-  double rate_per_s = 100.0;            ///< token bucket per key: refill rate, requests/s
-  double rate_burst = 200.0;            ///< token bucket per key: capacity
-  std::string admin_key;                ///< $WIKAF_ADMIN_KEY: bootstrap admin key (secret)
-  std::string log_level = "info";       ///< "debug" | "info" | "warn" | "error"
+  double idle_timeout_s = 3600.0;  ///< open sessions with no epoch for this long are closed
+  double rate_per_s = 100.0;       ///< token bucket per key: refill rate, requests/s
+  double rate_burst = 200.0;       ///< token bucket per key: capacity
+  std::string admin_key;           ///< $WIKAF_ADMIN_KEY: bootstrap admin key (secret)
+  std::string log_level = "info";  ///< "debug" | "info" | "warn" | "error"
   /// The operator dashboard's built files, served at /dashboard/: "" = the one built next to the
   /// binary (build tree) or installed beside it (share/wikaf/dashboard); "off" = not served.
   std::string dashboard_dir;

@@ -8,7 +8,7 @@ namespace wikaf::app {
 
 struct LatencyHistogram {
   static constexpr std::array<double, 12> kBounds_s = {0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025,
-                                                        0.05,   0.1,   0.25,   0.5,   1.0,  2.5};
+                                                       0.05,   0.1,   0.25,   0.5,   1.0,  2.5};
   std::array<std::uint64_t, kBounds_s.size()> at_most{};  ///< cumulative: count <= each bound
   std::uint64_t count = 0;
   double sum_s = 0.0;

@@ -12,8 +12,7 @@
 namespace wikaf::app {
 
 std::string encode_log_line(const std::string& level, const std::string& event, const std::vector<LogField>& fields) {
-  const double now =
-      unix_now_s();
+  const double now = unix_now_s();
   using json = nlohmann::json;
   json j = {{"ts", iso_time(now)}, {"level", level}, {"event", event}};
   for (const LogField& f : fields) {

@@ -28,8 +28,8 @@ class Metrics {
 
  private:
   mutable std::mutex mutex_;
-  std::map<std::string, std::uint64_t> requests_;  ///< key: label set text
-  std::map<std::string, LatencyHistogram> latency_;       ///< key: route label text
+  std::map<std::string, std::uint64_t> requests_;    ///< key: label set text
+  std::map<std::string, LatencyHistogram> latency_;  ///< key: route label text
   struct Gauge {
     std::string help;
     std::function<double()> read;

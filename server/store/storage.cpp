@@ -114,9 +114,7 @@ class Statement {
   std::int64_t integer(int col) const { return sqlite3_column_int64(stmt_, col); }
   double real(int col) const { return sqlite3_column_double(stmt_, col); }
   bool null(int col) const { return sqlite3_column_type(stmt_, col) == SQLITE_NULL; }
-  std::optional<double> opt_real(int col) const {
-    return null(col) ? std::nullopt : std::optional<double>(real(col));
-  }
+  std::optional<double> opt_real(int col) const { return null(col) ? std::nullopt : std::optional<double>(real(col)); }
 
  private:
   sqlite3* db_;
@@ -324,7 +322,7 @@ struct Storage::Impl {
   // Checkpoints run on their own connection and thread, off the commit path: the writer's WAL hook
   // asks for one when the WAL has grown by kCheckpointPages since the last; a commit never waits
   // for one. (Durability is the WAL's: a commit is on disk once its frames are, FULL or NORMAL.)
-  static constexpr int kCheckpointPages = 1000;        // SQLite's own auto-checkpoint size
+  static constexpr int kCheckpointPages = 1000;         // SQLite's own auto-checkpoint size
   static constexpr int kInlineCheckpointPages = 50000;  // the checkpointer falls behind: help it
   sqlite3* checkpoint_db = nullptr;
   std::mutex checkpoint_mutex;
@@ -388,8 +386,9 @@ struct Storage::Impl {
       Statement check(writer_db, "SELECT 1 FROM schema_migrations WHERE version = ?");
       check.bind(1, m.version);
       if (check.step() == SQLITE_ROW) continue;
-      std::string sql = std::string("BEGIN IMMEDIATE;\n") + m.sql + "\nINSERT INTO schema_migrations (version, name) VALUES (" +
-                        std::to_string(m.version) + ", '" + m.name + "');\nCOMMIT;";
+      std::string sql = std::string("BEGIN IMMEDIATE;\n") + m.sql +
+                        "\nINSERT INTO schema_migrations (version, name) VALUES (" + std::to_string(m.version) + ", '" +
+                        m.name + "');\nCOMMIT;";
       if (!exec(writer_db, sql, error)) {
         std::string ignored;
         exec(writer_db, "ROLLBACK", ignored);
@@ -432,7 +431,8 @@ struct Storage::Impl {
       }
     }
     for (const SessionRecord& r : b.update_progress) {
-      Statement st(writer_db, "UPDATE sessions SET epochs = ?, last_seq = ?, last_t_s = ?, updated_unix_s = ? WHERE id = ?");
+      Statement st(writer_db,
+                   "UPDATE sessions SET epochs = ?, last_seq = ?, last_t_s = ?, updated_unix_s = ? WHERE id = ?");
       Statement* s = &st;
       if (!s->ok()) return std::string("update session: ") + sqlite3_errmsg(writer_db);
       s->bind(1, r.epochs).bind(2, r.last_seq).bind(3, r.last_t_s).bind(4, r.updated_unix_s).bind(5, r.id);
@@ -469,7 +469,8 @@ struct Storage::Impl {
       if (s.step() != SQLITE_DONE) return std::string("revoke key: ") + s.error();
     }
     for (const BuildingRecord& r : b.insert_buildings) {
-      Statement s(writer_db, "INSERT INTO buildings (id, name, default_floor_height_m, created_unix_s) VALUES (?,?,?,?)");
+      Statement s(writer_db,
+                  "INSERT INTO buildings (id, name, default_floor_height_m, created_unix_s) VALUES (?,?,?,?)");
       s.bind(1, r.id).bind(2, r.name).bind(3, r.default_floor_height_m).bind(4, r.created_unix_s);
       if (s.step() != SQLITE_DONE) return std::string("insert building: ") + s.error();
       for (const LevelRecord& l : r.levels) {
@@ -479,8 +480,9 @@ struct Storage::Impl {
       }
     }
     for (const CampaignRecord& r : b.insert_campaigns) {
-      Statement s(writer_db,
-                  "INSERT INTO calibration_campaigns (id, building_id, created_unix_s, readings_json) VALUES (?,?,?,?)");
+      Statement s(
+          writer_db,
+          "INSERT INTO calibration_campaigns (id, building_id, created_unix_s, readings_json) VALUES (?,?,?,?)");
       s.bind(1, r.id).bind(2, r.building_id).bind(3, r.created_unix_s).bind(4, r.readings_json);
       if (s.step() != SQLITE_DONE) return std::string("insert campaign: ") + s.error();
     }
@@ -662,11 +664,12 @@ std::vector<EpochRecord> Storage::epochs(const std::string& session_id, std::int
                                          std::optional<double> from_t_s, std::optional<double> to_t_s,
                                          std::int64_t limit) {
   std::lock_guard lock(impl_->reader_mutex);
-  Statement s(impl_->reader_db,
-              (std::string("SELECT ") + kEpochColumns +
-               " FROM epochs WHERE session_id = ?1 AND n > ?2 AND (?3 IS NULL OR t_s >= ?3) AND (?4 IS NULL OR t_s <= ?4) "
-               "ORDER BY n LIMIT ?5")
-                  .c_str());
+  Statement s(
+      impl_->reader_db,
+      (std::string("SELECT ") + kEpochColumns +
+       " FROM epochs WHERE session_id = ?1 AND n > ?2 AND (?3 IS NULL OR t_s >= ?3) AND (?4 IS NULL OR t_s <= ?4) "
+       "ORDER BY n LIMIT ?5")
+          .c_str());
   s.bind(1, session_id).bind(2, after_n).bind(3, from_t_s).bind(4, to_t_s).bind(5, limit);
   std::vector<EpochRecord> out;
   while (s.step() == SQLITE_ROW) out.push_back(read_epoch(s));
@@ -692,7 +695,8 @@ std::optional<KeyRecord> Storage::key_by_id(const std::string& id) {
 
 std::vector<KeyRecord> Storage::keys() {
   std::lock_guard lock(impl_->reader_mutex);
-  Statement s(impl_->reader_db, (std::string("SELECT ") + kKeyColumns + " FROM api_keys ORDER BY created_unix_s, id").c_str());
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + kKeyColumns + " FROM api_keys ORDER BY created_unix_s, id").c_str());
   std::vector<KeyRecord> out;
   while (s.step() == SQLITE_ROW) out.push_back(read_key(s));
   return out;
@@ -769,7 +773,8 @@ std::vector<RuleActivationRecord> Storage::rule_activations(int limit) {
 
 std::vector<RuleSwitchRecord> Storage::rule_switches(const std::string& session_id) {
   std::lock_guard lock(impl_->reader_mutex);
-  Statement s(impl_->reader_db, "SELECT session_id, from_n, version FROM rule_switches WHERE session_id = ? ORDER BY from_n");
+  Statement s(impl_->reader_db,
+              "SELECT session_id, from_n, version FROM rule_switches WHERE session_id = ? ORDER BY from_n");
   s.bind(1, session_id);
   std::vector<RuleSwitchRecord> out;
   while (s.step() == SQLITE_ROW) out.push_back(RuleSwitchRecord{s.text(0), s.integer(1), s.text(2)});

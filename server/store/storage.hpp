@@ -31,33 +31,33 @@ const std::vector<Migration>& embedded_migrations();
 struct SessionRecord {
   std::string id;
   std::string user;
-  std::string key_id;           ///< the key that opened it
+  std::string key_id;  ///< the key that opened it
   std::string device_profile;
-  std::string motion_model;     ///< "causal" | "circular"
-  std::string setup_json;       ///< origin / anchor / time base as given at open (api_json)
-  std::string state = "open";   ///< "open" | "closed"
-  std::string close_reason;     ///< "client" | "idle" | "admin" (when closed)
+  std::string motion_model;    ///< "causal" | "circular"
+  std::string setup_json;      ///< origin / anchor / time base as given at open (api_json)
+  std::string state = "open";  ///< "open" | "closed"
+  std::string close_reason;    ///< "client" | "idle" | "admin" (when closed)
   double created_unix_s = 0.0;
   double updated_unix_s = 0.0;
   std::optional<double> closed_unix_s;
-  std::int64_t epochs = 0;      ///< epochs stored
+  std::int64_t epochs = 0;  ///< epochs stored
   std::int64_t last_seq = -1;
   std::optional<double> last_t_s;
 };
 
 struct EpochRecord {
-  std::int64_t n = 0;           ///< 1, 2, ... processing order
-  std::int64_t seq = -1;        ///< -1 = none given
+  std::int64_t n = 0;     ///< 1, 2, ... processing order
+  std::int64_t seq = -1;  ///< -1 = none given
   double t_s = 0.0;
   std::string raw_json;
-  std::string estimate_json;    ///< with the explanation
+  std::string estimate_json;  ///< with the explanation
   double received_unix_s = 0.0;
 };
 
 struct KeyRecord {
   std::string id;
   std::string hash_hex;
-  std::string role;             ///< "device" | "operator" | "admin"
+  std::string role;  ///< "device" | "operator" | "admin"
   std::string user;
   std::string label;
   double created_unix_s = 0.0;
@@ -65,7 +65,7 @@ struct KeyRecord {
 };
 
 struct LevelRecord {
-  int ordinal = 0;              ///< 0 = ground, negative below
+  int ordinal = 0;  ///< 0 = ground, negative below
   std::string name;
   double height_m = 0.0;
 };
@@ -91,7 +91,7 @@ struct CharacteristicRecord {
   std::string id;
   std::string building_id;
   std::string campaign_id;
-  std::string model;              ///< "linear" | "parabolic" | "hyperbolic"
+  std::string model;  ///< "linear" | "parabolic" | "hyperbolic"
   bool has_offset = true;
   std::string coefficients_json;  ///< [b, a, c]
   std::string covariance_json;    ///< [[..],[..],[..]]
@@ -120,9 +120,9 @@ struct RuleBaseRecord {
 };
 
 struct RuleActivationRecord {
-  std::int64_t n = 0;             ///< 1, 2, ... (assigned by the database)
+  std::int64_t n = 0;  ///< 1, 2, ... (assigned by the database)
   std::string version;
-  std::string source;             ///< "config" | "upload"
+  std::string source;  ///< "config" | "upload"
   std::string activated_by;
   double activated_unix_s = 0.0;
   std::string report_json = "{}";
@@ -145,8 +145,8 @@ struct WriteBatch {
     std::string id, reason;
     double at_unix_s = 0.0;
   };
-  std::vector<Close> close_sessions;        ///< only sessions still open are changed
-  std::vector<std::string> delete_sessions; ///< the session and all its epochs
+  std::vector<Close> close_sessions;         ///< only sessions still open are changed
+  std::vector<std::string> delete_sessions;  ///< the session and all its epochs
   std::vector<KeyRecord> insert_keys;
   struct Revoke {
     std::string id;
@@ -157,7 +157,7 @@ struct WriteBatch {
   std::vector<CampaignRecord> insert_campaigns;
   /// Inserted after the campaigns; an active one deactivates the building's previous active one.
   std::vector<CharacteristicRecord> insert_characteristics;
-  std::vector<RuleBaseRecord> insert_rule_bases;            ///< an existing version is left as it is
+  std::vector<RuleBaseRecord> insert_rule_bases;  ///< an existing version is left as it is
   std::vector<RuleActivationRecord> insert_rule_activations;
   std::vector<RuleSwitchRecord> insert_rule_switches;
 };

@@ -81,18 +81,23 @@ void apply(const HttpResponse& from, httplib::Response& to) {
 }
 
 struct StaticMount {
-  std::string prefix;  ///< ends with '/'
+  std::string prefix;          ///< ends with '/'
   std::filesystem::path root;  ///< canonical
   std::map<std::string, HttpResponse> generated;
 };
 
 std::string content_type_of(const std::filesystem::path& file) {
-  static const std::map<std::string, std::string> types = {
-      {".html", "text/html; charset=utf-8"}, {".js", "text/javascript; charset=utf-8"},
-      {".mjs", "text/javascript; charset=utf-8"}, {".css", "text/css; charset=utf-8"},
-      {".json", "application/json"}, {".map", "application/json"}, {".svg", "image/svg+xml"},
-      {".png", "image/png"}, {".ico", "image/x-icon"}, {".txt", "text/plain; charset=utf-8"},
-      {".woff2", "font/woff2"}};
+  static const std::map<std::string, std::string> types = {{".html", "text/html; charset=utf-8"},
+                                                           {".js", "text/javascript; charset=utf-8"},
+                                                           {".mjs", "text/javascript; charset=utf-8"},
+                                                           {".css", "text/css; charset=utf-8"},
+                                                           {".json", "application/json"},
+                                                           {".map", "application/json"},
+                                                           {".svg", "image/svg+xml"},
+                                                           {".png", "image/png"},
+                                                           {".ico", "image/x-icon"},
+                                                           {".txt", "text/plain; charset=utf-8"},
+                                                           {".woff2", "font/woff2"}};
   auto it = types.find(lower(file.extension().string()));
   return it == types.end() ? "application/octet-stream" : it->second;
 }
@@ -333,12 +338,11 @@ HttpServer::HttpServer(HttpServerOptions options) : impl_(std::make_unique<Impl>
   s.Delete(".*", handler);
   // Errors raised by the transport itself (413 payload too large, 400 bad request line, ...):
   // only fill in a body when there is none yet.
-  s.set_error_handler(httplib::Server::HandlerWithResponse(
-      [impl](const httplib::Request& in, httplib::Response& out) {
-        if (!out.body.empty() || !impl->fallback) return httplib::Server::HandlerResponse::Unhandled;
-        apply(impl->fallback(convert(in), out.status), out);
-        return httplib::Server::HandlerResponse::Handled;
-      }));
+  s.set_error_handler(httplib::Server::HandlerWithResponse([impl](const httplib::Request& in, httplib::Response& out) {
+    if (!out.body.empty() || !impl->fallback) return httplib::Server::HandlerResponse::Unhandled;
+    apply(impl->fallback(convert(in), out.status), out);
+    return httplib::Server::HandlerResponse::Handled;
+  }));
   // Bodies, before a byte of them is read:
   // - chunked bodies are refused (411): cpp-httplib 0.11 does not apply the body limit to them, so
   //   one request could fill the memory;
@@ -385,8 +389,8 @@ void HttpServer::mount_static(const std::string& prefix, const std::string& dir,
   std::error_code ec;
   auto root = std::filesystem::canonical(dir, ec);
   if (ec) root = std::filesystem::path(dir);
-  impl_->mounts.push_back(StaticMount{prefix.empty() || prefix.back() != '/' ? prefix + "/" : prefix, root,
-                                      std::move(generated)});
+  impl_->mounts.push_back(
+      StaticMount{prefix.empty() || prefix.back() != '/' ? prefix + "/" : prefix, root, std::move(generated)});
 }
 
 int HttpServer::bind(std::string& error) {
@@ -410,7 +414,8 @@ void HttpServer::start() {
   impl_->thread = std::thread([this] { impl_->server.listen_after_bind(); });
   // cpp-httplib's stop() is a no-op until the accept loop runs: wait for it, so that a stop()
   // right after start() cannot be lost.
-  for (int i = 0; i < 5000 && !impl_->server.is_running(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  for (int i = 0; i < 5000 && !impl_->server.is_running(); ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
 }
 
 void HttpServer::run() {

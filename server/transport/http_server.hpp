@@ -17,8 +17,8 @@ namespace wikaf::app {
 struct HttpRequest {
   std::string method;
   std::string path;
-  std::string route;                              ///< the matched pattern, e.g. "/v1/sessions/{id}"
-  std::map<std::string, std::string> params;      ///< path parameters by name
+  std::string route;                          ///< the matched pattern, e.g. "/v1/sessions/{id}"
+  std::map<std::string, std::string> params;  ///< path parameters by name
   std::multimap<std::string, std::string> query;
   std::multimap<std::string, std::string> headers;  ///< names in lower case
   std::string body;
@@ -39,14 +39,14 @@ using HttpHandler = std::function<HttpResponse(const HttpRequest&)>;
 
 struct HttpServerOptions {
   std::string host = "127.0.0.1";
-  int port = 8080;                  ///< 0 = any free port
-  int threads = 8;                  ///< worker threads (cpp-httplib holds one per keep-alive connection)
+  int port = 8080;  ///< 0 = any free port
+  int threads = 8;  ///< worker threads (cpp-httplib holds one per keep-alive connection)
   int keep_alive_max_count = 100;
   double keep_alive_timeout_s = 5.0;
   double read_timeout_s = 5.0;
   double write_timeout_s = 5.0;
   std::size_t max_body_bytes = 8u << 20;
-  int listen_backlog = 128;         ///< pending connections (cpp-httplib 0.11 alone listens with 5)
+  int listen_backlog = 128;  ///< pending connections (cpp-httplib 0.11 alone listens with 5)
   /// A connection must deliver a complete request within this long after it opened or after its
   /// previous request, else it is shut down (slow or stalled clients; cpp-httplib 0.11 restarts
   /// its read timeout on every byte). 0 = off.
@@ -91,7 +91,7 @@ class HttpServer {
 };
 
 struct HttpClientResponse {
-  int status = 0;                                   ///< 0 = transport error (see error)
+  int status = 0;  ///< 0 = transport error (see error)
   std::string body;
   std::string content_type;
   std::multimap<std::string, std::string> headers;  ///< names as received

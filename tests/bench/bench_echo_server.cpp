@@ -51,8 +51,10 @@ int main(int argc, char** argv) {
   signal(SIGINT, on_signal);
   std::thread stopper([&s, seconds] {
     const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(seconds);
-    while (std::chrono::steady_clock::now() < end && !s.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    while (std::chrono::steady_clock::now() < end && s.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    while (std::chrono::steady_clock::now() < end && !s.is_running())
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    while (std::chrono::steady_clock::now() < end && s.is_running())
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
     s.stop();
   });
   std::printf("listening on http://127.0.0.1:%d\n", port);

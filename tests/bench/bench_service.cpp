@@ -167,9 +167,13 @@ struct Options {
 };
 
 std::vector<std::string> serve_args(const Options& o, const std::string& db, bool ws) {
-  return {WIKAF_BINARY, "serve", "--exit-with-parent", "--listen", "127.0.0.1:0", "--ws-port", ws ? "0" : "off", "--db", db,
-          "--prefilter", o.prefilter, "--synchronous", o.synchronous, "--http-threads", std::to_string(o.http_threads),
-          "--rate-per-s", "1000000000", "--rate-burst", "1000000000", "--log-level", "warn"};
+  return {WIKAF_BINARY,     "serve",          "--exit-with-parent",
+          "--listen",       "127.0.0.1:0",    "--ws-port",
+          ws ? "0" : "off", "--db",           db,
+          "--prefilter",    o.prefilter,      "--synchronous",
+          o.synchronous,    "--http-threads", std::to_string(o.http_threads),
+          "--rate-per-s",   "1000000000",     "--rate-burst",
+          "1000000000",     "--log-level",    "warn"};
 }
 
 // ---- HTTP ------------------------------------------------------------------------------------
@@ -345,13 +349,19 @@ struct WsRun {
 class WsConn : public std::enable_shared_from_this<WsConn> {
  public:
   WsConn(WsRun& run, std::string session_id, Clock::time_point start_at, Clock::time_point first_tick)
-      : run_(run), ws_(run.io), timer_(run.io), session_(std::move(session_id)), start_at_(start_at), tick_(first_tick) {}
+      : run_(run),
+        ws_(run.io),
+        timer_(run.io),
+        session_(std::move(session_id)),
+        start_at_(start_at),
+        tick_(first_tick) {}
 
   void start() {
     timer_.expires_at(start_at_);
     timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
       if (ec || self->run_.stopping) return;
-      beast::get_lowest_layer(self->ws_).async_connect(self->run_.endpoint, [self](beast::error_code ec2) { self->on_connect(ec2); });
+      beast::get_lowest_layer(self->ws_).async_connect(self->run_.endpoint,
+                                                       [self](beast::error_code ec2) { self->on_connect(ec2); });
     });
   }
   /// After run.stopping is set: an idle connection closes now, a busy one after its answer.
@@ -494,18 +504,29 @@ void ws_benchmark(const Options& o, const std::vector<std::string>& epochs, int 
   const double ramp_s = std::max(2.0, n / 1000.0);
   const auto t0 = Clock::now() + std::chrono::milliseconds(100);
   const auto ticks_from = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(ramp_s + 1.0));
-  WsRun run{io, tcp::endpoint(net::ip::make_address("127.0.0.1"), static_cast<unsigned short>(server.ws_port())), key,
-            epochs, ticks_from + std::chrono::seconds(2),
+  WsRun run{io,
+            tcp::endpoint(net::ip::make_address("127.0.0.1"), static_cast<unsigned short>(server.ws_port())),
+            key,
+            epochs,
+            ticks_from + std::chrono::seconds(2),
             ticks_from + std::chrono::seconds(2) +
                 std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(o.ws_seconds)),
-            {}, 0, 0, 0, 0, 0, 0, false};
+            {},
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            false};
   run.latency_ms.reserve(static_cast<std::size_t>(n * (o.ws_seconds + 5)));
   std::vector<std::shared_ptr<WsConn>> conns;
   for (int i = 0; i < n; ++i) {
     if (ids[static_cast<std::size_t>(i)].empty()) continue;
     const auto start = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(ramp_s * i / n));
     // Spread the ticks evenly over each second.
-    const auto first = ticks_from + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(double(i) / n));
+    const auto first =
+        ticks_from + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(double(i) / n));
     conns.push_back(std::make_shared<WsConn>(run, ids[static_cast<std::size_t>(i)], start, first));
     conns.back()->start();
   }
@@ -605,8 +626,8 @@ void storage_and_startup(const Options& o, const std::vector<std::string>& epoch
     id = open_session(c, key);
     const std::size_t hour = std::min<std::size_t>(3600, epochs.size());
     for (std::size_t i = 0; i < hour; i += 100) {
-      auto r = c.Post(("/v1/sessions/" + id + "/epochs").c_str(), bearer(key), json_array(epochs, i, std::min<std::size_t>(100, hour - i)),
-                      "application/json");
+      auto r = c.Post(("/v1/sessions/" + id + "/epochs").c_str(), bearer(key),
+                      json_array(epochs, i, std::min<std::size_t>(100, hour - i)), "application/json");
       if (!r || r->status != 200) {
         row("storage", "one-hour track", "upload failed", "-");
         return;
@@ -655,30 +676,39 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string { return i + 1 < argc ? argv[++i] : ""; };
-    if (a == "--seconds") o.seconds = std::atof(next().c_str());
+    if (a == "--seconds")
+      o.seconds = std::atof(next().c_str());
     else if (a == "--ws") {
       o.ws_sessions.clear();
       std::stringstream ss(next());
       for (std::string item; std::getline(ss, item, ',');)
         if (std::atoi(item.c_str()) > 0) o.ws_sessions.push_back(std::atoi(item.c_str()));
-    } else if (a == "--ws-seconds") o.ws_seconds = std::atof(next().c_str());
-    else if (a == "--prefilter") o.prefilter = next();
-    else if (a == "--synchronous") o.synchronous = next();
-    else if (a == "--http-threads") o.http_threads = std::atoi(next().c_str());
-    else if (a == "--skip-http") o.http = false;
-    else if (a == "--skip-ws") o.ws = false;
-    else if (a == "--skip-storage") o.storage = false;
+    } else if (a == "--ws-seconds")
+      o.ws_seconds = std::atof(next().c_str());
+    else if (a == "--prefilter")
+      o.prefilter = next();
+    else if (a == "--synchronous")
+      o.synchronous = next();
+    else if (a == "--http-threads")
+      o.http_threads = std::atoi(next().c_str());
+    else if (a == "--skip-http")
+      o.http = false;
+    else if (a == "--skip-ws")
+      o.ws = false;
+    else if (a == "--skip-storage")
+      o.storage = false;
     else if (a == "--batches" || a == "--connections") {
       std::vector<int>& v = a == "--batches" ? o.batches : o.connections;
       v.clear();
       std::stringstream ss(next());
       for (std::string item; std::getline(ss, item, ',');)
         if (std::atoi(item.c_str()) > 0) v.push_back(std::atoi(item.c_str()));
-    }
-    else {
-      std::fprintf(stderr, "usage: wikaf_bench_service [--seconds S] [--ws N,...] [--ws-seconds S] [--prefilter NAME] "
-                           "[--synchronous full|normal] [--http-threads N] [--batches B,...] [--connections C,...] [--skip-http] "
-                           "[--skip-ws] [--skip-storage]\n");
+    } else {
+      std::fprintf(
+          stderr,
+          "usage: wikaf_bench_service [--seconds S] [--ws N,...] [--ws-seconds S] [--prefilter NAME] "
+          "[--synchronous full|normal] [--http-threads N] [--batches B,...] [--connections C,...] [--skip-http] "
+          "[--skip-ws] [--skip-storage]\n");
       return 2;
     }
   }
@@ -703,17 +733,25 @@ int main(int argc, char** argv) {
     se.epoch.seq = seq++;
     epochs.push_back(app::encode_epoch(se.epoch));
   }
-  std::fprintf(stderr, "service benchmark: %zu epochs of %zu bytes on average, prefilter %s, synchronous=%s, %d HTTP "
-                       "threads, open files %llu, temp %s\n",
-               epochs.size(), [&] { std::size_t b = 0; for (auto& e : epochs) b += e.size(); return b / epochs.size(); }(),
-               o.prefilter.c_str(), o.synchronous.c_str(), o.http_threads, static_cast<unsigned long long>(lim.rlim_cur),
-               o.dir.c_str());
+  std::fprintf(
+      stderr,
+      "service benchmark: %zu epochs of %zu bytes on average, prefilter %s, synchronous=%s, %d HTTP "
+      "threads, open files %llu, temp %s\n",
+      epochs.size(),
+      [&] {
+        std::size_t b = 0;
+        for (auto& e : epochs) b += e.size();
+        return b / epochs.size();
+      }(),
+      o.prefilter.c_str(), o.synchronous.c_str(), o.http_threads, static_cast<unsigned long long>(lim.rlim_cur),
+      o.dir.c_str());
   if (o.storage) storage_and_startup(o, epochs);
   if (o.http) http_benchmarks(o, epochs);
   if (o.ws)
     for (int n : o.ws_sessions) {
       if (static_cast<rlim_t>(n) + 100 > lim.rlim_cur) {
-        row(fmt("WebSocket, %d sessions at 1 Hz", n), "-", fmt("skipped: open-file limit %llu", static_cast<unsigned long long>(lim.rlim_cur)), "-");
+        row(fmt("WebSocket, %d sessions at 1 Hz", n), "-",
+            fmt("skipped: open-file limit %llu", static_cast<unsigned long long>(lim.rlim_cur)), "-");
         continue;
       }
       ws_benchmark(o, epochs, n);

@@ -147,8 +147,9 @@ int main(int argc, char** argv) {
       for (auto& t : threads) t.join();
       const double elapsed_s = std::chrono::duration<double>(Clock::now() - t0).count();
       const app::WriterStats st = storage->writer_stats();
-      row("storage", fmt("estimates committed, batches of %d, %d writer thread%s (Storage::write, synchronous=%s)",
-                         batch, writers, writers > 1 ? "s" : "", full ? "FULL" : "NORMAL"),
+      row("storage",
+          fmt("estimates committed, batches of %d, %d writer thread%s (Storage::write, synchronous=%s)", batch, writers,
+              writers > 1 ? "s" : "", full ? "FULL" : "NORMAL"),
           fmt("%.0f estimates/s; %.0f commits/s, %.1f batches per commit; %llu failed",
               static_cast<double>(committed.load()) / elapsed_s, static_cast<double>(st.commits) / elapsed_s,
               st.commits ? static_cast<double>(st.batches) / static_cast<double>(st.commits) : 0.0,

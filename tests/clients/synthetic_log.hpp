@@ -15,23 +15,23 @@ namespace wikaf::test {
 inline constexpr double kPiT = 3.14159265358979323846;
 
 struct SyntheticWalk {
-  double duration_s = 30.0;        ///< total length of the log
-  double walk_start_s = 5.0;       ///< standing before, walking from here...
-  double walk_end_s = 25.0;        ///< ...to here, standing after
-  double step_hz = 1.8;            ///< one acceleration period per step
-  double bounce_mps2 = 2.0;        ///< amplitude of the vertical acceleration
-  double azimuth_deg = 30.0;       ///< phone top edge / walking direction, clockwise from north
-  double pitch_deg = 40.0;         ///< top edge raised by this angle (0 = flat, 90 = upright)
-  double rate_hz = 50.0;           ///< ACCE / MAGN / AHRS rate
+  double duration_s = 30.0;   ///< total length of the log
+  double walk_start_s = 5.0;  ///< standing before, walking from here...
+  double walk_end_s = 25.0;   ///< ...to here, standing after
+  double step_hz = 1.8;       ///< one acceleration period per step
+  double bounce_mps2 = 2.0;   ///< amplitude of the vertical acceleration
+  double azimuth_deg = 30.0;  ///< phone top edge / walking direction, clockwise from north
+  double pitch_deg = 40.0;    ///< top edge raised by this angle (0 = flat, 90 = upright)
+  double rate_hz = 50.0;      ///< ACCE / MAGN / AHRS rate
   double pressure_hpa = 980.0;
   double speed_mps = 1.2;
   double lat0_deg = 49.4612;
   double lon0_deg = 11.1110;
   double sensor_clock_offset_s = 65000.0;  ///< SensorTimestamp = AppTs + this (+ jitter in AppTs)
-  bool app_time_jitter = true;     ///< AppTs arrives in 40 ms batches (SensorTs is exact)
+  bool app_time_jitter = true;             ///< AppTs arrives in 40 ms batches (SensorTs is exact)
   bool crlf = false;
-  bool write_gyro = true;          ///< GYRO lines (the phone does not turn: only the bias below)
-  double gyro_bias_dps = 0.0;      ///< gyroscope rate bias about the vertical, clockwise positive
+  bool write_gyro = true;      ///< GYRO lines (the phone does not turn: only the bias below)
+  double gyro_bias_dps = 0.0;  ///< gyroscope rate bias about the vertical, clockwise positive
 };
 
 using M3 = std::array<std::array<double, 3>, 3>;
@@ -79,7 +79,8 @@ inline std::array<double, 4> quaternion(const M3& m) {
     double s = std::sqrt(1.0 + m[2][2] - m[0][0] - m[1][1]) * 2;
     q = {(m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s};
   }
-  if (q[0] < 0) for (double& v : q) v = -v;  // Android's rotation vector keeps w >= 0
+  if (q[0] < 0)
+    for (double& v : q) v = -v;  // Android's rotation vector keeps w >= 0
   return q;
 }
 
@@ -142,8 +143,8 @@ inline std::string make_log(const SyntheticWalk& w) {
       s += fmt("GYRO;%.4f;%.4f;%.6f;%.6f;%.6f;3%s", app, sens, g[0], g[1], g[2], nl);
     }
     // GetSensorData's YawZ is the negated azimuth (see phone_adapter.hpp).
-    s += fmt("AHRS;%.4f;%.4f;%.6f;%.6f;%.6f;%.8f;%.8f;%.8f;3%s", app, sens, w.pitch_deg, 0.0,
-             -w.azimuth_deg, q[1], q[2], q[3], nl);
+    s += fmt("AHRS;%.4f;%.4f;%.6f;%.6f;%.6f;%.8f;%.8f;%.8f;3%s", app, sens, w.pitch_deg, 0.0, -w.azimuth_deg, q[1],
+             q[2], q[3], nl);
     if (t >= next_pres_s) {
       s += fmt("PRES;%.4f;%.4f;%.4f;3%s", app, sens, w.pressure_hpa, nl);
       next_pres_s += 0.1;
@@ -152,14 +153,14 @@ inline std::string make_log(const SyntheticWalk& w) {
       double lat, lon;
       walk_position(w, t, lat, lon);
       const double utc = 1686729600.0 + t;
-      std::string line = fmt(";%.4f;%.8f;%.8f;346.0;%.1f;5.0;%.2f;20;%d%s", utc, lat, lon,
-                             w.azimuth_deg, (t > w.walk_start_s && t < w.walk_end_s) ? w.speed_mps : 0.0,
-                             gnss_k == 3 ? 0 : 15, nl);  // the 4th fix has SatInUse = 0
+      std::string line = fmt(";%.4f;%.8f;%.8f;346.0;%.1f;5.0;%.2f;20;%d%s", utc, lat, lon, w.azimuth_deg,
+                             (t > w.walk_start_s && t < w.walk_end_s) ? w.speed_mps : 0.0, gnss_k == 3 ? 0 : 15,
+                             nl);  // the 4th fix has SatInUse = 0
       s += fmt("GNSS;%.4f", app + 0.002) + line;
       s += fmt("GNSS;%.4f", app + 0.009) + line;  // every fix twice
-      if (gnss_k == 5) {  // a stale fix, 19 s old, written once
-        s += fmt("GNSS;%.4f;%.4f;%.8f;%.8f;366.0;0.0;12.0;0.0;20;15%s", app + 0.012, utc - 19.0,
-                 w.lat0_deg + 0.0003, w.lon0_deg, nl);
+      if (gnss_k == 5) {                          // a stale fix, 19 s old, written once
+        s += fmt("GNSS;%.4f;%.4f;%.8f;%.8f;366.0;0.0;12.0;0.0;20;15%s", app + 0.012, utc - 19.0, w.lat0_deg + 0.0003,
+                 w.lon0_deg, nl);
       }
       ++gnss_k;
       next_gnss_s += 1.0;

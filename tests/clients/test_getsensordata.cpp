@@ -104,17 +104,17 @@ TEST(GetSensorData, ToleratesCrlfBlankUnknownAndMalformedLines) {
   std::string text =
       "% header\r\n"
       "\r\n"
-      "ACCE;0.02;100.02;0.1;0.2;9.8;3\r\n"      // line 3: fine
-      "ACCE;0.04;100.04;0.1;0.2\r\n"            // line 4: too few fields
-      "ACCE;0.06;100.06;0.1;abc;9.8;3\r\n"      // line 5: not a number
-      "XYZW;1;2;3\r\n"                          // line 6: unknown type
-      "   \r\n"                                 // line 7: blank
-      "ACCE;0,08;100.08;0.1;0.2;9.8;3\r\n"      // line 8: decimal comma is not a number
-      "PRES;0.10;100.10;nan;3\r\n"              // line 9: not finite
+      "ACCE;0.02;100.02;0.1;0.2;9.8;3\r\n"                           // line 3: fine
+      "ACCE;0.04;100.04;0.1;0.2\r\n"                                 // line 4: too few fields
+      "ACCE;0.06;100.06;0.1;abc;9.8;3\r\n"                           // line 5: not a number
+      "XYZW;1;2;3\r\n"                                               // line 6: unknown type
+      "   \r\n"                                                      // line 7: blank
+      "ACCE;0,08;100.08;0.1;0.2;9.8;3\r\n"                           // line 8: decimal comma is not a number
+      "PRES;0.10;100.10;nan;3\r\n"                                   // line 9: not finite
       "GNSS;1.0;1686729678.0;95.0;11.0;346.0;0.0;9.0;0.0;22;19\r\n"  // line 10: latitude > 90
-      "POSI;61.4235;1;49.46;11.11;0;100\r\n"    // line 11: fine
-      ";;;\r\n"                                 // line 12: empty tag -> unknown
-      "ACCE;0.12;100.12;0.1;0.2;9.8;3";         // line 13: no final newline, fine
+      "POSI;61.4235;1;49.46;11.11;0;100\r\n"                         // line 11: fine
+      ";;;\r\n"                                                      // line 12: empty tag -> unknown
+      "ACCE;0.12;100.12;0.1;0.2;9.8;3";                              // line 13: no final newline, fine
   wi::SensorLog log = wi::parse_getsensordata(text);
   EXPECT_EQ(log.accel.size(), 2u);
   EXPECT_EQ(log.landmarks.size(), 1u);

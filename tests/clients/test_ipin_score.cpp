@@ -61,8 +61,7 @@ TEST(LocalPlane, MetresPerDegreeAndRoundTrip) {
   // 111.2187 m per 0.001 deg of latitude, N cos(phi) 72.4938 m per 0.001 deg of longitude.
   EXPECT_NEAR(wi::horizontal_distance_m(kLat0, kLon0, kLat0 + 0.001, kLon0), 111.2187, 0.001);
   EXPECT_NEAR(wi::horizontal_distance_m(kLat0, kLon0, kLat0, kLon0 + 0.001), 72.4938, 0.001);
-  EXPECT_NEAR(wi::horizontal_distance_m(kLat0, kLon0, kLat0 + 0.0003, kLon0 + 0.0004), 44.2054,
-              0.001);
+  EXPECT_NEAR(wi::horizontal_distance_m(kLat0, kLon0, kLat0 + 0.0003, kLon0 + 0.0004), 44.2054, 0.001);
   wi::LocalPlane p(kLat0, kLon0);
   double lat, lon, e, n;
   p.to_geodetic(123.4, -56.7, lat, lon);
@@ -81,11 +80,8 @@ TEST(Score, HandComputedErrorsWithInterpolationAndFloorPenalty) {
       landmark(40.0, 5, 0.0, 0.0, -2),   // estimate 4 m north, floor 0: 4 + 30 m
   };
   std::vector<wi::EstimateRow> rows = {
-      row(0.0, 0.0, 0.0, 0),
-      row(5.0, 6.0, 0.0, 0),   // at 10 s: halfway between (6, 0) and (12, 8) = (9, 4): 1 m W, 4 m N
-      row(15.0, 12.0, 8.0, 0),
-      row(20.0, 13.0, 10.0, 0),
-      row(29.0, 0.0, 10.0, 0),
+      row(0.0, 0.0, 0.0, 0),    row(5.0, 6.0, 0.0, 0),  // at 10 s: halfway between (6, 0) and (12, 8) = (9, 4): 1 m W, 4 m N
+      row(15.0, 12.0, 8.0, 0),  row(20.0, 13.0, 10.0, 0), row(29.0, 0.0, 10.0, 0),
       row(31.5, 0.0, 10.0, -1),  // nearest row to 30 s is at 29 s (floor 0), not this one
       row(45.0, 0.0, 4.0, 0),
   };
@@ -111,7 +107,7 @@ TEST(Score, HandComputedErrorsWithInterpolationAndFloorPenalty) {
   std::vector<double> sorted = {3.0, e0, 15.0, n40 + 30.0};  // 3 < 4.12 < 15 < 36.1
   EXPECT_EQ(w.summary.count, 4u);
   EXPECT_EQ(w.summary.missing, 0u);
-  EXPECT_NEAR(w.summary.p75_m, 15.0 + 0.25 * (n40 + 30.0 - 15.0), 1e-4);    // h = 2.25
+  EXPECT_NEAR(w.summary.p75_m, 15.0 + 0.25 * (n40 + 30.0 - 15.0), 1e-4);  // h = 2.25
   EXPECT_NEAR(w.summary.median_m, 0.5 * (e0 + 15.0), 1e-4);
   EXPECT_NEAR(w.summary.max_m, n40 + 30.0, 1e-4);
   double sq = 0.0;
@@ -147,15 +143,14 @@ TEST(Score, PoolingUsesAllLandmarksOfAllWalks) {
   auto b = wi::score_walk("b", exact, lm);      // errors 0, 0
   wi::ScoreSummary p = wi::pool({a, b});
   EXPECT_EQ(p.count, 4u);
-  EXPECT_NEAR(p.p75_m, 1.0 + 0.25 * 1.0, 1e-4);    // {0, 0, 1, 2}: h = 2.25
+  EXPECT_NEAR(p.p75_m, 1.0 + 0.25 * 1.0, 1e-4);  // {0, 0, 1, 2}: h = 2.25
   EXPECT_NEAR(p.median_m, 0.5, 1e-4);
   EXPECT_DOUBLE_EQ(p.floor_hit_rate, 1.0);
 }
 
 TEST(Baselines, RawGnssTakesTheLatestSatelliteFixAndTheStartFloor) {
   wi::SensorLog log;
-  log.landmarks = {landmark(10.0, 1, 0.0, 0.0, -2), landmark(20.0, 2, 10.0, 0.0, -2),
-                   landmark(30.0, 3, 20.0, 0.0, 0)};
+  log.landmarks = {landmark(10.0, 1, 0.0, 0.0, -2), landmark(20.0, 2, 10.0, 0.0, -2), landmark(30.0, 3, 20.0, 0.0, 0)};
   auto fix = [](double t, double east, int sats) {
     wi::GnssSample g;
     g.app_t_s = t;
@@ -170,7 +165,7 @@ TEST(Baselines, RawGnssTakesTheLatestSatelliteFixAndTheStartFloor) {
   EXPECT_EQ(rows[1].floor, -2);
   auto w = wi::score_walk("g", rows, log.landmarks);
   ASSERT_EQ(w.errors.size(), 2u);
-  EXPECT_NEAR(w.errors[0].horizontal_m, std::hypot(1.0, 1.0), 1e-4);    // fix at 19 s, not the SatInUse=0 one
+  EXPECT_NEAR(w.errors[0].horizontal_m, std::hypot(1.0, 1.0), 1e-4);  // fix at 19 s, not the SatInUse=0 one
   EXPECT_NEAR(w.errors[1].error_m, std::hypot(10.0, 1.0) + 30.0, 1e-4);
 
   wi::GnssBaselineOptions with_sat0;
@@ -186,8 +181,7 @@ TEST(Baselines, RawGnssTakesTheLatestSatelliteFixAndTheStartFloor) {
 
 TEST(Baselines, StepsAndHeadingFromTheStartLandmark) {
   wi::SensorLog log;
-  log.landmarks = {landmark(10.0, 1, 0.0, 0.0, 0), landmark(20.0, 2, 0.0, 7.0, 0),
-                   landmark(30.0, 3, 7.0, 7.0, 0)};
+  log.landmarks = {landmark(10.0, 1, 0.0, 0.0, 0), landmark(20.0, 2, 0.0, 7.0, 0), landmark(30.0, 3, 7.0, 7.0, 0)};
   log.last_t_s = 40.0;
   wi::AdaptedLog a;
   // 10 steps of 0.7 m north between 10 and 20 s, then 10 east; one step before the start.
@@ -210,7 +204,7 @@ TEST(Baselines, StepsAndHeadingFromTheStartLandmark) {
   ASSERT_EQ(w.errors.size(), 2u);
   // At 20 s: interpolated between the 10th step (19.5 s, 7 m north) and the 11th (20.5 s).
   EXPECT_NEAR(w.errors[0].horizontal_m, 0.35, 1e-4);
-  EXPECT_NEAR(w.errors[1].horizontal_m, 0.0, 1e-4);    // 10 steps east end at (7, 7)
+  EXPECT_NEAR(w.errors[1].horizontal_m, 0.0, 1e-4);  // 10 steps east end at (7, 7)
 
   wi::PdrBaselineOptions mag;
   mag.compass = 0;
@@ -220,7 +214,7 @@ TEST(Baselines, StepsAndHeadingFromTheStartLandmark) {
   EXPECT_NEAR(wm.errors[1].horizontal_m, 0.0, 1e-4);
   mag.step_length_scale = 2.0;
   auto w2 = wi::score_walk("pdr-mag2", wi::pdr_baseline(log, a, mag), log.landmarks);
-  EXPECT_NEAR(w2.errors[1].horizontal_m, std::hypot(7.0, 7.0), 1e-4);    // ends at (14, 14)
+  EXPECT_NEAR(w2.errors[1].horizontal_m, std::hypot(7.0, 7.0), 1e-4);  // ends at (14, 14)
 }
 
 TEST(Baselines, EndToEndOnASyntheticWalk) {

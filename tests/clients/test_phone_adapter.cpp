@@ -96,8 +96,7 @@ TEST(Headings, TiltCompensatedMagnetometerAndAhrsGiveTheAzimuth) {
       for (auto source : {wi::AhrsHeadingSource::quaternion, wi::AhrsHeadingSource::yaw_negated}) {
         auto ahrs = wi::ahrs_headings(log.ahrs, source);
         ASSERT_EQ(ahrs.size(), log.ahrs.size());
-        EXPECT_NEAR(angle_diff_deg(ahrs[ahrs.size() / 2].azimuth_rad, az), 0.0, 0.01)
-            << az << " " << pitch;
+        EXPECT_NEAR(angle_diff_deg(ahrs[ahrs.size() / 2].azimuth_rad, az), 0.0, 0.01) << az << " " << pitch;
       }
       auto plus = wi::ahrs_headings(log.ahrs, wi::AhrsHeadingSource::yaw);
       EXPECT_NEAR(angle_diff_deg(plus[0].azimuth_rad, -az), 0.0, 0.01);
@@ -317,7 +316,7 @@ TEST(PhoneAdapter, StaleFixDetection) {
     g[i].app_t_s = i;
     g[i].utc_s = 1000.0 + i + 0.2;
   }
-  g[0].utc_s = 1000.0 - 30.0;  // stale first fix
+  g[0].utc_s = 1000.0 - 30.0;     // stale first fix
   g[3].utc_s = 1000.0 + 3 - 1.0;  // 1 s late: within the tolerance
   auto stale = wi::stale_gnss_fixes(g);
   EXPECT_TRUE(stale[0]);

@@ -89,11 +89,10 @@ int main(int argc, char** argv) {
   const auto q = [&](double p) { return us[static_cast<std::size_t>(p * static_cast<double>(us.size() - 1))]; };
   std::printf("wikaf_bench_prefilter: rule base %s, %zu epochs (full: 2 GNSS, 2 compasses, 2 barometers, steps)\n",
               pf.version().c_str(), us.size());
-  std::printf("  median %.2f us   p90 %.2f us   p99 %.2f us   max %.1f us   (epochs with flags: %.1f %%)\n",
-              q(0.5), q(0.9), q(0.99), us.back(), 100.0 * static_cast<double>(flagged) / static_cast<double>(epochs + 1000));
+  std::printf("  median %.2f us   p90 %.2f us   p99 %.2f us   max %.1f us   (epochs with flags: %.1f %%)\n", q(0.5),
+              q(0.9), q(0.99), us.back(), 100.0 * static_cast<double>(flagged) / static_cast<double>(epochs + 1000));
   std::printf("  best fifth's median %.2f us\n", best_fifth_median);
-  std::printf("  runtime errors: %llu, environments: %llu\n",
-              static_cast<unsigned long long>(pf.runtime_error_count()),
+  std::printf("  runtime errors: %llu, environments: %llu\n", static_cast<unsigned long long>(pf.runtime_error_count()),
               static_cast<unsigned long long>(pf.environments_created()));
   return 0;
 }

@@ -65,11 +65,14 @@ std::vector<std::string> rough_session(const engine::Prefilter& pf, std::uint64_
     }
     for (int b = 0; b < 2; ++b) {
       if (p(0.1)) continue;
-      ep.pressure.push_back({b, p(0.02) ? 50.0 : 980.0 + 0.4 * b + (p(0.08) ? 2.0 * n01(rng) : 0.05 * n01(rng)), std::nullopt});
+      ep.pressure.push_back(
+          {b, p(0.02) ? 50.0 : 980.0 + 0.4 * b + (p(0.08) ? 2.0 * n01(rng) : 0.05 * n01(rng)), std::nullopt});
     }
     if (!p(0.1)) {
-      if (p(0.03)) steps = 0;
-      else if (v > 0.0 || p(0.2)) steps += p(0.05) ? 40 : static_cast<std::int64_t>(std::lround(v * dt / 0.68));
+      if (p(0.03))
+        steps = 0;
+      else if (v > 0.0 || p(0.2))
+        steps += p(0.05) ? 40 : static_cast<std::int64_t>(std::lround(v * dt / 0.68));
       ep.steps = engine::StepReading{steps, p(0.5) ? std::optional<double>(0.68) : std::nullopt};
     }
     pr.valid = k > 0 && !p(0.1);
@@ -113,7 +116,8 @@ int main(int argc, char** argv) {
     for (int seed = 1; seed <= seeds; ++seed) {
       clips::testing::SimulatedSession session(static_cast<std::uint64_t>(seed), epochs);
       int k = 0;
-      for (const std::string& f : session.run(*loaded.prefilter)) std::printf("%s %d %d %s\n", profile, seed, k++, f.c_str());
+      for (const std::string& f : session.run(*loaded.prefilter))
+        std::printf("%s %d %d %s\n", profile, seed, k++, f.c_str());
       k = 0;
       for (const std::string& f : rough_session(*loaded.prefilter, static_cast<std::uint64_t>(seed), epochs))
         std::printf("%s rough %d %d %s\n", profile, seed, k++, f.c_str());

@@ -11,8 +11,8 @@
 namespace wikaf::clips::testing {
 
 inline void remember_epoch(engine::SessionKnowledge& cx, const engine::Epoch& ep,
-                           const std::vector<engine::LocalFix>& local, const engine::PrefilterOutput& out,
-                           double t_s, std::optional<std::int64_t> steps) {
+                           const std::vector<engine::LocalFix>& local, const engine::PrefilterOutput& out, double t_s,
+                           std::optional<std::int64_t> steps) {
   for (const auto& f : local) {
     cx.last_fix[f.receiver] = {true, t_s, f.y_east_m, f.x_north_m};
     if (out.gnss[f.receiver].verdict == engine::Verdict::reject) {

@@ -139,8 +139,9 @@ TEST_F(BrokenRuleBase, ARuntimeErrorFlagsTheEpochInsteadOfPassingSilently) {
 }
 
 TEST_F(BrokenRuleBase, AnEndlessLoopIsStopped) {
-  append("steps.clp", "\n(deftemplate tick (slot n))\n(defrule loop-start (epoch) => (assert (tick (n 0))))\n"
-                      "(defrule loop ?t <- (tick (n ?n)) => (retract ?t) (assert (tick (n (+ ?n 1)))))\n");
+  append("steps.clp",
+         "\n(deftemplate tick (slot n))\n(defrule loop-start (epoch) => (assert (tick (n 0))))\n"
+         "(defrule loop ?t <- (tick (n ?n)) => (retract ?t) (assert (tick (n (+ ?n 1)))))\n");
   ClipsOptions o;
   o.max_rule_firings = 500;
   const LoadResult r = ClipsPrefilter::load(dir_, o);

@@ -50,7 +50,8 @@ TEST(RuleCheck, TheSourceRuleBasePassesItsOwnCheck) {
 
 TEST(RuleCheck, AScenarioCanFail) {
   // The runner must be able to fail: a scenario expecting the wrong verdict.
-  const nlohmann::json expect = {{"gnss", {{"0", {{"verdict", "reject"}, {"code", "GNSS_JUMP"}}}}}, {"flags", {"NOPE"}}};
+  const nlohmann::json expect = {{"gnss", {{"0", {{"verdict", "reject"}, {"code", "GNSS_JUMP"}}}}},
+                                 {"flags", {"NOPE"}}};
   app::ScenarioInput in;
   in.epoch.t_s = 10;
   in.dt_s = 1;
@@ -71,9 +72,8 @@ TEST(RuleCheck, AWrongExpectationInAScenarioFileFails) {
   }
   const auto file = std::filesystem::temp_directory_path() / ("wikaf-wrong-" + std::to_string(::getpid()) + ".json");
   std::ofstream(file) << doc.dump();
-  const auto results = app::run_scenario_file(file, [](const std::string&) -> const engine::Prefilter& {
-    return testing::source_prefilter();
-  });
+  const auto results = app::run_scenario_file(
+      file, [](const std::string&) -> const engine::Prefilter& { return testing::source_prefilter(); });
   std::filesystem::remove(file);
   ASSERT_EQ(results.size(), doc["scenarios"].size());
   for (const auto& r : results) {
@@ -88,14 +88,14 @@ TEST(RuleCheck, ScenarioReadingsTakeTheWireFormatsAngleUnits) {
   EXPECT_NEAR(app::parse_scenario_input(deg).epoch.compass.at(0).azimuth_rad, 1.5707963267948966, 1e-15);
   const nlohmann::json gon = {{"epoch", {{"t_s", 1}, {"compass", {{{"sensor", 0}, {"azimuth_gon", 100}}}}}}};
   EXPECT_NEAR(app::parse_scenario_input(gon).epoch.compass.at(0).azimuth_rad, 1.5707963267948966, 1e-15);
-  for (const nlohmann::json& bad :
-       {nlohmann::json{{"epoch", {{"compass", {{{"sensor", 0}, {"azimuth_rad", 1.57}}}}}}},
-        nlohmann::json{{"epoch", {{"gnss", {{{"receiver", 0}, {"course_rad", 1.0}}}}}}}}) {
+  for (const nlohmann::json& bad : {nlohmann::json{{"epoch", {{"compass", {{{"sensor", 0}, {"azimuth_rad", 1.57}}}}}}},
+                                    nlohmann::json{{"epoch", {{"gnss", {{{"receiver", 0}, {"course_rad", 1.0}}}}}}}}) {
     try {
       app::parse_scenario_input(bad);
       ADD_FAILURE() << "accepted " << bad.dump();
     } catch (const std::exception& e) {
-      EXPECT_NE(std::string(e.what()).find("_rad': a reading's angles come in degrees or gon"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("_rad': a reading's angles come in degrees or gon"), std::string::npos)
+          << e.what();
     }
   }
 }

@@ -12,10 +12,10 @@ namespace wikaf::clips {
 namespace {
 
 struct StepJudgement {
-  int counted = 0;            ///< epochs that carried a count (after the first)
-  int running = 0;            ///< of those, classed running
-  int steps_not_accepted = 0; ///< of those, steps rejected or down-weighted
-  double mean_sigma_mps = 0;  ///< mean steps sigma of those
+  int counted = 0;             ///< epochs that carried a count (after the first)
+  int running = 0;             ///< of those, classed running
+  int steps_not_accepted = 0;  ///< of those, steps rejected or down-weighted
+  double mean_sigma_mps = 0;   ///< mean steps sigma of those
 };
 
 /// A walk north at 1.3 m/s with 1.8 steps/s, 1 Hz epochs, a fix on the track every epoch; the

@@ -90,8 +90,9 @@ TEST_F(WorkingMemory, SlotsATemplateLeavesOutAreSkippedAndDeclaredOnesAreFilled)
   ASSERT_NE(t.find(anchor), std::string::npos);
   t.replace(t.find(anchor), anchor.size(), "(slot dt (default 0.0)) (slot c0-az (default nil)))");
   std::ofstream(dir_ / "templates.clp") << t;
-  add_file("raw.clp", "(defrule raw-azimuth (epoch (c0-az ?a&~nil&:(> ?a 1.0))) =>\n"
-                      "  (assert (flag (code RAW_AZIMUTH) (rule raw-azimuth) (text \"seen\"))))\n");
+  add_file("raw.clp",
+           "(defrule raw-azimuth (epoch (c0-az ?a&~nil&:(> ?a 1.0))) =>\n"
+           "  (assert (flag (code RAW_AZIMUTH) (rule raw-azimuth) (text \"seen\"))))\n");
   ASSERT_TRUE(load());
   Walk w(5);
   const engine::PrefilterOutput o = rules().assess({w.ep, w.local, w.pr, w.cx, model_, 1.0});
@@ -100,11 +101,12 @@ TEST_F(WorkingMemory, SlotsATemplateLeavesOutAreSkippedAndDeclaredOnesAreFilled)
 }
 
 TEST_F(WorkingMemory, AContextOrPredictionTemplateGetsItsFact) {
-  add_file("past.clp",
-           "(deftemplate context (slot profile) (slot epochs-seen (default 0)))\n"
-           "(deftemplate prediction (slot valid (default no)) (slot heading (default 0.0)))\n"
-           "(defrule seen-before (context (epochs-seen ?n&:(> ?n 3))) (prediction (valid yes) (heading ?h&:(> ?h 1.0)))\n"
-           "  => (assert (flag (code SEEN_BEFORE) (rule seen-before) (text \"context and prediction facts\"))))\n");
+  add_file(
+      "past.clp",
+      "(deftemplate context (slot profile) (slot epochs-seen (default 0)))\n"
+      "(deftemplate prediction (slot valid (default no)) (slot heading (default 0.0)))\n"
+      "(defrule seen-before (context (epochs-seen ?n&:(> ?n 3))) (prediction (valid yes) (heading ?h&:(> ?h 1.0)))\n"
+      "  => (assert (flag (code SEEN_BEFORE) (rule seen-before) (text \"context and prediction facts\"))))\n");
   ASSERT_TRUE(load());
   Walk late(5), early(2);
   EXPECT_TRUE(has_flag(rules().assess({late.ep, late.local, late.pr, late.cx, model_, 1.0}), "SEEN_BEFORE"));

@@ -26,8 +26,7 @@ TEST(Barometer, WorkedExampleHypsometricWithVirtualTemperature) {
   EXPECT_NEAR(h, 3.887, 0.01);
   EXPECT_NEAR(h, 3.8856, 0.0005);  // normal gravity at 48.2 deg (9.80909 m/s^2)
   // The spec's 3.887 is the same formula in geopotential metres (standard gravity).
-  EXPECT_NEAR(height_difference_hypsometric_m(kFromHpa, kToHpa, worked_example_air(), true), 3.887,
-              0.0005);
+  EXPECT_NEAR(height_difference_hypsometric_m(kFromHpa, kToHpa, worked_example_air(), true), 3.887, 0.0005);
 }
 
 TEST(Barometer, WorkedExampleJordanFull) {
@@ -37,8 +36,7 @@ TEST(Barometer, WorkedExampleJordanFull) {
   // The 2H/r term: at the standard-atmosphere height of 980 hPa (282 m) it adds 0.3 mm.
   AirState air = worked_example_air();
   air.mean_height_m = 282.0;
-  EXPECT_NEAR(height_difference_jordan_m(kFromHpa, kToHpa, air) - h, h * 2.0 * 282.0 / 6370000.0,
-              1e-9);
+  EXPECT_NEAR(height_difference_jordan_m(kFromHpa, kToHpa, air) - h, h * 2.0 * 282.0 / 6370000.0, 1e-9);
 }
 
 TEST(Barometer, WorkedExampleCentralEuropean) {
@@ -67,8 +65,7 @@ TEST(Barometer, DispatcherMatchesTheFormulas) {
 
 TEST(Barometer, SignConventionAndZero) {
   const AirState air = worked_example_air();
-  for (auto f :
-       {HeightFormula::hypsometric, HeightFormula::jordan, HeightFormula::central_european}) {
+  for (auto f : {HeightFormula::hypsometric, HeightFormula::jordan, HeightFormula::central_european}) {
     const double up = height_difference_m(f, kFromHpa, kToHpa, air);
     const double down = height_difference_m(f, kToHpa, kFromHpa, air);
     EXPECT_GT(up, 0.0);
@@ -90,8 +87,7 @@ TEST(Barometer, VapourPressureMagnus) {
   EXPECT_DOUBLE_EQ(vapour_pressure_hpa(15.0, 0.0), 0.0);
   // Virtual temperature: dry air unchanged, moist air warmer.
   EXPECT_DOUBLE_EQ(virtual_temperature_k(15.0, 0.0, 1000.0), 288.15);
-  EXPECT_NEAR(virtual_temperature_k(15.0, 8.52, 980.0), 288.15 * (1.0 + 0.378 * 8.52 / 980.0),
-              0.01);
+  EXPECT_NEAR(virtual_temperature_k(15.0, 8.52, 980.0), 288.15 * (1.0 + 0.378 * 8.52 / 980.0), 0.01);
 }
 
 TEST(Barometer, NormalGravity) {

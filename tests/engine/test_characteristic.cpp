@@ -13,8 +13,7 @@ using namespace wikaf::engine;
 // Statistics
 
 TEST(Statistics, ChiSquareQuantilesOfSpecSection8) {
-  const double expected[3][3] = {
-      {3.841, 6.635, 10.828}, {5.991, 9.210, 13.816}, {7.815, 11.345, 16.266}};
+  const double expected[3][3] = {{3.841, 6.635, 10.828}, {5.991, 9.210, 13.816}, {7.815, 11.345, 16.266}};
   const double p[3] = {0.95, 0.99, 0.999};
   for (int m = 1; m <= 3; ++m) {
     for (int i = 0; i < 3; ++i) {
@@ -54,8 +53,7 @@ TEST(Statistics, StudentTQuantiles) {
 
 TEST(Statistics, IncompleteBetaIdentities) {
   EXPECT_NEAR(regularized_incomplete_beta(1.0, 1.0, 0.3), 0.3, 1e-14);
-  EXPECT_NEAR(regularized_incomplete_beta(2.0, 3.0, 0.4),
-              1.0 - regularized_incomplete_beta(3.0, 2.0, 0.6), 1e-14);
+  EXPECT_NEAR(regularized_incomplete_beta(2.0, 3.0, 0.4), 1.0 - regularized_incomplete_beta(3.0, 2.0, 0.6), 1e-14);
   EXPECT_NEAR(regularized_incomplete_beta(7.5, 7.5, 0.5), 0.5, 1e-13);
   // I_x(a, 1) = x^a.
   EXPECT_NEAR(regularized_incomplete_beta(3.5, 1.0, 0.7), std::pow(0.7, 3.5), 1e-13);
@@ -128,8 +126,7 @@ TEST(Characteristic, PaperBuildingComesBackFromSyntheticReadings) {
   EXPECT_NEAR(c.residual_rms_hpa, c.sigma0_hpa * std::sqrt(118.0 / 120.0), 1e-12);
   EXPECT_NEAR(c.t_critical, student_t_quantile(0.975, 118), 1e-12);
   EXPECT_GT(std::abs(c.t_values[kOffset]), c.t_critical);
-  EXPECT_NEAR(c.t_values[kSlope], c.slope_hpa_per_m() / std::sqrt(c.covariance(kSlope, kSlope)),
-              1e-9);
+  EXPECT_NEAR(c.t_values[kSlope], c.slope_hpa_per_m() / std::sqrt(c.covariance(kSlope, kSlope)), 1e-9);
   // Covariance of the slope against the textbook regression formula s0^2 / sum (dh - mean)^2.
   double mean = 0.0;
   for (const auto& p : pts) mean += p.height_change_m;
@@ -161,8 +158,7 @@ TEST(Characteristic, FromRawReadingsOnKnownLevels) {
   }
   CharacteristicOptions o;
   o.reference_pressure_hpa = p_ref;
-  const CharacteristicResult r =
-      fit_characteristic(std::span<const CalibrationReading>(readings), o);
+  const CharacteristicResult r = fit_characteristic(std::span<const CalibrationReading>(readings), o);
   ASSERT_TRUE(r.ok()) << r.message;
   EXPECT_NEAR(r.fit.characteristic.slope_hpa_per_m(), kPaperSlope, 5e-4);
   EXPECT_NEAR(r.fit.characteristic.offset_hpa(), kPaperOffset, 0.006);
@@ -206,8 +202,7 @@ TEST(Characteristic, ParabolicTermKeptOnlyWhenSignificant) {
     }
     // Whatever was chosen describes the building within the campaign's range.
     for (double dh = 0.0; dh <= 18.5; dh += 0.5) {
-      EXPECT_NEAR(pressure_change_hpa(q.fit.characteristic, dh), kPaperOffset + kPaperSlope * dh,
-                  0.02);
+      EXPECT_NEAR(pressure_change_hpa(q.fit.characteristic, dh), kPaperOffset + kPaperSlope * dh, 0.02);
     }
   }
   EXPECT_LE(kept, 8);
@@ -220,22 +215,19 @@ TEST(Characteristic, HyperbolicModelChosenForHyperbolicData) {
   std::vector<CharacteristicPoint> pts;
   for (int l = 0; l < 8; ++l) {
     const double dh = l * kFloorHeightM;
-    for (int i = 0; i < 10; ++i)
-      pts.push_back({dh, 0.012 + 0.12 * dh / (1.0 + c * dh) + noise(rng)});
+    for (int i = 0; i < 10; ++i) pts.push_back({dh, 0.012 + 0.12 * dh / (1.0 + c * dh) + noise(rng)});
   }
   const CharacteristicResult r = fit_characteristic(std::span<const CharacteristicPoint>(pts));
   ASSERT_TRUE(r.ok()) << r.message;
   EXPECT_EQ(r.fit.characteristic.model, CharacteristicModel::hyperbolic);
   EXPECT_NEAR(r.fit.characteristic.curvature(), c, 0.002);
   EXPECT_NEAR(r.fit.characteristic.slope_hpa_per_m(), 0.12, 0.002);
-  EXPECT_LT(r.fit.characteristic.residual_rms_hpa,
-            r.fit.candidates[1].characteristic.residual_rms_hpa);
+  EXPECT_LT(r.fit.characteristic.residual_rms_hpa, r.fit.candidates[1].characteristic.residual_rms_hpa);
 }
 
 TEST(Characteristic, InversionRoundTripsForAllModels) {
   Characteristic c = paper_building_characteristic();
-  for (auto model : {CharacteristicModel::linear, CharacteristicModel::parabolic,
-                     CharacteristicModel::hyperbolic}) {
+  for (auto model : {CharacteristicModel::linear, CharacteristicModel::parabolic, CharacteristicModel::hyperbolic}) {
     c.model = model;
     c.coefficients[kCurvature] = model == CharacteristicModel::parabolic    ? 3e-4
                                  : model == CharacteristicModel::hyperbolic ? 0.01
@@ -285,12 +277,9 @@ TEST(Characteristic, RejectsNonMonotonicPressure) {
 TEST(Characteristic, RejectsInvalidAndPatternlessData) {
   std::vector<CharacteristicPoint> pts = paper_points({});
   pts[5].pressure_change_hpa = std::nan("");
-  EXPECT_EQ(fit_characteristic(std::span<const CharacteristicPoint>(pts)).error,
-            CharacteristicError::invalid_reading);
-  const std::vector<CalibrationReading> bad = {
-      {0.0, 980.0}, {3.7, -1.0}, {7.4, 979.0}, {11.1, 978.6}};
-  EXPECT_EQ(fit_characteristic(std::span<const CalibrationReading>(bad)).error,
-            CharacteristicError::invalid_reading);
+  EXPECT_EQ(fit_characteristic(std::span<const CharacteristicPoint>(pts)).error, CharacteristicError::invalid_reading);
+  const std::vector<CalibrationReading> bad = {{0.0, 980.0}, {3.7, -1.0}, {7.4, 979.0}, {11.1, 978.6}};
+  EXPECT_EQ(fit_characteristic(std::span<const CalibrationReading>(bad)).error, CharacteristicError::invalid_reading);
   // Levels monotonic in their means but drowned in noise: the slope is not significant.
   std::vector<CharacteristicPoint> noisy = {{0.0, 0.0},  {0.0, 0.9},  {0.0, -0.9},
                                             {0.2, 0.05}, {0.2, 0.95}, {0.2, -0.85}};

@@ -39,8 +39,12 @@ bool g_strict = false;
 
 /// The properties that must hold after every epoch; "" if they do, else what broke.
 std::string check(const Session& s, const Estimate& e) {
-  const double values[] = {e.lat_deg, e.lon_deg, e.y_east_m, e.x_north_m, e.cov_yy_m2, e.cov_yx_m2, e.cov_xx_m2,
-                           e.sigma_m, e.heading_rad, e.heading_sigma_rad, e.speed_mps, e.speed_sigma_mps,
+  const double values[] = {e.lat_deg,           e.lon_deg,
+                           e.y_east_m,          e.x_north_m,
+                           e.cov_yy_m2,         e.cov_yx_m2,
+                           e.cov_xx_m2,         e.sigma_m,
+                           e.heading_rad,       e.heading_sigma_rad,
+                           e.speed_mps,         e.speed_sigma_mps,
                            e.floor_probability, e.height_m.value_or(0.0)};
   for (double v : values)
     if (!std::isfinite(v)) return "a non-finite value in the estimate";
@@ -60,7 +64,8 @@ std::string check(const Session& s, const Estimate& e) {
   if (asymmetry > 0.0)  // today: up to 4e-4 of the largest element (causal, seed 1002, epoch 1)
     return "an asymmetric covariance (" + std::to_string(asymmetry) + " of " + std::to_string(scale) + ")";
   const Eigen::MatrixXd Pd = P;
-  if (Eigen::LLT<Eigen::MatrixXd>(Pd).info() != Eigen::Success) return "a covariance that is not positive definite (Cholesky fails)";
+  if (Eigen::LLT<Eigen::MatrixXd>(Pd).info() != Eigen::Success)
+    return "a covariance that is not positive definite (Cholesky fails)";
   // Rounding: extreme but valid inputs (a fix with accuracy_m = 1e6) give condition numbers near 1e16.
   Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(Pd, Eigen::EigenvaluesOnly);
   if (!(eig.eigenvalues().minCoeff() > -1e-12 * eig.eigenvalues().maxCoeff()))
@@ -80,12 +85,18 @@ class EpochGenerator {
     // jump, or a step backwards (refused by the session, which must change nothing).
     const double r = u(0, 1);
     bool back = false;
-    if (r < 0.05) t_s_ += 0;
-    else if (r < 0.08) t_s_ += u(600, 86400);
-    else if (r < 0.085) t_s_ += u(1e6, 1e9);
-    else if (r < 0.10) back = true;
-    else if (r < 0.11) t_s_ += 1e-9;
-    else t_s_ += u(0.2, 2.0) + u(-0.05, 0.05);
+    if (r < 0.05)
+      t_s_ += 0;
+    else if (r < 0.08)
+      t_s_ += u(600, 86400);
+    else if (r < 0.085)
+      t_s_ += u(1e6, 1e9);
+    else if (r < 0.10)
+      back = true;
+    else if (r < 0.11)
+      t_s_ += 1e-9;
+    else
+      t_s_ += u(0.2, 2.0) + u(-0.05, 0.05);
     t_s_ = std::clamp(t_s_, -1e12, 1e12);
     e.t_s = back ? t_s_ - u(0.1, 100) : t_s_;  // a step back in time, once
     e.seq = seq_++;
@@ -118,7 +129,8 @@ class EpochGenerator {
       if (u(0, 1) < 0.2) continue;
       CompassReading cr;
       cr.sensor = c;
-      cr.azimuth_rad = u(0, 1) < 0.1 ? wrap_angle_rad(deg_to_rad(u(-360, 360))) : wrap_angle_rad(heading_rad_ + u(-0.02, 0.02));
+      cr.azimuth_rad =
+          u(0, 1) < 0.1 ? wrap_angle_rad(deg_to_rad(u(-360, 360))) : wrap_angle_rad(heading_rad_ + u(-0.02, 0.02));
       if (u(0, 1) < 0.3) cr.field_ut = pick({0.0, 48.0, 10000.0, u(0, 200)});
       e.compass.push_back(cr);
     }
@@ -132,10 +144,14 @@ class EpochGenerator {
     }
     if (u(0, 1) < 0.8) {
       const double s = u(0, 1);
-      if (s < 0.03) steps_ = 0;                              // counter restarted
-      else if (s < 0.05) steps_ = 1000000000000LL;           // the decoder's maximum
-      else if (s < 0.07) steps_ = std::max<std::int64_t>(0, steps_ - 50);  // backwards
-      else steps_ += static_cast<std::int64_t>(u(0, 4));
+      if (s < 0.03)
+        steps_ = 0;  // counter restarted
+      else if (s < 0.05)
+        steps_ = 1000000000000LL;  // the decoder's maximum
+      else if (s < 0.07)
+        steps_ = std::max<std::int64_t>(0, steps_ - 50);  // backwards
+      else
+        steps_ += static_cast<std::int64_t>(u(0, 4));
       StepReading st;
       st.count = steps_;
       if (u(0, 1) < 0.5) st.step_length_m = pick({0.05, 0.7, 3.0});
@@ -144,8 +160,10 @@ class EpochGenerator {
     // Anchors: rare, often the same point again, sometimes far away or with extreme sigmas.
     if (u(0, 1) < 0.04) {
       Anchor a;
-      if (u(0, 1) < 0.6) a.lat_deg = anchor_lat_, a.lon_deg = anchor_lon_;
-      else a.lat_deg = u(-90, 90), a.lon_deg = u(-180, 180);
+      if (u(0, 1) < 0.6)
+        a.lat_deg = anchor_lat_, a.lon_deg = anchor_lon_;
+      else
+        a.lat_deg = u(-90, 90), a.lon_deg = u(-180, 180);
       a.sigma_m = pick({0.01, 1.0, 1e5});
       if (u(0, 1) < 0.5) a.floor = static_cast<int>(pick({-200.0, 0.0, 3.0, 300.0}));
       e.anchor = a;
@@ -197,9 +215,10 @@ TEST(FilterIntegrity, AdversarialSequencesKeepTheFilterFiniteWithPositiveVarianc
   for (MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular}) {
     RunTotals total;
     run_sequences(model, 100, 300, total);
-    std::printf("[filter integrity] %s: %lld adversarial epochs, %lld valid estimates, %lld resets, %lld refused "
-                "as time going backwards; no NaN or infinity, variances positive after every epoch\n",
-                to_string(model), total.epochs, total.valid, total.resets, total.backwards);
+    std::printf(
+        "[filter integrity] %s: %lld adversarial epochs, %lld valid estimates, %lld resets, %lld refused "
+        "as time going backwards; no NaN or infinity, variances positive after every epoch\n",
+        to_string(model), total.epochs, total.valid, total.resets, total.backwards);
     EXPECT_GT(total.valid, total.epochs / 4) << "the generator must let the filter run, not only refuse";
   }
   EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 10.0);

@@ -14,9 +14,7 @@ namespace {
 // Pressure at height h (m) over a base pressure, consistent with the tracker's default formula
 // (Central-European at 15 C): h = K log10(P/p).
 constexpr double kK = 18464.0 * (1.0 + 0.003665 * 15.0);
-double pressure_at_hpa(double base_hpa, double height_m) {
-  return base_hpa * std::pow(10.0, -height_m / kK);
-}
+double pressure_at_hpa(double base_hpa, double height_m) { return base_hpa * std::pow(10.0, -height_m / kK); }
 
 struct Walk {
   std::function<double(double)> height_m;  ///< true height over time
@@ -56,8 +54,7 @@ SimRun simulate(const Walk& w, FloorTracker& tracker) {
     if (w.sigma_b_m > 0.0) {
       const double bias = w.bias_b_m ? w.bias_b_m(t) : 0.0;
       // Barometer B reads a different absolute pressure (device offset of 1.3 hPa).
-      readings.push_back(
-          {1, pressure_at_hpa(base, h + bias + w.sigma_b_m * unit(rng)) + 1.3, std::nullopt});
+      readings.push_back({1, pressure_at_hpa(base, h + bias + w.sigma_b_m * unit(rng)) + 1.3, std::nullopt});
       in.decisions[1] = {Verdict::accept, w.sigma_b_m};
     }
     in.pressure = readings;
@@ -93,8 +90,8 @@ TEST(FloorTracker, WeatherDriftOverAnHourGivesNoFalseFloorChange) {
     w.seed = seed;
     FloorTracker tracker;
     const SimRun run = simulate(w, tracker);
-    EXPECT_TRUE(run.transitions.empty())
-        << "seed " << seed << ": false change at " << run.transitions.front().t_s << " s";
+    EXPECT_TRUE(run.transitions.empty()) << "seed " << seed << ": false change at " << run.transitions.front().t_s
+                                         << " s";
     int off_floor = 0;
     for (const auto& e : run.estimates) off_floor += e.floor != std::optional<int>(2);
     EXPECT_EQ(off_floor, 0) << "seed " << seed;
@@ -129,8 +126,7 @@ TEST(FloorTracker, FloorChangesUpAndDownDetectedWithTheirTimes) {
     int from, to;
     double t_cross_s;
   };
-  const std::vector<Expected> expected = {
-      {0, 1, 66.0}, {1, 2, 206.0}, {2, 1, 406.0}, {1, 0, 418.0}, {0, -1, 506.0}};
+  const std::vector<Expected> expected = {{0, 1, 66.0}, {1, 2, 206.0}, {2, 1, 406.0}, {1, 0, 418.0}, {0, -1, 506.0}};
   ASSERT_EQ(run.transitions.size(), expected.size());
   for (std::size_t i = 0; i < expected.size(); ++i) {
     const FloorTransition& tr = run.transitions[i];

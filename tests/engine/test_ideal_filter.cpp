@@ -88,8 +88,7 @@ TEST(IdealFilter, ScaleAndHeadingPriorsLearnTheErrorsOfThePath) {
     // The other unknown does not explain it.
     IdealFilterOptions other = held;
     (along ? other.heading_sigma_rad : other.scale_sigma) = 0.1;
-    EXPECT_NEAR(ideal_errors_m(w.scenario, w.walk, other).back(), known, 0.02 * known)
-        << (along ? "along" : "across");
+    EXPECT_NEAR(ideal_errors_m(w.scenario, w.walk, other).back(), known, 0.02 * known) << (along ? "along" : "across");
   }
 }
 
@@ -130,8 +129,10 @@ TEST(IdealFilter, OptionsComeFromTheSessionsPriors) {
 TEST(IdealFilter, IsConsistentWithTheSimulatorThroughEveryClass) {
   Scenario sc;
   sc.origin = {48.2, 16.37, 180.0};
-  sc.route = {{"north", 0, 240, {{60, GnssClass::very_good}, {130, GnssClass::good}, {190, GnssClass::little},
-                                  {240, GnssClass::none}}},
+  sc.route = {{"north",
+               0,
+               240,
+               {{60, GnssClass::very_good}, {130, GnssClass::good}, {190, GnssClass::little}, {240, GnssClass::none}}},
               {"east", 120, 240, {{30, GnssClass::none}, {120, GnssClass::good}}}};
   const int vg = static_cast<int>(GnssClass::very_good), g = static_cast<int>(GnssClass::good),
             li = static_cast<int>(GnssClass::little);

@@ -279,7 +279,8 @@ TEST(MagneticDisturbance, BothCompassesSeeItTheSluggishOneThroughItsLowpass) {
   };
   StateVector out = x;
   StateMatrix F = StateMatrix::Identity(s.size, s.size), Q = StateMatrix::Zero(s.size, s.size);
-  Q(s.alpha, s.alpha) = 0.01, Q(s.disturbance, s.disturbance) = 0.004, Q(s.alpha, s.disturbance) = Q(s.disturbance, s.alpha) = -0.001;
+  Q(s.alpha, s.alpha) = 0.01, Q(s.disturbance, s.disturbance) = 0.004,
+             Q(s.alpha, s.disturbance) = Q(s.disturbance, s.alpha) = -0.001;
   lowpass_transition(s, lag, 1.0, out, F, Q);
   const double g = 1.0 - std::exp(-0.5);
   EXPECT_NEAR(out(s.lowpass[1]), 0.6 + g * (0.7 - 0.6), 1e-12);

@@ -46,7 +46,7 @@ TEST(GnssRelativeSigma, WhiteNoiseOfBothFixesPlusTheDecorrelatedBias) {
   EXPECT_DOUBLE_EQ(gnss_relative_sigma_m(15.0, 4.0, p), std::sqrt(4.5));
   EXPECT_DOUBLE_EQ(gnss_relative_sigma_m(100.0, 4.0, p), std::sqrt(8.5));  // all of it, no more
   EXPECT_DOUBLE_EQ(gnss_relative_sigma_m(-3.0, 4.0, p), std::sqrt(0.5));   // no negative age
-  p.bias_tau_s = 0.25;  // tau taken as at least 1 s
+  p.bias_tau_s = 0.25;                                                     // tau taken as at least 1 s
   EXPECT_DOUBLE_EQ(gnss_relative_sigma_m(0.25, 4.0, p), std::sqrt(0.5 + 0.5 * 16.0 * 0.5));
 }
 
@@ -117,7 +117,7 @@ struct Scene {
     b.receiver = 1;
     b.speed_mps = 1.4;
     b.course_rad = 1.6;
-    epoch.gnss = {b, a};  // not in slot order: matched by receiver
+    epoch.gnss = {b, a};                                                       // not in slot order: matched by receiver
     local = {{0, 13.0, 4.0, 3.0}, {1, 20.0, 0.0, 2.0}, {0, 99.0, 99.0, 1.0}};  // a second fix of 0 is ignored
     epoch.compass = {{0, 1.0, 48.0}, {1, 1.1, std::nullopt}};
     epoch.pressure = {{1, 980.25, std::nullopt}};

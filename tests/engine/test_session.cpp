@@ -85,8 +85,8 @@ double mean_final_scale_bias(const Scenario& sc, MotionModelKind model, int seed
       ADD_FAILURE() << "seed " << seed << ": no position or no step count";
       return NAN;
     }
-    const double truth = last_counted->truth.distance_m / (static_cast<double>(last_counted->epoch.steps->count) *
-                                                           o.stochastic.steps.step_length_m);
+    const double truth = last_counted->truth.distance_m /
+                         (static_cast<double>(last_counted->epoch.steps->count) * o.stochastic.steps.step_length_m);
     bias_sum += session.filter().x()(session.layout().scale) - truth;
   }
   return bias_sum / seeds;
@@ -278,7 +278,8 @@ TEST(Smoother, SmoothedTrackIsBetterThanTheLiveFilter) {
     const StateLayout& L = s.layout();
     for (size_t i = 0; i < walk.size(); ++i) {
       live2 += std::pow(horizontal_error_m(est[i], walk[i].truth), 2);
-      smooth2 += std::pow(sm[i].x(L.y) - walk[i].truth.y_east_m, 2) + std::pow(sm[i].x(L.x) - walk[i].truth.x_north_m, 2);
+      smooth2 +=
+          std::pow(sm[i].x(L.y) - walk[i].truth.y_east_m, 2) + std::pow(sm[i].x(L.x) - walk[i].truth.x_north_m, 2);
       ++n;
     }
     // The last smoothed state is the last filtered one.
@@ -362,10 +363,15 @@ std::vector<Epoch> north_walk(double duration_s, bool walking, bool with_compass
 
 SessionOptions gyroscope_control(double rate_bias_sigma_radps) {
   SessionOptions o = at_origin();
-  o.stochastic.compass[0] = {.sigma_walking_rad = deg_to_rad(1.0), .sigma_static_rad = deg_to_rad(1.0), .lag_s = 0.0,
-                             .offset_sigma_rad = deg_to_rad(20.0), .gyroscope = true,
+  o.stochastic.compass[0] = {.sigma_walking_rad = deg_to_rad(1.0),
+                             .sigma_static_rad = deg_to_rad(1.0),
+                             .lag_s = 0.0,
+                             .offset_sigma_rad = deg_to_rad(20.0),
+                             .gyroscope = true,
                              .rate_bias_sigma_radps = rate_bias_sigma_radps};
-  o.stochastic.compass[1] = {.sigma_walking_rad = deg_to_rad(6.0), .sigma_static_rad = deg_to_rad(2.0), .lag_s = 0.0,
+  o.stochastic.compass[1] = {.sigma_walking_rad = deg_to_rad(6.0),
+                             .sigma_static_rad = deg_to_rad(2.0),
+                             .lag_s = 0.0,
                              .offset_sigma_rad = deg_to_rad(20.0)};
   return o;
 }
@@ -415,7 +421,7 @@ TEST(Session, CompassOffsetDriftsWithTheDistanceWalkedNotWithTime) {
     const int off = s.layout().offset[1];
     return s.filter().P()(off, off) - prior;
   };
-  const double walked = offset_variance_growth(true);    // about 100 m
+  const double walked = offset_variance_growth(true);  // about 100 m
   const double standing = offset_variance_growth(false);
   EXPECT_NEAR(walked, q_rad2_per_m * 100.0, 0.2 * q_rad2_per_m * 100.0);
   EXPECT_LT(standing, 0.02 * q_rad2_per_m * 100.0);
@@ -438,7 +444,8 @@ TEST(Session, StepScaleIsLearnedWithoutBias) {
   s.sections.clear();
   // Model (a) keeps a smaller upward bias of its own (+0.013 to +0.017 over blocks of 12 seeds;
   // it was +0.053 with the old measurement).
-  for (const auto& [model, tolerance] : {std::pair{MotionModelKind::causal, 0.01}, std::pair{MotionModelKind::circular, 0.025}})
+  for (const auto& [model, tolerance] :
+       {std::pair{MotionModelKind::causal, 0.01}, std::pair{MotionModelKind::circular, 0.025}})
     EXPECT_NEAR(mean_final_scale_bias(s, model, 12, false), 0.0, tolerance) << to_string(model);
 }
 

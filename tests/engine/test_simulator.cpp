@@ -17,7 +17,8 @@ TEST(Simulator, DeterministicPerSeedAndDifferentAcrossSeeds) {
   ASSERT_EQ(w1.size(), w2.size());
   for (size_t i = 0; i < w1.size(); ++i) {
     ASSERT_EQ(w1[i].epoch.gnss.size(), w2[i].epoch.gnss.size());
-    for (size_t j = 0; j < w1[i].epoch.gnss.size(); ++j) EXPECT_EQ(w1[i].epoch.gnss[j].lat_deg, w2[i].epoch.gnss[j].lat_deg);
+    for (size_t j = 0; j < w1[i].epoch.gnss.size(); ++j)
+      EXPECT_EQ(w1[i].epoch.gnss[j].lat_deg, w2[i].epoch.gnss[j].lat_deg);
   }
   b.seed = 4;
   EXPECT_NE(simulate(sc, b)[10].epoch.compass[0].azimuth_rad, w1[10].epoch.compass[0].azimuth_rad);
@@ -36,8 +37,10 @@ TEST(Simulator, WalkGeometryAndSensorStatistics) {
   int delivered = 0, possible = 0;
   double err2 = 0, heading_err2 = 0;
   for (const SimEpoch& se : walk) {
-    if (se.truth.gnss_class == GnssClass::none) EXPECT_TRUE(se.epoch.gnss.empty());
-    else ++possible;
+    if (se.truth.gnss_class == GnssClass::none)
+      EXPECT_TRUE(se.epoch.gnss.empty());
+    else
+      ++possible;
     for (const GnssFix& f : se.epoch.gnss) {
       if (f.receiver != 0) continue;
       ++delivered;
@@ -49,7 +52,8 @@ TEST(Simulator, WalkGeometryAndSensorStatistics) {
       err2 += std::pow(p.y_east_m - se.truth.y_east_m, 2) + std::pow(p.x_north_m - se.truth.x_north_m, 2);
     }
     // Compass A: no lag, offset 1.5 gon, noise 4 gon.
-    heading_err2 += std::pow(wrap_angle_rad(se.epoch.compass[0].azimuth_rad - se.truth.heading_rad - gon_to_rad(1.5)), 2);
+    heading_err2 +=
+        std::pow(wrap_angle_rad(se.epoch.compass[0].azimuth_rad - se.truth.heading_rad - gon_to_rad(1.5)), 2);
   }
   EXPECT_NEAR(static_cast<double>(delivered) / possible, 0.95, 0.05);
   EXPECT_NEAR(std::sqrt(err2 / delivered), 2.0, 1.0);  // DRMS 2 m (time-correlated: loose)
@@ -74,7 +78,8 @@ TEST(Simulator, InjectsMarkedOutliersAndDisturbances) {
     jumps += se.truth.gnss_outlier_m[0] > 0;
     disturbed += std::abs(se.truth.compass_disturbance_rad[0]) > gon_to_rad(5);
     // The slow compass sees less of a short disturbance than the fast one.
-    EXPECT_LE(std::abs(se.truth.compass_disturbance_rad[1]), std::abs(se.truth.compass_disturbance_rad[0]) + gon_to_rad(40));
+    EXPECT_LE(std::abs(se.truth.compass_disturbance_rad[1]),
+              std::abs(se.truth.compass_disturbance_rad[0]) + gon_to_rad(40));
   }
   EXPECT_GT(jumps, 5);
   EXPECT_GT(disturbed, 5);
@@ -104,18 +109,23 @@ TEST(Simulator, WithoutInjectedErrorsTheWalkIsTheSame) {
     for (size_t j = 0; j < a[i].epoch.gnss.size(); ++j) {
       const int r = a[i].epoch.gnss[j].receiver;
       EXPECT_EQ(b[i].truth.gnss_outlier_m[r], 0.0);
-      if (a[i].truth.gnss_outlier_m[r] != 0.0) ++jumped;
-      else same_fixes += a[i].epoch.gnss[j].lat_deg == b[i].epoch.gnss[j].lat_deg;
+      if (a[i].truth.gnss_outlier_m[r] != 0.0)
+        ++jumped;
+      else
+        same_fixes += a[i].epoch.gnss[j].lat_deg == b[i].epoch.gnss[j].lat_deg;
     }
     EXPECT_EQ(b[i].truth.compass_disturbance_rad[0], 0.0);
-    if (a[i].truth.compass_disturbance_rad[0] != 0.0 || a[i].truth.compass_disturbance_rad[1] != 0.0) ++disturbed;
-    else same_compass += a[i].epoch.compass[0].azimuth_rad == b[i].epoch.compass[0].azimuth_rad;
+    if (a[i].truth.compass_disturbance_rad[0] != 0.0 || a[i].truth.compass_disturbance_rad[1] != 0.0)
+      ++disturbed;
+    else
+      same_compass += a[i].epoch.compass[0].azimuth_rad == b[i].epoch.compass[0].azimuth_rad;
   }
   EXPECT_GT(jumped, 5);
   EXPECT_GT(disturbed, 5);
   int clean_fixes = 0, clean_compass = 0;
   for (size_t i = 0; i < a.size(); ++i) {
-    for (size_t j = 0; j < a[i].epoch.gnss.size(); ++j) clean_fixes += a[i].truth.gnss_outlier_m[a[i].epoch.gnss[j].receiver] == 0.0;
+    for (size_t j = 0; j < a[i].epoch.gnss.size(); ++j)
+      clean_fixes += a[i].truth.gnss_outlier_m[a[i].epoch.gnss[j].receiver] == 0.0;
     clean_compass += a[i].truth.compass_disturbance_rad[0] == 0.0 && a[i].truth.compass_disturbance_rad[1] == 0.0;
   }
   EXPECT_EQ(same_fixes, clean_fixes);

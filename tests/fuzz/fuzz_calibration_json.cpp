@@ -29,7 +29,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     return 0;
   }
   for (const auto& r : readings)
-    if (!std::isfinite(r.height_m) || !std::isfinite(r.pressure_hpa)) std::abort();  // the decoder let a non-number through
+    if (!std::isfinite(r.height_m) || !std::isfinite(r.pressure_hpa))
+      std::abort();  // the decoder let a non-number through
   const wikaf::engine::CharacteristicResult fit =
       wikaf::engine::fit_characteristic(std::span<const wikaf::engine::CalibrationReading>(readings), options);
   if (fit.ok()) {

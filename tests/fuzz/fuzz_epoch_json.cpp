@@ -27,7 +27,9 @@ std::string bits(const std::vector<wikaf::engine::Epoch>& epochs) {
     for (const auto& c : e.compass) s += std::to_string(c.sensor) + ",", d(c.azimuth_rad), od(c.field_ut);
     for (const auto& p : e.pressure) s += std::to_string(p.sensor) + ",", d(p.pressure_hpa), od(p.temperature_c);
     if (e.steps) s += std::to_string(e.steps->count) + ",", od(e.steps->step_length_m);
-    if (e.anchor) d(e.anchor->lat_deg), d(e.anchor->lon_deg), d(e.anchor->sigma_m), s += e.anchor->floor ? std::to_string(*e.anchor->floor) : "-";
+    if (e.anchor)
+      d(e.anchor->lat_deg), d(e.anchor->lon_deg), d(e.anchor->sigma_m),
+          s += e.anchor->floor ? std::to_string(*e.anchor->floor) : "-";
     s += "|";
   }
   return s;
@@ -44,10 +46,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     std::vector<std::string> texts, ref_texts;
     const auto e1 = wikaf::app::decode_epochs(text, again, &texts);
     const auto e2 = wikaf::app::reference::decode_epochs(text, ref, &ref_texts);
-    if (bool(e1) != bool(e2) || (e1 && (e1->text() != e2->text() || e1->out_of_range != e2->out_of_range))) std::abort();
+    if (bool(e1) != bool(e2) || (e1 && (e1->text() != e2->text() || e1->out_of_range != e2->out_of_range)))
+      std::abort();
     if (bits(again) != bits(ref) || texts != ref_texts || bits(again) != bits(epochs)) std::abort();
     wikaf::app::ClientMessage m1, m2;
-    const bool ok1 = wikaf::app::decode_client_message(text, m1), ok2 = wikaf::app::reference::decode_client_message(text, m2);
+    const bool ok1 = wikaf::app::decode_client_message(text, m1),
+               ok2 = wikaf::app::reference::decode_client_message(text, m2);
     if (ok1 != ok2 || m1.type != m2.type || m1.key != m2.key || m1.session_id != m2.session_id ||
         m1.explain != m2.explain || m1.has_epoch != m2.has_epoch || bool(m1.epoch_error) != bool(m2.epoch_error) ||
         (m1.epoch_error && m1.epoch_error->text() != m2.epoch_error->text()) || bits(m1.epochs) != bits(m2.epochs) ||

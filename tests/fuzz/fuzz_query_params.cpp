@@ -57,7 +57,8 @@ struct Fixture {
     std::string batch = "[";
     for (int i = 0; i < 30; ++i) {
       char e[200];
-      std::snprintf(e, sizeof e, R"(%s{"t_s":%d,"seq":%d,"gnss":[{"receiver":0,"lat_deg":%.7f,"lon_deg":16.37,"accuracy_m":2}]})",
+      std::snprintf(e, sizeof e,
+                    R"(%s{"t_s":%d,"seq":%d,"gnss":[{"receiver":0,"lat_deg":%.7f,"lon_deg":16.37,"accuracy_m":2}]})",
                     i ? "," : "", i, i, 48.2 + i * 1e-5);
       batch += e;
     }
@@ -68,9 +69,10 @@ struct Fixture {
     std::error_code ec;
     std::filesystem::remove_all(dir, ec);
   }
-  wikaf::app::HttpClientResponse call(const std::string& method, const std::string& path, const std::string& body = "") const {
-    return http_call("127.0.0.1", port, method, path, body, "application/json", {{"Authorization", std::string("Bearer ") + kAdminKey}},
-                     10.0);
+  wikaf::app::HttpClientResponse call(const std::string& method, const std::string& path,
+                                      const std::string& body = "") const {
+    return http_call("127.0.0.1", port, method, path, body, "application/json",
+                     {{"Authorization", std::string("Bearer ") + kAdminKey}}, 10.0);
   }
 };
 
@@ -79,7 +81,8 @@ std::string query_text(const std::uint8_t* data, std::size_t size) {
   std::string q;
   for (std::size_t i = 0; i < size; ++i) {
     const unsigned char c = data[i];
-    if (std::isalnum(c) || std::string_view("-._~%&=+,:;!*'()/?@$").find(static_cast<char>(c)) != std::string_view::npos) {
+    if (std::isalnum(c) ||
+        std::string_view("-._~%&=+,:;!*'()/?@$").find(static_cast<char>(c)) != std::string_view::npos) {
       q.push_back(static_cast<char>(c));
     } else {
       q.push_back('%');

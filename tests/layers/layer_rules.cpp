@@ -42,7 +42,9 @@ const Layer* layer_of(const std::vector<Layer>& table, const std::string& path) 
   return best;
 }
 
-bool contains(const std::vector<std::string>& v, const std::string& x) { return std::find(v.begin(), v.end(), x) != v.end(); }
+bool contains(const std::vector<std::string>& v, const std::string& x) {
+  return std::find(v.begin(), v.end(), x) != v.end();
+}
 
 }  // namespace
 
@@ -69,11 +71,18 @@ std::vector<Layer> parse_layer_table(const std::string& markdown, const std::str
 }
 
 std::string third_party_library(const std::string& h) {
-  static const std::vector<std::pair<std::string, std::string>> kThirdParty = {
-      {"Eigen/", "Eigen"},         {"GeographicLib/", "GeographicLib"}, {"clips/", "CLIPS"},
-      {"clips.h", "CLIPS"},        {"httplib.h", "cpp-httplib"},        {"boost/", "Boost"},
-      {"nlohmann/", "nlohmann_json"}, {"sqlite3.h", "SQLite"},          {"openssl/", "OpenSSL"},
-      {"libpq-fe.h", "libpq"},     {"CLI/", "CLI11"},                   {"gtest/", "GoogleTest"}};
+  static const std::vector<std::pair<std::string, std::string>> kThirdParty = {{"Eigen/", "Eigen"},
+                                                                               {"GeographicLib/", "GeographicLib"},
+                                                                               {"clips/", "CLIPS"},
+                                                                               {"clips.h", "CLIPS"},
+                                                                               {"httplib.h", "cpp-httplib"},
+                                                                               {"boost/", "Boost"},
+                                                                               {"nlohmann/", "nlohmann_json"},
+                                                                               {"sqlite3.h", "SQLite"},
+                                                                               {"openssl/", "OpenSSL"},
+                                                                               {"libpq-fe.h", "libpq"},
+                                                                               {"CLI/", "CLI11"},
+                                                                               {"gtest/", "GoogleTest"}};
   for (const auto& [prefix, name] : kThirdParty)
     if (h.rfind(prefix, 0) == 0) return name;
   return "";

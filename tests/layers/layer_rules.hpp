@@ -13,7 +13,7 @@
 namespace wikaf::layers {
 
 struct Layer {
-  std::string folder;                  ///< "server/app/"
+  std::string folder;                    ///< "server/app/"
   std::vector<std::string> may_include;  ///< folders ("engine/", ...)
   std::vector<std::string> third_party;  ///< library names ("SQLite", ...)
 };
@@ -26,7 +26,7 @@ std::vector<Layer> parse_layer_table(const std::string& markdown, const std::str
 std::string third_party_library(const std::string& angle_include);
 
 struct Violation {
-  std::string file;     ///< the including file, relative to the tree
+  std::string file;  ///< the including file, relative to the tree
   int line = 0;
   std::string include;  ///< what it includes
   std::string why;

@@ -59,7 +59,8 @@ TEST(LayerCheck, RefusesAnIncludeAgainstTheDirection) {
   // engine/clips/ is its own layer, longer than engine/: the engine may not include it.
   EXPECT_EQ(check_file(t, "engine/prefilter.cpp", "  #include \"engine/clips/clips_prefilter.hpp\"").size(), 1u);
   EXPECT_TRUE(check_file(t, "engine/clips/clips_prefilter.cpp", "#include \"engine/prefilter.hpp\"").empty());
-  EXPECT_TRUE(check_file(t, "server/api/ws.cpp", "#include \"server/obs/log.hpp\"\n#include \"engine/epoch.hpp\"").empty());
+  EXPECT_TRUE(
+      check_file(t, "server/api/ws.cpp", "#include \"server/obs/log.hpp\"\n#include \"engine/epoch.hpp\"").empty());
   // A header no layer holds.
   EXPECT_EQ(check_file(t, "server/api/ws.cpp", "#include \"nowhere/x.hpp\"").size(), 1u);
 }

@@ -155,7 +155,11 @@ TEST_F(LogEvalTest, CommandFailsOnAMissingLog) {
 // wikaf eval on a scenario: --prefilter oracle and --compare-prefilter print the comparison table;
 // an unknown name is a clear error.
 TEST_F(LogEvalTest, ScenarioComparisonOfTwoPrefilters) {
-  const std::string scenario = write("mini.json", R"JSON({"name":"vienna-tg2","origin":{"lat_deg":48.199,"lon_deg":16.37,"height_m":180.0},"walker":{"speed_mps":1.3,"step_length_m":0.72,"step_length_sd_m":0.04,"cadence_hz":1.8},"route":[{"section":"a","to":[0.0,200.0],"gnss":[{"until_m":80,"class":"good"},{"until_m":120,"class":"none"},{"until_m":200,"class":"good"}]},{"section":"b","to":[100.0,200.0],"gnss":[{"until_m":100,"class":"little"}]}],"start":[0.0,0.0],"gnss_classes":{"very_good":{"etrex":{"sigma_m":1.3,"tau_s":60,"availability":1.0,"outlier_rate":0.0,"outlier_m":0},"drm3":{"sigma_m":4.0,"tau_s":30,"availability":0.95,"outlier_rate":0.01,"outlier_m":15}},"good":{"etrex":{"sigma_m":2.5,"tau_s":40,"availability":0.95,"outlier_rate":0.02,"outlier_m":15},"drm3":{"sigma_m":7.0,"tau_s":20,"availability":0.7,"outlier_rate":0.05,"outlier_m":25}},"little":{"etrex":{"sigma_m":5.0,"tau_s":20,"availability":0.4,"outlier_rate":0.1,"outlier_m":25},"drm3":{"sigma_m":10.0,"tau_s":10,"availability":0.15,"outlier_rate":0.2,"outlier_m":40}},"none":{"etrex":{"availability":0.0},"drm3":{"availability":0.0}}},"compasses":{"hmr3000":{"sigma_gon":4.0,"lag_s":0.0,"mounting_offset_gon":1.5},"drm3":{"sigma_gon":2.8,"lag_s":2.0,"mounting_offset_gon":-2.0},"disturbances":{"rate_per_100m":1.0,"bias_gon":[15,60],"duration_s":[2,8]}},"barometers":{"ptb220":{"sigma_m":0.2},"drm3":{"sigma_m":1.0},"weather_drift_hpa_per_h":0.5},"steps":{"miss_rate":0.02,"extra_rate":0.01},"epoch_rate_hz":1.0,"report_sections":[{"name":"gap","from_m":80,"to_m":200,"paper_gnss":"none","paper_rms_m":9.0},{"name":"east","from_m":200,"to_m":280,"paper_gnss":"little","paper_rms_m":9.0}]})JSON").string();
+  const std::string scenario =
+      write(
+          "mini.json",
+          R"JSON({"name":"vienna-tg2","origin":{"lat_deg":48.199,"lon_deg":16.37,"height_m":180.0},"walker":{"speed_mps":1.3,"step_length_m":0.72,"step_length_sd_m":0.04,"cadence_hz":1.8},"route":[{"section":"a","to":[0.0,200.0],"gnss":[{"until_m":80,"class":"good"},{"until_m":120,"class":"none"},{"until_m":200,"class":"good"}]},{"section":"b","to":[100.0,200.0],"gnss":[{"until_m":100,"class":"little"}]}],"start":[0.0,0.0],"gnss_classes":{"very_good":{"etrex":{"sigma_m":1.3,"tau_s":60,"availability":1.0,"outlier_rate":0.0,"outlier_m":0},"drm3":{"sigma_m":4.0,"tau_s":30,"availability":0.95,"outlier_rate":0.01,"outlier_m":15}},"good":{"etrex":{"sigma_m":2.5,"tau_s":40,"availability":0.95,"outlier_rate":0.02,"outlier_m":15},"drm3":{"sigma_m":7.0,"tau_s":20,"availability":0.7,"outlier_rate":0.05,"outlier_m":25}},"little":{"etrex":{"sigma_m":5.0,"tau_s":20,"availability":0.4,"outlier_rate":0.1,"outlier_m":25},"drm3":{"sigma_m":10.0,"tau_s":10,"availability":0.15,"outlier_rate":0.2,"outlier_m":40}},"none":{"etrex":{"availability":0.0},"drm3":{"availability":0.0}}},"compasses":{"hmr3000":{"sigma_gon":4.0,"lag_s":0.0,"mounting_offset_gon":1.5},"drm3":{"sigma_gon":2.8,"lag_s":2.0,"mounting_offset_gon":-2.0},"disturbances":{"rate_per_100m":1.0,"bias_gon":[15,60],"duration_s":[2,8]}},"barometers":{"ptb220":{"sigma_m":0.2},"drm3":{"sigma_m":1.0},"weather_drift_hpa_per_h":0.5},"steps":{"miss_rate":0.02,"extra_rate":0.01},"epoch_rate_hz":1.0,"report_sections":[{"name":"gap","from_m":80,"to_m":200,"paper_gnss":"none","paper_rms_m":9.0},{"name":"east","from_m":200,"to_m":280,"paper_gnss":"little","paper_rms_m":9.0}]})JSON")
+          .string();
   auto run = [&](std::vector<std::string> argv_s, std::string& out) {
     std::vector<char*> argv;
     for (auto& s : argv_s) argv.push_back(s.data());
@@ -167,7 +171,10 @@ TEST_F(LogEvalTest, ScenarioComparisonOfTwoPrefilters) {
   };
   std::string out;
   EXPECT_EQ(run({"eval", "--scenario", scenario, "--seeds", "2", "--model", "causal", "--prefilter", "oracle",
-                 "--compare-prefilter", "pass-through"}, out), 0) << out;
+                 "--compare-prefilter", "pass-through"},
+                out),
+            0)
+      << out;
   EXPECT_NE(out.find("prefilter oracle against pass-through"), std::string::npos) << out;
   EXPECT_NE(out.find("mean of the sections"), std::string::npos) << out;
   EXPECT_NE(out.find("sections worse than with pass-through: "), std::string::npos) << out;

@@ -69,15 +69,15 @@ class ReplayTest : public ::testing::Test {
     ASSERT_TRUE(service_) << error;
     url_ = "http://127.0.0.1:" + std::to_string(service_->http_port());
     ws_url_ = "ws://127.0.0.1:" + std::to_string(service_->ws_port()) + "/v1/ws";
-    auto r = app::http_call("127.0.0.1", service_->http_port(), "POST", "/v1/keys",
-                            R"({"role":"device","user":"phone"})", "application/json",
-                            {{"Authorization", std::string("Bearer ") + kAdminKey}}, 10.0);
+    auto r =
+        app::http_call("127.0.0.1", service_->http_port(), "POST", "/v1/keys", R"({"role":"device","user":"phone"})",
+                       "application/json", {{"Authorization", std::string("Bearer ") + kAdminKey}}, 10.0);
     ASSERT_EQ(r.status, 201) << r.body;
     ::setenv("WIKAF_KEY", app::json_string_member(r.body, "key").c_str(), 1);
 
     // What `wikaf eval LOG` writes, with the prefilter the service runs.
-    std::vector<std::string> argv_s = {"eval", "--out-dir", (dir_ / "eval").string(), "--prefilter",
-                                       app::default_prefilter_name(), log_};
+    std::vector<std::string> argv_s = {
+        "eval", "--out-dir", (dir_ / "eval").string(), "--prefilter", app::default_prefilter_name(), log_};
     std::vector<char*> argv;
     for (auto& s : argv_s) argv.push_back(s.data());
     ASSERT_EQ(app::cmd_eval(static_cast<int>(argv.size()), argv.data()), 0);
@@ -96,7 +96,8 @@ class ReplayTest : public ::testing::Test {
 };
 
 TEST_F(ReplayTest, HttpBatchesGiveEvalsEstimates) {
-  ASSERT_EQ(run(app::cmd_replay, {"replay", log_, "--url", url_, "--out-dir", (dir_ / "http").string(), "--batch", "7"}), 0);
+  ASSERT_EQ(
+      run(app::cmd_replay, {"replay", log_, "--url", url_, "--out-dir", (dir_ / "http").string(), "--batch", "7"}), 0);
   EXPECT_EQ(read_text(dir_ / "http" / "walk.estimates.csv"), eval_csv_);
 }
 
@@ -109,8 +110,8 @@ TEST_F(ReplayTest, WebSocketGivesEvalsEstimates) {
 
 TEST_F(ReplayTest, RealTimePacesTheEpochs) {
   const auto t0 = std::chrono::steady_clock::now();
-  ASSERT_EQ(run(app::cmd_replay, {"replay", log_, "--url", url_, "--realtime", "--speed", "40", "--out-dir",
-                                  (dir_ / "rt").string()}),
+  ASSERT_EQ(run(app::cmd_replay,
+                {"replay", log_, "--url", url_, "--realtime", "--speed", "40", "--out-dir", (dir_ / "rt").string()}),
             0);
   const double elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_GE(elapsed_s, 0.8);  // about 35 s of epochs at 40 x

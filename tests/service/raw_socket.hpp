@@ -56,7 +56,8 @@ class RawSocket {
   std::string receive(double timeout_s, Done done) {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
     while (!done(buffer_)) {
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      const auto left =
+          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
       if (left.count() <= 0) break;
       pollfd p{fd_, POLLIN, 0};
       if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) continue;
@@ -140,7 +141,8 @@ inline std::string ws_frame(std::uint8_t opcode, const std::string& payload, boo
   }
   const char key[4] = {0x12, 0x34, 0x56, 0x78};
   if (masked) f.append(key, 4);
-  for (std::size_t i = 0; i < payload.size(); ++i) f.push_back(masked ? static_cast<char>(payload[i] ^ key[i % 4]) : payload[i]);
+  for (std::size_t i = 0; i < payload.size(); ++i)
+    f.push_back(masked ? static_cast<char>(payload[i] ^ key[i % 4]) : payload[i]);
   return f;
 }
 

@@ -22,7 +22,7 @@ class ServiceProcess {
   /// Starts `wikaf serve --listen 127.0.0.1:0 --db DB` plus extra_args; env_extra are added to the
   /// environment (every inherited WIKAF_* variable is dropped). Waits at most 20 s for the ports.
   ServiceProcess(const std::string& db, const std::string& log, const std::vector<std::string>& extra_args,
-                const std::vector<std::string>& env_extra, bool with_ws = false) {
+                 const std::vector<std::string>& env_extra, bool with_ws = false) {
     int out[2];
     if (pipe(out) != 0) return;
     posix_spawn_file_actions_t fa;
@@ -30,8 +30,9 @@ class ServiceProcess {
     posix_spawn_file_actions_adddup2(&fa, out[1], 1);
     posix_spawn_file_actions_addclose(&fa, out[0]);
     posix_spawn_file_actions_addopen(&fa, 2, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-    std::vector<std::string> args = {WIKAF_BINARY, "serve", "--listen", "127.0.0.1:0", "--ws-port", with_ws ? "0" : "off",
-                                     "--db", db, "--exit-with-parent"};  // no server outlives a crashed test
+    std::vector<std::string> args = {
+        WIKAF_BINARY,          "serve", "--listen", "127.0.0.1:0",       "--ws-port",
+        with_ws ? "0" : "off", "--db",  db,         "--exit-with-parent"};  // no server outlives a crashed test
     args.insert(args.end(), extra_args.begin(), extra_args.end());
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());

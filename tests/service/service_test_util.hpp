@@ -137,8 +137,8 @@ struct Api {
   std::string open_session(const std::string& key, const std::string& extra = "") const {
     const auto o = small_walk_scenario().origin;
     std::string body = "{\"motion_model\":\"causal\",\"origin\":{\"lat_deg\":" + std::to_string(o.lat_deg) +
-                       ",\"lon_deg\":" + std::to_string(o.lon_deg) + ",\"height_m\":" + std::to_string(o.height_m) + "}" +
-                       extra + "}";
+                       ",\"lon_deg\":" + std::to_string(o.lon_deg) + ",\"height_m\":" + std::to_string(o.height_m) +
+                       "}" + extra + "}";
     auto r = call("POST", "/v1/sessions", key, body);
     EXPECT_EQ(r.status, 201) << r.body;
     return r.status == 201 ? json::parse(r.body).value("id", "") : "";
@@ -168,7 +168,8 @@ class MessageSchemas {
     if (t == "object") return v.is_object();
     if (t == "array") return v.is_array();
     if (t == "string") return v.is_string();
-    if (t == "integer") return v.is_number_integer() || (v.is_number_float() && v.get<double>() == std::floor(v.get<double>()));
+    if (t == "integer")
+      return v.is_number_integer() || (v.is_number_float() && v.get<double>() == std::floor(v.get<double>()));
     if (t == "number") return v.is_number();
     if (t == "boolean") return v.is_boolean();
     if (t == "null") return v.is_null();
@@ -198,7 +199,8 @@ class MessageSchemas {
       const double d = v.get<double>();
       if (s.contains("minimum") && d < s["minimum"].get<double>()) return at + ": below minimum";
       if (s.contains("maximum") && d > s["maximum"].get<double>()) return at + ": above maximum";
-      if (s.contains("exclusiveMinimum") && d <= s["exclusiveMinimum"].get<double>()) return at + ": not above exclusiveMinimum";
+      if (s.contains("exclusiveMinimum") && d <= s["exclusiveMinimum"].get<double>())
+        return at + ": not above exclusiveMinimum";
     }
     if (v.is_string()) {
       const auto n = v.get<std::string>().size();
@@ -230,9 +232,9 @@ class MessageSchemas {
 };
 
 /// Expects the text to satisfy the message schema def.
-#define EXPECT_SCHEMA(text, def)                                                     \
-  do {                                                                               \
-    const json parsed_ = json::parse(text, nullptr, false);                          \
+#define EXPECT_SCHEMA(text, def)                                                        \
+  do {                                                                                  \
+    const json parsed_ = json::parse(text, nullptr, false);                             \
     EXPECT_EQ(::wikaf::app::MessageSchemas::get().validate(parsed_, def), "") << (def); \
   } while (0)
 

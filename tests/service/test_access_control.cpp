@@ -25,8 +25,7 @@ class AccessControlTest : public ::testing::Test {
  protected:
   void SetUp() override {
     server_ = std::make_unique<ServiceProcess>(
-        dir_.file("ac.db"), log_,
-        std::vector<std::string>{"--prefilter", "pass-through", "--log-level", "debug"},
+        dir_.file("ac.db"), log_, std::vector<std::string>{"--prefilter", "pass-through", "--log-level", "debug"},
         std::vector<std::string>{std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey}, true);
     ASSERT_GT(server_->port(), 0) << server_->output();
     api_.port = server_->port();
@@ -34,21 +33,25 @@ class AccessControlTest : public ::testing::Test {
     bob_ = api_.make_key("device", "bob");
     alice_session_ = api_.open_session(alice_);
     const auto epochs = walk_epochs_json();
-    ASSERT_EQ(api_.call("POST", "/v1/sessions/" + alice_session_ + "/epochs", alice_, json_array(epochs, 0, 20)).status, 200);
+    ASSERT_EQ(api_.call("POST", "/v1/sessions/" + alice_session_ + "/epochs", alice_, json_array(epochs, 0, 20)).status,
+              200);
     alice_track_ = api_.call("GET", "/v1/sessions/" + alice_session_ + "/track", alice_).body;
     ASSERT_NE(alice_track_.find("lat_deg"), std::string::npos);
   }
   /// An answer that leaks nothing of alice's session: a 403 or 404 problem without her data, or a
   /// 429 with Retry-After once the guesser has used up its key's rate.
   void expect_no_leak(const HttpClientResponse& r, const std::string& label) {
-    EXPECT_TRUE(r.status == 403 || r.status == 404 || r.status == 429) << label << ": " << r.status << " " << r.body.substr(0, 200);
+    EXPECT_TRUE(r.status == 403 || r.status == 404 || r.status == 429)
+        << label << ": " << r.status << " " << r.body.substr(0, 200);
     if (r.status == 429) {
       ++rate_limited_;
       EXPECT_FALSE(r.header("Retry-After").empty()) << label;
     }
     EXPECT_EQ(r.content_type, "application/problem+json") << label;
-    for (const char* secret : {"lat_deg", "lon_deg", "y_east_m", "\"alice\"", "estimates", "items", "<trkpt", "features"})
-      EXPECT_EQ(r.body.find(secret), std::string::npos) << label << ": leaks " << secret << ": " << r.body.substr(0, 200);
+    for (const char* secret :
+         {"lat_deg", "lon_deg", "y_east_m", "\"alice\"", "estimates", "items", "<trkpt", "features"})
+      EXPECT_EQ(r.body.find(secret), std::string::npos)
+          << label << ": leaks " << secret << ": " << r.body.substr(0, 200);
   }
 
   TempDir dir_;
@@ -87,13 +90,14 @@ TEST_F(AccessControlTest, GuessingAnotherUsersSessionIdsLeaksNothing) {
   int tried = 0;
   for (const std::string& id : guesses) {
     const std::string base = "/v1/sessions/" + id;
-    for (const std::string& suffix : {std::string(), std::string("/track"), std::string("/track?format=geojson"),
-                                      std::string("/track?format=gpx"), std::string("/track?format=csv"),
-                                      std::string("/track?smoothed=true")}) {
+    for (const std::string& suffix :
+         {std::string(), std::string("/track"), std::string("/track?format=geojson"), std::string("/track?format=gpx"),
+          std::string("/track?format=csv"), std::string("/track?smoothed=true")}) {
       expect_no_leak(api_.call("GET", base + suffix, bob_), "GET " + base + suffix);
       ++tried;
     }
-    expect_no_leak(api_.call("POST", base + "/epochs", bob_, json_array(walk_epochs_json(), 20, 21)), "POST epochs " + id);
+    expect_no_leak(api_.call("POST", base + "/epochs", bob_, json_array(walk_epochs_json(), 20, 21)),
+                   "POST epochs " + id);
     expect_no_leak(api_.call("DELETE", base, bob_), "DELETE " + id);
     expect_no_leak(api_.call("DELETE", base + "/data", bob_), "DELETE data " + id);
     tried += 3;
@@ -130,8 +134,10 @@ TEST_F(AccessControlTest, GuessingAnotherUsersSessionIdsLeaksNothing) {
   // Alice's session is untouched.
   EXPECT_EQ(api_.call("GET", "/v1/sessions/" + alice_session_ + "/track", alice_).body, alice_track_);
   EXPECT_EQ(body_json(api_.call("GET", "/v1/sessions/" + alice_session_, alice_)).value("state", ""), "open");
-  std::printf("[access control] %d guessed-id requests by another user's device key: 403/404 (%d of them 429 once "
-              "its rate was used up), nothing leaked\n", tried, rate_limited_);
+  std::printf(
+      "[access control] %d guessed-id requests by another user's device key: 403/404 (%d of them 429 once "
+      "its rate was used up), nothing leaked\n",
+      tried, rate_limited_);
 }
 
 TEST_F(AccessControlTest, RevokedAndReplayedKeys) {
@@ -199,8 +205,8 @@ TEST_F(AccessControlTest, KeysInUrlsAreRefusedAndNoKeyIsEverLogged) {
   const std::string id = alice_session_;
   // Every spelling of a key in the query, on every kind of route.
   for (const char* name : {"key", "api_key", "apikey", "access_token", "token"}) {
-    for (const std::string& p : {"/v1/sessions/" + id, "/v1/sessions/" + id + "/track", std::string("/v1/sessions"),
-                                 std::string("/livez")}) {
+    for (const std::string& p :
+         {"/v1/sessions/" + id, "/v1/sessions/" + id + "/track", std::string("/v1/sessions"), std::string("/livez")}) {
       const auto r = api_.call("GET", p + "?" + name + "=" + alice_);
       EXPECT_EQ(r.status, 400) << p << " " << name << ": " << r.body;
       EXPECT_EQ(body_json(r).value("code", ""), "key_in_url");
@@ -211,7 +217,8 @@ TEST_F(AccessControlTest, KeysInUrlsAreRefusedAndNoKeyIsEverLogged) {
   EXPECT_EQ(api_.call("GET", "/v1/sessions/" + alice_, alice_).status, 404);
   EXPECT_EQ(api_.call("GET", "/v1/sessions/" + alice_ + "/track", alice_).status, 404);
   {
-    const auto r = http_call("127.0.0.1", api_.port, "GET", "/v1/sessions/" + id, "", "", {{"Authorization", "Basic " + alice_}});
+    const auto r =
+        http_call("127.0.0.1", api_.port, "GET", "/v1/sessions/" + id, "", "", {{"Authorization", "Basic " + alice_}});
     EXPECT_EQ(r.status, 401);
   }
   const std::string wrong = alice_.substr(0, alice_.size() - 4) + "beef";

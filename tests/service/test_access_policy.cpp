@@ -9,8 +9,8 @@ namespace {
 Principal principal(const std::string& role, const std::string& user = "u") { return {"k_" + user, role, user}; }
 
 TEST(AccessPolicy, RefusesAKeyInTheQueryByParameterName) {
-  for (const char* target : {"/v1/ws?token=x", "/v1/ws?a=1&key=wk_1", "/v1/ws?api_key", "/x?apikey=&b=2",
-                             "/x?access_token=t"}) {
+  for (const char* target :
+       {"/v1/ws?token=x", "/v1/ws?a=1&key=wk_1", "/v1/ws?api_key", "/x?apikey=&b=2", "/x?access_token=t"}) {
     const auto p = AccessPolicy::key_in_target(target);
     ASSERT_TRUE(p) << target;
     EXPECT_EQ(p->status, 400);

@@ -26,7 +26,8 @@ std::string nested(std::size_t depth, const std::string& open, const std::string
   return s;
 }
 
-const char* kBaseEpoch = R"({"t_s":500.0,"seq":500,"gnss":[{"receiver":0,"lat_deg":48.2,"lon_deg":16.37,"accuracy_m":2.0}]})";
+const char* kBaseEpoch =
+    R"({"t_s":500.0,"seq":500,"gnss":[{"receiver":0,"lat_deg":48.2,"lon_deg":16.37,"accuracy_m":2.0}]})";
 
 /// The base epoch with one member replaced (a JSON patch given as text, e.g. "\"t_s\":NaN").
 std::string epoch_with(const std::string& member) {
@@ -52,7 +53,9 @@ class BadInputTest : public ::testing::Test {
     bystander_key_ = api_.make_key("device", "bystander");
     bystander_id_ = api_.open_session(bystander_key_);
     const auto epochs = walk_epochs_json();
-    ASSERT_EQ(api_.call("POST", "/v1/sessions/" + bystander_id_ + "/epochs", bystander_key_, json_array(epochs, 0, 30)).status, 200);
+    ASSERT_EQ(api_.call("POST", "/v1/sessions/" + bystander_id_ + "/epochs", bystander_key_, json_array(epochs, 0, 30))
+                  .status,
+              200);
     bystander_session_ = api_.call("GET", "/v1/sessions/" + bystander_id_, bystander_key_).body;
     bystander_track_ = api_.call("GET", "/v1/sessions/" + bystander_id_ + "/track?limit=10000", bystander_key_).body;
     ASSERT_EQ(body_json(api_.call("GET", "/v1/sessions/" + bystander_id_, bystander_key_)).value("epochs", 0), 30);
@@ -93,7 +96,8 @@ class BadInputTest : public ::testing::Test {
   }
 
   std::string expand(std::string path) const {
-    for (const auto& [from, to] : {std::pair<std::string, std::string>{"{s}", session_}, {"{closed}", closed_},
+    for (const auto& [from, to] : {std::pair<std::string, std::string>{"{s}", session_},
+                                   {"{closed}", closed_},
                                    {"{bystander}", bystander_id_}}) {
       for (auto at = path.find(from); at != std::string::npos; at = path.find(from)) path.replace(at, from.size(), to);
     }
@@ -128,7 +132,8 @@ TEST_F(BadInputTest, HttpBodiesPathsAndQueries) {
       {"NaN literal", "POST", E, epoch_with(R"("t_s":NaN,"seq":500)"), J, 400, "malformed"},
       {"Infinity literal", "POST", E, epoch_with(R"("t_s":Infinity,"seq":500)"), J, 400, "malformed"},
       {"-Infinity literal", "POST", E, epoch_with(R"("t_s":-Infinity,"seq":500)"), J, 400, "malformed"},
-      {"NaN as a string", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":"NaN","lon_deg":16.37})"), J, 400, "malformed"},
+      {"NaN as a string", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":"NaN","lon_deg":16.37})"), J, 400,
+       "malformed"},
       {"number overflowing double", "POST", E, epoch_with(R"("t_s":1e999,"seq":500)"), J, 400, "malformed"},
       {"huge time", "POST", E, epoch_with(R"("t_s":1e300,"seq":500)"), J, 422, "out_of_range"},
       {"seq beyond 64 bits", "POST", E, epoch_with(R"("t_s":500,"seq":99999999999999999999999)"), J, 400, "malformed"},
@@ -136,17 +141,25 @@ TEST_F(BadInputTest, HttpBodiesPathsAndQueries) {
       {"seq negative", "POST", E, epoch_with(R"("t_s":500,"seq":-1)"), J, 422, "out_of_range"},
       {"seq fractional", "POST", E, epoch_with(R"("t_s":500,"seq":1.5)"), J, 400, "malformed"},
       {"latitude 91", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":91,"lon_deg":16.37})"), J, 422, "out_of_range"},
-      {"latitude -90.5", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":-90.5,"lon_deg":16.37})"), J, 422, "out_of_range"},
-      {"longitude 180.5", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":180.5})"), J, 422, "out_of_range"},
-      {"negative accuracy", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":16,"accuracy_m":-1})"), J, 422, "out_of_range"},
-      {"accuracy 1e308", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":16,"accuracy_m":1e308})"), J, 422, "out_of_range"},
-      {"satellites -3", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":16,"satellites":-3})"), J, 422, "out_of_range"},
+      {"latitude -90.5", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":-90.5,"lon_deg":16.37})"), J, 422,
+       "out_of_range"},
+      {"longitude 180.5", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":180.5})"), J, 422,
+       "out_of_range"},
+      {"negative accuracy", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":16,"accuracy_m":-1})"), J, 422,
+       "out_of_range"},
+      {"accuracy 1e308", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":16,"accuracy_m":1e308})"), J, 422,
+       "out_of_range"},
+      {"satellites -3", "POST", E, gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":16,"satellites":-3})"), J, 422,
+       "out_of_range"},
       {"anchor latitude 91", "POST", E, one(R"("anchor":{"lat_deg":91,"lon_deg":16})"), J, 422, "out_of_range"},
       {"anchor sigma 0", "POST", E, one(R"("anchor":{"lat_deg":48,"lon_deg":16,"sigma_m":0})"), J, 422, "out_of_range"},
-      {"anchor floor 1e6", "POST", E, one(R"("anchor":{"lat_deg":48,"lon_deg":16,"floor":1000000})"), J, 422, "out_of_range"},
+      {"anchor floor 1e6", "POST", E, one(R"("anchor":{"lat_deg":48,"lon_deg":16,"floor":1000000})"), J, 422,
+       "out_of_range"},
       {"pressure negative", "POST", E, one(R"("pressure":[{"sensor":0,"pressure_hpa":-5}])"), J, 422, "out_of_range"},
-      {"compass azimuth 1e308", "POST", E, one(R"("compass":[{"sensor":0,"azimuth_deg":1e308}])"), J, 422, "out_of_range"},
-      {"compass deg and gon", "POST", E, one(R"("compass":[{"sensor":0,"azimuth_deg":1,"azimuth_gon":1}])"), J, 400, "malformed"},
+      {"compass azimuth 1e308", "POST", E, one(R"("compass":[{"sensor":0,"azimuth_deg":1e308}])"), J, 422,
+       "out_of_range"},
+      {"compass deg and gon", "POST", E, one(R"("compass":[{"sensor":0,"azimuth_deg":1,"azimuth_gon":1}])"), J, 400,
+       "malformed"},
       {"steps count negative", "POST", E, one(R"("steps":{"count":-1})"), J, 422, "out_of_range"},
       {"step length 100 m", "POST", E, one(R"("steps":{"count":3,"step_length_m":100})"), J, 422, "out_of_range"},
       // Missing fields and wrong types.
@@ -161,10 +174,11 @@ TEST_F(BadInputTest, HttpBodiesPathsAndQueries) {
       {"receiver 2", "POST", E, gnss_with(R"({"receiver":2,"lat_deg":48,"lon_deg":16})"), J, 422, "out_of_range"},
       {"receiver a string", "POST", E, gnss_with(R"({"receiver":"0","lat_deg":48,"lon_deg":16})"), J, 400, "malformed"},
       {"two fixes one receiver", "POST", E,
-       gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":16},{"receiver":0,"lat_deg":48,"lon_deg":16})"), J, 422, "out_of_range"},
+       gnss_with(R"({"receiver":0,"lat_deg":48,"lon_deg":16},{"receiver":0,"lat_deg":48,"lon_deg":16})"), J, 422,
+       "out_of_range"},
       {"three fixes", "POST", E,
-       gnss_with(R"({"lat_deg":48,"lon_deg":16},{"receiver":1,"lat_deg":48,"lon_deg":16},{"lat_deg":48,"lon_deg":16})"), J,
-       422, "out_of_range"},
+       gnss_with(R"({"lat_deg":48,"lon_deg":16},{"receiver":1,"lat_deg":48,"lon_deg":16},{"lat_deg":48,"lon_deg":16})"),
+       J, 422, "out_of_range"},
       {"unknown member", "POST", E, one(R"("teleport":true)"), J, 400, "malformed"},
       {"epoch a string", "POST", E, R"("hello")", J, 400, "malformed"},
       {"epoch a number", "POST", E, "42", J, 400, "malformed"},
@@ -175,12 +189,14 @@ TEST_F(BadInputTest, HttpBodiesPathsAndQueries) {
       {"truncated JSON", "POST", E, R"([{"t_s":500,"seq":)", J, 400, "malformed"},
       {"trailing garbage", "POST", E, std::string(kBaseEpoch) + "}}}", "application/x-ndjson", 400, "malformed"},
       {"NUL byte", "POST", E, std::string("[{\"t_s\":500,\0\"seq\":1}]", 22), J, 400, "malformed"},
-      {"JSON lines, one bad line", "POST", E, std::string(kBaseEpoch) + "\n{\"t_s\":\n", "application/x-ndjson", 400, "malformed"},
+      {"JSON lines, one bad line", "POST", E, std::string(kBaseEpoch) + "\n{\"t_s\":\n", "application/x-ndjson", 400,
+       "malformed"},
       // Deeply nested.
       {"100k '[' unbalanced", "POST", E, nested(100000, "[", "]", false), J, 400, "malformed"},
       {"100k '[' balanced", "POST", E, nested(100000, "[", "]", true), J, 400, "malformed"},
       {"50k nested objects", "POST", E, "[" + nested(50000, "{\"t_s\":", "}", true) + "]", J, 400, "malformed"},
-      {"100k '{' in JSON lines", "POST", E, nested(100000, "{\"a\":", "}", false), "application/x-ndjson", 400, "malformed"},
+      {"100k '{' in JSON lines", "POST", E, nested(100000, "{\"a\":", "}", false), "application/x-ndjson", 400,
+       "malformed"},
       // Encodings.
       {"invalid UTF-8 in a key", "POST", E, "[{\"t_s\":500,\"seq\":501,\"\xff\xfe\":1}]", J, 400, "malformed"},
       {"invalid UTF-8 in a value", "POST", E, "[{\"t_s\":500,\"seq\":\"\xc3\x28\"}]", J, 400, "malformed"},
@@ -194,13 +210,14 @@ TEST_F(BadInputTest, HttpBodiesPathsAndQueries) {
       {"text/plain", "POST", E, kBaseEpoch, "text/plain", 415, "unsupported_media_type"},
       {"no content type", "POST", E, kBaseEpoch, "", 415, "unsupported_media_type"},
       {"application/xml session", "POST", "/v1/sessions", "{}", "application/xml", 415, "unsupported_media_type"},
-      {"form-encoded session", "POST", "/v1/sessions", "a=b", "application/x-www-form-urlencoded", 415, "unsupported_media_type"},
+      {"form-encoded session", "POST", "/v1/sessions", "a=b", "application/x-www-form-urlencoded", 415,
+       "unsupported_media_type"},
       // Sessions that are not there, not ours, closed.
       {"unknown session", "POST", "/v1/sessions/s_0000000000000000/epochs", kBaseEpoch, J, 404, "session_not_found"},
-      {"epochs for a closed session", "POST", "/v1/sessions/{closed}/epochs", "[" + std::string(kBaseEpoch) + "]", J, 409,
-       "session_closed"},
-      {"epochs into another user's session", "POST", "/v1/sessions/{bystander}/epochs", "[" + std::string(kBaseEpoch) + "]",
-       J, 403, "not_owner"},
+      {"epochs for a closed session", "POST", "/v1/sessions/{closed}/epochs", "[" + std::string(kBaseEpoch) + "]", J,
+       409, "session_closed"},
+      {"epochs into another user's session", "POST", "/v1/sessions/{bystander}/epochs",
+       "[" + std::string(kBaseEpoch) + "]", J, 403, "not_owner"},
       {"close another user's session", "DELETE", "/v1/sessions/{bystander}", "", J, 403, "not_owner"},
       {"close a closed session", "DELETE", "/v1/sessions/{closed}", "", J, 409, "session_closed"},
       {"invalid UTF-8 in the path", "GET", "/v1/sessions/%FF%FE", "", J, 404, "session_not_found"},
@@ -215,7 +232,8 @@ TEST_F(BadInputTest, HttpBodiesPathsAndQueries) {
       {"limit=abc", "GET", "/v1/sessions/{s}/track?limit=abc", "", J, 422, "out_of_range"},
       {"limit empty", "GET", "/v1/sessions/{s}/track?limit=", "", J, 422, "out_of_range"},
       {"limit=1e3", "GET", "/v1/sessions/{s}/track?limit=1e3", "", J, 422, "out_of_range"},
-      {"limit beyond 64 bits", "GET", "/v1/sessions/{s}/track?limit=99999999999999999999999", "", J, 422, "out_of_range"},
+      {"limit beyond 64 bits", "GET", "/v1/sessions/{s}/track?limit=99999999999999999999999", "", J, 422,
+       "out_of_range"},
       {"from=abc", "GET", "/v1/sessions/{s}/track?from=abc", "", J, 400, "malformed"},
       {"from=nan", "GET", "/v1/sessions/{s}/track?from=nan", "", J, 400, "malformed"},
       {"from=inf", "GET", "/v1/sessions/{s}/track?from=inf", "", J, 400, "malformed"},
@@ -232,29 +250,33 @@ TEST_F(BadInputTest, HttpBodiesPathsAndQueries) {
       // Opening sessions.
       {"open: empty body", "POST", "/v1/sessions", "", J, 400, "malformed"},
       {"open: an array", "POST", "/v1/sessions", "[]", J, 400, "malformed"},
-      {"open: origin latitude 91", "POST", "/v1/sessions", R"({"origin":{"lat_deg":91,"lon_deg":0}})", J, 422, "out_of_range"},
+      {"open: origin latitude 91", "POST", "/v1/sessions", R"({"origin":{"lat_deg":91,"lon_deg":0}})", J, 422,
+       "out_of_range"},
       {"open: origin NaN", "POST", "/v1/sessions", R"({"origin":{"lat_deg":NaN,"lon_deg":0}})", J, 400, "malformed"},
       {"open: origin a string", "POST", "/v1/sessions", R"({"origin":"Vienna"})", J, 400, "malformed"},
       {"open: origin without lon", "POST", "/v1/sessions", R"({"origin":{"lat_deg":48}})", J, 400, "malformed"},
       {"open: motion model a number", "POST", "/v1/sessions", R"({"motion_model":5})", J, 400, "malformed"},
       {"open: unknown motion model", "POST", "/v1/sessions", R"({"motion_model":"teleport"})", J, 422, "out_of_range"},
-      {"open: anchor sigma negative", "POST", "/v1/sessions", R"({"anchor":{"lat_deg":48,"lon_deg":16,"sigma_m":-1}})", J,
-       422, "out_of_range"},
+      {"open: anchor sigma negative", "POST", "/v1/sessions", R"({"anchor":{"lat_deg":48,"lon_deg":16,"sigma_m":-1}})",
+       J, 422, "out_of_range"},
       {"open: t0 overflowing", "POST", "/v1/sessions", R"({"t0_unix_s":1e999})", J, 400, "malformed"},
       {"open: unknown building", "POST", "/v1/sessions", R"({"building_id":"b_nope"})", J, 422, "building_not_found"},
       {"open: server-filled member", "POST", "/v1/sessions", R"({"building":{}})", J, 400, "malformed"},
-      {"open: user of 200 characters", "POST", "/v1/sessions", "{\"user\":\"" + std::string(200, 'u') + "\"}", J, 422, ""},
+      {"open: user of 200 characters", "POST", "/v1/sessions", "{\"user\":\"" + std::string(200, 'u') + "\"}", J, 422,
+       ""},
       {"open: invalid UTF-8 user", "POST", "/v1/sessions", "{\"user\":\"\xff\"}", J, 400, "malformed"},
       {"open: for another user", "POST", "/v1/sessions", R"({"user":"bystander"})", J, 403, "forbidden_user"},
       // Admin inputs (buildings, calibrations, keys), sent with the admin key.
       {"building: levels not increasing", "POST", "/v1/buildings",
        R"({"name":"b","levels":[{"ordinal":0,"height_m":3},{"ordinal":1,"height_m":0}]})", J, 422, "", HttpCase::admin},
-      {"building: name a number", "POST", "/v1/buildings", R"({"name":5,"levels":[]})", J, 400, "malformed", HttpCase::admin},
+      {"building: name a number", "POST", "/v1/buildings", R"({"name":5,"levels":[]})", J, 400, "malformed",
+       HttpCase::admin},
       {"building: floor height NaN", "POST", "/v1/buildings", R"({"name":"b","default_floor_height_m":NaN})", J, 400,
        "malformed", HttpCase::admin},
       {"calibration: unknown building", "POST", "/v1/buildings/b_nope/calibrations", R"({"readings":[]})", J, 404,
        "building_not_found", HttpCase::admin},
-      {"key: unknown role", "POST", "/v1/keys", R"({"role":"root","user":"x"})", J, 422, "out_of_range", HttpCase::admin},
+      {"key: unknown role", "POST", "/v1/keys", R"({"role":"root","user":"x"})", J, 422, "out_of_range",
+       HttpCase::admin},
       {"key: user missing", "POST", "/v1/keys", R"({"role":"device"})", J, 400, "", HttpCase::admin},
       {"key: nested 100k", "POST", "/v1/keys", nested(100000, "[", "]", true), J, 400, "malformed", HttpCase::admin},
       // Routes and methods.
@@ -328,8 +350,8 @@ struct RawCase {
 
 TEST_F(BadInputTest, BrokenHttpTransport) {
   const std::string auth = "Authorization: Bearer " + key_ + "\r\n";
-  const std::string post = "POST /v1/sessions/" + session_ + "/epochs HTTP/1.1\r\nHost: x\r\n" + auth +
-                           "Content-Type: application/json\r\n";
+  const std::string post =
+      "POST /v1/sessions/" + session_ + "/epochs HTTP/1.1\r\nHost: x\r\n" + auth + "Content-Type: application/json\r\n";
   const std::vector<RawCase> cases = {
       {"100 MB Content-Length announced", post + "Content-Length: 104857600\r\n\r\n[", false, 413},
       // The server answers 413 at once and closes with the body's first byte unread, so the kernel
@@ -340,15 +362,19 @@ TEST_F(BadInputTest, BrokenHttpTransport) {
       {"negative Content-Length", post + "Content-Length: -5\r\n\r\n[]", false, 400},
       {"truncated body, then closed", post + "Content-Length: 100\r\n\r\n[{\"t_s\":", true, 0},
       {"chunked, bad chunk size", post + "Transfer-Encoding: chunked\r\n\r\nzz\r\n[]\r\n0\r\n\r\n", false, 411},
-      {"chunked, 2^64 chunk, then closed", post + "Transfer-Encoding: chunked\r\n\r\nffffffffffffffff\r\n[]\r\n", true, 0},
+      {"chunked, 2^64 chunk, then closed", post + "Transfer-Encoding: chunked\r\n\r\nffffffffffffffff\r\n[]\r\n", true,
+       0},
       // cpp-httplib 0.11 applies no body limit to chunked bodies: refused, whatever their size.
-      {"chunked, 64 KiB", post + "Transfer-Encoding: chunked\r\n\r\n" + "10000\r\n[" + std::string(0x10000 - 2, ' ') +
-                              "]\r\n0\r\n\r\n", false, 411},
+      {"chunked, 64 KiB",
+       post + "Transfer-Encoding: chunked\r\n\r\n" + "10000\r\n[" + std::string(0x10000 - 2, ' ') + "]\r\n0\r\n\r\n",
+       false, 411},
       {"body of twice the limit announced", post + "Content-Length: 1100000\r\n\r\n[", false, 413},
-      {"garbage request line", std::string("\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03garbage\r\n\r\n", 22), false, 400},
+      {"garbage request line", std::string("\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03garbage\r\n\r\n", 22), false,
+       400},
       {"HTTP/0.9 request", "GET /livez\r\n\r\n", false, 400},
       {"unknown method", "BREW /livez HTTP/1.1\r\nHost: x\r\n\r\n", false, 400},
-      {"header line of 20 KiB", "GET /livez HTTP/1.1\r\nHost: x\r\nX-Big: " + std::string(20000, 'a') + "\r\n\r\n", false, 400},
+      {"header line of 20 KiB", "GET /livez HTTP/1.1\r\nHost: x\r\nX-Big: " + std::string(20000, 'a') + "\r\n\r\n",
+       false, 400},
       {"request line of 20 KiB", "GET /" + std::string(20000, 'a') + " HTTP/1.1\r\nHost: x\r\n\r\n", false, 414},
       {"only the request line, then closed", "GET /livez HTTP/1.1\r\n", true, 0},
   };
@@ -433,14 +459,16 @@ TEST_F(BadInputTest, WebSocketMessages) {
       {"unknown type", R"({"type":"teleport"})", 400, "malformed"},
       {"epoch before attach", kBaseEpoch, 409, "not_attached"},
       {"attach unknown session", R"({"type":"attach","session_id":"s_nope"})", 404, "session_not_found"},
-      {"attach another user's session", "{\"type\":\"attach\",\"session_id\":\"" + bystander_id_ + "\"}", 403, "not_owner"},
+      {"attach another user's session", "{\"type\":\"attach\",\"session_id\":\"" + bystander_id_ + "\"}", 403,
+       "not_owner"},
       {"attach a closed session", "{\"type\":\"attach\",\"session_id\":\"" + closed_ + "\"}", 409, "session_closed"},
       {"subscribe as a device", R"({"type":"subscribe"})", 403, "forbidden"},
   };
   const std::vector<WsCase> attached = {
       {"NaN", R"({"t_s":NaN,"seq":600})", 400, "malformed"},
       {"type not a string", R"({"type":7,"t_s":600})", 400, "malformed"},
-      {"latitude 91", R"({"t_s":600,"seq":600,"gnss":[{"receiver":0,"lat_deg":91,"lon_deg":16}]})", 422, "out_of_range"},
+      {"latitude 91", R"({"t_s":600,"seq":600,"gnss":[{"receiver":0,"lat_deg":91,"lon_deg":16}]})", 422,
+       "out_of_range"},
       {"huge number", R"({"t_s":1e999,"seq":600})", 400, "malformed"},
       {"huge but finite", R"({"t_s":1e300,"seq":600})", 422, "out_of_range"},
       {"missing t_s", R"({"seq":600})", 400, "malformed"},
@@ -453,8 +481,9 @@ TEST_F(BadInputTest, WebSocketMessages) {
       {"100k '[' balanced in epoch", "{\"type\":\"epoch\",\"epoch\":" + balanced + "}", 400, "malformed"},
       {"50k '{' balanced", nested(50000, "{\"t_s\":", "}", true), 400, "malformed"},
       {"time backwards", back.dump(), 409, "time_backwards"},
-      {"epoch for another session id field", "{\"type\":\"epoch\",\"session_id\":\"" + bystander_id_ + "\",\"epoch\":" +
-                                                 std::string(kBaseEpoch) + ",\"x\":1}",
+      {"epoch for another session id field",
+       "{\"type\":\"epoch\",\"session_id\":\"" + bystander_id_ + "\",\"epoch\":" + std::string(kBaseEpoch) +
+           ",\"x\":1}",
        -1, ""},  // the session is the attached one: the message's own session_id is ignored (checked below)
   };
   auto run = [&](const std::vector<WsCase>& cases) {
@@ -498,8 +527,8 @@ TEST_F(BadInputTest, WebSocketMessages) {
 
 struct FrameCase {
   std::string name;
-  std::string bytes;   ///< sent after the handshake and auth
-  bool close_after;    ///< we close our side right after
+  std::string bytes;  ///< sent after the handshake and auth
+  bool close_after;   ///< we close our side right after
 };
 
 TEST_F(BadInputTest, BrokenWebSocketFrames) {
@@ -532,8 +561,7 @@ TEST_F(BadInputTest, BrokenWebSocketFrames) {
     // The server closes the connection (with a close frame, for protocol errors) within a few seconds.
     const auto t0 = std::chrono::steady_clock::now();
     int op = 0;
-    while ((op = ws_next_frame(s, payload, 5.0)) == 0x1) {
-    }
+    while ((op = ws_next_frame(s, payload, 5.0)) == 0x1) {}
     const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     EXPECT_TRUE(op == 0x8 || s.closed()) << c.name << ": the connection was not closed (opcode " << op << ")";
     if (op == 0x8 && payload.size() >= 2) {
@@ -565,7 +593,8 @@ TEST_F(BadInputTest, BrokenWebSocketFrames) {
     ASSERT_TRUE(s.ok());
     std::string req =
         "GET /v1/ws HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\nAuthorization: Bearer wk_wrong\r\n\r\n";
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\nAuthorization: Bearer "
+        "wk_wrong\r\n\r\n";
     ASSERT_TRUE(s.send_all(req));
     const RawHttpResponse r = parse_http_response(s.receive_http_response(5.0));
     expect_problem(r.status, r.content_type, r.body, 401, "invalid_key", "wrong key in the upgrade");

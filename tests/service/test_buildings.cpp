@@ -12,8 +12,8 @@
 namespace wikaf::app {
 namespace {
 
-constexpr double kPaperSlope = 0.1148;   // hPa/m
-constexpr double kPaperOffset = 0.012;   // hPa
+constexpr double kPaperSlope = 0.1148;  // hPa/m
+constexpr double kPaperOffset = 0.012;  // hPa
 constexpr double kPressureRefHpa = 980.0;
 
 class BuildingsTest : public ::testing::Test {
@@ -40,8 +40,10 @@ class BuildingsTest : public ::testing::Test {
     json levels = json::array();
     for (std::size_t i = heights.size(); i-- > 0;)  // any order
       levels.push_back({{"ordinal", static_cast<int>(i)}, {"name", "L" + std::to_string(i)}, {"height_m", heights[i]}});
-    auto r = api_.call("POST", "/v1/buildings", kTestAdminKey,
-                       json({{"name", "test building"}, {"default_floor_height_m", default_floor_height_m}, {"levels", levels}}).dump());
+    auto r = api_.call(
+        "POST", "/v1/buildings", kTestAdminKey,
+        json({{"name", "test building"}, {"default_floor_height_m", default_floor_height_m}, {"levels", levels}})
+            .dump());
     EXPECT_EQ(r.status, 201) << r.body;
     EXPECT_SCHEMA(r.body, "Building");
     return r.status == 201 ? body_json(r).value("id", "") : "";
@@ -163,7 +165,8 @@ TEST_F(BuildingsTest, CalibrationRecoversThePaperCharacteristicAndFailuresKeepTh
   json readings = json::array();
   for (int l = 0; l < 4; ++l)
     for (int i = 0; i < 3; ++i)
-      readings.push_back({{"height_m", heights[l]}, {"pressure_hpa", kPressureRefHpa - 0.115 * heights[l] + 0.002 * (i - 1)}});
+      readings.push_back(
+          {{"height_m", heights[l]}, {"pressure_hpa", kPressureRefHpa - 0.115 * heights[l] + 0.002 * (i - 1)}});
   r = api_.call("POST", path, kTestAdminKey, json({{"readings", readings}}).dump());
   ASSERT_EQ(r.status, 201) << r.body;
   const std::string second = body_json(r).value("id", "");
@@ -203,8 +206,8 @@ std::vector<std::string> walk_with_climb(double climb_m) {
 }
 
 /// Posts epochs [from, to) in batches the test service accepts; the estimates of all batches.
-json post_all(const Api& api, const std::string& key, const std::string& session, const std::vector<std::string>& epochs,
-              std::size_t from, std::size_t to) {
+json post_all(const Api& api, const std::string& key, const std::string& session,
+              const std::vector<std::string>& epochs, std::size_t from, std::size_t to) {
   json all = {{"estimates", json::array()}};
   for (std::size_t i = from; i < to; i += 150) {
     auto r = api.call("POST", "/v1/sessions/" + session + "/epochs", key, json_array(epochs, i, std::min(to, i + 150)));
@@ -233,8 +236,8 @@ TEST_F(BuildingsTest, SessionInABuildingGetsItsFloorsAndReplaysTheSame) {
             201);
   const std::string alice = api_.make_key("device", "alice");
   const auto o = small_walk_scenario().origin;
-  const std::string anchor = ",\"anchor\":{\"lat_deg\":" + std::to_string(o.lat_deg) + ",\"lon_deg\":" +
-                             std::to_string(o.lon_deg) + ",\"floor\":0}";
+  const std::string anchor = ",\"anchor\":{\"lat_deg\":" + std::to_string(o.lat_deg) +
+                             ",\"lon_deg\":" + std::to_string(o.lon_deg) + ",\"floor\":0}";
   expect_problem(api_.call("POST", "/v1/sessions", alice, "{\"building_id\":\"b_nope\"}"), 422, "building_not_found");
   const std::string in_building = api_.open_session(alice, ",\"building_id\":\"" + id + "\"" + anchor);
   const std::string replayed = api_.open_session(alice, ",\"building_id\":\"" + id + "\"" + anchor);

@@ -23,11 +23,11 @@ int run_wikaf(const std::string& args, std::string& out) {
 TEST(Cli, AnUnknownOptionExits2AndIsNamed) {
   std::string out;
   // Each would fail at once (exit 1) if the unknown option were accepted: nothing runs for long.
-  for (const char* command : {"simulate --scenario /nonexistent/s.json", "eval --scenario /nonexistent/s.json",
-                              "eval /nonexistent/some.log", "replay /nonexistent/some.log", "rules check /nonexistent",
-                              "serve --listen 127.0.0.1:0 --ws-port off --db /nonexistent/w.db",
-                              "keys list --db /nonexistent/k.db",
-                              "keys create --role device --user u --db /nonexistent/k.db"}) {
+  for (const char* command :
+       {"simulate --scenario /nonexistent/s.json", "eval --scenario /nonexistent/s.json", "eval /nonexistent/some.log",
+        "replay /nonexistent/some.log", "rules check /nonexistent",
+        "serve --listen 127.0.0.1:0 --ws-port off --db /nonexistent/w.db", "keys list --db /nonexistent/k.db",
+        "keys create --role device --user u --db /nonexistent/k.db"}) {
     EXPECT_EQ(run_wikaf(std::string(command) + " --no-such-option", out), 2) << command << ": " << out;
     EXPECT_NE(out.find("--no-such-option"), std::string::npos) << command << ": " << out;
   }

@@ -77,16 +77,16 @@ struct ClientState {
   std::vector<int> session_index;                          ///< k of synthetic_epoch
   std::vector<std::int64_t> next;                          ///< next seq to send, per session
   std::vector<std::map<std::int64_t, json>> acknowledged;  ///< per session: seq -> estimate
-  int retried = 0;      ///< batches sent again after a transport error
-  int unexpected = 0;   ///< answers other than 200 (a transport error is expected at a kill)
+  int retried = 0;                                         ///< batches sent again after a transport error
+  int unexpected = 0;  ///< answers other than 200 (a transport error is expected at a kill)
   std::string first_unexpected;
 };
 
 TEST(CrashSafety, RandomSigkillsDuringIngestionLoseNoAcknowledgedEpoch) {
   TempDir dir;
   const std::string db = dir.file("crash.db"), log = dir.file("server.log");
-  const std::vector<std::string> args = {"--prefilter", "pass-through", "--log-level", "info", "--rate-per-s", "100000",
-                                         "--rate-burst", "100000", "--http-threads", "8"};
+  const std::vector<std::string> args = {"--prefilter", "pass-through", "--log-level", "info",           "--rate-per-s",
+                                         "100000",      "--rate-burst", "100000",      "--http-threads", "8"};
   const std::vector<std::string> env = {std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey};
   std::mt19937 rng(20261213);
   std::atomic<int> port{0};
@@ -138,8 +138,8 @@ TEST(CrashSafety, RandomSigkillsDuringIngestionLoseNoAcknowledgedEpoch) {
               body += (i ? "," : "") + synthetic_epoch(cs.session_index[s], cs.next[s] + static_cast<std::int64_t>(i));
             body += "]";
             const HttpClientResponse r =
-                http_call("127.0.0.1", p, "POST", "/v1/sessions/" + cs.sessions[s] + "/epochs", body, "application/json",
-                          {{"Authorization", "Bearer " + cs.key}}, 5.0);
+                http_call("127.0.0.1", p, "POST", "/v1/sessions/" + cs.sessions[s] + "/epochs", body,
+                          "application/json", {{"Authorization", "Bearer " + cs.key}}, 5.0);
             if (r.status == 0) {  // killed mid-request: send the same batch again once it is back
               pending = size;
               ++cs.retried;
@@ -175,8 +175,9 @@ TEST(CrashSafety, RandomSigkillsDuringIngestionLoseNoAcknowledgedEpoch) {
           std::map<std::int64_t, json> stored;
           std::string cursor;
           for (;;) {
-            const json page = body_json(api.call("GET", "/v1/sessions/" + id + "/track?limit=10000" +
-                                                            (cursor.empty() ? "" : "&cursor=" + cursor), cs.key));
+            const json page = body_json(api.call(
+                "GET", "/v1/sessions/" + id + "/track?limit=10000" + (cursor.empty() ? "" : "&cursor=" + cursor),
+                cs.key));
             for (const json& item : page.value("items", json::array())) stored[item.value("seq", -1LL)] = item;
             cursor = page.value("next_cursor", "");
             if (cursor.empty()) break;
@@ -189,8 +190,8 @@ TEST(CrashSafety, RandomSigkillsDuringIngestionLoseNoAcknowledgedEpoch) {
               ADD_FAILURE() << "session " << id << ": acknowledged seq " << seq << " is not stored";
             } else if (it->second != estimate) {
               ++changed;
-              ADD_FAILURE() << "session " << id << " seq " << seq << ": stored " << it->second.dump() << " but answered "
-                            << estimate.dump();
+              ADD_FAILURE() << "session " << id << " seq " << seq << ": stored " << it->second.dump()
+                            << " but answered " << estimate.dump();
             }
           }
           // Stored epochs form one gap-free run 0..n-1 (a batch is stored whole or not at all).
@@ -218,9 +219,10 @@ TEST(CrashSafety, RandomSigkillsDuringIngestionLoseNoAcknowledgedEpoch) {
       for (std::size_t i = 1; i < resumed.size(); ++i)
         EXPECT_EQ(resumed[i], kClients * kSessionsPerClient) << "start " << i;
       const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      std::printf("[crash safety] %d SIGKILLs survived in %.1f s; %zu epochs acknowledged, %zu lost, %zu changed; "
-                  "%d batches resent after a kill; integrity_check ok after every kill\n",
-                  kills, took_s, acknowledged, lost, changed, retried);
+      std::printf(
+          "[crash safety] %d SIGKILLs survived in %.1f s; %zu epochs acknowledged, %zu lost, %zu changed; "
+          "%d batches resent after a kill; integrity_check ok after every kill\n",
+          kills, took_s, acknowledged, lost, changed, retried);
       EXPECT_GT(acknowledged, 200u) << "too little ingestion to prove anything";
       break;
     }

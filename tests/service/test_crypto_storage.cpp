@@ -80,7 +80,8 @@ TEST(Storage, EpochsKeepTheirRowsAcrossTheRowidMigration) {
       e.n = i;
       e.seq = i % 7 == 0 ? -1 : 100 + i;
       e.t_s = 0.5 * i;
-      e.raw_json = "{\"t_s\":" + std::to_string(e.t_s) + ",\"pad\":\"" + std::string(static_cast<std::size_t>(i) * 97, 'x') + "\"}";
+      e.raw_json = "{\"t_s\":" + std::to_string(e.t_s) + ",\"pad\":\"" +
+                   std::string(static_cast<std::size_t>(i) * 97, 'x') + "\"}";
       e.estimate_json = "{\"n\":" + std::to_string(i) + "}";
       e.received_unix_s = 1000.0 + i;
       b.insert_epochs.emplace_back("s1", e);

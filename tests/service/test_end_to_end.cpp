@@ -62,7 +62,8 @@ TEST(EndToEnd, SigkillMidWalkLosesNoAcknowledgedEpoch) {
     }
     // A batch in flight when the server is killed: it counts only if it was answered.
     auto in_flight = std::async(std::launch::async, [&] {
-      return api.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, next, next + batch), "application/json");
+      return api.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, next, next + batch),
+                      "application/json");
     });
     std::this_thread::sleep_for(std::chrono::milliseconds(2));
     const int status = server.kill_now(SIGKILL);

@@ -40,17 +40,19 @@ std::string describe(const engine::Epoch& e) {
 
 std::string describe(const std::optional<DecodeError>& err, const std::vector<engine::Epoch>& epochs,
                      const std::vector<std::string>& texts) {
-  if (err) return "error [" + err->field + "] [" + err->message + "] range=" + std::to_string(err->out_of_range) +
-                  " left=" + std::to_string(epochs.size()) + "/" + std::to_string(texts.size());
+  if (err)
+    return "error [" + err->field + "] [" + err->message + "] range=" + std::to_string(err->out_of_range) +
+           " left=" + std::to_string(epochs.size()) + "/" + std::to_string(texts.size());
   std::string s;
-  for (std::size_t i = 0; i < epochs.size(); ++i) s += describe(epochs[i]) + " | " + (i < texts.size() ? texts[i] : "?") + "\n";
+  for (std::size_t i = 0; i < epochs.size(); ++i)
+    s += describe(epochs[i]) + " | " + (i < texts.size() ? texts[i] : "?") + "\n";
   return s + "texts=" + std::to_string(texts.size());
 }
 
 std::string describe(bool ok, const ClientMessage& m) {
   if (!ok) return "not a message";
-  std::string s = "type=" + m.type + " key=" + m.key + " session=" + m.session_id + " explain=" +
-                  std::to_string(m.explain) + " has_epoch=" + std::to_string(m.has_epoch);
+  std::string s = "type=" + m.type + " key=" + m.key + " session=" + m.session_id +
+                  " explain=" + std::to_string(m.explain) + " has_epoch=" + std::to_string(m.has_epoch);
   if (m.epoch_error) s += " error [" + m.epoch_error->field + "] [" + m.epoch_error->message + "]";
   for (const auto& e : m.epochs) s += " " + describe(e);
   return s;
@@ -97,7 +99,8 @@ class Writer {
     return "\"" + k + "\"";
   }
   std::string object(std::vector<std::pair<std::string, std::string>> members) {
-    if (chance(0.03) && !members.empty()) members.push_back(members[static_cast<std::size_t>(pick(static_cast<int>(members.size())))]);
+    if (chance(0.03) && !members.empty())
+      members.push_back(members[static_cast<std::size_t>(pick(static_cast<int>(members.size())))]);
     if (chance(0.02)) members.push_back({"extra", "1"});
     if (chance(0.03)) members.push_back({"note", chance(0.5) ? "\"caf\xc3\xa9\"" : "null"});
     std::shuffle(members.begin(), members.end(), rng_);
@@ -151,7 +154,8 @@ class Writer {
     if (chance(0.6)) {
       std::vector<std::string> readings;
       for (int s = 0, n = 1 + pick(2); s < n; ++s) {
-        std::vector<std::pair<std::string, std::string>> p = {{"sensor", std::to_string(s)}, {"pressure_hpa", value(950, 1050)}};
+        std::vector<std::pair<std::string, std::string>> p = {{"sensor", std::to_string(s)},
+                                                              {"pressure_hpa", value(950, 1050)}};
         if (chance(0.3)) p.push_back({"temperature_c", value(-10, 35)});
         readings.push_back(object(p));
       }
@@ -187,7 +191,8 @@ class Writer {
   std::string message() {
     switch (pick(5)) {
       case 0: return object({{"type", "\"auth\""}, {"key", "\"wk_" + std::to_string(pick(1000)) + "\""}});
-      case 1: return object({{"type", "\"attach\""}, {"session_id", "\"s_1\""}, {"explain", chance(0.5) ? "true" : "false"}});
+      case 1:
+        return object({{"type", "\"attach\""}, {"session_id", "\"s_1\""}, {"explain", chance(0.5) ? "true" : "false"}});
       case 2: return epoch();
       case 3: return object({{"type", "\"epoch\""}, {"epoch", chance(0.2) ? array({epoch()}) : epoch()}});
       default: return object({{"type", "\"epoch\""}, {"epoch", array({epoch(), epoch()})}});
@@ -263,33 +268,77 @@ TEST(EpochDecoderFastPath, GivesTheReferencesAnswersOnGeneratedMessages) {
 
 TEST(EpochDecoderFastPath, GivesTheReferencesAnswersOnEdgeCases) {
   const std::vector<std::string> texts = {
-      "", " ", "[]", "[ ]", "{}", "[{}]", "[{\"t_s\":1}]", "[{\"t_s\":1},]", "[{\"t_s\":1}] x", "[{\"t_s\":1}]\n",
-      "{\"t_s\":1}{\"t_s\":2}", "{\"t_s\":1}\r{\"t_s\":2}", "{\"t_s\":-0}", "{\"t_s\":-0.0}", "{\"t_s\":1e400}",
-      "{\"t_s\":1e-400}", "{\"t_s\":01}", "{\"t_s\":.5}", "{\"t_s\":5.}", "{\"t_s\":+5}", "{\"t_s\":1E+2}",
-      "{\"t_s\":1,\"seq\":1.0}", "{\"t_s\":1,\"seq\":1e2}", "{\"t_s\":1,\"seq\":9007199254740992}",
-      "{\"t_s\":1,\"seq\":9007199254740993}", "{\"t_s\":1,\"seq\":123456789012345678901}",
-      "{\"t_s\":1,\"seq\":-1}", "{\"t_s\":1,\"t_s\":2}", "{\"t\\u005fs\":1}", "{\"t_s\":1,\"caf\xc3\xa9\":1}",
-      "{\"t_s\":1,\"steps\":null}", "{\"t_s\":null}", "{\"t_s\":\"1\"}", "{\"t_s\":true}", "{\"t_s\":[1]}",
-      "{\"t_s\":1,\"gnss\":[]}", "{\"t_s\":1,\"gnss\":[1]}", "{\"t_s\":1,\"gnss\":{}}",
-      "{\"t_s\":1,\"gnss\":[{\"receiver\":0,\"lat_deg\":1,\"lon_deg\":2},{\"receiver\":0,\"lat_deg\":1,\"lon_deg\":2}]}",
+      "",
+      " ",
+      "[]",
+      "[ ]",
+      "{}",
+      "[{}]",
+      "[{\"t_s\":1}]",
+      "[{\"t_s\":1},]",
+      "[{\"t_s\":1}] x",
+      "[{\"t_s\":1}]\n",
+      "{\"t_s\":1}{\"t_s\":2}",
+      "{\"t_s\":1}\r{\"t_s\":2}",
+      "{\"t_s\":-0}",
+      "{\"t_s\":-0.0}",
+      "{\"t_s\":1e400}",
+      "{\"t_s\":1e-400}",
+      "{\"t_s\":01}",
+      "{\"t_s\":.5}",
+      "{\"t_s\":5.}",
+      "{\"t_s\":+5}",
+      "{\"t_s\":1E+2}",
+      "{\"t_s\":1,\"seq\":1.0}",
+      "{\"t_s\":1,\"seq\":1e2}",
+      "{\"t_s\":1,\"seq\":9007199254740992}",
+      "{\"t_s\":1,\"seq\":9007199254740993}",
+      "{\"t_s\":1,\"seq\":123456789012345678901}",
+      "{\"t_s\":1,\"seq\":-1}",
+      "{\"t_s\":1,\"t_s\":2}",
+      "{\"t\\u005fs\":1}",
+      "{\"t_s\":1,\"caf\xc3\xa9\":1}",
+      "{\"t_s\":1,\"steps\":null}",
+      "{\"t_s\":null}",
+      "{\"t_s\":\"1\"}",
+      "{\"t_s\":true}",
+      "{\"t_s\":[1]}",
+      "{\"t_s\":1,\"gnss\":[]}",
+      "{\"t_s\":1,\"gnss\":[1]}",
+      "{\"t_s\":1,\"gnss\":{}}",
+      "{\"t_s\":1,\"gnss\":[{\"receiver\":0,\"lat_deg\":1,\"lon_deg\":2},{\"receiver\":0,\"lat_deg\":1,\"lon_deg\":2}]"
+      "}",
       "{\"t_s\":1,\"compass\":[{\"sensor\":0,\"azimuth_deg\":1,\"azimuth_gon\":1}]}",
       "{\"t_s\":1,\"compass\":[{\"sensor\":0,\"azimuth_deg\":null}]}",
       "{\"t_s\":1,\"compass\":[{\"sensor\":1,\"azimuth_gon\":399.9}]}",
-      "{\"t_s\":1,\"steps\":{\"count\":1000000000001}}", "{\"t_s\":1,\"anchor\":{\"lat_deg\":1,\"lon_deg\":2,\"floor\":-3}}",
-      "{\"epoch\":{\"t_s\":1},\"truth\":{}}", "{\"epoch\":{\"t_s\":1}}", "{\"epoch\":null,\"truth\":1}",
-      "[[[[[[[[[[1]]]]]]]]]]", "{\"t_s\":1,\"x\":[[[[[[[[[[1]]]]]]]]]]}", "[{\"t_s\":1}", "{\"t_s\":1",
-      "{\"t_s\":1}\n{\"t_s\":2,\"seq\":\"x\"}\n", "\n\n{\"t_s\":1}\n   \n{\"t_s\":2}", "{\"t_s\"\n:1}",
-      "[\n{\"t_s\"\n:\n1\n}\n]", "{\"t_s\":1,\"gnss\":[{\"receiver\":0,\"lat_deg\":1,\"lon_deg\":2,\"satellites\":1001}]}",
-      "{\"t_s\":1\x01}", "{\"t_s\":1,\"note\":\"a\tb\"}", "[{\"t_s\":1},{\"t_s\":1e999}]", "[1,{\"t_s\":1}]",
+      "{\"t_s\":1,\"steps\":{\"count\":1000000000001}}",
+      "{\"t_s\":1,\"anchor\":{\"lat_deg\":1,\"lon_deg\":2,\"floor\":-3}}",
+      "{\"epoch\":{\"t_s\":1},\"truth\":{}}",
+      "{\"epoch\":{\"t_s\":1}}",
+      "{\"epoch\":null,\"truth\":1}",
+      "[[[[[[[[[[1]]]]]]]]]]",
+      "{\"t_s\":1,\"x\":[[[[[[[[[[1]]]]]]]]]]}",
+      "[{\"t_s\":1}",
+      "{\"t_s\":1",
+      "{\"t_s\":1}\n{\"t_s\":2,\"seq\":\"x\"}\n",
+      "\n\n{\"t_s\":1}\n   \n{\"t_s\":2}",
+      "{\"t_s\"\n:1}",
+      "[\n{\"t_s\"\n:\n1\n}\n]",
+      "{\"t_s\":1,\"gnss\":[{\"receiver\":0,\"lat_deg\":1,\"lon_deg\":2,\"satellites\":1001}]}",
+      "{\"t_s\":1\x01}",
+      "{\"t_s\":1,\"note\":\"a\tb\"}",
+      "[{\"t_s\":1},{\"t_s\":1e999}]",
+      "[1,{\"t_s\":1}]",
   };
   for (const std::string& t : texts) {
     ASSERT_NO_FATAL_FAILURE(expect_same_epochs(t));
     ASSERT_NO_FATAL_FAILURE(expect_same_message(t));
     ASSERT_NO_FATAL_FAILURE(expect_same_message("{\"type\":\"epoch\",\"epoch\":" + t + "}"));
   }
-  for (const std::string& t : {std::string("{\"type\":\"auth\",\"key\":\"a\\\"b\"}"), std::string("{\"type\":1}"),
-                               std::string("{\"type\":\"epoch\",\"epoch\":[]}"), std::string("{\"explain\":1,\"type\":\"x\"}"),
-                               std::string("{\"type\":\"attach\",\"explain\":null}"), std::string("[1]"), std::string("1")}) {
+  for (const std::string& t :
+       {std::string("{\"type\":\"auth\",\"key\":\"a\\\"b\"}"), std::string("{\"type\":1}"),
+        std::string("{\"type\":\"epoch\",\"epoch\":[]}"), std::string("{\"explain\":1,\"type\":\"x\"}"),
+        std::string("{\"type\":\"attach\",\"explain\":null}"), std::string("[1]"), std::string("1")}) {
     ASSERT_NO_FATAL_FAILURE(expect_same_message(t));
   }
 }
@@ -302,7 +351,8 @@ TEST(EpochDecoderFastPath, TakesOrdinaryUploads) {
     engine::Epoch e;
     e.t_s = 100.0 + 0.5 * i;
     e.seq = i;
-    e.gnss = {{0, 48.2 + 1e-6 * i, 16.37, 180.5, 3.0, 9, 1.1, 1.3, 0.25}, {1, 48.2, 16.37 + 1e-6 * i, {}, 8.0, {}, {}, {}, {}}};
+    e.gnss = {{0, 48.2 + 1e-6 * i, 16.37, 180.5, 3.0, 9, 1.1, 1.3, 0.25},
+              {1, 48.2, 16.37 + 1e-6 * i, {}, 8.0, {}, {}, {}, {}}};
     e.compass = {{0, 0.5, 48.0}, {1, 0.52, {}}};
     e.pressure = {{0, 1013.25, 12.5}, {1, 1013.1, {}}};
     e.steps = engine::StepReading{1000 + i, 0.72};

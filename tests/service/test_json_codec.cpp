@@ -171,7 +171,8 @@ TEST(DecodeClientMessage, MembersAndRefusals) {
   ASSERT_TRUE(decode_client_message(R"({"type":"epoch","epoch":[{"t_s":1},{"t_s":2}]})", m));
   ASSERT_TRUE(m.epoch_error);
   EXPECT_EQ(m.epoch_error->message, "one epoch per message");
-  ASSERT_TRUE(decode_client_message(R"({"type":"epoch","epoch":{"t_s":1,"gnss":[{"receiver":0,"lat_deg":91,"lon_deg":0}]}})", m));
+  ASSERT_TRUE(decode_client_message(
+      R"({"type":"epoch","epoch":{"t_s":1,"gnss":[{"receiver":0,"lat_deg":91,"lon_deg":0}]}})", m));
   ASSERT_TRUE(m.epoch_error);
   EXPECT_TRUE(m.epoch_error->out_of_range) << m.epoch_error->text();
   ASSERT_TRUE(decode_client_message(R"({"t_s":1,"colour":"red"})", m));

@@ -60,8 +60,10 @@ TEST(OpenApi, SpecPathsEqualTheServedRoutes) {
   std::set<std::pair<std::string, std::string>> served;
   for (const auto& r : service->http_routes()) served.insert(r);
   EXPECT_EQ(served.size(), RestApi::route_table().size());
-  for (const auto& op : spec) EXPECT_TRUE(served.count(op)) << "in the spec, not served: " << op.first << " " << op.second;
-  for (const auto& op : served) EXPECT_TRUE(spec.count(op)) << "served, not in the spec: " << op.first << " " << op.second;
+  for (const auto& op : spec)
+    EXPECT_TRUE(served.count(op)) << "in the spec, not served: " << op.first << " " << op.second;
+  for (const auto& op : served)
+    EXPECT_TRUE(spec.count(op)) << "served, not in the spec: " << op.first << " " << op.second;
 }
 
 TEST(OpenApi, ProblemCodesOfTheServerAreInTheSpec) {

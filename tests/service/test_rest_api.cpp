@@ -65,7 +65,8 @@ TEST_F(RestApiTest, HealthAndMetrics) {
   EXPECT_NE(r.content_type.find("text/plain"), std::string::npos);
   EXPECT_NE(r.body.find("wikaf_epochs_processed_total 5\n"), std::string::npos) << r.body;
   EXPECT_NE(r.body.find("wikaf_sessions_open 1\n"), std::string::npos);
-  EXPECT_NE(r.body.find("wikaf_http_requests_total{route=\"/v1/sessions/{id}/epochs\",method=\"POST\",status_class=\"2xx\"} 1"),
+  EXPECT_NE(r.body.find(
+                "wikaf_http_requests_total{route=\"/v1/sessions/{id}/epochs\",method=\"POST\",status_class=\"2xx\"} 1"),
             std::string::npos)
       << r.body;
   EXPECT_NE(r.body.find("# TYPE wikaf_http_request_duration_seconds histogram"), std::string::npos);
@@ -138,7 +139,8 @@ TEST_F(RestApiTest, SessionsRunInParallelEachInOrder) {
   for (auto& t : threads) t.join();
   for (int s = 0; s < kSessions; ++s) {
     ASSERT_EQ(got[s].size(), reference.size()) << "session " << s;
-    for (std::size_t i = 0; i < reference.size(); ++i) EXPECT_TRUE(json_equal(got[s][i], reference[i])) << s << " " << i;
+    for (std::size_t i = 0; i < reference.size(); ++i)
+      EXPECT_TRUE(json_equal(got[s][i], reference[i])) << s << " " << i;
   }
   // Two clients racing on one session with the same batches: every epoch is processed once, in order.
   const std::string shared = api_.open_session(alice);
@@ -268,7 +270,8 @@ TEST_F(RestApiTest, TrackPagingAndExports) {
   std::string cursor;
   int pages = 0;
   do {
-    auto r = api_.call("GET", "/v1/sessions/" + id + "/track?limit=25" + (cursor.empty() ? "" : "&cursor=" + cursor), alice);
+    auto r =
+        api_.call("GET", "/v1/sessions/" + id + "/track?limit=25" + (cursor.empty() ? "" : "&cursor=" + cursor), alice);
     ASSERT_EQ(r.status, 200) << r.body;
     EXPECT_SCHEMA(r.body, "TrackPage");
     const json j = body_json(r);
@@ -306,7 +309,8 @@ TEST_F(RestApiTest, TrackPagingAndExports) {
   r = api_.call("GET", "/v1/sessions/" + id + "/track?format=csv", alice);
   ASSERT_EQ(r.status, 200);
   EXPECT_EQ(r.content_type.substr(0, 8), "text/csv");
-  EXPECT_EQ(r.body.substr(0, r.body.find('\n')), "seq,t_s,lat_deg,lon_deg,sigma_m,heading_deg,speed_mps,height_m,floor,mode,flags");
+  EXPECT_EQ(r.body.substr(0, r.body.find('\n')),
+            "seq,t_s,lat_deg,lon_deg,sigma_m,heading_deg,speed_mps,height_m,floor,mode,flags");
   EXPECT_GE(std::count(r.body.begin(), r.body.end(), '\n'), 50);
   // explain=true on the track keeps the stored explanation.
   const json ex = body_json(api_.call("GET", "/v1/sessions/" + id + "/track?limit=1&explain=true", alice));
@@ -360,7 +364,8 @@ TEST_F(RestApiTest, KeysAreManagedByAdminsAndNeverShownAgain) {
   EXPECT_EQ(r.body.find("hash"), std::string::npos);
   EXPECT_NE(r.body.find(id), std::string::npos);
   EXPECT_EQ(api_.call("POST", "/v1/sessions", secret, "{}").status, 201);
-  expect_problem(api_.call("POST", "/v1/keys", kTestAdminKey, "{\"role\":\"god\",\"user\":\"x\"}"), 422, "out_of_range");
+  expect_problem(api_.call("POST", "/v1/keys", kTestAdminKey, "{\"role\":\"god\",\"user\":\"x\"}"), 422,
+                 "out_of_range");
   EXPECT_EQ(api_.call("DELETE", "/v1/keys/" + id, kTestAdminKey).status, 204);
   expect_problem(api_.call("DELETE", "/v1/keys/" + id, kTestAdminKey), 409, "key_revoked");
   expect_problem(api_.call("DELETE", "/v1/keys/k_nope", kTestAdminKey), 404, "key_not_found");
@@ -409,7 +414,8 @@ TEST_F(RestApiTest, RoleMatrix) {
       {"POST", "/v1/rules/check", 401, 403, 403, 409, 403},
       {"GET", "/v1/rules/versions/{version}", 401, 403, 200, 200, 403},
   };
-  const std::string building_body = R"({"name":"b","levels":[{"ordinal":0,"height_m":0},{"ordinal":1,"height_m":3.7}]})";
+  const std::string building_body =
+      R"({"name":"b","levels":[{"ordinal":0,"height_m":0},{"ordinal":1,"height_m":3.7}]})";
   auto made = api_.call("POST", "/v1/buildings", admin, building_body);
   ASSERT_EQ(made.status, 201) << made.body;
   const std::string building = body_json(made).value("id", "");
@@ -444,7 +450,8 @@ TEST_F(RestApiTest, RoleMatrix) {
     }
   }
   // Every route of the API is in the matrix.
-  for (const auto& route : RestApi::route_table()) EXPECT_TRUE(covered.count(route)) << route.first << " " << route.second;
+  for (const auto& route : RestApi::route_table())
+    EXPECT_TRUE(covered.count(route)) << route.first << " " << route.second;
 }
 
 TEST_F(RestApiTest, RateLimitPerKeyWithRetryAfter) {

@@ -195,12 +195,15 @@ TEST_F(RulesApiTest, AFailingScenarioTestBlocksTheActivation) {
   const std::string before = status()["active"]["version"];
   // A rule that flags every epoch: the built-in scenarios that expect no other flags fail.
   json u = builtin_upload();
-  u["files"].push_back({{"name", "noisy.clp"},
-                        {"text", "(defrule noisy (epoch) => (assert (flag (code NOISY) (rule noisy) (text \"always\"))))\n"}});
+  u["files"].push_back(
+      {{"name", "noisy.clp"},
+       {"text", "(defrule noisy (epoch) => (assert (flag (code NOISY) (rule noisy) (text \"always\"))))\n"}});
   u["tests"].push_back({{"name", "noisy.json"},
-                        {"json", {{"rule_file", "noisy.clp"},
-                                  {"scenarios", json::array({{{"name", "flags"}, {"epoch", {{"t_s", 5}, {"dt_s", 1}}},
-                                                              {"expect", {{"flags", {"NOISY"}}}}}})}}}});
+                        {"json",
+                         {{"rule_file", "noisy.clp"},
+                          {"scenarios", json::array({{{"name", "flags"},
+                                                      {"epoch", {{"t_s", 5}, {"dt_s", 1}}},
+                                                      {"expect", {{"flags", {"NOISY"}}}}}})}}}});
   auto r = api_.call("POST", "/v1/rules", kTestAdminKey, u.dump());
   expect_problem(r, 422, "rule_check_failed");
   const json report = body_json(r)["report"];
@@ -221,8 +224,10 @@ TEST_F(RulesApiTest, FunctionsThatReachOutsideAreRefusedBeforeClipsSeesThem) {
   const fs::path marker = fs::path(dir_.path()) / "touched";
   json u = builtin_upload();
   u["files"].push_back({{"name", "evil.clp"},
-                        {"text", ";; \"(system\" in a comment is fine\n(defglobal ?*x* = (str-cat \"(system\"))\n"
-                                 "(defglobal ?*y* = (system \"touch " + marker.string() + "\"))\n"}});
+                        {"text",
+                         ";; \"(system\" in a comment is fine\n(defglobal ?*x* = (str-cat \"(system\"))\n"
+                         "(defglobal ?*y* = (system \"touch " +
+                             marker.string() + "\"))\n"}});
   auto r = api_.call("POST", "/v1/rules/check", kTestAdminKey, u.dump());
   expect_problem(r, 422, "rule_base_invalid");
   const json p = body_json(r);
@@ -231,7 +236,8 @@ TEST_F(RulesApiTest, FunctionsThatReachOutsideAreRefusedBeforeClipsSeesThem) {
   EXPECT_FALSE(fs::exists(marker));
 
   RuleBaseUpload bad;
-  bad.files = {{"../escape.clp", "(deffacts a)"}, {"ok.clp", "(defrule r (epoch) => (printout t \"x\"))"},
+  bad.files = {{"../escape.clp", "(deffacts a)"},
+               {"ok.clp", "(defrule r (epoch) => (printout t \"x\"))"},
                {"fmt.clp", "(deffunction f () (format t \"x\"))\n(deffunction g () (format nil \"x\"))"}};
   bad.tests = {{"t.txt", "{}"}};
   const auto problems = validate_rule_upload(bad);
@@ -240,7 +246,8 @@ TEST_F(RulesApiTest, FunctionsThatReachOutsideAreRefusedBeforeClipsSeesThem) {
   EXPECT_NE(problems[1].find("ok.clp:1: the function 'printout'"), std::string::npos) << problems[1];
   EXPECT_NE(problems[2].find("fmt.clp:1: format"), std::string::npos) << problems[2];
   EXPECT_NE(problems[3].find("tests[0].name"), std::string::npos) << problems[3];
-  EXPECT_TRUE(validate_rule_upload(RuleBaseUpload{{{"a.clp", "(deffunction f () (format nil \"%d\" 1))"}}, {}}).empty());
+  EXPECT_TRUE(
+      validate_rule_upload(RuleBaseUpload{{{"a.clp", "(deffunction f () (format nil \"%d\" 1))"}}, {}}).empty());
 }
 
 #ifdef WIKAF_HAVE_CLIPS
@@ -335,7 +342,8 @@ TEST_F(RulesApiTest, SwapAtAnEpochBoundaryPersistsAndReplaysAfterARestart) {
   ASSERT_EQ(items.size(), epochs.size() - 100);
   std::size_t equal_to_wrong = 0;
   for (std::size_t i = 0; i < items.size(); ++i) {
-    EXPECT_TRUE(json_equal(items[i].dump(), expected[100 + i])) << i << ": " << items[i].dump() << "\n" << expected[100 + i];
+    EXPECT_TRUE(json_equal(items[i].dump(), expected[100 + i])) << i << ": " << items[i].dump() << "\n"
+                                                                << expected[100 + i];
     equal_to_wrong += json_equal(items[i].dump(), wrong[100 + i]);
   }
   EXPECT_LT(equal_to_wrong, items.size()) << "the reference cannot tell the rule bases apart";

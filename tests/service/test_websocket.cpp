@@ -88,7 +88,8 @@ TEST_F(WebSocketTest, KeysAndRolesAreEnforced) {
   const std::string id = api_.open_session(alice);
   std::string error;
   WsClient wrong;
-  EXPECT_FALSE(wrong.connect("127.0.0.1", service_->ws_port(), "/v1/ws", "wk_wrong", error)) << "bad key in the upgrade";
+  EXPECT_FALSE(wrong.connect("127.0.0.1", service_->ws_port(), "/v1/ws", "wk_wrong", error))
+      << "bad key in the upgrade";
   WsClient b;
   ASSERT_TRUE(b.connect("127.0.0.1", service_->ws_port(), "/v1/ws", bob, error)) << error;
   receive(b);
@@ -117,7 +118,8 @@ TEST_F(WebSocketTest, MessagesTakeTokensFromTheKeysRestBucket) {
   WsClient device;
   ASSERT_TRUE(device.connect("127.0.0.1", service_->ws_port(), "/v1/ws", alice, error)) << error;
   EXPECT_EQ(receive(device).value("type", ""), "ready");
-  EXPECT_EQ(exchange(device, "{\"type\":\"attach\",\"session_id\":\"" + id + "\"}").value("type", ""), "attached");  // 2
+  EXPECT_EQ(exchange(device, "{\"type\":\"attach\",\"session_id\":\"" + id + "\"}").value("type", ""),
+            "attached");                                                 // 2
   EXPECT_EQ(exchange(device, epochs[0]).value("type", ""), "estimate");  // 3
   EXPECT_EQ(api_.call("GET", "/v1/sessions/" + id, alice).status, 200);  // 4: the same bucket
   const json refused = exchange(device, epochs[1]);

@@ -59,26 +59,31 @@ struct Stats {
   std::map<std::string, long long> error_kinds;
   void error(const std::string& kind, const std::string& detail) {
     ++errors;
-    if (error_kinds[kind]++ < 3) std::fprintf(stderr, "soak: error %s: %s\n", kind.c_str(), detail.substr(0, 200).c_str());
+    if (error_kinds[kind]++ < 3)
+      std::fprintf(stderr, "soak: error %s: %s\n", kind.c_str(), detail.substr(0, 200).c_str());
   }
 };
 
 std::string epoch_json(int k, long long n) {
   char buf[400];
-  std::snprintf(buf, sizeof buf,
-                R"({"t_s":%lld.0,"seq":%lld,"gnss":[{"receiver":0,"lat_deg":%.8f,"lon_deg":%.8f,"accuracy_m":2.5,"satellites":9}],)"
-                R"("compass":[{"sensor":0,"azimuth_deg":%.2f}],"steps":{"count":%lld,"step_length_m":0.7}})",
-                n, n, 48.2 + 1.2e-5 * static_cast<double>(n % 3600), 16.37 + 1e-4 * (k % 1000),
-                std::fmod(3.0 * static_cast<double>((n / 60) % 120), 360.0), 2 * n);
+  std::snprintf(
+      buf, sizeof buf,
+      R"({"t_s":%lld.0,"seq":%lld,"gnss":[{"receiver":0,"lat_deg":%.8f,"lon_deg":%.8f,"accuracy_m":2.5,"satellites":9}],)"
+      R"("compass":[{"sensor":0,"azimuth_deg":%.2f}],"steps":{"count":%lld,"step_length_m":0.7}})",
+      n, n, 48.2 + 1.2e-5 * static_cast<double>(n % 3600), 16.37 + 1e-4 * (k % 1000),
+      std::fmod(3.0 * static_cast<double>((n / 60) % 120), 360.0), 2 * n);
   return buf;
 }
 
 class Session : public std::enable_shared_from_this<Session> {
  public:
-  Session(net::io_context& ioc, const Options& o, Stats& stats, std::mt19937& rng, int k, std::string key, std::string id)
+  Session(net::io_context& ioc, const Options& o, Stats& stats, std::mt19937& rng, int k, std::string key,
+          std::string id)
       : ioc_(ioc), o_(o), stats_(stats), rng_(rng), k_(k), key_(std::move(key)), id_(std::move(id)), timer_(ioc) {}
 
-  void start(Clock::duration delay) { wait(delay, [self = shared_from_this()] { self->connect(); }); }
+  void start(Clock::duration delay) {
+    wait(delay, [self = shared_from_this()] { self->connect(); });
+  }
   void stop() {
     stopping_ = true;
     timer_.cancel();
@@ -126,11 +131,12 @@ class Session : public std::enable_shared_from_this<Session> {
       self->ws_->async_handshake("127.0.0.1", "/v1/ws", [self](beast::error_code ec2) {
         if (ec2) return self->fail("handshake", ec2);
         self->read_expect("ready", [self] {
-          self->write(json({{"type", "attach"}, {"session_id", self->id_}}).dump(),
-                      [self] { self->read_expect("attached", [self] {
-                                 self->connected_ = true;
-                                 self->tick();
-                               }); });
+          self->write(json({{"type", "attach"}, {"session_id", self->id_}}).dump(), [self] {
+            self->read_expect("attached", [self] {
+              self->connected_ = true;
+              self->tick();
+            });
+          });
         });
       });
     });
@@ -139,10 +145,11 @@ class Session : public std::enable_shared_from_this<Session> {
   void write(std::string text, F then) {
     out_ = std::move(text);
     ws_->text(true);
-    ws_->async_write(net::buffer(out_), [self = shared_from_this(), then = std::move(then)](beast::error_code ec, std::size_t) {
-      if (ec) return self->fail("write", ec);
-      then();
-    });
+    ws_->async_write(net::buffer(out_),
+                     [self = shared_from_this(), then = std::move(then)](beast::error_code ec, std::size_t) {
+                       if (ec) return self->fail("write", ec);
+                       then();
+                     });
   }
   template <class F>
   void read_expect(const char* type, F then) {
@@ -165,9 +172,8 @@ class Session : public std::enable_shared_from_this<Session> {
       closing_ = true;
       connected_ = false;
       if (rng_() % 2) {
-        ws_->async_close(websocket::close_code::normal, [self = shared_from_this()](beast::error_code) {
-          self->reconnect_later();
-        });
+        ws_->async_close(websocket::close_code::normal,
+                         [self = shared_from_this()](beast::error_code) { self->reconnect_later(); });
       } else {
         beast::error_code ec;
         beast::get_lowest_layer(*ws_).socket().close(ec);
@@ -245,21 +251,30 @@ int main(int argc, char** argv) {
   Options o;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string a = argv[i], v = argv[i + 1];
-    if (a == "--port") o.port = std::atoi(v.c_str());
-    else if (a == "--ws-port") o.ws_port = std::atoi(v.c_str());
-    else if (a == "--pid") o.pid = std::atoi(v.c_str());
-    else if (a == "--admin-key") o.admin_key = v;
-    else if (a == "--sessions") o.sessions = std::atoi(v.c_str());
-    else if (a == "--minutes") o.minutes = std::atof(v.c_str());
-    else if (a == "--disconnect-per-s") o.disconnect_per_s = std::atof(v.c_str());
-    else if (a == "--seed") o.seed = static_cast<unsigned>(std::atoi(v.c_str()));
+    if (a == "--port")
+      o.port = std::atoi(v.c_str());
+    else if (a == "--ws-port")
+      o.ws_port = std::atoi(v.c_str());
+    else if (a == "--pid")
+      o.pid = std::atoi(v.c_str());
+    else if (a == "--admin-key")
+      o.admin_key = v;
+    else if (a == "--sessions")
+      o.sessions = std::atoi(v.c_str());
+    else if (a == "--minutes")
+      o.minutes = std::atof(v.c_str());
+    else if (a == "--disconnect-per-s")
+      o.disconnect_per_s = std::atof(v.c_str());
+    else if (a == "--seed")
+      o.seed = static_cast<unsigned>(std::atoi(v.c_str()));
     else {
       std::fprintf(stderr, "soak: unknown option %s\n", a.c_str());
       return 2;
     }
   }
   if (!o.port || !o.ws_port || !o.pid || o.admin_key.empty()) {
-    std::fprintf(stderr, "usage: %s --port P --ws-port W --pid PID --admin-key K [--sessions N] [--minutes M]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s --port P --ws-port W --pid PID --admin-key K [--sessions N] [--minutes M]\n",
+                 argv[0]);
     return 2;
   }
   // Keys (one user per 100 sessions) and sessions, over HTTP.
@@ -269,7 +284,8 @@ int main(int argc, char** argv) {
   };
   std::vector<std::string> keys, ids;
   for (int u = 0; u * 100 < o.sessions; ++u) {
-    auto r = call("POST", "/v1/keys", o.admin_key, json({{"role", "device"}, {"user", "soak" + std::to_string(u)}}).dump());
+    auto r =
+        call("POST", "/v1/keys", o.admin_key, json({{"role", "device"}, {"user", "soak" + std::to_string(u)}}).dump());
     if (r.status != 201) {
       std::fprintf(stderr, "soak: cannot create a key: %d %s %s\n", r.status, r.error.c_str(), r.body.c_str());
       return 1;
@@ -285,10 +301,11 @@ int main(int argc, char** argv) {
     }
     ids.push_back(json::parse(r.body).value("id", ""));
   }
-  std::printf("soak: %d sessions opened in %.1f s; %d WebSocket clients at 1 epoch/s for %.1f min, "
-              "disconnect rate %.4f/s per session\n",
-              o.sessions, std::chrono::duration<double>(Clock::now() - setup_t0).count(), o.sessions, o.minutes,
-              o.disconnect_per_s);
+  std::printf(
+      "soak: %d sessions opened in %.1f s; %d WebSocket clients at 1 epoch/s for %.1f min, "
+      "disconnect rate %.4f/s per session\n",
+      o.sessions, std::chrono::duration<double>(Clock::now() - setup_t0).count(), o.sessions, o.minutes,
+      o.disconnect_per_s);
   std::fflush(stdout);
 
   const int fd_base = fd_count(o.pid);  // before any WebSocket client
@@ -353,7 +370,8 @@ int main(int argc, char** argv) {
   std::this_thread::sleep_for(std::chrono::seconds(3));
   const int fd_after = fd_count(o.pid);
   const long rss_after = rss_kb(o.pid);
-  const double growth_pct = rss_warm > 0 ? 100.0 * static_cast<double>(rss_end - rss_warm) / static_cast<double>(rss_warm) : 0;
+  const double growth_pct =
+      rss_warm > 0 ? 100.0 * static_cast<double>(rss_end - rss_warm) / static_cast<double>(rss_warm) : 0;
   const double elapsed_s = std::chrono::duration<double>(Clock::now() - t0).count();
   std::printf("\nsoak summary: %d sessions, %.1f min\n", o.sessions, elapsed_s / 60.0);
   std::printf("  epochs sent %lld, answered %lld (%.0f/s), errors %lld, timeouts %lld\n", stats.sent, stats.answered,
@@ -362,11 +380,12 @@ int main(int argc, char** argv) {
   std::printf("  disconnects %lld, reconnects %lld\n", stats.disconnects, stats.reconnects);
   std::printf("  latency p50 %.1f ms, p99 %.1f ms, max %.1f ms\n", percentile(stats.latency_ms, 0.5),
               percentile(stats.latency_ms, 0.99), percentile(stats.latency_ms, 1.0));
-  std::printf("  server RSS after warm-up (%.0f s) %.1f MB, at the end %.1f MB, max %.1f MB: growth %+.2f %%\n", warmup_s,
-              rss_warm / 1024.0, rss_end / 1024.0, rss_max / 1024.0, growth_pct);
-  std::printf("  server fds: before the clients %d, first sample %d, after warm-up %d, at the end %d (max %d), "
-              "3 s after the clients left %d\n",
-              fd_base, fd_start, fd_warm, fd_end, fd_max, fd_after);
+  std::printf("  server RSS after warm-up (%.0f s) %.1f MB, at the end %.1f MB, max %.1f MB: growth %+.2f %%\n",
+              warmup_s, rss_warm / 1024.0, rss_end / 1024.0, rss_max / 1024.0, growth_pct);
+  std::printf(
+      "  server fds: before the clients %d, first sample %d, after warm-up %d, at the end %d (max %d), "
+      "3 s after the clients left %d\n",
+      fd_base, fd_start, fd_warm, fd_end, fd_max, fd_after);
   std::printf("  server RSS before the clients %.1f MB, 3 s after they left %.1f MB\n", rss_base / 1024.0,
               rss_after / 1024.0);
   const bool fd_ok = fd_after >= 0 && fd_base >= 0 && fd_after <= fd_base + 5;

@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdio>
 
-
 #include "engine/smoother.hpp"
 #include "engine/units.hpp"
 
@@ -41,8 +40,7 @@ class GroundTruth {
   /// Position at t, or false outside the landmarks' time span.
   bool at(double t_s, double& east_m, double& north_m) const {
     if (points_.size() < 2 || t_s < points_.front().t_s || t_s > points_.back().t_s) return false;
-    auto it = std::upper_bound(points_.begin(), points_.end(), t_s,
-                               [](double t, const Point& p) { return t < p.t_s; });
+    auto it = std::upper_bound(points_.begin(), points_.end(), t_s, [](double t, const Point& p) { return t < p.t_s; });
     if (it == points_.end()) it = points_.end() - 1;
     const Point& b = *it;
     const Point& a = *(it - 1);
@@ -274,10 +272,12 @@ bool write_trace_csv(const std::filesystem::path& path, const std::vector<TraceR
     error = "cannot write " + path.string();
     return false;
   }
-  std::fputs("t,east_m,north_m,sigma_m,v_mps,v_sigma_mps,heading_deg,heading_sigma_deg,step_scale,offset0_deg,"
-             "offset1_deg,bias_e_m,bias_n_m,bias_sigma_pred_m,bias_sigma_m,compass0_deg,compass1_deg,steps,step_length_m,standstill,steps_status,"
-             "gnss_status,gnss_accuracy_m,gnss_innov_e_m,gnss_innov_n_m,gnss_error_m,est_error_m,mode\n",
-             f);
+  std::fputs(
+      "t,east_m,north_m,sigma_m,v_mps,v_sigma_mps,heading_deg,heading_sigma_deg,step_scale,offset0_deg,"
+      "offset1_deg,bias_e_m,bias_n_m,bias_sigma_pred_m,bias_sigma_m,compass0_deg,compass1_deg,steps,step_length_m,"
+      "standstill,steps_status,"
+      "gnss_status,gnss_accuracy_m,gnss_innov_e_m,gnss_innov_n_m,gnss_error_m,est_error_m,mode\n",
+      f);
   auto opt = [](const std::optional<double>& v) {
     char b[32] = "";
     if (v) std::snprintf(b, sizeof b, "%.2f", *v);
@@ -285,14 +285,15 @@ bool write_trace_csv(const std::filesystem::path& path, const std::vector<TraceR
   };
   for (const TraceRow& r : rows) {
     std::fprintf(f,
-                 "%.3f,%.2f,%.2f,%.2f,%.3f,%.3f,%.1f,%.1f,%.3f,%.1f,%.1f,%.2f,%.2f,%.2f,%.2f,%s,%s,%lld,%s,%d,%s,%s,%.1f,%.2f,%.2f,"
+                 "%.3f,%.2f,%.2f,%.2f,%.3f,%.3f,%.1f,%.1f,%.3f,%.1f,%.1f,%.2f,%.2f,%.2f,%.2f,%s,%s,%lld,%s,%d,%s,%s,%."
+                 "1f,%.2f,%.2f,"
                  "%.2f,%.2f,%s\n",
                  r.t_s, r.east_m, r.north_m, r.sigma_m, r.speed_mps, r.speed_sigma_mps, r.heading_deg,
-                 r.heading_sigma_deg, r.step_scale, r.offset_deg[0], r.offset_deg[1], r.bias_e_m, r.bias_n_m, r.bias_sigma_pred_m, r.bias_sigma_m,
-                 opt(r.compass_deg[0]).c_str(), opt(r.compass_deg[1]).c_str(), r.steps_in_epoch,
-                 opt(r.step_length_m).c_str(), r.standstill ? 1 : 0, r.steps_status.c_str(), r.gnss_status.c_str(),
-                 r.gnss_accuracy_m, r.gnss_innovation_e_m, r.gnss_innovation_n_m, r.gnss_error_m, r.est_error_m,
-                 r.mode.c_str());
+                 r.heading_sigma_deg, r.step_scale, r.offset_deg[0], r.offset_deg[1], r.bias_e_m, r.bias_n_m,
+                 r.bias_sigma_pred_m, r.bias_sigma_m, opt(r.compass_deg[0]).c_str(), opt(r.compass_deg[1]).c_str(),
+                 r.steps_in_epoch, opt(r.step_length_m).c_str(), r.standstill ? 1 : 0, r.steps_status.c_str(),
+                 r.gnss_status.c_str(), r.gnss_accuracy_m, r.gnss_innovation_e_m, r.gnss_innovation_n_m, r.gnss_error_m,
+                 r.est_error_m, r.mode.c_str());
   }
   const bool ok = std::fclose(f) == 0;
   if (!ok) error = "cannot write " + path.string();

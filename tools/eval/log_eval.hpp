@@ -29,7 +29,6 @@ struct LogEvalOptions {
   bool drop_no_satellite_fixes = false;  ///< drop SatInUse = 0 fixes in the adapter
 };
 
-
 /// One output row: the competition columns plus the filter's 1-sigma and mode.
 struct TrackRow {
   double t_s = 0.0;
@@ -53,22 +52,22 @@ struct TraceRow {
   long long steps_in_epoch = 0;
   std::optional<double> step_length_m;
   bool standstill = false;
-  std::string steps_status;       ///< the steps reading's update status ("" if none)
-  std::string gnss_status;        ///< "" (no fix), "applied", "gated", "rejected", ...
+  std::string steps_status;  ///< the steps reading's update status ("" if none)
+  std::string gnss_status;   ///< "" (no fix), "applied", "gated", "rejected", ...
   double gnss_accuracy_m = 0.0;
   double gnss_innovation_e_m = 0.0, gnss_innovation_n_m = 0.0;  ///< fix - predicted (pos + bias)
-  double gnss_error_m = -1.0;     ///< fix vs. interpolated ground truth (-1 outside the landmarks)
-  double est_error_m = -1.0;      ///< estimate vs. interpolated ground truth
+  double gnss_error_m = -1.0;  ///< fix vs. interpolated ground truth (-1 outside the landmarks)
+  double est_error_m = -1.0;   ///< estimate vs. interpolated ground truth
   std::string mode;
 };
 
 struct LogEvalResult {
-  std::string name;                       ///< the log's file name without extension
+  std::string name;  ///< the log's file name without extension
   import::PhoneInfo phone;
   std::vector<import::Landmark> landmarks;
-  std::vector<import::GnssSample> gnss;   ///< the log's fixes (deduplicated)
-  std::vector<bool> gnss_rejected;        ///< per fix: put into an epoch and not used by the filter
-  std::vector<TrackRow> live;             ///< one per epoch from the first landmark to the last
+  std::vector<import::GnssSample> gnss;  ///< the log's fixes (deduplicated)
+  std::vector<bool> gnss_rejected;       ///< per fix: put into an epoch and not used by the filter
+  std::vector<TrackRow> live;            ///< one per epoch from the first landmark to the last
   std::vector<TrackRow> smoothed;
   std::vector<TraceRow> trace;
   std::vector<import::EstimateRow> gnss_baseline, pdr_baseline;
