@@ -31,6 +31,21 @@ std::optional<double> RateLimiter::take(const std::string& key) {
   return (1.0 - b.tokens) / rate_;
 }
 
+std::optional<ApiProblem> submit_problem(const SubmitResult& r) {
+  const auto problem = [&](int status, const char* code) {
+    return ApiProblem{status, code, r.detail, "", std::nullopt};
+  };
+  switch (r.error) {
+    case SubmitError::none: return std::nullopt;
+    case SubmitError::not_found: return problem(404, "session_not_found");
+    case SubmitError::closed: return problem(409, "session_closed");
+    case SubmitError::time_backwards: return problem(409, "time_backwards");
+    case SubmitError::seq_out_of_order: return problem(409, "seq_out_of_order");
+    case SubmitError::storage: return problem(503, "storage_unavailable");
+  }
+  return problem(500, "internal");
+}
+
 AccessPolicy::AccessPolicy(Storage& storage, Metrics& metrics, double rate_per_s, double rate_burst)
     : storage_(storage), metrics_(metrics), limiter_(rate_per_s, rate_burst) {}
 

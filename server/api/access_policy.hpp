@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "server/app/keys.hpp"
+#include "server/app/session_manager.hpp"
 #include "server/obs/metrics.hpp"
 #include "server/store/storage.hpp"
 
@@ -48,6 +49,11 @@ class RateLimiter {
   std::mutex mutex_;
   std::unordered_map<std::string, Bucket> buckets_;
 };
+
+/// The problem of a failed submit (SubmitResult::error), the same over both transports: 404
+/// session_not_found, 409 session_closed / time_backwards / seq_out_of_order, 503
+/// storage_unavailable; nullopt when it succeeded.
+std::optional<ApiProblem> submit_problem(const SubmitResult& r);
 
 class AccessPolicy {
  public:

@@ -358,14 +358,7 @@ HttpResponse RestApi::post_epochs(const HttpRequest& req, const Principal* p) {
   std::vector<EpochInput> inputs(decoded.size());
   for (std::size_t i = 0; i < decoded.size(); ++i) inputs[i] = EpochInput{std::move(decoded[i]), std::move(raws[i])};
   SubmitResult r = sessions_.submit(rec->id, inputs, truthy(req.query_value("explain")));
-  switch (r.error) {
-    case SubmitError::none: break;
-    case SubmitError::not_found: return problem(404, "session_not_found", r.detail);
-    case SubmitError::closed: return problem(409, "session_closed", r.detail);
-    case SubmitError::time_backwards: return problem(409, "time_backwards", r.detail);
-    case SubmitError::seq_out_of_order: return problem(409, "seq_out_of_order", r.detail);
-    case SubmitError::storage: return problem(503, "storage_unavailable", r.detail);
-  }
+  if (auto refused = submit_problem(r)) return problem(*refused);
   metrics_.add_epochs_processed(r.processed);
   metrics_.add_epochs_replayed(r.replayed);
   return json_response(200, encode_estimate_batch(rec->id, r.estimates, r.processed, r.replayed));

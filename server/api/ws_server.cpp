@@ -91,8 +91,14 @@ struct WsServer::Impl : std::enable_shared_from_this<WsServer::Impl> {
   std::unique_ptr<net::thread_pool> workers;
   std::atomic<std::size_t> open_connections{0};
   int port = -1;
+  /// An operator's live feed, with the hash of the key it subscribed with (checked at every push,
+  /// so a revoked key's feed stops without waiting for its next message).
+  struct Subscriber {
+    std::weak_ptr<WsConnection> connection;
+    std::string key_hash;
+  };
   std::mutex subscribers_mutex;
-  std::list<std::weak_ptr<WsConnection>> subscribers;
+  std::list<Subscriber> subscribers;
 
   Impl(WsServerOptions o, Storage& st, SessionManager& se, Metrics& m, AccessPolicy& p)
       : options(std::move(o)), storage(st), sessions(se), metrics(m), policy(p) {}
@@ -123,6 +129,7 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
   }
 
   bool subscribed() const { return subscribed_; }
+  void unsubscribe() { subscribed_ = false; }
 
  private:
   void on_upgrade_request(beast::error_code ec, std::size_t) {
@@ -203,6 +210,13 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
     if (!decode_client_message(text, m)) return error_message(400, "malformed", "a message is one JSON object");
     const std::string& type = m.type;
     if (type == "auth") {
+      // A new key starts afresh: no attachment or feed of the previous key carries over, and an
+      // authenticated connection's auth message takes a token like any other.
+      if (principal_)
+        if (auto refused = server_->policy.take_token(*principal_)) return error_message(*refused);
+      session_id_.clear();
+      explain_ = false;
+      subscribed_ = false;
       principal_ = authenticate(m.key);
       if (!principal_) return error_message(401, "invalid_key", "the key is unknown or revoked");
       return "{\"type\":\"ready\",\"role\":" + json_quote(principal_->role) + "}";
@@ -211,6 +225,7 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
     if (!still_valid()) {  // revoked while the connection was open
       principal_.reset();
       session_id_.clear();
+      subscribed_ = false;
       return error_message(401, "invalid_key", "the key is unknown or revoked");
     }
     // Every message of a key takes a token from the bucket its REST requests use.
@@ -222,7 +237,11 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       if (!subscribed_) {
         subscribed_ = true;
         std::lock_guard lock(server_->subscribers_mutex);
-        server_->subscribers.push_back(weak_from_this());
+        server_->subscribers.remove_if([this](const WsServer::Impl::Subscriber& e) {
+          const auto c = e.connection.lock();
+          return !c || c.get() == this;  // one entry per connection (a feed dropped by a new auth)
+        });
+        server_->subscribers.push_back({weak_from_this(), key_hash_});
       }
       return "{\"type\":\"subscribed\"}";
     }
@@ -243,14 +262,7 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       return error_message(e->out_of_range ? 422 : 400, e->out_of_range ? "out_of_range" : "malformed", e->text());
     std::vector<EpochInput> inputs{EpochInput{std::move(m.epochs.at(0)), std::move(m.epoch_texts.at(0))}};
     SubmitResult r = server_->sessions.submit(session_id_, inputs, explain_);
-    switch (r.error) {
-      case SubmitError::none: break;
-      case SubmitError::not_found: return error_message(404, "session_not_found", r.detail);
-      case SubmitError::closed: return error_message(409, "session_closed", r.detail);
-      case SubmitError::time_backwards: return error_message(409, "time_backwards", r.detail);
-      case SubmitError::seq_out_of_order: return error_message(409, "seq_out_of_order", r.detail);
-      case SubmitError::storage: return error_message(503, "storage_unavailable", r.detail);
-    }
+    if (auto refused = submit_problem(r)) return error_message(*refused);
     server_->metrics.add_epochs_processed(r.processed);
     server_->metrics.add_epochs_replayed(r.replayed);
     return "{\"type\":\"estimate\",\"session_id\":" + json_quote(session_id_) +
@@ -370,12 +382,17 @@ void WsServer::publish(const std::string& session_id, const std::string& user, c
                           ",\"user\":" + json_quote(user) + ",\"estimate\":" + estimate_json + "}";
   std::lock_guard lock(impl_->subscribers_mutex);
   for (auto it = impl_->subscribers.begin(); it != impl_->subscribers.end();) {
-    if (auto c = it->lock()) {
-      c->send(msg);
-      ++it;
-    } else {
-      it = impl_->subscribers.erase(it);
+    auto c = it->connection.lock();
+    if (c && c->subscribed()) {
+      const auto key = impl_->storage.key_by_hash(it->key_hash);  // cached
+      if (key && !key->revoked_unix_s) {
+        c->send(msg);
+        ++it;
+        continue;
+      }
+      c->unsubscribe();  // revoked since it subscribed
     }
+    it = impl_->subscribers.erase(it);
   }
 }
 

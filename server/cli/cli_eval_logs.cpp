@@ -33,7 +33,7 @@ const char* kEvalLogsHelp =
     "For LOGs --model is causal (default) or circular, --prefilter pass-through or clips (default: clips when\n"
     "built in), and --drop-satless drops GNSS fixes with no satellites in use (default: keep, as low-quality\n"
     "fixes).\n"
-    "Device profile: the stochastic model is the 'phone' profile (compass offset prior 25 deg, phone\n"
+    "Device profile: the stochastic model is the 'phone' profile (compass offset prior 20 deg, phone\n"
     "GNSS, Weinberg steps); --profile paper-table1 (or WIKAF_DEVICE_PROFILE=paper-table1) selects the paper's Table 1\n"
     "instruments instead.\n"
     "Exit status 0, or 1 when a log cannot be read, has no landmarks, or an output cannot be written.\n\n";

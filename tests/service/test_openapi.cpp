@@ -71,8 +71,8 @@ TEST(OpenApi, ProblemCodesOfTheServerAreInTheSpec) {
   ASSERT_FALSE(schemas.is_discarded());
   const std::string codes = schemas["$defs"]["Problem"]["properties"]["code"]["enum"].dump();
   std::set<std::string> used;
-  const std::regex use_re("(?:problem|error_message)\\(\\d{3}, \"([a-z_]+)\"");
-  for (const char* file : {"/api/rest_api.cpp", "/api/ws_server.cpp"}) {
+  const std::regex use_re("(?:problem\\(|error_message\\(|ApiProblem\\{)\\d{3}, \"([a-z_]+)\"");
+  for (const char* file : {"/api/rest_api.cpp", "/api/ws_server.cpp", "/api/access_policy.cpp"}) {
     const std::string src = read_text(std::string(WIKAF_SERVER_SOURCE_DIR) + file);
     ASSERT_FALSE(src.empty()) << file;
     for (std::sregex_iterator it(src.begin(), src.end(), use_re), end; it != end; ++it) used.insert((*it)[1]);

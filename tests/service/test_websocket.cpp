@@ -105,7 +105,7 @@ TEST_F(WebSocketTest, KeysAndRolesAreEnforced) {
 
 TEST_F(WebSocketTest, MessagesTakeTokensFromTheKeysRestBucket) {
   ServiceConfig c = test_config(dir_);
-  c.rate_per_s = 0.5;
+  c.rate_per_s = 0.01;  // no token comes back within the test
   c.rate_burst = 4;
   service_.reset();
   std::string error;
@@ -126,11 +126,41 @@ TEST_F(WebSocketTest, MessagesTakeTokensFromTheKeysRestBucket) {
   EXPECT_EQ(refused.value("status", 0), 429);
   EXPECT_EQ(refused.value("code", ""), "rate_limited");
   EXPECT_GT(refused.value("retry_after_s", 0.0), 0.0);
-  EXPECT_LE(refused.value("retry_after_s", 0.0), 2.0);
+  EXPECT_LE(refused.value("retry_after_s", 0.0), 100.0);
   EXPECT_EQ(api_.call("GET", "/v1/sessions/" + id, alice).status, 429) << "the WebSocket emptied it for REST too";
   // The refused epoch was not handled: the session holds one epoch.
   const std::string bob = api_.make_key("operator", "bob");
   EXPECT_EQ(json::parse(api_.call("GET", "/v1/sessions/" + id, bob).body).value("epochs", -1), 1);
+}
+
+TEST_F(WebSocketTest, ARevokedOperatorsFeedStopsAndANewKeyStartsAfresh) {
+  const std::string alice = api_.make_key("device", "alice");
+  const json made =
+      json::parse(api_.call("POST", "/v1/keys", kTestAdminKey, R"({"role":"operator","user":"olga"})").body);
+  const std::string op = made.value("key", ""), op_id = made.value("id", "");
+  ASSERT_FALSE(op_id.empty());
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  std::string error, text;
+  WsClient watcher;
+  ASSERT_TRUE(watcher.connect("127.0.0.1", service_->ws_port(), "/v1/ws", op, error)) << error;
+  EXPECT_EQ(receive(watcher).value("type", ""), "ready");
+  EXPECT_EQ(exchange(watcher, "{\"type\":\"subscribe\"}").value("type", ""), "subscribed");
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, "[" + epochs[0] + "]").status, 200);
+  EXPECT_EQ(receive(watcher).value("type", ""), "live") << "the feed works before the revocation";
+  ASSERT_EQ(api_.call("DELETE", "/v1/keys/" + op_id, kTestAdminKey).status, 204);
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, "[" + epochs[1] + "]").status, 200);
+  EXPECT_FALSE(watcher.receive(text, 1.0, error)) << "a revoked key's feed goes on: " << text;
+
+  // A second auth on a connection drops the previous key's attachment.
+  WsClient device;
+  ASSERT_TRUE(device.connect("127.0.0.1", service_->ws_port(), "/v1/ws", alice, error)) << error;
+  EXPECT_EQ(receive(device).value("type", ""), "ready");
+  EXPECT_EQ(exchange(device, "{\"type\":\"attach\",\"session_id\":\"" + id + "\"}").value("type", ""), "attached");
+  const std::string reader = api_.make_key("operator", "otto");
+  EXPECT_EQ(exchange(device, "{\"type\":\"auth\",\"key\":\"" + reader + "\"}").value("role", ""), "operator");
+  EXPECT_EQ(exchange(device, epochs[2]).value("code", ""), "not_attached")
+      << "an operator key wrote to alice's session";
 }
 
 }  // namespace
