@@ -5,9 +5,10 @@
 ;;; A row's sigma is max(sigma, factor * a priori sigma): rows with factor 0 are absolute values,
 ;;; rows with sigma 0 scale the a priori sigma (GNSS: from the fix's reported accuracy).
 ;;; Units: GNSS per-axis metres, compass radians, barometer metres of height, steps m/s.
-;;; The `default` rows are the paper's Table 1 (spec section 2) where it gives a value. A device
+;;; The `paper-table1` rows are the paper's Table 1 (spec section 2) where it gives a value; the
+;;; profile is named as the engine's device profile is (engine/device_profile.hpp). Another device
 ;;; profile overrides rows by adding rows with its own (profile NAME); rows it does not give fall
-;;; back to `default`. 1 gon = pi/200 rad.
+;;; back to `paper-table1`. 1 gon = pi/200 rad.
 
 (deffacts sigma-table
   ;; compass A, HMR 3000: 0.13-0.22 gon static, 3.5-4.5 gon walking (Table 1); running: 1.5 x;
@@ -37,15 +38,15 @@
   (sigma-entry (profile noisy-compass) (sensor compass) (slot -1) (situation walking) (sigma 0.1256637) (factor 0.0) (note "8 gon")))
 
 (deffunction sigma-row-applies (?row-profile ?profile ?sensor ?slot ?situation)
-  "a row applies if it is the session's profile's, or a default row the profile does not override"
+  "a row applies if it is the session's profile's, or a paper-table1 row the profile does not override"
   (if (eq ?row-profile ?profile) then (return TRUE))
-  (if (neq ?row-profile default) then (return FALSE))
+  (if (neq ?row-profile paper-table1) then (return FALSE))
   (not (any-factp ((?e sigma-entry))
          (and (eq ?e:profile ?profile) (eq ?e:sensor ?sensor) (eq ?e:situation ?situation)
               (or (= ?e:slot ?slot) (= ?e:slot -1))))))
 
 ;;; The a priori sigmas come from the session's stochastic model, whose defaults are Table 1 as in
-;;; the `default` rows above. So for the default profile, the rows of the ordinary situations
+;;; the `paper-table1` rows above. So for the paper-table1 profile, the rows of the ordinary situations
 ;;; (walking, standing, barometers) change nothing and are not applied epoch by epoch: the rules
 ;;; below fire for the other situations (disturbed, running, little GNSS) and for other profiles.
 
@@ -68,10 +69,10 @@
 
 (defrule sigma-compass-gait
   (declare (salience -80))
-  ;; running, or another profile than the default: two disjoint cases, each told by a constant
-  ;; test of one fact (so the usual epoch, walking under the default profile, stops there)
+  ;; running, or another profile than paper-table1: two disjoint cases, each told by a constant
+  ;; test of one fact (so the usual epoch, walking under the paper-table1 profile, stops there)
   (or (and (situation (magnetic no) (gait ?g&running)) (epoch (profile ?p)))
-      (and (epoch (profile ?p&~default)) (situation (magnetic ?m) (gait ?g))
+      (and (epoch (profile ?p&~paper-table1)) (situation (magnetic ?m) (gait ?g))
            (test (and (eq ?m no) (neq ?g running)))))
   (compass-reading (s ?c) (sigma ?s))
   (sigma-entry (profile ?rp) (sensor compass) (slot ?sl&:(or (= ?sl ?c) (= ?sl -1))) (situation ?g)
@@ -101,7 +102,7 @@
 
 (defrule sigma-pressure
   (declare (salience -80))
-  (epoch (profile ?p&~default) (b0 ?h0) (b0-sigma ?s0) (b1 ?h1) (b1-sigma ?s1))
+  (epoch (profile ?p&~paper-table1) (b0 ?h0) (b0-sigma ?s0) (b1 ?h1) (b1-sigma ?s1))
   =>
   (if (eq ?h0 yes) then (sigma-pressure-apply ?p 0 ?s0))
   (if (eq ?h1 yes) then (sigma-pressure-apply ?p 1 ?s1)))
@@ -126,12 +127,12 @@
 
 (defrule sigma-steps-gait
   (declare (salience -80))
-  ;; running, or another profile than the default: two disjoint cases, the gait told before the
+  ;; running, or another profile than paper-table1: two disjoint cases, the gait told before the
   ;; join with the epoch (its steps and dt after it, so that the epoch lands in the template's
   ;; test-free alpha memory instead of one of its own), the profile by a constant test of the epoch
   (or (and (situation (gait ?g)) (test (eq ?g running))
            (epoch (profile ?p) (steps ?st) (dt ?dt) (steps-sigma ?s)) (test (and (eq ?st yes) (> ?dt 0.0))))
-      (and (epoch (profile ?p&~default) (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s))
+      (and (epoch (profile ?p&~paper-table1) (steps yes) (dt ?dt&:(> ?dt 0.0)) (steps-sigma ?s))
            (situation (gait ?g)) (test (neq ?g running))))
   (sigma-entry (profile ?rp) (sensor steps) (situation ?g) (sigma ?ts) (factor ?tf))
   (test (sigma-row-applies ?rp ?p steps -1 ?g))

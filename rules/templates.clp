@@ -37,7 +37,7 @@
   ;; Slot order matters for speed: CLIPS tests a pattern's slots in this order, so the slots that
   ;; usually decide (test values, changes) come first and those that rarely do (dt) last.
   ;; what the session knows and the filter's prediction (one fact fewer than separate facts)
-  (slot profile (default default))            ; device profile, selects rows of the sigma table
+  (slot profile (default paper-table1))       ; device profile, selects rows of the sigma table
   (slot predicted (default no))               ; yes once the filter is initialised and predicts
   ;; both receivers have a fix: their distance (m), and T = d' (S0 + S1)^-1 d with S = sigma^2 I
   (slot g-pair-d (default nil)) (slot g-pair-t (default nil))
@@ -121,7 +121,7 @@
 ;;; ---- the sigma table (rows in sigmas.clp) ---------------------------------------------------
 
 (deftemplate sigma-entry "one row of the situation-dependent stochastic model"
-  (slot profile (default default))            ; device profile; `default` rows are the fallback
+  (slot profile (default paper-table1))       ; device profile; `paper-table1` rows are the fallback
   (slot sensor)                               ; gnss / compass / pressure / steps
   (slot slot (default -1))                    ; sensor slot, -1 = every slot
   (slot situation)                            ; e.g. standing, walking, running, disturbed, little
@@ -130,13 +130,13 @@
   (slot note (default "")))
 
 (deffunction sigma-row (?profile ?sensor ?slot ?situation)
-  "the sigma-entry for a profile (falling back to the default profile), or FALSE"
+  "the sigma-entry for a profile (falling back to the paper-table1 profile), or FALSE"
   (bind ?rows (find-fact ((?e sigma-entry))
                 (and (eq ?e:profile ?profile) (eq ?e:sensor ?sensor) (eq ?e:situation ?situation)
                      (or (= ?e:slot ?slot) (= ?e:slot -1)))))
-  (if (and (= (length$ ?rows) 0) (neq ?profile default)) then
+  (if (and (= (length$ ?rows) 0) (neq ?profile paper-table1)) then
     (bind ?rows (find-fact ((?e sigma-entry))
-                  (and (eq ?e:profile default) (eq ?e:sensor ?sensor) (eq ?e:situation ?situation)
+                  (and (eq ?e:profile paper-table1) (eq ?e:sensor ?sensor) (eq ?e:situation ?situation)
                        (or (= ?e:slot ?slot) (= ?e:slot -1))))))
   (if (= (length$ ?rows) 0) then FALSE else (nth$ 1 ?rows)))
 

@@ -221,9 +221,13 @@ class Env {
   void* symbol(const char* name);
   /// The symbol of the device profile (the last one asked for is kept: an environment serves one
   /// ClipsPrefilter, so it is the same epoch after epoch).
+  /// The engine's base profile, paper-table1 (or the older name default), is the rule base's own
+  /// base: the default of the epoch template's profile slot (paper-table1 in rules/, default in
+  /// rule bases written before the two were named alike, which a service may have stored).
   void* profile_symbol(const std::string& profile) {
     if (!profile_symbol_ || profile != profile_name_) {
-      profile_symbol_ = symbol(profile.c_str());
+      const bool base = profile == "paper-table1" || profile == "default";
+      profile_symbol_ = symbol(base && !base_profile_.empty() ? base_profile_.c_str() : profile.c_str());
       profile_name_ = profile;
     }
     return profile_symbol_;
@@ -357,6 +361,7 @@ class Env {
   std::unordered_map<std::string, void*> symbols_;
   std::string profile_name_;
   void* profile_symbol_ = nullptr;
+  std::string base_profile_;              ///< the epoch template's default profile ("" if it has none)
   std::array<void*, 4> class_symbols_{};  // engine::GnssClass
   std::array<void*, 3> gait_symbols_{};   // engine::Gait
 
@@ -569,6 +574,9 @@ bool Env::resolve(std::vector<LoadError>& errors) {
     ok = resolve_template(*t, name, errors) && ok;
   }
   if (!ok) return false;
+  DATA_OBJECT base;
+  if (EnvDeftemplateSlotDefaultValue(env_, epoch_.ptr, "profile", &base) && GetType(base) == SYMBOL)
+    base_profile_ = ValueToString(GetValue(base));
   // Optional: a rule base may keep what the session knows and the prediction in slots of the
   // epoch instead (one fact fewer to assert and retract per epoch); these facts are asserted only
   // if their templates exist.
@@ -987,7 +995,7 @@ const char* Env::assert_inputs(const PrefilterInput& in, const PrefilterOutput& 
 }
 
 bool Env::infer(const ClipsPrefilter::Options& options, std::string& error) {
-  // Most epochs activate no rule (every reading as expected, the default profile): then there is
+  // Most epochs activate no rule (every reading as expected, the paper-table1 profile): then there is
   // nothing to run, and EnvRun's own bookkeeping (focus, garbage frame, periodic tasks) is skipped.
   const long long fired = GetNumberOfActivations(env_) > 0 ? EnvRun(env_, options.max_rule_firings) : 0;
   if (GetEvaluationError(env_) || GetHaltExecution(env_) || !captured_.empty()) {

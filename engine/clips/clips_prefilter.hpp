@@ -50,8 +50,8 @@ class ClipsPrefilter;
 
 /// How a ClipsPrefilter runs its rule base.
 struct ClipsOptions {
-  std::string profile = "default";     ///< device profile: selects rows of the sigma table
-  long long max_rule_firings = 10000;  ///< per epoch; more is reported as a runtime error
+  std::string profile = "paper-table1";  ///< device profile: selects rows of the sigma table
+  long long max_rule_firings = 10000;    ///< per epoch; more is reported as a runtime error
 };
 
 struct LoadResult {

@@ -412,7 +412,7 @@ RuleCheckReport check_rule_base(const std::filesystem::path& dir, const RuleChec
   report.version = base.prefilter->version();
   for (const auto& f : base.prefilter->files()) report.files.push_back(f.filename().string());
   std::map<std::string, std::shared_ptr<const clips::ClipsPrefilter>> by_profile;
-  by_profile["default"] = base.prefilter;
+  by_profile["paper-table1"] = base.prefilter;
   const PrefilterForProfile prefilter_for = [&](const std::string& profile) -> const engine::Prefilter& {
     auto it = by_profile.find(profile);
     if (it == by_profile.end()) {

@@ -24,7 +24,7 @@ struct ScenarioInput {
   engine::SessionKnowledge context;
   engine::StochasticModel model = engine::paper_table1_model();
   double dt_s = 0.0;
-  std::string profile = "default";  ///< device profile the scenario runs under
+  std::string profile = "paper-table1";  ///< device profile the scenario runs under
 
   engine::PrefilterInput input() const { return {epoch, gnss_local, prediction, context, model, dt_s}; }
 };

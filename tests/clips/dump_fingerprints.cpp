@@ -2,7 +2,7 @@
 // every reason in order) of each epoch of simulated sessions, so that two rule bases or two builds
 // of the bridge can be compared byte for byte (`cmp`). Usage:
 //   wikaf_dump_fingerprints RULES_DIR [SEEDS] [EPOCHS]
-// Runs each seed under the profiles default, noisy-compass and phone: the simulated session of the
+// Runs each seed under the profiles paper-table1, noisy-compass and phone: the simulated session of the
 // tests and a rough one in which many rules fire at once.
 #include <cstdio>
 #include <cstdlib>
@@ -105,7 +105,7 @@ int main(int argc, char** argv) {
   }
   const int seeds = argc > 2 ? std::atoi(argv[2]) : 20;
   const int epochs = argc > 3 ? std::atoi(argv[3]) : 300;
-  for (const char* profile : {"default", "noisy-compass", "phone"}) {
+  for (const char* profile : {"paper-table1", "noisy-compass", "phone"}) {
     clips::ClipsOptions options;
     options.profile = profile;
     clips::LoadResult loaded = clips::ClipsPrefilter::load(argv[1], options);

@@ -5,7 +5,9 @@
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <iterator>
 #include <map>
+#include <unistd.h>
 
 #include "clips_test_support.hpp"
 
@@ -17,7 +19,7 @@ using testing::rules_dir;
 void run_file(const std::string& name) {
   std::map<std::string, std::shared_ptr<const ClipsPrefilter>> by_profile;
   const app::PrefilterForProfile pick = [&](const std::string& profile) -> const engine::Prefilter& {
-    if (profile == "default") return testing::source_prefilter();
+    if (profile == "paper-table1") return testing::source_prefilter();
     auto& p = by_profile[profile];
     if (!p) p = std::make_shared<const ClipsPrefilter>(rules_dir(), ClipsOptions{profile, 10000});
     return *p;
@@ -98,6 +100,35 @@ TEST(RuleCheck, ScenarioReadingsTakeTheWireFormatsAngleUnits) {
           << e.what();
     }
   }
+}
+
+TEST(ClipsPrefilter, ARuleBaseThatNamesItsBaseProfileDefaultJudgesAsTheSameBaseUnderPaperTable1) {
+  // Rule bases written before the knowledge base took the engine's profile names call the base
+  // sigma table `default` (a service may have stored such an upload): the engine's paper-table1
+  // reaches them as their own base, so they judge exactly as the renamed rules do.
+  const auto old_dir = std::filesystem::temp_directory_path() / ("wikaf-default-" + std::to_string(::getpid()));
+  testing::copy_source_rules(old_dir);
+  for (const char* f : {"templates.clp", "sigmas.clp"}) {
+    std::ifstream in(old_dir / f);
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    for (std::size_t at; (at = text.find("paper-table1")) != std::string::npos;) text.replace(at, 12, "default");
+    std::ofstream(old_dir / f) << text;
+  }
+  const ClipsPrefilter renamed(rules_dir(), ClipsOptions{"paper-table1", 10000});
+  const ClipsPrefilter old_names(old_dir, ClipsOptions{"paper-table1", 10000});
+  std::filesystem::remove_all(old_dir);
+  int epochs = 0;
+  for (std::uint64_t seed = 1; seed <= 4; ++seed) {
+    std::vector<std::string> a = testing::SimulatedSession(seed).run(renamed);
+    std::vector<std::string> b = testing::SimulatedSession(seed).run(old_names);
+    ASSERT_EQ(a.size(), b.size());
+    for (std::size_t k = 0; k < a.size(); ++k, ++epochs) {
+      for (std::size_t at; (at = b[k].find("profile default")) != std::string::npos;)
+        b[k].replace(at, 15, "profile paper-table1");
+      ASSERT_EQ(a[k], b[k]) << "seed " << seed << ", epoch " << k;
+    }
+  }
+  EXPECT_GT(epochs, 400);
 }
 
 TEST(ClipsPrefilter, RawFixesAreMatchedByReceiverNotByIndex) {
