@@ -78,16 +78,41 @@ const char* kVerdictNames[] = {"accept", "downweight", "reject"};
 
 std::string verdict_name(engine::Verdict v) { return engine::to_string(v); }
 
+/// Refuses a member of a scenario's epoch or reading that the wire format does not have (the
+/// scenario's readings sit in the local plane: y_east_m, x_north_m instead of lat_deg, lon_deg),
+/// naming it by its path ("epoch.compass[0].azimuth").
+void only_members(const json& j, const std::string& path, std::initializer_list<const char*> known) {
+  validation::Checker c;
+  validation::Where w;
+  w.prefix = path;
+  if (!j.is_object()) throw std::runtime_error(path.substr(0, path.size() - 1) + ": must be an object");
+  if (!c.only(j, w, known)) throw std::runtime_error(c.error->text());
+}
+
+/// At most one of the members a and b (exactly one when required), as the wire format's angles.
+void one_of(const json& j, const std::string& path, const char* a, const char* b, bool required) {
+  const bool has_a = j.contains(a), has_b = j.contains(b);
+  if ((has_a && has_b) || (required && !has_a && !has_b))
+    throw std::runtime_error(path + a + ": give " + (required ? "exactly" : "at most") + " one of " + a + " and " + b);
+}
+
 }  // namespace
 
 ScenarioInput parse_scenario_input(const json& sc) {
   ScenarioInput in;
   if (auto it = sc.find("profile"); it != sc.end()) in.profile = it->get<std::string>();
   const json epoch = sc.value("epoch", json::object());
+  only_members(epoch, "epoch.", {"t_s", "seq", "dt_s", "gnss", "compass", "pressure", "steps"});
   in.epoch.t_s = number(epoch, "t_s", 0.0);
   in.epoch.seq = static_cast<std::int64_t>(number(epoch, "seq", -1));
   in.dt_s = number(epoch, "dt_s", 0.0);
+  int gi = 0, ci = 0, pi = 0;
   for (const json& g : epoch.value("gnss", json::array())) {
+    const std::string at = "epoch.gnss[" + std::to_string(gi++) + "].";
+    only_members(g, at,
+                 {"receiver", "accuracy_m", "satellites", "hdop", "speed_mps", "course_deg", "course_gon", "course_rad",
+                  "y_east_m", "x_north_m"});
+    one_of(g, at, "course_deg", "course_gon", false);
     engine::GnssFix fix;
     fix.receiver = slot_of(g, "receiver");
     fix.accuracy_m = optional_number(g, "accuracy_m");
@@ -104,6 +129,9 @@ ScenarioInput parse_scenario_input(const json& sc) {
     in.gnss_local.push_back(local);
   }
   for (const json& c : epoch.value("compass", json::array())) {
+    const std::string at = "epoch.compass[" + std::to_string(ci++) + "].";
+    only_members(c, at, {"sensor", "azimuth_deg", "azimuth_gon", "azimuth_rad", "field_ut"});
+    if (!c.contains("azimuth_rad")) one_of(c, at, "azimuth_deg", "azimuth_gon", true);
     engine::CompassReading r;
     r.sensor = slot_of(c, "sensor");
     auto az = optional_angle(c, "azimuth");
@@ -113,6 +141,7 @@ ScenarioInput parse_scenario_input(const json& sc) {
     in.epoch.compass.push_back(r);
   }
   for (const json& p : epoch.value("pressure", json::array())) {
+    only_members(p, "epoch.pressure[" + std::to_string(pi++) + "].", {"sensor", "pressure_hpa", "temperature_c"});
     engine::PressureReading r;
     r.sensor = slot_of(p, "sensor");
     r.pressure_hpa = number(p, "pressure_hpa", 0.0);
@@ -120,6 +149,7 @@ ScenarioInput parse_scenario_input(const json& sc) {
     in.epoch.pressure.push_back(r);
   }
   if (auto it = epoch.find("steps"); it != epoch.end() && !it->is_null()) {
+    only_members(*it, "epoch.steps.", {"count", "step_length_m"});
     engine::StepReading s;
     s.count = static_cast<std::int64_t>(number(*it, "count", 0));
     s.step_length_m = optional_number(*it, "step_length_m");

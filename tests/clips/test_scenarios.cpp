@@ -84,6 +84,32 @@ TEST(RuleCheck, AWrongExpectationInAScenarioFileFails) {
   }
 }
 
+TEST(RuleCheck, ScenarioReadingsHaveTheWireFormatsMembersOnly) {
+  const auto refusal = [](const nlohmann::json& sc) -> std::string {
+    try {
+      app::parse_scenario_input(sc);
+    } catch (const std::exception& e) {
+      return e.what();
+    }
+    return "accepted";
+  };
+  using nlohmann::json;
+  EXPECT_EQ(refusal(json{{"epoch", {{"compass", {{{"sensor", 0}, {"azimuth_deg", 1}, {"heading", 2}}}}}}}),
+            "epoch.compass[0].heading: unknown field");
+  EXPECT_EQ(refusal(json{{"epoch", {{"gnss", {{{"receiver", 0}}, {{"receiver", 1}, {"accuracy", 3}}}}}}}),
+            "epoch.gnss[1].accuracy: unknown field");
+  EXPECT_EQ(refusal(json{{"epoch", {{"t_s", 1}, {"step", {{"count", 1}}}}}}), "epoch.step: unknown field");
+  EXPECT_EQ(refusal(json{{"epoch", {{"steps", {{"count", 1}, {"length", 0.7}}}}}}),
+            "epoch.steps.length: unknown field");
+  EXPECT_EQ(refusal(json{{"epoch", {{"compass", {{{"sensor", 0}, {"azimuth_deg", 1}, {"azimuth_gon", 1}}}}}}}),
+            "epoch.compass[0].azimuth_deg: give exactly one of azimuth_deg and azimuth_gon");
+  EXPECT_EQ(refusal(json{{"epoch", {{"compass", {{{"sensor", 0}}}}}}}),
+            "epoch.compass[0].azimuth_deg: give exactly one of azimuth_deg and azimuth_gon");
+  EXPECT_EQ(refusal(json{{"epoch", {{"gnss", {{{"receiver", 0}, {"course_deg", 1}, {"course_gon", 1}}}}}}}),
+            "epoch.gnss[0].course_deg: give at most one of course_deg and course_gon");
+  EXPECT_EQ(refusal(json{{"epoch", {{"t_s", 1}, {"compass", {{{"sensor", 0}, {"azimuth_gon", 1}}}}}}}), "accepted");
+}
+
 TEST(RuleCheck, ScenarioReadingsTakeTheWireFormatsAngleUnits) {
   // A reading's angles in degrees or gon, as the epoch decoder takes them; radians are refused.
   const nlohmann::json deg = {{"epoch", {{"t_s", 1}, {"compass", {{{"sensor", 0}, {"azimuth_deg", 90}}}}}}};
