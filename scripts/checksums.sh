@@ -43,7 +43,7 @@ echo "fingerprints $("$dump" "$here/rules" | sum)"
 
 # The service's answers: a real server, a device key, both transports.
 db="$tmp/wikaf.db"
-"$wikaf" keys create --role admin --user checksums --db "$db" > "$tmp/admin.txt" 2>&1 || true
+"$wikaf" keys create --create --role admin --user checksums --db "$db" > "$tmp/admin.txt" 2>&1
 key=$("$wikaf" keys create --role device --user walker --db "$db" | grep -o 'wk_[A-Za-z0-9_]*' | head -1)
 "$wikaf" serve --listen 127.0.0.1:0 --ws-port 0 --db "$db" --rate-per-s 100000 --rate-burst 100000 > "$tmp/serve.out" 2> "$tmp/serve.err" &
 server_pid=$!

@@ -2,6 +2,8 @@
 #include <cstdio>
 #include <cstdlib>
 #include <ctime>
+#include <filesystem>
+#include <system_error>
 
 #include "server/cli/cli_parse.hpp"
 #include "server/app/keys.hpp"
@@ -16,6 +18,7 @@ int cmd_keys(int argc, char** argv) {
   configure_parser(app);
   app.require_subcommand(1);
   std::string db = "wikaf.db", role, user, label, key_id;
+  bool create_database = false;
   CLI::App* create = app.add_subcommand("create", "create a key and print it once");
   CLI::App* list = app.add_subcommand("list", "list the keys (never the keys themselves)");
   CLI::App* revoke = app.add_subcommand("revoke", "revoke a key by its id");
@@ -31,8 +34,20 @@ int cmd_keys(int argc, char** argv) {
     return v.empty() ? std::string("must not be empty") : std::string();
   });
   create->add_option("--label", label, "a note shown in the list");
+  create->add_flag("--create", create_database,
+                   "start a new database if there is none at --db (else that is an error)");
   revoke->add_option("KEY_ID", key_id, "the key's id, as 'wikaf keys list' shows it")->required();
   if (const auto status = parse_arguments(app, argc, argv)) return *status;
+  // A key is for the service that runs on this database: in another directory, a key written to a
+  // new, empty database would be printed and then refused by the service.
+  std::error_code exists_error;
+  if (!std::filesystem::exists(db, exists_error) && !(create->parsed() && create_database)) {
+    std::fprintf(stderr,
+                 "wikaf keys: there is no database %s (the service's is wikaf.db where it runs, or $WIKAF_DB; name it "
+                 "with --db)%s\n",
+                 db.c_str(), create->parsed() ? "; give --create to start a new one" : "");
+    return 1;
+  }
   std::string error;
   auto storage = Storage::open({db, true, 16}, error);
   if (!storage) {

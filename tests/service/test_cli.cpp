@@ -4,6 +4,8 @@
 
 #include <sys/wait.h>
 
+#include <unistd.h>
+
 #include <cstdio>
 #include <string>
 
@@ -18,6 +20,26 @@ int run_wikaf(const std::string& args, std::string& out) {
   while (fgets(buf, sizeof buf, p)) out += buf;
   const int status = pclose(p);
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST(Cli, KeysRefuseAMissingDatabaseUnlessToldToCreateIt) {
+  const std::string db = "/tmp/wikaf-cli-keys-" + std::to_string(::getpid()) + ".db";
+  std::remove(db.c_str());
+  std::string out;
+  for (const std::string& action :
+       {std::string("list"), std::string("revoke k_0"), std::string("create --role device --user u")}) {
+    EXPECT_EQ(run_wikaf("keys " + action + " --db " + db, out), 1) << action << ": " << out;
+    EXPECT_NE(out.find("there is no database " + db), std::string::npos) << out;
+    FILE* f = std::fopen(db.c_str(), "r");
+    EXPECT_EQ(f, nullptr) << action << " created " << db;
+    if (f) std::fclose(f);
+  }
+  EXPECT_NE(out.find("--create"), std::string::npos) << "create says how: " << out;
+  ASSERT_EQ(run_wikaf("keys create --create --role device --user u --db " + db, out), 0) << out;
+  EXPECT_NE(out.find("key wk_"), std::string::npos) << out;
+  ASSERT_EQ(run_wikaf("keys list --db " + db, out), 0) << out;
+  EXPECT_NE(out.find(" device "), std::string::npos) << out;
+  for (const char* suffix : {"", "-wal", "-shm"}) std::remove((db + suffix).c_str());
 }
 
 TEST(Cli, AnUnknownOptionExits2AndIsNamed) {

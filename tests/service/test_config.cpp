@@ -57,7 +57,7 @@ TEST(KeysCommand, CreateListRevoke) {
     return p ? pclose(p) : -1;
   };
   std::string out;
-  ASSERT_EQ(run("create --role device --user alice --label phone", out), 0) << out;
+  ASSERT_EQ(run("create --create --role device --user alice --label phone", out), 0) << out;
   const auto at = out.find("id ");
   ASSERT_NE(at, std::string::npos) << out;
   const std::string id = out.substr(at + 3, out.find(' ', at + 3) - at - 3);
