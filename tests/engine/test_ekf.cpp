@@ -4,20 +4,14 @@
 
 #include "engine/ekf.hpp"
 #include "engine/units.hpp"
+#include "test_support.hpp"
 
 using namespace wikaf::engine;
 
 namespace {
 
 Ekf make_filter(double pos_var = 4.0) {
-  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
-  StateVector x = StateVector::Zero(s.size);
-  x(s.scale) = 1.0;
-  StateMatrix P = StateMatrix::Identity(s.size, s.size) * 0.01;
-  P(s.y, s.y) = P(s.x, s.x) = pos_var;
-  Ekf f;
-  f.reset(s, x, P);
-  return f;
+  return wikaf::engine::testing::filter_at_origin(StateLayout::for_model(MotionModelKind::causal), pos_var);
 }
 
 MeasurementVector z2(double a, double b) {

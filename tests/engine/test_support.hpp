@@ -4,10 +4,23 @@
 #include <functional>
 
 #include "sim/simulator.hpp"
+#include "engine/ekf.hpp"
 #include "engine/state.hpp"
 #include "engine/units.hpp"
 
 namespace wikaf::engine::testing {
+
+/// A filter at the origin, heading 0, step speed 0, scale 1: variance 0.01 everywhere but the
+/// position's, which is position_variance_m2.
+inline Ekf filter_at_origin(const StateLayout& s, double position_variance_m2) {
+  StateVector x = StateVector::Zero(s.size);
+  x(s.scale) = 1.0;
+  StateMatrix P = StateMatrix::Identity(s.size, s.size) * 0.01;
+  P(s.y, s.y) = P(s.x, s.x) = position_variance_m2;
+  Ekf f;
+  f.reset(s, x, P);
+  return f;
+}
 
 /// Central-difference Jacobian of f at x (angles in `angle_rows` differenced with wrapping).
 inline StateMatrix numeric_jacobian(const std::function<StateVector(const StateVector&)>& f, const StateVector& x,

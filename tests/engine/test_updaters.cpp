@@ -14,21 +14,15 @@
 #include "engine/update_gnss.hpp"
 #include "engine/update_steps.hpp"
 #include "engine/units.hpp"
+#include "test_support.hpp"
 
 using namespace wikaf::engine;
 
 namespace {
 
-/// A filter at the origin, heading 0, step speed 0: small variances everywhere, the position's
-/// variance as given.
+/// A filter at the origin (testing::filter_at_origin), the position's variance as given.
 Ekf make_filter(const StateLayout& s, double position_variance_m2 = 1.0) {
-  StateVector x = StateVector::Zero(s.size);
-  x(s.scale) = 1.0;
-  StateMatrix P = StateMatrix::Identity(s.size, s.size) * 0.01;
-  P(s.y, s.y) = P(s.x, s.x) = position_variance_m2;
-  Ekf f;
-  f.reset(s, x, P);
-  return f;
+  return wikaf::engine::testing::filter_at_origin(s, position_variance_m2);
 }
 
 bool has_flag(const Estimate& e, const char* code) {
