@@ -1,9 +1,14 @@
 // SQLite behind the Storage interface: the only file that includes sqlite3.h.
 #include "server/store/storage.hpp"
 
+#include <fcntl.h>
 #include <sqlite3.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <condition_variable>
 #include <deque>
 #include <future>
@@ -129,6 +134,29 @@ bool exec(sqlite3* db, const std::string& sql, std::string& error) {
     return false;
   }
   return true;
+}
+
+/// The database file exists and is readable by its owner only (0600), before SQLite opens it: SQLite
+/// gives its -wal and -shm files the database file's mode, and the file holds every key's hash and
+/// every track. An existing file (and its -wal, -shm) with group or other bits loses them. Skipped
+/// for ":memory:" and URI names.
+bool make_private(const std::string& path, std::string& error) {
+  if (path.empty() || path == ":memory:" || path.rfind("file:", 0) == 0) return true;
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
+  if (fd < 0) {
+    error = "cannot open database '" + path + "': " + std::strerror(errno);
+    return false;
+  }
+  struct stat st {};
+  bool ok = ::fstat(fd, &st) == 0 && ((st.st_mode & 077) == 0 || ::fchmod(fd, st.st_mode & 0700) == 0);
+  ::close(fd);
+  for (const char* suffix : {"-wal", "-shm"}) {
+    const std::string side = path + suffix;
+    if (::stat(side.c_str(), &st) == 0 && (st.st_mode & 077) != 0)
+      ok = ::chmod(side.c_str(), st.st_mode & 0700) == 0 && ok;
+  }
+  if (!ok) error = "cannot make database '" + path + "' private (mode 0600): " + std::strerror(errno);
+  return ok;
 }
 
 sqlite3* open_connection(const std::string& path, bool full, std::string& error) {
@@ -582,6 +610,7 @@ Storage::~Storage() = default;
 std::unique_ptr<Storage> Storage::open(const StorageOptions& options, std::string& error) {
   auto impl = std::make_unique<Impl>();
   impl->options = options;
+  if (!make_private(options.path, error)) return nullptr;
   impl->writer_db = open_connection(options.path, options.synchronous_full, error);
   if (!impl->writer_db) return nullptr;
   if (!impl->migrate(options.migrate_to_version, error)) return nullptr;

@@ -1,5 +1,6 @@
 // Unit tests of the service's building blocks: SHA-256, keys, storage (migrations, group commit).
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <atomic>
 #include <filesystem>
@@ -58,6 +59,30 @@ TEST(Storage, MigratesAndReopens) {
   auto s = Storage::open({dir.file("a.db"), true, 16}, error);  // migrations are not applied twice
   ASSERT_TRUE(s) << error;
   EXPECT_EQ(s->schema_version(), embedded_migrations().back().version);
+}
+
+TEST(Storage, TheDatabaseAndItsWalAreReadableByTheOwnerOnly) {
+  TempDir dir;
+  std::string error;
+  const auto mode = [](const std::string& path) {
+    struct stat st {};
+    return ::stat(path.c_str(), &st) == 0 ? static_cast<int>(st.st_mode & 0777) : -1;
+  };
+  {
+    auto s = Storage::open({dir.file("p.db"), true, 16}, error);
+    ASSERT_TRUE(s) << error;
+    WriteBatch b;
+    b.insert_keys.push_back(make_key("device", "ann", "").record);
+    ASSERT_EQ(s->write(std::move(b)), "");
+    EXPECT_EQ(mode(dir.file("p.db")), 0600);
+    EXPECT_EQ(mode(dir.file("p.db-wal")), 0600);
+    EXPECT_EQ(mode(dir.file("p.db-shm")), 0600);
+  }
+  // A database made readable to all before (by an older version, or cp) is made private again.
+  ::chmod(dir.file("p.db").c_str(), 0644);
+  auto s = Storage::open({dir.file("p.db"), true, 16}, error);
+  ASSERT_TRUE(s) << error;
+  EXPECT_EQ(mode(dir.file("p.db")), 0600);
 }
 
 TEST(Storage, EpochsKeepTheirRowsAcrossTheRowidMigration) {
