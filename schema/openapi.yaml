@@ -294,7 +294,7 @@ components:
       description: RFC 9457 problem details
       content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
     RateLimited:
-      description: too many requests for this key
+      description: "too many requests for this key (rate_limited: reads cost by the epochs they read, a smoothed track 1 token per 10 epochs), or too many failed authentications from this address (too_many_failures)"
       headers: {Retry-After: {schema: {type: integer}, description: seconds}}
       content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
   schemas:

@@ -1,7 +1,10 @@
 #include "server/api/access_policy.hpp"
 
+#include <arpa/inet.h>
+
 #include <algorithm>
 #include <array>
+#include <cstdio>
 #include <string_view>
 
 namespace wikaf::app {
@@ -15,20 +18,65 @@ ApiProblem invalid_key() {
 
 }  // namespace
 
-std::optional<double> RateLimiter::take(const std::string& key) {
-  const auto now = std::chrono::steady_clock::now();
-  std::lock_guard lock(mutex_);
+RateLimiter::Bucket& RateLimiter::refilled(const std::string& key, std::chrono::steady_clock::time_point now) {
+  if (buckets_.size() >= max_buckets_) prune(now);
   auto [it, fresh] = buckets_.try_emplace(key, Bucket{burst_, now});
   Bucket& b = it->second;
   if (!fresh) {
     b.tokens = std::min(burst_, b.tokens + rate_ * std::chrono::duration<double>(now - b.last).count());
     b.last = now;
   }
+  return b;
+}
+
+void RateLimiter::prune(std::chrono::steady_clock::time_point now) {
+  for (auto it = buckets_.begin(); it != buckets_.end();) {
+    const double tokens = it->second.tokens + rate_ * std::chrono::duration<double>(now - it->second.last).count();
+    it = tokens >= burst_ ? buckets_.erase(it) : std::next(it);  // full again: as good as new
+  }
+}
+
+std::optional<double> RateLimiter::take(const std::string& key) {
+  std::lock_guard lock(mutex_);
+  Bucket& b = refilled(key, std::chrono::steady_clock::now());
   if (b.tokens >= 1.0) {
     b.tokens -= 1.0;
     return std::nullopt;
   }
   return (1.0 - b.tokens) / rate_;
+}
+
+std::optional<double> RateLimiter::wait_s(const std::string& key) {
+  std::lock_guard lock(mutex_);
+  const auto it = buckets_.find(key);
+  if (it == buckets_.end()) return std::nullopt;
+  const auto now = std::chrono::steady_clock::now();
+  const double tokens =
+      std::min(burst_, it->second.tokens + rate_ * std::chrono::duration<double>(now - it->second.last).count());
+  if (tokens >= 1.0) return std::nullopt;
+  return (1.0 - tokens) / rate_;
+}
+
+void RateLimiter::charge(const std::string& key, double tokens) {
+  if (!(tokens > 0)) return;
+  std::lock_guard lock(mutex_);
+  refilled(key, std::chrono::steady_clock::now()).tokens -= tokens;
+}
+
+std::size_t RateLimiter::buckets() const {
+  std::lock_guard lock(mutex_);
+  return buckets_.size();
+}
+
+std::string address_bucket(const std::string& remote_addr) {
+  in6_addr a{};
+  if (remote_addr.find(':') == std::string::npos || inet_pton(AF_INET6, remote_addr.c_str(), &a) != 1)
+    return remote_addr;
+  if (IN6_IS_ADDR_V4MAPPED(&a)) return remote_addr.substr(remote_addr.rfind(':') + 1);  // ::ffff:1.2.3.4
+  char prefix[24];
+  std::snprintf(prefix, sizeof prefix, "%02x%02x:%02x%02x:%02x%02x:%02x%02x::/64", a.s6_addr[0], a.s6_addr[1],
+                a.s6_addr[2], a.s6_addr[3], a.s6_addr[4], a.s6_addr[5], a.s6_addr[6], a.s6_addr[7]);
+  return prefix;
 }
 
 std::optional<ApiProblem> submit_problem(const SubmitResult& r) {
@@ -46,8 +94,11 @@ std::optional<ApiProblem> submit_problem(const SubmitResult& r) {
   return problem(500, "internal");
 }
 
-AccessPolicy::AccessPolicy(Storage& storage, Metrics& metrics, double rate_per_s, double rate_burst)
-    : storage_(storage), metrics_(metrics), limiter_(rate_per_s, rate_burst) {}
+AccessPolicy::AccessPolicy(Storage& storage, Metrics& metrics, AccessLimits limits)
+    : storage_(storage),
+      metrics_(metrics),
+      limiter_(limits.rate_per_s, limits.rate_burst),
+      auth_failures_(limits.auth_failures_per_s, limits.auth_failure_burst) {}
 
 std::optional<ApiProblem> AccessPolicy::key_in_url(const std::function<bool(const std::string&)>& has_parameter) {
   for (const char* name : kKeyParameterNames)
@@ -74,18 +125,41 @@ std::optional<ApiProblem> AccessPolicy::key_in_target(const std::string& target)
       [&](const std::string& name) { return std::find(names.begin(), names.end(), name) != names.end(); });
 }
 
-std::optional<ApiProblem> AccessPolicy::authenticate_header(const std::string& authorization,
-                                                            std::optional<Principal>& out) const {
-  out.reset();
-  if (authorization.rfind("Bearer ", 0) != 0 || authorization.size() <= 7)
-    return ApiProblem{401, "unauthenticated", "an Authorization: Bearer key is required", "Bearer", std::nullopt};
-  return authenticate_key(authorization.substr(7), out);
+std::optional<ApiProblem> AccessPolicy::failures_exceeded(const std::string& remote_addr) {
+  const std::optional<double> wait_s = auth_failures_.wait_s(address_bucket(remote_addr));
+  if (!wait_s) return std::nullopt;
+  metrics_.add_auth_limited();
+  return ApiProblem{429, "too_many_failures", "too many failed authentications from this address", "", wait_s};
 }
 
-std::optional<ApiProblem> AccessPolicy::authenticate_key(const std::string& key, std::optional<Principal>& out) const {
+ApiProblem AccessPolicy::failed(const std::string& remote_addr, ApiProblem problem) {
+  metrics_.add_auth_failure();
+  auth_failures_.take(address_bucket(remote_addr));
+  return problem;
+}
+
+std::optional<ApiProblem> AccessPolicy::authenticate_header(const std::string& authorization,
+                                                            const std::string& remote_addr,
+                                                            std::optional<Principal>& out) {
+  out.reset();
+  if (authorization.rfind("Bearer ", 0) != 0 || authorization.size() <= 7)
+    return refuse_unauthenticated(remote_addr, "an Authorization: Bearer key is required");
+  return authenticate_key(authorization.substr(7), remote_addr, out);
+}
+
+std::optional<ApiProblem> AccessPolicy::authenticate_key(const std::string& key, const std::string& remote_addr,
+                                                         std::optional<Principal>& out) {
+  out.reset();
+  if (auto refused = failures_exceeded(remote_addr)) return refused;
   out = verify_key(storage_, key);
-  if (!out) return invalid_key();
+  if (!out) return failed(remote_addr, invalid_key());
   return std::nullopt;
+}
+
+std::optional<ApiProblem> AccessPolicy::refuse_unauthenticated(const std::string& remote_addr,
+                                                               const std::string& detail) {
+  if (auto refused = failures_exceeded(remote_addr)) return refused;
+  return failed(remote_addr, ApiProblem{401, "unauthenticated", detail, "Bearer", std::nullopt});
 }
 
 std::optional<ApiProblem> AccessPolicy::take_token(const Principal& p) {
@@ -94,6 +168,8 @@ std::optional<ApiProblem> AccessPolicy::take_token(const Principal& p) {
   metrics_.add_rate_limited();
   return ApiProblem{429, "rate_limited", "too many requests for this key", "", wait_s};
 }
+
+void AccessPolicy::charge(const Principal& p, double tokens) { limiter_.charge(p.key_id, tokens); }
 
 bool AccessPolicy::allowed(const Principal& p, Access access) {
   if (access == Access::public_ || p.is("admin")) return true;

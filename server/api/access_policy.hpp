@@ -33,22 +33,55 @@ struct ApiProblem {
 /// operator/admin, admin.
 enum class Access { public_, reader, writer, operator_, admin };
 
-/// A token bucket per key: rate tokens per second up to burst.
+/// A token bucket per name (a key id, a source address): rate tokens per second up to burst. A
+/// bucket may go into debt (charge), so that an expensive request is paid for after it ran. Buckets
+/// that have refilled are dropped once more than max_buckets exist, so that names an attacker
+/// invents cannot grow the table without bound.
 class RateLimiter {
  public:
-  RateLimiter(double rate_per_s, double burst) : rate_(rate_per_s), burst_(burst) {}
+  RateLimiter(double rate_per_s, double burst, std::size_t max_buckets = 100000)
+      : rate_(rate_per_s), burst_(burst), max_buckets_(max_buckets) {}
   /// Takes a token; if none is left returns the seconds until one will be.
   std::optional<double> take(const std::string& key);
+  /// The seconds until the bucket holds a token, or nullopt if it holds one now; takes nothing.
+  std::optional<double> wait_s(const std::string& key);
+  /// Takes tokens more (a request's cost beyond its first token); the bucket may go below zero.
+  void charge(const std::string& key, double tokens);
+  std::size_t buckets() const;
 
  private:
   struct Bucket {
     double tokens;
     std::chrono::steady_clock::time_point last;
   };
+  /// The bucket of key, refilled up to now (created full).
+  Bucket& refilled(const std::string& key, std::chrono::steady_clock::time_point now);
+  void prune(std::chrono::steady_clock::time_point now);
   double rate_, burst_;
-  std::mutex mutex_;
+  std::size_t max_buckets_;
+  mutable std::mutex mutex_;
   std::unordered_map<std::string, Bucket> buckets_;
 };
+
+/// The name a source address is limited by: an IPv4 address as it is, an IPv6 address by its /64
+/// prefix (one host holds a whole /64), anything else as it is.
+std::string address_bucket(const std::string& remote_addr);
+
+/// The limits of AccessPolicy.
+struct AccessLimits {
+  double rate_per_s = 100;  ///< each key's bucket: refill, requests or messages per second
+  double rate_burst = 200;  ///< each key's bucket: capacity
+  /// Failed authentications per source address (a missing, unknown or revoked key): refill per
+  /// second and capacity; beyond them the address is answered 429 before any key is looked up.
+  double auth_failures_per_s = 1;
+  double auth_failure_burst = 20;
+};
+
+/// What a read costs beyond its first token: one token per kStoredEpochsPerToken epochs read from
+/// the store, and one per kReplayedEpochsPerToken epochs run through the engine again (a smoothed
+/// track replays the whole session; measured about 10x the work of reading an epoch).
+constexpr double kStoredEpochsPerToken = 100;
+constexpr double kReplayedEpochsPerToken = 10;
 
 /// The problem of a failed submit (SubmitResult::error), the same over both transports: 404
 /// session_not_found, 409 session_closed / time_backwards / seq_out_of_order, 503
@@ -57,9 +90,9 @@ std::optional<ApiProblem> submit_problem(const SubmitResult& r);
 
 class AccessPolicy {
  public:
-  /// rate_per_s and rate_burst: each key's token bucket, shared by its REST requests and its
-  /// WebSocket messages.
-  AccessPolicy(Storage& storage, Metrics& metrics, double rate_per_s, double rate_burst);
+  /// limits.rate_per_s and rate_burst: each key's token bucket, shared by its REST requests and its
+  /// WebSocket messages; limits.auth_*: the failed authentications of each source address.
+  AccessPolicy(Storage& storage, Metrics& metrics, AccessLimits limits);
 
   /// 400 key_in_url if the URL's query has a parameter that would carry a key (key, api_key,
   /// apikey, access_token, token); has_parameter answers for one name.
@@ -67,15 +100,26 @@ class AccessPolicy {
   /// The same for a request target as sent ("/v1/ws?token=..."): its query's parameter names.
   static std::optional<ApiProblem> key_in_target(const std::string& target);
 
-  /// From an Authorization header: the principal of "Bearer KEY", or 401 unauthenticated (no
-  /// bearer key) / invalid_key (unknown or revoked).
-  std::optional<ApiProblem> authenticate_header(const std::string& authorization, std::optional<Principal>& out) const;
-  /// A key as presented (a WebSocket auth message): the principal or 401 invalid_key.
-  std::optional<ApiProblem> authenticate_key(const std::string& key, std::optional<Principal>& out) const;
+  /// From an Authorization header of a client at remote_addr: the principal of "Bearer KEY", or
+  /// 401 unauthenticated (no bearer key) / invalid_key (unknown or revoked), or 429
+  /// too_many_failures when the address has failed too often (its key is then not looked up).
+  /// Every 401 takes a token from the address's bucket.
+  std::optional<ApiProblem> authenticate_header(const std::string& authorization, const std::string& remote_addr,
+                                                std::optional<Principal>& out);
+  /// A key as presented (a WebSocket auth message) by a client at remote_addr: the principal, or
+  /// 401 invalid_key, or 429 too_many_failures, as authenticate_header.
+  std::optional<ApiProblem> authenticate_key(const std::string& key, const std::string& remote_addr,
+                                             std::optional<Principal>& out);
+  /// A message that needs a key, on a connection at remote_addr that has none: 401 unauthenticated
+  /// (counted as a failed authentication), or 429 too_many_failures.
+  std::optional<ApiProblem> refuse_unauthenticated(const std::string& remote_addr, const std::string& detail);
 
   /// One request or message of the key: 429 rate_limited, with the wait, when its bucket is empty
   /// (counted in the metrics).
   std::optional<ApiProblem> take_token(const Principal& p);
+  /// The cost of a request beyond its first token, in tokens (fractions are kept): its key's
+  /// bucket may go into debt, and the key's next requests wait until it has paid.
+  void charge(const Principal& p, double tokens);
 
   /// Whether the principal's role may do what access asks.
   static bool allowed(const Principal& p, Access access);
@@ -86,9 +130,15 @@ class AccessPolicy {
   static std::optional<ApiProblem> may_use_session(const Principal& p, const SessionRecord& session, bool write);
 
  private:
+  /// 429 too_many_failures if the address's failure bucket is empty.
+  std::optional<ApiProblem> failures_exceeded(const std::string& remote_addr);
+  /// Counts a failed authentication of the address and returns the problem to answer.
+  ApiProblem failed(const std::string& remote_addr, ApiProblem problem);
+
   Storage& storage_;
   Metrics& metrics_;
   RateLimiter limiter_;
+  RateLimiter auth_failures_;
 };
 
 }  // namespace wikaf::app

@@ -200,7 +200,7 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
   std::optional<ApiProblem> refused =
       AccessPolicy::key_in_url([&](const std::string& name) { return req.query_value(name).has_value(); });
   if (!refused && route.access != Access::public_) {
-    refused = policy_.authenticate_header(req.header("authorization"), principal);
+    refused = policy_.authenticate_header(req.header("authorization"), req.remote_addr, principal);
     if (!refused) refused = policy_.take_token(*principal);
     if (!refused)
       refused = AccessPolicy::require(*principal, route.access,
@@ -395,6 +395,9 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     std::string error;
     smoothed = sessions_.smoothed_track(*rec, error);
     if (!smoothed) return problem(500, "internal", error);
+    // The whole session ran through the engine again: the key pays for it (its bucket may go into
+    // debt, and its next requests wait), beside the pages or export read below.
+    policy_.charge(*p, static_cast<double>(smoothed->size()) / kReplayedEpochsPerToken);
   }
   auto stored = [&](std::int64_t after, std::int64_t max) {
     if (!smoothed) return storage_.epochs(rec->id, after, from, to, max);
@@ -406,8 +409,12 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     }
     return page;
   };
+  const auto pay_for = [&](std::size_t epochs_read) {  // beyond the request's own token
+    if (!smoothed) policy_.charge(*p, std::max(0.0, static_cast<double>(epochs_read) / kStoredEpochsPerToken - 1));
+  };
   if (format == "json") {
     auto epochs = stored(cursor, limit);
+    pay_for(epochs.size());
     std::vector<TrackItem> items;
     to_items(epochs, items);
     const std::string next =
@@ -423,6 +430,7 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     after = page.back().n;
     to_items(page, items);
   }
+  pay_for(items.size());
   if (format == "geojson") return HttpResponse{200, "application/geo+json", export_geojson(*rec, items), {}};
   if (format == "gpx") return HttpResponse{200, "application/gpx+xml", export_gpx(*rec, items), {}};
   return HttpResponse{200, "text/csv", export_csv(items), {}};

@@ -75,7 +75,9 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   impl->metrics.set_histogram("wikaf_storage_write_wait_seconds",
                               "Writes (one per request or message), queued to committed.",
                               writer_histogram(&WriterStats::wait));
-  impl->policy = std::make_unique<AccessPolicy>(*impl->storage, impl->metrics, config.rate_per_s, config.rate_burst);
+  impl->policy = std::make_unique<AccessPolicy>(
+      *impl->storage, impl->metrics,
+      AccessLimits{config.rate_per_s, config.rate_burst, config.auth_failures_per_s, config.auth_failure_burst});
   impl->api = std::make_unique<RestApi>(*impl->storage, *impl->sessions, impl->metrics, *impl->policy,
                                         RestApiOptions{config.max_batch_epochs, true});
   HttpServerOptions ho;

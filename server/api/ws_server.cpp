@@ -108,7 +108,7 @@ struct WsServer::Impl : std::enable_shared_from_this<WsServer::Impl> {
 class WsConnection : public std::enable_shared_from_this<WsConnection> {
  public:
   WsConnection(tcp::socket socket, std::shared_ptr<WsServer::Impl> server)
-      : ws_(std::move(socket)), server_(std::move(server)) {
+      : remote_addr_(address_of(socket)), ws_(std::move(socket)), server_(std::move(server)) {
     ++server_->open_connections;
   }
   ~WsConnection() { --server_->open_connections; }
@@ -159,10 +159,15 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
     const auto auth = request_[http::field::authorization];
     if (auth.starts_with("Bearer ")) {
       principal_ = authenticate(std::string(auth.substr(7)));
-      if (!principal_) {  // a wrong key in the upgrade: refuse the handshake
-        auto res = std::make_shared<http::response<http::string_body>>(http::status::unauthorized, request_.version());
+      if (!principal_) {  // a wrong key in the upgrade (or too many from this address): refuse the handshake
+        const ApiProblem& p = auth_problem_;
+        auto res = std::make_shared<http::response<http::string_body>>(static_cast<http::status>(p.status),
+                                                                       request_.version());
         res->set(http::field::content_type, "application/problem+json");
-        res->body() = encode_problem(401, "invalid_key", "Unauthorized", "the key is unknown or revoked");
+        if (p.retry_after_s)
+          res->set(http::field::retry_after, std::to_string(static_cast<long long>(std::ceil(*p.retry_after_s))));
+        res->body() =
+            encode_problem(p.status, p.code, p.status == 429 ? "Too Many Requests" : "Unauthorized", p.detail);
         res->prepare_payload();
         http::async_write(beast::get_lowest_layer(ws_), *res,
                           [self = shared_from_this(), res](beast::error_code, std::size_t) {});
@@ -218,10 +223,12 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
       explain_ = false;
       subscribed_ = false;
       principal_ = authenticate(m.key);
-      if (!principal_) return error_message(401, "invalid_key", "the key is unknown or revoked");
+      if (!principal_) return error_message(auth_problem_);
       return "{\"type\":\"ready\",\"role\":" + json_quote(principal_->role) + "}";
     }
-    if (!principal_) return error_message(401, "unauthenticated", "send {\"type\":\"auth\",\"key\":...} first");
+    if (!principal_)
+      return error_message(
+          *server_->policy.refuse_unauthenticated(remote_addr(), "send {\"type\":\"auth\",\"key\":...} first"));
     if (!still_valid()) {  // revoked while the connection was open
       principal_.reset();
       session_id_.clear();
@@ -284,10 +291,18 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
   /// Verifies a presented key; keeps its hash so that a revocation reaches open connections.
   std::optional<Principal> authenticate(const std::string& presented) {
     std::optional<Principal> p;
-    server_->policy.authenticate_key(presented, p);
+    auth_problem_ = ApiProblem{};
+    if (auto refused = server_->policy.authenticate_key(presented, remote_addr(), p)) auth_problem_ = *refused;
     key_hash_ = p ? sha256_hex(presented) : std::string();
     return p;
   }
+  /// The peer's address (its failed authentications are limited per address); "" if unknown.
+  static std::string address_of(const tcp::socket& socket) {
+    beast::error_code ec;
+    const auto endpoint = socket.remote_endpoint(ec);
+    return ec ? std::string() : endpoint.address().to_string();
+  }
+  const std::string& remote_addr() const { return remote_addr_; }
   /// The key is still known and not revoked: looked up again for every message, as HTTP does for
   /// every request.
   bool still_valid() {
@@ -295,9 +310,11 @@ class WsConnection : public std::enable_shared_from_this<WsConnection> {
     return rec && !rec->revoked_unix_s;
   }
 
+  std::string remote_addr_;
   websocket::stream<beast::tcp_stream> ws_;
   std::shared_ptr<WsServer::Impl> server_;
   std::string key_hash_;
+  ApiProblem auth_problem_;  ///< why the last authenticate() failed
   beast::flat_buffer buffer_;
   http::request<http::string_body> request_;
   std::deque<std::string> queue_;

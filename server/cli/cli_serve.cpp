@@ -50,6 +50,8 @@ const std::map<std::string, const char*>& setting_help() {
       {"idle_timeout_s", "open sessions with no epoch for this long are closed, s"},
       {"rate_per_s", "requests per second and key (token bucket refill)"},
       {"rate_burst", "token bucket capacity per key"},
+      {"auth_failures_per_s", "failed authentications per second and source address (bucket refill; then 429)"},
+      {"auth_failure_burst", "failed authentications per source address before 429 (bucket capacity)"},
       {"log_level", "debug, info, warn or error"},
       {"dashboard_dir", "the dashboard's files, or off (default: built next to the binary or installed)"},
   };

@@ -732,6 +732,7 @@ std::optional<DecodeError> decode_key_request(const std::string& text, std::stri
   if (j.contains("label")) {
     if (!j["label"].is_string()) return DecodeError{"label", "must be a string", false};
     label = j["label"].get<std::string>();
+    if (label.size() > 200) return DecodeError{"label", "must have at most 200 characters", true};
   }
   return std::nullopt;
 }

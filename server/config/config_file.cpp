@@ -55,6 +55,8 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"idle_timeout_s", c.idle_timeout_s},
             {"rate_per_s", c.rate_per_s},
             {"rate_burst", c.rate_burst},
+            {"auth_failures_per_s", c.auth_failures_per_s},
+            {"auth_failure_burst", c.auth_failure_burst},
             {"admin_key", c.admin_key.empty() ? "" : "***"},
             {"log_level", c.log_level}};
   return j.dump();

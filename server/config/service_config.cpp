@@ -55,6 +55,8 @@ const std::vector<std::string>& setting_names() {
                                                  "idle_timeout_s",
                                                  "rate_per_s",
                                                  "rate_burst",
+                                                 "auth_failures_per_s",
+                                                 "auth_failure_burst",
                                                  "admin_key",
                                                  "log_level",
                                                  "dashboard_dir"};
@@ -107,6 +109,10 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
     return to_double(value, 0.01, 1e9, d) ? (c.idle_timeout_s = d, true) : bad("must be 0.01..1e9");
   if (name == "rate_per_s") return to_double(value, 0.001, 1e9, d) ? (c.rate_per_s = d, true) : bad("must be > 0");
   if (name == "rate_burst") return to_double(value, 1, 1e9, d) ? (c.rate_burst = d, true) : bad("must be >= 1");
+  if (name == "auth_failures_per_s")
+    return to_double(value, 0.001, 1e9, d) ? (c.auth_failures_per_s = d, true) : bad("must be > 0");
+  if (name == "auth_failure_burst")
+    return to_double(value, 1, 1e9, d) ? (c.auth_failure_burst = d, true) : bad("must be >= 1");
   if (name == "admin_key")
     return value.size() < 16 ? bad("must have at least 16 characters") : (c.admin_key = value, true);
   if (name == "log_level") {

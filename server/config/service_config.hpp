@@ -27,11 +27,13 @@ struct ServiceConfig {
   double request_deadline_s = 30.0;  ///< a complete request within this, else the connection is cut (0 = off)
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;
-  double idle_timeout_s = 3600.0;  ///< open sessions with no epoch for this long are closed
-  double rate_per_s = 100.0;       ///< token bucket per key: refill rate, requests/s
-  double rate_burst = 200.0;       ///< token bucket per key: capacity
-  std::string admin_key;           ///< $WIKAF_ADMIN_KEY: bootstrap admin key (secret)
-  std::string log_level = "info";  ///< "debug" | "info" | "warn" | "error"
+  double idle_timeout_s = 3600.0;    ///< open sessions with no epoch for this long are closed
+  double rate_per_s = 100.0;         ///< token bucket per key: refill rate, requests/s
+  double rate_burst = 200.0;         ///< token bucket per key: capacity
+  double auth_failures_per_s = 1.0;  ///< failed authentications per source address: refill, per s
+  double auth_failure_burst = 20.0;  ///< failed authentications per source address: capacity
+  std::string admin_key;             ///< $WIKAF_ADMIN_KEY: bootstrap admin key (secret)
+  std::string log_level = "info";    ///< "debug" | "info" | "warn" | "error"
   /// The operator dashboard's built files, served at /dashboard/: "" = the one built next to the
   /// binary (build tree) or installed beside it (share/wikaf/dashboard); "off" = not served.
   std::string dashboard_dir;

@@ -51,6 +51,10 @@ std::string Metrics::render() const {
     << "# TYPE wikaf_epochs_replayed_total counter\nwikaf_epochs_replayed_total " << epochs_replayed_.load() << "\n"
     << "# HELP wikaf_rate_limited_total Requests and WebSocket messages refused with 429 (the key's rate limit).\n"
     << "# TYPE wikaf_rate_limited_total counter\nwikaf_rate_limited_total " << rate_limited_.load() << "\n"
+    << "# HELP wikaf_auth_failures_total Failed authentications: a missing, unknown or revoked key.\n"
+    << "# TYPE wikaf_auth_failures_total counter\nwikaf_auth_failures_total " << auth_failures_.load() << "\n"
+    << "# HELP wikaf_auth_limited_total Authentications refused with 429: the source address failed too often.\n"
+    << "# TYPE wikaf_auth_limited_total counter\nwikaf_auth_limited_total " << auth_limited_.load() << "\n"
     << "# HELP wikaf_ws_messages_total WebSocket messages received.\n"
     << "# TYPE wikaf_ws_messages_total counter\nwikaf_ws_messages_total " << ws_messages_.load() << "\n";
   std::lock_guard lock(mutex_);

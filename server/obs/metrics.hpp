@@ -19,6 +19,10 @@ class Metrics {
   void add_epochs_processed(std::uint64_t n) { epochs_processed_ += n; }
   void add_epochs_replayed(std::uint64_t n) { epochs_replayed_ += n; }
   void add_rate_limited() { ++rate_limited_; }
+  /// A failed authentication (a missing, unknown or revoked key), and one refused with 429 because
+  /// its source address failed too often.
+  void add_auth_failure() { ++auth_failures_; }
+  void add_auth_limited() { ++auth_limited_; }
   void add_ws_message() { ++ws_messages_; }
   /// Gauges read at render time (sessions open, WebSocket connections, ...).
   void set_gauge(const std::string& name, const std::string& help, std::function<double()> read);
@@ -40,7 +44,8 @@ class Metrics {
     std::function<LatencyHistogram()> read;
   };
   std::map<std::string, ExternalHistogram> histograms_;
-  std::atomic<std::uint64_t> epochs_processed_{0}, epochs_replayed_{0}, rate_limited_{0}, ws_messages_{0};
+  std::atomic<std::uint64_t> epochs_processed_{0}, epochs_replayed_{0}, rate_limited_{0}, ws_messages_{0},
+      auth_failures_{0}, auth_limited_{0};
 };
 
 }  // namespace wikaf::app

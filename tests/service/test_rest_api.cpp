@@ -366,6 +366,9 @@ TEST_F(RestApiTest, KeysAreManagedByAdminsAndNeverShownAgain) {
   EXPECT_EQ(api_.call("POST", "/v1/sessions", secret, "{}").status, 201);
   expect_problem(api_.call("POST", "/v1/keys", kTestAdminKey, "{\"role\":\"god\",\"user\":\"x\"}"), 422,
                  "out_of_range");
+  expect_problem(api_.call("POST", "/v1/keys", kTestAdminKey,
+                           "{\"role\":\"device\",\"user\":\"x\",\"label\":\"" + std::string(201, 'l') + "\"}"),
+                 422, "out_of_range");
   EXPECT_EQ(api_.call("DELETE", "/v1/keys/" + id, kTestAdminKey).status, 204);
   expect_problem(api_.call("DELETE", "/v1/keys/" + id, kTestAdminKey), 409, "key_revoked");
   expect_problem(api_.call("DELETE", "/v1/keys/k_nope", kTestAdminKey), 404, "key_not_found");
@@ -467,6 +470,27 @@ TEST_F(RestApiTest, RateLimitPerKeyWithRetryAfter) {
   EXPECT_EQ(r.header("Retry-After"), "2");
   EXPECT_EQ(api_.call("POST", "/v1/sessions", bob, "{}").status, 201) << "buckets are per key";
   EXPECT_EQ(api_.call("GET", "/livez").status, 200) << "health checks are not limited";
+}
+
+TEST_F(RestApiTest, ExpensiveReadsCostTheEpochsTheyRead) {
+  ServiceConfig c = test_config(dir_);
+  c.rate_per_s = 1;
+  c.rate_burst = 20;
+  restart(c);
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string bob = api_.make_key("device", "bob");
+  const std::string id = api_.open_session(alice);
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(walk_epochs_json(), 0, 120)).status,
+            200);
+  // 18 tokens left. A smoothed track replays 120 epochs: 1 + 12 tokens each. Counted by requests,
+  // the bucket would still hold 16 after two.
+  const std::string smoothed = "/v1/sessions/" + id + "/track?limit=10000&smoothed=true";
+  ASSERT_EQ(api_.call("GET", smoothed, alice).status, 200);
+  ASSERT_EQ(api_.call("GET", smoothed + "&format=csv", alice).status, 200);
+  const auto r = api_.call("GET", "/v1/sessions/" + id, alice);
+  expect_problem(r, 429, "rate_limited");
+  EXPECT_GE(std::stoi(r.header("Retry-After")), 6) << "8 tokens in debt at 1/s";
+  EXPECT_EQ(api_.call("POST", "/v1/sessions", bob, "{}").status, 201) << "another key is not affected";
 }
 
 TEST_F(RestApiTest, IdleSessionsExpireToClosed) {
