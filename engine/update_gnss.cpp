@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <string>
 
 #include "engine/measurement_models.hpp"
@@ -63,10 +64,12 @@ GnssUpdate GnssUpdater::update(Ekf& ekf, const StateLayout& layout, const LocalF
       ++know.consecutive_gnss_rejections[rcv];
       if (r.status == UpdateStatus::gated) {
         add_flag(est, "GNSS_GATED");
+        // The test statistic is a squared Mahalanobis distance (no unit), printed with 3 significant
+        // digits: 5.19e+12 stays 5.19e+12 (its first 6 characters in fixed notation once read 519215).
+        char test[96];
+        std::snprintf(test, sizeof test, "innovation test %.3g > %.3g, the gate", r.test_statistic, gate_chi2);
         est.reasons.push_back({"GNSS_GATED", "filter.innovation_gate", out.reading,
-                               "the fix lies too far from where the walk predicts us (innovation test " +
-                                   std::to_string(r.test_statistic).substr(0, 6) + " > " +
-                                   std::to_string(gate_chi2).substr(0, 6) + ")"});
+                               "the fix lies too far from where the walk predicts us (" + std::string(test) + ")"});
       }
     }
   } else {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 
 #include "engine/ekf.hpp"
 #include "engine/floor_tracker.hpp"
@@ -139,6 +140,24 @@ TEST(UpdateGnss, AFarFixIsGatedWithItsReasonAndChangesNothing) {
   EXPECT_FALSE(has_flag(est, "GNSS_GATE_ESCAPE"));
   EXPECT_EQ(know.consecutive_gnss_rejections[0], 1);
   EXPECT_EQ(u.gap_escape().consistent_refusals(0), 1);
+}
+
+TEST(UpdateGnss, AGatedFixsReasonPrintsItsTestStatisticWhateverItsSize) {
+  for (const double north_m : {60.0, 6e6}) {  // a fix in radians lands thousands of km away
+    Ekf f = make_filter(kCausal, 1.0);
+    GnssUpdater u(5);
+    SessionKnowledge know;
+    Estimate est;
+    const GnssUpdate g = offer(u, f, 1.0, north_m, 0.0, know, est);
+    ASSERT_EQ(g.outcome.update, UpdateStatus::gated);
+    const auto reason =
+        std::find_if(est.reasons.begin(), est.reasons.end(), [](const Reason& r) { return r.code == "GNSS_GATED"; });
+    ASSERT_NE(reason, est.reasons.end());
+    const auto at = reason->text.find("innovation test ");
+    ASSERT_NE(at, std::string::npos) << reason->text;
+    const double printed = std::strtod(reason->text.c_str() + at + 16, nullptr);
+    EXPECT_NEAR(printed / g.outcome.test_statistic, 1.0, 5e-3) << reason->text;
+  }
 }
 
 TEST(UpdateGnss, FiveRefusedFixesThatAgreeReopenThePosition) {
