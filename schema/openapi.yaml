@@ -191,7 +191,7 @@ paths:
         "415": {$ref: "#/components/responses/Problem"}
         "422": {$ref: "#/components/responses/Problem"}
     get:
-      summary: List buildings (operators, admins)
+      summary: List buildings (every key; an app finds the building_id to open a session with)
       responses:
         "200": {description: buildings, content: {application/json: {schema: {$ref: "#/components/schemas/BuildingList"}}}}
         "401": {$ref: "#/components/responses/Problem"}
@@ -200,7 +200,7 @@ paths:
     parameters:
       - {name: id, in: path, required: true, schema: {type: string}}
     get:
-      summary: A building with its levels and its active characteristic (operators, admins)
+      summary: A building with its levels and its active characteristic (every key)
       responses:
         "200": {description: the building, content: {application/json: {schema: {$ref: "#/components/schemas/Building"}}}}
         "401": {$ref: "#/components/responses/Problem"}
@@ -233,7 +233,7 @@ paths:
     parameters:
       - {name: id, in: path, required: true, schema: {type: string}}
     get:
-      summary: The building's characteristics, newest first, with the active one marked (operators, admins)
+      summary: The building's characteristics, newest first, with the active one marked (every key)
       responses:
         "200": {description: history, content: {application/json: {schema: {$ref: "#/components/schemas/CharacteristicList"}}}}
         "401": {$ref: "#/components/responses/Problem"}

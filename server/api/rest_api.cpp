@@ -158,10 +158,10 @@ const std::vector<RestApi::Route>& RestApi::routes() {
       {"GET", "/v1/keys", Access::admin, &RestApi::list_keys},
       {"DELETE", "/v1/keys/{id}", Access::admin, &RestApi::revoke_key},
       {"POST", "/v1/buildings", Access::admin, &RestApi::create_building},
-      {"GET", "/v1/buildings", Access::operator_, &RestApi::list_buildings},
-      {"GET", "/v1/buildings/{id}", Access::operator_, &RestApi::get_building},
+      {"GET", "/v1/buildings", Access::reader, &RestApi::list_buildings},
+      {"GET", "/v1/buildings/{id}", Access::reader, &RestApi::get_building},
       {"POST", "/v1/buildings/{id}/calibrations", Access::admin, &RestApi::post_calibration},
-      {"GET", "/v1/buildings/{id}/characteristics", Access::operator_, &RestApi::list_characteristics},
+      {"GET", "/v1/buildings/{id}/characteristics", Access::reader, &RestApi::list_characteristics},
       {"GET", "/v1/rules", Access::operator_, &RestApi::get_rules},
       {"POST", "/v1/rules", Access::admin, &RestApi::post_rules},
       {"POST", "/v1/rules/check", Access::admin, &RestApi::check_rules},
@@ -204,7 +204,8 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
     if (!refused) refused = policy_.take_token(*principal);
     if (!refused)
       refused = AccessPolicy::require(*principal, route.access,
-                                      "a " + principal->role + " key may not " + req.method + " " + route.pattern);
+                                      (principal->is("admin") || principal->is("operator") ? "an " : "a ") +
+                                          principal->role + " key may not " + req.method + " " + route.pattern);
   }
   if (refused)
     res = problem(*refused);

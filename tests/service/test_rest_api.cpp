@@ -407,10 +407,10 @@ TEST_F(RestApiTest, RoleMatrix) {
       {"GET", "/v1/keys", 401, 403, 403, 200, 403},
       {"DELETE", "/v1/keys/{id}", 401, 403, 403, 204, 403},
       {"POST", "/v1/buildings", 401, 403, 403, 201, 403},
-      {"GET", "/v1/buildings", 401, 403, 200, 200, 403},
-      {"GET", "/v1/buildings/{id}", 401, 403, 200, 200, 403},
+      {"GET", "/v1/buildings", 401, 200, 200, 200, 200},  // an app finds the building_id it opens with
+      {"GET", "/v1/buildings/{id}", 401, 200, 200, 200, 200},
       {"POST", "/v1/buildings/{id}/calibrations", 401, 403, 403, 201, 403},
-      {"GET", "/v1/buildings/{id}/characteristics", 401, 403, 200, 200, 403},
+      {"GET", "/v1/buildings/{id}/characteristics", 401, 200, 200, 200, 200},
       // This service runs pass-through: rule bases cannot be swapped (409 for admins).
       {"GET", "/v1/rules", 401, 403, 200, 200, 403},
       {"POST", "/v1/rules", 401, 403, 403, 409, 403},
@@ -455,6 +455,15 @@ TEST_F(RestApiTest, RoleMatrix) {
   // Every route of the API is in the matrix.
   for (const auto& route : RestApi::route_table())
     EXPECT_TRUE(covered.count(route)) << route.first << " " << route.second;
+}
+
+TEST_F(RestApiTest, ARefusalNamesTheRoleWithItsArticle) {
+  const std::string op = api_.make_key("operator", "olga");
+  const auto r = api_.call("POST", "/v1/sessions", op, "{}");
+  expect_problem(r, 403, "forbidden");
+  EXPECT_EQ(body_json(r).value("detail", ""), "an operator key may not POST /v1/sessions");
+  const std::string dev = api_.make_key("device", "dora");
+  EXPECT_EQ(body_json(api_.call("GET", "/v1/keys", dev)).value("detail", ""), "a device key may not GET /v1/keys");
 }
 
 TEST_F(RestApiTest, RateLimitPerKeyWithRetryAfter) {
