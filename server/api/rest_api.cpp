@@ -120,6 +120,9 @@ std::string utf8_clean(const std::string& in) {
 }
 }  // namespace
 
+/// Requests slower than this are logged at info (others at debug).
+constexpr double kSlowRequest_s = 0.5;
+
 HttpResponse problem(const ApiProblem& p) {
   HttpResponse res = problem(p.status, p.code, p.detail);
   if (!p.www_authenticate.empty()) res.headers.emplace_back("WWW-Authenticate", p.www_authenticate);
@@ -214,7 +217,12 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
   const double duration_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   metrics_.observe_request(route.pattern, req.method, res.status, duration_s);
   if (options_.log_requests)
-    log_event(res.status >= 500 ? "error" : "info", "http_request",
+    // Every request at debug; refusals and requests slower than kSlowRequest_s at info, so that a
+    // running service's log shows what needs a look (a busy service serves thousands a second).
+    log_event(res.status >= 500                                  ? "error"
+              : res.status >= 400 || duration_s > kSlowRequest_s ? "info"
+                                                                 : "debug",
+              "http_request",
               {LogField::str("method", req.method), LogField::str("route", route.pattern),
                LogField::str("path", loggable_path(req.path)), LogField::num("status", res.status),
                LogField::num("duration_ms", std::round(duration_s * 1e6) / 1e3),

@@ -255,5 +255,26 @@ TEST_F(AccessControlTest, KeysInUrlsAreRefusedAndNoKeyIsEverLogged) {
   EXPECT_EQ(server_->output().find(kTestAdminKey), std::string::npos) << "nor on stdout";
 }
 
+// At the default level (info) a served request leaves no line, a refusal does: a busy service's log
+// shows what needs a look, not every epoch.
+TEST(RequestLog, RequestsAtDebugRefusalsAtInfo) {
+  TempDir dir;
+  const std::string log = dir.file("server.log");
+  auto server =
+      std::make_unique<ServiceProcess>(dir.file("log.db"), log, std::vector<std::string>{"--prefilter", "pass-through"},
+                                       std::vector<std::string>{std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey});
+  ASSERT_GT(server->port(), 0) << server->output();
+  Api api;
+  api.port = server->port();
+  const std::string alice = api.make_key("device", "alice");
+  const std::string id = api.open_session(alice);
+  for (int i = 0; i < 5; ++i) ASSERT_EQ(api.call("GET", "/v1/sessions/" + id, alice).status, 200);
+  ASSERT_EQ(api.call("GET", "/v1/keys", alice).status, 403);
+  server->stop(SIGTERM);
+  const std::string text = read_file(log);
+  EXPECT_NE(text.find("\"status\":403"), std::string::npos) << text;
+  EXPECT_EQ(text.find("\"route\":\"/v1/sessions/{id}\""), std::string::npos) << "a 200 is logged at debug";
+}
+
 }  // namespace
 }  // namespace wikaf::app
