@@ -12,3 +12,5 @@ target_link_libraries(wikaf_clips PUBLIC wikaf_engine PRIVATE ${CLIPS_LIBRARY})
 if(MATH_LIBRARY)
   target_link_libraries(wikaf_clips PRIVATE ${MATH_LIBRARY})
 endif()
+# The sandbox's hard memory ceiling (clips_sandbox.cpp) sees each of CLIPS's allocations first.
+target_link_options(wikaf_clips INTERFACE "LINKER:--wrap=genalloc,--wrap=genrealloc,--wrap=gm1,--wrap=gm2,--wrap=gm3")

@@ -5,6 +5,7 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <csetjmp>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -16,6 +17,7 @@
 #include <utility>
 #include <vector>
 
+#include "engine/clips/clips_sandbox.hpp"
 #include "engine/prefilter_features.hpp"
 #include "engine/units.hpp"
 
@@ -63,6 +65,21 @@ std::string fnv1a_hex(const std::vector<std::pair<std::string, std::string>>& so
   char buf[17];
   std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
   return buf;
+}
+
+/// Runs f (one CLIPS call, nothing of ours with a destructor in it) with `w`'s jump armed: false
+/// if an allocation over the hard memory ceiling abandoned it (the environment is then unusable).
+template <class F>
+bool guarded(sandbox::Watch& w, F&& f) {
+  std::jmp_buf jump;
+  if (setjmp(jump) != 0) {
+    w.jump = nullptr;
+    return false;
+  }
+  w.jump = &jump;
+  f();
+  w.jump = nullptr;
+  return true;
 }
 
 std::string trim(std::string s) {
@@ -171,6 +188,7 @@ class Env {
   /// Builds an environment from the rule base's texts; on failure returns null and fills errors.
   static std::unique_ptr<Env> create(const ClipsPrefilter::Impl& rb, std::vector<LoadError>& errors);
   ~Env() {
+    if (env_ && abandoned_) sandbox::forget_abandoned_frames(env_);
     if (env_) DestroyEnvironment(env_);
     --g_live_environments;
   }
@@ -179,6 +197,8 @@ class Env {
 
   /// "template.slot" for each slot of an input template that the bridge does not fill.
   std::vector<std::string> unfilled_input_slots() const;
+  /// True after an evaluation was stopped by the sandbox's watch: the environment is not used again.
+  bool broken() const { return broken_; }
   /// Runs the rules on one epoch and merges their answer into `out` (the a priori decisions).
   /// Returns false (and the error text) on a runtime error.
   bool run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilter::Options& options, std::string& error);
@@ -351,7 +371,10 @@ class Env {
   long long integer_slot(struct fact* f, int i, long long fallback) const;
 
   void* env_ = nullptr;
-  std::string captured_;  // werror / wwarning output since the last clear
+  sandbox::Watch* watch_ = nullptr;  // armed during run()
+  bool broken_ = false;
+  bool abandoned_ = false;  // left by the watch's jump (see sandbox::forget_abandoned_frames)
+  std::string captured_;    // werror / wwarning output since the last clear
   std::vector<LoadError>* load_errors_ = nullptr;
   std::string current_file_;
 
@@ -473,6 +496,8 @@ std::unique_ptr<Env> Env::create(const ClipsPrefilter::Impl& rb, std::vector<Loa
     return nullptr;
   }
   SetEnvironmentContext(e->env_, e.get());
+  sandbox::restrict_environment(e->env_);  // before any rule file: the allow-list and the watch
+  sandbox::Watch watch(e->env_, rb.options.load_deadline_s, rb.options.memory_ceiling_bytes);
   EnvSetFactDuplication(e->env_, TRUE);  // every epoch's facts are new; skip CLIPS's duplicate search
   EnvAddRouter(e->env_, const_cast<char*>(kCaptureRouter), 40, router_query, router_print, nullptr, nullptr, nullptr);
   EnvSetParserErrorCallback(e->env_, parser_error);
@@ -484,9 +509,20 @@ std::unique_ptr<Env> Env::create(const ClipsPrefilter::Impl& rb, std::vector<Loa
     const std::size_t before = errors.size();
     OpenStringSource(e->env_, kSourceRouter, text.c_str(), 0);
     EnvSetParsingFileName(e->env_, path.c_str());
-    const int ok = LoadConstructsFromLogicalName(e->env_, kSourceRouter);
+    int ok = 0;
+    void* env = e->env_;
+    if (!guarded(watch, [&ok, env] { ok = LoadConstructsFromLogicalName(env, kSourceRouter); })) {
+      errors.push_back({path, 0, "loading stopped: " + watch.tripped()});
+      e->load_errors_ = nullptr;
+      e->broken_ = e->abandoned_ = true;
+      return nullptr;
+    }
     CloseStringSource(e->env_, kSourceRouter);
     EnvSetParsingFileName(e->env_, nullptr);
+    if (!watch.tripped().empty()) {
+      errors.push_back({path, 0, "loading stopped: " + watch.tripped()});
+      break;
+    }
     if (!ok && errors.size() == before) {
       errors.push_back({path, 0, e->captured_.empty() ? "CLIPS reported an error" : trim(e->captured_)});
     }
@@ -494,8 +530,19 @@ std::unique_ptr<Env> Env::create(const ClipsPrefilter::Impl& rb, std::vector<Loa
   e->load_errors_ = nullptr;
   e->current_file_.clear();
   if (errors.size() != errors_before) return nullptr;
+  for (const std::string& problem : sandbox::check_constructs(e->env_)) errors.push_back({"", 0, problem});
+  if (errors.size() != errors_before) return nullptr;
   e->captured_.clear();
-  EnvReset(e->env_);  // asserts the deffacts (the sigma table)
+  void* env = e->env_;
+  if (!guarded(watch, [env] { EnvReset(env); })) {  // asserts the deffacts (the sigma table)
+    e->broken_ = e->abandoned_ = true;
+    errors.push_back({"", 0, "asserting the deffacts stopped: " + watch.tripped()});
+    return nullptr;
+  }
+  if (!watch.tripped().empty()) {
+    errors.push_back({"", 0, "asserting the deffacts stopped: " + watch.tripped()});
+    return nullptr;
+  }
   if (!e->captured_.empty()) {
     errors.push_back({"", 0, "error while asserting the rule base's deffacts: " + trim(e->captured_)});
     return nullptr;
@@ -717,7 +764,15 @@ void Env::clear_epoch_facts() {
 
 bool Env::assert_fact(struct fact* f, const Tmpl& t) {
   if (t.defaults.empty()) EnvAssignFactSlotDefaults(env_, f);
-  return EnvAssert(env_, f) != nullptr;
+  // Asserting matches the rules' conditions: their test CEs run here, under the watch.
+  void* env = env_;
+  void* asserted = nullptr;
+  if (!guarded(*watch_, [&asserted, env, f] { asserted = EnvAssert(env, f); })) {
+    broken_ = abandoned_ = true;
+    return false;
+  }
+  if (!watch_->tripped().empty()) broken_ = true;
+  return asserted != nullptr && !broken_;
 }
 
 std::string Env::symbol_slot(struct fact* f, int i) const {
@@ -997,7 +1052,21 @@ const char* Env::assert_inputs(const PrefilterInput& in, const PrefilterOutput& 
 bool Env::infer(const ClipsPrefilter::Options& options, std::string& error) {
   // Most epochs activate no rule (every reading as expected, the paper-table1 profile): then there is
   // nothing to run, and EnvRun's own bookkeeping (focus, garbage frame, periodic tasks) is skipped.
-  const long long fired = GetNumberOfActivations(env_) > 0 ? EnvRun(env_, options.max_rule_firings) : 0;
+  long long fired = 0;
+  if (GetNumberOfActivations(env_) > 0) {
+    void* env = env_;
+    const long long max = options.max_rule_firings;
+    if (!guarded(*watch_, [&fired, env, max] { fired = EnvRun(env, max); })) {
+      broken_ = abandoned_ = true;
+      error = watch_->tripped();
+      return false;
+    }
+  }
+  if (!watch_->tripped().empty()) {
+    broken_ = true;  // halted somewhere in the rules: rebuilt for the next epoch
+    error = watch_->tripped();
+    return false;
+  }
   if (GetEvaluationError(env_) || GetHaltExecution(env_) || !captured_.empty()) {
     error = captured_.empty() ? "a rule raised an evaluation error" : trim(captured_);
     SetEvaluationError(env_, FALSE);
@@ -1092,19 +1161,24 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   // is collected by EnvRun in a frame of its own, and the one cleanup at the end frees the nodes of
   // this epoch's new values once (a cleanup before EnvRun would only unmark them, and their
   // retraction mark them again).
+  sandbox::Watch watch(env_, options.epoch_deadline_s, options.memory_ceiling_bytes);
+  watch_ = &watch;
   EnvIncrementGCLocks(env_);
   struct GcUnlock {
-    void* env;
-    ~GcUnlock() { EnvDecrementGCLocks(env); }
-  } gc{env_};
+    Env* self;
+    ~GcUnlock() {
+      self->watch_ = nullptr;
+      if (!self->broken_) EnvDecrementGCLocks(self->env_);  // a broken environment is not touched again
+    }
+  } gc{this};
 
   if (const char* e = assert_inputs(in, out, features, options)) {
-    error = e;
-    clear_epoch_facts();
+    error = broken_ ? watch.tripped() : std::string(e);
+    if (!broken_) clear_epoch_facts();
     return false;
   }
   const bool ok = infer(options, error) && read_answer(in, features, out, error);
-  clear_epoch_facts();
+  if (!broken_) clear_epoch_facts();
   return ok;
 }
 
@@ -1132,6 +1206,11 @@ void cache_environment(const std::shared_ptr<const ClipsPrefilter::Impl>& rb, st
   std::erase_if(t_environments, [](const CacheEntry& e) { return e.owner.expired(); });
   t_environments.push_back({rb->generation, rb, std::move(env)});
   ++rb->environments;
+}
+
+/// Drops this thread's environment of `rb` (after the watch stopped it): the next epoch builds a new one.
+void discard_environment(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
+  std::erase_if(t_environments, [&rb](const CacheEntry& e) { return e.generation == rb->generation; });
 }
 
 Env& environment_for(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
@@ -1187,6 +1266,7 @@ engine::PrefilterOutput ClipsPrefilter::assess(const engine::PrefilterInput& in)
   Env& env = environment_for(impl_);
   if (!env.run(in, out, impl_->options, error)) {
     ++impl_->runtime_errors;
+    if (env.broken()) discard_environment(impl_);
     out = apriori;
     out.flags.push_back("RULE_ERROR");
     out.reasons.push_back({"RULE_ERROR", "clips-bridge", "epoch",
@@ -1196,6 +1276,8 @@ engine::PrefilterOutput ClipsPrefilter::assess(const engine::PrefilterInput& in)
   }
   return out;
 }
+
+const std::vector<std::string>& allowed_functions() { return sandbox::allowed_functions(); }
 
 std::string ClipsPrefilter::name() const { return "clips " + impl_->version; }
 const std::string& ClipsPrefilter::version() const { return impl_->version; }

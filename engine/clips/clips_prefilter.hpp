@@ -10,6 +10,7 @@
 // serves any number of sessions from any number of threads.
 //
 // No CLIPS header is included here (pimpl): clips.h defines about 980 macros that clash with C++.
+#include <cstddef>
 #include <cstdint>
 #include <filesystem>
 #include <memory>
@@ -52,7 +53,18 @@ class ClipsPrefilter;
 struct ClipsOptions {
   std::string profile = "paper-table1";  ///< device profile: selects rows of the sigma table
   long long max_rule_firings = 10000;    ///< per epoch; more is reported as a runtime error
+  /// Time the rules may take on one epoch (asserting its facts and running), seconds; longer is
+  /// stopped and reported as a runtime error (RULE_ERROR), and the environment is rebuilt.
+  double epoch_deadline_s = 0.05;
+  /// Time loading may take (defglobal initialisers run then), seconds.
+  double load_deadline_s = 2.0;
+  /// CLIPS memory of one environment (EnvMemUsed), bytes: past it the evaluation is halted at the
+  /// next periodic check, past twice it the allocation is refused and the environment discarded.
+  std::size_t memory_ceiling_bytes = std::size_t{64} << 20;
 };
+
+/// The CLIPS functions a rule base may call (every other one raises an error in the environment).
+const std::vector<std::string>& allowed_functions();
 
 struct LoadResult {
   std::shared_ptr<const ClipsPrefilter> prefilter;  ///< null when loading failed
