@@ -3,7 +3,6 @@
 #include <stdlib.h>
 
 #include <algorithm>
-#include <array>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -35,89 +34,6 @@ bool valid_name(const std::string& name, std::string_view extension) {
   return std::all_of(name.begin(), name.end(), [](char c) {
     return std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '.';
   });
-}
-
-/// CLIPS functions an uploaded rule base may not call: they reach files, the shell, stdin or the
-/// environment itself (which the bridge owns).
-constexpr std::array<std::string_view, 38> kForbiddenFunctions = {"system",
-                                                                  "open",
-                                                                  "close",
-                                                                  "remove",
-                                                                  "rename",
-                                                                  "load",
-                                                                  "load*",
-                                                                  "load-facts",
-                                                                  "load-instances",
-                                                                  "restore-instances",
-                                                                  "bload",
-                                                                  "bload-instances",
-                                                                  "bsave",
-                                                                  "bsave-instances",
-                                                                  "save",
-                                                                  "save-facts",
-                                                                  "save-instances",
-                                                                  "batch",
-                                                                  "batch*",
-                                                                  "dribble-on",
-                                                                  "dribble-off",
-                                                                  "eval",
-                                                                  "build",
-                                                                  "exit",
-                                                                  "clear",
-                                                                  "reset",
-                                                                  "run",
-                                                                  "halt",
-                                                                  "read",
-                                                                  "readline",
-                                                                  "get-char",
-                                                                  "read-number",
-                                                                  "printout",
-                                                                  "undefrule",
-                                                                  "undeftemplate",
-                                                                  "undeffunction",
-                                                                  "set-strategy",
-                                                                  "unwatch"};
-
-bool symbol_char(char c) {
-  return !std::isspace(static_cast<unsigned char>(c)) && c != '(' && c != ')' && c != '"' && c != ';' && c != '&' &&
-         c != '|' && c != '~' && c != '<';
-}
-
-/// Scans one .clp text (skipping comments and strings) for calls of forbidden functions.
-void scan_calls(const NamedText& file, std::vector<std::string>& problems) {
-  const std::string& t = file.text;
-  long line = 1;
-  for (std::size_t i = 0; i < t.size(); ++i) {
-    const char c = t[i];
-    if (c == '\n') {
-      ++line;
-    } else if (c == ';') {
-      while (i + 1 < t.size() && t[i + 1] != '\n') ++i;
-    } else if (c == '"') {
-      for (++i; i < t.size() && t[i] != '"'; ++i) {
-        if (t[i] == '\\' && i + 1 < t.size()) ++i;  // an escaped character
-        if (t[i] == '\n') ++line;
-      }
-    } else if (c == '(') {
-      std::size_t j = i + 1;
-      while (j < t.size() && (t[j] == ' ' || t[j] == '\t')) ++j;
-      std::size_t k = j;
-      while (k < t.size() && symbol_char(t[k])) ++k;
-      const std::string_view name(t.data() + j, k - j);
-      const bool forbidden =
-          std::find(kForbiddenFunctions.begin(), kForbiddenFunctions.end(), name) != kForbiddenFunctions.end();
-      if (forbidden) {
-        problems.push_back(file.name + ":" + std::to_string(line) + ": the function '" + std::string(name) +
-                           "' is not allowed in an uploaded rule base");
-      } else if (name == "format") {  // (format nil ...) builds a string; any other router writes
-        std::size_t a = k;
-        while (a < t.size() && std::isspace(static_cast<unsigned char>(t[a]))) ++a;
-        if (t.compare(a, 3, "nil") != 0 || (a + 3 < t.size() && symbol_char(t[a + 3])))
-          problems.push_back(file.name + ":" + std::to_string(line) +
-                             ": format may only build a string (format nil ...) in an uploaded rule base");
-      }
-    }
-  }
 }
 
 bool write_file(const fs::path& path, const std::string& text) {
@@ -181,6 +97,29 @@ void read_rule_dir(const fs::path& dir, const std::vector<fs::path>& files, std:
 }
 #endif
 
+/// The sandboxed check (rules_check) of a stored rule base with its stored tests: empty if it
+/// passed, else why not.
+std::string restored_check(Storage& storage, const std::string& version) {
+#ifdef WIKAF_HAVE_CLIPS
+  const std::optional<RuleBaseRecord> r = storage.rule_base(version);
+  if (!r) return "rule base version " + version + " is not stored";
+  std::vector<NamedText> files, tests;
+  if (!decode_named_texts(r->files_json, files) || !decode_named_texts(r->tests_json, tests))
+    return "rule base " + version + ": stored files unreadable";
+  RuleDir dir;
+  std::string error;
+  if (!dir.fill(files, tests, error)) return error;
+  const RuleCheckReport report = check_rule_base_sandboxed(dir.path());
+  if (!report.loaded)
+    return "it does not load: " + (report.load_errors.empty() ? std::string("?") : report.load_errors.front());
+  if (!report.ok()) return std::to_string(report.failed()) + " of its scenario tests fail";
+  return "";
+#else
+  (void)storage;
+  return "rule base " + version + " needs CLIPS, which this build lacks";
+#endif
+}
+
 std::vector<std::string> names_of(const std::vector<NamedText>& items) {
   std::vector<std::string> out;
   for (const auto& t : items) out.push_back(t.name);
@@ -213,7 +152,7 @@ std::vector<std::string> validate_rule_upload(const RuleBaseUpload& upload) {
     return true;
   };
   for (std::size_t i = 0; i < upload.files.size() && i < kMaxRuleFiles; ++i)
-    if (check_item(upload.files[i], "files[" + std::to_string(i) + "]", ".clp")) scan_calls(upload.files[i], problems);
+    check_item(upload.files[i], "files[" + std::to_string(i) + "]", ".clp");
   for (std::size_t i = 0; i < upload.tests.size() && i < kMaxRuleTestFiles; ++i)
     check_item(upload.tests[i], "tests[" + std::to_string(i) + "]", ".json");
   return problems;
@@ -255,8 +194,10 @@ std::unique_ptr<RuleBases> RuleBases::open(Storage& storage, const std::string& 
   // An uploaded rule base stays active across restarts, unless --rules names one.
   if (rules_dir.empty() && record.prefilter == "clips" && !last.empty() && last[0].source == "upload" &&
       last[0].version != record.version) {
-    std::string why;
-    if (auto uploaded = rb->by_version(last[0].version, why)) {
+    std::string why = restored_check(storage, last[0].version);
+    std::shared_ptr<const engine::Prefilter> uploaded;
+    if (why.empty()) uploaded = rb->by_version(last[0].version, why);
+    if (uploaded) {
       WriteBatch b;
       b.insert_rule_bases.push_back(record);  // known, so that it can be activated again later
       if (std::string e = storage.write(std::move(b)); !e.empty()) return error = e, nullptr;
@@ -268,6 +209,8 @@ std::unique_ptr<RuleBases> RuleBases::open(Storage& storage, const std::string& 
       return rb;
     }
     log_event("warn", "rules_restore_failed", {LogField::str("version", last[0].version), LogField::str("error", why)});
+    rb->fallback_reason_ = "the activated rule base " + last[0].version + " failed its check at start, so the " +
+                           "configured one runs: " + why;
   }
   RuleActivationRecord activation;
   if (!last.empty() && last[0].version == record.version) {
@@ -289,6 +232,11 @@ std::unique_ptr<RuleBases> RuleBases::open(Storage& storage, const std::string& 
   }
   rb->active_ = ActiveRuleBase{record.version, configured, activation, names_of(files)};
   return rb;
+}
+
+std::string RuleBases::fallback_reason() const {
+  std::lock_guard lock(mutex_);
+  return fallback_reason_;
 }
 
 ActiveRuleBase RuleBases::active() const {
@@ -366,7 +314,7 @@ RuleCandidateResult RuleBases::check_locked(const RuleBaseUpload& upload,
     r.detail = error;
     return r;
   }
-  const RuleCheckReport report = check_rule_base(dir.path());
+  const RuleCheckReport report = check_rule_base_sandboxed(dir.path());
   r.report_json = report.to_json();
   r.version = report.version;
   if (!report.ok()) {
@@ -434,6 +382,7 @@ RuleCandidateResult RuleBases::activate(const RuleBaseUpload& upload, const std:
     std::lock_guard lock(mutex_);
     loaded = cache_.emplace(r.version, loaded).first->second;  // an earlier load of the same version wins
     active_ = ActiveRuleBase{r.version, loaded, activation, names_of(upload.files)};
+    fallback_reason_.clear();
   }
   log_event("info", "rules_activated", {LogField::str("version", r.version), LogField::str("key_id", key_id)});
   r.status = RuleCandidateResult::Status::activated;

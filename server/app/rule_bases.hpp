@@ -3,16 +3,19 @@
 // with their files, so that stored epochs replay through the rule base that judged them), and the
 // run-time swap.
 //
-// A candidate (uploaded files) is first validated by us (file names, sizes, and no CLIPS function
-// that reaches outside the process: system, open, load, eval, ...), then loaded and checked with
-// `wikaf rules check` (check_rule_base: parse errors with file and line, every scenario test
-// passes, every rule file tested). Only a candidate whose check passed is stored and activated; a
-// failed one changes nothing. Sessions switch at their next epoch boundary, and each switch is
+// A candidate (uploaded files) is first validated by us (file names, sizes), then loaded and
+// checked as `wikaf rules check` does, in a child process with limits on CPU time and address
+// space (check_rule_base_sandboxed: the sandbox of the environment, parse errors with file and
+// line, every scenario test passes, every rule file tested; a check that crashes or hangs is a
+// refusal with its reason). Only a candidate whose check passed is stored and activated; a failed
+// one changes nothing. Sessions switch at their next epoch boundary, and each switch is
 // recorded per session (SessionManager), so a restart replays the same verdicts.
 //
 // At start the configured rule base (--rules DIR, or the built-in rules/) is registered. It is the
 // active one unless the last activation was an upload and no --rules was given: an uploaded rule
-// base stays active across restarts until another is uploaded or --rules names one.
+// base stays active across restarts until another is uploaded or --rules names one, provided it
+// passes the sandboxed check again at start; if it does not, the configured one runs, the reason
+// is logged and kept (fallback_reason, reported by /readyz).
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -47,6 +50,8 @@ class RuleBases {
                                          const std::string& rules_dir, std::string& error);
 
   ActiveRuleBase active() const;
+  /// Why the activated rule base is not the one running ("" if it is): it failed its check at start.
+  std::string fallback_reason() const;
   /// The prefilter of a version this service has run (cached after the first load from storage);
   /// null with error if it is unknown or no longer loads.
   std::shared_ptr<const engine::Prefilter> by_version(const std::string& version, std::string& error);
@@ -71,6 +76,7 @@ class RuleBases {
   mutable std::mutex mutex_;   ///< guards active_, cache_, firings_
   std::mutex activate_mutex_;  ///< one activation at a time
   ActiveRuleBase active_;
+  std::string fallback_reason_;
   std::map<std::string, std::shared_ptr<const engine::Prefilter>> cache_;
   std::map<std::string, std::map<std::string, std::uint64_t>> firings_;
 };

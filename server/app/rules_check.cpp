@@ -1,6 +1,19 @@
 #include "server/app/rules_check.hpp"
 
+#include <errno.h>
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <string.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -481,6 +494,162 @@ RuleCheckReport check_rule_base(const std::filesystem::path& dir, const RuleChec
   report.load_errors.push_back("this build has no CLIPS (WIKAF_WITH_CLIPS=OFF)");
 #endif
   return report;
+}
+
+}  // namespace wikaf::app
+
+// ---- the check in a child process -------------------------------------------------------------
+
+namespace wikaf::app {
+namespace {
+
+/// The whole report, for the pipe from the child (to_json leaves out what only to_text shows).
+std::string report_to_wire(const RuleCheckReport& r) {
+  json scenarios = json::array();
+  for (const auto& s : r.scenarios)
+    scenarios.push_back({{"file", s.file},
+                         {"name", s.name},
+                         {"passed", s.passed},
+                         {"failures", s.failures},
+                         {"explanation", s.explanation}});
+  const json j = {{"loaded", r.loaded},           {"version", r.version},   {"files", r.files},
+                  {"load_errors", r.load_errors}, {"scenarios", scenarios}, {"untested_files", r.untested_files},
+                  {"warnings", r.warnings}};
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
+bool report_from_wire(const std::string& text, RuleCheckReport& r) {
+  try {
+    const json j = json::parse(text);
+    r.loaded = j.at("loaded").get<bool>();
+    r.version = j.at("version").get<std::string>();
+    r.files = j.at("files").get<std::vector<std::string>>();
+    r.load_errors = j.at("load_errors").get<std::vector<std::string>>();
+    r.untested_files = j.at("untested_files").get<std::vector<std::string>>();
+    r.warnings = j.at("warnings").get<std::vector<std::string>>();
+    for (const json& s : j.at("scenarios")) {
+      ScenarioResult sr;
+      sr.file = s.at("file").get<std::string>();
+      sr.name = s.at("name").get<std::string>();
+      sr.passed = s.at("passed").get<bool>();
+      sr.failures = s.at("failures").get<std::vector<std::string>>();
+      sr.explanation = s.at("explanation").get<std::vector<std::string>>();
+      r.scenarios.push_back(std::move(sr));
+    }
+    return true;
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+/// The child's address space now, bytes (/proc/self/statm, read with system calls only).
+std::size_t address_space_now() {
+  const int fd = ::open("/proc/self/statm", O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return 0;
+  char buf[64] = {};
+  const ssize_t n = ::read(fd, buf, sizeof buf - 1);
+  ::close(fd);
+  if (n <= 0) return 0;
+  return static_cast<std::size_t>(std::strtoull(buf, nullptr, 10)) * static_cast<std::size_t>(::sysconf(_SC_PAGESIZE));
+}
+
+[[noreturn]] void run_child(int out_fd, const std::filesystem::path& dir, const RuleCheckOptions& options,
+                            const RuleCheckSandbox& limits) {
+  // No logging and no lock another thread of the parent might have held: the check only.
+  struct rlimit none = {0, 0};
+  ::setrlimit(RLIMIT_CORE, &none);
+  const auto cpu = static_cast<rlim_t>(std::max(1.0, std::ceil(limits.cpu_s)));
+  struct rlimit cpu_limit = {cpu, cpu + 1};
+  ::setrlimit(RLIMIT_CPU, &cpu_limit);
+  const rlim_t as = static_cast<rlim_t>(address_space_now() + limits.address_space_bytes);
+  struct rlimit as_limit = {as, as};
+  ::setrlimit(RLIMIT_AS, &as_limit);
+  try {
+    if (limits.in_child) limits.in_child();
+    const std::string wire = report_to_wire(check_rule_base(dir, options));
+    for (std::size_t done = 0; done < wire.size();) {
+      const ssize_t n = ::write(out_fd, wire.data() + done, wire.size() - done);
+      if (n <= 0) ::_exit(4);
+      done += static_cast<std::size_t>(n);
+    }
+  } catch (...) {
+    ::_exit(3);
+  }
+  ::_exit(0);
+}
+
+std::string why_refused(int status, bool killed_for_time, const RuleCheckSandbox& limits) {
+  char buf[160];
+  if (killed_for_time) {
+    std::snprintf(buf, sizeof buf, "the check did not finish within %g s and was stopped", limits.wall_s);
+  } else if (WIFSIGNALED(status) && WTERMSIG(status) == SIGXCPU) {
+    std::snprintf(buf, sizeof buf, "the check ran out of its %g s CPU time", std::max(1.0, std::ceil(limits.cpu_s)));
+  } else if (WIFSIGNALED(status)) {
+    const char* abbrev = ::sigabbrev_np(WTERMSIG(status));
+    std::snprintf(buf, sizeof buf, "the check was killed by SIG%s", abbrev ? abbrev : "?");
+  } else if (WIFEXITED(status) && WEXITSTATUS(status) == 3) {
+    std::snprintf(buf, sizeof buf, "the check failed (out of memory within its %zu MiB?)",
+                  limits.address_space_bytes >> 20);
+  } else {
+    std::snprintf(buf, sizeof buf, "the check ended with status %d without a report",
+                  WIFEXITED(status) ? WEXITSTATUS(status) : -1);
+  }
+  return buf;
+}
+
+}  // namespace
+
+RuleCheckReport check_rule_base_sandboxed(const std::filesystem::path& dir, const RuleCheckOptions& options,
+                                          const RuleCheckSandbox& limits) {
+  RuleCheckReport refused;
+  refused.dir = dir;
+  int fds[2];
+  if (::pipe2(fds, O_CLOEXEC) != 0) {
+    refused.load_errors.push_back("the check could not start (no pipe)");
+    return refused;
+  }
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    ::close(fds[0]);
+    ::close(fds[1]);
+    refused.load_errors.push_back("the check could not start (fork failed)");
+    return refused;
+  }
+  if (pid == 0) {
+    ::close(fds[0]);
+    run_child(fds[1], dir, options, limits);
+  }
+  ::close(fds[1]);
+  std::string wire;
+  bool killed_for_time = false;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(limits.wall_s);
+  for (;;) {
+    const auto left =
+        std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0) {
+      ::kill(pid, SIGKILL);
+      killed_for_time = true;
+      break;
+    }
+    struct pollfd p = {fds[0], POLLIN, 0};
+    const int ready = ::poll(&p, 1, static_cast<int>(std::min<long long>(left.count(), 1000)));
+    if (ready < 0 && errno != EINTR) break;
+    if (ready <= 0) continue;
+    char buf[65536];
+    const ssize_t n = ::read(fds[0], buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    wire.append(buf, static_cast<std::size_t>(n));
+  }
+  ::close(fds[0]);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
+  RuleCheckReport report;
+  report.dir = dir;
+  if (!killed_for_time && WIFEXITED(status) && WEXITSTATUS(status) == 0 && report_from_wire(wire, report))
+    return report;
+  refused.load_errors.push_back(why_refused(status, killed_for_time, limits));
+  return refused;
 }
 
 }  // namespace wikaf::app

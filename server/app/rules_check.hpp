@@ -78,8 +78,23 @@ struct RuleCheckOptions {
   std::filesystem::path tests_dir;  ///< default: DIR/tests
 };
 
-/// Loads the rule base in `dir` and runs its scenario tests. Never throws for a broken rule base:
-/// the errors are in the report.
+/// Loads the rule base in `dir` and runs its scenario tests, in this process. Never throws for a
+/// broken rule base: the errors are in the report.
 RuleCheckReport check_rule_base(const std::filesystem::path& dir, const RuleCheckOptions& options = {});
+
+/// The limits of the child process a sandboxed check runs in.
+struct RuleCheckSandbox {
+  double cpu_s = 10.0;                                     ///< CPU time (RLIMIT_CPU), seconds
+  std::size_t address_space_bytes = std::size_t{1} << 30;  ///< address space beyond the child's start (RLIMIT_AS)
+  double wall_s = 30.0;                                    ///< wall-clock time before the parent kills it, seconds
+  /// Runs in the child before the check (tests make the child crash or hang with it); empty: none.
+  std::function<void()> in_child;
+};
+
+/// check_rule_base in a child process (fork, no exec) under `limits`; its report comes back over
+/// a pipe. A child that crashes, runs out of CPU time or hangs gives a report that did not load,
+/// with the reason as its load error (e.g. "the check was killed by SIGSEGV").
+RuleCheckReport check_rule_base_sandboxed(const std::filesystem::path& dir, const RuleCheckOptions& options = {},
+                                          const RuleCheckSandbox& limits = {});
 
 }  // namespace wikaf::app

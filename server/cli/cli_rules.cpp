@@ -116,7 +116,7 @@ int cmd_rules(int argc, char** argv) {
   a.seeds_given = seeds->count() > 0;
 #ifdef WIKAF_HAVE_CLIPS
   const std::string dir = a.dir.empty() ? default_rules_dir() : a.dir;
-  const RuleCheckReport report = check_rule_base(dir);
+  const RuleCheckReport report = check_rule_base_sandboxed(dir);
   std::fputs(report.to_text(a.verbose).c_str(), stdout);
   if (check->count("--against") > 0) {
     if (!report.loaded) return 1;
