@@ -22,7 +22,7 @@ paths:
         "200": {description: alive, content: {application/json: {schema: {$ref: "#/components/schemas/Status"}}}}
   /readyz:
     get:
-      summary: Ready to serve (database reachable, prefilter loaded)
+      summary: Ready to serve (database reachable, prefilter loaded; rules.status fallback when the activated rule base failed its check at start)
       security: []
       responses:
         "200": {description: ready, content: {application/json: {schema: {$ref: "#/components/schemas/Readiness"}}}}

@@ -220,34 +220,81 @@ TEST_F(RulesApiTest, AFailingScenarioTestBlocksTheActivation) {
   EXPECT_EQ(body_json(r)["report"]["untested_files"][0], "helpers.clp");
 }
 
-TEST_F(RulesApiTest, FunctionsThatReachOutsideAreRefusedBeforeClipsSeesThem) {
+TEST_F(RulesApiTest, CodeThatReachesOutsideIsRefusedByTheCheckAndRunsNothing) {
   const fs::path marker = fs::path(dir_.path()) / "touched";
-  json u = builtin_upload();
-  u["files"].push_back({{"name", "evil.clp"},
-                        {"text",
-                         ";; \"(system\" in a comment is fine\n(defglobal ?*x* = (str-cat \"(system\"))\n"
-                         "(defglobal ?*y* = (system \"touch " +
-                             marker.string() + "\"))\n"}});
-  auto r = api_.call("POST", "/v1/rules/check", kTestAdminKey, u.dump());
-  expect_problem(r, 422, "rule_base_invalid");
-  const json p = body_json(r);
-  ASSERT_EQ(p["problems"].size(), 1u) << r.body;
-  EXPECT_EQ(p["problems"][0].get<std::string>().rfind("evil.clp:3:", 0), 0u) << r.body;
+  const fs::path written = fs::path(dir_.path()) / "written";
+  for (const std::string& payload : std::vector<std::string>{
+           "(defglobal ?*y* = (system \"touch " + marker.string() + "\"))",
+           "(defglobal ?*a* = (funcall open \"" + written.string() +
+               "\" fo \"w\"))\n(defglobal ?*b* = (printout fo \"x\"))",
+           "(defglobal ?*l* = (progn (funcall open \"/etc/passwd\" rd \"r\") (funcall readline rd)))",
+           "(defglobal ?*z* = (funcall exit))", "(defglobal ?*z* = (funcall load \"/etc/passwd\"))"}) {
+    json u = builtin_upload();
+    u["files"].push_back({{"name", "evil.clp"}, {"text", ";; \"(system\" in a comment is fine\n" + payload + "\n"}});
+    auto r = api_.call("POST", "/v1/rules/check", kTestAdminKey, u.dump());
+    ASSERT_EQ(r.status, 200) << r.body;
+    const json p = body_json(r);
+    EXPECT_EQ(p["status"], "failed_check") << r.body;
+    EXPECT_NE(r.body.find("is not allowed in a rule base"), std::string::npos) << r.body;
+    EXPECT_EQ(r.body.find("root:"), std::string::npos) << r.body;
+  }
   EXPECT_FALSE(fs::exists(marker));
+  EXPECT_FALSE(fs::exists(written));
+  EXPECT_EQ(api_.call("GET", "/livez", "").status, 200);  // exit and load ended nothing
 
   RuleBaseUpload bad;
-  bad.files = {{"../escape.clp", "(deffacts a)"},
-               {"ok.clp", "(defrule r (epoch) => (printout t \"x\"))"},
-               {"fmt.clp", "(deffunction f () (format t \"x\"))\n(deffunction g () (format nil \"x\"))"}};
+  bad.files = {{"../escape.clp", "(deffacts a)"}, {"ok.clp", "(defrule r (epoch) => (printout t \"x\"))"}};
   bad.tests = {{"t.txt", "{}"}};
   const auto problems = validate_rule_upload(bad);
-  ASSERT_EQ(problems.size(), 4u);
+  ASSERT_EQ(problems.size(), 2u);
   EXPECT_NE(problems[0].find("files[0].name"), std::string::npos) << problems[0];
-  EXPECT_NE(problems[1].find("ok.clp:1: the function 'printout'"), std::string::npos) << problems[1];
-  EXPECT_NE(problems[2].find("fmt.clp:1: format"), std::string::npos) << problems[2];
-  EXPECT_NE(problems[3].find("tests[0].name"), std::string::npos) << problems[3];
-  EXPECT_TRUE(
-      validate_rule_upload(RuleBaseUpload{{{"a.clp", "(deffunction f () (format nil \"%d\" 1))"}}, {}}).empty());
+  EXPECT_NE(problems[1].find("tests[0].name"), std::string::npos) << problems[1];
+}
+
+TEST_F(RulesApiTest, RecursionIsRefusedWithItsCycleNamed) {
+  const std::string before = status()["active"]["version"];
+  json u = builtin_upload();
+  u["files"].push_back(
+      {{"name", "deep.clp"}, {"text", "(deffunction f (?n) (+ 1 (f (+ ?n 1))))\n(defrule deep (epoch) => (f 0))\n"}});
+  auto r = api_.call("POST", "/v1/rules", kTestAdminKey, u.dump());
+  expect_problem(r, 422, "rule_check_failed");
+  EXPECT_NE(r.body.find("(f -> f)"), std::string::npos) << r.body;
+  EXPECT_EQ(status()["active"]["version"], before);
+}
+
+TEST_F(RulesApiTest, AStoredRuleBaseThatFailsTheCheckAtStartIsNotLoaded) {
+  json ready = body_json(api_.call("GET", "/readyz", ""));
+  EXPECT_EQ(ready["rules"]["status"], "ok");
+  // An upload activated before the sandbox existed: recursion, stored as the last activation.
+  service_.reset();
+  {
+    std::string error;
+    auto storage = Storage::open({dir_.file("wikaf.db"), false, 16}, error);
+    ASSERT_TRUE(storage) << error;
+    json u = builtin_upload();
+    u["files"].push_back({{"name", "deep.clp"}, {"text", "(deffunction f (?n) (+ 1 (f (+ ?n 1))))\n"}});
+    std::vector<NamedText> files, tests;
+    for (const auto& f : u["files"]) files.push_back({f["name"], f["text"]});
+    for (const auto& t : u["tests"]) tests.push_back({t["name"], t["text"]});
+    RuleBaseRecord record{
+        "0123456789abcdef", "clips", encode_named_texts(files), encode_named_texts(tests), "upload", "admin", 1};
+    RuleActivationRecord activation;
+    activation.version = record.version;
+    activation.source = "upload";
+    activation.activated_by = "admin";
+    activation.activated_unix_s = 2;
+    WriteBatch b;
+    b.insert_rule_bases.push_back(record);
+    b.insert_rule_activations.push_back(activation);
+    ASSERT_EQ(storage->write(std::move(b)), "");
+  }
+  start();
+  const auto r = api_.call("GET", "/readyz", "");
+  EXPECT_EQ(r.status, 200) << r.body;
+  EXPECT_SCHEMA(r.body, "Readiness");
+  ready = body_json(r);
+  EXPECT_EQ(ready["rules"]["status"], "fallback") << r.body;
+  EXPECT_NE(status()["active"]["version"], "0123456789abcdef");
 }
 
 #ifdef WIKAF_HAVE_CLIPS
