@@ -23,6 +23,7 @@ thread_local Watch* t_watch = nullptr;
 /// What the built-in rules call, and pure functions of the same kinds: control, logic,
 /// comparison, predicates, arithmetic, strings and symbols without a router, multifields, and the
 /// fact functions of the bridge's facts. Names in parentheses are CLIPS's own helpers of those.
+// clang-format off
 const std::vector<std::string> kAllowed = {
     // control and variables
     "if", "while", "loop-for-count", "(get-loop-count)", "progn", "progn$", "foreach", "(get-progn$-field)",
@@ -46,8 +47,8 @@ const std::vector<std::string> kAllowed = {
     // facts
     "assert", "retract", "modify", "duplicate", "fact-slot-value", "fact-slot-names", "fact-existp", "fact-index",
     "fact-relation", "find-fact", "find-all-facts", "do-for-fact", "do-for-all-facts", "delayed-do-for-all-facts",
-    "any-factp", "(query-fact)", "(query-fact-slot)",
-};
+    "any-factp", "(query-fact)", "(query-fact-slot)"};
+// clang-format on
 
 const std::vector<std::string>& sorted_allowed() {
   static const std::vector<std::string> sorted = [] {
@@ -174,8 +175,9 @@ void check_deffunctions(void* env, std::vector<std::string>& problems) {
   if (!cycle.empty()) {
     problems.push_back("the deffunctions call themselves (" + cycle + "): recursion is not allowed in a rule base");
   } else if (longest >= kMaxCallDepth / 2) {
-    problems.push_back("a chain of " + std::to_string(longest + 1) + " deffunctions calling each other is longer than " +
-                       std::to_string(kMaxCallDepth / 2) + ", the most a rule base may nest");
+    problems.push_back("a chain of " + std::to_string(longest + 1) +
+                       " deffunctions calling each other is longer than " + std::to_string(kMaxCallDepth / 2) +
+                       ", the most a rule base may nest");
   }
 }
 
@@ -211,7 +213,8 @@ std::vector<std::string> check_constructs(void* env) {
   if (EnvGetNextDefgeneric(env, nullptr)) problems.push_back("defgeneric and defmethod are not allowed in a rule base");
   if (EnvGetNextDefinstances(env, nullptr)) problems.push_back("definstances are not allowed in a rule base");
   void* main_module = EnvGetNextDefmodule(env, nullptr);
-  if (main_module && EnvGetNextDefmodule(env, main_module)) problems.push_back("defmodule is not allowed in a rule base");
+  if (main_module && EnvGetNextDefmodule(env, main_module))
+    problems.push_back("defmodule is not allowed in a rule base");
   for (void* c = EnvGetNextDefclass(env, nullptr); c; c = EnvGetNextDefclass(env, c)) {
     const auto* cls = static_cast<DEFCLASS*>(c);
     if (!cls->system)
@@ -228,8 +231,8 @@ std::vector<std::string> check_constructs(void* env) {
     for (auto* slot = static_cast<struct deftemplate*>(t)->slotList; slot; slot = slot->next)
       check_expression(env, std::string("deftemplate ") + EnvGetDeftemplateName(env, t), slot->defaultList, problems);
   for (void* d = EnvGetNextDeffacts(env, nullptr); d; d = EnvGetNextDeffacts(env, d))
-    check_expression(env, std::string("deffacts ") + EnvGetDeffactsName(env, d), static_cast<struct deffacts*>(d)->assertList,
-                     problems);
+    check_expression(env, std::string("deffacts ") + EnvGetDeffactsName(env, d),
+                     static_cast<struct deffacts*>(d)->assertList, problems);
   for (void* g = EnvGetNextDefglobal(env, nullptr); g; g = EnvGetNextDefglobal(env, g))
     check_expression(env, std::string("defglobal ?*") + EnvGetDefglobalName(env, g) + "*",
                      static_cast<struct defglobal*>(g)->initial, problems);
@@ -240,7 +243,7 @@ std::vector<std::string> check_constructs(void* env) {
 Watch::Watch(void* env, double deadline_s, std::size_t memory_bytes)
     : env_(env),
       deadline_(std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                                                        std::chrono::duration<double>(deadline_s))),
+                                                       std::chrono::duration<double>(deadline_s))),
       deadline_s_(deadline_s),
       memory_soft_(static_cast<long>(memory_bytes)),
       memory_hard_(2 * static_cast<long>(memory_bytes)),

@@ -44,7 +44,8 @@ app::ScenarioInput epoch_at(double t_s) {
 }
 
 TEST_F(Sandbox, ADefglobalCannotOpenAFileDirectlyOrThroughFuncall) {
-  for (const std::string& call : std::vector<std::string>{"(open \"" + target_ + "\" fo \"w\")", "(funcall open \"" + target_ + "\" fo \"w\")"}) {
+  for (const std::string& call :
+       std::vector<std::string>{"(open \"" + target_ + "\" fo \"w\")", "(funcall open \"" + target_ + "\" fo \"w\")"}) {
     SetUp();
     append("(defglobal ?*a* = " + call + ")\n(defglobal ?*b* = (printout fo \"x\"))");
     const LoadResult r = ClipsPrefilter::load(dir_);
@@ -63,7 +64,8 @@ TEST_F(Sandbox, FuncallOpenAndReadlineCannotReadPasswd) {
 }
 
 TEST_F(Sandbox, LoadBatchBuildExitAndSystemNeitherCrashNorEndTheProcess) {
-  for (const std::string& f : std::vector<std::string>{"load", "batch*", "batch", "build", "eval", "exit", "system", "constructs-to-c"}) {
+  for (const std::string& f :
+       std::vector<std::string>{"load", "batch*", "batch", "build", "eval", "exit", "system", "constructs-to-c"}) {
     SetUp();
     append("(defglobal ?*x* = (funcall " + f + " \"" + target_ + "\"))\n(defglobal ?*y* = (" + f + " \"" + target_ +
            "\"))");
@@ -88,8 +90,9 @@ TEST_F(Sandbox, DirectRecursionIsRefusedWithItsCycleNamed) {
 }
 
 TEST_F(Sandbox, MutualRecursionIsRefusedWithItsCycleNamed) {
-  append("(deffunction ping (?n))\n(deffunction pong (?n) (ping\n ?n))\n"
-         "(deffunction ping (?n) ( pong (+ ?n 1)))\n(defrule deep (epoch) => (ping 0))");
+  append(
+      "(deffunction ping (?n))\n(deffunction pong (?n) (ping\n ?n))\n"
+      "(deffunction ping (?n) ( pong (+ ?n 1)))\n(defrule deep (epoch) => (ping 0))");
   const LoadResult r = ClipsPrefilter::load(dir_);
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.error_text().find("ping -> pong -> ping"), std::string::npos) << r.error_text();
@@ -130,7 +133,9 @@ TEST_F(Sandbox, AnEndlessLoopCostsOneEpoch) {
 }
 
 TEST_F(Sandbox, AnEndlessLoopInATestConditionCostsOneEpoch) {
-  append("(deffunction spin () (while TRUE (bind ?i 1)) TRUE)\n(defrule spins (epoch (t ?t&:(= ?t 13))) (test (spin)) =>)");
+  append(
+      "(deffunction spin () (while TRUE (bind ?i 1)) TRUE)\n(defrule spins (epoch (t ?t&:(= ?t 13))) (test (spin)) "
+      "=>)");
   const LoadResult r = ClipsPrefilter::load(dir_);
   ASSERT_TRUE(r.ok()) << r.error_text();
   expect_one_epoch_lost(*r.prefilter, "ran longer than");
@@ -146,8 +151,10 @@ TEST_F(Sandbox, ACreateDoublingLoopCostsOneEpoch) {
 TEST_F(Sandbox, OneHugeAllocationIsRefusedBeforeItIsMade) {
   std::string copies;
   for (int i = 0; i < 200; ++i) copies += " ?x";
-  append("(defrule burst (epoch (t ?t&:(= ?t 13))) => (bind ?x (create$ 1 2 3 4 5 6 7 8))\n"
-         " (while TRUE (bind ?x (create$" + copies + "))))");
+  append(
+      "(defrule burst (epoch (t ?t&:(= ?t 13))) => (bind ?x (create$ 1 2 3 4 5 6 7 8))\n"
+      " (while TRUE (bind ?x (create$" +
+      copies + "))))");
   const LoadResult r = ClipsPrefilter::load(dir_);
   ASSERT_TRUE(r.ok()) << r.error_text();
   expect_one_epoch_lost(*r.prefilter, "asked for more than 128 MiB");
@@ -182,8 +189,7 @@ TEST(SandboxedCheck, ACheckOutOfCpuTimeIsRefused) {
   app::RuleCheckSandbox limits;
   limits.cpu_s = 1;
   limits.in_child = [] {
-    for (volatile unsigned long i = 0;; i += 1) {
-    }
+    for (volatile unsigned long i = 0;; i += 1) {}
   };
   const app::RuleCheckReport r = app::check_rule_base_sandboxed(testing::rules_dir(), {}, limits);
   ASSERT_EQ(r.load_errors.size(), 1u);
