@@ -235,12 +235,14 @@ HttpResponse RestApi::livez(const HttpRequest&, const Principal*) { return json_
 HttpResponse RestApi::readyz(const HttpRequest&, const Principal*) {
   const bool db = storage_.ping();
   const std::string prefilter = sessions_.rules().active().prefilter->name();
-  // Public: the reason itself (rule names, versions) is for the log (rules_restore_failed) only.
+  // Public: the reason itself (rule names, versions) is for the log (rules_restore_failed,
+  // rules_reverted) only.
   const std::string rules = sessions_.rules().fallback_reason().empty()
                                 ? std::string("{\"status\":\"ok\"}")
                                 : std::string(
                                       "{\"status\":\"fallback\",\"reason\":\"the activated rule base failed "
-                                      "its check at start; the configured one runs (see the log)\"}");
+                                      "its check at start or at run time; the configured one runs (see the "
+                                      "log)\"}");
   const std::string body = std::string("{\"status\":\"") + (db ? "ready" : "not_ready") + "\",\"database\":\"" +
                            (db ? "ok" : "unreachable") +
                            "\",\"schema_version\":" + std::to_string(db ? storage_.schema_version() : 0) +

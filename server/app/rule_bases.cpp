@@ -189,6 +189,7 @@ std::unique_ptr<RuleBases> RuleBases::open(Storage& storage, const std::string& 
   record.files_json = encode_named_texts(files);
   record.tests_json = encode_named_texts(tests);
   rb->cache_[record.version] = configured;
+  rb->configured_ = ActiveRuleBase{record.version, configured, {}, names_of(files)};
 
   const std::vector<RuleActivationRecord> last = storage.rule_activations(1);
   // An uploaded rule base stays active across restarts, unless --rules names one.
@@ -392,10 +393,44 @@ RuleCandidateResult RuleBases::activate(const RuleBaseUpload& upload, const std:
 
 void RuleBases::count_firings(const std::string& version, const std::vector<engine::Reason>& reasons) {
   if (reasons.empty()) return;
-  std::lock_guard lock(mutex_);
-  auto& counts = firings_[version];
-  for (const auto& reason : reasons)
-    if (!reason.rule.empty()) ++counts[reason.rule];
+  std::uint64_t errors = 0;
+  {
+    std::lock_guard lock(mutex_);
+    auto& counts = firings_[version];
+    for (const auto& reason : reasons) {
+      if (!reason.rule.empty()) ++counts[reason.rule];
+      if (reason.code == "RULE_ERROR" && version == active_.version && active_.activation.source == "upload" &&
+          version != configured_.version)
+        errors = ++rule_errors_[version];
+    }
+  }
+  if (errors == kRuleErrorsToRevert) revert_to_configured(version, errors);  // once: the count only grows
+}
+
+void RuleBases::revert_to_configured(const std::string& version, std::uint64_t errors) {
+  std::lock_guard one_at_a_time(activate_mutex_);
+  if (active().version != version || !storage_) return;  // another activation came first
+  RuleActivationRecord activation;
+  activation.version = configured_.version;
+  activation.source = "config";
+  activation.activated_by = "rule-errors";
+  activation.activated_unix_s = unix_now_s();
+  WriteBatch b;
+  b.insert_rule_activations.push_back(activation);
+  const std::string e = storage_->write(std::move(b));
+  const auto last = storage_->rule_activations(1);
+  if (e.empty() && !last.empty()) activation = last[0];
+  const std::string why = "the activated rule base " + version + " stopped " + std::to_string(errors) +
+                          " epochs at run time (RULE_ERROR), so the configured one runs again";
+  {
+    std::lock_guard lock(mutex_);
+    active_ = configured_;
+    active_.activation = activation;
+    fallback_reason_ = why;
+  }
+  log_event("warn", "rules_reverted",
+            {LogField::str("version", version), LogField::str("configured", configured_.version),
+             LogField::num("rule_errors", static_cast<double>(errors)), LogField::str("storage_error", e)});
 }
 
 std::map<std::string, std::uint64_t> RuleBases::firings(const std::string& version) const {

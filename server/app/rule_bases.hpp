@@ -16,6 +16,12 @@
 // base stays active across restarts until another is uploaded or --rules names one, provided it
 // passes the sandboxed check again at start; if it does not, the configured one runs, the reason
 // is logged and kept (fallback_reason, reported by /readyz).
+//
+// An uploaded rule base whose rules keep being stopped at run time (the sandbox's deadline or
+// memory ceiling, or a CLIPS error: the epoch's RULE_ERROR) is taken out of service after
+// kRuleErrorsToRevert such epochs: the configured rule base is activated again (recorded, so a
+// restart keeps it), and the reason is logged and kept for /readyz. Each stopped epoch costs only
+// that epoch; this bounds what a broken or hostile rule base costs the service in all.
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -40,6 +46,9 @@ struct ActiveRuleBase {
   std::vector<std::string> files;   ///< its .clp file names in load order
 };
 
+/// Epochs an uploaded rule base may have stopped (RULE_ERROR) before the configured one replaces it.
+constexpr std::uint64_t kRuleErrorsToRevert = 50;
+
 class RuleBases {
  public:
   /// A fixed prefilter and nothing stored: version = its name.
@@ -61,7 +70,8 @@ class RuleBases {
   RuleCandidateResult check(const RuleBaseUpload& upload) const;
   /// Validates, checks and, if the check passed, stores and activates a candidate.
   RuleCandidateResult activate(const RuleBaseUpload& upload, const std::string& key_id);
-  /// Counts the rules named in an epoch's explanation, per version.
+  /// Counts the rules named in an epoch's explanation, per version; an epoch of the active uploaded
+  /// rule base with RULE_ERROR counts towards kRuleErrorsToRevert.
   void count_firings(const std::string& version, const std::vector<engine::Reason>& reasons);
   /// Firing counts of a version since start, by rule.
   std::map<std::string, std::uint64_t> firings(const std::string& version) const;
@@ -75,7 +85,12 @@ class RuleBases {
   std::string prefilter_name_;
   mutable std::mutex mutex_;   ///< guards active_, cache_, firings_
   std::mutex activate_mutex_;  ///< one activation at a time
+  /// Puts the configured rule base back in service (the uploaded one failed at run time).
+  void revert_to_configured(const std::string& version, std::uint64_t errors);
+
   ActiveRuleBase active_;
+  ActiveRuleBase configured_;                         ///< the rule base of --rules or the built-in one
+  std::map<std::string, std::uint64_t> rule_errors_;  ///< epochs with RULE_ERROR, per version
   std::string fallback_reason_;
   std::map<std::string, std::shared_ptr<const engine::Prefilter>> cache_;
   std::map<std::string, std::map<std::string, std::uint64_t>> firings_;

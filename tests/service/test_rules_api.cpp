@@ -415,6 +415,57 @@ TEST_F(RulesApiTest, SwapAtAnEpochBoundaryPersistsAndReplaysAfterARestart) {
 #endif
 }
 
+/// A rule that errs at run time from t = 1e6 s on (adds a string: CLIPS cannot tell from the text),
+/// with a test of the early epochs only, so that it passes the check.
+constexpr const char* kErringRule = R"clp(;;; From t = 1e6 s on this rule errs: a number plus a string.
+(deffunction candidate-as-is (?v) ?v)
+(defrule candidate-errs-late "late epochs: a type error"
+  (epoch (t ?t&:(>= ?t 1000000.0)))
+  =>
+  (bind ?x (+ 1 (candidate-as-is (str-cat ?t)))))
+)clp";
+
+constexpr const char* kErringTest = R"json({"rule_file": "candidate.clp",
+ "scenarios": [
+  {"name": "early epochs keep compass B", "epoch": {"t_s": 10, "dt_s": 1,
+     "compass": [{"sensor": 0, "azimuth_gon": 100}, {"sensor": 1, "azimuth_gon": 100}]},
+   "expect": {"compass": {"1": {"verdict": "accept"}}}}]})json";
+
+TEST_F(RulesApiTest, AnUploadWhoseRulesKeepFailingIsTakenOutOfService) {
+#ifdef WIKAF_HAVE_CLIPS
+  const std::string builtin_version = status()["active"]["version"];
+  json upload = builtin_upload();
+  upload["files"].push_back({{"name", "candidate.clp"}, {"text", kErringRule}});
+  upload["tests"].push_back({{"name", "candidate.json"}, {"text", kErringTest}});
+  auto r = api_.call("POST", "/v1/rules", kTestAdminKey, upload.dump());
+  ASSERT_EQ(r.status, 201) << r.body;
+  const std::string candidate_version = body_json(r)["version"];
+  const auto epochs = late_walk();
+  const std::size_t n = kRuleErrorsToRevert + 20;
+  ASSERT_GT(epochs.size(), n + 10);
+  const std::string id = api_.open_session(device_key_);
+  r = api_.call("POST", "/v1/sessions/" + id + "/epochs?explain=true", device_key_, json_array(epochs, 0, n));
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json estimates = body_json(r)["estimates"];
+  ASSERT_EQ(estimates.size(), n);
+  std::size_t stopped = 0;
+  for (const auto& e : estimates) stopped += has_reason(e, "RULE_ERROR");
+  EXPECT_EQ(stopped, n) << "each stopped epoch is answered, with RULE_ERROR";
+  // Sessions switch at their next request's epochs: the configured rules judge those.
+  r = api_.call("POST", "/v1/sessions/" + id + "/epochs?explain=true", device_key_, json_array(epochs, n, n + 10));
+  ASSERT_EQ(r.status, 200) << r.body;
+  for (const auto& e : body_json(r)["estimates"]) EXPECT_FALSE(has_reason(e, "RULE_ERROR")) << e.dump();
+  json s = status();
+  EXPECT_EQ(s["active"]["version"], builtin_version);
+  EXPECT_EQ(s["active"]["activation"]["source"], "config");
+  EXPECT_EQ(s["active"]["activation"]["activated_by"], "rule-errors");
+  EXPECT_EQ(body_json(api_.call("GET", "/readyz"))["rules"]["status"], "fallback");
+  restart();  // recorded: the failing upload is not restored
+  EXPECT_EQ(status()["active"]["version"], builtin_version);
+  EXPECT_NE(builtin_version, candidate_version);
+#endif
+}
+
 TEST(RulesApiPassThrough, UploadsAreRefusedWhenTheServiceRunsWithoutTheKnowledgeBase) {
   TempDir dir;
   std::string error;
