@@ -8,11 +8,9 @@ services:
       dockerfile: docker/Dockerfile
     ports:
       - "8080:8080"
-      - "8081:8081"
     environment:
       WIKAF_DB: /var/lib/wikaf/wikaf.db
       WIKAF_LISTEN: 0.0.0.0:8080
-      WIKAF_WS_PORT: "8081"
       WIKAF_ADMIN_KEY: ${WIKAF_ADMIN_KEY:-}
     volumes:
       - wikaf-data:/var/lib/wikaf

@@ -45,7 +45,7 @@ echo "fingerprints $("$dump" "$here/rules" | sum)"
 db="$tmp/wikaf.db"
 "$wikaf" keys create --create --role admin --user checksums --db "$db" > "$tmp/admin.txt" 2>&1
 key=$("$wikaf" keys create --role device --user walker --db "$db" | grep -o 'wk_[A-Za-z0-9_]*' | head -1)
-"$wikaf" serve --listen 127.0.0.1:0 --ws-port 0 --db "$db" --rate-per-s 100000 --rate-burst 100000 > "$tmp/serve.out" 2> "$tmp/serve.err" &
+"$wikaf" serve --listen 127.0.0.1:0 --db "$db" --rate-per-s 100000 --rate-burst 100000 > "$tmp/serve.out" 2> "$tmp/serve.err" &
 server_pid=$!
 for _ in $(seq 100); do grep -q 'websocket on' "$tmp/serve.out" 2>/dev/null && break; sleep 0.1; done
 url=$(grep -o 'http://[0-9.:]*' "$tmp/serve.out" | head -1)

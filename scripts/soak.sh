@@ -29,7 +29,7 @@ if [ "${WIKAF_SOAK_NO_BUILD:-0}" != 1 ]; then  # WIKAF_SOAK_NO_BUILD=1: use the 
 fi
 
 key="wk_soak_admin_$(od -An -N16 -tx1 /dev/urandom | tr -d ' \n')"
-WIKAF_ADMIN_KEY="$key" "$bdir/server/wikaf" serve --listen 127.0.0.1:0 --ws-port 0 --db "$work/soak.db" \
+WIKAF_ADMIN_KEY="$key" "$bdir/server/wikaf" serve --listen 127.0.0.1:0 --db "$work/soak.db" \
   --prefilter pass-through --synchronous "${WIKAF_SOAK_SYNCHRONOUS:-normal}" --log-level warn \
   --rate-per-s 1000000 --rate-burst 1000000 --idle-timeout-s 3600 >"$work/server.out" 2>"$work/server.log" &
 server=$!

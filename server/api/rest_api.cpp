@@ -146,7 +146,7 @@ const std::vector<RestApi::Route>& RestApi::routes() {
   static const std::vector<Route> all = {
       {"GET", "/livez", Access::public_, &RestApi::livez},
       {"GET", "/readyz", Access::public_, &RestApi::readyz},
-      {"GET", "/metrics", Access::public_, &RestApi::metrics},
+      {"GET", "/metrics", Access::operator_, &RestApi::metrics},
       {"POST", "/v1/sessions", Access::writer, &RestApi::open_session},
       {"GET", "/v1/sessions", Access::operator_, &RestApi::list_sessions},
       {"GET", "/v1/sessions/{id}", Access::reader, &RestApi::get_session},

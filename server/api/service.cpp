@@ -1,6 +1,9 @@
 #include "server/api/service.hpp"
 
 #include <algorithm>
+#include <cstdint>
+#include <tuple>
+#include <vector>
 
 #include "server/api/dashboard.hpp"
 #include "server/transport/http_server.hpp"
@@ -25,6 +28,8 @@ struct Service::Impl {
   std::unique_ptr<RestApi> api;
   std::unique_ptr<HttpServer> http;
   std::unique_ptr<WsServer> ws;
+  std::unique_ptr<HttpServer> metrics_http;  ///< --metrics-listen: /metrics without a key
+  int alias_port = -1;                       ///< --ws-port (deprecated alias listener)
   std::string bootstrap_key;
   int resumed = 0;
   std::int64_t resumed_epochs = 0;
@@ -35,13 +40,90 @@ struct Service::Impl {
     stopped = true;
     if (ws) ws->stop();
     if (http) http->stop();
-    ws.reset();
+    if (metrics_http) metrics_http->stop();
     http.reset();
+    metrics_http.reset();
     sessions.reset();
+    ws.reset();  // after the sessions, which publish through it (to no subscriber once stopped)
     rules.reset();
     storage.reset();
   }
 };
+
+namespace {
+
+HttpServerOptions transport_options(const ServiceConfig& config) {
+  HttpServerOptions ho;
+  ho.host = config.listen_host;
+  ho.port = config.listen_port;
+  ho.threads = config.http_threads;
+  ho.keep_alive_max_count = config.keep_alive_max_count;
+  ho.listen_backlog = config.listen_backlog;
+  ho.keep_alive_timeout_s = config.keep_alive_timeout_s;
+  ho.write_timeout_s = config.write_timeout_s;
+  ho.head_timeout_s = config.head_timeout_s;
+  ho.body_min_rate_bytes_per_s = config.body_min_rate_bytes_per_s;
+  ho.max_body_bytes = config.max_body_bytes;
+  ho.max_ws_message_bytes = config.max_body_bytes;
+  ho.max_ws_queue_bytes = config.ws_queue_max_bytes;
+  ho.ws_auth_timeout_s = config.ws_auth_timeout_s;
+  ho.max_connections = config.max_connections;
+  ho.max_connections_per_address = config.max_connections_per_address;
+  ho.proxy_protocol_from = config.proxy_protocol_from;
+  ho.tls_cert_file = config.tls_cert;
+  ho.tls_key_file = config.tls_key;
+  ho.log = [](const std::string& event, const std::string& detail) {
+    log_event("warn", event, {LogField::str("detail", detail)});
+  };
+  return ho;
+}
+
+/// The transport's counters and gauges in /metrics.
+void wire_transport_metrics(Metrics& metrics, HttpServer& http) {
+  using Field = std::uint64_t TransportStats::*;
+  const auto read = [&http](Field f) { return [&http, f] { return static_cast<double>(http.stats().*f); }; };
+  const std::vector<std::tuple<const char*, const char*, Field>> items = {
+      {"wikaf_connections_open", "Connections open (HTTP and WebSocket).", &TransportStats::connections_open},
+      {"wikaf_ws_connections", "WebSocket connections open.", &TransportStats::websockets_open},
+      {"wikaf_connections_refused_max_total", "Connections closed at once: max_connections reached.",
+       &TransportStats::refused_max_connections},
+      {"wikaf_connections_refused_per_address_total",
+       "Connections closed at once: max_connections_per_address reached.", &TransportStats::refused_per_address},
+      {"wikaf_head_timeouts_total", "Connections closed: no complete request head (or TLS handshake) in time.",
+       &TransportStats::head_timeouts},
+      {"wikaf_body_timeouts_total", "Connections closed: a body slower than body_min_rate_bytes_per_s.",
+       &TransportStats::body_timeouts},
+      {"wikaf_keep_alive_timeouts_total", "Idle keep-alive connections closed.", &TransportStats::keep_alive_timeouts},
+      {"wikaf_accept_paused_fd_limit_total", "Accepting paused at the open-file limit.",
+       &TransportStats::accept_paused_fd_limit},
+      {"wikaf_tls_handshake_failures_total", "TLS handshakes failed.", &TransportStats::tls_handshake_failures},
+      {"wikaf_proxy_header_refused_total", "Connections from a configured proxy without a valid PROXY v2 header.",
+       &TransportStats::proxy_header_refused},
+      {"wikaf_ws_auth_timeouts_total", "WebSockets closed unauthenticated after ws_auth_timeout_s.",
+       &TransportStats::ws_auth_timeouts},
+      {"wikaf_ws_too_slow_total", "WebSockets closed: outgoing queue over ws_queue_max_bytes.",
+       &TransportStats::ws_too_slow},
+  };
+  for (const auto& [name, help, field] : items) metrics.set_gauge(name, help, read(field));
+}
+
+}  // namespace
+
+bool Service::start_metrics_listener(Impl& impl, const ServiceConfig& config, std::string& error) {
+  HttpServerOptions mo;
+  mo.host = config.metrics_host;
+  mo.port = config.metrics_port;
+  mo.threads = 1;
+  mo.io_threads = 1;
+  impl.metrics_http = std::make_unique<HttpServer>(mo);
+  Metrics* metrics = &impl.metrics;
+  impl.metrics_http->route("GET", "/metrics", [metrics](const HttpRequest&) {
+    return HttpResponse{200, "text/plain; version=0.0.4", metrics->render(), {}};
+  });
+  if (impl.metrics_http->bind(error) < 0) return false;
+  impl.metrics_http->start();
+  return true;
+}
 
 Service::Service(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Service::~Service() { stop(); }
@@ -78,44 +160,30 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   impl->policy = std::make_unique<AccessPolicy>(*impl->storage, impl->metrics, config.rate_per_s, config.rate_burst);
   impl->api = std::make_unique<RestApi>(*impl->storage, *impl->sessions, impl->metrics, *impl->policy,
                                         RestApiOptions{config.max_batch_epochs, true});
-  HttpServerOptions ho;
-  ho.host = config.listen_host;
-  ho.port = config.listen_port;
-  ho.threads = config.http_threads;
-  ho.keep_alive_max_count = config.keep_alive_max_count;
-  ho.listen_backlog = config.listen_backlog;
-  ho.keep_alive_timeout_s = config.keep_alive_timeout_s;
-  ho.read_timeout_s = config.read_timeout_s;
-  ho.write_timeout_s = config.write_timeout_s;
-  ho.request_deadline_s = config.request_deadline_s;
-  ho.max_body_bytes = config.max_body_bytes;
-  impl->http = std::make_unique<HttpServer>(ho);
+  impl->http = std::make_unique<HttpServer>(transport_options(config));
   impl->api->install(*impl->http);
+  impl->ws = std::make_unique<WsServer>(*impl->storage, *impl->sessions, impl->metrics, *impl->policy);
+  impl->ws->install(*impl->http);
   if (impl->http->bind(error) < 0) return nullptr;
-  if (config.ws_enabled) {
-    WsServerOptions wo;
-    wo.host = config.listen_host;
-    wo.port = config.ws_port;
-    wo.threads = 2;
-    wo.worker_threads = config.ws_workers;
-    wo.max_message_bytes = config.max_body_bytes;
-    impl->ws = std::make_unique<WsServer>(wo, *impl->storage, *impl->sessions, impl->metrics, *impl->policy);
-    if (impl->ws->bind(error) < 0) return nullptr;
-    WsServer* ws = impl->ws.get();
-    impl->sessions->set_listener([ws](const std::string& id, const std::string& user, const std::string& estimate) {
-      ws->publish(id, user, estimate);
-    });
-    impl->metrics.set_gauge("wikaf_ws_connections", "WebSocket connections open.",
-                            [ws] { return static_cast<double>(ws->connections()); });
-    impl->ws->start();
+  if (config.ws_enabled) {  // the deprecated second port: the same routes and upgrades
+    impl->alias_port = impl->http->bind_also(config.listen_host, config.ws_port, error);
+    if (impl->alias_port < 0) return nullptr;
   }
-  mount_dashboard(*impl->http, config.dashboard_dir, impl->ws ? impl->ws->port() : -1);
+  WsServer* ws = impl->ws.get();
+  impl->sessions->set_listener([ws](const std::string& id, const std::string& user, const std::string& estimate) {
+    ws->publish(id, user, estimate);
+  });
+  wire_transport_metrics(impl->metrics, *impl->http);
+  if (config.metrics_port >= 0 && !start_metrics_listener(*impl, config, error)) return nullptr;
+  mount_dashboard(*impl->http, config.dashboard_dir, impl->alias_port > 0 ? impl->alias_port : impl->http->port());
   impl->http->start();
   return std::unique_ptr<Service>(new Service(std::move(impl)));
 }
 
 int Service::http_port() const { return impl_->http ? impl_->http->port() : -1; }
-int Service::ws_port() const { return impl_->ws ? impl_->ws->port() : -1; }
+int Service::ws_port() const { return impl_->alias_port > 0 ? impl_->alias_port : http_port(); }
+int Service::metrics_port() const { return impl_->metrics_http ? impl_->metrics_http->port() : -1; }
+bool Service::tls() const { return impl_->http && impl_->http->tls(); }
 const std::string& Service::bootstrap_key() const { return impl_->bootstrap_key; }
 std::vector<std::pair<std::string, std::string>> Service::http_routes() const {
   return impl_->http ? impl_->http->routes() : std::vector<std::pair<std::string, std::string>>{};

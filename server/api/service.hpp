@@ -1,6 +1,7 @@
 #pragma once
 // `wikaf serve` assembled: storage (migrated), bootstrap admin key, prefilter, sessions resumed
-// from storage, the REST API on cpp-httplib and the WebSocket front end. main() and the tests
+// from storage, the REST API and the WebSocket front end on one transport (and its --ws-port alias),
+// /metrics on its own listener when --metrics-listen is set. main() and the tests
 // start it the same way.
 #include <memory>
 #include <string>
@@ -20,7 +21,10 @@ class Service {
   Service& operator=(const Service&) = delete;
 
   int http_port() const;
-  int ws_port() const;  ///< -1 when WebSocket is off
+  /// The WebSocket's port: the --ws-port alias listener's when there is one, else http_port().
+  int ws_port() const;
+  int metrics_port() const;  ///< the --metrics-listen port, -1 when off
+  bool tls() const;          ///< the listeners speak TLS only
   /// The bootstrap admin key when this start generated one ("" otherwise): print it once.
   const std::string& bootstrap_key() const;
   int resumed_sessions() const;
@@ -33,6 +37,7 @@ class Service {
  private:
   struct Impl;
   explicit Service(std::unique_ptr<Impl> impl);
+  static bool start_metrics_listener(Impl& impl, const ServiceConfig& config, std::string& error);
   std::unique_ptr<Impl> impl_;
 };
 

@@ -22,7 +22,7 @@
 #include "server/codec/json_codec.hpp"
 #include "tools/eval/log_eval.hpp"
 #include "server/app/prefilters.hpp"
-#include "server/api/ws_server.hpp"
+#include "server/transport/ws_client.hpp"
 
 namespace wikaf::app {
 
@@ -265,7 +265,8 @@ int cmd_replay(int argc, char** argv) {
   app.add_option("LOG", logs, "recorded GetSensorData logs")->required()->default_str("");
   app.add_option("--url", url, "the REST address");
   app.add_option("--transport", transport, "http: POST batches of --batch epochs; ws: one epoch per WebSocket message");
-  app.add_option("--ws-url", ws_url, "the WebSocket address")->default_str("ws://HOST:8081/v1/ws, HOST from --url");
+  app.add_option("--ws-url", ws_url, "the WebSocket address")
+      ->default_str("ws://HOST:PORT/v1/ws, HOST and PORT from --url");
   app.add_option("--batch", batch, "epochs per HTTP batch")
       ->transform(kDecimalInteger)
       ->default_str("100; 1 with --realtime");
@@ -287,7 +288,8 @@ int cmd_replay(int argc, char** argv) {
     return 2;
   }
   o.use_ws = transport == "ws";
-  if (!parse_url(ws_url.empty() ? "ws://" + o.rest.host + ":8081/v1/ws" : ws_url, "ws", o.ws)) {
+  if (!parse_url(ws_url.empty() ? "ws://" + o.rest.host + ":" + std::to_string(o.rest.port) + "/v1/ws" : ws_url, "ws",
+                 o.ws)) {
     std::fprintf(stderr, "wikaf replay: --ws-url must be ws://HOST:PORT/PATH\n");
     return 2;
   }

@@ -31,20 +31,28 @@ namespace {
 /// What each setting of setting_names() means on the command line (admin_key never is one).
 const std::map<std::string, const char*>& setting_help() {
   static const std::map<std::string, const char*> help = {
-      {"listen", "HOST:PORT of the REST API"},
-      {"ws_port", "WebSocket port on the same host, or off"},
+      {"listen", "HOST:PORT of the REST API and the WebSocket endpoints"},
+      {"ws_port", "deprecated (one release): a second port on the same host with the same routes, or off"},
       {"db", "the SQLite database"},
       {"prefilter", "prefilter: clips or pass-through (default: clips when built in)"},
       {"rules", "knowledge base directory for clips (default: the built-in rules)"},
       {"synchronous", "SQLite synchronous: full or normal"},
-      {"http_threads", "HTTP worker threads"},
-      {"ws_workers", "threads that handle WebSocket messages"},
+      {"http_threads", "handler threads for requests and WebSocket messages"},
       {"keep_alive_max", "requests per keep-alive connection"},
       {"listen_backlog", "pending TCP connections"},
-      {"keep_alive_timeout_s", "keep-alive timeout, s"},
-      {"read_timeout_s", "read timeout, s"},
-      {"write_timeout_s", "write timeout, s"},
-      {"request_deadline_s", "a complete request within this, s, else the connection is cut (0 = off)"},
+      {"keep_alive_timeout_s", "an idle keep-alive connection is closed after this, s"},
+      {"write_timeout_s", "an answer must be written within this, s"},
+      {"head_timeout_s", "a request head (and TLS handshake) within this, s, else the connection is closed"},
+      {"request_deadline_s", "deprecated alias of head_timeout_s, one release (default: head_timeout_s)"},
+      {"body_min_rate_bytes_per_s", "a body of n bytes within head_timeout_s + n / this, else closed"},
+      {"max_connections", "connections open at once; more are closed at once"},
+      {"max_connections_per_address", "connections open at once per client address"},
+      {"proxy_protocol_from", "ADDR[,ADDR...] whose connections begin with a PROXY v2 header, or none"},
+      {"tls_cert", "PEM certificate (chain): with tls_key the listeners speak TLS only (default: none, plain)"},
+      {"tls_key", "PEM private key of tls_cert (default: none)"},
+      {"metrics_listen", "[HOST:]PORT serving /metrics without a key (host 127.0.0.1), or off"},
+      {"ws_auth_timeout_s", "a WebSocket not authenticated within this, s, is closed"},
+      {"ws_queue_max_bytes", "unsent bytes per WebSocket; more: closed as too slow"},
       {"max_body_bytes", "largest request body, bytes"},
       {"max_batch_epochs", "most epochs in one batch"},
       {"idle_timeout_s", "open sessions with no epoch for this long are closed, s"},
@@ -127,9 +135,13 @@ int cmd_serve(int argc, char** argv) {
     std::fprintf(stderr, "wikaf serve: %s\n", error.c_str());
     return 1;
   }
-  std::printf("wikaf serve: listening on http://%s:%d\n", config.listen_host.c_str(), service->http_port());
-  if (service->ws_port() >= 0)
-    std::printf("wikaf serve: websocket on ws://%s:%d/v1/ws\n", config.listen_host.c_str(), service->ws_port());
+  const bool tls = service->tls();
+  std::printf("wikaf serve: listening on %s://%s:%d\n", tls ? "https" : "http", config.listen_host.c_str(),
+              service->http_port());
+  std::printf("wikaf serve: websocket on %s://%s:%d/v1/ws\n", tls ? "wss" : "ws", config.listen_host.c_str(),
+              service->ws_port());
+  if (service->metrics_port() >= 0)
+    std::printf("wikaf serve: metrics on http://%s:%d/metrics\n", config.metrics_host.c_str(), service->metrics_port());
   if (!service->bootstrap_key().empty())
     std::printf("wikaf serve: bootstrap admin key (shown once, keep it): %s\n", service->bootstrap_key().c_str());
   std::fflush(stdout);

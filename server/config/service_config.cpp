@@ -1,5 +1,9 @@
 #include "server/config/service_config.hpp"
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+
+#include <algorithm>
 #include <cctype>
 #include <cstdlib>
 #include <cstring>
@@ -20,6 +24,37 @@ bool to_double(const std::string& v, double lo, double hi, double& out) {
 }
 
 }  // namespace
+
+bool parse_address_list(const std::string& text, std::vector<std::string>& out, std::string& error) {
+  std::vector<std::string> list;
+  if (text != "none" && text != "off") {
+    std::size_t start = 0;
+    while (start <= text.size()) {
+      const std::size_t end = std::min(text.find(',', start), text.size());
+      std::string a = text.substr(start, end - start);
+      a.erase(0, a.find_first_not_of(' '));
+      a.erase(a.find_last_not_of(' ') + 1);
+      unsigned char buf[sizeof(in6_addr)];
+      if (::inet_pton(AF_INET, a.c_str(), buf) != 1 && ::inet_pton(AF_INET6, a.c_str(), buf) != 1) {
+        if (!a.empty() || text.empty()) {
+          error = "'" + a + "' is not an IPv4 or IPv6 address";
+          return false;
+        }
+      } else {
+        list.push_back(a);
+      }
+      start = end + 1;
+    }
+  }
+  out = std::move(list);
+  return true;
+}
+
+std::string address_list_text(const std::vector<std::string>& list) {
+  std::string text;
+  for (const auto& a : list) text += (text.empty() ? "" : ",") + a;
+  return text.empty() ? "none" : text;
+}
 
 bool parse_listen(const std::string& text, std::string& host, int& port, std::string& error) {
   const auto colon = text.rfind(':');
@@ -43,13 +78,21 @@ const std::vector<std::string>& setting_names() {
                                                  "rules",
                                                  "synchronous",
                                                  "http_threads",
-                                                 "ws_workers",
                                                  "keep_alive_max",
                                                  "listen_backlog",
                                                  "keep_alive_timeout_s",
-                                                 "read_timeout_s",
                                                  "write_timeout_s",
+                                                 "head_timeout_s",
                                                  "request_deadline_s",
+                                                 "body_min_rate_bytes_per_s",
+                                                 "max_connections",
+                                                 "max_connections_per_address",
+                                                 "proxy_protocol_from",
+                                                 "tls_cert",
+                                                 "tls_key",
+                                                 "metrics_listen",
+                                                 "ws_auth_timeout_s",
+                                                 "ws_queue_max_bytes",
                                                  "max_body_bytes",
                                                  "max_batch_epochs",
                                                  "idle_timeout_s",
@@ -86,17 +129,34 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
   }
   if (name == "http_threads")
     return to_int(value, 1, 1024, n) ? (c.http_threads = int(n), true) : bad("must be 1..1024");
-  if (name == "ws_workers") return to_int(value, 1, 1024, n) ? (c.ws_workers = int(n), true) : bad("must be 1..1024");
   if (name == "keep_alive_max")
     return to_int(value, 1, 100000, n) ? (c.keep_alive_max_count = int(n), true) : bad("must be 1..100000");
   if (name == "listen_backlog")
     return to_int(value, 1, 65535, n) ? (c.listen_backlog = int(n), true) : bad("must be 1..65535");
   if (name == "keep_alive_timeout_s")
     return to_double(value, 0.001, 3600, d) ? (c.keep_alive_timeout_s = d, true) : bad("must be 0.001..3600");
-  if (name == "read_timeout_s")
-    return to_double(value, 0.001, 3600, d) ? (c.read_timeout_s = d, true) : bad("must be 0.001..3600");
-  if (name == "request_deadline_s")
-    return to_double(value, 0, 86400, d) ? (c.request_deadline_s = d, true) : bad("must be 0..86400 (0 = off)");
+  if (name == "head_timeout_s" || name == "request_deadline_s")  // the latter: deprecated alias, one release
+    return to_double(value, 0.001, 3600, d) ? (c.head_timeout_s = d, true) : bad("must be 0.001..3600");
+  if (name == "body_min_rate_bytes_per_s")
+    return to_double(value, 1, 1e12, d) ? (c.body_min_rate_bytes_per_s = d, true) : bad("must be >= 1");
+  if (name == "max_connections")
+    return to_int(value, 1, 10000000, n) ? (c.max_connections = std::size_t(n), true) : bad("must be 1..1e7");
+  if (name == "max_connections_per_address")
+    return to_int(value, 1, 10000000, n) ? (c.max_connections_per_address = std::size_t(n), true)
+                                         : bad("must be 1..1e7");
+  if (name == "proxy_protocol_from") return parse_address_list(value, c.proxy_protocol_from, error);
+  if (name == "tls_cert") return c.tls_cert = value, true;
+  if (name == "tls_key") return c.tls_key = value, true;
+  if (name == "metrics_listen") {
+    if (value == "off" || value == "none" || value.empty()) return c.metrics_port = -1, true;
+    c.metrics_host = "127.0.0.1";
+    return parse_listen(value, c.metrics_host, c.metrics_port, error);
+  }
+  if (name == "ws_auth_timeout_s")
+    return to_double(value, 0.001, 3600, d) ? (c.ws_auth_timeout_s = d, true) : bad("must be 0.001..3600");
+  if (name == "ws_queue_max_bytes")
+    return to_int(value, 1024, 1LL << 32, n) ? (c.ws_queue_max_bytes = std::size_t(n), true)
+                                             : bad("must be 1024..4 GiB");
   if (name == "write_timeout_s")
     return to_double(value, 0.001, 3600, d) ? (c.write_timeout_s = d, true) : bad("must be 0.001..3600");
   if (name == "max_body_bytes")

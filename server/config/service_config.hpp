@@ -11,20 +11,31 @@ namespace wikaf::app {
 struct ServiceConfig {
   std::string listen_host = "127.0.0.1";
   int listen_port = 8080;  ///< 0 = any free port (printed at start)
-  bool ws_enabled = true;
-  int ws_port = 8081;  ///< WebSocket port on listen_host; 0 = any free port
+  /// A second listener on listen_host (deprecated alias, one release) serving the same routes and
+  /// WebSocket upgrades as listen; off by default (WebSocket is on the listen port).
+  bool ws_enabled = false;
+  int ws_port = 0;  ///< the alias listener's port when ws_enabled; 0 = any free port
   std::string db_path = "wikaf.db";
   std::string prefilter;           ///< "" = default_prefilter_name()
   std::string rules_dir;           ///< "" = the built-in rules
   bool synchronous_full = true;    ///< SQLite synchronous=FULL (else NORMAL)
-  int http_threads = 8;            ///< worker threads (one per keep-alive connection)
-  int ws_workers = 32;             ///< threads that handle WebSocket messages (each waits for its commit)
+  int http_threads = 32;           ///< handler threads for requests and WebSocket messages (each waits for its commit)
   int keep_alive_max_count = 100;  ///< requests per keep-alive connection
   int listen_backlog = 128;        ///< pending TCP connections
-  double keep_alive_timeout_s = 5.0;
-  double read_timeout_s = 5.0;
-  double write_timeout_s = 5.0;
-  double request_deadline_s = 30.0;  ///< a complete request within this, else the connection is cut (0 = off)
+  double keep_alive_timeout_s = 5.0;  ///< an idle keep-alive connection waits this long for its next request
+  double write_timeout_s = 5.0;       ///< an answer must be written within this
+  /// A request head (and first the PROXY header and TLS handshake) within this, else the connection
+  /// is closed ("request_deadline_s" is its deprecated alias for one release).
+  double head_timeout_s = 10.0;
+  double body_min_rate_bytes_per_s = 1000.0;       ///< a body of n bytes within head_timeout_s + n / this
+  std::size_t max_connections = 20000;             ///< open at once in total; more are closed at once
+  std::size_t max_connections_per_address = 1000;  ///< open at once per client address
+  std::vector<std::string> proxy_protocol_from;    ///< addresses whose connections begin with PROXY v2
+  std::string tls_cert, tls_key;                   ///< PEM files; both set: TLS only (HTTPS and WSS)
+  std::string metrics_host = "127.0.0.1";          ///< metrics_listen's host
+  int metrics_port = -1;                           ///< /metrics without a key on metrics_host:port; -1 = off
+  double ws_auth_timeout_s = 5.0;                  ///< an unauthenticated WebSocket is closed after this
+  std::size_t ws_queue_max_bytes = 1u << 20;       ///< unsent bytes per WebSocket; more: closed 1008 "too slow"
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;
   double idle_timeout_s = 3600.0;  ///< open sessions with no epoch for this long are closed
@@ -44,6 +55,10 @@ bool apply_environment(ServiceConfig& config, std::string& error);
 bool apply_setting(ServiceConfig& config, const std::string& name, const std::string& value, std::string& error);
 /// Parses "host:port" (or ":port", "port").
 bool parse_listen(const std::string& text, std::string& host, int& port, std::string& error);
+/// Parses "ADDR[,ADDR...]" (IPv4 or IPv6 addresses; "none" = empty).
+bool parse_address_list(const std::string& text, std::vector<std::string>& out, std::string& error);
+/// The list as parse_address_list reads it ("none" when empty).
+std::string address_list_text(const std::vector<std::string>& list);
 /// The names apply_setting accepts.
 const std::vector<std::string>& setting_names();
 
@@ -52,7 +67,7 @@ bool apply_config_file(ServiceConfig& config, const std::string& text, std::stri
 /// The configuration as one JSON object, secrets masked.
 std::string encode_config_masked(const ServiceConfig& config);
 /// One setting's value as text, as a file or WIKAF_<NAME> would give it (secrets masked), e.g.
-/// "127.0.0.1:8080" for listen, "8081" for ws_port; "" for an empty or unknown setting.
+/// "127.0.0.1:8080" for listen, "off" for ws_port; "" for an empty or unknown setting.
 std::string setting_text(const ServiceConfig& config, const std::string& name);
 
 }  // namespace wikaf::app

@@ -55,8 +55,8 @@ std::string Metrics::render() const {
     << "# TYPE wikaf_ws_messages_total counter\nwikaf_ws_messages_total " << ws_messages_.load() << "\n";
   std::lock_guard lock(mutex_);
   for (const auto& [name, g] : gauges_)
-    o << "# HELP " << name << " " << g.help << "\n# TYPE " << name << " gauge\n"
-      << name << " " << number_text(g.read()) << "\n";
+    o << "# HELP " << name << " " << g.help << "\n# TYPE " << name
+      << (name.ends_with("_total") ? " counter\n" : " gauge\n") << name << " " << number_text(g.read()) << "\n";
   for (const auto& [name, h] : histograms_) {
     o << "# HELP " << name << " " << h.help << "\n# TYPE " << name << " histogram\n";
     write_histogram(o, name, "", h.read());

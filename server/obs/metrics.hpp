@@ -20,7 +20,8 @@ class Metrics {
   void add_epochs_replayed(std::uint64_t n) { epochs_replayed_ += n; }
   void add_rate_limited() { ++rate_limited_; }
   void add_ws_message() { ++ws_messages_; }
-  /// Gauges read at render time (sessions open, WebSocket connections, ...).
+  /// Gauges read at render time (sessions open, WebSocket connections, ...); a name ending in
+  /// _total is rendered as a counter (a count kept elsewhere, e.g. the transport's).
   void set_gauge(const std::string& name, const std::string& help, std::function<double()> read);
   /// A histogram kept elsewhere (the storage writer's), read at render time.
   void set_histogram(const std::string& name, const std::string& help, std::function<LatencyHistogram()> read);

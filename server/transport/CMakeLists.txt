@@ -1,8 +1,13 @@
-# wikaf_transport: the HTTP server and client (the only cpp-httplib user; Debian builds it as a
-# shared library with these feature macros).
+# wikaf_transport: the HTTP/WebSocket server on Boost.Beast/Asio with TLS through asio::ssl
+# (http_server.cpp, ws_client.cpp), the HTTP client on cpp-httplib (http_client.cpp; Debian builds
+# it as a shared library with these feature macros), the PROXY v2 parser and the static files.
 find_package(PkgConfig REQUIRED)
 find_package(Threads REQUIRED)
+find_package(Boost 1.74 REQUIRED COMPONENTS system)
+find_package(OpenSSL REQUIRED)
 pkg_check_modules(CPP_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-add_library(wikaf_transport STATIC http_server.cpp)
+add_library(wikaf_transport STATIC http_server.cpp http_types.cpp http_client.cpp ws_client.cpp proxy_protocol.cpp
+                                   static_files.cpp)
 target_include_directories(wikaf_transport PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(wikaf_transport PUBLIC Threads::Threads PRIVATE PkgConfig::CPP_HTTPLIB)
+target_link_libraries(wikaf_transport PUBLIC Threads::Threads
+                                      PRIVATE PkgConfig::CPP_HTTPLIB Boost::system OpenSSL::SSL OpenSSL::Crypto)

@@ -48,7 +48,7 @@ export class Service {
 
   async start(extraArgs = []) {
     const env = { ...process.env, WIKAF_ADMIN_KEY: this.adminKey };
-    this.proc = spawn(this.wikaf, ['serve', '--exit-with-parent', '--listen', '127.0.0.1:0', '--ws-port', '0', '--db', join(this.dir, 'wikaf.db'),
+    this.proc = spawn(this.wikaf, ['serve', '--exit-with-parent', '--listen', '127.0.0.1:0', '--db', join(this.dir, 'wikaf.db'),
       '--log-level', 'info', '--rate-per-s', '1000', '--rate-burst', '2000', '--synchronous', 'normal', ...extraArgs], { env, stdio: ['ignore', 'pipe', 'pipe'] });
     this.stderr = '';
     this.proc.stderr.on('data', (d) => { this.stderr += d; });

@@ -171,10 +171,10 @@ inline bool take_ws_frame(std::string& buf, int& opcode, std::string& payload) {
 }
 
 /// The WebSocket opening handshake on a raw socket (with an optional bearer key); true on 101.
-inline bool ws_handshake(RawSocket& s, const std::string& bearer = "") {
-  std::string req =
-      "GET /v1/ws HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-      "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n";
+inline bool ws_handshake_path(RawSocket& s, const std::string& path, const std::string& bearer = "") {
+  std::string req = "GET " + path +
+                    " HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                    "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n";
   if (!bearer.empty()) req += "Authorization: Bearer " + bearer + "\r\n";
   req += "\r\n";
   if (!s.send_all(req)) return false;
@@ -183,6 +183,9 @@ inline bool ws_handshake(RawSocket& s, const std::string& bearer = "") {
   if (got.rfind("HTTP/1.1 101", 0) != 0 || end == std::string::npos) return false;
   s.buffer().erase(0, end + 4);
   return true;
+}
+inline bool ws_handshake(RawSocket& s, const std::string& bearer = "") {
+  return ws_handshake_path(s, "/v1/ws", bearer);
 }
 
 /// The next server frame (pings are skipped), at most timeout_s; opcode 0 if none came.

@@ -22,7 +22,7 @@ class ServiceProcess {
   /// Starts `wikaf serve --listen 127.0.0.1:0 --db DB` plus extra_args; env_extra are added to the
   /// environment (every inherited WIKAF_* variable is dropped). Waits at most 20 s for the ports.
   ServiceProcess(const std::string& db, const std::string& log, const std::vector<std::string>& extra_args,
-                 const std::vector<std::string>& env_extra, bool with_ws = false) {
+                 const std::vector<std::string>& env_extra) {
     int out[2];
     if (pipe(out) != 0) return;
     posix_spawn_file_actions_t fa;
@@ -30,9 +30,9 @@ class ServiceProcess {
     posix_spawn_file_actions_adddup2(&fa, out[1], 1);
     posix_spawn_file_actions_addclose(&fa, out[0]);
     posix_spawn_file_actions_addopen(&fa, 2, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-    std::vector<std::string> args = {
-        WIKAF_BINARY,          "serve", "--listen", "127.0.0.1:0",       "--ws-port",
-        with_ws ? "0" : "off", "--db",  db,         "--exit-with-parent"};  // no server outlives a crashed test
+    // One port for HTTP and WebSocket: both start-up lines are read (ws_port() from the second).
+    std::vector<std::string> args = {WIKAF_BINARY, "serve", "--listen",          "127.0.0.1:0",
+                                     "--db",       db,      "--exit-with-parent"};  // no server outlives a crashed test
     args.insert(args.end(), extra_args.begin(), extra_args.end());
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
@@ -59,9 +59,9 @@ class ServiceProcess {
       const auto at = stdout_.find(http_tag);
       if (at == std::string::npos || stdout_.find('\n', at) == std::string::npos) continue;
       const auto ws = stdout_.find(ws_tag);
-      if (with_ws && (ws == std::string::npos || stdout_.find('\n', ws) == std::string::npos)) continue;
+      if (ws == std::string::npos || stdout_.find('\n', ws) == std::string::npos) continue;
       port_ = std::atoi(stdout_.c_str() + at + http_tag.size());
-      if (with_ws) ws_port_ = std::atoi(stdout_.c_str() + ws + ws_tag.size());
+      ws_port_ = std::atoi(stdout_.c_str() + ws + ws_tag.size());
       break;
     }
   }

@@ -105,8 +105,6 @@ inline ServiceConfig test_config(const TempDir& dir) {
   ServiceConfig c;
   c.listen_host = "127.0.0.1";
   c.listen_port = 0;
-  c.ws_enabled = true;
-  c.ws_port = 0;
   c.db_path = dir.file("wikaf.db");
   c.prefilter = "pass-through";
   c.synchronous_full = false;

@@ -26,7 +26,7 @@ class AccessControlTest : public ::testing::Test {
   void SetUp() override {
     server_ = std::make_unique<ServiceProcess>(
         dir_.file("ac.db"), log_, std::vector<std::string>{"--prefilter", "pass-through", "--log-level", "debug"},
-        std::vector<std::string>{std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey}, true);
+        std::vector<std::string>{std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey});
     ASSERT_GT(server_->port(), 0) << server_->output();
     api_.port = server_->port();
     alice_ = api_.make_key("device", "alice");

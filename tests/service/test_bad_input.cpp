@@ -42,8 +42,7 @@ class BadInputTest : public ::testing::Test {
     ServiceConfig c = test_config(dir_);
     c.rate_per_s = 10000;  // the suite sends many requests with one key; limits are tested elsewhere
     c.rate_burst = 10000;
-    c.request_deadline_s = 1.5;
-    c.read_timeout_s = 5.0;
+    c.head_timeout_s = 1.5;
     std::string error;
     service_ = Service::start(c, error);
     ASSERT_TRUE(service_) << error;

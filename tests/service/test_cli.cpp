@@ -68,7 +68,9 @@ TEST(Cli, EveryHelpShowsItsDefaults) {
   ASSERT_EQ(run_wikaf("serve --help", out), 0) << out;
   EXPECT_NE(out.find("--listen"), std::string::npos) << out;
   EXPECT_NE(out.find("127.0.0.1:8080"), std::string::npos) << out;
-  EXPECT_NE(out.find("8081"), std::string::npos) << out;
+  EXPECT_NE(out.find("--ws-port TEXT=off"), std::string::npos) << out;  // one port unless the alias is asked for
+  EXPECT_NE(out.find("--head-timeout-s TEXT=10.0"), std::string::npos) << out;
+  EXPECT_NE(out.find("--max-connections TEXT=20000"), std::string::npos) << out;
   EXPECT_EQ(out.find("--admin-key"), std::string::npos) << "secrets never on the command line";
   ASSERT_EQ(run_wikaf("eval --help", out), 0) << out;
   EXPECT_NE(out.find("--seeds INT=20"), std::string::npos) << out;

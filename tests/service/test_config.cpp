@@ -17,14 +17,14 @@ TEST(ServiceConfig, FileThenEnvironmentThenSettings) {
   EXPECT_EQ(c.db_path, "wikaf.db");
   std::string error;
   ASSERT_TRUE(apply_config_file(c, R"({"listen": "0.0.0.0:9000", "ws_port": "off", "db": "/tmp/x.db",
-                                      "http_threads": 3, "read_timeout_s": 2.5, "admin_key": "wk_secret_secret_secret"})",
+                                      "http_threads": 3, "request_deadline_s": 2.5, "admin_key": "wk_secret_secret_secret"})",
                                 error))
       << error;
   EXPECT_EQ(c.listen_host, "0.0.0.0");
   EXPECT_EQ(c.listen_port, 9000);
   EXPECT_FALSE(c.ws_enabled);
   EXPECT_EQ(c.http_threads, 3);
-  EXPECT_DOUBLE_EQ(c.read_timeout_s, 2.5);
+  EXPECT_DOUBLE_EQ(c.head_timeout_s, 2.5);  // request_deadline_s: the deprecated alias
   ::setenv("WIKAF_DB", "/tmp/env.db", 1);
   ::setenv("WIKAF_LISTEN", ":0", 1);
   ASSERT_TRUE(apply_environment(c, error)) << error;

@@ -9,7 +9,7 @@
 #include <map>
 #include <thread>
 
-#include "server/api/ws_server.hpp"
+#include "server/transport/ws_client.hpp"
 #include "service_process.hpp"
 #include "service_test_util.hpp"
 
@@ -18,11 +18,10 @@ namespace {
 
 /// A `wikaf serve` child (pass-through, info log) with the test admin key unless told otherwise.
 struct ServerProcess : ServiceProcess {
-  ServerProcess(const std::string& db, const std::string& log, bool with_admin_key = true, bool with_ws = false)
+  ServerProcess(const std::string& db, const std::string& log, bool with_admin_key = true)
       : ServiceProcess(db, log, {"--prefilter", "pass-through", "--log-level", "info"},
                        with_admin_key ? std::vector<std::string>{std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey}
-                                      : std::vector<std::string>{},
-                       with_ws) {}
+                                      : std::vector<std::string>{}) {}
   int kill_now(int sig) { return stop(sig); }
 };
 
@@ -108,7 +107,7 @@ TEST(EndToEnd, SigkillMidWalkLosesNoAcknowledgedEpoch) {
 
 TEST(EndToEnd, WalkOverWebSocketEqualsTheInProcessEngine) {
   TempDir dir;
-  ServerProcess server(dir.file("ws.db"), dir.file("server.log"), true, true);
+  ServerProcess server(dir.file("ws.db"), dir.file("server.log"), true);
   ASSERT_GT(server.port(), 0) << server.output();
   ASSERT_GT(server.ws_port(), 0) << server.output();
   Api api{server.port()};

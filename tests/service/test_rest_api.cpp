@@ -60,7 +60,8 @@ TEST_F(RestApiTest, HealthAndMetrics) {
   const std::string id = api_.open_session(alice);
   const auto epochs = walk_epochs_json();
   ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 0, 5)).status, 200);
-  r = api_.call("GET", "/metrics");
+  EXPECT_EQ(api_.call("GET", "/metrics").status, 401);  // not public on the service's port
+  r = api_.call("GET", "/metrics", kTestAdminKey);
   ASSERT_EQ(r.status, 200);
   EXPECT_NE(r.content_type.find("text/plain"), std::string::npos);
   EXPECT_NE(r.body.find("wikaf_epochs_processed_total 5\n"), std::string::npos) << r.body;
@@ -392,7 +393,7 @@ TEST_F(RestApiTest, RoleMatrix) {
   const std::vector<Row> rows = {
       {"GET", "/livez", 200, 200, 200, 200, 200},
       {"GET", "/readyz", 200, 200, 200, 200, 200},
-      {"GET", "/metrics", 200, 200, 200, 200, 200},
+      {"GET", "/metrics", 401, 403, 200, 200, 403},
       {"POST", "/v1/sessions", 401, 201, 403, 201, 201},
       {"GET", "/v1/sessions", 401, 403, 200, 200, 403},
       {"GET", "/v1/sessions/{id}", 401, 403, 200, 200, 200},

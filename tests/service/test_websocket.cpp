@@ -1,7 +1,11 @@
-// The WebSocket front end (Boost.Beast, own port): the same sessions and keys as the REST API.
+// The WebSocket protocol on the service's port (/v1/ws and /v1/sessions/{id}/ws): the same
+// sessions and keys as the REST API; the deprecated --ws-port alias; /metrics on its own listener;
+// TLS for the whole service.
 #include <gtest/gtest.h>
 
-#include "server/api/ws_server.hpp"
+#include <cstdlib>
+
+#include "server/transport/ws_client.hpp"
 #include "service_test_util.hpp"
 
 namespace wikaf::app {
@@ -161,6 +165,112 @@ TEST_F(WebSocketTest, ARevokedOperatorsFeedStopsAndANewKeyStartsAfresh) {
   EXPECT_EQ(exchange(device, "{\"type\":\"auth\",\"key\":\"" + reader + "\"}").value("role", ""), "operator");
   EXPECT_EQ(exchange(device, epochs[2]).value("code", ""), "not_attached")
       << "an operator key wrote to alice's session";
+}
+
+TEST_F(WebSocketTest, ADeviceStreamsTheSessionInItsUrl) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string bob = api_.make_key("device", "bob");
+  const std::string id = api_.open_session(alice);
+  const std::string path = "/v1/sessions/" + id + "/ws";
+  const auto epochs = walk_epochs_json();
+  const auto reference = reference_estimates(epochs);
+  EXPECT_EQ(service_->ws_port(), service_->http_port()) << "one port";
+  std::string error;
+  // The key in the header: attached at once.
+  WsClient device;
+  ASSERT_TRUE(device.connect("127.0.0.1", service_->http_port(), path, alice, error)) << error;
+  EXPECT_EQ(receive(device).value("type", ""), "ready");
+  const json attached = receive(device);
+  EXPECT_EQ(attached.value("type", ""), "attached");
+  EXPECT_EQ(attached.value("session_id", ""), id);
+  for (std::size_t i = 0; i < 3; ++i) EXPECT_EQ(exchange(device, epochs[i])["estimate"], json::parse(reference[i]));
+  EXPECT_EQ(exchange(device, "{\"type\":\"attach\",\"session_id\":\"" + id + "\"}").value("status", 0), 400);
+  EXPECT_EQ(exchange(device, "{\"type\":\"subscribe\"}").value("status", 0), 400);
+  // Refused on the upgrade: another user's session, an unknown one, a closed one, a wrong key.
+  WsClient other;
+  EXPECT_FALSE(other.connect("127.0.0.1", service_->http_port(), path, bob, error));
+  EXPECT_EQ(other.status(), 403);
+  WsClient unknown;
+  EXPECT_FALSE(unknown.connect("127.0.0.1", service_->http_port(), "/v1/sessions/s_none/ws", alice, error));
+  EXPECT_EQ(unknown.status(), 404);
+  WsClient wrong;
+  EXPECT_FALSE(wrong.connect("127.0.0.1", service_->http_port(), path, "wk_wrong", error));
+  EXPECT_EQ(wrong.status(), 401);
+  // The key in a first message: the same attachment; a key that may not use it, an error message.
+  WsClient later;
+  ASSERT_TRUE(later.connect("127.0.0.1", service_->http_port(), path, "", error)) << error;
+  EXPECT_EQ(exchange(later, epochs[3]).value("code", ""), "unauthenticated");
+  EXPECT_EQ(exchange(later, "{\"type\":\"auth\",\"key\":\"" + bob + "\"}").value("code", ""), "not_owner");
+  EXPECT_EQ(exchange(later, epochs[3]).value("code", ""), "not_attached");
+  EXPECT_EQ(exchange(later, "{\"type\":\"auth\",\"key\":\"" + alice + "\"}").value("type", ""), "ready");
+  EXPECT_EQ(receive(later).value("type", ""), "attached");
+  EXPECT_EQ(exchange(later, epochs[3])["estimate"], json::parse(reference[3]));
+  // auth again starts afresh: bob's key, then, detaches (alice's attachment does not carry over).
+  EXPECT_EQ(exchange(later, "{\"type\":\"auth\",\"key\":\"" + bob + "\"}").value("code", ""), "not_owner");
+  EXPECT_EQ(exchange(later, epochs[4]).value("code", ""), "not_attached");
+  ASSERT_EQ(api_.call("DELETE", "/v1/sessions/" + id, alice).status, 200);
+  WsClient closed;
+  EXPECT_FALSE(closed.connect("127.0.0.1", service_->http_port(), path, alice, error));
+  EXPECT_EQ(closed.status(), 409);
+}
+
+TEST_F(WebSocketTest, TheWsPortAliasAndTheMetricsListener) {
+  ServiceConfig c = test_config(dir_);
+  c.ws_enabled = true;  // --ws-port 0: a second port with the same routes
+  c.ws_port = 0;
+  c.metrics_port = 0;  // --metrics-listen 127.0.0.1:0
+  service_.reset();
+  std::string error;
+  service_ = Service::start(c, error);
+  ASSERT_TRUE(service_) << error;
+  api_.port = service_->http_port();
+  ASSERT_NE(service_->ws_port(), service_->http_port());
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  WsClient device;
+  ASSERT_TRUE(device.connect("127.0.0.1", service_->ws_port(), "/v1/sessions/" + id + "/ws", alice, error)) << error;
+  EXPECT_EQ(receive(device).value("type", ""), "ready");
+  EXPECT_EQ(http_call("127.0.0.1", service_->ws_port(), "GET", "/livez").status, 200) << "HTTP on the alias too";
+  // /metrics: a key on the service's ports, none on the metrics listener (which serves nothing else).
+  EXPECT_EQ(http_call("127.0.0.1", service_->http_port(), "GET", "/metrics").status, 401);
+  ASSERT_GT(service_->metrics_port(), 0);
+  const HttpClientResponse m = http_call("127.0.0.1", service_->metrics_port(), "GET", "/metrics");
+  EXPECT_EQ(m.status, 200);
+  EXPECT_NE(m.body.find("wikaf_ws_connections 1\n"), std::string::npos) << m.body;
+  EXPECT_NE(m.body.find("# TYPE wikaf_head_timeouts_total counter\n"), std::string::npos);
+  EXPECT_NE(m.body.find("wikaf_connections_refused_per_address_total 0\n"), std::string::npos);
+  EXPECT_EQ(http_call("127.0.0.1", service_->metrics_port(), "GET", "/livez").status, 404);
+}
+
+TEST_F(WebSocketTest, TlsForHttpsAndWss) {
+  const std::string cert = dir_.file("cert.pem"), key = dir_.file("key.pem");
+  const std::string cmd =
+      "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=127.0.0.1 "
+      "-addext subjectAltName=IP:127.0.0.1 -keyout " +
+      key + " -out " + cert + " >/dev/null 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  ServiceConfig c = test_config(dir_);
+  c.tls_cert = cert;
+  c.tls_key = key;
+  service_.reset();
+  std::string error;
+  service_ = Service::start(c, error);
+  ASSERT_TRUE(service_) << error;
+  EXPECT_TRUE(service_->tls());
+  const int port = service_->http_port();
+  const auto made = https_call("127.0.0.1", port, cert, "POST", "/v1/keys", R"({"role":"device","user":"alice"})",
+                               "application/json", {{"Authorization", std::string("Bearer ") + kTestAdminKey}});
+  ASSERT_EQ(made.status, 201) << made.error << made.body;
+  const std::string alice = json::parse(made.body).value("key", "");
+  const auto opened = https_call("127.0.0.1", port, cert, "POST", "/v1/sessions", R"({"motion_model":"causal"})",
+                                 "application/json", {{"Authorization", "Bearer " + alice}});
+  ASSERT_EQ(opened.status, 201) << opened.body;
+  const std::string id = json::parse(opened.body).value("id", "");
+  WsClient device;
+  ASSERT_TRUE(device.connect("127.0.0.1", port, "/v1/sessions/" + id + "/ws", alice, error, cert)) << error;
+  EXPECT_EQ(receive(device).value("type", ""), "ready");
+  EXPECT_EQ(receive(device).value("type", ""), "attached");
+  EXPECT_EQ(http_call("127.0.0.1", port, "GET", "/livez", "", "", {}, 3.0).status, 0) << "no plaintext";
 }
 
 }  // namespace
