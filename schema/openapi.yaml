@@ -22,17 +22,18 @@ paths:
         "200": {description: alive, content: {application/json: {schema: {$ref: "#/components/schemas/Status"}}}}
   /readyz:
     get:
-      summary: Ready to serve (database reachable, prefilter loaded)
+      summary: Ready to serve (database reachable, prefilter loaded; rules.status fallback when the activated rule base failed its check at start)
       security: []
       responses:
         "200": {description: ready, content: {application/json: {schema: {$ref: "#/components/schemas/Readiness"}}}}
         "503": {description: not ready, content: {application/json: {schema: {$ref: "#/components/schemas/Readiness"}}}}
   /metrics:
     get:
-      summary: Prometheus metrics (text format 0.0.4; no per-user labels)
-      security: []
+      summary: Prometheus metrics (text format 0.0.4; no per-user labels); operator or admin keys (no key on --metrics-listen)
       responses:
         "200": {description: metrics, content: {text/plain: {schema: {type: string}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
   /v1/sessions:
     post:
       summary: Open a session (device keys for their own user; admins for any user)
@@ -191,7 +192,7 @@ paths:
         "415": {$ref: "#/components/responses/Problem"}
         "422": {$ref: "#/components/responses/Problem"}
     get:
-      summary: List buildings (operators, admins)
+      summary: List buildings (every key; an app finds the building_id to open a session with)
       responses:
         "200": {description: buildings, content: {application/json: {schema: {$ref: "#/components/schemas/BuildingList"}}}}
         "401": {$ref: "#/components/responses/Problem"}
@@ -200,7 +201,7 @@ paths:
     parameters:
       - {name: id, in: path, required: true, schema: {type: string}}
     get:
-      summary: A building with its levels and its active characteristic (operators, admins)
+      summary: A building with its levels and its active characteristic (every key)
       responses:
         "200": {description: the building, content: {application/json: {schema: {$ref: "#/components/schemas/Building"}}}}
         "401": {$ref: "#/components/responses/Problem"}
@@ -233,7 +234,7 @@ paths:
     parameters:
       - {name: id, in: path, required: true, schema: {type: string}}
     get:
-      summary: The building's characteristics, newest first, with the active one marked (operators, admins)
+      summary: The building's characteristics, newest first, with the active one marked (every key)
       responses:
         "200": {description: history, content: {application/json: {schema: {$ref: "#/components/schemas/CharacteristicList"}}}}
         "401": {$ref: "#/components/responses/Problem"}
@@ -294,7 +295,7 @@ components:
       description: RFC 9457 problem details
       content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
     RateLimited:
-      description: too many requests for this key
+      description: "too many requests for this key (rate_limited: reads cost by the epochs they read, a smoothed track 1 token per 10 epochs), or too many failed authentications from this address (too_many_failures)"
       headers: {Retry-After: {schema: {type: integer}, description: seconds}}
       content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
   schemas:

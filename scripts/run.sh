@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The run command: installs what is needed (Debian 12, as root), builds, and starts the service on
 # the embedded default: SQLite file ($WIKAF_DB, default ./wikaf.db), the built-in knowledge base,
-# REST on 127.0.0.1:8080 and WebSocket on 8081. It prints where it listens and, on the first start,
+# REST and WebSocket on 127.0.0.1:8080. It prints where it listens and, on the first start,
 # the bootstrap admin key. Extra arguments go to `wikaf serve` (see `wikaf serve --help`).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)

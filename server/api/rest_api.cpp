@@ -120,6 +120,9 @@ std::string utf8_clean(const std::string& in) {
 }
 }  // namespace
 
+/// Requests slower than this are logged at info (others at debug).
+constexpr double kSlowRequest_s = 0.5;
+
 HttpResponse problem(const ApiProblem& p) {
   HttpResponse res = problem(p.status, p.code, p.detail);
   if (!p.www_authenticate.empty()) res.headers.emplace_back("WWW-Authenticate", p.www_authenticate);
@@ -158,10 +161,10 @@ const std::vector<RestApi::Route>& RestApi::routes() {
       {"GET", "/v1/keys", Access::admin, &RestApi::list_keys},
       {"DELETE", "/v1/keys/{id}", Access::admin, &RestApi::revoke_key},
       {"POST", "/v1/buildings", Access::admin, &RestApi::create_building},
-      {"GET", "/v1/buildings", Access::operator_, &RestApi::list_buildings},
-      {"GET", "/v1/buildings/{id}", Access::operator_, &RestApi::get_building},
+      {"GET", "/v1/buildings", Access::reader, &RestApi::list_buildings},
+      {"GET", "/v1/buildings/{id}", Access::reader, &RestApi::get_building},
       {"POST", "/v1/buildings/{id}/calibrations", Access::admin, &RestApi::post_calibration},
-      {"GET", "/v1/buildings/{id}/characteristics", Access::operator_, &RestApi::list_characteristics},
+      {"GET", "/v1/buildings/{id}/characteristics", Access::reader, &RestApi::list_characteristics},
       {"GET", "/v1/rules", Access::operator_, &RestApi::get_rules},
       {"POST", "/v1/rules", Access::admin, &RestApi::post_rules},
       {"POST", "/v1/rules/check", Access::admin, &RestApi::check_rules},
@@ -200,11 +203,12 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
   std::optional<ApiProblem> refused =
       AccessPolicy::key_in_url([&](const std::string& name) { return req.query_value(name).has_value(); });
   if (!refused && route.access != Access::public_) {
-    refused = policy_.authenticate_header(req.header("authorization"), principal);
+    refused = policy_.authenticate_header(req.header("authorization"), req.remote_addr, principal);
     if (!refused) refused = policy_.take_token(*principal);
     if (!refused)
       refused = AccessPolicy::require(*principal, route.access,
-                                      "a " + principal->role + " key may not " + req.method + " " + route.pattern);
+                                      (principal->is("admin") || principal->is("operator") ? "an " : "a ") +
+                                          principal->role + " key may not " + req.method + " " + route.pattern);
   }
   if (refused)
     res = problem(*refused);
@@ -213,7 +217,12 @@ HttpResponse RestApi::serve(const Route& route, const HttpRequest& req) {
   const double duration_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   metrics_.observe_request(route.pattern, req.method, res.status, duration_s);
   if (options_.log_requests)
-    log_event(res.status >= 500 ? "error" : "info", "http_request",
+    // Every request at debug; refusals and requests slower than kSlowRequest_s at info, so that a
+    // running service's log shows what needs a look (a busy service serves thousands a second).
+    log_event(res.status >= 500                                  ? "error"
+              : res.status >= 400 || duration_s > kSlowRequest_s ? "info"
+                                                                 : "debug",
+              "http_request",
               {LogField::str("method", req.method), LogField::str("route", route.pattern),
                LogField::str("path", loggable_path(req.path)), LogField::num("status", res.status),
                LogField::num("duration_ms", std::round(duration_s * 1e6) / 1e3),
@@ -226,10 +235,16 @@ HttpResponse RestApi::livez(const HttpRequest&, const Principal*) { return json_
 HttpResponse RestApi::readyz(const HttpRequest&, const Principal*) {
   const bool db = storage_.ping();
   const std::string prefilter = sessions_.rules().active().prefilter->name();
+  // Public: the reason itself (rule names, versions) is for the log (rules_restore_failed) only.
+  const std::string rules = sessions_.rules().fallback_reason().empty()
+                                ? std::string("{\"status\":\"ok\"}")
+                                : std::string(
+                                      "{\"status\":\"fallback\",\"reason\":\"the activated rule base failed "
+                                      "its check at start; the configured one runs (see the log)\"}");
   const std::string body = std::string("{\"status\":\"") + (db ? "ready" : "not_ready") + "\",\"database\":\"" +
                            (db ? "ok" : "unreachable") +
                            "\",\"schema_version\":" + std::to_string(db ? storage_.schema_version() : 0) +
-                           ",\"prefilter\":\"" + prefilter + "\"}";
+                           ",\"prefilter\":\"" + prefilter + "\",\"rules\":" + rules + "}";
   if (!db) return HttpResponse{503, "application/json", body, {}};
   return json_response(200, body);
 }
@@ -395,6 +410,9 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     std::string error;
     smoothed = sessions_.smoothed_track(*rec, error);
     if (!smoothed) return problem(500, "internal", error);
+    // The whole session ran through the engine again: the key pays for it (its bucket may go into
+    // debt, and its next requests wait), beside the pages or export read below.
+    policy_.charge(*p, static_cast<double>(smoothed->size()) / kReplayedEpochsPerToken);
   }
   auto stored = [&](std::int64_t after, std::int64_t max) {
     if (!smoothed) return storage_.epochs(rec->id, after, from, to, max);
@@ -406,8 +424,12 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     }
     return page;
   };
+  const auto pay_for = [&](std::size_t epochs_read) {  // beyond the request's own token
+    if (!smoothed) policy_.charge(*p, std::max(0.0, static_cast<double>(epochs_read) / kStoredEpochsPerToken - 1));
+  };
   if (format == "json") {
     auto epochs = stored(cursor, limit);
+    pay_for(epochs.size());
     std::vector<TrackItem> items;
     to_items(epochs, items);
     const std::string next =
@@ -423,6 +445,7 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     after = page.back().n;
     to_items(page, items);
   }
+  pay_for(items.size());
   if (format == "geojson") return HttpResponse{200, "application/geo+json", export_geojson(*rec, items), {}};
   if (format == "gpx") return HttpResponse{200, "application/gpx+xml", export_gpx(*rec, items), {}};
   return HttpResponse{200, "text/csv", export_csv(items), {}};

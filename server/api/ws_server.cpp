@@ -64,6 +64,8 @@ HttpResponse problem_response(const ApiProblem& p) {
                                         : "Bad Request";
   HttpResponse res{p.status, "application/problem+json", encode_problem(p.status, p.code, title, p.detail), {}};
   if (!p.www_authenticate.empty()) res.headers.emplace_back("WWW-Authenticate", p.www_authenticate);
+  if (p.retry_after_s)
+    res.headers.emplace_back("Retry-After", std::to_string(static_cast<long long>(std::ceil(*p.retry_after_s))));
   return res;
 }
 
@@ -100,8 +102,11 @@ namespace {
 /// only after on_message returns); publish reads only the atomic flag and the connection.
 class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
  public:
-  Handler(WsServer::Impl& server, std::weak_ptr<WsConnection> connection, std::string url_session)
-      : server_(server), connection_(std::move(connection)), url_session_(std::move(url_session)) {}
+  Handler(WsServer::Impl& server, const std::shared_ptr<WsConnection>& connection, std::string url_session)
+      : server_(server),
+        connection_(connection),
+        remote_addr_(connection->remote_addr()),
+        url_session_(std::move(url_session)) {}
 
   void on_message(const std::string& text) override {
     server_.metrics.add_ws_message();
@@ -120,7 +125,7 @@ class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
   /// The key of the upgrade's Authorization header; on a session's endpoint also the attachment.
   /// The problem refuses the upgrade.
   std::optional<ApiProblem> authenticate_upgrade(const std::string& bearer) {
-    if (!authenticate(bearer)) return ApiProblem{401, "invalid_key", "the key is unknown or revoked", "Bearer", {}};
+    if (!authenticate(bearer)) return auth_problem_;  // a wrong key, or too many failures from this address
     if (!url_session_.empty())
       if (auto refused = attach(url_session_, false)) return refused;
     reply(ready_message(*principal_));
@@ -140,7 +145,9 @@ class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
     ClientMessage m;  // parsed once: members, and the epoch decoded
     if (!decode_client_message(text, m)) return error_message(400, "malformed", "a message is one JSON object");
     if (m.type == "auth") return handle_auth(m);
-    if (!principal_) return error_message(401, "unauthenticated", "send {\"type\":\"auth\",\"key\":...} first");
+    if (!principal_)
+      return error_message(
+          *server_.policy.refuse_unauthenticated(remote_addr(), "send {\"type\":\"auth\",\"key\":...} first"));
     if (!still_valid()) {  // revoked while the connection was open
       reset();
       return error_message(401, "invalid_key", "the key is unknown or revoked");
@@ -166,7 +173,7 @@ class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
     if (principal_)
       if (auto refused = server_.policy.take_token(*principal_)) return error_message(*refused);
     reset();
-    if (!authenticate(m.key)) return error_message(401, "invalid_key", "the key is unknown or revoked");
+    if (!authenticate(m.key)) return error_message(auth_problem_);
     if (!url_session_.empty()) {
       if (auto refused = attach(url_session_, m.explain)) return error_message(*refused);
       reply(ready_message(*principal_));
@@ -223,10 +230,12 @@ class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
     }
   }
 
-  /// Verifies a presented key; keeps its hash so that a revocation reaches open connections.
+  /// Verifies a presented key (failures are limited per source address); keeps its hash so that a
+  /// revocation reaches open connections, or in auth_problem_ why it failed.
   bool authenticate(const std::string& presented) {
     std::optional<Principal> p;
-    server_.policy.authenticate_key(presented, p);
+    auth_problem_ = ApiProblem{};
+    if (auto refused = server_.policy.authenticate_key(presented, remote_addr(), p)) auth_problem_ = *refused;
     principal_ = p;
     key_hash_ = p ? sha256_hex(presented) : std::string();
     if (p)
@@ -240,8 +249,13 @@ class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
     return rec && !rec->revoked_unix_s;
   }
 
+  /// The client's address (from PROXY v2 when configured), kept from the upgrade.
+  const std::string& remote_addr() const { return remote_addr_; }
+
   WsServer::Impl& server_;
   std::weak_ptr<WsConnection> connection_;
+  std::string remote_addr_;
+  ApiProblem auth_problem_;        ///< why the last authenticate() failed
   const std::string url_session_;  ///< the session of /v1/sessions/{id}/ws; "" on /v1/ws
   std::optional<Principal> principal_;
   std::string key_hash_;

@@ -31,9 +31,10 @@ class LimitedService {
     if (::pipe(out) != 0) return;
     const std::string db = dir.file("fd.db"), log = dir.file("fd.log");
     log_ = log;
-    std::vector<std::string> args = {WIKAF_BINARY, "serve", "--listen", "127.0.0.1:0", "--db", db, "--prefilter",
-                                     "pass-through", "--head-timeout-s", "60", "--log-level", "info",
-                                     "--exit-with-parent"};
+    std::vector<std::string> args = {
+        WIKAF_BINARY,        "serve",        "--listen",         "127.0.0.1:0", "--db",        db,
+        "--prefilter",       "pass-through", "--head-timeout-s", "60",          "--log-level", "info",
+        "--exit-with-parent"};
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -135,7 +136,7 @@ TEST(ProxyProtocolService, TheClientsAddressComesFromTheHeader) {
   TempDir dir;
   const std::string log = dir.file("proxy.log");
   ServiceProcess server(dir.file("proxy.db"), log,
-                        {"--prefilter", "pass-through", "--proxy-protocol-from", "127.0.0.1", "--log-level", "info"},
+                        {"--prefilter", "pass-through", "--proxy-protocol-from", "127.0.0.1", "--log-level", "debug"},
                         {std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey});
   ASSERT_GT(server.port(), 0) << server.output();
   std::string h("\r\n\r\n\0\r\nQUIT\n\x21\x11\x00\x0c", 16);

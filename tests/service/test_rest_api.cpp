@@ -367,6 +367,9 @@ TEST_F(RestApiTest, KeysAreManagedByAdminsAndNeverShownAgain) {
   EXPECT_EQ(api_.call("POST", "/v1/sessions", secret, "{}").status, 201);
   expect_problem(api_.call("POST", "/v1/keys", kTestAdminKey, "{\"role\":\"god\",\"user\":\"x\"}"), 422,
                  "out_of_range");
+  expect_problem(api_.call("POST", "/v1/keys", kTestAdminKey,
+                           "{\"role\":\"device\",\"user\":\"x\",\"label\":\"" + std::string(201, 'l') + "\"}"),
+                 422, "out_of_range");
   EXPECT_EQ(api_.call("DELETE", "/v1/keys/" + id, kTestAdminKey).status, 204);
   expect_problem(api_.call("DELETE", "/v1/keys/" + id, kTestAdminKey), 409, "key_revoked");
   expect_problem(api_.call("DELETE", "/v1/keys/k_nope", kTestAdminKey), 404, "key_not_found");
@@ -378,6 +381,9 @@ TEST_F(RestApiTest, KeysAreManagedByAdminsAndNeverShownAgain) {
 }
 
 TEST_F(RestApiTest, RoleMatrix) {
+  ServiceConfig c = test_config(dir_);
+  c.auth_failure_burst = 100;  // a row per route without a key: more 401s than the default burst
+  restart(c);
   const std::string alice = api_.make_key("device", "alice");
   const std::string bob = api_.make_key("device", "bob");
   const std::string op = api_.make_key("operator", "olga");
@@ -405,10 +411,10 @@ TEST_F(RestApiTest, RoleMatrix) {
       {"GET", "/v1/keys", 401, 403, 403, 200, 403},
       {"DELETE", "/v1/keys/{id}", 401, 403, 403, 204, 403},
       {"POST", "/v1/buildings", 401, 403, 403, 201, 403},
-      {"GET", "/v1/buildings", 401, 403, 200, 200, 403},
-      {"GET", "/v1/buildings/{id}", 401, 403, 200, 200, 403},
+      {"GET", "/v1/buildings", 401, 200, 200, 200, 200},  // an app finds the building_id it opens with
+      {"GET", "/v1/buildings/{id}", 401, 200, 200, 200, 200},
       {"POST", "/v1/buildings/{id}/calibrations", 401, 403, 403, 201, 403},
-      {"GET", "/v1/buildings/{id}/characteristics", 401, 403, 200, 200, 403},
+      {"GET", "/v1/buildings/{id}/characteristics", 401, 200, 200, 200, 200},
       // This service runs pass-through: rule bases cannot be swapped (409 for admins).
       {"GET", "/v1/rules", 401, 403, 200, 200, 403},
       {"POST", "/v1/rules", 401, 403, 403, 409, 403},
@@ -455,6 +461,15 @@ TEST_F(RestApiTest, RoleMatrix) {
     EXPECT_TRUE(covered.count(route)) << route.first << " " << route.second;
 }
 
+TEST_F(RestApiTest, ARefusalNamesTheRoleWithItsArticle) {
+  const std::string op = api_.make_key("operator", "olga");
+  const auto r = api_.call("POST", "/v1/sessions", op, "{}");
+  expect_problem(r, 403, "forbidden");
+  EXPECT_EQ(body_json(r).value("detail", ""), "an operator key may not POST /v1/sessions");
+  const std::string dev = api_.make_key("device", "dora");
+  EXPECT_EQ(body_json(api_.call("GET", "/v1/keys", dev)).value("detail", ""), "a device key may not GET /v1/keys");
+}
+
 TEST_F(RestApiTest, RateLimitPerKeyWithRetryAfter) {
   ServiceConfig c = test_config(dir_);
   c.rate_per_s = 0.5;
@@ -468,6 +483,27 @@ TEST_F(RestApiTest, RateLimitPerKeyWithRetryAfter) {
   EXPECT_EQ(r.header("Retry-After"), "2");
   EXPECT_EQ(api_.call("POST", "/v1/sessions", bob, "{}").status, 201) << "buckets are per key";
   EXPECT_EQ(api_.call("GET", "/livez").status, 200) << "health checks are not limited";
+}
+
+TEST_F(RestApiTest, ExpensiveReadsCostTheEpochsTheyRead) {
+  ServiceConfig c = test_config(dir_);
+  c.rate_per_s = 1;
+  c.rate_burst = 20;
+  restart(c);
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string bob = api_.make_key("device", "bob");
+  const std::string id = api_.open_session(alice);
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(walk_epochs_json(), 0, 120)).status,
+            200);
+  // 18 tokens left. A smoothed track replays 120 epochs: 1 + 12 tokens each. Counted by requests,
+  // the bucket would still hold 16 after two.
+  const std::string smoothed = "/v1/sessions/" + id + "/track?limit=10000&smoothed=true";
+  ASSERT_EQ(api_.call("GET", smoothed, alice).status, 200);
+  ASSERT_EQ(api_.call("GET", smoothed + "&format=csv", alice).status, 200);
+  const auto r = api_.call("GET", "/v1/sessions/" + id, alice);
+  expect_problem(r, 429, "rate_limited");
+  EXPECT_GE(std::stoi(r.header("Retry-After")), 6) << "8 tokens in debt at 1/s";
+  EXPECT_EQ(api_.call("POST", "/v1/sessions", bob, "{}").status, 201) << "another key is not affected";
 }
 
 TEST_F(RestApiTest, IdleSessionsExpireToClosed) {
