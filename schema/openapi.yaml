@@ -29,10 +29,11 @@ paths:
         "503": {description: not ready, content: {application/json: {schema: {$ref: "#/components/schemas/Readiness"}}}}
   /metrics:
     get:
-      summary: Prometheus metrics (text format 0.0.4; no per-user labels)
-      security: []
+      summary: Prometheus metrics (text format 0.0.4; no per-user labels); operator or admin keys (no key on --metrics-listen)
       responses:
         "200": {description: metrics, content: {text/plain: {schema: {type: string}}}}
+        "401": {$ref: "#/components/responses/Problem"}
+        "403": {$ref: "#/components/responses/Problem"}
   /v1/sessions:
     post:
       summary: Open a session (device keys for their own user; admins for any user)

@@ -24,7 +24,8 @@ class Metrics {
   void add_auth_failure() { ++auth_failures_; }
   void add_auth_limited() { ++auth_limited_; }
   void add_ws_message() { ++ws_messages_; }
-  /// Gauges read at render time (sessions open, WebSocket connections, ...).
+  /// Gauges read at render time (sessions open, WebSocket connections, ...); a name ending in
+  /// _total is rendered as a counter (a count kept elsewhere, e.g. the transport's).
   void set_gauge(const std::string& name, const std::string& help, std::function<double()> read);
   /// A histogram kept elsewhere (the storage writer's), read at render time.
   void set_histogram(const std::string& name, const std::string& help, std::function<LatencyHistogram()> read);
