@@ -12,6 +12,8 @@
 #   WIKAF_BENCH_PREFILTER   prefilter of the service runs (default pass-through; clips is the
 #                           knowledge base)
 #   WIKAF_BENCH_SYNCHRONOUS full|normal: SQLite durability of the service runs (default full)
+#   WIKAF_BENCH_EDGE_S      the front-door rows' measuring window, s (default 20; 5 with QUICK); they
+#                           run the service's default prefilter, the knowledge base
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${WIKAF_BENCH_BUILD_DIR:-$here/build-release}
@@ -28,7 +30,7 @@ mkdir -p "$build"
 build_log="$build/bench-build.log"
 if ! { cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=Release -DWIKAF_WITH_CLIPS=ON &&
        cmake --build "$build" -j"$jobs" --target wikaf wikaf_bench_engine wikaf_bench_storage wikaf_bench_service \
-         wikaf_bench_echo_server wikaf_bench_codec; } >"$build_log" 2>&1; then
+         wikaf_bench_echo_server wikaf_bench_codec wikaf_bench_edge; } >"$build_log" 2>&1; then
   tail -n 40 "$build_log" >&2
   echo "bench: the Release build failed (log: $build_log)" >&2
   exit 1
@@ -39,8 +41,9 @@ if cmake --build "$build" -j"$jobs" --target wikaf_bench_prefilter >>"$build_log
 # One socket per WebSocket session on each side: raise the open-file limit as far as allowed.
 ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
 
-http_s=4 ws_s=20 storage_s=3
-if [ "${WIKAF_BENCH_QUICK:-0}" = 1 ]; then http_s=1 ws_s=8 storage_s=1; fi
+http_s=4 ws_s=20 storage_s=3 edge_s=20
+if [ "${WIKAF_BENCH_QUICK:-0}" = 1 ]; then http_s=1 ws_s=8 storage_s=1 edge_s=5; fi
+edge_s=${WIKAF_BENCH_EDGE_S:-$edge_s}
 ws_counts=${WIKAF_BENCH_WS:-1000,5000,10000}
 prefilter=${WIKAF_BENCH_PREFILTER:-pass-through}
 synchronous=${WIKAF_BENCH_SYNCHRONOUS:-full}
@@ -54,7 +57,8 @@ commit=$(git -C "$here" rev-parse --short HEAD 2>/dev/null || echo unknown)
 echo "WiKaF benchmarks, $(date -u '+%Y-%m-%d %H:%M UTC'), commit $commit"
 echo "Machine: $(nproc) cores, $cpu, $mem, $(uname -sr); temp files on ${fs:-?}; load average at start $(cut -d' ' -f1-3 /proc/loadavg)"
 echo "Service runs: wikaf serve on 127.0.0.1:0, temporary SQLite database, synchronous=$synchronous, prefilter $prefilter,"
-echo "8 HTTP threads; load generators on the same machine. Build: Release (-O3), $build."
+echo "8 HTTP threads; load generators on the same machine (the edge rows: the default prefilter, the knowledge base)."
+echo "Build: Release (-O3), $build."
 echo
 echo "| area | what | result | target |"
 echo "|---|---|---|---|"
@@ -67,5 +71,6 @@ fi
 "$build/tests/bench/wikaf_bench_storage" "$storage_s" "$synchronous" 2>>"$notes"
 "$build/tests/bench/wikaf_bench_service" --seconds "$http_s" --ws "$ws_counts" --ws-seconds "$ws_s" \
   --prefilter "$prefilter" --synchronous "$synchronous" 2>>"$notes"
+"$build/tests/bench/wikaf_bench_edge" --seconds "$edge_s" 2>>"$notes"
 echo
 echo "Notes (stderr of the runs): $notes"

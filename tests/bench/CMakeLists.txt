@@ -32,3 +32,9 @@ target_link_libraries(wikaf_bench_storage PRIVATE wikaf_cli Threads::Threads)
 # The wire codec alone: decoding epoch batches, writing estimates.
 add_executable(wikaf_bench_codec bench_codec.cpp)
 target_link_libraries(wikaf_bench_codec PRIVATE wikaf_cli)
+
+# The front door (issue 18): attackers' connections and a fleet of keep-alive clients against `wikaf serve`.
+add_executable(wikaf_bench_edge bench_edge.cpp)
+target_link_libraries(wikaf_bench_edge PRIVATE wikaf_cli PkgConfig::WIKAF_BENCH_HTTPLIB Boost::system Threads::Threads)
+target_compile_definitions(wikaf_bench_edge PRIVATE WIKAF_BINARY="$<TARGET_FILE:wikaf>")
+add_dependencies(wikaf_bench_edge wikaf)
