@@ -98,12 +98,11 @@ class FrontDoorTest : public ::testing::Test {
   /// Starts `wikaf serve` (pass-through prefilter, the test admin key) with the extra options;
   /// a fatal failure naming the options and quoting the log if it does not start (on a service
   /// without the issue-18 options this is where the test fails: "unknown option").
-  void start(const std::vector<std::string>& extra, bool with_ws = false) {
+  void start(const std::vector<std::string>& extra) {
     std::vector<std::string> args = {"--prefilter", "pass-through", "--log-level", "info"};
     args.insert(args.end(), extra.begin(), extra.end());
     server_ = std::make_unique<ServiceProcess>(
-        dir_.file("fd.db"), log_, args, std::vector<std::string>{std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey},
-        with_ws);
+        dir_.file("fd.db"), log_, args, std::vector<std::string>{std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey});
     std::string joined;
     for (const auto& a : extra) joined += " " + a;
     ASSERT_GT(server_->port(), 0) << "wikaf serve did not start with" << joined
@@ -281,7 +280,7 @@ TEST_F(FrontDoorTest, ConnectionsOverThePerAddressLimitAreClosedAtOnce) {
 }
 
 TEST_F(FrontDoorTest, AtTheOpenFileLimitTheAcceptLoopDoesNotSpin) {
-  ASSERT_NO_FATAL_FAILURE(start({}, true));  // with the --ws-port alias listener, where one spun before
+  ASSERT_NO_FATAL_FAILURE(start({}));  // both start-up ports: HTTP and WebSocket (one spun before)
   const pid_t pid = server_->pid();
   const rlim_t limit = static_cast<rlim_t>(open_fds(pid) + 16);
   rlimit old{};
