@@ -188,6 +188,7 @@ void RestApi::install(HttpServer& server) {
       case 404: res = problem(404, "not_found", "no route " + req.method + " " + req.path); break;
       case 405: res = problem(405, "method_not_allowed", req.method + " is not allowed on " + req.path); break;
       case 413: res = problem(413, "body_too_large", "the request body is larger than the limit"); break;
+      case 503: res = problem(503, "overloaded", "the service is behind; retry after the Retry-After seconds"); break;
       case 500: res = problem(500, "internal", "internal error"); break;
       default: res = problem(status, status < 500 ? "malformed" : "internal", "the request could not be served");
     }

@@ -66,6 +66,7 @@ HttpServerOptions transport_options(const ServiceConfig& config) {
   ho.max_body_bytes = config.max_body_bytes;
   ho.max_ws_message_bytes = config.max_body_bytes;
   ho.max_ws_queue_bytes = config.ws_queue_max_bytes;
+  ho.max_pending_bytes = config.max_pending_bytes;
   ho.ws_auth_timeout_s = config.ws_auth_timeout_s;
   ho.max_connections = config.max_connections;
   ho.max_connections_per_address = config.max_connections_per_address;
@@ -103,6 +104,9 @@ void wire_transport_metrics(Metrics& metrics, HttpServer& http) {
        &TransportStats::ws_auth_timeouts},
       {"wikaf_ws_too_slow_total", "WebSockets closed: outgoing queue over ws_queue_max_bytes.",
        &TransportStats::ws_too_slow},
+      {"wikaf_requests_refused_overloaded_total", "Requests answered 503 at once: max_pending_bytes waiting.",
+       &TransportStats::refused_overloaded},
+      {"wikaf_pending_request_bytes", "Request bodies waiting for or in a handler.", &TransportStats::pending_bytes},
   };
   for (const auto& [name, help, field] : items) metrics.set_gauge(name, help, read(field));
 }

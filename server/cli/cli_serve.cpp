@@ -53,6 +53,7 @@ const std::map<std::string, const char*>& setting_help() {
       {"metrics_listen", "[HOST:]PORT serving /metrics without a key (host 127.0.0.1), or off"},
       {"ws_auth_timeout_s", "a WebSocket not authenticated within this, s, is closed"},
       {"ws_queue_max_bytes", "unsent bytes per WebSocket; more: closed as too slow"},
+      {"max_pending_bytes", "request bodies waiting for the handlers (which wait for storage); more: 503 at once"},
       {"max_body_bytes", "largest request body, bytes"},
       {"max_batch_epochs", "most epochs in one batch"},
       {"idle_timeout_s", "open sessions with no epoch for this long are closed, s"},

@@ -58,6 +58,7 @@ std::string encode_config_masked(const ServiceConfig& c) {
              c.metrics_port < 0 ? std::string("off") : c.metrics_host + ":" + std::to_string(c.metrics_port)},
             {"ws_auth_timeout_s", c.ws_auth_timeout_s},
             {"ws_queue_max_bytes", c.ws_queue_max_bytes},
+            {"max_pending_bytes", c.max_pending_bytes},
             {"max_body_bytes", c.max_body_bytes},
             {"max_batch_epochs", c.max_batch_epochs},
             {"idle_timeout_s", c.idle_timeout_s},

@@ -93,6 +93,7 @@ const std::vector<std::string>& setting_names() {
                                                  "metrics_listen",
                                                  "ws_auth_timeout_s",
                                                  "ws_queue_max_bytes",
+                                                 "max_pending_bytes",
                                                  "max_body_bytes",
                                                  "max_batch_epochs",
                                                  "idle_timeout_s",
@@ -156,6 +157,9 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
   }
   if (name == "ws_auth_timeout_s")
     return to_double(value, 0.001, 3600, d) ? (c.ws_auth_timeout_s = d, true) : bad("must be 0.001..3600");
+  if (name == "max_pending_bytes")
+    return to_int(value, 1024, 1LL << 40, n) ? (c.max_pending_bytes = std::size_t(n), true)
+                                             : bad("must be 1024..1 TiB");
   if (name == "ws_queue_max_bytes")
     return to_int(value, 1024, 1LL << 32, n) ? (c.ws_queue_max_bytes = std::size_t(n), true)
                                              : bad("must be 1024..4 GiB");

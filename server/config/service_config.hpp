@@ -35,6 +35,7 @@ struct ServiceConfig {
   std::string metrics_host = "127.0.0.1";          ///< metrics_listen's host
   int metrics_port = -1;                           ///< /metrics without a key on metrics_host:port; -1 = off
   double ws_auth_timeout_s = 5.0;                  ///< an unauthenticated WebSocket is closed after this
+  std::size_t max_pending_bytes = 256u << 20;      ///< request bodies waiting for handlers; more: 503 + Retry-After
   std::size_t ws_queue_max_bytes = 1u << 20;       ///< unsent bytes per WebSocket; more: closed 1008 "too slow"
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;

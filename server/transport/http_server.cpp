@@ -134,9 +134,10 @@ struct HttpServer::Impl {
   struct Counters {
     std::atomic<std::uint64_t> open{0}, ws_open{0}, refused_max{0}, refused_address{0}, head_timeouts{0},
         body_timeouts{0}, keep_alive_timeouts{0}, accept_paused{0}, tls_failures{0}, proxy_refused{0},
-        ws_auth_timeouts{0}, ws_too_slow{0};
+        ws_auth_timeouts{0}, ws_too_slow{0}, refused_overloaded{0};
     std::atomic<std::int64_t> last_fd_log_ns{0};
   } counters;
+  std::atomic<std::size_t> pending_bytes{0};  ///< request bodies waiting for or in a handler
 
   std::unique_ptr<net::io_context> ioc = std::make_unique<net::io_context>();
   struct Listener {
@@ -614,13 +615,25 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Tls>> 
     keep_alive_ = parser_->get().keep_alive();
     head_only_ = parser_->get().method() == http::verb::head;
     parser_.reset();
-    net::post(*core_.pool, [s = self(), req = std::move(req)]() mutable {
+    // Backpressure: when the handlers are behind (they wait for the storage writer), bodies pile
+    // up here; past the bound a request is refused at once, and its client retries later.
+    const std::size_t cost = req.body.size() + 1024;  // a head's worth for every request
+    if (core_.pending_bytes.fetch_add(cost) + cost > core_.options.max_pending_bytes) {
+      core_.pending_bytes -= cost;
+      ++core_.counters.refused_overloaded;
+      HttpResponse res = core_.refusal(req, 503);
+      res.headers.emplace_back("Retry-After", "1");
+      write(std::move(res), false);
+      return;
+    }
+    net::post(*core_.pool, [s = self(), req = std::move(req), cost]() mutable {
       HttpResponse res;
       try {
         res = s->core_.respond(req);
       } catch (const std::exception&) {
         res = s->core_.refusal(req, 500);
       }
+      s->core_.pending_bytes -= cost;
       net::post(s->stream_.get_executor(), [s, res = std::move(res)]() mutable { s->write(std::move(res), false); });
     });
   }
@@ -904,6 +917,8 @@ TransportStats HttpServer::stats() const {
   s.proxy_header_refused = c.proxy_refused.load();
   s.ws_auth_timeouts = c.ws_auth_timeouts.load();
   s.ws_too_slow = c.ws_too_slow.load();
+  s.refused_overloaded = c.refused_overloaded.load();
+  s.pending_bytes = impl_->pending_bytes.load();
   return s;
 }
 

@@ -42,8 +42,11 @@ struct HttpServerOptions {
   std::string tls_cert_file, tls_key_file;         ///< PEM; both set: TLS only (TLS >= 1.2)
   std::size_t max_ws_message_bytes = 1u << 20;     ///< a larger message closes the connection (1009)
   std::size_t max_ws_queue_bytes = 1u << 20;       ///< unsent bytes per WebSocket; beyond: closed 1008 "too slow"
-  double ws_auth_timeout_s = 5.0;                  ///< unauthenticated WebSocket closed (1008) after this
-  double ws_idle_timeout_s = 300.0;                ///< a WebSocket with no traffic (pings included) is dropped
+  /// Request bodies read and waiting for, or in, a handler (the handlers wait for the storage
+  /// writer): beyond this a request is answered 503 with Retry-After at once instead of queued.
+  std::size_t max_pending_bytes = 256u << 20;
+  double ws_auth_timeout_s = 5.0;    ///< unauthenticated WebSocket closed (1008) after this
+  double ws_idle_timeout_s = 300.0;  ///< a WebSocket with no traffic (pings included) is dropped
   /// Where the transport reports rare events (the fd limit, a bad TLS setup): event name, detail.
   std::function<void(const std::string& event, const std::string& detail)> log;
 };
@@ -62,6 +65,8 @@ struct TransportStats {
   std::uint64_t proxy_header_refused = 0;  ///< a configured proxy's connection without a valid PROXY v2 header
   std::uint64_t ws_auth_timeouts = 0;      ///< WebSockets closed unauthenticated
   std::uint64_t ws_too_slow = 0;           ///< WebSockets closed: the outgoing queue over its bound
+  std::uint64_t refused_overloaded = 0;    ///< requests answered 503: max_pending_bytes waiting for handlers
+  std::uint64_t pending_bytes = 0;         ///< request bodies waiting for or in a handler now
 };
 
 class HttpServer {

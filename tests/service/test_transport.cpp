@@ -7,6 +7,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <memory>
@@ -119,6 +120,38 @@ TEST(Transport, ADuplicateContentLengthIsRefused) {
   const RawHttpResponse r = parse_http_response(ok.receive_http_response(3.0));
   EXPECT_EQ(r.status, 200);
   EXPECT_EQ(r.body, "{}");
+}
+
+TEST(Transport, RequestsBeyondThePendingBoundAreRefusedAt503) {
+  HttpServerOptions o;
+  o.port = 0;
+  o.threads = 1;
+  o.max_pending_bytes = 3000;  // two requests' heads and a small body: the third is one too many
+  HttpServer server(o);
+  std::atomic<bool> release{false};
+  server.route("POST", "/slow", [&](const HttpRequest&) {
+    while (!release) std::this_thread::sleep_for(std::chrono::milliseconds(5));  // a storage writer behind
+    return HttpResponse{200, "text/plain", "done", {}};
+  });
+  std::string error;
+  const int port = server.bind(error);
+  ASSERT_GT(port, 0) << error;
+  server.start();
+  const std::string request = "POST /slow HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\n\r\n{}";
+  RawSocket first(port), second(port), third(port);
+  first.send_all(request);
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  second.send_all(request);  // queued behind the first (one handler thread)
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  third.send_all(request);
+  const RawHttpResponse refused = parse_http_response(third.receive_http_response(3.0));
+  EXPECT_EQ(refused.status, 503);
+  EXPECT_EQ(server.stats().refused_overloaded, 1u);
+  release = true;
+  EXPECT_EQ(parse_http_response(first.receive_http_response(3.0)).status, 200);
+  EXPECT_EQ(parse_http_response(second.receive_http_response(3.0)).status, 200);
+  EXPECT_EQ(server.stats().pending_bytes, 0u) << "what the handlers finished is no longer pending";
+  server.stop();
 }
 
 TEST(Transport, ConnectionsPerAddressAndInTotalAreBounded) {
