@@ -57,7 +57,7 @@ commit=$(git -C "$here" rev-parse --short HEAD 2>/dev/null || echo unknown)
 echo "WiKaF benchmarks, $(date -u '+%Y-%m-%d %H:%M UTC'), commit $commit"
 echo "Machine: $(nproc) cores, $cpu, $mem, $(uname -sr); temp files on ${fs:-?}; load average at start $(cut -d' ' -f1-3 /proc/loadavg)"
 echo "Service runs: wikaf serve on 127.0.0.1:0, temporary SQLite database, synchronous=$synchronous, prefilter $prefilter,"
-echo "8 HTTP threads; load generators on the same machine (the edge rows: the default prefilter, the knowledge base)."
+echo "the default threads (2 I/O, 32 handlers); load generators on the same machine (the edge rows: the default prefilter, the knowledge base)."
 echo "Build: Release (-O3), $build."
 echo
 echo "| area | what | result | target |"
@@ -72,5 +72,8 @@ fi
 "$build/tests/bench/wikaf_bench_service" --seconds "$http_s" --ws "$ws_counts" --ws-seconds "$ws_s" \
   --prefilter "$prefilter" --synchronous "$synchronous" 2>>"$notes"
 "$build/tests/bench/wikaf_bench_edge" --seconds "$edge_s" 2>>"$notes"
+if command -v python3 >/dev/null 2>&1 && command -v openssl >/dev/null 2>&1; then
+  python3 "$here/scripts/tls_memory.py" "$build/server/wikaf" 1000 2>>"$notes"
+fi
 echo
 echo "Notes (stderr of the runs): $notes"

@@ -160,20 +160,24 @@ struct Options {
   double ws_seconds = 20.0;
   std::string prefilter = "pass-through";
   std::string synchronous = "full";
-  int http_threads = 8;
+  int http_threads = 0;  ///< 0: the service's default
   bool http = true, ws = true, storage = true;
   std::vector<int> batches = {1, 10, 100}, connections = {1, 64};
   std::string dir;
 };
 
 std::vector<std::string> serve_args(const Options& o, const std::string& db, bool ws) {
-  return {WIKAF_BINARY,     "serve",          "--exit-with-parent",
-          "--listen",       "127.0.0.1:0",    "--ws-port",
-          ws ? "0" : "off", "--db",           db,
-          "--prefilter",    o.prefilter,      "--synchronous",
-          o.synchronous,    "--http-threads", std::to_string(o.http_threads),
-          "--rate-per-s",   "1000000000",     "--rate-burst",
-          "1000000000",     "--log-level",    "warn"};
+  // Every load client connects from 127.0.0.1: the per-address limit (default 1000) would refuse
+  // the WebSocket runs' sessions, so it is lifted here; the edge benchmark spreads its clients.
+  std::vector<std::string> args = {WIKAF_BINARY,     "serve",        "--exit-with-parent",
+                                   "--listen",       "127.0.0.1:0",  "--ws-port",
+                                   ws ? "0" : "off", "--db",         db,
+                                   "--prefilter",    o.prefilter,    "--synchronous",
+                                   o.synchronous,    "--rate-per-s", "1000000000",
+                                   "--rate-burst",   "1000000000",   "--max-connections-per-address",
+                                   "1000000",        "--log-level",  "warn"};
+  if (o.http_threads > 0) args.insert(args.end(), {"--http-threads", std::to_string(o.http_threads)});
+  return args;
 }
 
 // ---- HTTP ------------------------------------------------------------------------------------
