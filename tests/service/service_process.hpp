@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstring>
 #include <string>
@@ -48,7 +49,10 @@ class ServiceProcess {
     close(out[1]);
     out_ = out[0];
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
-    const std::string http_tag = "listening on http://127.0.0.1:", ws_tag = "websocket on ws://127.0.0.1:";
+    // With --tls-cert the lines say https:// and wss://.
+    const bool tls = std::find(extra_args.begin(), extra_args.end(), "--tls-cert") != extra_args.end();
+    const std::string http_tag = tls ? "listening on https://127.0.0.1:" : "listening on http://127.0.0.1:";
+    const std::string ws_tag = tls ? "websocket on wss://127.0.0.1:" : "websocket on ws://127.0.0.1:";
     while (pid_ > 0 && std::chrono::steady_clock::now() < deadline) {
       pollfd p{out_, POLLIN, 0};
       if (poll(&p, 1, 100) <= 0) continue;

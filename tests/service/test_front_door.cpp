@@ -8,9 +8,7 @@
 #include <sys/resource.h>
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
 
 #include <atomic>
 #include <cstdio>
@@ -437,61 +435,6 @@ TEST_F(FrontDoorTest, FailedAuthenticationsFromOneAddressAreRateLimited) {
   EXPECT_EQ(bad.http_response(2.0).status, 401);
 }
 
-/// `wikaf serve` with TLS: like ServiceProcess, but its port line may say https.
-class TlsService {
- public:
-  TlsService(const std::string& dir, const std::vector<std::string>& tls_args) : log_(dir + "/tls.log") {
-    std::vector<std::string> args = {WIKAF_BINARY,         "serve",       "--listen",    "127.0.0.1:0",
-                                     "--ws-port",          "off",         "--db",        dir + "/tls.db",
-                                     "--exit-with-parent", "--prefilter", "pass-through"};
-    args.insert(args.end(), tls_args.begin(), tls_args.end());
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    std::vector<std::string> env_text = {std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey};
-    for (char** e = environ; *e; ++e)
-      if (std::strncmp(*e, "WIKAF_", 6) != 0) env_text.emplace_back(*e);
-    std::vector<char*> envp;
-    for (auto& e : env_text) envp.push_back(e.data());
-    envp.push_back(nullptr);
-    int out[2];
-    if (pipe(out) != 0) return;
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_adddup2(&fa, out[1], 1);
-    posix_spawn_file_actions_addclose(&fa, out[0]);
-    posix_spawn_file_actions_addopen(&fa, 2, log_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-    if (posix_spawn(&pid_, WIKAF_BINARY, &fa, nullptr, argv.data(), envp.data()) != 0) pid_ = -1;
-    posix_spawn_file_actions_destroy(&fa);
-    close(out[1]);
-    out_ = out[0];
-    for (const auto t0 = Clock::now(); pid_ > 0 && port_ == 0 && seconds_since(t0) < 20.0;) {
-      pollfd p{out_, POLLIN, 0};
-      if (poll(&p, 1, 100) <= 0) continue;
-      char buf[512];
-      const ssize_t n = read(out_, buf, sizeof buf);
-      if (n <= 0) break;
-      output_.append(buf, static_cast<std::size_t>(n));
-      for (const std::string tag : {"listening on https://127.0.0.1:", "listening on http://127.0.0.1:"})
-        if (const auto at = output_.find(tag); at != std::string::npos && output_.find('\n', at) != std::string::npos)
-          port_ = std::atoi(output_.c_str() + at + tag.size());
-    }
-  }
-  ~TlsService() {
-    if (pid_ > 0) kill(pid_, SIGKILL), waitpid(pid_, nullptr, 0);
-    if (out_ >= 0) close(out_);
-  }
-  TlsService(const TlsService&) = delete;
-  TlsService& operator=(const TlsService&) = delete;
-  int port() const { return port_; }
-  std::string diagnostics() const { return "stdout: " + output_ + "\nlog:\n" + read_text(log_).substr(0, 2000); }
-
- private:
-  std::string log_, output_;
-  pid_t pid_ = -1;
-  int out_ = -1, port_ = 0;
-};
-
 TEST_F(FrontDoorTest, TlsServesHttpsAndWssAndPlaintextGetsNoHttpAnswer) {
   const std::string cert = dir_.file("cert.pem"), key_file = dir_.file("key.pem");
   const std::string make =
@@ -499,8 +442,11 @@ TEST_F(FrontDoorTest, TlsServesHttpsAndWssAndPlaintextGetsNoHttpAnswer) {
       "subjectAltName=IP:127.0.0.1 -keyout '" +
       key_file + "' -out '" + cert + "' >/dev/null 2>&1";
   ASSERT_EQ(std::system(make.c_str()), 0) << "the openssl CLI could not make a certificate";
-  TlsService tls(dir_.path(), {"--tls-cert", cert, "--tls-key", key_file});
-  ASSERT_GT(tls.port(), 0) << "wikaf serve did not start with --tls-cert/--tls-key; " << tls.diagnostics();
+  ServiceProcess tls(dir_.file("tls.db"), dir_.file("tls.log"),
+                     {"--prefilter", "pass-through", "--tls-cert", cert, "--tls-key", key_file},
+                     {std::string("WIKAF_ADMIN_KEY=") + kTestAdminKey});
+  ASSERT_GT(tls.port(), 0) << "wikaf serve did not start with --tls-cert/--tls-key; " << tls.output() << "\n"
+                           << read_text(dir_.file("tls.log")).substr(0, 2000);
   {
     Peer p("127.0.0.1", tls.port());
     ASSERT_EQ(p.start_tls(cert, 3.0), "");
