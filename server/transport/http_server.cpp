@@ -565,17 +565,25 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Tls>> 
     if (parser_->is_done()) return dispatch();
     expire_at(head_start_ +
               seconds(core_.options.head_timeout_s + static_cast<double>(n) / core_.options.body_min_rate_bytes_per_s));
-    if (lower(std::string(req[http::field::expect])) == "100-continue") send_continue();
+    if (lower(std::string(req[http::field::expect])) == "100-continue") return send_continue();
+    read_body();
+  }
+
+  void read_body() {
     http::async_read(stream_, buffer_, *parser_, [s = self()](beast::error_code ec, std::size_t) {
       if (ec) return s->count_timeout(ec, s->core_.counters.body_timeouts), s->cut();
       s->dispatch();
     });
   }
 
+  /// "100 Continue", then the body. Written asynchronously under the body's deadline: a client that
+  /// reads nothing (its socket buffer full of earlier answers) must not block an I/O thread.
   void send_continue() {
     static const std::string kContinue = "HTTP/1.1 100 Continue\r\n\r\n";
-    beast::error_code ignored;  // a few bytes on a fresh connection: the socket buffer takes them
-    net::write(stream_, net::buffer(kContinue), ignored);
+    net::async_write(stream_, net::buffer(kContinue), [s = self()](beast::error_code ec, std::size_t) {
+      if (ec) return s->count_timeout(ec, s->core_.counters.body_timeouts), s->cut();
+      s->read_body();
+    });
   }
 
   void discard_body(std::uint64_t n) {

@@ -122,6 +122,20 @@ TEST(Transport, ADuplicateContentLengthIsRefused) {
   EXPECT_EQ(r.body, "{}");
 }
 
+TEST(Transport, ExpectContinueIsAnsweredBeforeTheBodyIsRead) {
+  TestServer t{HttpServerOptions{}};
+  RawSocket s(t.port);
+  s.send_all("POST /ping HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\nExpect: 100-continue\r\n\r\n");
+  const std::string interim =
+      s.receive(3.0, [](const std::string& got) { return got.find("\r\n\r\n") != std::string::npos; });
+  EXPECT_EQ(interim.rfind("HTTP/1.1 100 Continue\r\n\r\n", 0), 0u) << interim;
+  s.send_all("{}");
+  const std::string all = s.receive(3.0, [](const std::string& got) { return got.find("{}") != std::string::npos; });
+  const auto final_at = all.find("HTTP/1.1 200");
+  ASSERT_NE(final_at, std::string::npos) << all;
+  EXPECT_EQ(all.substr(all.size() - 2), "{}") << "the body echoed after the interim answer";
+}
+
 TEST(Transport, RequestsBeyondThePendingBoundAreRefusedAt503) {
   HttpServerOptions o;
   o.port = 0;
