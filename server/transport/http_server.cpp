@@ -369,9 +369,9 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
     ws_.text(true);
     ws_.async_write(net::buffer(queue_.front()), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       self->writing_ = false;
-      if (ec) return;  // the read fails too and ends the connection
-      self->queued_bytes_ -= self->queue_.front().size();
+      self->queued_bytes_ -= self->queue_.front().size();  // start_close keeps the message being written
       self->queue_.pop_front();
+      if (ec) return;  // the read fails too and ends the connection
       if (!self->queue_.empty() && !self->closing_) self->do_write();
     });
   }
@@ -379,8 +379,10 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
   void start_close(int code, const std::string& reason) {
     if (closing_ || ended_) return;
     closing_ = true;
-    queue_.clear();
-    queued_bytes_ = 0;
+    // What is not sent yet is dropped, but not the message being written: the write in flight
+    // still reads its buffer, and its completion pops it.
+    queue_.erase(writing_ ? std::next(queue_.begin()) : queue_.begin(), queue_.end());
+    queued_bytes_ = queue_.empty() ? 0 : queue_.front().size();
     // A peer that reads nothing never lets the close frame out: cut the TCP connection after a grace.
     kill_timer_.expires_after(seconds(kCloseGraceS));
     kill_timer_.async_wait([self = this->shared_from_this()](beast::error_code ec) {
