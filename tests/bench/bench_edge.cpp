@@ -619,26 +619,13 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  rlimit lim{};  // every connection of both sides is a file of this machine: the hard limit
-  if (getrlimit(RLIMIT_NOFILE, &lim) == 0) {
-    lim.rlim_cur = lim.rlim_max;
-    setrlimit(RLIMIT_NOFILE, &lim);
-  }
-  std::string templ = (std::filesystem::temp_directory_path() / "wikaf-bench-edge-XXXXXX").string();
-  if (!::mkdtemp(templ.data())) return 1;
-  o.dir = templ;
+  const unsigned long long open_files = bench::raise_open_file_limit();
+  o.dir = bench::make_temp_dir("wikaf-bench-edge");
+  if (o.dir.empty()) return 1;
   signal(SIGPIPE, SIG_IGN);
-  engine::SimulationOptions so;
-  so.seed = 42;
-  std::vector<std::string> epochs;
-  std::int64_t seq = 0;
-  for (auto& se : engine::simulate(bench::hour_walk(), so)) {
-    se.epoch.seq = seq++;
-    epochs.push_back(app::encode_epoch(se.epoch));
-  }
+  const std::vector<std::string> epochs = bench::hour_walk_epoch_texts();
   std::fprintf(stderr, "edge benchmark: %.0f s windows, prefilter %s, open files %llu, temp %s\n", o.seconds,
-               o.prefilter.empty() ? "(service default)" : o.prefilter.c_str(),
-               static_cast<unsigned long long>(lim.rlim_cur), o.dir.c_str());
+               o.prefilter.empty() ? "(service default)" : o.prefilter.c_str(), open_files, o.dir.c_str());
   if (o.attack) attack_scenario(o, epochs);
   if (o.fleet) fleet_scenario(o, epochs);
   std::error_code ec;

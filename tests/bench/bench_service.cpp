@@ -718,25 +718,12 @@ int main(int argc, char** argv) {
   }
   o.seconds = std::clamp(o.seconds, 0.5, 60.0);
   o.ws_seconds = std::clamp(o.ws_seconds, 1.0, 120.0);
-  // Raise the open-file limit to the hard limit (the WebSocket runs hold one socket per session).
-  rlimit lim{};
-  if (getrlimit(RLIMIT_NOFILE, &lim) == 0) {
-    lim.rlim_cur = lim.rlim_max;
-    setrlimit(RLIMIT_NOFILE, &lim);
-  }
-  std::string templ = (std::filesystem::temp_directory_path() / "wikaf-bench-XXXXXX").string();
-  if (!::mkdtemp(templ.data())) return 1;
-  o.dir = templ;
+  const unsigned long long open_files = bench::raise_open_file_limit();  // one socket per session each side
+  o.dir = bench::make_temp_dir("wikaf-bench");
+  if (o.dir.empty()) return 1;
   signal(SIGPIPE, SIG_IGN);
 
-  engine::SimulationOptions so;
-  so.seed = 42;
-  std::vector<std::string> epochs;
-  std::int64_t seq = 0;
-  for (auto& se : engine::simulate(bench::hour_walk(), so)) {
-    se.epoch.seq = seq++;
-    epochs.push_back(app::encode_epoch(se.epoch));
-  }
+  const std::vector<std::string> epochs = bench::hour_walk_epoch_texts();
   std::fprintf(
       stderr,
       "service benchmark: %zu epochs of %zu bytes on average, prefilter %s, synchronous=%s, %d HTTP "
@@ -747,15 +734,13 @@ int main(int argc, char** argv) {
         for (auto& e : epochs) b += e.size();
         return b / epochs.size();
       }(),
-      o.prefilter.c_str(), o.synchronous.c_str(), o.http_threads, static_cast<unsigned long long>(lim.rlim_cur),
-      o.dir.c_str());
+      o.prefilter.c_str(), o.synchronous.c_str(), o.http_threads, open_files, o.dir.c_str());
   if (o.storage) storage_and_startup(o, epochs);
   if (o.http) http_benchmarks(o, epochs);
   if (o.ws)
     for (int n : o.ws_sessions) {
-      if (static_cast<rlim_t>(n) + 100 > lim.rlim_cur) {
-        row(fmt("WebSocket, %d sessions at 1 Hz", n), "-",
-            fmt("skipped: open-file limit %llu", static_cast<unsigned long long>(lim.rlim_cur)), "-");
+      if (static_cast<unsigned long long>(n) + 100 > open_files) {
+        row(fmt("WebSocket, %d sessions at 1 Hz", n), "-", fmt("skipped: open-file limit %llu", open_files), "-");
         continue;
       }
       ws_benchmark(o, epochs, n);

@@ -5,6 +5,12 @@
 #include <string>
 #include <vector>
 
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <filesystem>
+
+#include "server/codec/json_codec.hpp"
 #include "sim/simulator.hpp"
 #include "engine/units.hpp"
 
@@ -35,6 +41,36 @@ inline engine::Scenario hour_walk() {
 }
 
 /// Linear-interpolated percentile (p in [0, 1]); 0 for an empty sample.
+/// Raises the open-file limit to the hard limit (each connection of both sides is a file here);
+/// returns the limit now in force.
+inline unsigned long long raise_open_file_limit() {
+  rlimit lim{};
+  if (getrlimit(RLIMIT_NOFILE, &lim) != 0) return 0;
+  lim.rlim_cur = lim.rlim_max;
+  setrlimit(RLIMIT_NOFILE, &lim);
+  getrlimit(RLIMIT_NOFILE, &lim);
+  return static_cast<unsigned long long>(lim.rlim_cur);
+}
+
+/// A new directory under the temp directory, named prefix-XXXXXX; "" if it cannot be made.
+inline std::string make_temp_dir(const std::string& prefix) {
+  std::string templ = (std::filesystem::temp_directory_path() / (prefix + "-XXXXXX")).string();
+  return ::mkdtemp(templ.data()) ? templ : std::string();
+}
+
+/// hour_walk() simulated (seed 42), each epoch as its wire text with seq = its index.
+inline std::vector<std::string> hour_walk_epoch_texts() {
+  engine::SimulationOptions so;
+  so.seed = 42;
+  std::vector<std::string> epochs;
+  std::int64_t seq = 0;
+  for (auto& se : engine::simulate(hour_walk(), so)) {
+    se.epoch.seq = seq++;
+    epochs.push_back(app::encode_epoch(se.epoch));
+  }
+  return epochs;
+}
+
 inline double percentile(std::vector<double> v, double p) {
   if (v.empty()) return 0.0;
   std::sort(v.begin(), v.end());
