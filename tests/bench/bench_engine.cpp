@@ -2,11 +2,14 @@
 // fixes, two compasses, two barometers, steps) for both motion models, with the knowledge base
 // (CLIPS) and with the pass-through prefilter, and the RTS smoother over a one-hour walk.
 // One thread. Prints rows of the table of scripts/bench.sh ("| area | what | result | target |").
-// Usage: wikaf_bench_engine [RULES_DIR]
+// Usage: wikaf_bench_engine [RULES_DIR [EPOCHS]] (EPOCHS: the walk's first EPOCHS epochs only, default all
+// 3,600; a small count for callgrind)
 #include <time.h>
 
 #include <algorithm>
 #include <chrono>
+#include <cstdint>
+#include <cstdlib>
 #include <cstdio>
 #include <memory>
 #include <string>
@@ -41,14 +44,27 @@ int main(int argc, char** argv) {
   const Scenario sc = wikaf::bench::hour_walk();
   SimulationOptions so;
   so.seed = 42;
-  const std::vector<SimEpoch> walk = simulate(sc, so);
+  std::vector<SimEpoch> walk = simulate(sc, so);
+  if (argc > 2) {
+    const long epochs = std::atol(argv[2]);
+    if (epochs < 2) {
+      std::fprintf(stderr, "EPOCHS must be at least 2\n");
+      return 2;
+    }
+    if (static_cast<std::size_t>(epochs) < walk.size()) walk.resize(static_cast<std::size_t>(epochs));
+  }
   std::fprintf(stderr, "engine benchmark: %zu full epochs (1 Hz, %.0f s walk), one thread\n", walk.size(),
                walk.back().epoch.t_s);
   const PassThroughPrefilter pass;
   std::vector<std::pair<std::string, const Prefilter*>> prefilters = {{"pass-through", &pass}};
 #ifdef WIKAF_HAVE_CLIPS
   const std::string rules = argc > 1 ? argv[1] : WIKAF_SOURCE_RULES_DIR;
-  wikaf::clips::LoadResult loaded = wikaf::clips::ClipsPrefilter::load(rules);
+  // The sandbox's deadlines (0.05 s an epoch, 2 s to load) raised, so that a run under callgrind
+  // (some 50 times slower) is not stopped by the watch, which then reads the clock all the same.
+  wikaf::clips::ClipsOptions clips_options;
+  clips_options.epoch_deadline_s = 10.0;
+  clips_options.load_deadline_s = 120.0;
+  wikaf::clips::LoadResult loaded = wikaf::clips::ClipsPrefilter::load(rules, clips_options);
   if (!loaded.ok()) {
     std::fprintf(stderr, "%s\n", loaded.error_text().c_str());
     return 1;
@@ -95,6 +111,10 @@ int main(int argc, char** argv) {
           kb ? wikaf::bench::verdict("≥100,000/s", per_s >= 100000) : "-");
     }
   }
+#ifdef WIKAF_HAVE_CLIPS
+  if (const std::uint64_t n = loaded.prefilter->runtime_error_count())
+    std::fprintf(stderr, "the knowledge base failed on %llu epochs (RULE_ERROR)\n", static_cast<unsigned long long>(n));
+#endif
   // RTS smoother over the one-hour walk (causal, pass-through, history kept as for ?smoothed=true).
   {
     SessionOptions o;

@@ -108,6 +108,10 @@ int main(int argc, char** argv) {
   for (const char* profile : {"paper-table1", "noisy-compass", "phone"}) {
     clips::ClipsOptions options;
     options.profile = profile;
+    // The verdicts, not the machine's speed: on a loaded machine (or under valgrind) an epoch can
+    // pass the service's 0.05 s deadline and print RULE_ERROR, so the deadlines are raised here.
+    options.epoch_deadline_s = 10.0;
+    options.load_deadline_s = 120.0;
     clips::LoadResult loaded = clips::ClipsPrefilter::load(argv[1], options);
     if (!loaded.ok()) {
       std::fprintf(stderr, "%s\n", loaded.error_text().c_str());
