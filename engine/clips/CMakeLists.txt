@@ -14,3 +14,6 @@ if(MATH_LIBRARY)
 endif()
 # The sandbox's hard memory ceiling (clips_sandbox.cpp) sees each of CLIPS's allocations first.
 target_link_options(wikaf_clips INTERFACE "LINKER:--wrap=genalloc,--wrap=genrealloc,--wrap=gm1,--wrap=gm2,--wrap=gm3")
+# The bridge (clips_prefilter.cpp) skips CLIPS's fact hash table, which only finds duplicate facts.
+target_link_options(wikaf_clips INTERFACE
+                    "LINKER:--wrap=HandleFactDuplication,--wrap=AddHashedFact,--wrap=RemoveHashedFact")

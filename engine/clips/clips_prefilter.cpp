@@ -197,6 +197,14 @@ class Env {
 
   /// "template.slot" for each slot of an input template that the bridge does not fill.
   std::vector<std::string> unfilled_input_slots() const;
+  /// Entries in CLIPS's fact hash table (see the wrapped duplicate check at the end of this file).
+  std::size_t hashed_facts() const {
+    const struct factsData* d = FactData(env_);
+    std::size_t n = 0;
+    for (unsigned long i = 0; i < d->FactHashTableSize; ++i)
+      for (const struct factHashEntry* e = d->FactHashTable[i]; e; e = e->next) ++n;
+    return n;
+  }
   /// True after an evaluation was stopped by the sandbox's watch: the environment is not used again.
   bool broken() const { return broken_; }
   /// Runs the rules on one epoch and merges their answer into `out` (the a priori decisions).
@@ -498,7 +506,12 @@ std::unique_ptr<Env> Env::create(const ClipsPrefilter::Impl& rb, std::vector<Loa
   SetEnvironmentContext(e->env_, e.get());
   sandbox::restrict_environment(e->env_);  // before any rule file: the allow-list and the watch
   sandbox::Watch watch(e->env_, rb.options.load_deadline_s, rb.options.memory_ceiling_bytes);
-  EnvSetFactDuplication(e->env_, TRUE);  // every epoch's facts are new; skip CLIPS's duplicate search
+  // Every epoch's facts are new: duplicates are allowed, and then the bridge skips CLIPS's fact hash
+  // table (see the wrapped duplicate check at the end of this file). The facts the new environment
+  // has already (one) are retracted first, while CLIPS still takes them out of that table (EnvReset
+  // asserts the initial fact again). So no fact of an environment of ours is ever in the table.
+  while (void* f = EnvGetNextFact(e->env_, nullptr)) EnvRetract(e->env_, f);
+  EnvSetFactDuplication(e->env_, TRUE);
   EnvAddRouter(e->env_, const_cast<char*>(kCaptureRouter), 40, router_query, router_print, nullptr, nullptr, nullptr);
   EnvSetParserErrorCallback(e->env_, parser_error);
   e->load_errors_ = &errors;
@@ -1288,6 +1301,36 @@ const std::vector<std::pair<std::string, std::string>>& ClipsPrefilter::sources(
 const ClipsPrefilter::Options& ClipsPrefilter::options() const { return impl_->options; }
 std::uint64_t ClipsPrefilter::runtime_error_count() const { return impl_->runtime_errors.load(); }
 std::uint64_t ClipsPrefilter::environments_created() const { return impl_->environments.load(); }
+std::size_t ClipsPrefilter::hashed_facts() const { return environment_for(impl_).hashed_facts(); }
 std::uint64_t ClipsPrefilter::live_environments() { return g_live_environments.load(); }
 
 }  // namespace wikaf::clips
+
+// ---- the fact hash table: CLIPS's duplicate check, wrapped by the linker ------------------------
+// (-Wl,--wrap=HandleFactDuplication etc., see engine/clips/CMakeLists.txt.) CLIPS keeps every fact
+// in a hash table over all its fields for one purpose: refusing the assertion of a duplicate fact.
+// Every environment here allows duplicates (EnvSetFactDuplication(TRUE) before any rule file; a rule
+// base cannot change it: set-fact-duplication is not on the allow-list), and then CLIPS never
+// searches that table, yet still hashes every field of a fact when it is asserted and again when it
+// is retracted (a symbol field hashed character by character) and keeps an entry per fact. With
+// duplicates allowed the three calls below do nothing; with them refused they are CLIPS's own. An
+// environment of ours allows duplicates before it has any fact (Env::create), so none of its facts
+// is ever in the table, and ClipsPrefilter::hashed_facts() (0) lets the tests check it.
+extern "C" {
+unsigned long __real_HandleFactDuplication(void* env, void* fact, intBool* duplicate);
+void __real_AddHashedFact(void* env, struct fact* fact, unsigned long hash);
+intBool __real_RemoveHashedFact(void* env, struct fact* fact);
+
+unsigned long __wrap_HandleFactDuplication(void* env, void* fact, intBool* duplicate) {
+  if (!EnvGetFactDuplication(env)) return __real_HandleFactDuplication(env, fact, duplicate);
+  *duplicate = FALSE;
+  return 0;
+}
+void __wrap_AddHashedFact(void* env, struct fact* fact, unsigned long hash) {
+  if (!EnvGetFactDuplication(env)) __real_AddHashedFact(env, fact, hash);
+}
+intBool __wrap_RemoveHashedFact(void* env, struct fact* fact) {
+  if (!EnvGetFactDuplication(env)) return __real_RemoveHashedFact(env, fact);
+  return TRUE;
+}
+}

@@ -118,6 +118,9 @@ class ClipsPrefilter final : public engine::Prefilter {
   std::uint64_t runtime_error_count() const;
   /// Environments created for this rule base so far (one per thread that used it).
   std::uint64_t environments_created() const;
+  /// Entries in CLIPS's fact hash table of this thread's environment (for the tests: 0, since the
+  /// bridge skips that table, which only finds duplicate facts, and every environment allows them).
+  std::size_t hashed_facts() const;
   /// CLIPS environments alive in this process (all rule bases, all threads), about 1.7 MB each.
   /// A swapped-out rule base's environments go when each thread first uses another rule base or
   /// exits.

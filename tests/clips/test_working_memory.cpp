@@ -201,5 +201,22 @@ TEST_F(WorkingMemory, AValueSeenOnceIsTheNodeCLIPSWouldGiveAndOutlivesItsReading
   EXPECT_EQ(rules().runtime_error_count(), 0u);
 }
 
+TEST_F(WorkingMemory, FactsAreNotHashedAndDuplicatesStayAllowed) {
+  // CLIPS's fact hash table only finds duplicate facts, which every environment allows: the bridge
+  // skips it, so neither the sigma table's deffacts nor an epoch's facts are hashed, and a rule may
+  // still assert a fact twice.
+  add_file("twice.clp",
+           "(defrule twice (epoch (t ?t&:(> ?t 2.0))) =>\n"
+           "  (assert (flag (code TWICE) (rule twice) (text \"once\")))\n"
+           "  (assert (flag (code TWICE) (rule twice) (text \"once\"))))\n");
+  ASSERT_TRUE(load());
+  EXPECT_EQ(rules().hashed_facts(), 0u);
+  Walk w(5);
+  const engine::PrefilterOutput o = rules().assess({w.ep, w.local, w.pr, w.cx, model_, 1.0});
+  EXPECT_EQ(std::count_if(o.reasons.begin(), o.reasons.end(), [](const auto& r) { return r.code == "TWICE"; }), 2);
+  EXPECT_EQ(rules().hashed_facts(), 0u);
+  EXPECT_EQ(rules().runtime_error_count(), 0u);
+}
+
 }  // namespace
 }  // namespace wikaf::clips
