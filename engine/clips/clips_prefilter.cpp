@@ -1323,6 +1323,7 @@ intBool __real_RemoveHashedFact(void* env, struct fact* fact);
 
 unsigned long __wrap_HandleFactDuplication(void* env, void* fact, intBool* duplicate) {
   if (!EnvGetFactDuplication(env)) return __real_HandleFactDuplication(env, fact, duplicate);
+  static_cast<struct fact*>(fact)->hashValue = 0;  // read only by that table's own code: not hashed
   *duplicate = FALSE;
   return 0;
 }
