@@ -23,10 +23,10 @@ int cmd_keys(int argc, char** argv) {
   CLI::App* create = app.add_subcommand("create", "create a key and print it once");
   CLI::App* list = app.add_subcommand("list", "list the keys (never the keys themselves)");
   CLI::App* revoke = app.add_subcommand("revoke", "revoke a key by its id");
-  app.add_option("--db", db, "the database file")->envname("WIKAF_DB");
+  app.add_option("--db", db, "the database file, or a PostgreSQL URL")->envname("WIKAF_DB");
   for (CLI::App* sub : {create, list, revoke}) {
     configure_parser(*sub);
-    sub->add_option("--db", db, "the database file")->envname("WIKAF_DB");
+    sub->add_option("--db", db, "the database file, or a PostgreSQL URL")->envname("WIKAF_DB");
   }
   create->add_option("--role", role, "device, operator or admin")
       ->required()

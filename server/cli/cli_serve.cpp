@@ -16,6 +16,7 @@
 #include "server/obs/log.hpp"
 #include "server/api/service.hpp"
 #include "server/config/service_config.hpp"
+#include "server/store/storage.hpp"
 
 namespace wikaf::app {
 
@@ -35,7 +36,9 @@ const std::map<std::string, const char*>& setting_help() {
   static const std::map<std::string, const char*> help = {
       {"listen", "HOST:PORT of the REST API and the WebSocket endpoints"},
       {"ws_port", "deprecated (one release): a second port on the same host with the same routes, or off"},
-      {"db", "the SQLite database"},
+      {"db",
+       "the SQLite database file, or a PostgreSQL URL postgresql://USER:PASSWORD@HOST:PORT/DB (shared by the "
+       "nodes of a cluster; the password is masked in logs and printouts)"},
       {"prefilter", "prefilter: clips or pass-through (default: clips when built in)"},
       {"rules", "knowledge base directory for clips (default: the built-in rules)"},
       {"synchronous", "SQLite synchronous: full or normal"},
@@ -89,6 +92,7 @@ void print_next_steps(const ServiceConfig& config, const Service& service) {
   if (ec || binary.empty()) binary = "wikaf";
   std::string db = std::filesystem::absolute(config.db_path, ec).string();
   if (ec) db = config.db_path;
+  if (is_postgresql_url(config.db_path)) db = "'" + mask_database_password(config.db_path) + "'";  // *** = its password
   std::printf(
       "wikaf serve: next, in another shell: an operator key for the dashboard, and a device key for each phone\n"
       "  (add --org NAME to both to scope them to one organisation):\n"
@@ -182,7 +186,7 @@ int cmd_serve(int argc, char** argv) {
   std::fflush(stdout);
   log_event("info", "listening",
             {LogField::str("host", config.listen_host), LogField::num("http_port", service->http_port()),
-             LogField::num("ws_port", service->ws_port()), LogField::str("db", config.db_path),
+             LogField::num("ws_port", service->ws_port()), LogField::str("db", mask_database_password(config.db_path)),
              LogField::num("resumed_sessions", service->resumed_sessions()),
              LogField::num("resumed_epochs", static_cast<double>(service->resumed_epochs()))});
   int sig = 0;

@@ -37,7 +37,7 @@ bool apply_config_file(ServiceConfig& config, const std::string& text, std::stri
 std::string encode_config_masked(const ServiceConfig& c) {
   json j = {{"listen", c.listen_host + ":" + std::to_string(c.listen_port)},
             {"ws_port", c.ws_enabled ? json(c.ws_port) : json("off")},
-            {"db", c.db_path},
+            {"db", mask_database_password(c.db_path)},
             {"prefilter", c.prefilter},
             {"rules", c.rules_dir},
             {"dashboard_dir", c.dashboard_dir},

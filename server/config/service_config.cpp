@@ -210,4 +210,25 @@ bool apply_environment(ServiceConfig& c, std::string& error) {
   return true;
 }
 
+std::string mask_database_password(const std::string& db) {
+  if (db.rfind("postgresql://", 0) != 0 && db.rfind("postgres://", 0) != 0) return db;
+  std::string out = db;
+  // postgresql://user:PASSWORD@host/...: the userinfo ends at the last '@' before the path.
+  const std::size_t scheme_end = out.find("://") + 3;
+  const std::size_t path_start = std::min(out.find('/', scheme_end), out.find('?', scheme_end));
+  const std::size_t at = out.rfind('@', path_start);
+  if (at != std::string::npos && at > scheme_end) {
+    const std::size_t colon = out.find(':', scheme_end);
+    if (colon != std::string::npos && colon < at) out.replace(colon + 1, at - colon - 1, "***");
+  }
+  // ...?password=PASSWORD&...
+  for (std::size_t p = out.find("password=", scheme_end); p != std::string::npos; p = out.find("password=", p + 1)) {
+    if (out[p - 1] != '?' && out[p - 1] != '&') continue;
+    const std::size_t value = p + 9;
+    const std::size_t value_end = std::min(out.find('&', value), out.size());
+    out.replace(value, value_end - value, "***");
+  }
+  return out;
+}
+
 }  // namespace wikaf::app

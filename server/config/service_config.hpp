@@ -72,6 +72,9 @@ bool parse_address_list(const std::string& text, std::vector<std::string>& out, 
 std::string address_list_text(const std::vector<std::string>& list);
 /// The names apply_setting accepts.
 const std::vector<std::string>& setting_names();
+/// The database setting with a PostgreSQL URL's password (postgresql://USER:PASSWORD@... or
+/// ...?password=...) replaced by "***", for logs and printouts; a SQLite path as it is.
+std::string mask_database_password(const std::string& db);
 
 /// The optional JSON configuration file: an object with setting_names() members.
 bool apply_config_file(ServiceConfig& config, const std::string& text, std::string& error);

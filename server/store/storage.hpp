@@ -1,17 +1,21 @@
 #pragma once
 // Persistent storage of the service: sessions, their epochs (raw JSON as received, estimate JSON;
-// stored compressed, see text_compression.hpp, and read back as the same texts) and API keys, in
-// SQLite (WAL mode). The only file that includes sqlite3.h is storage.cpp.
+// stored compressed, see text_compression.hpp, and read back as the same texts) and API keys.
+// `Storage` is the interface; two backends implement it: SQLite (WAL mode, a file; the only file that
+// includes sqlite3.h is sqlite_storage.cpp) and PostgreSQL (a server shared by the nodes of a cluster;
+// the only file that includes libpq-fe.h is postgres_storage.cpp). Storage::open picks it by the path.
 //
 // Writes go through one writer thread that groups whatever is queued into one transaction (group
 // commit); each submitted WriteBatch is atomic (a savepoint inside the group) and write() returns
 // only after the COMMIT, so a caller acknowledges nothing that is not on disk. Reads use their own
-// connection (WAL: readers do not block the writer).
+// connections (SQLite WAL: readers do not block the writer; PostgreSQL: a pool).
 //
-// Schema: numbered migrations schema/migrations/NNNN_name.sql, embedded into the binary at build
-// time (server/embed_migrations.cmake) and applied in order at open; the applied versions are
-// kept in table schema_migrations.
+// Schema: numbered migrations schema/migrations/DIALECT/NNNN_name.sql (DIALECT: sqlite, postgresql;
+// the same versions and names), embedded into the binary at build time
+// (server/store/embed_migrations.cmake) and applied in order at open; the applied versions are kept
+// in table schema_migrations.
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -26,8 +30,8 @@ struct Migration {
   const char* name = "";
   const char* sql = "";
 };
-/// The migrations compiled into this binary, in version order.
-const std::vector<Migration>& embedded_migrations();
+/// The migrations compiled into this binary for the dialect ("sqlite" | "postgresql"), in version order.
+const std::vector<Migration>& embedded_migrations(const std::string& dialect = "sqlite");
 
 struct SessionRecord {
   std::string id;
@@ -162,6 +166,32 @@ struct PairingCodeRecord {
 
 /// What a batch's claim_pairing_code fails with when the code is claimed, expired or unknown.
 inline constexpr const char* kPairingCodeNotClaimable = "pairing code not claimable";
+/// What a batch fails with when one of its fences does not hold.
+inline constexpr const char* kFenceLost = "lease lost";
+/// A notify payload's length at most (PostgreSQL's NOTIFY limit is 8,000 bytes).
+inline constexpr std::size_t kMaxNotifyPayloadBytes = 7900;
+
+/// A session's filter state after its epoch after_n (checkpoints; one per session, the latest).
+struct CheckpointRecord {
+  std::string session_id;
+  std::int64_t after_n = 0;  ///< the state after the session's epoch n (n = 1, 2, ... processing order)
+  int format_version = 0;    ///< the engine's session-state format version when written
+  std::string state;         ///< binary; stored as BLOB (SQLite) / bytea (PostgreSQL)
+  double created_unix_s = 0.0;
+};
+
+/// Which node runs a session (session ownership): one lease per session.
+struct LeaseRecord {
+  std::string session_id;
+  std::string node_id;          ///< "" once released (release_lease): no holder
+  std::int64_t token = 0;       ///< fencing token: per session, increases at every change of holder
+  double expires_unix_s = 0.0;  ///< by the database's clock
+};
+
+struct LeaseResult {
+  bool acquired = false;
+  LeaseRecord lease;  ///< ours when acquired, else the current holder's (empty when the session is unknown)
+};
 
 /// One atomic unit of writes.
 struct WriteBatch {
@@ -213,9 +243,23 @@ struct WriteBatch {
   /// maker's key is not revoked (the single writer makes this the one check of concurrent claims and
   /// of a revocation landing meanwhile).
   std::optional<ClaimPairingCode> claim_pairing_code;
+  std::vector<CheckpointRecord> put_checkpoints;  ///< replaces the session's checkpoint
+  struct Fence {
+    std::string session_id, node_id;
+    std::int64_t token = 0;
+  };
+  /// Checked first, inside the batch's transaction: the batch fails with kFenceLost unless node_id
+  /// holds each session's lease with exactly that token and the lease has not expired (by the
+  /// database's clock). Locks the lease row (PostgreSQL: SELECT ... FOR UPDATE) so that a takeover
+  /// and a fenced commit are ordered.
+  std::vector<Fence> fences;
+  /// Cluster-wide messages, sent if and only if the batch commits (PostgreSQL: pg_notify in the
+  /// batch's transaction; SQLite: handed to this process's handler after the commit).
+  std::vector<std::pair<std::string, std::string>> notify;  ///< (channel, payload of at most 7,900 bytes)
 };
 
 struct StorageOptions {
+  /// A SQLite file, or a PostgreSQL URL (postgresql://... or postgres://...) that selects PostgreSQL.
   std::string path = "wikaf.db";
   bool synchronous_full = true;  ///< FULL survives power loss; NORMAL survives process crashes
   int max_group = 256;           ///< write batches per group commit at most
@@ -244,62 +288,92 @@ struct WriterStats {
   LatencyHistogram wait;    ///< one write(), queued to committed: what a caller waits
 };
 
+/// Whether the path names a PostgreSQL database (postgresql://... or postgres://...).
+bool is_postgresql_url(const std::string& path);
+
 class Storage {
  public:
-  /// Opens (creating if needed) and migrates the database; null with error on failure.
+  /// Opens (creating if needed: SQLite) and migrates the database; null with error on failure. A
+  /// PostgreSQL URL (is_postgresql_url) selects PostgreSQL, anything else is a SQLite file.
   static std::unique_ptr<Storage> open(const StorageOptions& options, std::string& error);
-  ~Storage();
+  virtual ~Storage() = default;
   Storage(const Storage&) = delete;
   Storage& operator=(const Storage&) = delete;
 
+  virtual std::string backend() const = 0;  ///< "sqlite" | "postgresql"
+
   /// Commits the batch (grouped with others); returns "" once committed, else the error.
-  std::string write(WriteBatch batch);
+  virtual std::string write(WriteBatch batch) = 0;
 
-  int schema_version();
-  bool ping();  ///< the database answers a query
-  WriterStats writer_stats();
-  SpaceReport space_report();
+  virtual int schema_version() = 0;
+  virtual bool ping() = 0;  ///< the database answers a query
+  virtual WriterStats writer_stats() = 0;
+  virtual SpaceReport space_report() = 0;
 
-  std::optional<SessionRecord> session(const std::string& id);
+  virtual std::optional<SessionRecord> session(const std::string& id) = 0;
   /// Sessions ordered by id, after the given id; user, state and organisation filters optional ("" = any).
-  std::vector<SessionRecord> sessions(const std::string& user, const std::string& state, const std::string& after_id,
-                                      int limit, const std::string& org = "");
+  virtual std::vector<SessionRecord> sessions(const std::string& user, const std::string& state,
+                                              const std::string& after_id, int limit, const std::string& org = "") = 0;
   /// Ids of sessions last changed (closed, or updated while open) before cutoff_unix_s, oldest first.
-  std::vector<std::string> sessions_changed_before(double cutoff_unix_s, int limit);
-  std::vector<SessionRecord> open_sessions();
+  virtual std::vector<std::string> sessions_changed_before(double cutoff_unix_s, int limit) = 0;
+  virtual std::vector<SessionRecord> open_sessions() = 0;
 
   /// A session's epochs with n > after_n and t_s in [from, to], by n.
-  std::vector<EpochRecord> epochs(const std::string& session_id, std::int64_t after_n, std::optional<double> from_t_s,
-                                  std::optional<double> to_t_s, std::int64_t limit);
-  std::optional<EpochRecord> epoch_by_seq(const std::string& session_id, std::int64_t seq);
+  virtual std::vector<EpochRecord> epochs(const std::string& session_id, std::int64_t after_n,
+                                          std::optional<double> from_t_s, std::optional<double> to_t_s,
+                                          std::int64_t limit) = 0;
+  virtual std::optional<EpochRecord> epoch_by_seq(const std::string& session_id, std::int64_t seq) = 0;
 
   /// A key by the SHA-256 of its text (64 hex digits) or by its id; both cached for kKeyCacheTtl_s.
-  std::optional<KeyRecord> key_by_hash(const std::string& hash_hex);
-  std::optional<KeyRecord> key_by_id(const std::string& id);
-  std::vector<KeyRecord> keys();
+  virtual std::optional<KeyRecord> key_by_hash(const std::string& hash_hex) = 0;
+  virtual std::optional<KeyRecord> key_by_id(const std::string& id) = 0;
+  virtual std::vector<KeyRecord> keys() = 0;
   /// A pairing code by the SHA-256 of its normalised text (not cached).
-  std::optional<PairingCodeRecord> pairing_code(const std::string& code_hash_hex);
-  int active_admin_keys();
+  virtual std::optional<PairingCodeRecord> pairing_code(const std::string& code_hash_hex) = 0;
+  virtual int active_admin_keys() = 0;
   /// Whether any key (revoked ones too) or session of the user name is stored, in any organisation.
-  bool user_known(const std::string& user);
+  virtual bool user_known(const std::string& user) = 0;
 
-  std::optional<BuildingRecord> building(const std::string& id);
-  std::vector<BuildingRecord> buildings();  ///< by creation time, then id
+  virtual std::optional<BuildingRecord> building(const std::string& id) = 0;
+  virtual std::vector<BuildingRecord> buildings() = 0;  ///< by creation time, then id
   /// A building's characteristics, newest first.
-  std::vector<CharacteristicRecord> characteristics(const std::string& building_id);
-  std::optional<CharacteristicRecord> active_characteristic(const std::string& building_id);
-  std::optional<CampaignRecord> campaign(const std::string& id);
+  virtual std::vector<CharacteristicRecord> characteristics(const std::string& building_id) = 0;
+  virtual std::optional<CharacteristicRecord> active_characteristic(const std::string& building_id) = 0;
+  virtual std::optional<CampaignRecord> campaign(const std::string& id) = 0;
 
-  std::optional<RuleBaseRecord> rule_base(const std::string& version);
+  virtual std::optional<RuleBaseRecord> rule_base(const std::string& version) = 0;
   /// Activations, newest first, at most `limit`.
-  std::vector<RuleActivationRecord> rule_activations(int limit);
+  virtual std::vector<RuleActivationRecord> rule_activations(int limit) = 0;
   /// A session's rule switches by from_n.
-  std::vector<RuleSwitchRecord> rule_switches(const std::string& session_id);
+  virtual std::vector<RuleSwitchRecord> rule_switches(const std::string& session_id) = 0;
 
- private:
-  struct Impl;
-  explicit Storage(std::unique_ptr<Impl> impl);
-  std::unique_ptr<Impl> impl_;
+  virtual std::optional<CheckpointRecord> checkpoint(const std::string& session_id) = 0;
+
+  /// Takes the session's lease for node_id for lease_s: granted when the session has no lease,
+  /// when node_id holds it already (extended, token unchanged), when it has expired, or when its
+  /// holder node is gone (its liveness, see register_node, has ended: PostgreSQL, the holder's
+  /// advisory lock is free, its process or connection ended; SQLite, its row in `nodes` is gone,
+  /// deleted when its Storage closes). A change of holder increments the token. Else not acquired,
+  /// with the holder's lease.
+  virtual LeaseResult acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) = 0;
+  /// Extends every lease node_id holds by lease_s from now (one statement); returns how many it holds.
+  virtual std::int64_t renew_leases(const std::string& node_id, double lease_s) = 0;
+  /// Gives a lease up (a handoff); only when node_id holds it with that token. The lease stays with
+  /// no holder (node_id "", expired) and its token, so the next holder's token is higher.
+  virtual void release_lease(const std::string& session_id, const std::string& node_id, std::int64_t token) = 0;
+  virtual std::optional<LeaseRecord> lease(const std::string& session_id) = 0;
+  /// Marks node_id alive for the life of this Storage (PostgreSQL: a session-level advisory lock
+  /// on a dedicated connection, plus a row in `nodes`; SQLite: the row only). false with error
+  /// (PostgreSQL: also when a live node holds node_id).
+  virtual bool register_node(const std::string& node_id, std::string& error) = 0;
+  /// Receives the notify messages of every node (this one's included) on the given channels, on a
+  /// thread of the storage's own; after a lost and re-established listening connection it gets
+  /// ("", "reconnected") so that caches can be flushed. Set once, before the first write.
+  using NotificationHandler = std::function<void(const std::string& channel, const std::string& payload)>;
+  virtual void set_notification_handler(std::vector<std::string> channels, NotificationHandler handler) = 0;
+
+ protected:
+  Storage() = default;
 };
 
 }  // namespace wikaf::app

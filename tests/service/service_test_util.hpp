@@ -21,6 +21,7 @@
 #include "server/transport/http_server.hpp"
 #include "server/codec/json_codec.hpp"
 #include "server/api/service.hpp"
+#include "tests/service/pg_test_db.hpp"
 
 namespace wikaf::app {
 
@@ -106,6 +107,12 @@ inline ServiceConfig test_config(const TempDir& dir) {
   c.listen_host = "127.0.0.1";
   c.listen_port = 0;
   c.db_path = dir.file("wikaf.db");
+  if (const char* db = std::getenv("WIKAF_TEST_DB"); db && std::string(db) == "postgresql") {
+    // The same directory, the same database: a test that restarts its service finds its data.
+    std::string error;
+    c.db_path = test_pg_database(dir.path(), error);
+    if (c.db_path.empty()) ADD_FAILURE() << "WIKAF_TEST_DB=postgresql: " << error;
+  }
   c.prefilter = "pass-through";
   c.synchronous_full = false;
   c.http_threads = 4;

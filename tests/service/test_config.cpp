@@ -94,4 +94,23 @@ TEST(KeysCommand, CreateListRevoke) {
 }
 
 }  // namespace
+TEST(Config, ADatabaseUrlsPasswordIsMaskedInThePrintout) {
+  ServiceConfig c;
+  std::string error;
+  ::setenv("WIKAF_DB", "postgresql://wikaf:s3cr3t@db.internal:5432/wikaf", 1);
+  ASSERT_TRUE(apply_environment(c, error)) << error;
+  ::unsetenv("WIKAF_DB");
+  EXPECT_EQ(c.db_path, "postgresql://wikaf:s3cr3t@db.internal:5432/wikaf");  // selects PostgreSQL as it is
+  const std::string printed = encode_config_masked(c);
+  EXPECT_EQ(printed.find("s3cr3t"), std::string::npos) << printed;
+  EXPECT_NE(printed.find("postgresql://wikaf:***@db.internal:5432/wikaf"), std::string::npos) << printed;
+  EXPECT_EQ(setting_text(c, "db").find("s3cr3t"), std::string::npos);
+  EXPECT_EQ(mask_database_password("postgres://u:s@c:r@et@h/db?sslmode=require"),
+            "postgres://u:***@h/db?sslmode=require");
+  EXPECT_EQ(mask_database_password("postgresql://u@h/db?sslmode=require&password=secret"),
+            "postgresql://u@h/db?sslmode=require&password=***");
+  EXPECT_EQ(mask_database_password("postgresql://h/db"), "postgresql://h/db");
+  EXPECT_EQ(mask_database_password("/tmp/a:b@c.db"), "/tmp/a:b@c.db");  // a SQLite file as it is
+}
+
 }  // namespace wikaf::app

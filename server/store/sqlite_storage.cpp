@@ -1,5 +1,6 @@
 // SQLite behind the Storage interface: the only file that includes sqlite3.h.
 #include "server/store/storage.hpp"
+#include "server/store/storage_common.hpp"
 #include "server/store/text_compression.hpp"
 
 #include <fcntl.h>
@@ -290,12 +291,13 @@ std::vector<LevelRecord> read_levels(sqlite3* db, const std::string& building_id
   return out;
 }
 
-}  // namespace
+/// The database's clock, seconds since 1970 (the leases' clock).
+constexpr const char* kNowSql = "((julianday('now') - 2440587.5) * 86400.0)";
 
 /// The migration that gives keys, buildings and sessions their organisation (column org).
 constexpr int kOrgMigration = 6;
 
-struct Storage::Impl {
+struct SqliteImpl {
   StorageOptions options;
   /// Whether the schema has the org columns: false only for a database kept before migration 0006
   /// (StorageOptions::migrate_to_version, the tests of earlier migrations), whose rows are written
@@ -306,70 +308,20 @@ struct Storage::Impl {
   sqlite3* reader_db = nullptr;
   std::mutex reader_mutex;
 
-  // Known keys, by id and by hash, as last read. Every HTTP request and every WebSocket message checks its
-  // key; through the one reader connection that made each of them wait behind any query (a track
-  // export holds it for 60 ms) and behind SQLite's busy waits. A key written here (created or
-  // revoked) clears the cache when its commit is done, so the service's own changes take effect at
-  // once; a change made by another process (`wikaf keys revoke` on the file) within kKeyCacheTtl_s.
-  // Unknown keys are not cached: guessing costs a query, as before, and cannot fill memory.
-  static constexpr double kKeyCacheTtl_s = 1.0;
-  static constexpr std::size_t kKeyCacheMax = 10000;
-  struct CachedKey {
-    KeyRecord record;
-    std::chrono::steady_clock::time_point read_at;
-  };
-  std::mutex key_cache_mutex;
-  std::unordered_map<std::string, CachedKey> key_cache;
-  std::uint64_t key_cache_generation = 0;  ///< a read older than the last clear is not cached
-  void clear_key_cache() {
-    std::lock_guard lock(key_cache_mutex);
-    key_cache.clear();
-    ++key_cache_generation;
-  }
-  /// The key whose id or hash is value, through the cache (entries by "i:" + id and "h:" + hash).
-  enum class KeyColumn { kId, kHash };
-  std::optional<KeyRecord> cached_key(KeyColumn column, const std::string& value) {
-    const std::string cache_key = (column == KeyColumn::kId ? "i:" : "h:") + value;
-    const auto now = std::chrono::steady_clock::now();
-    std::uint64_t generation;
-    {
-      std::lock_guard lock(key_cache_mutex);
-      generation = key_cache_generation;
-      auto it = key_cache.find(cache_key);
-      if (it != key_cache.end() && std::chrono::duration<double>(now - it->second.read_at).count() < kKeyCacheTtl_s)
-        return it->second.record;
-    }
-    std::optional<KeyRecord> rec;
-    {
-      std::lock_guard lock(reader_mutex);
-      const std::string sql = std::string("SELECT ") + kKeyColumns + " FROM api_keys WHERE " +
-                              (column == KeyColumn::kId ? "id" : "hash_hex") + " = ?";
-      Statement s(reader_db, sql.c_str());
-      s.bind(1, value);
-      if (s.step() == SQLITE_ROW) rec = read_key(s);
-    }
-    std::lock_guard lock(key_cache_mutex);
-    if (generation != key_cache_generation) return rec;  // a key changed meanwhile: do not keep it
-    if (!rec) {
-      key_cache.erase(cache_key);
-    } else {
-      if (key_cache.size() >= kKeyCacheMax) key_cache.clear();
-      key_cache[cache_key] = CachedKey{*rec, now};
-    }
-    return rec;
+  KeyCache key_cache;
+  std::optional<KeyRecord> read_key_uncached(KeyCache::Column column, const std::string& value) {
+    std::lock_guard lock(reader_mutex);
+    const std::string sql = std::string("SELECT ") + kKeyColumns + " FROM api_keys WHERE " +
+                            (column == KeyCache::Column::kId ? "id" : "hash_hex") + " = ?";
+    Statement s(reader_db, sql.c_str());
+    s.bind(1, value);
+    if (s.step() == SQLITE_ROW) return read_key(s);
+    return std::nullopt;
   }
 
-  struct Pending {
-    WriteBatch batch;
-    std::promise<std::string> done;
-    std::chrono::steady_clock::time_point queued_at = std::chrono::steady_clock::now();
-  };
-  std::mutex queue_mutex;
-  std::condition_variable queue_cv;
-  std::deque<std::unique_ptr<Pending>> queue;
-  bool stopping = false;
-  WriterStats stats;
-  std::thread writer;
+  GroupCommitQueue queue;
+  NotificationDispatcher notifications;
+  std::vector<std::string> registered_nodes;  ///< by this Storage: their rows go when it closes
 
   /// Runs a statement that returns no rows on the writer's connection; "" or the error.
   std::string run(const char* sql) {
@@ -391,7 +343,7 @@ struct Storage::Impl {
   std::thread checkpointer;
 
   static int wal_hook(void* arg, sqlite3* db, const char* name, int pages) {
-    auto* self = static_cast<Impl*>(arg);
+    auto* self = static_cast<SqliteImpl*>(arg);
     if (pages >= kInlineCheckpointPages) {
       sqlite3_wal_checkpoint_v2(db, name, SQLITE_CHECKPOINT_PASSIVE, nullptr, nullptr);
     } else if (pages >= kCheckpointPages) {
@@ -416,13 +368,19 @@ struct Storage::Impl {
     }
   }
 
-  ~Impl() {
-    {
-      std::lock_guard lock(queue_mutex);
-      stopping = true;
+  ~SqliteImpl() {
+    if (!registered_nodes.empty()) {
+      queue.submit({{}, [this] {
+                      for (const std::string& node_id : registered_nodes) {
+                        Statement s(writer_db, "DELETE FROM nodes WHERE node_id = ?");
+                        s.bind(1, node_id);
+                        if (s.step() != SQLITE_DONE) return std::string("delete node: ") + s.error();
+                      }
+                      return std::string();
+                    }});
     }
-    queue_cv.notify_all();
-    if (writer.joinable()) writer.join();
+    queue.stop();
+    notifications.stop();
     {
       std::lock_guard lock(checkpoint_mutex);
       checkpoint_stopping = true;
@@ -441,7 +399,7 @@ struct Storage::Impl {
               "applied_unix_s REAL NOT NULL DEFAULT (strftime('%s','now')))",
               error))
       return false;
-    for (const Migration& m : embedded_migrations()) {
+    for (const Migration& m : embedded_migrations("sqlite")) {
       if (to_version > 0 && m.version > to_version) break;
       Statement check(writer_db, "SELECT 1 FROM schema_migrations WHERE version = ?");
       check.bind(1, m.version);
@@ -485,6 +443,18 @@ struct Storage::Impl {
 
   /// Applies one batch inside the current transaction; "" or the error.
   std::string apply(const WriteBatch& b) {
+    for (const auto& f : b.fences) {
+      Statement s(writer_db, (std::string("SELECT 1 FROM leases WHERE session_id = ? AND node_id = ? AND token = ? "
+                                          "AND expires_unix_s > ") +
+                              kNowSql)
+                                 .c_str());
+      s.bind(1, f.session_id).bind(2, f.node_id).bind(3, f.token);
+      const int rc = s.step();
+      if (rc == SQLITE_DONE) return kFenceLost;
+      if (rc != SQLITE_ROW) return std::string("fence: ") + s.error();
+    }
+    // The SQLite side of checkpoints (migration 0008) is branch `checkpoint`'s.
+    if (!b.put_checkpoints.empty()) return "checkpoints are not stored by this SQLite backend";
     for (const SessionRecord& r : b.insert_sessions) {
       Statement s(writer_db, org_columns ? "INSERT INTO sessions (id, user_name, key_id, device_profile, motion_model, "
                                            "setup_json, state, close_reason, created_unix_s, updated_unix_s, "
@@ -663,58 +633,87 @@ struct Storage::Impl {
     return "";
   }
 
-  void writer_loop() {
-    for (;;) {
-      std::vector<std::unique_ptr<Pending>> group;
-      {
-        std::unique_lock lock(queue_mutex);
-        queue_cv.wait(lock, [&] { return stopping || !queue.empty(); });
-        if (queue.empty()) return;  // stopping and drained
-        while (!queue.empty() && static_cast<int>(group.size()) < options.max_group) {
-          group.push_back(std::move(queue.front()));
-          queue.pop_front();
-        }
-      }
-      std::vector<std::string> results(group.size());
-      const auto begun = std::chrono::steady_clock::now();
-      if (std::string error = run("BEGIN IMMEDIATE"); !error.empty()) {
-        for (auto& p : group) p->done.set_value("begin: " + error);
-        continue;
-      }
-      for (std::size_t i = 0; i < group.size(); ++i) {
-        run("SAVEPOINT batch");
-        results[i] = apply(group[i]->batch);
-        if (!results[i].empty()) run("ROLLBACK TO batch");
-        run("RELEASE batch");
-      }
-      if (std::string error = run("COMMIT"); !error.empty()) {
-        run("ROLLBACK");
-        for (auto& r : results)
-          if (r.empty()) r = "commit: " + error;
-      }
-      {
-        const auto committed = std::chrono::steady_clock::now();
-        std::lock_guard lock(queue_mutex);
-        ++stats.commits;
-        stats.batches += group.size();
-        stats.commit.observe(std::chrono::duration<double>(committed - begun).count());
-        for (const auto& p : group) stats.wait.observe(std::chrono::duration<double>(committed - p->queued_at).count());
-      }
-      for (const auto& p : group)  // before anyone is told: a revoked key is refused from now on
-        if (!p->batch.insert_keys.empty() || !p->batch.revoke_keys.empty() || !p->batch.erase_users.empty()) {
-          clear_key_cache();
-          break;
-        }
-      for (std::size_t i = 0; i < group.size(); ++i) group[i]->done.set_value(results[i]);
+  /// Commits one group: a transaction, each item in a savepoint; each item's result.
+  std::vector<std::string> commit_group(const std::vector<GroupCommitQueue::Item*>& group) {
+    std::vector<std::string> results(group.size());
+    if (std::string error = run("BEGIN IMMEDIATE"); !error.empty()) {
+      for (auto& r : results) r = "begin: " + error;
+      return results;
     }
+    for (std::size_t i = 0; i < group.size(); ++i) {
+      run("SAVEPOINT batch");
+      results[i] = group[i]->op ? group[i]->op() : apply(group[i]->batch);
+      if (!results[i].empty()) run("ROLLBACK TO batch");
+      run("RELEASE batch");
+    }
+    if (std::string error = run("COMMIT"); !error.empty()) {
+      run("ROLLBACK");
+      for (auto& r : results)
+        if (r.empty()) r = "commit: " + error;
+    }
+    return results;
+  }
+
+  /// After a group's commit: the key cache cleared (a revoked key is refused from now on) and the
+  /// committed batches' notifications handed to this process's handler.
+  void after_commit(const std::vector<const GroupCommitQueue::Item*>& committed) {
+    for (const auto* item : committed)
+      if (batch_changes_keys(item->batch)) {
+        key_cache.clear();
+        break;
+      }
+    for (const auto* item : committed)
+      for (const auto& [channel, payload] : item->batch.notify) notifications.post(channel, payload);
   }
 };
 
-Storage::Storage(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
-Storage::~Storage() = default;
+class SqliteStorage final : public Storage {
+ public:
+  explicit SqliteStorage(std::unique_ptr<SqliteImpl> impl) : impl_(std::move(impl)) {}
+  std::string backend() const override { return "sqlite"; }
+  std::string write(WriteBatch batch) override;
+  int schema_version() override;
+  bool ping() override;
+  WriterStats writer_stats() override;
+  SpaceReport space_report() override;
+  std::optional<SessionRecord> session(const std::string& id) override;
+  std::vector<SessionRecord> sessions(const std::string& user, const std::string& state, const std::string& after_id,
+                                      int limit, const std::string& org) override;
+  std::vector<std::string> sessions_changed_before(double cutoff_unix_s, int limit) override;
+  std::vector<SessionRecord> open_sessions() override;
+  std::vector<EpochRecord> epochs(const std::string& session_id, std::int64_t after_n, std::optional<double> from_t_s,
+                                  std::optional<double> to_t_s, std::int64_t limit) override;
+  std::optional<EpochRecord> epoch_by_seq(const std::string& session_id, std::int64_t seq) override;
+  std::optional<KeyRecord> key_by_hash(const std::string& hash_hex) override;
+  std::optional<KeyRecord> key_by_id(const std::string& id) override;
+  std::vector<KeyRecord> keys() override;
+  std::optional<PairingCodeRecord> pairing_code(const std::string& code_hash_hex) override;
+  int active_admin_keys() override;
+  bool user_known(const std::string& user) override;
+  std::optional<BuildingRecord> building(const std::string& id) override;
+  std::vector<BuildingRecord> buildings() override;
+  std::vector<CharacteristicRecord> characteristics(const std::string& building_id) override;
+  std::optional<CharacteristicRecord> active_characteristic(const std::string& building_id) override;
+  std::optional<CampaignRecord> campaign(const std::string& id) override;
+  std::optional<RuleBaseRecord> rule_base(const std::string& version) override;
+  std::vector<RuleActivationRecord> rule_activations(int limit) override;
+  std::vector<RuleSwitchRecord> rule_switches(const std::string& session_id) override;
+  std::optional<CheckpointRecord> checkpoint(const std::string& session_id) override;
+  LeaseResult acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) override;
+  std::int64_t renew_leases(const std::string& node_id, double lease_s) override;
+  void release_lease(const std::string& session_id, const std::string& node_id, std::int64_t token) override;
+  std::optional<LeaseRecord> lease(const std::string& session_id) override;
+  bool register_node(const std::string& node_id, std::string& error) override;
+  void set_notification_handler(std::vector<std::string> channels, NotificationHandler handler) override;
 
-std::unique_ptr<Storage> Storage::open(const StorageOptions& options, std::string& error) {
-  auto impl = std::make_unique<Impl>();
+ private:
+  std::unique_ptr<SqliteImpl> impl_;
+};
+
+}  // namespace
+
+std::unique_ptr<Storage> open_sqlite_storage(const StorageOptions& options, std::string& error) {
+  auto impl = std::make_unique<SqliteImpl>();
   impl->options = options;
   if (!make_private(options.path, error)) return nullptr;
   impl->writer_db = open_connection(options.path, options.synchronous_full, error);
@@ -729,51 +728,35 @@ std::unique_ptr<Storage> Storage::open(const StorageOptions& options, std::strin
   // The writer keeps more of the tree in memory (16 MB instead of 2 MB) and leaves checkpoints to
   // the checkpointer (its WAL hook replaces SQLite's auto-checkpoint).
   if (!exec(impl->writer_db, "PRAGMA cache_size=-16384", error)) return nullptr;
-  Impl* raw = impl.get();
-  sqlite3_wal_hook(impl->writer_db, &Impl::wal_hook, raw);
+  SqliteImpl* raw = impl.get();
+  sqlite3_wal_hook(impl->writer_db, &SqliteImpl::wal_hook, raw);
   impl->checkpointer = std::thread([raw] { raw->checkpoint_loop(); });
-  impl->writer = std::thread([raw] { raw->writer_loop(); });
-  return std::unique_ptr<Storage>(new Storage(std::move(impl)));
+  impl->queue.start(
+      options.max_group, [raw](const auto& group) { return raw->commit_group(group); },
+      [raw](const auto& committed) { raw->after_commit(committed); });
+  return std::make_unique<SqliteStorage>(std::move(impl));
 }
 
-std::string Storage::write(WriteBatch batch) {
-  // Compressed here, on each caller's thread, not on the one writer thread.
-  for (auto& [id, e] : batch.insert_epochs) {
-    if (e.raw_json.size() > kMaxStoredTextBytes || e.estimate_json.size() > kMaxStoredTextBytes)
-      return "an epoch's text is over " + std::to_string(kMaxStoredTextBytes) + " bytes";
-    e.raw_json = compress_text(TextKind::raw_epoch, e.raw_json);
-    e.estimate_json = compress_text(TextKind::estimate, e.estimate_json);
-  }
-  auto pending = std::make_unique<Impl::Pending>();
-  pending->batch = std::move(batch);
-  auto done = pending->done.get_future();
-  {
-    std::lock_guard lock(impl_->queue_mutex);
-    if (impl_->stopping) return "storage is shutting down";
-    impl_->queue.push_back(std::move(pending));
-  }
-  impl_->queue_cv.notify_one();
-  return done.get();
+std::string SqliteStorage::write(WriteBatch batch) {
+  if (std::string error = prepare_batch(batch); !error.empty()) return error;
+  return impl_->queue.submit({std::move(batch), nullptr});
 }
 
-WriterStats Storage::writer_stats() {
-  std::lock_guard lock(impl_->queue_mutex);
-  return impl_->stats;
-}
+WriterStats SqliteStorage::writer_stats() { return impl_->queue.stats(); }
 
-int Storage::schema_version() {
+int SqliteStorage::schema_version() {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db, "SELECT COALESCE(MAX(version), 0) FROM schema_migrations");
   return s.step() == SQLITE_ROW ? static_cast<int>(s.integer(0)) : 0;
 }
 
-bool Storage::ping() {
+bool SqliteStorage::ping() {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db, "SELECT COUNT(*) FROM sessions WHERE 0");
   return s.ok() && s.step() == SQLITE_ROW;
 }
 
-SpaceReport Storage::space_report() {
+SpaceReport SqliteStorage::space_report() {
   std::lock_guard lock(impl_->reader_mutex);
   SpaceReport r;
   Statement objects(impl_->reader_db,
@@ -792,7 +775,7 @@ SpaceReport Storage::space_report() {
   return r;
 }
 
-std::optional<SessionRecord> Storage::session(const std::string& id) {
+std::optional<SessionRecord> SqliteStorage::session(const std::string& id) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db, (std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE id = ?").c_str());
   s.bind(1, id);
@@ -800,8 +783,8 @@ std::optional<SessionRecord> Storage::session(const std::string& id) {
   return read_session(s);
 }
 
-std::vector<SessionRecord> Storage::sessions(const std::string& user, const std::string& state,
-                                             const std::string& after_id, int limit, const std::string& org) {
+std::vector<SessionRecord> SqliteStorage::sessions(const std::string& user, const std::string& state,
+                                                   const std::string& after_id, int limit, const std::string& org) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               (std::string("SELECT ") + kSessionColumns +
@@ -814,7 +797,7 @@ std::vector<SessionRecord> Storage::sessions(const std::string& user, const std:
   return out;
 }
 
-std::vector<std::string> Storage::sessions_changed_before(double cutoff_unix_s, int limit) {
+std::vector<std::string> SqliteStorage::sessions_changed_before(double cutoff_unix_s, int limit) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT id FROM sessions WHERE updated_unix_s < ?1 ORDER BY updated_unix_s, id LIMIT ?2");
@@ -824,7 +807,7 @@ std::vector<std::string> Storage::sessions_changed_before(double cutoff_unix_s, 
   return out;
 }
 
-std::vector<SessionRecord> Storage::open_sessions() {
+std::vector<SessionRecord> SqliteStorage::open_sessions() {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               (std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE state = 'open' ORDER BY id").c_str());
@@ -833,9 +816,9 @@ std::vector<SessionRecord> Storage::open_sessions() {
   return out;
 }
 
-std::vector<EpochRecord> Storage::epochs(const std::string& session_id, std::int64_t after_n,
-                                         std::optional<double> from_t_s, std::optional<double> to_t_s,
-                                         std::int64_t limit) {
+std::vector<EpochRecord> SqliteStorage::epochs(const std::string& session_id, std::int64_t after_n,
+                                               std::optional<double> from_t_s, std::optional<double> to_t_s,
+                                               std::int64_t limit) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(
       impl_->reader_db,
@@ -849,7 +832,7 @@ std::vector<EpochRecord> Storage::epochs(const std::string& session_id, std::int
   return out;
 }
 
-std::optional<EpochRecord> Storage::epoch_by_seq(const std::string& session_id, std::int64_t seq) {
+std::optional<EpochRecord> SqliteStorage::epoch_by_seq(const std::string& session_id, std::int64_t seq) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               (std::string("SELECT ") + kEpochColumns + " FROM epochs WHERE session_id = ? AND seq = ?").c_str());
@@ -858,15 +841,17 @@ std::optional<EpochRecord> Storage::epoch_by_seq(const std::string& session_id, 
   return read_epoch(s);
 }
 
-std::optional<KeyRecord> Storage::key_by_hash(const std::string& hash_hex) {
-  return impl_->cached_key(Impl::KeyColumn::kHash, hash_hex);
+std::optional<KeyRecord> SqliteStorage::key_by_hash(const std::string& hash_hex) {
+  return impl_->key_cache.get(KeyCache::Column::kHash, hash_hex,
+                              [this](auto c, const auto& v) { return impl_->read_key_uncached(c, v); });
 }
 
-std::optional<KeyRecord> Storage::key_by_id(const std::string& id) {
-  return impl_->cached_key(Impl::KeyColumn::kId, id);
+std::optional<KeyRecord> SqliteStorage::key_by_id(const std::string& id) {
+  return impl_->key_cache.get(KeyCache::Column::kId, id,
+                              [this](auto c, const auto& v) { return impl_->read_key_uncached(c, v); });
 }
 
-bool Storage::user_known(const std::string& user) {
+bool SqliteStorage::user_known(const std::string& user) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT EXISTS (SELECT 1 FROM api_keys WHERE user_name = ?1) OR "
@@ -875,7 +860,7 @@ bool Storage::user_known(const std::string& user) {
   return s.step() == SQLITE_ROW && s.integer(0) != 0;
 }
 
-std::vector<KeyRecord> Storage::keys() {
+std::vector<KeyRecord> SqliteStorage::keys() {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               (std::string("SELECT ") + kKeyColumns + " FROM api_keys ORDER BY created_unix_s, id").c_str());
@@ -884,7 +869,7 @@ std::vector<KeyRecord> Storage::keys() {
   return out;
 }
 
-std::optional<PairingCodeRecord> Storage::pairing_code(const std::string& code_hash_hex) {
+std::optional<PairingCodeRecord> SqliteStorage::pairing_code(const std::string& code_hash_hex) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT id, code_hash_hex, user_name, label, created_by_key_id, created_unix_s, expires_unix_s, "
@@ -904,13 +889,13 @@ std::optional<PairingCodeRecord> Storage::pairing_code(const std::string& code_h
   return r;
 }
 
-int Storage::active_admin_keys() {
+int SqliteStorage::active_admin_keys() {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db, "SELECT COUNT(*) FROM api_keys WHERE role = 'admin' AND revoked_unix_s IS NULL");
   return s.step() == SQLITE_ROW ? static_cast<int>(s.integer(0)) : 0;
 }
 
-std::optional<BuildingRecord> Storage::building(const std::string& id) {
+std::optional<BuildingRecord> SqliteStorage::building(const std::string& id) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT id, name, default_floor_height_m, created_unix_s, org FROM buildings WHERE id = ?");
@@ -921,7 +906,7 @@ std::optional<BuildingRecord> Storage::building(const std::string& id) {
   return b;
 }
 
-std::vector<BuildingRecord> Storage::buildings() {
+std::vector<BuildingRecord> SqliteStorage::buildings() {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(
       impl_->reader_db,
@@ -933,7 +918,7 @@ std::vector<BuildingRecord> Storage::buildings() {
   return out;
 }
 
-std::vector<CharacteristicRecord> Storage::characteristics(const std::string& building_id) {
+std::vector<CharacteristicRecord> SqliteStorage::characteristics(const std::string& building_id) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db, (std::string("SELECT ") + kCharacteristicColumns +
                                  " FROM characteristics WHERE building_id = ? ORDER BY created_unix_s DESC, rowid DESC")
@@ -944,7 +929,7 @@ std::vector<CharacteristicRecord> Storage::characteristics(const std::string& bu
   return out;
 }
 
-std::optional<CharacteristicRecord> Storage::active_characteristic(const std::string& building_id) {
+std::optional<CharacteristicRecord> SqliteStorage::active_characteristic(const std::string& building_id) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db, (std::string("SELECT ") + kCharacteristicColumns +
                                  " FROM characteristics WHERE building_id = ? AND active = 1")
@@ -954,7 +939,7 @@ std::optional<CharacteristicRecord> Storage::active_characteristic(const std::st
   return read_characteristic(s);
 }
 
-std::optional<RuleBaseRecord> Storage::rule_base(const std::string& version) {
+std::optional<RuleBaseRecord> SqliteStorage::rule_base(const std::string& version) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT version, prefilter, files_json, tests_json, source, origin, created_unix_s FROM rule_bases "
@@ -964,7 +949,7 @@ std::optional<RuleBaseRecord> Storage::rule_base(const std::string& version) {
   return RuleBaseRecord{s.text(0), s.text(1), s.text(2), s.text(3), s.text(4), s.text(5), s.real(6)};
 }
 
-std::vector<RuleActivationRecord> Storage::rule_activations(int limit) {
+std::vector<RuleActivationRecord> SqliteStorage::rule_activations(int limit) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT n, version, source, activated_by, activated_unix_s, report_json FROM rule_activations "
@@ -976,7 +961,7 @@ std::vector<RuleActivationRecord> Storage::rule_activations(int limit) {
   return out;
 }
 
-std::vector<RuleSwitchRecord> Storage::rule_switches(const std::string& session_id) {
+std::vector<RuleSwitchRecord> SqliteStorage::rule_switches(const std::string& session_id) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT session_id, from_n, version FROM rule_switches WHERE session_id = ? ORDER BY from_n");
@@ -986,13 +971,118 @@ std::vector<RuleSwitchRecord> Storage::rule_switches(const std::string& session_
   return out;
 }
 
-std::optional<CampaignRecord> Storage::campaign(const std::string& id) {
+std::optional<CampaignRecord> SqliteStorage::campaign(const std::string& id) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT id, building_id, created_unix_s, readings_json FROM calibration_campaigns WHERE id = ?");
   s.bind(1, id);
   if (s.step() != SQLITE_ROW) return std::nullopt;
   return CampaignRecord{s.text(0), s.text(1), s.real(2), s.text(3)};
+}
+
+std::optional<CheckpointRecord> SqliteStorage::checkpoint(const std::string&) {
+  return std::nullopt;  // the SQLite side of checkpoints (migration 0008) is branch `checkpoint`'s
+}
+
+namespace {
+
+LeaseRecord read_lease(const Statement& s) { return LeaseRecord{s.text(0), s.text(1), s.integer(2), s.real(3)}; }
+
+}  // namespace
+
+LeaseResult SqliteStorage::acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) {
+  LeaseResult result;
+  const std::string error = impl_->queue.submit(
+      {{}, [&]() -> std::string {
+         sqlite3* db = impl_->writer_db;
+         // Taken when free, ours, expired, or when its holder's node row is gone; a change of holder
+         // increments the token.
+         Statement up(
+             db, (std::string("INSERT INTO leases (session_id, node_id, token, expires_unix_s) VALUES (?1, ?2, 1, ") +
+                  kNowSql +
+                  " + ?3) ON CONFLICT (session_id) DO UPDATE SET node_id = excluded.node_id, "
+                  "token = CASE WHEN leases.node_id = excluded.node_id THEN leases.token ELSE leases.token + 1 END, "
+                  "expires_unix_s = excluded.expires_unix_s WHERE leases.node_id = excluded.node_id OR "
+                  "leases.expires_unix_s <= " +
+                  kNowSql +
+                  " OR NOT EXISTS (SELECT 1 FROM nodes WHERE nodes.node_id = leases.node_id) "
+                  "RETURNING session_id, node_id, token, expires_unix_s")
+                     .c_str());
+         up.bind(1, session_id).bind(2, node_id).bind(3, lease_s);
+         int rc = up.step();
+         if (rc == SQLITE_ROW) {
+           result.acquired = true;
+           result.lease = read_lease(up);
+           while (rc == SQLITE_ROW) rc = up.step();
+           return rc == SQLITE_DONE ? "" : std::string("acquire lease: ") + up.error();
+         }
+         if (rc != SQLITE_DONE) return std::string("acquire lease: ") + up.error();
+         Statement s(db, "SELECT session_id, node_id, token, expires_unix_s FROM leases WHERE session_id = ?");
+         s.bind(1, session_id);
+         if (s.step() == SQLITE_ROW) result.lease = read_lease(s);
+         return "";
+       }});
+  if (!error.empty()) result = LeaseResult{};
+  return result;
+}
+
+std::int64_t SqliteStorage::renew_leases(const std::string& node_id, double lease_s) {
+  std::int64_t held = 0;
+  impl_->queue.submit(
+      {{}, [&]() -> std::string {
+         Statement s(
+             impl_->writer_db,
+             (std::string("UPDATE leases SET expires_unix_s = ") + kNowSql + " + ?2 WHERE node_id = ?1").c_str());
+         s.bind(1, node_id).bind(2, lease_s);
+         if (s.step() != SQLITE_DONE) return std::string("renew leases: ") + s.error();
+         held = sqlite3_changes(impl_->writer_db);
+         return "";
+       }});
+  return held;
+}
+
+void SqliteStorage::release_lease(const std::string& session_id, const std::string& node_id, std::int64_t token) {
+  impl_->queue.submit(
+      {{}, [&]() -> std::string {
+         Statement s(
+             impl_->writer_db,
+             "UPDATE leases SET node_id = '', expires_unix_s = 0 WHERE session_id = ? AND node_id = ? AND token = ?");
+         s.bind(1, session_id).bind(2, node_id).bind(3, token);
+         return s.step() == SQLITE_DONE ? "" : std::string("release lease: ") + s.error();
+       }});
+}
+
+std::optional<LeaseRecord> SqliteStorage::lease(const std::string& session_id) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, "SELECT session_id, node_id, token, expires_unix_s FROM leases WHERE session_id = ?");
+  s.bind(1, session_id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  return read_lease(s);
+}
+
+bool SqliteStorage::register_node(const std::string& node_id, std::string& error) {
+  if (node_id.empty()) {
+    error = "a node id must not be empty";
+    return false;
+  }
+  error = impl_->queue.submit(
+      {{}, [&]() -> std::string {
+         Statement s(impl_->writer_db,
+                     (std::string("INSERT INTO nodes (node_id, started_unix_s, seen_unix_s) VALUES (?1, ") + kNowSql +
+                      ", " + kNowSql +
+                      ") ON CONFLICT (node_id) DO UPDATE SET started_unix_s = excluded.started_unix_s, "
+                      "seen_unix_s = excluded.seen_unix_s")
+                         .c_str());
+         s.bind(1, node_id);
+         if (s.step() != SQLITE_DONE) return std::string("register node: ") + s.error();
+         impl_->registered_nodes.push_back(node_id);  // on the writer thread, as its deletion at close
+         return "";
+       }});
+  return error.empty();
+}
+
+void SqliteStorage::set_notification_handler(std::vector<std::string> channels, NotificationHandler handler) {
+  impl_->notifications.set(std::move(channels), std::move(handler));
 }
 
 }  // namespace wikaf::app
