@@ -91,6 +91,8 @@ std::optional<ApiProblem> submit_problem(const SubmitResult& r) {
     case SubmitError::seq_out_of_order: return problem(409, "seq_out_of_order");
     case SubmitError::seq_reused: return problem(409, "seq_reused");
     case SubmitError::storage: return problem(503, "storage_unavailable");
+    case SubmitError::not_owner:  // another node serves the session: retry in a second (HAProxy routes it)
+      return ApiProblem{503, "session_moving", r.detail, "", kNotOwnerRetryAfter_s};
   }
   return problem(500, "internal");
 }

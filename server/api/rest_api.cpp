@@ -360,8 +360,10 @@ HttpResponse RestApi::close_session(const HttpRequest& req, const Principal* p) 
   if (!rec) return out;
   if (rec->state != "open") return problem(409, "session_closed", "session " + rec->id + " is already closed");
   std::string error;
-  if (!sessions_.close(rec->id, p->is("admin") && rec->user != p->user ? "admin" : "client", error))
-    return problem(409, "session_closed", error);
+  bool moving = false;
+  if (!sessions_.close(rec->id, p->is("admin") && rec->user != p->user ? "admin" : "client", error, &moving))
+    return moving ? problem(ApiProblem{503, "session_moving", error, "", kNotOwnerRetryAfter_s})
+                  : problem(409, "session_closed", error);
   log_event("info", "session_close", {LogField::str("session_id", rec->id), LogField::str("key_id", p->key_id)});
   return json_response(200, encode_session(*storage_.session(rec->id)));
 }

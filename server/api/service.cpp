@@ -16,6 +16,8 @@
 #include "server/app/session_manager.hpp"
 #include "server/store/storage.hpp"
 #include "server/api/ws_server.hpp"
+#include "server/api/live_relay.hpp"
+#include "server/app/cluster_bus.hpp"
 
 namespace wikaf::app {
 
@@ -30,6 +32,8 @@ struct Service::Impl {
   std::unique_ptr<RestApi> api;
   std::unique_ptr<HttpServer> http;
   std::unique_ptr<WsServer> ws;
+  std::unique_ptr<ClusterBus> bus;           ///< a cluster's (node_id set): messages between the nodes
+  std::unique_ptr<LiveRelay> relay;          ///< a cluster's: operators' feeds across the nodes
   std::unique_ptr<HttpServer> metrics_http;  ///< --metrics-listen: /metrics without a key
   int alias_port = -1;                       ///< --ws-port (deprecated alias listener)
   std::string bootstrap_key;
@@ -41,6 +45,8 @@ struct Service::Impl {
   void stop() {
     if (stopped) return;
     stopped = true;
+    if (bus) bus->stop();  // no message handler runs from here on
+    relay.reset();
     if (ws) ws->stop();
     if (http) http->stop();
     if (metrics_http) metrics_http->stop();
@@ -51,6 +57,7 @@ struct Service::Impl {
     ws.reset();  // after the sessions, which publish through it (to no subscriber once stopped)
     rules.reset();
     storage.reset();
+    bus.reset();
   }
 };
 
@@ -117,6 +124,20 @@ void wire_transport_metrics(Metrics& metrics, HttpServer& http) {
 
 }  // namespace
 
+void Service::join_cluster(Impl& impl, const std::string& node_id) {
+  impl.bus = std::make_unique<ClusterBus>(*impl.storage);
+  RuleBases* rules = impl.rules.get();
+  impl.bus->on(kChannelRules, [rules](const std::string&) {
+    std::string error;
+    rules->follow_stored_activation(error);  // logged there when it fails
+  });
+  impl.relay = std::make_unique<LiveRelay>(*impl.bus, *impl.ws, node_id);
+  impl.sessions->join_cluster(*impl.bus);
+  impl.bus->start();
+  log_event("info", "cluster_joined",
+            {LogField::str("node_id", node_id), LogField::str("backend", impl.storage->backend())});
+}
+
 bool Service::start_metrics_listener(Impl& impl, const ServiceConfig& config, std::string& error) {
   HttpServerOptions mo;
   mo.host = config.metrics_host;
@@ -147,9 +168,13 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   const std::string prefilter_name = config.prefilter.empty() ? default_prefilter_name() : config.prefilter;
   impl->rules = RuleBases::open(*impl->storage, prefilter_name, config.rules_dir, error);
   if (!impl->rules) return nullptr;
-  impl->sessions = std::make_unique<SessionManager>(
-      *impl->storage, *impl->rules,
-      SessionManagerOptions{config.idle_timeout_s, std::min(1.0, config.idle_timeout_s / 2)});
+  if (!config.node_id.empty() && !impl->storage->register_node(config.node_id, error)) return nullptr;
+  SessionManagerOptions session_options;
+  session_options.idle_timeout_s = config.idle_timeout_s;
+  session_options.reap_interval_s = std::min(1.0, config.idle_timeout_s / 2);
+  session_options.node_id = config.node_id;
+  session_options.lease_s = config.lease_s;
+  impl->sessions = std::make_unique<SessionManager>(*impl->storage, *impl->rules, session_options);
   impl->resumed = impl->sessions->resume(error, &impl->resumed_epochs);
   if (impl->resumed < 0) return nullptr;
   SessionManager* sessions = impl->sessions.get();
@@ -180,11 +205,17 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
     if (impl->alias_port < 0) return nullptr;
   }
   WsServer* ws = impl->ws.get();
-  impl->sessions->set_listener([ws](const std::string& id, const std::string& user, const std::string& org,
-                                    const std::string& estimate) { ws->publish(id, user, org, estimate); });
+  if (!config.node_id.empty()) join_cluster(*impl, config.node_id);
+  LiveRelay* relay = impl->relay.get();
+  impl->sessions->set_listener(
+      [ws, relay](const std::string& id, const std::string& user, const std::string& org, const std::string& estimate) {
+        ws->publish(id, user, org, estimate);
+        if (relay) relay->estimate(id, user, org, estimate);
+      });
   impl->sessions->set_end_listener([ws](const std::string& id, const std::string& org, const std::string& reason) {
     ws->session_ended(id, org, reason);
   });
+  impl->sessions->set_moved_listener([ws](const std::string& id) { ws->session_moved(id); });
   impl->retention = std::make_unique<Retention>(
       *impl->storage, *impl->sessions, RetentionOptions{config.retention_days, kRetentionSweepInterval_s, {}, true});
   Retention* retention = impl->retention.get();

@@ -39,6 +39,9 @@ class Service {
   struct Impl;
   explicit Service(std::unique_ptr<Impl> impl);
   static bool start_metrics_listener(Impl& impl, const ServiceConfig& config, std::string& error);
+  /// A cluster (node_id set): the bus between the nodes, the sessions' leases, the feeds' relay, the
+  /// rule bases following activations made on other nodes.
+  static void join_cluster(Impl& impl, const std::string& node_id);
   std::unique_ptr<Impl> impl_;
 };
 

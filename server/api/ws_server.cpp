@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <list>
+#include <unordered_map>
 #include <mutex>
 #include <vector>
 
@@ -69,6 +70,9 @@ HttpResponse problem_response(const ApiProblem& p) {
   return res;
 }
 
+/// The close code of a stream whose session moved to another node (RFC 6455's 1012, service restart).
+constexpr int kCloseServiceRestart = 1012;
+
 std::string ready_message(const Principal& p) { return "{\"type\":\"ready\",\"role\":" + json_quote(p.role) + "}"; }
 
 class Handler;
@@ -91,6 +95,9 @@ struct WsServer::Impl {
   };
   std::mutex subscribers_mutex;
   std::list<Subscriber> subscribers;
+  /// The connections attached to each session (closed when the session moves to another node).
+  std::mutex streams_mutex;
+  std::unordered_multimap<std::string, std::weak_ptr<Handler>> streams;
 
   Impl(Storage& st, SessionManager& se, Metrics& m, AccessPolicy& p)
       : storage(st), sessions(se), metrics(m), policy(p) {}
@@ -99,6 +106,8 @@ struct WsServer::Impl {
   /// Pushes msg to the subscribers that may see the organisation's sessions (with a valid key).
   void push_to_subscribers(const std::string& org, const std::string& msg);
   void unsubscribe(const Handler* h);
+  void add_stream(const std::string& session_id, const std::shared_ptr<Handler>& h);
+  void remove_stream(const std::string& session_id, const Handler* h);
 };
 
 namespace {
@@ -120,6 +129,11 @@ class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
   void on_close() override {
     subscribed_ = false;
     server_.unsubscribe(this);
+    detach();
+  }
+  /// Closes the connection: its session moved to another node, where a reconnect gets it.
+  void close_moved() {
+    if (auto c = connection_.lock()) c->close(kCloseServiceRestart, "session moved to another node; reconnect");
   }
   void push(const std::string& message) {
     if (auto c = connection_.lock()) c->send(message);
@@ -219,14 +233,21 @@ class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
     if (!rec) return ApiProblem{404, "session_not_found", "no session " + id, "", {}};
     if (auto refused = AccessPolicy::may_use_session(*principal_, *rec, true)) return refused;
     if (rec->state != "open") return ApiProblem{409, "session_closed", "session " + id + " is closed", "", {}};
+    detach();
     session_id_ = id;
     explain_ = explain;
+    server_.add_stream(id, shared_from_this());
     return std::nullopt;
+  }
+
+  void detach() {
+    if (!session_id_.empty()) server_.remove_stream(session_id_, this);
   }
 
   void reset() {
     principal_.reset();
     key_hash_.clear();
+    detach();
     session_id_.clear();
     explain_ = false;
     if (subscribed_) {
@@ -298,6 +319,36 @@ void WsServer::Impl::subscribe(const std::shared_ptr<Handler>& h, const std::str
     return !c || c == h;  // one entry per connection (a feed dropped by a new auth)
   });
   subscribers.push_back({h, key_hash, p.org, p.is("admin")});
+}
+
+void WsServer::Impl::add_stream(const std::string& session_id, const std::shared_ptr<Handler>& h) {
+  std::lock_guard lock(streams_mutex);
+  streams.emplace(session_id, h);
+}
+
+void WsServer::Impl::remove_stream(const std::string& session_id, const Handler* h) {
+  std::lock_guard lock(streams_mutex);
+  const auto [first, last] = streams.equal_range(session_id);
+  for (auto it = first; it != last;) {
+    const auto c = it->second.lock();
+    it = !c || c.get() == h ? streams.erase(it) : std::next(it);
+  }
+}
+
+void WsServer::session_moved(const std::string& session_id) {
+  std::vector<std::shared_ptr<Handler>> attached;
+  {
+    std::lock_guard lock(impl_->streams_mutex);
+    const auto [first, last] = impl_->streams.equal_range(session_id);
+    for (auto it = first; it != last; ++it)
+      if (auto h = it->second.lock()) attached.push_back(h);
+  }
+  for (const auto& h : attached) h->close_moved();
+}
+
+std::size_t WsServer::subscriber_count() const {
+  std::lock_guard lock(impl_->subscribers_mutex);
+  return impl_->subscribers.size();
 }
 
 void WsServer::Impl::unsubscribe(const Handler* h) {

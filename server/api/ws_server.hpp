@@ -27,6 +27,10 @@
 //        the previous key are dropped (on a session's endpoint the new key is attached again if it
 //        may use the session).
 //   errors: {"type":"error","status":409,"code":"time_backwards","detail":"..."}; the connection stays.
+//   A cluster: an epoch for a session another node serves is answered 503 session_moving with
+//   retry_after_s (resend it then); when the session moves away from this node (a handoff, a node
+//   coming back), the connections attached to it are closed with 1012: reconnect, and HAProxy
+//   routes the new connection to the session's node.
 //   Each message of an authenticated connection takes a token from its key's bucket, the one its
 //   REST requests use (--rate-per-s, --rate-burst): when it is empty the message is not handled and
 //   the answer is {"type":"error","status":429,"code":"rate_limited",...,"retry_after_s":0.01}.
@@ -57,6 +61,11 @@ class WsServer {
                const std::string& estimate_json);
   /// Tells the same subscribers that an open session ended without a close (deleted, erased, expired).
   void session_ended(const std::string& session_id, const std::string& org, const std::string& reason);
+  /// Closes the connections attached to the session with 1012 (service restart): it moved to
+  /// another node of the cluster, where the client's reconnect is routed.
+  void session_moved(const std::string& session_id);
+  /// Operators' live feeds open on this node.
+  std::size_t subscriber_count() const;
   /// Drops every subscriber (before the transport stops).
   void stop();
 

@@ -1,5 +1,7 @@
 #include "server/app/rule_bases.hpp"
 
+#include "server/app/cluster_bus.hpp"
+
 #include <stdlib.h>
 
 #include <algorithm>
@@ -372,6 +374,7 @@ RuleCandidateResult RuleBases::activate(const RuleBaseUpload& upload, const std:
   WriteBatch b;
   b.insert_rule_bases.push_back(record);
   b.insert_rule_activations.push_back(activation);
+  b.notify.emplace_back(kChannelRules, r.version);  // the other nodes of a cluster follow
   if (std::string e = storage_->write(std::move(b)); !e.empty()) {
     r.status = RuleCandidateResult::Status::storage_error;
     r.detail = e;
@@ -417,6 +420,7 @@ void RuleBases::revert_to_configured(const std::string& version, std::uint64_t e
   activation.activated_unix_s = unix_now_s();
   WriteBatch b;
   b.insert_rule_activations.push_back(activation);
+  b.notify.emplace_back(kChannelRules, activation.version);
   const std::string e = storage_->write(std::move(b));
   const auto last = storage_->rule_activations(1);
   if (e.empty() && !last.empty()) activation = last[0];
@@ -431,6 +435,29 @@ void RuleBases::revert_to_configured(const std::string& version, std::uint64_t e
   log_event("warn", "rules_reverted",
             {LogField::str("version", version), LogField::str("configured", configured_.version),
              LogField::num("rule_errors", static_cast<double>(errors)), LogField::str("storage_error", e)});
+}
+
+bool RuleBases::follow_stored_activation(std::string& error) {
+  if (!storage_) return true;
+  std::lock_guard one_at_a_time(activate_mutex_);
+  const std::vector<RuleActivationRecord> last = storage_->rule_activations(1);
+  if (last.empty() || last[0].n == active().activation.n) return true;
+  auto prefilter = by_version(last[0].version, error);
+  if (!prefilter) {
+    log_event("error", "rules_follow_failed",
+              {LogField::str("version", last[0].version), LogField::str("error", error)});
+    return false;
+  }
+  std::vector<NamedText> files;
+  if (auto r = storage_->rule_base(last[0].version)) decode_named_texts(r->files_json, files);
+  {
+    std::lock_guard lock(mutex_);
+    active_ = ActiveRuleBase{last[0].version, prefilter, last[0], names_of(files)};
+    fallback_reason_.clear();
+  }
+  log_event("info", "rules_followed",
+            {LogField::str("version", last[0].version), LogField::num("activation", static_cast<double>(last[0].n))});
+  return true;
 }
 
 std::map<std::string, std::uint64_t> RuleBases::firings(const std::string& version) const {

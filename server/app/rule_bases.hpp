@@ -70,6 +70,10 @@ class RuleBases {
   RuleCandidateResult check(const RuleBaseUpload& upload) const;
   /// Validates, checks and, if the check passed, stores and activates a candidate.
   RuleCandidateResult activate(const RuleBaseUpload& upload, const std::string& key_id);
+  /// A cluster: makes the newest stored activation (another node's upload or revert, announced on
+  /// the bus's wikaf_rules) the active rule base here; sessions switch at their next epoch, as
+  /// after an upload. false with error if that rule base does not load (the active one stays).
+  bool follow_stored_activation(std::string& error);
   /// Counts the rules named in an epoch's explanation, per version; an epoch of the active uploaded
   /// rule base with RULE_ERROR counts towards kRuleErrorsToRevert.
   void count_firings(const std::string& version, const std::vector<engine::Reason>& reasons);

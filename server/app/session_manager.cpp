@@ -1,4 +1,5 @@
 #include "server/app/session_manager.hpp"
+#include "server/app/session_live.hpp"
 
 #include <cmath>
 
@@ -14,26 +15,6 @@
 #include "server/app/prefilters.hpp"
 
 namespace wikaf::app {
-
-namespace {
-double steady_now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-}  // namespace
-
-struct SessionManager::Live {
-  Live(std::string user, std::string organisation) : owner(std::move(user)), org(std::move(organisation)) {}
-  const std::string owner;  ///< record.user, readable without the mutex
-  const std::string org;    ///< record.org, readable without the mutex
-  std::mutex mutex;
-  SessionRecord record;  ///< progress as committed
-  SessionSetup setup;
-  std::unique_ptr<engine::Session> engine;
-  std::string rule_version;         ///< the rule base judging this session's epochs
-  bool rule_switch_stored = false;  ///< whether that choice is stored (at least one switch row)
-  double last_activity_s = 0.0;     ///< steady clock
-  bool closed = false;
-};
 
 bool session_options_from(const SessionRecord& record, SessionSetup& setup, engine::SessionOptions& options,
                           std::string& error) {
@@ -67,6 +48,12 @@ SessionManager::~SessionManager() {
   }
   reaper_cv_.notify_all();
   if (reaper_.joinable()) reaper_.join();
+  {
+    std::lock_guard lock(cluster_mutex_);
+    cluster_stopping_ = true;
+  }
+  cluster_cv_.notify_all();
+  if (cluster_worker_.joinable()) cluster_worker_.join();
 }
 
 void SessionManager::reaper_loop() {
@@ -186,6 +173,7 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
 
 int SessionManager::resume(std::string& error, std::int64_t* epochs_replayed) {
   int n = 0;
+  if (clustered()) return 0;  // a cluster's sessions are taken on demand, by the node a request reaches
   for (const SessionRecord& r : storage_.open_sessions()) {
     std::string why;
     auto live = build(r, why, epochs_replayed);
@@ -232,6 +220,7 @@ std::optional<SessionRecord> SessionManager::open(const SessionSetup& setup, con
     error = e;
     return std::nullopt;
   }
+  if (clustered()) return r;  // no lease yet: the first request takes it where the hash sends it
   std::unique_lock lock(map_mutex_);
   live_[r.id] = live;
   return r;
@@ -345,14 +334,14 @@ void answer_in_order(const std::vector<EpochInput>& epochs, const BatchPlan& pla
 SubmitResult SessionManager::submit(const std::string& session_id, const std::vector<EpochInput>& epochs,
                                     bool explain) {
   SubmitResult res;
-  auto live = find(session_id);
-  if (!live) {
-    auto stored = storage_.session(session_id);
-    res.error = stored ? SubmitError::closed : SubmitError::not_found;
-    res.detail = stored ? "session " + session_id + " is closed" : "no session " + session_id;
+  auto live = live_or_take(session_id, res);
+  if (!live) return res;
+  std::lock_guard lock(live->mutex);
+  if (live->moved) {
+    res.error = SubmitError::not_owner;
+    res.detail = "session " + session_id + " has moved to another node; retry";
     return res;
   }
-  std::lock_guard lock(live->mutex);
   if (live->closed) {
     res.error = SubmitError::closed;
     res.detail = "session " + session_id + " is closed";
@@ -419,7 +408,16 @@ bool SessionManager::process_new_epochs(Live& live, const std::string& session_i
   if (res.processed == 0) return true;
   progress.updated_unix_s = now;
   batch.update_progress.push_back(progress);
+  if (clustered()) batch.fences.push_back({session_id, options_.node_id, live.token});
   if (std::string err = storage_.write(std::move(batch)); !err.empty()) {
+    if (err == kFenceLost) {  // another node holds the session now: nothing was stored or answered
+      live.moved = true;
+      if (auto self = find(session_id); self.get() == &live)
+        defer(0.0, [this, session_id, self] { drop(session_id, self, false); });
+      res.error = SubmitError::not_owner;
+      res.detail = "session " + session_id + " has moved to another node; retry";
+      return false;
+    }
     res.error = SubmitError::storage;
     res.detail = err;
     return false;
@@ -431,20 +429,35 @@ bool SessionManager::process_new_epochs(Live& live, const std::string& session_i
   return true;
 }
 
-bool SessionManager::close(const std::string& session_id, const std::string& reason, std::string& error) {
-  auto live = find(session_id);
+bool SessionManager::close(const std::string& session_id, const std::string& reason, std::string& error, bool* moving) {
+  SubmitResult taken;
+  auto live = reason == "idle" ? find(session_id) : live_or_take(session_id, taken);
+  if (moving) *moving = taken.error == SubmitError::not_owner;
   if (!live) {
-    error = "session " + session_id + " is not open";
+    error = taken.error == SubmitError::not_owner ? taken.detail : "session " + session_id + " is not open";
     return false;
   }
   std::lock_guard lock(live->mutex);
+  if (live->moved) {
+    if (moving) *moving = true;
+    error = "session " + session_id + " has moved to another node; retry";
+    return false;
+  }
   if (live->closed) {
     error = "session " + session_id + " is not open";
     return false;
   }
   WriteBatch b;
   b.close_sessions.push_back({session_id, reason, unix_now_s()});
+  if (clustered()) b.fences.push_back({session_id, options_.node_id, live->token});
   if (std::string e = storage_.write(std::move(b)); !e.empty()) {
+    if (e == kFenceLost) {
+      if (moving) *moving = true;
+      live->moved = true;
+      defer(0.0, [this, session_id, live] { drop(session_id, live, false); });
+      error = "session " + session_id + " has moved to another node; retry";
+      return false;
+    }
     error = e;
     return false;
   }

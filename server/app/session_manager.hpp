@@ -11,6 +11,20 @@
 // Rule bases: each session judges its epochs with the rule base that is active when the epoch is
 // processed (RuleBases); a session switches at an epoch boundary, and every switch is stored
 // (rule_switches) with the epochs, so that a replay uses the same rule base for the same epochs.
+//
+// Ownership (a cluster: several nodes on one PostgreSQL store, options.node_id set): at any moment
+// one node runs a session, the holder of its lease (Storage::acquire_lease, lease_s, renewed every
+// lease_s / 3). Every write of a session's epochs carries the lease's fencing token
+// (WriteBatch::fences), so a node that lost the lease (paused past it, a takeover meanwhile) can no
+// longer commit, hence never acknowledge, an epoch: it drops the session and answers not_owner. A
+// node takes a session when a request for it arrives (HAProxy routes by session id): at once when
+// the session has no lease, when the lease expired or when its holder's process is gone; else it
+// asks the holder on the bus (wikaf_handoff) to give the session up and waits up to
+// handoff_wait_s, and answers not_owner (503, Retry-After) if it did not. A taken session is
+// rebuilt from storage. A node that comes back (started, or its leases found lost after a pause)
+// announces itself (wikaf_nodes "up NODE"); the nodes that took sessions from it give them up after
+// handback_delay_s, so that their streams reconnect to it (the hash sends them there again).
+// Sessions are opened without a lease: the first request takes it where the hash points.
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -39,7 +53,8 @@ struct EpochInput {
 };
 
 /// seq_reused: a seq stored (or earlier in the batch) with other content.
-enum class SubmitError { none, not_found, closed, time_backwards, seq_out_of_order, seq_reused, storage };
+/// not_owner: another node of the cluster serves the session and did not give it up in time (retry).
+enum class SubmitError { none, not_found, closed, time_backwards, seq_out_of_order, seq_reused, storage, not_owner };
 
 struct SubmitResult {
   SubmitError error = SubmitError::none;
@@ -52,7 +67,15 @@ struct SubmitResult {
 struct SessionManagerOptions {
   double idle_timeout_s = 3600.0;  ///< open sessions with no activity for this long are closed
   double reap_interval_s = 1.0;    ///< how often idle sessions are looked for
+  /// This node's id in a cluster of nodes sharing one store (PostgreSQL); "" = the only node: no
+  /// leases, every open session is this process's (the embedded SQLite default).
+  std::string node_id;
+  double lease_s = 10.0;          ///< a session lease's length, renewed every lease_s / 3
+  double handoff_wait_s = 2.0;    ///< how long a request waits for the session's holder to give it up
+  double handback_delay_s = 3.0;  ///< after a node is back, when the sessions taken from it are given up
 };
+
+class ClusterBus;
 
 class SessionManager {
  public:
@@ -69,8 +92,9 @@ class SessionManager {
   /// epoch text) are answered from storage and not processed again; with other content the whole
   /// batch is refused (seq_reused, the detail names the epoch's index and seq).
   SubmitResult submit(const std::string& session_id, const std::vector<EpochInput>& epochs, bool explain);
-  /// Closes an open session; false if it is not open.
-  bool close(const std::string& session_id, const std::string& reason, std::string& error);
+  /// Closes an open session; false if it is not open, or (a cluster) with *moving set if another
+  /// node serves it and did not give it up in time (retry).
+  bool close(const std::string& session_id, const std::string& reason, std::string& error, bool* moving = nullptr);
   /// Forgets an open session in memory (before its data is deleted; an epoch in flight finishes
   /// first) and tells the end listener why ("deleted", "erased", "expired").
   void forget(const std::string& session_id, const std::string& reason);
@@ -96,6 +120,15 @@ class SessionManager {
   using EndListener = std::function<void(const std::string&, const std::string&, const std::string&)>;
   void set_end_listener(EndListener listener);
   RuleBases& rules() const { return rules_; }
+  /// Called when a session this node served has moved to another node (it asked for it, or this
+  /// node's lease was lost): its streams here should close so that their clients reconnect.
+  using MovedListener = std::function<void(const std::string& session_id)>;
+  void set_moved_listener(MovedListener listener);
+  /// In a cluster (options.node_id set): starts the lease renewal and listens on the bus for
+  /// handoff requests and nodes coming back; announces this node. bus must outlive the manager.
+  void join_cluster(ClusterBus& bus);
+  bool clustered() const { return !options_.node_id.empty(); }
+  const std::string& node_id() const { return options_.node_id; }
 
  private:
   struct Live;
@@ -110,6 +143,22 @@ class SessionManager {
                      std::string& error, const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
                      std::vector<RuleSwitchRecord>* switches = nullptr) const;
   void reaper_loop();
+  /// The session in memory, or in a cluster taken over from storage: its lease acquired (asking its
+  /// holder to give it up, for up to handoff_wait_s) and its state rebuilt. Null with res's error.
+  std::shared_ptr<Live> live_or_take(const std::string& id, SubmitResult& res);
+  std::shared_ptr<Live> take(const SessionRecord& record, const LeaseResult& lease, const std::string& previous_holder,
+                             SubmitResult& res);
+  /// Drops a session from memory after an epoch in flight, gives its lease up (when it still
+  /// holds it) and tells the moved listener.
+  void give_up(const std::string& id, bool release);
+  void drop(const std::string& id, const std::shared_ptr<Live>& live, bool release);
+  void lease_loop();
+  /// Renews this node's leases; drops the sessions whose lease another node took. true if any.
+  bool renew_and_check();
+  void on_handoff(const std::string& payload);
+  void on_node_up(const std::string& payload);
+  /// Runs fn on the cluster worker thread after delay_s (handoffs, hand-backs: never on the bus's thread).
+  void defer(double delay_s, std::function<void()> fn);
   /// Runs a batch's new epochs (those without a stored answer) on a copy of the session's engine
   /// and commits them with the session's progress in one write; the copy replaces the engine only
   /// after the commit. fresh[i] gets epoch i's answer, plain the unexplained estimates for the
@@ -130,6 +179,21 @@ class SessionManager {
   std::condition_variable reaper_cv_;
   bool stopping_ = false;
   std::thread reaper_;
+  MovedListener moved_listener_;
+  // The cluster (join_cluster): the bus, the striped locks that keep two takeovers of one session
+  // apart, and one worker thread for lease renewal and deferred work.
+  ClusterBus* bus_ = nullptr;
+  static constexpr std::size_t kTakeStripes = 64;
+  std::mutex take_mutexes_[kTakeStripes];
+  struct Deferred {
+    double at_s;
+    std::function<void()> fn;
+  };
+  std::mutex cluster_mutex_;
+  std::condition_variable cluster_cv_;
+  std::vector<Deferred> deferred_;
+  bool cluster_stopping_ = false;
+  std::thread cluster_worker_;
 };
 
 /// The engine options of a session from its stored setup; false with error if they are invalid.

@@ -62,6 +62,8 @@ const std::map<std::string, const char*>& setting_help() {
       {"max_body_bytes", "largest request body, bytes"},
       {"max_batch_epochs", "most epochs in one batch"},
       {"idle_timeout_s", "open sessions with no epoch for this long are closed, s"},
+      {"node_id", "this node's id in a cluster on one PostgreSQL store (default: none, the only node)"},
+      {"lease_s", "a cluster's session lease, s: a node that cannot renew for this long loses its sessions"},
       {"retention_days",
        "sessions closed (or last updated) more than this many days ago are deleted with their epochs, hourly; "
        "0 = off"},

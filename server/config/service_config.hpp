@@ -40,6 +40,9 @@ struct ServiceConfig {
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;
   double idle_timeout_s = 3600.0;  ///< open sessions with no epoch for this long are closed
+  /// This node's id in a cluster on one PostgreSQL store ("" = the only node, no leases).
+  std::string node_id;
+  double lease_s = 10.0;  ///< a cluster's session lease, s (a node paused longer loses its sessions)
   /// Sessions closed (or last updated) more than this many days ago are deleted with their epochs,
   /// in the background (swept at start and hourly); 0 = off, kept for ever.
   double retention_days = 0.0;

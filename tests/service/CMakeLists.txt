@@ -1,6 +1,6 @@
 file(GLOB WIKAF_SERVICE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 list(REMOVE_ITEM WIKAF_SERVICE_TEST_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/test_front_door.cpp
-     ${CMAKE_CURRENT_SOURCE_DIR}/test_storage_backends.cpp)
+     ${CMAKE_CURRENT_SOURCE_DIR}/test_storage_backends.cpp ${CMAKE_CURRENT_SOURCE_DIR}/test_session_ownership.cpp)
 add_executable(wikaf_service_tests ${WIKAF_SERVICE_TEST_SOURCES})
 find_package(SQLite3 REQUIRED)  # test_text_compression writes a row as an older binary did
 target_link_libraries(wikaf_service_tests PRIVATE wikaf_cli SQLite::SQLite3 GTest::gtest_main)
@@ -37,6 +37,13 @@ set_tests_properties(storage.pg_stop PROPERTIES FIXTURES_CLEANUP wikaf_pg TIMEOU
 add_executable(wikaf_storage_backend_tests test_storage_backends.cpp)
 target_link_libraries(wikaf_storage_backend_tests PRIVATE wikaf_store GTest::gtest_main)
 gtest_discover_tests(wikaf_storage_backend_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
+                     FIXTURES_REQUIRED wikaf_pg ENVIRONMENT WIKAF_TEST_PG_URL_FILE=${WIKAF_TEST_PG_DIR}/url)
+# Session ownership in a cluster: two nodes in one process on the fixture's PostgreSQL.
+add_executable(wikaf_ownership_tests test_session_ownership.cpp)
+target_link_libraries(wikaf_ownership_tests PRIVATE wikaf_cli GTest::gtest_main)
+target_compile_definitions(wikaf_ownership_tests PRIVATE WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}"
+  WIKAF_BINARY="$<TARGET_FILE:wikaf>" WIKAF_MESSAGE_SCHEMAS="${PROJECT_SOURCE_DIR}/schema/messages.schema.json")
+gtest_discover_tests(wikaf_ownership_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
                      FIXTURES_REQUIRED wikaf_pg ENVIRONMENT WIKAF_TEST_PG_URL_FILE=${WIKAF_TEST_PG_DIR}/url)
 # The service's REST, WebSocket and end-to-end tests once more on PostgreSQL (WIKAF_TEST_DB, test_config).
 add_test(NAME service.on_postgresql COMMAND wikaf_service_tests --gtest_filter=${WIKAF_SERVICE_PG_FILTER})
