@@ -18,10 +18,13 @@ info:
 
     Errors are `error` messages (status and code as in the REST API's problems); the connection
     stays open. Close codes: 1008 "authentication timeout"; 1008 "too slow" when the messages not
-    yet sent exceed `--ws-queue-max-bytes` (1 MiB); 1011 "internal error". A connection without
-    traffic (pings included) for 300 s is dropped. Messages are at most 1 MiB and nest at most 64
-    levels. A connection reads its next message only after answering the previous one, so a
-    session's epochs keep their order. Plain HTTP on a WebSocket path gets a 400 problem.
+    yet sent exceed `--ws-queue-max-bytes` (1 MiB); 1011 "internal error"; 1012 "session moved to
+    another node; reconnect" (a cluster: the session's stream now belongs to another node, where
+    HAProxy routes the reconnect). In a cluster an epoch may also be answered with an `error` of
+    status 503, code session_moving and `retry_after_s`: resend the same epoch (same `seq`) then.
+    A connection without traffic (pings included) for 300 s is dropped. Messages are at most 1 MiB
+    and nest at most 64 levels. A connection reads its next message only after answering the
+    previous one, so a session's epochs keep their order. Plain HTTP on a WebSocket path gets a 400 problem.
   license:
     name: Proprietary; all rights reserved
   contact:
@@ -278,4 +281,4 @@ components:
               - $ref: "messages.schema.json#/$defs/Problem/properties/code"
               - const: not_attached
           detail: {type: string}
-          retry_after_s: {type: number, minimum: 0, description: "429: seconds until the key's bucket has a token again"}
+          retry_after_s: {type: number, minimum: 0, description: "429: seconds until the key's bucket has a token again; 503 session_moving: when to resend"}

@@ -104,6 +104,7 @@ paths:
         "404": {$ref: "#/components/responses/Problem"}
         "409": {$ref: "#/components/responses/Problem"}
         "429": {$ref: "#/components/responses/RateLimited"}
+        "503": {$ref: "#/components/responses/Unavailable"}
   /v1/sessions/{id}/data:
     parameters:
       - {name: id, in: path, required: true, schema: {type: string}}
@@ -130,7 +131,9 @@ paths:
         (409 seq_reused, the detail names the epoch's index and seq, nothing is stored). A new
         epoch older than the session's last one is refused (409 time_backwards); so is a new `seq`
         that does not increase (409 seq_out_of_order). A member unknown at any level (e.g.
-        `gnss[0].accuracy`) is refused with 400 and its path.
+        `gnss[0].accuracy`) is refused with 400 and its path. In a cluster, a session that is
+        moving between nodes is answered 503 session_moving with Retry-After: resend the same
+        epochs (same `seq`) then; nothing of the batch was stored.
       parameters:
         - {name: explain, in: query, schema: {type: boolean, default: false}, description: add the prefilter's explanation}
       requestBody:
@@ -149,6 +152,7 @@ paths:
         "415": {$ref: "#/components/responses/Problem"}
         "422": {$ref: "#/components/responses/Problem"}
         "429": {$ref: "#/components/responses/RateLimited"}
+        "503": {$ref: "#/components/responses/Unavailable"}
   /v1/sessions/{id}/track:
     parameters:
       - {name: id, in: path, required: true, schema: {type: string}}
@@ -442,6 +446,10 @@ components:
   responses:
     Problem:
       description: RFC 9457 problem details
+      content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
+    Unavailable:
+      description: "try again later: storage_unavailable, overloaded (the service's request queue is full), or session_moving (a cluster: another node serves the session, or it is moving between nodes; with Retry-After)"
+      headers: {Retry-After: {schema: {type: integer}, description: seconds, required: false}}
       content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
     RateLimited:
       description: "too many requests for this key (rate_limited: reads cost by the epochs they read, a smoothed track 1 token per 10 epochs), or too many failed authentications from this address (too_many_failures)"
