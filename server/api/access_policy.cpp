@@ -73,7 +73,7 @@ std::string address_bucket(const std::string& remote_addr) {
   if (remote_addr.find(':') == std::string::npos || inet_pton(AF_INET6, remote_addr.c_str(), &a) != 1)
     return remote_addr;
   if (IN6_IS_ADDR_V4MAPPED(&a)) return remote_addr.substr(remote_addr.rfind(':') + 1);  // ::ffff:1.2.3.4
-  char prefix[24];
+  char prefix[32];  // "xxxx:xxxx:xxxx:xxxx::/64" and its NUL: 25
   std::snprintf(prefix, sizeof prefix, "%02x%02x:%02x%02x:%02x%02x:%02x%02x::/64", a.s6_addr[0], a.s6_addr[1],
                 a.s6_addr[2], a.s6_addr[3], a.s6_addr[4], a.s6_addr[5], a.s6_addr[6], a.s6_addr[7]);
   return prefix;

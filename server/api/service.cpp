@@ -180,6 +180,18 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   SessionManager* sessions = impl->sessions.get();
   impl->metrics.set_gauge("wikaf_sessions_open", "Sessions open (in memory).",
                           [sessions] { return static_cast<double>(sessions->open_count()); });
+  using Stat = std::uint64_t SessionManager::OwnershipStats::*;
+  for (const auto& [name, help, field] : std::vector<std::tuple<const char*, const char*, Stat>>{
+           {"wikaf_sessions_taken_total", "A cluster: sessions taken by this node (leases acquired).",
+            &SessionManager::OwnershipStats::taken},
+           {"wikaf_sessions_taken_over_total", "A cluster: sessions taken from another node (takeovers).",
+            &SessionManager::OwnershipStats::taken_from_other_node},
+           {"wikaf_sessions_given_up_total", "A cluster: sessions given up (handoff, hand-back, lease lost).",
+            &SessionManager::OwnershipStats::given_up},
+           {"wikaf_fence_refusals_total", "A cluster: commits refused because this node had lost the lease.",
+            &SessionManager::OwnershipStats::fence_lost}})
+    impl->metrics.set_gauge(name, help,
+                            [sessions, f = field] { return static_cast<double>(sessions->ownership_stats().*f); });
   Storage* storage = impl->storage.get();
   const auto writer_histogram = [storage](LatencyHistogram WriterStats::*which) {
     return [storage, which] { return storage->writer_stats().*which; };

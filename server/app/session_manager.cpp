@@ -411,6 +411,7 @@ bool SessionManager::process_new_epochs(Live& live, const std::string& session_i
   if (clustered()) batch.fences.push_back({session_id, options_.node_id, live.token});
   if (std::string err = storage_.write(std::move(batch)); !err.empty()) {
     if (err == kFenceLost) {  // another node holds the session now: nothing was stored or answered
+      ++fence_lost_;
       live.moved = true;
       if (auto self = find(session_id); self.get() == &live)
         defer(0.0, [this, session_id, self] { drop(session_id, self, false); });
@@ -452,6 +453,7 @@ bool SessionManager::close(const std::string& session_id, const std::string& rea
   if (clustered()) b.fences.push_back({session_id, options_.node_id, live->token});
   if (std::string e = storage_.write(std::move(b)); !e.empty()) {
     if (e == kFenceLost) {
+      ++fence_lost_;
       if (moving) *moving = true;
       live->moved = true;
       defer(0.0, [this, session_id, live] { drop(session_id, live, false); });

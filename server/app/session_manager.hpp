@@ -25,6 +25,7 @@
 // announces itself (wikaf_nodes "up NODE"); the nodes that took sessions from it give them up after
 // handback_delay_s, so that their streams reconnect to it (the hash sends them there again).
 // Sessions are opened without a lease: the first request takes it where the hash points.
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -128,6 +129,12 @@ class SessionManager {
   /// handoff requests and nodes coming back; announces this node. bus must outlive the manager.
   void join_cluster(ClusterBus& bus);
   bool clustered() const { return !options_.node_id.empty(); }
+  /// A cluster's counters since start: sessions taken (first taken here, or from another node),
+  /// given up (handoff, hand-back, lease found lost) and commits refused by a fence.
+  struct OwnershipStats {
+    std::uint64_t taken = 0, taken_from_other_node = 0, given_up = 0, fence_lost = 0;
+  };
+  OwnershipStats ownership_stats() const;
   const std::string& node_id() const { return options_.node_id; }
 
  private:
@@ -194,6 +201,7 @@ class SessionManager {
   std::vector<Deferred> deferred_;
   bool cluster_stopping_ = false;
   std::thread cluster_worker_;
+  std::atomic<std::uint64_t> taken_{0}, taken_from_other_{0}, given_up_{0}, fence_lost_{0};
 };
 
 /// The engine options of a session from its stored setup; false with error if they are invalid.

@@ -79,6 +79,8 @@ std::shared_ptr<SessionManager::Live> SessionManager::take(const SessionRecord& 
   }
   live->token = lease.lease.token;
   live->taken_from = previous_holder;
+  ++taken_;
+  if (!previous_holder.empty()) ++taken_from_other_;
   log_event("info", "session_taken",
             {LogField::str("session_id", record.id), LogField::str("from_node", previous_holder),
              LogField::num("token", static_cast<double>(lease.lease.token)),
@@ -105,6 +107,7 @@ void SessionManager::drop(const std::string& id, const std::shared_ptr<Live>& li
     if (auto it = live_.find(id); it != live_.end() && it->second == live) live_.erase(it);
   }
   if (release) storage_.release_lease(id, options_.node_id, token);
+  ++given_up_;
   log_event("info", "session_given_up",
             {LogField::str("session_id", id), LogField::str("released", release ? "yes" : "no")});
   MovedListener told;
@@ -113,6 +116,10 @@ void SessionManager::drop(const std::string& id, const std::shared_ptr<Live>& li
     told = moved_listener_;
   }
   if (told) told(id);
+}
+
+SessionManager::OwnershipStats SessionManager::ownership_stats() const {
+  return {taken_.load(), taken_from_other_.load(), given_up_.load(), fence_lost_.load()};
 }
 
 void SessionManager::join_cluster(ClusterBus& bus) {

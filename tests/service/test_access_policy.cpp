@@ -93,6 +93,7 @@ TEST(AccessPolicy, AddressBucketsGroupAnIpv6Slash64) {
   EXPECT_EQ(address_bucket("127.0.0.2"), "127.0.0.2");
   EXPECT_EQ(address_bucket("2001:db8:1:2:aaaa::1"), address_bucket("2001:db8:1:2:bbbb::9"));
   EXPECT_NE(address_bucket("2001:db8:1:2::1"), address_bucket("2001:db8:1:3::1"));
+  EXPECT_EQ(address_bucket("2001:db8:1:2::1"), "2001:0db8:0001:0002::/64");  // the whole prefix, its length too
   EXPECT_EQ(address_bucket("::ffff:10.1.2.3"), "10.1.2.3");
   EXPECT_EQ(address_bucket(""), "");
 }
