@@ -37,7 +37,7 @@ bool apply_config_file(ServiceConfig& config, const std::string& text, std::stri
 std::string encode_config_masked(const ServiceConfig& c) {
   json j = {{"listen", c.listen_host + ":" + std::to_string(c.listen_port)},
             {"ws_port", c.ws_enabled ? json(c.ws_port) : json("off")},
-            {"db", c.db_path},
+            {"db", mask_database_password(c.db_path)},
             {"prefilter", c.prefilter},
             {"rules", c.rules_dir},
             {"dashboard_dir", c.dashboard_dir},
@@ -63,6 +63,8 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"max_body_bytes", c.max_body_bytes},
             {"max_batch_epochs", c.max_batch_epochs},
             {"idle_timeout_s", c.idle_timeout_s},
+            {"node_id", c.node_id},
+            {"lease_s", c.lease_s},
             {"retention_days", c.retention_days},
             {"rate_per_s", c.rate_per_s},
             {"rate_burst", c.rate_burst},

@@ -40,6 +40,9 @@ struct ServiceConfig {
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;
   double idle_timeout_s = 3600.0;  ///< open sessions with no epoch for this long are closed
+  /// This node's id in a cluster on one PostgreSQL store ("" = the only node, no leases).
+  std::string node_id;
+  double lease_s = 10.0;  ///< a cluster's session lease, s (a node paused longer loses its sessions)
   /// Sessions closed (or last updated) more than this many days ago are deleted with their epochs,
   /// in the background (swept at start and hourly); 0 = off, kept for ever.
   double retention_days = 0.0;
@@ -72,6 +75,9 @@ bool parse_address_list(const std::string& text, std::vector<std::string>& out, 
 std::string address_list_text(const std::vector<std::string>& list);
 /// The names apply_setting accepts.
 const std::vector<std::string>& setting_names();
+/// The database setting with a PostgreSQL URL's password (postgresql://USER:PASSWORD@... or
+/// ...?password=...) replaced by "***", for logs and printouts; a SQLite path as it is.
+std::string mask_database_password(const std::string& db);
 
 /// The optional JSON configuration file: an object with setting_names() members.
 bool apply_config_file(ServiceConfig& config, const std::string& text, std::string& error);
