@@ -66,6 +66,7 @@ class Ekf {
   bool healthy() const;
 
  private:
+  friend class SessionStateCodec;  ///< engine/session_state.cpp reads and restores every member
   bool check(const StateVector& x, const StateMatrix& P) const;
 
   EkfOptions opt_;

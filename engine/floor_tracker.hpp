@@ -148,6 +148,7 @@ class FloorTracker {
   const FloorTrackerOptions& options() const { return options_; }
 
  private:
+  friend class SessionStateCodec;  ///< engine/session_state.cpp reads and restores every member
   struct SensorState {
     bool initialised = false;
     double reference_pressure_hpa = 0.0;

@@ -85,6 +85,7 @@ class Session {
   const std::vector<StateBound>& state_bounds() const { return bounds_; }
 
  private:
+  friend class SessionStateCodec;  ///< engine/session_state.cpp reads and restores every member
   struct PredictionStep {
     StateVector x;
     StateMatrix F, Q;

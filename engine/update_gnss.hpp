@@ -47,6 +47,7 @@ class GapEscape {
   int consistent_refusals(int receiver) const { return consistent_[receiver]; }
 
  private:
+  friend class SessionStateCodec;  ///< engine/session_state.cpp reads and restores every member
   int rejections_;
   std::array<int, kSensorSlots> consistent_{};
   std::array<std::array<double, 2>, kSensorSlots> last_innovation_m_{};
@@ -75,6 +76,7 @@ class GnssUpdater {
   const GapEscape& gap_escape() const { return escape_; }
 
  private:
+  friend class SessionStateCodec;  ///< engine/session_state.cpp reads and restores every member
   GapEscape escape_;
 };
 

@@ -10,7 +10,7 @@ bdir=${WIKAF_FUZZ_BUILD_DIR:-$here/build-fuzz}
 seconds=${1:-60}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(epoch_json scenario_json getsensordata calibration_json query_params rule_upload)
+[ ${#targets[@]} -gt 0 ] || targets=(epoch_json scenario_json getsensordata calibration_json query_params rule_upload session_state)
 if ! command -v clang++ >/dev/null || ! dpkg-query -W -f='${Status}' libclang-rt-14-dev 2>/dev/null | grep -q "install ok"; then
   [ "$(id -u)" -eq 0 ] || { echo "fuzz: need root to install clang" >&2; exit 1; }
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends clang libclang-rt-14-dev >/dev/null
