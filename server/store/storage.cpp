@@ -13,6 +13,7 @@
 #include <condition_variable>
 #include <deque>
 #include <future>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <thread>
@@ -302,6 +303,7 @@ struct Storage::Impl {
   /// without it and become the default organisation's when 0006 runs.
   bool org_columns = true;
   bool pairing_codes_table = true;  ///< false only in tests stopped before migration 0007
+  bool checkpoints_table = true;    ///< false only in tests stopped before migration 0008
   sqlite3* writer_db = nullptr;
   sqlite3* reader_db = nullptr;
   std::mutex reader_mutex;
@@ -459,9 +461,32 @@ struct Storage::Impl {
     return true;
   }
 
-  /// Deletes every session (with its epochs and rule switches) and every key of one user; "" or the error.
+  /// Deletes the checkpoints of every session of one user (explicitly: the same in every dialect,
+  /// whatever the foreign keys do); "" or the error.
+  std::string delete_user_checkpoints(const std::string& user) {
+    if (!checkpoints_table) return "";
+    Statement s(writer_db, "DELETE FROM checkpoints WHERE session_id IN (SELECT id FROM sessions WHERE user_name = ?)");
+    s.bind(1, user);
+    return s.step() == SQLITE_DONE ? "" : std::string("erase user: ") + s.error();
+  }
+
+  /// Replaces each session's checkpoint; "" or the error.
+  std::string put_checkpoints(const WriteBatch& b) {
+    for (const CheckpointRecord& c : b.put_checkpoints) {
+      Statement s(writer_db,
+                  "INSERT OR REPLACE INTO checkpoints (session_id, after_n, format_version, state, created_unix_s) "
+                  "VALUES (?,?,?,?,?)");
+      s.bind(1, c.session_id).bind(2, c.after_n).bind(3, c.format_version).bind_blob(4, c.state);
+      s.bind(5, c.created_unix_s);
+      if (s.step() != SQLITE_DONE) return std::string("put checkpoint: ") + s.error();
+    }
+    return "";
+  }
+
+  /// Deletes every session (with its epochs, rule switches and checkpoints) and every key of one user; "" or the error.
   std::string erase_user(const WriteBatch::EraseUser& u) {
     EraseCounts counts;
+    if (std::string e = delete_user_checkpoints(u.user); !e.empty()) return e;
     const std::pair<const char*, std::int64_t*> steps[] = {
         {"DELETE FROM epochs WHERE session_id IN (SELECT id FROM sessions WHERE user_name = ?)", &counts.epochs},
         {"DELETE FROM rule_switches WHERE session_id IN (SELECT id FROM sessions WHERE user_name = ?)", nullptr},
@@ -541,7 +566,13 @@ struct Storage::Impl {
       s.bind(1, c.reason).bind(2, c.at_unix_s).bind(3, c.at_unix_s).bind(4, c.id);
       if (s.step() != SQLITE_DONE) return std::string("close session: ") + s.error();
     }
+    if (std::string e = put_checkpoints(b); !e.empty()) return e;
     for (const std::string& id : b.delete_sessions) {
+      if (checkpoints_table) {
+        Statement c(writer_db, "DELETE FROM checkpoints WHERE session_id = ?");
+        c.bind(1, id);
+        if (c.step() != SQLITE_DONE) return std::string("delete checkpoint: ") + c.error();
+      }
       Statement e(writer_db, "DELETE FROM epochs WHERE session_id = ?");
       e.bind(1, id);
       if (e.step() != SQLITE_DONE) return std::string("delete epochs: ") + e.error();
@@ -722,6 +753,7 @@ std::unique_ptr<Storage> Storage::open(const StorageOptions& options, std::strin
   if (!impl->migrate(options.migrate_to_version, error)) return nullptr;
   impl->org_columns = options.migrate_to_version == 0 || options.migrate_to_version >= kOrgMigration;
   impl->pairing_codes_table = options.migrate_to_version == 0 || options.migrate_to_version >= 7;
+  impl->checkpoints_table = options.migrate_to_version == 0 || options.migrate_to_version >= 8;
   impl->reader_db = open_connection(options.path, options.synchronous_full, error);
   if (!impl->reader_db) return nullptr;
   impl->checkpoint_db = open_connection(options.path, options.synchronous_full, error);
@@ -744,6 +776,9 @@ std::string Storage::write(WriteBatch batch) {
     e.raw_json = compress_text(TextKind::raw_epoch, e.raw_json);
     e.estimate_json = compress_text(TextKind::estimate, e.estimate_json);
   }
+  for (const CheckpointRecord& c : batch.put_checkpoints)
+    if (c.state.size() > kMaxStoredTextBytes)
+      return "a checkpoint is over " + std::to_string(kMaxStoredTextBytes) + " bytes";
   auto pending = std::make_unique<Impl::Pending>();
   pending->batch = std::move(batch);
   auto done = pending->done.get_future();
@@ -984,6 +1019,21 @@ std::vector<RuleSwitchRecord> Storage::rule_switches(const std::string& session_
   std::vector<RuleSwitchRecord> out;
   while (s.step() == SQLITE_ROW) out.push_back(RuleSwitchRecord{s.text(0), s.integer(1), s.text(2)});
   return out;
+}
+
+std::optional<CheckpointRecord> Storage::checkpoint(const std::string& session_id) {
+  if (!impl_->checkpoints_table) return std::nullopt;
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(
+      impl_->reader_db,
+      "SELECT session_id, after_n, format_version, state, created_unix_s FROM checkpoints WHERE session_id = ?");
+  s.bind(1, session_id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  const std::int64_t version = s.integer(2);
+  CheckpointRecord c{s.text(0), s.integer(1), 0, std::string(s.blob(3)), s.real(4)};
+  // A version beyond int is no version this engine writes: kept as -1 so that it is ignored.
+  c.format_version = version >= 0 && version <= std::numeric_limits<int>::max() ? static_cast<int>(version) : -1;
+  return c;
 }
 
 std::optional<CampaignRecord> Storage::campaign(const std::string& id) {

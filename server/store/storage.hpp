@@ -140,6 +140,15 @@ struct RuleSwitchRecord {
   std::string version;
 };
 
+/// A session's filter state after its epoch after_n (checkpoints; one per session, the latest).
+struct CheckpointRecord {
+  std::string session_id;
+  std::int64_t after_n = 0;  ///< the state after the session's epoch n (n = 1, 2, ... processing order)
+  int format_version = 0;    ///< the engine's session-state format version when written
+  std::string state;         ///< binary; stored as BLOB (SQLite) / bytea (PostgreSQL)
+  double created_unix_s = 0.0;
+};
+
 /// What an erasure deleted.
 struct EraseCounts {
   std::int64_t sessions = 0;
@@ -174,7 +183,7 @@ struct WriteBatch {
     double at_unix_s = 0.0;
   };
   std::vector<Close> close_sessions;         ///< only sessions still open are changed
-  std::vector<std::string> delete_sessions;  ///< the session and all its epochs
+  std::vector<std::string> delete_sessions;  ///< the session and all its epochs (and its checkpoint)
   std::vector<KeyRecord> insert_keys;
   struct Revoke {
     std::string id;
@@ -188,7 +197,8 @@ struct WriteBatch {
   std::vector<RuleBaseRecord> insert_rule_bases;  ///< an existing version is left as it is
   std::vector<RuleActivationRecord> insert_rule_activations;
   std::vector<RuleSwitchRecord> insert_rule_switches;
-  /// Erasure of one user: every session of the user with its epochs and rule switches, and every
+  std::vector<CheckpointRecord> put_checkpoints;  ///< replaces the session's checkpoint
+  /// Erasure of one user: every session of the user with its epochs, rule switches and checkpoints, and every
   /// key of the user (deleted, not revoked); the counts go to *counts when it is set.
   struct EraseUser {
     std::string user;
@@ -295,6 +305,8 @@ class Storage {
   std::vector<RuleActivationRecord> rule_activations(int limit);
   /// A session's rule switches by from_n.
   std::vector<RuleSwitchRecord> rule_switches(const std::string& session_id);
+  /// A session's checkpoint (the latest), if it has one.
+  std::optional<CheckpointRecord> checkpoint(const std::string& session_id);
 
  private:
   struct Impl;
