@@ -149,7 +149,8 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   if (!impl->rules) return nullptr;
   impl->sessions = std::make_unique<SessionManager>(
       *impl->storage, *impl->rules,
-      SessionManagerOptions{config.idle_timeout_s, std::min(1.0, config.idle_timeout_s / 2)});
+      SessionManagerOptions{config.idle_timeout_s, std::min(1.0, config.idle_timeout_s / 2),
+                            config.checkpoint_every_epochs, config.checkpoint_interval_s});
   impl->resumed = impl->sessions->resume(error, &impl->resumed_epochs);
   if (impl->resumed < 0) return nullptr;
   SessionManager* sessions = impl->sessions.get();

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "engine/session_state.hpp"
 #include "engine/smoother.hpp"
 
 #include <chrono>
@@ -33,6 +34,9 @@ struct SessionManager::Live {
   bool rule_switch_stored = false;  ///< whether that choice is stored (at least one switch row)
   double last_activity_s = 0.0;     ///< steady clock
   bool closed = false;
+  bool superseded = false;              ///< replaced by rebuild(): find the session again
+  std::int64_t checkpoint_after_n = 0;  ///< the epoch the last checkpoint stands after (0: none)
+  double checkpoint_at_s = 0.0;         ///< when it was stored (or the session built here), steady clock
 };
 
 bool session_options_from(const SessionRecord& record, SessionSetup& setup, engine::SessionOptions& options,
@@ -113,7 +117,10 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
   live->engine = std::make_unique<engine::Session>(options, *active.prefilter);
   live->rule_version = active.version;
   live->last_activity_s = steady_now_s();
-  // Replay the stored epochs (the checkpoint) in processing order.
+  // The checkpoint, if there is a usable one, then the stored epochs after it in processing order.
+  const std::int64_t after_n = record.epochs > 0 ? restore_checkpoint(record, *live->engine) : 0;
+  live->checkpoint_after_n = after_n;
+  live->checkpoint_at_s = live->last_activity_s;
   std::vector<RuleSwitchRecord> switches;
   const bool ok = replay_stored(
       record, live->setup, *live->engine, error,
@@ -121,7 +128,7 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
         live->engine->process(epoch);
         if (replayed) ++*replayed;
       },
-      &switches);
+      &switches, after_n);
   if (!ok) return nullptr;
   if (!switches.empty()) {
     live->rule_switch_stored = true;
@@ -130,14 +137,42 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
   return live;
 }
 
+std::int64_t SessionManager::restore_checkpoint(const SessionRecord& record, engine::Session& engine) const {
+  const std::optional<CheckpointRecord> cp = storage_.checkpoint(record.id);
+  if (!cp) return 0;
+  std::string why;
+  if (cp->format_version != engine::kSessionStateFormatVersion)
+    why = "format version " + std::to_string(cp->format_version) + ", this engine writes version " +
+          std::to_string(engine::kSessionStateFormatVersion);
+  else if (cp->after_n < 1 || cp->after_n > record.epochs)
+    why = "it stands after epoch " + std::to_string(cp->after_n) + " of " + std::to_string(record.epochs);
+  else if (!engine::decode_session_state(cp->state, engine, why) && why.empty())
+    why = "it does not decode";
+  if (why.empty()) return cp->after_n;
+  log_event("warn", "checkpoint_ignored",
+            {LogField::str("session_id", record.id), LogField::num("after_n", static_cast<double>(cp->after_n)),
+             LogField::str("reason", why + "; replayed from the start")});
+  return 0;
+}
+
 bool SessionManager::replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
                                    std::string& error,
                                    const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
-                                   std::vector<RuleSwitchRecord>* switches_out) const {
+                                   std::vector<RuleSwitchRecord>* switches_out, std::int64_t after_n) const {
   const std::vector<RuleSwitchRecord> switches = storage_.rule_switches(record.id);
   if (switches_out) *switches_out = switches;
   std::size_t next_switch = 0;
-  for (std::int64_t after = 0;;) {
+  // From a checkpoint: the rule base in force after epoch after_n is the last switch up to it.
+  for (; next_switch < switches.size() && switches[next_switch].from_n <= after_n; ++next_switch)
+    if (next_switch + 1 == switches.size() || switches[next_switch + 1].from_n > after_n) {
+      auto prefilter = rules_.by_version(switches[next_switch].version, error);
+      if (!prefilter) {
+        error = "session " + record.id + " after its checkpoint at epoch " + std::to_string(after_n) + ": " + error;
+        return false;
+      }
+      session.set_prefilter(*prefilter);  // kept alive by the rule bases' cache
+    }
+  for (std::int64_t after = after_n;;) {
     const auto page = storage_.epochs(record.id, after, std::nullopt, std::nullopt, 2000);
     if (page.empty()) return true;
     for (const EpochRecord& e : page) {
@@ -208,6 +243,27 @@ int SessionManager::resume(std::string& error, std::int64_t* epochs_replayed) {
     ++n;
   }
   return n;
+}
+
+bool SessionManager::rebuild(const std::string& session_id, std::string& error, std::int64_t* epochs_replayed) {
+  const std::shared_ptr<Live> old = find(session_id);
+  std::unique_lock<std::mutex> old_lock;
+  if (old) old_lock = std::unique_lock(old->mutex);  // an epoch in flight here commits first
+  const std::optional<SessionRecord> record = storage_.session(session_id);
+  if (!record) {
+    error = "no session " + session_id;
+    return false;
+  }
+  if (record->state != "open") {
+    error = "session " + session_id + " is closed";
+    return false;
+  }
+  auto live = build(*record, error, epochs_replayed);
+  if (!live) return false;
+  std::unique_lock lock(map_mutex_);
+  live_[session_id] = live;
+  if (old) old->superseded = true;
+  return true;
 }
 
 std::optional<SessionRecord> SessionManager::open(const SessionSetup& setup, const std::string& user,
@@ -345,14 +401,20 @@ void answer_in_order(const std::vector<EpochInput>& epochs, const BatchPlan& pla
 SubmitResult SessionManager::submit(const std::string& session_id, const std::vector<EpochInput>& epochs,
                                     bool explain) {
   SubmitResult res;
-  auto live = find(session_id);
-  if (!live) {
-    auto stored = storage_.session(session_id);
-    res.error = stored ? SubmitError::closed : SubmitError::not_found;
-    res.detail = stored ? "session " + session_id + " is closed" : "no session " + session_id;
-    return res;
+  std::shared_ptr<Live> live;
+  std::unique_lock<std::mutex> lock;
+  for (;;) {  // a session rebuilt meanwhile is found again
+    live = find(session_id);
+    if (!live) {
+      auto stored = storage_.session(session_id);
+      res.error = stored ? SubmitError::closed : SubmitError::not_found;
+      res.detail = stored ? "session " + session_id + " is closed" : "no session " + session_id;
+      return res;
+    }
+    lock = std::unique_lock(live->mutex);
+    if (!live->superseded) break;
+    lock.unlock();
   }
-  std::lock_guard lock(live->mutex);
   if (live->closed) {
     res.error = SubmitError::closed;
     res.detail = "session " + session_id + " is closed";
@@ -419,10 +481,23 @@ bool SessionManager::process_new_epochs(Live& live, const std::string& session_i
   if (res.processed == 0) return true;
   progress.updated_unix_s = now;
   batch.update_progress.push_back(progress);
+  // A checkpoint when due, in the same write as the epochs that make it due (atomic with them).
+  const double steady_s = steady_now_s();
+  const std::int64_t since = progress.epochs - live.checkpoint_after_n;
+  const bool checkpoint =
+      (options_.checkpoint_every_epochs > 0 && since >= options_.checkpoint_every_epochs) ||
+      (options_.checkpoint_interval_s > 0 && steady_s - live.checkpoint_at_s >= options_.checkpoint_interval_s);
+  if (checkpoint)
+    batch.put_checkpoints.push_back(CheckpointRecord{session_id, progress.epochs, engine::kSessionStateFormatVersion,
+                                                     engine::encode_session_state(*work), now});
   if (std::string err = storage_.write(std::move(batch)); !err.empty()) {
     res.error = SubmitError::storage;
     res.detail = err;
     return false;
+  }
+  if (checkpoint) {
+    live.checkpoint_after_n = progress.epochs;
+    live.checkpoint_at_s = steady_s;
   }
   live.engine = std::move(work);
   live.record = progress;

@@ -2,11 +2,17 @@
 // The live sessions: one engine::Session per open session, its epochs processed in order under the
 // session's own mutex, different sessions in parallel; one shared prefilter for all.
 //
-// Checkpoints: a session's state is never serialised. The engine is deterministic (the same epochs
-// give the same estimates), and every epoch is stored, in processing order, before it is
-// acknowledged; so after a restart resume() rebuilds each open session by replaying its stored
-// epochs through a fresh engine::Session, which leaves it exactly where it stood. The stored
-// epochs are the checkpoint.
+// Checkpoints: the engine is deterministic (the same epochs give the same estimates), and every
+// epoch is stored, in processing order, before it is acknowledged. A session also stores its engine
+// state (engine/session_state: the filter, the knowledge base's memory of the session, every
+// member) every checkpoint_every_epochs epochs or checkpoint_interval_s seconds, whichever comes
+// first, in the same write as the epoch that makes it due (atomic with it; one checkpoint per
+// session, the latest). resume() at start-up and rebuild() (a takeover) restore a session from its
+// checkpoint and replay through it only the epochs stored after it, which leaves it exactly where
+// it stood: bit for bit what a replay from the start gives. A checkpoint of another format
+// version, of other session options, or one that does not decode is ignored (log event
+// checkpoint_ignored) and the session is replayed from its start. The smoothed track needs the
+// whole history and always replays from the start.
 //
 // Rule bases: each session judges its epochs with the rule base that is active when the epoch is
 // processed (RuleBases); a session switches at an epoch boundary, and every switch is stored
@@ -52,6 +58,11 @@ struct SubmitResult {
 struct SessionManagerOptions {
   double idle_timeout_s = 3600.0;  ///< open sessions with no activity for this long are closed
   double reap_interval_s = 1.0;    ///< how often idle sessions are looked for
+  /// A checkpoint after this many epochs since the session's last one (0: not by count).
+  std::int64_t checkpoint_every_epochs = 300;
+  /// A checkpoint when this long has passed since the session's last one (or its start here), at
+  /// its next epoch, s (0: not by time).
+  double checkpoint_interval_s = 60.0;
 };
 
 class SessionManager {
@@ -81,8 +92,14 @@ class SessionManager {
   /// records with estimate_json holding the smoothed estimate (without explanation). Open or closed
   /// sessions alike; nullopt with error if a stored epoch does not decode.
   std::optional<std::vector<EpochRecord>> smoothed_track(const SessionRecord& record, std::string& error) const;
-  /// Rebuilds every open session from its stored epochs; returns how many, or -1 with error.
+  /// Rebuilds every open session from its checkpoint and the epochs stored after it; returns how
+  /// many, or -1 with error. epochs_replayed counts the epochs run through the engines.
   int resume(std::string& error, std::int64_t* epochs_replayed = nullptr);
+  /// Rebuilds one open session from storage (its checkpoint and the epochs stored after it) and
+  /// puts it in place of this process's copy, if any: after a takeover, the stored epochs are the
+  /// truth. An epoch in flight on the old copy finishes first; later ones run on the new copy.
+  /// false with error if the session is not stored, is closed, or cannot be rebuilt.
+  bool rebuild(const std::string& session_id, std::string& error, std::int64_t* epochs_replayed = nullptr);
   /// Closes sessions idle for longer than the timeout; returns how many.
   int expire_idle();
   std::size_t open_count() const;
@@ -105,10 +122,15 @@ class SessionManager {
   /// setup's anchor goes into the first); false with error if one does not decode.
   /// Before each epoch, `session` is switched to the rule base the epoch was judged by (from the
   /// stored switches; epochs before the first switch use the active rule base).
-  /// The stored switches go to `switches` when given.
+  /// The stored switches go to `switches` when given. after_n > 0: `session` stands after epoch
+  /// after_n (a checkpoint); it is switched to the rule base in force there, and only the later
+  /// epochs are replayed.
   bool replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
                      std::string& error, const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
-                     std::vector<RuleSwitchRecord>* switches = nullptr) const;
+                     std::vector<RuleSwitchRecord>* switches = nullptr, std::int64_t after_n = 0) const;
+  /// Restores the session's stored checkpoint into `engine`; returns the epoch it stands after, or
+  /// 0 (engine unchanged, a log line says why) when there is none or it is ignored.
+  std::int64_t restore_checkpoint(const SessionRecord& record, engine::Session& engine) const;
   void reaper_loop();
   /// Runs a batch's new epochs (those without a stored answer) on a copy of the session's engine
   /// and commits them with the session's progress in one write; the copy replaces the engine only

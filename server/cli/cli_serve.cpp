@@ -59,6 +59,10 @@ const std::map<std::string, const char*>& setting_help() {
       {"max_body_bytes", "largest request body, bytes"},
       {"max_batch_epochs", "most epochs in one batch"},
       {"idle_timeout_s", "open sessions with no epoch for this long are closed, s"},
+      {"checkpoint_every_epochs",
+       "a session stores a checkpoint of its state after this many epochs since its last one; 0 = not by count"},
+      {"checkpoint_interval_s",
+       "...or at its first epoch this long after its last one, s; 0 = not by time (both 0: no checkpoints)"},
       {"retention_days",
        "sessions closed (or last updated) more than this many days ago are deleted with their epochs, hourly; "
        "0 = off"},

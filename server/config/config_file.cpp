@@ -63,6 +63,8 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"max_body_bytes", c.max_body_bytes},
             {"max_batch_epochs", c.max_batch_epochs},
             {"idle_timeout_s", c.idle_timeout_s},
+            {"checkpoint_every_epochs", c.checkpoint_every_epochs},
+            {"checkpoint_interval_s", c.checkpoint_interval_s},
             {"retention_days", c.retention_days},
             {"rate_per_s", c.rate_per_s},
             {"rate_burst", c.rate_burst},

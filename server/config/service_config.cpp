@@ -97,6 +97,8 @@ const std::vector<std::string>& setting_names() {
                                                  "max_body_bytes",
                                                  "max_batch_epochs",
                                                  "idle_timeout_s",
+                                                 "checkpoint_every_epochs",
+                                                 "checkpoint_interval_s",
                                                  "retention_days",
                                                  "rate_per_s",
                                                  "rate_burst",
@@ -176,6 +178,11 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
     return to_double(value, 0, 36500, d) ? (c.retention_days = d, true) : bad("must be 0 (off) or up to 36500 days");
   if (name == "idle_timeout_s")
     return to_double(value, 0.01, 1e9, d) ? (c.idle_timeout_s = d, true) : bad("must be 0.01..1e9");
+  if (name == "checkpoint_every_epochs")
+    return to_int(value, 0, 1000000000, n) ? (c.checkpoint_every_epochs = n, true)
+                                           : bad("must be 0 (off) or up to 1e9");
+  if (name == "checkpoint_interval_s")
+    return to_double(value, 0, 1e9, d) ? (c.checkpoint_interval_s = d, true) : bad("must be 0 (off) or up to 1e9 s");
   if (name == "rate_per_s") return to_double(value, 0.001, 1e9, d) ? (c.rate_per_s = d, true) : bad("must be > 0");
   if (name == "rate_burst") return to_double(value, 1, 1e9, d) ? (c.rate_burst = d, true) : bad("must be >= 1");
   if (name == "auth_failures_per_s")

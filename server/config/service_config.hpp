@@ -3,6 +3,7 @@
 // then the environment (WIKAF_*), then the command line; the loaded configuration is printed at
 // start with the secrets masked.
 #include <cstddef>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -40,6 +41,9 @@ struct ServiceConfig {
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;
   double idle_timeout_s = 3600.0;  ///< open sessions with no epoch for this long are closed
+  /// A session stores a checkpoint of its state after this many epochs since its last one (0: not by count)...
+  std::int64_t checkpoint_every_epochs = 300;
+  double checkpoint_interval_s = 60.0;  ///< ...or at its first epoch this long after it, s (0: not by time)
   /// Sessions closed (or last updated) more than this many days ago are deleted with their epochs,
   /// in the background (swept at start and hourly); 0 = off, kept for ever.
   double retention_days = 0.0;

@@ -60,8 +60,14 @@ std::string fingerprint(const Estimate& e) {
   return o.str();
 }
 
+/// The knowledge base, with a deadline per epoch far beyond any epoch's run time: the default 50 ms
+/// can pass on a loaded machine, and a RULE_ERROR epoch would differ between two runs of one walk.
 const Prefilter& clips() {
-  static const clips::ClipsPrefilter pf(WIKAF_SOURCE_RULES_DIR);
+  static const clips::ClipsPrefilter pf(WIKAF_SOURCE_RULES_DIR, [] {
+    clips::ClipsPrefilter::Options o;
+    o.epoch_deadline_s = 60.0;
+    return o;
+  }());
   return pf;
 }
 const Prefilter& pass_through() {

@@ -56,6 +56,27 @@ TEST(ServiceConfig, FileThenEnvironmentThenSettings) {
   EXPECT_FALSE(apply_config_file(c, R"({"max_batch_epochs": {"a": 1}})", error));
 }
 
+TEST(ServiceConfig, CheckpointSettings) {
+  ServiceConfig c;
+  std::string error;
+  EXPECT_EQ(c.checkpoint_every_epochs, 300);
+  EXPECT_EQ(c.checkpoint_interval_s, 60.0);
+  ASSERT_TRUE(apply_config_file(c, R"({"checkpoint_every_epochs": 50, "checkpoint_interval_s": 0})", error)) << error;
+  EXPECT_EQ(c.checkpoint_every_epochs, 50);
+  EXPECT_EQ(c.checkpoint_interval_s, 0.0);
+  ::setenv("WIKAF_CHECKPOINT_INTERVAL_S", "12.5", 1);
+  ASSERT_TRUE(apply_environment(c, error)) << error;
+  ::unsetenv("WIKAF_CHECKPOINT_INTERVAL_S");
+  EXPECT_EQ(c.checkpoint_interval_s, 12.5);
+  const std::string printed = encode_config_masked(c);
+  EXPECT_NE(printed.find("\"checkpoint_every_epochs\":50"), std::string::npos) << printed;
+  EXPECT_NE(printed.find("\"checkpoint_interval_s\":12.5"), std::string::npos) << printed;
+  EXPECT_FALSE(apply_setting(c, "checkpoint_every_epochs", "-1", error));
+  EXPECT_FALSE(apply_setting(c, "checkpoint_every_epochs", "1.5", error));
+  EXPECT_FALSE(apply_setting(c, "checkpoint_interval_s", "-0.1", error));
+  EXPECT_FALSE(apply_setting(c, "checkpoint_interval_s", "soon", error));
+}
+
 TEST(KeysCommand, CreateListRevoke) {
   TempDir dir;
   const std::string db = dir.file("keys.db");

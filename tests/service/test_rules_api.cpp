@@ -98,6 +98,8 @@ class RulesApiTest : public ::testing::Test {
     ServiceConfig c = test_config(dir_);
     c.prefilter = "clips";
     c.max_body_bytes = 4u << 20;
+    c.rules_dir = rules_dir_;
+    if (checkpoint_every_epochs_ > 0) c.checkpoint_every_epochs = checkpoint_every_epochs_, c.checkpoint_interval_s = 0;
     std::string error;
     service_ = Service::start(c, error);
     ASSERT_TRUE(service_) << error;
@@ -124,6 +126,8 @@ class RulesApiTest : public ::testing::Test {
   std::unique_ptr<Service> service_;
   Api api_;
   std::string operator_key_, device_key_;
+  std::int64_t checkpoint_every_epochs_ = 0;  ///< > 0: the service's, with no checkpoints by time
+  std::string rules_dir_;                     ///< --rules ("" = the stored active one)
 };
 
 TEST_F(RulesApiTest, StatusShowsTheConfiguredRuleBaseAndItsFiles) {
@@ -412,6 +416,65 @@ TEST_F(RulesApiTest, SwapAtAnEpochBoundaryPersistsAndReplaysAfterARestart) {
   s = status();
   EXPECT_EQ(s["active"]["version"], builtin_version);
   EXPECT_EQ(s["active"]["activation"]["source"], "config");
+#endif
+}
+
+TEST_F(RulesApiTest, ACheckpointResumesOnTheRuleBaseInForceAtItsEpoch) {
+#ifdef WIKAF_HAVE_CLIPS
+  checkpoint_every_epochs_ = 30;
+  restart();
+  const auto epochs = late_walk();
+  ASSERT_GT(epochs.size(), 120u);
+  const std::string id = api_.open_session(device_key_);
+  std::vector<json> got;
+  const auto post = [&](std::size_t from, std::size_t to) {
+    auto r = api_.call("POST", "/v1/sessions/" + id + "/epochs", device_key_, json_array(epochs, from, to));
+    ASSERT_EQ(r.status, 200) << r.body;
+    const json answer = body_json(r);
+    for (const json& e : answer["estimates"]) got.push_back(e);
+  };
+  post(0, 50);  // a checkpoint after epoch 50, under the built-in rule base
+  auto r = api_.call("POST", "/v1/rules", kTestAdminKey, candidate_upload().dump());
+  ASSERT_EQ(r.status, 201) << r.body;
+  post(50, 65);  // the switch to the candidate from epoch 51 on; no checkpoint
+  restart();     // from the checkpoint before the switch: epochs 51..65 replayed through the candidate
+  post(65, 90);  // a checkpoint after epoch 90, under the candidate
+  post(90, 100);
+  // A restart with --rules: the built-in rule base is active again, but the session's epochs up to
+  // 100 were judged by the candidate; its checkpoint after 90 is restored under the candidate and
+  // epochs 91..100 replayed through it; from epoch 101 on the built-in one judges.
+  rules_dir_ = WIKAF_SOURCE_RULES_DIR;
+  restart();
+  post(100, epochs.size());
+  ASSERT_EQ(got.size(), epochs.size());
+
+  const fs::path candidate_dir = fs::path(dir_.path()) / "candidate";
+  fs::create_directories(candidate_dir);
+  std::ofstream order(candidate_dir / "load-order.txt");
+  const json upload = candidate_upload();
+  for (const auto& f : upload["files"]) {
+    std::ofstream(candidate_dir / f["name"].get<std::string>()) << f["text"].get<std::string>();
+    order << f["name"].get<std::string>() << "\n";
+  }
+  order.close();
+  auto builtin = clips::ClipsPrefilter::load(WIKAF_SOURCE_RULES_DIR);
+  auto candidate = clips::ClipsPrefilter::load(candidate_dir);
+  ASSERT_TRUE(builtin.ok() && candidate.ok()) << builtin.error_text() << candidate.error_text();
+  engine::SessionOptions so;
+  so.origin = small_walk_scenario().origin;
+  engine::Session session(so, *builtin.prefilter);
+  std::size_t differs_from_builtin = 0;
+  const auto all_builtin = reference(epochs, *builtin.prefilter, *builtin.prefilter, 0);
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    if (i == 50) session.set_prefilter(*candidate.prefilter);
+    if (i == 100) session.set_prefilter(*builtin.prefilter);
+    std::vector<engine::Epoch> e;
+    ASSERT_FALSE(decode_epochs(epochs[i], e));
+    const std::string expected = encode_estimate(session.process(e.at(0)), false);
+    EXPECT_TRUE(json_equal(got[i].dump(), expected)) << i << ": " << got[i].dump() << "\n" << expected;
+    differs_from_builtin += !json_equal(expected, all_builtin[i]);
+  }
+  EXPECT_GT(differs_from_builtin, 0u) << "the reference cannot tell the rule bases apart";
 #endif
 }
 
