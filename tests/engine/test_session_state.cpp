@@ -154,6 +154,7 @@ TEST(SessionState, IpinWalksResumeBitForBit) {
     const import::AdaptedLog adapted = import::adapt_phone_log(*log);
     ASSERT_TRUE(adapted.start_landmark) << name;
     ASSERT_GT(adapted.epochs.size(), 100u) << name;
+    std::printf("[session state] %s: %zu epochs\n", name, adapted.epochs.size());
     for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular}) {
       SessionOptions o = session_options_for(DeviceProfile::phone, model);
       o.origin = GeoPoint{adapted.start_landmark->lat_deg, adapted.start_landmark->lon_deg, 0.0};
