@@ -174,6 +174,8 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   session_options.reap_interval_s = std::min(1.0, config.idle_timeout_s / 2);
   session_options.node_id = config.node_id;
   session_options.lease_s = config.lease_s;
+  session_options.checkpoint_every_epochs = config.checkpoint_every_epochs;
+  session_options.checkpoint_interval_s = config.checkpoint_interval_s;
   impl->sessions = std::make_unique<SessionManager>(*impl->storage, *impl->rules, session_options);
   impl->resumed = impl->sessions->resume(error, &impl->resumed_epochs);
   if (impl->resumed < 0) return nullptr;

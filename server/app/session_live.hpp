@@ -29,6 +29,9 @@ struct SessionManager::Live {
   bool rule_switch_stored = false;  ///< whether that choice is stored (at least one switch row)
   double last_activity_s = 0.0;     ///< steady clock
   bool closed = false;
+  bool superseded = false;              ///< replaced by rebuild(): find the session again
+  std::int64_t checkpoint_after_n = 0;  ///< the epoch the last checkpoint stands after (0: none)
+  double checkpoint_at_s = 0.0;         ///< when it was stored (or the session built here), steady clock
   // A cluster's (options.node_id set):
   std::int64_t token = 0;  ///< the fencing token of the lease this node holds
   std::string taken_from;  ///< the node that held the session before, if any (hand-back)

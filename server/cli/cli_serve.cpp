@@ -64,6 +64,10 @@ const std::map<std::string, const char*>& setting_help() {
       {"idle_timeout_s", "open sessions with no epoch for this long are closed, s"},
       {"node_id", "this node's id in a cluster on one PostgreSQL store (default: none, the only node)"},
       {"lease_s", "a cluster's session lease, s: a node that cannot renew for this long loses its sessions"},
+      {"checkpoint_every_epochs",
+       "a session stores a checkpoint of its state after this many epochs since its last one; 0 = not by count"},
+      {"checkpoint_interval_s",
+       "...or at its first epoch this long after its last one, s; 0 = not by time (both 0: no checkpoints)"},
       {"retention_days",
        "sessions closed (or last updated) more than this many days ago are deleted with their epochs, hourly; "
        "0 = off"},

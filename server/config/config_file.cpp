@@ -65,6 +65,8 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"idle_timeout_s", c.idle_timeout_s},
             {"node_id", c.node_id},
             {"lease_s", c.lease_s},
+            {"checkpoint_every_epochs", c.checkpoint_every_epochs},
+            {"checkpoint_interval_s", c.checkpoint_interval_s},
             {"retention_days", c.retention_days},
             {"rate_per_s", c.rate_per_s},
             {"rate_burst", c.rate_burst},

@@ -3,6 +3,7 @@
 // then the environment (WIKAF_*), then the command line; the loaded configuration is printed at
 // start with the secrets masked.
 #include <cstddef>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -43,6 +44,9 @@ struct ServiceConfig {
   /// This node's id in a cluster on one PostgreSQL store ("" = the only node, no leases).
   std::string node_id;
   double lease_s = 10.0;  ///< a cluster's session lease, s (a node paused longer loses its sessions)
+  /// A session stores a checkpoint of its state after this many epochs since its last one (0: not by count)...
+  std::int64_t checkpoint_every_epochs = 300;
+  double checkpoint_interval_s = 60.0;  ///< ...or at its first epoch this long after it, s (0: not by time)
   /// Sessions closed (or last updated) more than this many days ago are deleted with their epochs,
   /// in the background (swept at start and hourly); 0 = off, kept for ever.
   double retention_days = 0.0;

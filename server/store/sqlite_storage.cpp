@@ -14,6 +14,7 @@
 #include <condition_variable>
 #include <deque>
 #include <future>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <thread>
@@ -304,6 +305,7 @@ struct SqliteImpl {
   /// without it and become the default organisation's when 0006 runs.
   bool org_columns = true;
   bool pairing_codes_table = true;  ///< false only in tests stopped before migration 0007
+  bool checkpoints_table = true;    ///< false only in tests stopped before migration 0008
   sqlite3* writer_db = nullptr;
   sqlite3* reader_db = nullptr;
   std::mutex reader_mutex;
@@ -417,9 +419,32 @@ struct SqliteImpl {
     return true;
   }
 
-  /// Deletes every session (with its epochs and rule switches) and every key of one user; "" or the error.
+  /// Deletes the checkpoints of every session of one user (explicitly: the same in every dialect,
+  /// whatever the foreign keys do); "" or the error.
+  std::string delete_user_checkpoints(const std::string& user) {
+    if (!checkpoints_table) return "";
+    Statement s(writer_db, "DELETE FROM checkpoints WHERE session_id IN (SELECT id FROM sessions WHERE user_name = ?)");
+    s.bind(1, user);
+    return s.step() == SQLITE_DONE ? "" : std::string("erase user: ") + s.error();
+  }
+
+  /// Replaces each session's checkpoint; "" or the error.
+  std::string put_checkpoints(const WriteBatch& b) {
+    for (const CheckpointRecord& c : b.put_checkpoints) {
+      Statement s(writer_db,
+                  "INSERT OR REPLACE INTO checkpoints (session_id, after_n, format_version, state, created_unix_s) "
+                  "VALUES (?,?,?,?,?)");
+      s.bind(1, c.session_id).bind(2, c.after_n).bind(3, c.format_version).bind_blob(4, c.state);
+      s.bind(5, c.created_unix_s);
+      if (s.step() != SQLITE_DONE) return std::string("put checkpoint: ") + s.error();
+    }
+    return "";
+  }
+
+  /// Deletes every session (with its epochs, rule switches and checkpoints) and every key of one user; "" or the error.
   std::string erase_user(const WriteBatch::EraseUser& u) {
     EraseCounts counts;
+    if (std::string e = delete_user_checkpoints(u.user); !e.empty()) return e;
     const std::pair<const char*, std::int64_t*> steps[] = {
         {"DELETE FROM epochs WHERE session_id IN (SELECT id FROM sessions WHERE user_name = ?)", &counts.epochs},
         {"DELETE FROM rule_switches WHERE session_id IN (SELECT id FROM sessions WHERE user_name = ?)", nullptr},
@@ -453,8 +478,6 @@ struct SqliteImpl {
       if (rc == SQLITE_DONE) return kFenceLost;
       if (rc != SQLITE_ROW) return std::string("fence: ") + s.error();
     }
-    // The SQLite side of checkpoints (migration 0008) is branch `checkpoint`'s.
-    if (!b.put_checkpoints.empty()) return "checkpoints are not stored by this SQLite backend";
     for (const SessionRecord& r : b.insert_sessions) {
       Statement s(writer_db, org_columns ? "INSERT INTO sessions (id, user_name, key_id, device_profile, motion_model, "
                                            "setup_json, state, close_reason, created_unix_s, updated_unix_s, "
@@ -511,7 +534,13 @@ struct SqliteImpl {
       s.bind(1, c.reason).bind(2, c.at_unix_s).bind(3, c.at_unix_s).bind(4, c.id);
       if (s.step() != SQLITE_DONE) return std::string("close session: ") + s.error();
     }
+    if (std::string e = put_checkpoints(b); !e.empty()) return e;
     for (const std::string& id : b.delete_sessions) {
+      if (checkpoints_table) {
+        Statement c(writer_db, "DELETE FROM checkpoints WHERE session_id = ?");
+        c.bind(1, id);
+        if (c.step() != SQLITE_DONE) return std::string("delete checkpoint: ") + c.error();
+      }
       Statement e(writer_db, "DELETE FROM epochs WHERE session_id = ?");
       e.bind(1, id);
       if (e.step() != SQLITE_DONE) return std::string("delete epochs: ") + e.error();
@@ -721,6 +750,7 @@ std::unique_ptr<Storage> open_sqlite_storage(const StorageOptions& options, std:
   if (!impl->migrate(options.migrate_to_version, error)) return nullptr;
   impl->org_columns = options.migrate_to_version == 0 || options.migrate_to_version >= kOrgMigration;
   impl->pairing_codes_table = options.migrate_to_version == 0 || options.migrate_to_version >= 7;
+  impl->checkpoints_table = options.migrate_to_version == 0 || options.migrate_to_version >= 8;
   impl->reader_db = open_connection(options.path, options.synchronous_full, error);
   if (!impl->reader_db) return nullptr;
   impl->checkpoint_db = open_connection(options.path, options.synchronous_full, error);
@@ -971,6 +1001,21 @@ std::vector<RuleSwitchRecord> SqliteStorage::rule_switches(const std::string& se
   return out;
 }
 
+std::optional<CheckpointRecord> SqliteStorage::checkpoint(const std::string& session_id) {
+  if (!impl_->checkpoints_table) return std::nullopt;
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(
+      impl_->reader_db,
+      "SELECT session_id, after_n, format_version, state, created_unix_s FROM checkpoints WHERE session_id = ?");
+  s.bind(1, session_id);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  const std::int64_t version = s.integer(2);
+  CheckpointRecord c{s.text(0), s.integer(1), 0, std::string(s.blob(3)), s.real(4)};
+  // A version beyond int is no version this engine writes: kept as -1 so that it is ignored.
+  c.format_version = version >= 0 && version <= std::numeric_limits<int>::max() ? static_cast<int>(version) : -1;
+  return c;
+}
+
 std::optional<CampaignRecord> SqliteStorage::campaign(const std::string& id) {
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
@@ -978,10 +1023,6 @@ std::optional<CampaignRecord> SqliteStorage::campaign(const std::string& id) {
   s.bind(1, id);
   if (s.step() != SQLITE_ROW) return std::nullopt;
   return CampaignRecord{s.text(0), s.text(1), s.real(2), s.text(3)};
-}
-
-std::optional<CheckpointRecord> SqliteStorage::checkpoint(const std::string&) {
-  return std::nullopt;  // the SQLite side of checkpoints (migration 0008) is branch `checkpoint`'s
 }
 
 namespace {

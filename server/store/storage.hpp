@@ -204,7 +204,7 @@ struct WriteBatch {
     double at_unix_s = 0.0;
   };
   std::vector<Close> close_sessions;         ///< only sessions still open are changed
-  std::vector<std::string> delete_sessions;  ///< the session and all its epochs
+  std::vector<std::string> delete_sessions;  ///< the session and all its epochs (and its checkpoint)
   std::vector<KeyRecord> insert_keys;
   struct Revoke {
     std::string id;
@@ -218,7 +218,8 @@ struct WriteBatch {
   std::vector<RuleBaseRecord> insert_rule_bases;  ///< an existing version is left as it is
   std::vector<RuleActivationRecord> insert_rule_activations;
   std::vector<RuleSwitchRecord> insert_rule_switches;
-  /// Erasure of one user: every session of the user with its epochs and rule switches, and every
+  std::vector<CheckpointRecord> put_checkpoints;  ///< replaces the session's checkpoint
+  /// Erasure of one user: every session of the user with its epochs, rule switches and checkpoints, and every
   /// key of the user (deleted, not revoked); the counts go to *counts when it is set.
   struct EraseUser {
     std::string user;
@@ -243,7 +244,6 @@ struct WriteBatch {
   /// maker's key is not revoked (the single writer makes this the one check of concurrent claims and
   /// of a revocation landing meanwhile).
   std::optional<ClaimPairingCode> claim_pairing_code;
-  std::vector<CheckpointRecord> put_checkpoints;  ///< replaces the session's checkpoint
   struct Fence {
     std::string session_id, node_id;
     std::int64_t token = 0;
@@ -347,6 +347,7 @@ class Storage {
   /// A session's rule switches by from_n.
   virtual std::vector<RuleSwitchRecord> rule_switches(const std::string& session_id) = 0;
 
+  /// A session's checkpoint (the latest), if it has one.
   virtual std::optional<CheckpointRecord> checkpoint(const std::string& session_id) = 0;
 
   /// Takes the session's lease for node_id for lease_s: granted when the session has no lease,

@@ -23,6 +23,9 @@ std::string prepare_batch(WriteBatch& batch) {
     e.raw_json = compress_text(TextKind::raw_epoch, e.raw_json);
     e.estimate_json = compress_text(TextKind::estimate, e.estimate_json);
   }
+  for (const CheckpointRecord& c : batch.put_checkpoints)
+    if (c.state.size() > kMaxStoredTextBytes)
+      return "a checkpoint is over " + std::to_string(kMaxStoredTextBytes) + " bytes";
   for (const auto& [channel, payload] : batch.notify) {
     if (payload.size() > kMaxNotifyPayloadBytes)
       return "a notify payload is over " + std::to_string(kMaxNotifyPayloadBytes) + " bytes";
