@@ -55,8 +55,9 @@ struct ClipsOptions {
   /// (StochasticModel::profile); a name overrides it for every session (tests, `wikaf rules check`).
   std::string profile;
   long long max_rule_firings = 10000;  ///< per epoch; more is reported as a runtime error
-  /// Time the rules may take on one epoch (asserting its facts and running), seconds; longer is
-  /// stopped and reported as a runtime error (RULE_ERROR), and the environment is rebuilt.
+  /// CPU time the rules may take on one epoch (asserting its facts and running), seconds of the
+  /// judging thread's CPU; longer is stopped and reported as a runtime error (RULE_ERROR), and the
+  /// environment is rebuilt.
   double epoch_deadline_s = 0.05;
   /// Time loading may take (defglobal initialisers run then), seconds.
   double load_deadline_s = 2.0;

@@ -1,4 +1,6 @@
 // The sandbox of the CLIPS environments (see clips_sandbox.hpp).
+#include <time.h>
+
 #include "engine/clips/clips_sandbox.hpp"
 
 #include <algorithm>
@@ -83,6 +85,13 @@ void denied_function(void* env, DATA_OBJECT* result) {
   result->value = EnvFalseSymbol(env);
 }
 
+/// The calling thread's CPU time, s (CLOCK_THREAD_CPUTIME_ID).
+double thread_cpu_s() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
 /// CLIPS calls this in its loops, between rule firings and at every deffunction call.
 void periodic_check(void* env) {
   Watch* w = t_watch;
@@ -91,7 +100,7 @@ void periodic_check(void* env) {
     trip(*w, "the calls nested deeper than " + std::to_string(kMaxCallDepth));
   } else if (EnvMemUsed(env) > w->memory_soft_) {
     trip(*w, "the rules used more than " + std::to_string(w->memory_soft_ >> 20) + " MiB");
-  } else if ((++w->calls_ & 15u) == 0 && std::chrono::steady_clock::now() > w->deadline_) {
+  } else if ((++w->calls_ & 15u) == 0 && thread_cpu_s() > w->deadline_cpu_s_) {
     char buf[64];
     std::snprintf(buf, sizeof buf, "the rules ran longer than %g s", w->deadline_s_);
     trip(*w, buf);
@@ -242,8 +251,7 @@ std::vector<std::string> check_constructs(void* env) {
 
 Watch::Watch(void* env, double deadline_s, std::size_t memory_bytes)
     : env_(env),
-      deadline_(std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                                                       std::chrono::duration<double>(deadline_s))),
+      deadline_cpu_s_(thread_cpu_s() + deadline_s),
       deadline_s_(deadline_s),
       memory_soft_(static_cast<long>(memory_bytes)),
       memory_hard_(2 * static_cast<long>(memory_bytes)),

@@ -40,8 +40,11 @@ constexpr int kMaxCallDepth = 128;
 /// The limits of one evaluation of an environment, armed on this thread while it lasts.
 class Watch {
  public:
-  /// `deadline_s` seconds from now; `memory_bytes` of CLIPS memory in the environment (EnvMemUsed)
-  /// halts the evaluation at the next periodic check; twice that is refused at the allocation.
+  /// `deadline_s` seconds of this thread's CPU time from now (not wall time: a thread that waits
+  /// for a core on a loaded machine does not run out of time, so the same rules on the same epoch
+  /// give the same verdict however busy the machine is, and a replay agrees with the live run);
+  /// `memory_bytes` of CLIPS memory in the environment (EnvMemUsed) halts the evaluation at the
+  /// next periodic check; twice that is refused at the allocation.
   Watch(void* env, double deadline_s, std::size_t memory_bytes);
   ~Watch();
   Watch(const Watch&) = delete;
@@ -58,7 +61,7 @@ class Watch {
 
   // internal, for the callbacks in clips_sandbox.cpp
   void* env_;
-  std::chrono::steady_clock::time_point deadline_;
+  double deadline_cpu_s_;  ///< this thread's CPU time when the watch runs out, s
   double deadline_s_;
   long memory_soft_, memory_hard_;
   unsigned calls_ = 0;
