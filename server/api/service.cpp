@@ -77,6 +77,7 @@ HttpServerOptions transport_options(const ServiceConfig& config) {
   ho.proxy_protocol_from = config.proxy_protocol_from;
   ho.tls_cert_file = config.tls_cert;
   ho.tls_key_file = config.tls_key;
+  if (!config.node_id.empty()) ho.response_headers.emplace_back("Wikaf-Node", config.node_id);
   ho.log = [](const std::string& event, const std::string& detail) {
     log_event("warn", event, {LogField::str("detail", detail)});
   };

@@ -70,6 +70,7 @@ const std::map<std::string, const char*>& setting_help() {
       {"log_level", "debug, info, warn or error"},
       {"dashboard_dir", "the dashboard's files, or off (default: built next to the binary or installed)"},
       {"phone_dir", "the phone page's files (/phone/), or off (default: built next to the binary or installed)"},
+      {"node_id", "this node's name in a cluster, sent as the Wikaf-Node header of every answer (default: none)"},
   };
   return help;
 }

@@ -70,7 +70,8 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"auth_failure_burst", c.auth_failure_burst},
             {"pairing_code_ttl_s", c.pairing_code_ttl_s},
             {"admin_key", c.admin_key.empty() ? "" : "***"},
-            {"log_level", c.log_level}};
+            {"log_level", c.log_level},
+            {"node_id", c.node_id}};
   return j.dump();
 }
 

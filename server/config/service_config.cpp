@@ -106,7 +106,8 @@ const std::vector<std::string>& setting_names() {
                                                  "admin_key",
                                                  "log_level",
                                                  "dashboard_dir",
-                                                 "phone_dir"};
+                                                 "phone_dir",
+                                                 "node_id"};
   return names;
 }
 
@@ -192,6 +193,12 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
   }
   if (name == "dashboard_dir") return c.dashboard_dir = value, true;
   if (name == "phone_dir") return c.phone_dir = value, true;
+  if (name == "node_id") {  // goes into a response header: a short token only
+    const bool ok = value.size() <= 64 && std::all_of(value.begin(), value.end(), [](char ch) {
+                      return std::isalnum(static_cast<unsigned char>(ch)) || ch == '.' || ch == '_' || ch == '-';
+                    });
+    return ok ? (c.node_id = value, true) : bad("must be at most 64 of A-Z a-z 0-9 . _ -");
+  }
   error = "unknown setting '" + name + "'";
   return false;
 }

@@ -57,6 +57,9 @@ struct ServiceConfig {
   /// The browser phone client's built files, served at /phone/: "" = built next to the binary or
   /// installed beside it (share/wikaf/phone); "off" = not served.
   std::string phone_dir;
+  /// This node's name in a cluster ([A-Za-z0-9._-], at most 64): sent as the Wikaf-Node header of
+  /// every answer; "" = a single node, no header.
+  std::string node_id;
 };
 
 /// Reads the environment's WIKAF_* variables into config; false with error on a bad value.

@@ -313,6 +313,11 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
     t.idle_timeout = seconds(core_.options.ws_idle_timeout_s);
     ws_.set_option(t);
     ws_.read_message_max(core_.options.max_ws_message_bytes);
+    if (!core_.options.response_headers.empty())
+      ws_.set_option(
+          websocket::stream_base::decorator([h = core_.options.response_headers](websocket::response_type& r) {
+            for (const auto& [k, v] : h) r.insert(k, v);
+          }));
     ws_.async_accept(request_, [self = this->shared_from_this()](beast::error_code ec) { self->on_accept(ec); });
   }
 
@@ -320,6 +325,7 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
     auto res = std::make_shared<http::response<http::string_body>>(static_cast<http::status>(answer.status), 11);
     res->set(http::field::content_type, answer.content_type);
     for (const auto& [k, v] : answer.headers) res->insert(k, v);
+    for (const auto& [k, v] : core_.options.response_headers) res->insert(k, v);
     res->body() = std::move(answer.body);
     res->keep_alive(false);
     res->prepare_payload();
@@ -664,6 +670,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Tls>> 
     if (bodiless) res.body.clear();
     if (!bodiless && !res.content_type.empty()) response_->set(http::field::content_type, res.content_type);
     for (const auto& [k, v] : res.headers) response_->insert(k, v);
+    for (const auto& [k, v] : core_.options.response_headers) response_->insert(k, v);
     const bool keep = !close && keep_alive_ && requests_ < core_.options.keep_alive_max_count;
     response_->keep_alive(keep);
     if (head_only_) {

@@ -47,6 +47,8 @@ struct HttpServerOptions {
   std::size_t max_pending_bytes = 256u << 20;
   double ws_auth_timeout_s = 5.0;    ///< unauthenticated WebSocket closed (1008) after this
   double ws_idle_timeout_s = 300.0;  ///< a WebSocket with no traffic (pings included) is dropped
+  /// Headers added to every answer: routes', refusals' and the WebSocket upgrade's (e.g. Wikaf-Node).
+  std::vector<std::pair<std::string, std::string>> response_headers;
   /// Where the transport reports rare events (the fd limit, a bad TLS setup): event name, detail.
   std::function<void(const std::string& event, const std::string& detail)> log;
 };

@@ -36,6 +36,7 @@ struct WsClient::Impl {
   std::optional<TlsWs> secure;
   bool open = false;
   int status = 0;
+  websocket::response_type response;  ///< the upgrade's answer
 
   template <class F>
   auto with(F&& f) {
@@ -59,7 +60,8 @@ bool WsClient::connect(const std::string& host, int port, const std::string& pat
       impl_->tls->set_verify_mode(ssl::verify_peer);
       impl_->secure.emplace(impl_->ioc, *impl_->tls);
     }
-    websocket::response_type response;
+    websocket::response_type& response = impl_->response;
+    response = {};
     impl_->with([&](auto& ws) {
       auto& socket = beast::get_lowest_layer(ws);
       net::connect(socket, results.begin(), results.end());
@@ -136,6 +138,11 @@ bool WsClient::receive(std::string& text, double timeout_s, std::string& error) 
 }
 
 int WsClient::status() const { return impl_->status; }
+
+std::string WsClient::header(const std::string& name) const {
+  const auto it = impl_->response.find(name);
+  return it == impl_->response.end() ? "" : std::string(it->value());
+}
 
 int WsClient::close_code() const {
   if (!impl_->plain && !impl_->secure) return 0;

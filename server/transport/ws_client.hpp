@@ -21,6 +21,8 @@ class WsClient {
   bool receive(std::string& text, double timeout_s, std::string& error);
   void close();
   int status() const;  ///< the upgrade's HTTP status (101 once connected, 0 before an answer)
+  /// A header of the upgrade's answer (e.g. Wikaf-Node; case-insensitive), "" if it had none.
+  std::string header(const std::string& name) const;
   /// The close code the server sent (0 if none yet).
   int close_code() const;
 

@@ -52,6 +52,16 @@ TEST(ServiceConfig, FileThenEnvironmentThenSettings) {
   EXPECT_NE(encode_config_masked(c).find("\"retention_days\":7.5"), std::string::npos);
   EXPECT_FALSE(apply_setting(c, "retention_days", "-1", error));
   EXPECT_FALSE(apply_setting(c, "retention_days", "a week", error));
+  EXPECT_EQ(c.node_id, "");  // a single node unless set
+  ::setenv("WIKAF_NODE_ID", "node-2.eu_1", 1);
+  ASSERT_TRUE(apply_environment(c, error)) << error;
+  ::unsetenv("WIKAF_NODE_ID");
+  EXPECT_EQ(c.node_id, "node-2.eu_1");
+  EXPECT_NE(encode_config_masked(c).find("\"node_id\":\"node-2.eu_1\""), std::string::npos);
+  EXPECT_FALSE(apply_setting(c, "node_id", "a\r\nSet-Cookie: x", error));  // it goes into a header
+  EXPECT_FALSE(apply_setting(c, "node_id", "node 1", error));
+  EXPECT_FALSE(apply_setting(c, "node_id", std::string(65, 'n'), error));
+  EXPECT_EQ(c.node_id, "node-2.eu_1");
   EXPECT_FALSE(apply_config_file(c, "[1,2]", error));
   EXPECT_FALSE(apply_config_file(c, R"({"max_batch_epochs": {"a": 1}})", error));
 }

@@ -309,6 +309,36 @@ TEST(Transport, AnUpgradeRefusedByTheFactoryIsAnHttpAnswer) {
   EXPECT_EQ(http_call("127.0.0.1", t.port, "GET", "/ping").status, 200);
 }
 
+TEST(Transport, ResponseHeadersGoOnEveryAnswerAndTheUpgrade) {
+  HttpServerOptions o;
+  o.response_headers = {{"Wikaf-Node", "node7"}};
+  TestServer t{o};
+  // A route's answer and the transport's own refusals (404, the WebSocket path's 400).
+  EXPECT_EQ(http_call("127.0.0.1", t.port, "GET", "/ping").header("Wikaf-Node"), "node7");
+  const auto missing = http_call("127.0.0.1", t.port, "GET", "/nowhere");
+  EXPECT_EQ(missing.status, 404);
+  EXPECT_EQ(missing.header("Wikaf-Node"), "node7");
+  EXPECT_EQ(http_call("127.0.0.1", t.port, "GET", "/ws").header("Wikaf-Node"), "node7");
+  // The WebSocket upgrade's 101, and an upgrade the factory refuses.
+  const auto upgrade = [&](const std::string& auth) {
+    RawSocket s(t.port);
+    EXPECT_TRUE(
+        s.send_all("GET /ws HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                   "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n" +
+                   auth + "\r\n"));
+    return s.receive(5.0, [](const std::string& b) { return b.find("\r\n\r\n") != std::string::npos; });
+  };
+  const std::string accepted = upgrade("");
+  EXPECT_EQ(accepted.rfind("HTTP/1.1 101", 0), 0u) << accepted;
+  EXPECT_NE(accepted.find("Wikaf-Node: node7\r\n"), std::string::npos) << accepted;
+  const std::string refused = upgrade("Authorization: Bearer no\r\n");
+  EXPECT_EQ(refused.rfind("HTTP/1.1 401", 0), 0u) << refused;
+  EXPECT_NE(refused.find("Wikaf-Node: node7\r\n"), std::string::npos) << refused;
+  // None configured: no such header.
+  TestServer plain{HttpServerOptions{}};
+  EXPECT_EQ(http_call("127.0.0.1", plain.port, "GET", "/ping").header("Wikaf-Node"), "");
+}
+
 /// A self-signed certificate for 127.0.0.1 made with the openssl command; "" if that failed.
 std::string make_certificate(const TempDir& dir) {
   const std::string cmd =
