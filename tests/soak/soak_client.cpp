@@ -34,6 +34,7 @@
 #include <nlohmann/json.hpp>
 
 #include "server/transport/http_server.hpp"
+#include "tests/load/synthetic_epochs.hpp"
 
 namespace {
 
@@ -43,6 +44,8 @@ namespace net = boost::asio;
 using tcp = net::ip::tcp;
 using json = nlohmann::json;
 using Clock = std::chrono::steady_clock;
+using wikaf::load::epoch_json;
+using wikaf::load::percentile;
 
 struct Options {
   int port = 0, ws_port = 0, pid = 0;
@@ -63,17 +66,6 @@ struct Stats {
       std::fprintf(stderr, "soak: error %s: %s\n", kind.c_str(), detail.substr(0, 200).c_str());
   }
 };
-
-std::string epoch_json(int k, long long n) {
-  char buf[400];
-  std::snprintf(
-      buf, sizeof buf,
-      R"({"t_s":%lld.0,"seq":%lld,"gnss":[{"receiver":0,"lat_deg":%.8f,"lon_deg":%.8f,"accuracy_m":2.5,"satellites":9}],)"
-      R"("compass":[{"sensor":0,"azimuth_deg":%.2f}],"steps":{"count":%lld,"step_length_m":0.7}})",
-      n, n, 48.2 + 1.2e-5 * static_cast<double>(n % 3600), 16.37 + 1e-4 * (k % 1000),
-      std::fmod(3.0 * static_cast<double>((n / 60) % 120), 360.0), 2 * n);
-  return buf;
-}
 
 class Session : public std::enable_shared_from_this<Session> {
  public:
@@ -239,12 +231,6 @@ int fd_count(int pid) {
   return ec && n == 0 ? -1 : n;
 }
 
-double percentile(std::vector<double> v, double q) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  return v[std::min(v.size() - 1, static_cast<std::size_t>(q * static_cast<double>(v.size())))];
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -294,7 +280,7 @@ int main(int argc, char** argv) {
   }
   const auto setup_t0 = Clock::now();
   for (int k = 0; k < o.sessions; ++k) {
-    auto r = call("POST", "/v1/sessions", keys[k / 100], R"({"origin":{"lat_deg":48.2,"lon_deg":16.37}})");
+    auto r = call("POST", "/v1/sessions", keys[k / 100], wikaf::load::kSessionSetupJson);
     if (r.status != 201) {
       std::fprintf(stderr, "soak: cannot open session %d: %d %s %s\n", k, r.status, r.error.c_str(), r.body.c_str());
       return 1;
