@@ -15,6 +15,7 @@ packages=(
   libgtest-dev libgmock-dev
   clang-format
   postgresql-15 libpq-dev haproxy
+  curl procps
 )
 missing=()
 for p in "${packages[@]}"; do
