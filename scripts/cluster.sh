@@ -92,8 +92,16 @@ stop_all() {
     kill -CONT "${node_pid[$k]}" 2>/dev/null || true  # a stopped node cannot act on TERM
     kill "${node_pid[$k]}" 2>/dev/null || true
   done
-  for k in "${!node_pid[@]}"; do wait "${node_pid[$k]}" 2>/dev/null || true; done
-  [ -n "$haproxy_pid" ] && wait "$haproxy_pid" 2>/dev/null || true
+  # 20 s for a clean stop, then SIGKILL.
+  local pid _
+  for pid in "${node_pid[@]}" $haproxy_pid; do
+    for _ in $(seq 1 200); do
+      kill -0 "$pid" 2>/dev/null || break
+      sleep 0.1
+    done
+    kill -KILL "$pid" 2>/dev/null || true
+    wait "$pid" 2>/dev/null || true
+  done
   for pid in $watcher_pid $sleeper_pid; do kill "$pid" 2>/dev/null || true; done
   bash "$here/scripts/pg_local.sh" stop "$dir/pg" >/dev/null 2>&1 || true
   rm -f "$dir/cluster.env"
@@ -102,9 +110,10 @@ stop_all() {
 trap 'stop_all; exit 0' INT TERM
 trap 'stop_all' EXIT
 
-# Waits until node k answers /readyz (its log is in DIR/nodeK.log); false if it ended first.
+# Waits until node k has started: its start-up line is out and its metrics listener answers (its
+# log is DIR/nodeK.log); false if it ended first. HAProxy's /readyz checks decide when it is used.
 wait_ready() {
-  local k=$1 pid=${node_pid[$1]} port=${node_port[$1]} _
+  local k=$1 pid=${node_pid[$1]} _
   for _ in $(seq 1 600); do
     kill -0 "$pid" 2>/dev/null || return 1
     # The node expects a PROXY header from 127.0.0.1: its metrics port answers plainly instead.

@@ -11,14 +11,15 @@
 //   a fresh single node (SQLite): no seq acknowledged twice; every acknowledged epoch stored exactly
 //   once (the session's stored seqs are 0..n-1, each once) with the acknowledged estimate; the
 //   acknowledged estimates equal those of the same stored epochs run through the single node; the
-//   smoothed tracks (GET .../track?smoothed=true) equal the single node's. Estimates are compared
+//   smoothed tracks (GET .../track?smoothed=true) equal the single node's; with --min-moved N, at
+//   least N sessions were acknowledged by more than one node (moved). Estimates are compared
 //   as parsed JSON dumped again, which keeps every number's bits.
 // Exit status 0 only without a violation; 2 on a usage error.
 //
 // Usage: wikaf_cluster_client stream --url URL --admin-key K --out DIR [--sessions 300] [--seconds 60]
 //          [--rate-hz 1] [--batch 5] [--keys-per 10] [--min-acked 1] [--ca PEM]
 //        wikaf_cluster_client check --url URL --admin-key K --out DIR --single-url URL
-//          --single-admin-key K [--ca PEM] [--threads 4]
+//          --single-admin-key K [--ca PEM] [--threads 4] [--min-moved 0]
 // URL: http://HOST:PORT or https://HOST:PORT (with --ca, the certificate to trust).
 #include <algorithm>
 #include <atomic>
@@ -82,6 +83,7 @@ struct Options {
   std::string mode, url, admin_key, out, single_url, single_admin_key, ca;
   int sessions = 300, batch = 5, keys_per = 10, threads = 4;
   long long min_acked = 1;
+  long long min_moved = 0;             ///< check: at least this many sessions acknowledged by more than one node
   double seconds = 60, rate_hz = 1.0;  ///< rate_hz 0: at speed
 };
 
@@ -433,6 +435,7 @@ int run_check(const Options& o, const Endpoint& ep, const Endpoint& single) {
   Violations v;
   std::map<std::string, std::map<long long, Ack>> acks;
   std::map<std::string, long long> by_node;
+  std::map<std::string, std::set<std::string>> nodes_of;  // by session: the nodes that acknowledged
   long long ack_lines = 0;
   {
     std::ifstream in(o.out + "/acks.tsv");
@@ -455,8 +458,13 @@ int run_check(const Options& o, const Endpoint& ep, const Endpoint& single) {
       auto [it, fresh] = acks[f[0]].emplace(seq, Ack{f[2], f[3], line.substr(start)});
       if (!fresh) v.add(f[0] + ": seq " + f[1] + " acknowledged twice (by " + it->second.node + " and " + f[2] + ")");
       ++by_node[f[2]];
+      nodes_of[f[0]].insert(f[2]);
     }
   }
+  long long moved = 0;
+  for (const auto& [id, nodes] : nodes_of) moved += nodes.size() > 1;
+  if (moved < o.min_moved)
+    v.add(std::to_string(moved) + " sessions continued on another node, fewer than " + std::to_string(o.min_moved));
   // A single-node key for each user of the run (the single node has its own admin).
   std::map<std::string, std::string> single_keys;
   for (const auto& s : sessions) {
@@ -478,7 +486,7 @@ int run_check(const Options& o, const Endpoint& ep, const Endpoint& single) {
         long long stored = 0;
         static const std::map<long long, Ack> kNone;
         const auto it = acks.find(s.id);
-        check_session(s, it == acks.end() ? kNone : it->second, ep, single, single_keys[s.key], v, stored);
+        check_session(s, it == acks.end() ? kNone : it->second, ep, single, single_keys.at(s.key), v, stored);
         stored_total += stored;
       }
     });
@@ -486,7 +494,8 @@ int run_check(const Options& o, const Endpoint& ep, const Endpoint& single) {
   std::printf("cluster check: %zu sessions, %lld acknowledgements, %lld epochs stored; by node:", sessions.size(),
               ack_lines, stored_total.load());
   for (const auto& [node, n] : by_node) std::printf(" %s %lld", node.c_str(), n);
-  std::printf("\n  %s (%lld violations)\n", v.count == 0 ? "PASS" : "FAIL", v.count);
+  std::printf("; %lld sessions acknowledged by more than one node\n  %s (%lld violations)\n", moved,
+              v.count == 0 ? "PASS" : "FAIL", v.count);
   return v.count == 0 ? 0 : 1;
 }
 
@@ -495,7 +504,7 @@ int usage(const char* argv0) {
                "usage: %s stream --url URL --admin-key K --out DIR [--sessions 300] [--seconds 60] [--rate-hz 1]\n"
                "          [--batch 5] [--keys-per 10] [--min-acked 1] [--ca PEM]\n"
                "       %s check --url URL --admin-key K --out DIR --single-url URL --single-admin-key K\n"
-               "          [--ca PEM] [--threads 4]\n",
+               "          [--ca PEM] [--threads 4] [--min-moved 0]\n",
                argv0, argv0);
   return 2;
 }
@@ -535,6 +544,8 @@ int main(int argc, char** argv) {
       o.min_acked = std::atoll(v.c_str());
     else if (a == "--threads")
       o.threads = std::atoi(v.c_str());
+    else if (a == "--min-moved")
+      o.min_moved = std::atoll(v.c_str());
     else
       return std::fprintf(stderr, "cluster: unknown option %s\n", a.c_str()), usage(argv[0]);
   }

@@ -76,8 +76,11 @@ if [ "$scenario" = failover ]; then
   echo "failover: SIGCONT node3"
 fi
 wait "$client_pid" || fail "the stream failed"
+# After the failover, the killed and the paused node's sessions continued elsewhere.
+moved=0
+[ "$scenario" = failover ] && moved=10
 "$client" check --url "$WIKAF_CLUSTER_HTTP_URL" --admin-key "$WIKAF_CLUSTER_ADMIN_KEY" --out "$dir/run" \
-  --single-url "$single_url" --single-admin-key "$single_key" || fail "the checker found violations"
+  --single-url "$single_url" --single-admin-key "$single_key" --min-moved "$moved" || fail "the checker found violations"
 if [ "$scenario" = fault_free ]; then
   # Every node answered: the sessions were spread (a node that answers nothing fails this).
   for k in $(seq 1 "$nodes"); do
