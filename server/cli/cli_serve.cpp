@@ -62,7 +62,6 @@ const std::map<std::string, const char*>& setting_help() {
       {"max_body_bytes", "largest request body, bytes"},
       {"max_batch_epochs", "most epochs in one batch"},
       {"idle_timeout_s", "open sessions with no epoch for this long are closed, s"},
-      {"node_id", "this node's id in a cluster on one PostgreSQL store (default: none, the only node)"},
       {"lease_s", "a cluster's session lease, s: a node that cannot renew for this long loses its sessions"},
       {"checkpoint_every_epochs",
        "a session stores a checkpoint of its state after this many epochs since its last one; 0 = not by count"},
@@ -79,7 +78,9 @@ const std::map<std::string, const char*>& setting_help() {
       {"log_level", "debug, info, warn or error"},
       {"dashboard_dir", "the dashboard's files, or off (default: built next to the binary or installed)"},
       {"phone_dir", "the phone page's files (/phone/), or off (default: built next to the binary or installed)"},
-      {"node_id", "this node's name in a cluster, sent as the Wikaf-Node header of every answer (default: none)"},
+      {"node_id",
+       "this node's name in a cluster on one PostgreSQL store: it holds its sessions' leases under it and sends "
+       "it as the Wikaf-Node header of every answer (default: none, the only node)"},
   };
   return help;
 }

@@ -63,7 +63,6 @@ std::string encode_config_masked(const ServiceConfig& c) {
             {"max_body_bytes", c.max_body_bytes},
             {"max_batch_epochs", c.max_batch_epochs},
             {"idle_timeout_s", c.idle_timeout_s},
-            {"node_id", c.node_id},
             {"lease_s", c.lease_s},
             {"checkpoint_every_epochs", c.checkpoint_every_epochs},
             {"checkpoint_interval_s", c.checkpoint_interval_s},

@@ -97,7 +97,6 @@ const std::vector<std::string>& setting_names() {
                                                  "max_body_bytes",
                                                  "max_batch_epochs",
                                                  "idle_timeout_s",
-                                                 "node_id",
                                                  "lease_s",
                                                  "checkpoint_every_epochs",
                                                  "checkpoint_interval_s",
@@ -181,13 +180,6 @@ bool apply_setting(ServiceConfig& c, const std::string& name, const std::string&
     return to_double(value, 0, 36500, d) ? (c.retention_days = d, true) : bad("must be 0 (off) or up to 36500 days");
   if (name == "idle_timeout_s")
     return to_double(value, 0.01, 1e9, d) ? (c.idle_timeout_s = d, true) : bad("must be 0.01..1e9");
-  if (name == "node_id") {
-    // It names the node in logs, leases and the Wikaf-Node header: short, printable, no spaces.
-    const bool ok = value.size() <= 64 && std::all_of(value.begin(), value.end(), [](char ch) {
-                      return std::isalnum(static_cast<unsigned char>(ch)) || ch == '-' || ch == '_' || ch == '.';
-                    });
-    return ok ? (c.node_id = value, true) : bad("must be at most 64 letters, digits, '-', '_' or '.'");
-  }
   if (name == "lease_s") return to_double(value, 1, 3600, d) ? (c.lease_s = d, true) : bad("must be 1..3600");
   if (name == "checkpoint_every_epochs")
     return to_int(value, 0, 1000000000, n) ? (c.checkpoint_every_epochs = n, true)

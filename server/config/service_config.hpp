@@ -41,9 +41,7 @@ struct ServiceConfig {
   std::size_t max_body_bytes = 8u << 20;
   std::size_t max_batch_epochs = 10000;
   double idle_timeout_s = 3600.0;  ///< open sessions with no epoch for this long are closed
-  /// This node's id in a cluster on one PostgreSQL store ("" = the only node, no leases).
-  std::string node_id;
-  double lease_s = 10.0;  ///< a cluster's session lease, s (a node paused longer loses its sessions)
+  double lease_s = 10.0;           ///< a cluster's session lease, s (a node paused longer loses its sessions)
   /// A session stores a checkpoint of its state after this many epochs since its last one (0: not by count)...
   std::int64_t checkpoint_every_epochs = 300;
   double checkpoint_interval_s = 60.0;  ///< ...or at its first epoch this long after it, s (0: not by time)
@@ -64,8 +62,9 @@ struct ServiceConfig {
   /// The browser phone client's built files, served at /phone/: "" = built next to the binary or
   /// installed beside it (share/wikaf/phone); "off" = not served.
   std::string phone_dir;
-  /// This node's name in a cluster ([A-Za-z0-9._-], at most 64): sent as the Wikaf-Node header of
-  /// every answer; "" = a single node, no header.
+  /// This node's name in a cluster on one PostgreSQL store ([A-Za-z0-9._-], at most 64): its
+  /// sessions' leases are held under it, and it is sent as the Wikaf-Node header of every answer;
+  /// "" = a single node: no leases, no header.
   std::string node_id;
 };
 

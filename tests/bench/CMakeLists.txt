@@ -50,3 +50,8 @@ if(TARGET wikaf_clips)
   target_link_libraries(wikaf_make_dictionaries PRIVATE wikaf_cli PkgConfig::WIKAF_BENCH_ZSTD)
   target_compile_definitions(wikaf_make_dictionaries PRIVATE WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")
 endif()
+
+# A cluster's failover time (issue 19): sessions of one node streaming through HAProxy when it is
+# killed or paused; started by scripts/bench.sh's cluster section against scripts/cluster.sh.
+add_executable(wikaf_bench_failover bench_failover.cpp)
+target_link_libraries(wikaf_bench_failover PRIVATE wikaf_transport nlohmann_json::nlohmann_json Threads::Threads)

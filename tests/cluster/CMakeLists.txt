@@ -17,20 +17,13 @@ add_test(NAME cluster.routing COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_rout
                                       ${PROJECT_BINARY_DIR})
 set_tests_properties(cluster.routing PROPERTIES TIMEOUT 150 LABELS cluster RESOURCE_LOCK cluster)
 
-# The harness end to end on one node: PostgreSQL, 1 node, HAProxy; 300 sessions, HTTP and
-# WebSocket, about 60 s through HAProxy; then the checker.
-add_test(NAME cluster.one_node COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_stream.sh fault_free 1
-                                       ${PROJECT_SOURCE_DIR} $<TARGET_FILE:wikaf_cluster_client>)
-set_tests_properties(cluster.one_node PROPERTIES TIMEOUT 240 LABELS cluster RESOURCE_LOCK cluster)
-
-# The same on 3 nodes, then failover: one node SIGKILLed mid-walk, later another SIGSTOPped past
-# its lease and SIGCONTed; then the checker. Both DISABLED until session ownership (leases, fencing,
-# takeover: branch ownership) lands. Without it a node serves only the sessions it opened or
-# resumed at its start, and POST /v1/sessions (no id yet) is balanced round robin, so about two
-# thirds of the sessions hash to a node that answers their epochs 409 session_closed.
+# 3 nodes: 300 sessions, HTTP and WebSocket, about 60 s through HAProxy, then the checker; and the
+# same with failover: one node SIGKILLed mid-walk, later another SIGSTOPped past its lease and
+# SIGCONTed; then the checker (every acknowledged epoch stored once, no seq acknowledged twice,
+# estimates and smoothed tracks equal a single node's, sessions that moved continued).
 add_test(NAME cluster.fault_free COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_stream.sh fault_free 3
                                          ${PROJECT_SOURCE_DIR} $<TARGET_FILE:wikaf_cluster_client>)
-set_tests_properties(cluster.fault_free PROPERTIES TIMEOUT 240 LABELS cluster RESOURCE_LOCK cluster DISABLED TRUE)
+set_tests_properties(cluster.fault_free PROPERTIES TIMEOUT 240 LABELS cluster RESOURCE_LOCK cluster)
 add_test(NAME cluster.failover COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_stream.sh failover 3
                                        ${PROJECT_SOURCE_DIR} $<TARGET_FILE:wikaf_cluster_client>)
-set_tests_properties(cluster.failover PROPERTIES TIMEOUT 240 LABELS cluster RESOURCE_LOCK cluster DISABLED TRUE)
+set_tests_properties(cluster.failover PROPERTIES TIMEOUT 240 LABELS cluster RESOURCE_LOCK cluster)

@@ -4,7 +4,8 @@
 # HTTP batches, half WebSocket, 1 epoch/s each), then its checker against a fresh single node (SQLite).
 #   fault_free: nothing else happens (every node must have answered).
 #   failover:   node2 is SIGKILLed 20 s in and started again 20 s later; node3 is SIGSTOPped 30 s in
-#               for longer than a lease (WIKAF_LEASE_S + 5 s, default 10 + 5 s) and then SIGCONTed.
+#               for longer than a lease (lease_s + 5 s; the test runs the nodes with a 5 s lease)
+#               and then SIGCONTed.
 # Usage: test_stream.sh fault_free|failover NODES SOURCE_DIR CLUSTER_CLIENT
 set -euo pipefail
 scenario=$1 nodes=$2 src=$3 client=$4
@@ -31,6 +32,8 @@ ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
 
 # The load comes from one address: lift the per-key rate (a node's bucket) for the run.
 export WIKAF_RATE_PER_S=100000 WIKAF_RATE_BURST=100000 WIKAF_LOG_LEVEL=warn
+# A short lease, so that the paused node's sessions move within the test's minute.
+export WIKAF_LEASE_S=${WIKAF_LEASE_S:-5}
 bash "$src/scripts/cluster.sh" --nodes "$nodes" --dir "$dir/cluster" --build-dir "$build" --plain-http \
   >"$dir/cluster.out" 2>&1 &
 cluster_pid=$!
@@ -61,7 +64,7 @@ mkdir -p "$dir/run"
   --sessions 300 --seconds 60 --rate-hz 1 --batch 5 --min-acked 30 &
 client_pid=$!
 if [ "$scenario" = failover ]; then
-  lease_s=${WIKAF_LEASE_S:-10}
+  lease_s=$WIKAF_LEASE_S
   sleep 20
   echo "failover: SIGKILL node2"
   kill -KILL "$WIKAF_CLUSTER_NODE2_PID"
@@ -82,9 +85,29 @@ moved=0
 "$client" check --url "$WIKAF_CLUSTER_HTTP_URL" --admin-key "$WIKAF_CLUSTER_ADMIN_KEY" --out "$dir/run" \
   --single-url "$single_url" --single-admin-key "$single_key" --min-moved "$moved" || fail "the checker found violations"
 if [ "$scenario" = fault_free ]; then
-  # Every node answered: the sessions were spread (a node that answers nothing fails this).
+  # Every node answered: the sessions were spread (a node that answers nothing fails this). No
+  # session was taken over from another node, and no commit was refused by a fence: without a
+  # fault a session stays on the node the hash chose.
   for k in $(seq 1 "$nodes"); do
     grep -q "	node$k	" "$dir/run/acks.tsv" || fail "node$k acknowledged nothing"
+    metrics_var="WIKAF_CLUSTER_NODE${k}_METRICS_URL"
+    metrics=$(curl -sf "${!metrics_var}") || fail "node$k's metrics"
+    for counter in wikaf_sessions_taken_over_total wikaf_fence_refusals_total; do
+      value=$(awk -v c="$counter" '$1 == c { print $2 }' <<<"$metrics")
+      [ "$value" = 0 ] || fail "node$k: $counter is ${value:-missing} in a fault-free run"
+    done
   done
+fi
+if [ "$scenario" = failover ]; then
+  # The counters of the moves: sessions taken over from another node, and commits a fence refused
+  # (the paused node's late ones, when a request was in flight as it stopped).
+  taken=0
+  for k in $(seq 1 "$nodes"); do
+    metrics_var="WIKAF_CLUSTER_NODE${k}_METRICS_URL"
+    metrics=$(curl -sf "${!metrics_var}") || fail "node$k's metrics"
+    echo "node$k: $(grep -E '^wikaf_(sessions_taken_over|fence_refusals|sessions_given_up)_total' <<<"$metrics" | tr '\n' ' ')"
+    taken=$((taken + $(awk '$1 == "wikaf_sessions_taken_over_total" { print int($2) }' <<<"$metrics")))
+  done
+  [ "$taken" -gt 0 ] || fail "no session was taken over from another node"
 fi
 echo ok
