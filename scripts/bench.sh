@@ -16,6 +16,9 @@
 #   WIKAF_BENCH_SYNCHRONOUS full|normal: SQLite durability of the service runs (default full)
 #   WIKAF_BENCH_EDGE_S      the front-door rows' measuring window, s (default 20; 5 with QUICK); they
 #                           run the service's default prefilter, the knowledge base
+#   WIKAF_BENCH_CLUSTER=0   no cluster rows (scripts/bench_cluster.sh: 1, 2, 3 nodes on PostgreSQL
+#                           behind HAProxy, and the failover times; about 15 minutes)
+#   WIKAF_BENCH_FAILOVER    sessions,epochs of the failover rows (default 1000,1800; 200,300 with QUICK)
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${WIKAF_BENCH_BUILD_DIR:-$here/build-release}
@@ -32,7 +35,8 @@ mkdir -p "$build"
 build_log="$build/bench-build.log"
 if ! { cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=Release -DWIKAF_WITH_CLIPS=ON &&
        cmake --build "$build" -j"$jobs" --target wikaf wikaf_bench_engine wikaf_bench_storage wikaf_bench_service \
-         wikaf_bench_echo_server wikaf_bench_codec wikaf_bench_edge; } >"$build_log" 2>&1; then
+         wikaf_bench_echo_server wikaf_bench_codec wikaf_bench_edge wikaf_cluster_client wikaf_bench_failover; } \
+       >"$build_log" 2>&1; then
   tail -n 40 "$build_log" >&2
   echo "bench: the Release build failed (log: $build_log)" >&2
   exit 1
@@ -43,8 +47,9 @@ if cmake --build "$build" -j"$jobs" --target wikaf_bench_prefilter >>"$build_log
 # One socket per WebSocket session on each side: raise the open-file limit as far as allowed.
 ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
 
-http_s=4 ws_s=20 storage_s=3 edge_s=20
-if [ "${WIKAF_BENCH_QUICK:-0}" = 1 ]; then http_s=1 ws_s=8 storage_s=1 edge_s=5; fi
+http_s=4 ws_s=20 storage_s=3 edge_s=20 cluster_s=20 failover=1000,1800
+if [ "${WIKAF_BENCH_QUICK:-0}" = 1 ]; then http_s=1 ws_s=8 storage_s=1 edge_s=5 cluster_s=5 failover=200,300; fi
+failover=${WIKAF_BENCH_FAILOVER:-$failover}
 edge_s=${WIKAF_BENCH_EDGE_S:-$edge_s}
 ws_counts=${WIKAF_BENCH_WS:-1000,5000,10000}
 prefilter=${WIKAF_BENCH_PREFILTER:-}
@@ -94,6 +99,9 @@ awk -F'|' 'FILENAME == ARGV[1] { if (NF == 6) pass[$2 "|" $3] = $4; next }
 "$build/tests/bench/wikaf_bench_edge" --seconds "$edge_s" 2>>"$notes"
 if command -v python3 >/dev/null 2>&1 && command -v openssl >/dev/null 2>&1; then
   python3 "$here/scripts/tls_memory.py" "$build/server/wikaf" 1000 2>>"$notes"
+fi
+if [ "${WIKAF_BENCH_CLUSTER:-1}" = 1 ]; then
+  bash "$here/scripts/bench_cluster.sh" "$build" "$cluster_s" "${failover%,*}" "${failover#*,}" 2>>"$notes"
 fi
 } | four_to_five
 echo
