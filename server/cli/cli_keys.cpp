@@ -47,7 +47,8 @@ int cmd_keys(int argc, char** argv) {
   // A key is for the service that runs on this database: in another directory, a key written to a
   // new, empty database would be printed and then refused by the service.
   std::error_code exists_error;
-  if (!std::filesystem::exists(db, exists_error) && !(create->parsed() && create_database)) {
+  // (A PostgreSQL database is made by its administrator: opening one that is not there fails.)
+  if (!is_postgresql_url(db) && !std::filesystem::exists(db, exists_error) && !(create->parsed() && create_database)) {
     std::fprintf(stderr,
                  "wikaf keys: there is no database %s (the service's is wikaf.db where it runs, or $WIKAF_DB; name it "
                  "with --db)%s\n",

@@ -264,6 +264,9 @@ struct StorageOptions {
   bool synchronous_full = true;  ///< FULL survives power loss; NORMAL survives process crashes
   int max_group = 256;           ///< write batches per group commit at most
   int migrate_to_version = 0;    ///< 0: apply every migration; tests stop earlier to exercise a later one on old data
+  /// PostgreSQL: a statement is cancelled by the server after this, and given up by the client
+  /// (its connection closed) 5 s later, also when the server is paused or unreachable.
+  double statement_timeout_s = 30.0;
 };
 
 /// Where the database's bytes are: its pages by table and index (SQLite's dbstat), and the stored

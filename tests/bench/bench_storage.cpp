@@ -5,6 +5,8 @@
 // Then the stored bytes per epoch: a one-hour walk judged by the knowledge base (the service's
 // default), stored as the session manager stores it (batches of 100: the raw epoch and the estimate
 // with its explanation), and the database's bytes by table and index (Storage::space_report).
+// With WIKAF_BENCH_PG_URL set (a PostgreSQL database, e.g. scripts/pg_local.sh's), the same rows
+// once more against PostgreSQL (its epochs: one multi-row INSERT per batch).
 // Usage: wikaf_bench_storage [SECONDS] [full|normal]
 #include <fcntl.h>
 #include <unistd.h>
@@ -176,66 +178,74 @@ int main(int argc, char** argv) {
   for (const auto& r : records) bytes += r.raw_json.size() + r.estimate_json.size();
 
   int run = 0;
-  for (int batch : {1, 100}) {
-    for (int writers : {1, 64}) {
-      app::StorageOptions o;
-      o.path = templ + "/bench" + std::to_string(run++) + ".db";
-      o.synchronous_full = full;
-      std::string error;
-      auto storage = app::Storage::open(o, error);
-      if (!storage) {
-        std::fprintf(stderr, "%s\n", error.c_str());
-        return 1;
-      }
-      std::atomic<std::uint64_t> committed{0}, failed{0};
-      std::atomic<bool> go{false};
-      std::vector<std::thread> threads;
-      Clock::time_point t0;
-      for (int w = 0; w < writers; ++w) {
-        threads.emplace_back([&, w] {
-          const auto opened = open_bench_session(*storage, fmt("s_bench_%d", w));
-          if (!opened) {
-            ++failed;
-            return;
-          }
-          app::SessionRecord s = *opened;
-          while (!go.load()) std::this_thread::yield();
-          std::size_t next = 0;
-          std::int64_t n = 0;
-          while (std::chrono::duration<double>(Clock::now() - t0).count() < seconds) {
-            app::WriteBatch b;
-            for (int i = 0; i < batch; ++i, ++next) {
-              app::EpochRecord r = records[next % records.size()];
-              r.n = ++n;
-              r.seq = n;
-              r.t_s = static_cast<double>(n);
-              r.received_unix_s = app::unix_now_s();
-              b.insert_epochs.emplace_back(s.id, std::move(r));
-            }
-            s.epochs = n, s.last_seq = n, s.last_t_s = static_cast<double>(n), s.updated_unix_s = app::unix_now_s();
-            b.update_progress.push_back(s);
-            if (storage->write(std::move(b)).empty())
-              committed += static_cast<std::uint64_t>(batch);
-            else
+  std::vector<std::string> backends = {"sqlite"};
+  const char* pg_url = std::getenv("WIKAF_BENCH_PG_URL");
+  if (pg_url && *pg_url) backends.push_back("postgresql");
+  for (const std::string& backend : backends)
+    for (int batch : {1, 100}) {
+      for (int writers : {1, 64}) {
+        app::StorageOptions o;
+        o.path = backend == "sqlite" ? templ + "/bench" + std::to_string(run) + ".db" : std::string(pg_url);
+        const std::string prefix = fmt("s_bench_%d_%d_", static_cast<int>(::getpid()), run++);
+        o.synchronous_full = full;
+        std::string error;
+        auto storage = app::Storage::open(o, error);
+        if (!storage) {
+          std::fprintf(stderr, "%s\n", error.c_str());
+          return 1;
+        }
+        std::atomic<std::uint64_t> committed{0}, failed{0};
+        std::atomic<bool> go{false};
+        std::vector<std::thread> threads;
+        Clock::time_point t0;
+        for (int w = 0; w < writers; ++w) {
+          threads.emplace_back([&, w] {
+            const auto opened = open_bench_session(*storage, prefix + std::to_string(w));
+            if (!opened) {
               ++failed;
-          }
-        });
+              return;
+            }
+            app::SessionRecord s = *opened;
+            while (!go.load()) std::this_thread::yield();
+            std::size_t next = 0;
+            std::int64_t n = 0;
+            while (std::chrono::duration<double>(Clock::now() - t0).count() < seconds) {
+              app::WriteBatch b;
+              for (int i = 0; i < batch; ++i, ++next) {
+                app::EpochRecord r = records[next % records.size()];
+                r.n = ++n;
+                r.seq = n;
+                r.t_s = static_cast<double>(n);
+                r.received_unix_s = app::unix_now_s();
+                b.insert_epochs.emplace_back(s.id, std::move(r));
+              }
+              s.epochs = n, s.last_seq = n, s.last_t_s = static_cast<double>(n), s.updated_unix_s = app::unix_now_s();
+              b.update_progress.push_back(s);
+              if (storage->write(std::move(b)).empty())
+                committed += static_cast<std::uint64_t>(batch);
+              else
+                ++failed;
+            }
+          });
+        }
+        t0 = Clock::now();
+        go = true;
+        for (auto& t : threads) t.join();
+        const double elapsed_s = std::chrono::duration<double>(Clock::now() - t0).count();
+        const app::WriterStats st = storage->writer_stats();
+        row("storage",
+            backend == "sqlite"
+                ? fmt("estimates committed, batches of %d, %d writer thread%s (Storage::write, synchronous=%s)", batch,
+                      writers, writers > 1 ? "s" : "", full ? "FULL" : "NORMAL")
+                : fmt("estimates committed, batches of %d, %d writer thread%s (Storage::write, PostgreSQL)", batch,
+                      writers, writers > 1 ? "s" : ""),
+            fmt("%.0f estimates/s; %.0f commits/s, %.1f batches per commit; %llu failed",
+                static_cast<double>(committed.load()) / elapsed_s, static_cast<double>(st.commits) / elapsed_s,
+                st.commits ? static_cast<double>(st.batches) / static_cast<double>(st.commits) : 0.0,
+                static_cast<unsigned long long>(failed.load())),
+            "-");
       }
-      t0 = Clock::now();
-      go = true;
-      for (auto& t : threads) t.join();
-      const double elapsed_s = std::chrono::duration<double>(Clock::now() - t0).count();
-      const app::WriterStats st = storage->writer_stats();
-      row("storage",
-          fmt("estimates committed, batches of %d, %d writer thread%s (Storage::write, synchronous=%s)", batch, writers,
-              writers > 1 ? "s" : "", full ? "FULL" : "NORMAL"),
-          fmt("%.0f estimates/s; %.0f commits/s, %.1f batches per commit; %llu failed",
-              static_cast<double>(committed.load()) / elapsed_s, static_cast<double>(st.commits) / elapsed_s,
-              st.commits ? static_cast<double>(st.batches) / static_cast<double>(st.commits) : 0.0,
-              static_cast<unsigned long long>(failed.load())),
-          "-");
     }
-  }
   std::fprintf(stderr, "storage benchmark: %zu bytes of JSON per epoch on average\n", bytes / records.size());
 #ifdef WIKAF_HAVE_CLIPS
   wikaf::clips::LoadResult loaded = wikaf::clips::ClipsPrefilter::load(WIKAF_SOURCE_RULES_DIR);

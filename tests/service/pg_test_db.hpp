@@ -2,6 +2,7 @@
 // The PostgreSQL of the tests: the server that the ctest fixture started (its URL, or the reason it
 // did not start, in the file named by WIKAF_TEST_PG_URL_FILE), and a fresh database per test,
 // created with psql. The service tests run against it when WIKAF_TEST_DB=postgresql (test_config).
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -59,6 +60,18 @@ inline std::string test_pg_database(const std::string& name, std::string& error)
   }
   const std::string url = base.substr(0, base.rfind('/') + 1) + db;
   made[name] = url;
+  return url;
+}
+
+/// The database a service test uses in place of the SQLite file sqlite_path: the file itself, or
+/// with WIKAF_TEST_DB=postgresql a fresh PostgreSQL database (the same one for the same path, so
+/// that a test that restarts its service finds its data); a failure when there is none.
+inline std::string test_db_file(const std::string& sqlite_path) {
+  const char* db = std::getenv("WIKAF_TEST_DB");
+  if (!db || std::string(db) != "postgresql") return sqlite_path;
+  std::string error;
+  const std::string url = test_pg_database(sqlite_path, error);
+  if (url.empty()) ADD_FAILURE() << "WIKAF_TEST_DB=postgresql: " << error;
   return url;
 }
 

@@ -106,13 +106,7 @@ inline ServiceConfig test_config(const TempDir& dir) {
   ServiceConfig c;
   c.listen_host = "127.0.0.1";
   c.listen_port = 0;
-  c.db_path = dir.file("wikaf.db");
-  if (const char* db = std::getenv("WIKAF_TEST_DB"); db && std::string(db) == "postgresql") {
-    // The same directory, the same database: a test that restarts its service finds its data.
-    std::string error;
-    c.db_path = test_pg_database(dir.path(), error);
-    if (c.db_path.empty()) ADD_FAILURE() << "WIKAF_TEST_DB=postgresql: " << error;
-  }
+  c.db_path = test_db_file(dir.file("wikaf.db"));  // WIKAF_TEST_DB=postgresql: a PostgreSQL database
   c.prefilter = "pass-through";
   c.synchronous_full = false;
   c.http_threads = 4;

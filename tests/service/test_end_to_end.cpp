@@ -32,7 +32,7 @@ std::vector<json> estimates_in(const HttpClientResponse& r) {
 
 TEST(EndToEnd, SigkillMidWalkLosesNoAcknowledgedEpoch) {
   TempDir dir;
-  const std::string db = dir.file("e2e.db"), log = dir.file("server.log");
+  const std::string db = test_db_file(dir.file("e2e.db")), log = dir.file("server.log");
   const auto epochs = walk_epochs_json(11);
   const auto reference = reference_estimates(epochs);
   const std::size_t n = epochs.size(), batch = 20;
@@ -107,7 +107,7 @@ TEST(EndToEnd, SigkillMidWalkLosesNoAcknowledgedEpoch) {
 
 TEST(EndToEnd, WalkOverWebSocketEqualsTheInProcessEngine) {
   TempDir dir;
-  ServerProcess server(dir.file("ws.db"), dir.file("server.log"), true);
+  ServerProcess server(test_db_file(dir.file("ws.db")), dir.file("server.log"), true);
   ASSERT_GT(server.port(), 0) << server.output();
   ASSERT_GT(server.ws_port(), 0) << server.output();
   Api api{server.port()};
@@ -138,7 +138,7 @@ TEST(EndToEnd, WalkOverWebSocketEqualsTheInProcessEngine) {
 
 TEST(EndToEnd, FirstStartPrintsTheBootstrapAdminKeyOnce) {
   TempDir dir;
-  const std::string db = dir.file("boot.db"), log = dir.file("server.log");
+  const std::string db = test_db_file(dir.file("boot.db")), log = dir.file("server.log");
   std::string key;
   {
     ServerProcess first(db, log, false);

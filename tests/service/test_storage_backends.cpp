@@ -4,6 +4,7 @@
 // PostgreSQL cases use the ctest fixture's server (tests/service/pg_fixture.sh), a fresh database
 // each; they fail with the fixture's message when PostgreSQL could not start.
 #include <gtest/gtest.h>
+#include <signal.h>
 #include <stdlib.h>
 
 #include <algorithm>
@@ -11,6 +12,7 @@
 #include <filesystem>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <limits>
 #include <mutex>
@@ -618,6 +620,46 @@ TEST_P(PostgresOnly, LostConnectionsFailAWriteAndComeBack) {
   }
   std::lock_guard lock(mutex);
   EXPECT_NE(std::find(got.begin(), got.end(), ":reconnected"), got.end());
+}
+
+/// The pids of the server processes that serve the database's other connections.
+std::vector<int> backend_pids(const std::string& url) {
+  const std::string db = url.substr(url.rfind('/') + 1);
+  const std::string command = "psql -qAtX '" + url + "' -c \"SELECT pid FROM pg_stat_activity WHERE datname = '" + db +
+                              "' AND pid <> pg_backend_pid()\"";
+  std::vector<int> pids;
+  if (FILE* p = ::popen(command.c_str(), "r")) {
+    int pid = 0;
+    while (std::fscanf(p, "%d", &pid) == 1) pids.push_back(pid);
+    ::pclose(p);
+  }
+  return pids;
+}
+
+TEST_P(PostgresOnly, APausedServerFailsAWriteWithinItsTimeout) {
+  std::string error;
+  StorageOptions o{path_, false, 16};
+  o.statement_timeout_s = 1.0;
+  storage_.reset();
+  storage_ = Storage::open(o, error);
+  ASSERT_TRUE(storage_) << error;
+  ASSERT_EQ(write_session("s"), "");
+  const std::vector<int> pids = backend_pids(path_);
+  ASSERT_FALSE(pids.empty());
+  for (int pid : pids) ::kill(pid, SIGSTOP);  // paused, its connections open: only the client's timeout helps
+  const auto begun = std::chrono::steady_clock::now();
+  WriteBatch b;
+  b.insert_sessions.push_back(session("t"));
+  const std::string r = storage_->write(std::move(b));
+  const auto waited = std::chrono::steady_clock::now() - begun;
+  for (int pid : pids) ::kill(pid, SIGCONT);
+  EXPECT_NE(r, "");
+  EXPECT_NE(r.find("no answer"), std::string::npos) << r;
+  EXPECT_LT(waited, 15s);
+  WriteBatch after;  // a new connection
+  after.insert_sessions.push_back(session("u"));
+  EXPECT_EQ(storage_->write(std::move(after)), "");
+  EXPECT_TRUE(storage_->session("u"));
 }
 
 TEST_P(PostgresOnly, ThePasswordIsMaskedInErrors) {
