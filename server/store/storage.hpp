@@ -367,7 +367,8 @@ class Storage {
   virtual std::optional<LeaseRecord> lease(const std::string& session_id) = 0;
   /// Marks node_id alive for the life of this Storage (PostgreSQL: a session-level advisory lock
   /// on a dedicated connection, plus a row in `nodes`; SQLite: the row only). false with error
-  /// (PostgreSQL: also when a live node holds node_id).
+  /// (PostgreSQL: also when a live node holds node_id). PostgreSQL frees the lock once its server
+  /// process has ended the closed (or broken) connection: soon after, not at the same instant.
   virtual bool register_node(const std::string& node_id, std::string& error) = 0;
   /// Receives the notify messages of every node (this one's included) on the given channels, on a
   /// thread of the storage's own; after a lost and re-established listening connection it gets

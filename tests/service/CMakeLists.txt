@@ -8,7 +8,7 @@ target_compile_definitions(wikaf_service_tests PRIVATE
   WIKAF_BINARY="$<TARGET_FILE:wikaf>"
   WIKAF_OPENAPI_SPEC="${PROJECT_SOURCE_DIR}/schema/openapi.yaml"
   WIKAF_MESSAGE_SCHEMAS="${PROJECT_SOURCE_DIR}/schema/messages.schema.json"
-  WIKAF_MIGRATIONS_DIR="${PROJECT_SOURCE_DIR}/schema/migrations/sqlite"
+  WIKAF_MIGRATIONS_DIR="${PROJECT_SOURCE_DIR}/schema/migrations"
   WIKAF_SERVER_SOURCE_DIR="${PROJECT_SOURCE_DIR}/server"
   WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")
 add_dependencies(wikaf_service_tests wikaf)

@@ -94,7 +94,7 @@ TEST(KeysCommand, CreateListRevoke) {
 }
 
 }  // namespace
-TEST(Config, ADatabaseUrlsPasswordIsMaskedInThePrintout) {
+TEST(ServiceConfig, ADatabaseUrlsPasswordIsMaskedInThePrintout) {
   ServiceConfig c;
   std::string error;
   ::setenv("WIKAF_DB", "postgresql://wikaf:s3cr3t@db.internal:5432/wikaf", 1);

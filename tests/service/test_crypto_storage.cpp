@@ -198,15 +198,31 @@ TEST(Storage, TheSpaceReportCountsTheStoredEpochsAndTheirPages) {
 }
 
 TEST(Storage, EmbeddedMigrationsMatchTheSchemaFolder) {
-  std::vector<std::string> files;
-  for (const auto& e : std::filesystem::directory_iterator(WIKAF_MIGRATIONS_DIR))
-    if (e.path().extension() == ".sql") files.push_back(e.path().stem().string());
-  std::sort(files.begin(), files.end());
-  ASSERT_EQ(files.size(), embedded_migrations().size());
-  for (std::size_t i = 0; i < files.size(); ++i) {
-    EXPECT_EQ(files[i], embedded_migrations()[i].name);
-    EXPECT_EQ(embedded_migrations()[i].version, static_cast<int>(i + 1)) << "migrations are numbered 0001, 0002, ...";
+  for (const std::string dialect : {"sqlite", "postgresql"}) {
+    std::vector<std::string> files;
+    for (const auto& e : std::filesystem::directory_iterator(std::string(WIKAF_MIGRATIONS_DIR) + "/" + dialect))
+      if (e.path().extension() == ".sql") files.push_back(e.path().stem().string());
+    std::sort(files.begin(), files.end());
+    const auto& embedded = embedded_migrations(dialect);
+    ASSERT_EQ(files.size(), embedded.size()) << dialect;
+    for (std::size_t i = 0; i < files.size(); ++i) {
+      EXPECT_EQ(files[i], embedded[i].name) << dialect;
+      if (i > 0) EXPECT_GT(embedded[i].version, embedded[i - 1].version) << dialect;
+    }
   }
+  // PostgreSQL has every version, numbered 0001, 0002, ...; SQLite the same versions and names
+  // (its 0008_checkpoints comes with branch `checkpoint`).
+  const auto& pg = embedded_migrations("postgresql");
+  for (std::size_t i = 0; i < pg.size(); ++i)
+    EXPECT_EQ(pg[i].version, static_cast<int>(i + 1)) << "migrations are numbered 0001, 0002, ...";
+  for (const Migration& m : embedded_migrations("sqlite"))
+    EXPECT_TRUE(
+        std::any_of(pg.begin(), pg.end(),
+                    [&](const Migration& p) { return p.version == m.version && std::string(p.name) == m.name; }))
+        << m.name << " has no PostgreSQL dialect";
+  EXPECT_TRUE(embedded_migrations("mysql").empty());
+  for (const auto& e : std::filesystem::directory_iterator(WIKAF_MIGRATIONS_DIR))  // none outside a dialect
+    EXPECT_NE(e.path().extension(), ".sql") << e.path() << ": migrations live in sqlite/ and postgresql/";
 }
 
 TEST(Storage, GroupCommitsConcurrentWritersAtomically) {

@@ -418,7 +418,11 @@ TEST_P(StorageBackend, AGoneHolderNodeFreesItsLeases) {
   ASSERT_TRUE(other->acquire_lease("s", "first", 300.0).acquired);
   EXPECT_FALSE(storage_->acquire_lease("s", "second", 300.0).acquired);
   other.reset();  // its node is gone (PostgreSQL: its advisory lock's connection closed)
-  LeaseResult r = storage_->acquire_lease("s", "second", 300.0);
+  LeaseResult r;
+  for (int i = 0; i < 100 && !r.acquired; ++i) {  // PostgreSQL: once the server has ended that connection
+    r = storage_->acquire_lease("s", "second", 300.0);
+    if (!r.acquired) std::this_thread::sleep_for(100ms);
+  }
   EXPECT_TRUE(r.acquired);
   EXPECT_EQ(r.lease.token, 2);
 }
@@ -584,7 +588,12 @@ TEST_P(PostgresOnly, ANodeIdIsHeldByOneLiveNode) {
   EXPECT_FALSE(other->register_node("n1", error));
   EXPECT_NE(error.find("live node"), std::string::npos) << error;
   storage_.reset();
-  EXPECT_TRUE(other->register_node("n1", error)) << error;
+  bool registered = false;
+  for (int i = 0; i < 100 && !registered; ++i) {  // once the server has ended the closed connection
+    registered = other->register_node("n1", error);
+    if (!registered) std::this_thread::sleep_for(100ms);
+  }
+  EXPECT_TRUE(registered) << error;
 }
 
 TEST_P(PostgresOnly, LostConnectionsFailAWriteAndComeBack) {
