@@ -264,6 +264,9 @@ struct StorageOptions {
   bool synchronous_full = true;  ///< FULL survives power loss; NORMAL survives process crashes
   int max_group = 256;           ///< write batches per group commit at most
   int migrate_to_version = 0;    ///< 0: apply every migration; tests stop earlier to exercise a later one on old data
+  /// PostgreSQL: a statement is cancelled by the server after this, and given up by the client
+  /// (its connection closed) 5 s later, also when the server is paused or unreachable.
+  double statement_timeout_s = 30.0;
 };
 
 /// Where the database's bytes are: its pages by table and index (SQLite's dbstat), and the stored
@@ -365,7 +368,8 @@ class Storage {
   virtual std::optional<LeaseRecord> lease(const std::string& session_id) = 0;
   /// Marks node_id alive for the life of this Storage (PostgreSQL: a session-level advisory lock
   /// on a dedicated connection, plus a row in `nodes`; SQLite: the row only). false with error
-  /// (PostgreSQL: also when a live node holds node_id).
+  /// (PostgreSQL: also when a live node holds node_id). PostgreSQL frees the lock once its server
+  /// process has ended the closed (or broken) connection: soon after, not at the same instant.
   virtual bool register_node(const std::string& node_id, std::string& error) = 0;
   /// Receives the notify messages of every node (this one's included) on the given channels, on a
   /// thread of the storage's own; after a lost and re-established listening connection it gets
