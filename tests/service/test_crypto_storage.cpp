@@ -210,9 +210,9 @@ TEST(Storage, EmbeddedMigrationsMatchTheSchemaFolder) {
       if (i > 0) EXPECT_GT(embedded[i].version, embedded[i - 1].version) << dialect;
     }
   }
-  // PostgreSQL has every version, numbered 0001, 0002, ...; SQLite the same versions and names
-  // (its 0008_checkpoints comes with branch `checkpoint`).
+  // Both dialects have every version, numbered 0001, 0002, ..., with the same names.
   const auto& pg = embedded_migrations("postgresql");
+  ASSERT_EQ(embedded_migrations("sqlite").size(), pg.size());
   for (std::size_t i = 0; i < pg.size(); ++i)
     EXPECT_EQ(pg[i].version, static_cast<int>(i + 1)) << "migrations are numbered 0001, 0002, ...";
   for (const Migration& m : embedded_migrations("sqlite"))

@@ -554,7 +554,6 @@ TEST_P(StorageBackend, DeletingASessionDeletesItsLeaseAndCheckpoint) {
 }
 
 TEST_P(StorageBackend, CheckpointsReplaceTheSessionsLast) {
-  if (!pg()) GTEST_SKIP() << "the SQLite side of checkpoints is branch checkpoint's";
   ASSERT_EQ(write_session("s"), "");
   std::string state(300000, '\0');
   for (std::size_t i = 0; i < state.size(); ++i) state[i] = static_cast<char>(i * 131 % 256);
