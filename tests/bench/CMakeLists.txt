@@ -53,5 +53,6 @@ endif()
 
 # A cluster's failover time (issue 19): sessions of one node streaming through HAProxy when it is
 # killed or paused; started by scripts/bench.sh's cluster section against scripts/cluster.sh.
+find_package(nlohmann_json REQUIRED)
 add_executable(wikaf_bench_failover bench_failover.cpp)
 target_link_libraries(wikaf_bench_failover PRIVATE wikaf_transport nlohmann_json::nlohmann_json Threads::Threads)

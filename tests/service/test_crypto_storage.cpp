@@ -207,7 +207,9 @@ TEST(Storage, EmbeddedMigrationsMatchTheSchemaFolder) {
     ASSERT_EQ(files.size(), embedded.size()) << dialect;
     for (std::size_t i = 0; i < files.size(); ++i) {
       EXPECT_EQ(files[i], embedded[i].name) << dialect;
-      if (i > 0) EXPECT_GT(embedded[i].version, embedded[i - 1].version) << dialect;
+      if (i > 0) {
+        EXPECT_GT(embedded[i].version, embedded[i - 1].version) << dialect;
+      }
     }
   }
   // Both dialects have every version, numbered 0001, 0002, ..., with the same names.

@@ -338,7 +338,8 @@ TEST_P(StorageBackend, TextsAndDoublesRoundTripExactly) {
   ASSERT_EQ(write_session("s"), "");
   int n = 0;
   for (double v : values) {
-    EpochRecord e = epoch(++n, n);
+    ++n;
+    EpochRecord e = epoch(n, n);
     e.t_s = v;
     e.received_unix_s = -v;
     if (n == 1) e.raw_json = big;
