@@ -126,10 +126,11 @@ void print_distribution(const std::vector<Walker>& walkers, const Options& o) {
   using wikaf::load::percentile;
   std::printf("| cluster | failover (SIG%s), %d sessions x %lld epochs: moved | %zu of %zu |\n", o.signal.c_str(),
               o.sessions, o.epochs, moved.size(), walkers.size());
-  std::printf("| cluster | failover (SIG%s): signal to first estimate elsewhere, p50 / p90 / p99 / max | "
-              "%.2f / %.2f / %.2f / %.2f s |\n",
-              o.signal.c_str(), percentile(moved, 0.5), percentile(moved, 0.9), percentile(moved, 0.99),
-              moved.empty() ? 0.0 : *std::max_element(moved.begin(), moved.end()));
+  std::printf(
+      "| cluster | failover (SIG%s): signal to first estimate elsewhere, p50 / p90 / p99 / max | "
+      "%.2f / %.2f / %.2f / %.2f s |\n",
+      o.signal.c_str(), percentile(moved, 0.5), percentile(moved, 0.9), percentile(moved, 0.99),
+      moved.empty() ? 0.0 : *std::max_element(moved.begin(), moved.end()));
 }
 
 }  // namespace

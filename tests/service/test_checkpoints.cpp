@@ -9,6 +9,7 @@
 #include <sqlite3.h>
 
 #include <chrono>
+#include <thread>
 #include <cstdio>
 #include <fstream>
 
@@ -268,16 +269,27 @@ std::string sqlite_query(const std::string& db, const std::string& sql) {
   return out;
 }
 
-/// The resumed_epochs of the log's last "listening" line.
-std::int64_t last_resumed_epochs(const std::string& log) {
+/// The resumed_epochs of the log's "listening" lines, in order.
+std::vector<std::int64_t> resumed_epochs_lines(const std::string& log) {
   std::ifstream in(log);
   std::string line;
-  std::int64_t n = -1;
+  std::vector<std::int64_t> out;
   while (std::getline(in, line)) {
     const json j = json::parse(line, nullptr, false);
-    if (j.is_object() && j.value("event", "") == "listening") n = j.value("resumed_epochs", -1LL);
+    if (j.is_object() && j.value("event", "") == "listening") out.push_back(j.value("resumed_epochs", -1LL));
   }
-  return n;
+  return out;
+}
+
+/// The resumed_epochs of the start-up line number `start` (1, 2, ...) of the log, waited for up to
+/// 10 s: the port is known before the log line is written; -1 if it does not come.
+std::int64_t resumed_epochs_of_start(const std::string& log, std::size_t start) {
+  for (int i = 0; i < 1000; ++i) {
+    const auto lines = resumed_epochs_lines(log);
+    if (lines.size() >= start) return lines[start - 1];
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return -1;
 }
 
 TEST(Checkpoints, SigkilledServiceResumesFromItsCheckpointBitForBit) {
@@ -322,7 +334,7 @@ TEST(Checkpoints, SigkilledServiceResumesFromItsCheckpointBitForBit) {
   {
     ServiceProcess server(db, log, args, env);
     ASSERT_GT(server.port(), 0) << server.output();
-    EXPECT_EQ(last_resumed_epochs(log), 10) << "resumed from the checkpoint after epoch 60";
+    EXPECT_EQ(resumed_epochs_of_start(log, 2), 10) << "resumed from the checkpoint after epoch 60";
     Api api{server.port()};
     send(api, 70, 115);
     const int status = server.stop(SIGKILL);
@@ -334,7 +346,7 @@ TEST(Checkpoints, SigkilledServiceResumesFromItsCheckpointBitForBit) {
   {
     ServiceProcess server(db, log, args, env);
     ASSERT_GT(server.port(), 0) << server.output();
-    EXPECT_EQ(last_resumed_epochs(log), 115);
+    EXPECT_EQ(resumed_epochs_of_start(log, 3), 115);
     Api api{server.port()};
     send(api, 115, n);
     ASSERT_EQ(got.size(), n);
