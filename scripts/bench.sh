@@ -17,7 +17,8 @@
 #   WIKAF_BENCH_EDGE_S      the front-door rows' measuring window, s (default 20; 5 with QUICK); they
 #                           run the service's default prefilter, the knowledge base
 #   WIKAF_BENCH_CLUSTER=0   no cluster rows (scripts/bench_cluster.sh: 1, 2, 3 nodes on PostgreSQL
-#                           behind HAProxy, and the failover times; about 15 minutes)
+#                           behind HAProxy, a 10-minute fault-free run (1 minute with QUICK), and
+#                           the failover times; about 25 minutes)
 #   WIKAF_BENCH_FAILOVER    sessions,epochs of the failover rows (default 1000,1800; 200,300 with QUICK)
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -47,8 +48,10 @@ if cmake --build "$build" -j"$jobs" --target wikaf_bench_prefilter >>"$build_log
 # One socket per WebSocket session on each side: raise the open-file limit as far as allowed.
 ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
 
-http_s=4 ws_s=20 storage_s=3 edge_s=20 cluster_s=20 failover=1000,1800
-if [ "${WIKAF_BENCH_QUICK:-0}" = 1 ]; then http_s=1 ws_s=8 storage_s=1 edge_s=5 cluster_s=5 failover=200,300; fi
+http_s=4 ws_s=20 storage_s=3 edge_s=20 cluster_s=20 failover=1000,1800 fault_free_s=600
+if [ "${WIKAF_BENCH_QUICK:-0}" = 1 ]; then
+  http_s=1 ws_s=8 storage_s=1 edge_s=5 cluster_s=5 failover=200,300 fault_free_s=60
+fi
 failover=${WIKAF_BENCH_FAILOVER:-$failover}
 edge_s=${WIKAF_BENCH_EDGE_S:-$edge_s}
 ws_counts=${WIKAF_BENCH_WS:-1000,5000,10000}
@@ -101,7 +104,8 @@ if command -v python3 >/dev/null 2>&1 && command -v openssl >/dev/null 2>&1; the
   python3 "$here/scripts/tls_memory.py" "$build/server/wikaf" 1000 2>>"$notes"
 fi
 if [ "${WIKAF_BENCH_CLUSTER:-1}" = 1 ]; then
-  bash "$here/scripts/bench_cluster.sh" "$build" "$cluster_s" "${failover%,*}" "${failover#*,}" 2>>"$notes"
+  bash "$here/scripts/bench_cluster.sh" "$build" "$cluster_s" "${failover%,*}" "${failover#*,}" "$fault_free_s" \
+    2>>"$notes"
 fi
 } | four_to_five
 echo

@@ -7,12 +7,14 @@
 #     batches and WebSocket sessions, half each); PostgreSQL's commits per second over the same
 #     window; CPU per epoch on each side as epochs per node CPU-second and per PostgreSQL
 #     CPU-second (on shared cores the nodes share the CPU: not a speed-up).
+#   fault-free: 3 nodes, 300 sessions at 1 Hz for FAULT_FREE_S seconds: sessions taken over from
+#     another node and commits refused by a fence, summed over the nodes (no false takeovers).
 #   failover: wikaf_bench_failover, sessions of one node with a long history streaming at 1 Hz when
 #     that node is SIGKILLed, then (a fresh cluster) SIGSTOPped.
-# Usage: scripts/bench_cluster.sh BUILD_DIR SECONDS FAILOVER_SESSIONS FAILOVER_EPOCHS
+# Usage: scripts/bench_cluster.sh BUILD_DIR SECONDS FAILOVER_SESSIONS FAILOVER_EPOCHS [FAULT_FREE_S]
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-build=$1 seconds=$2 failover_sessions=$3 failover_epochs=$4
+build=$1 seconds=$2 failover_sessions=$3 failover_epochs=$4 fault_free_s=${5:-600}
 work=$(mktemp -d "${TMPDIR:-/tmp}/wikaf-bench-cluster-XXXXXX")
 chmod 0711 "$work"
 cluster_pid=
@@ -95,6 +97,27 @@ for nodes in 1 2 3; do
   fi
   stop_cluster
 done
+
+# Fault-free: no session may move.
+dir=$work/ff
+if start_cluster 3 "$dir"; then
+  mkdir -p "$dir/run"
+  out=$("$build/tests/cluster/wikaf_cluster_client" stream --url "$WIKAF_CLUSTER_HTTP_URL" \
+    --admin-key "$WIKAF_CLUSTER_ADMIN_KEY" --out "$dir/run" --sessions 300 --seconds "$fault_free_s" --rate-hz 1 \
+    --batch 5 2>>"$dir/client.err" || true)
+  moved=0 refused=0
+  for k in 1 2 3; do
+    metrics_var="WIKAF_CLUSTER_NODE${k}_METRICS_URL"
+    metrics=$(curl -sf "${!metrics_var}" || true)
+    moved=$((moved + $(awk '$1 == "wikaf_sessions_taken_over_total" { print int($2) }' <<<"$metrics")))
+    refused=$((refused + $(awk '$1 == "wikaf_fence_refusals_total" { print int($2) }' <<<"$metrics")))
+  done
+  acked=$(sed -nE 's/.* ([0-9]+) epochs acknowledged in .*, retries ([0-9]+), errors ([0-9]+).*/\1 acknowledged, \2 retries, \3 errors/p' <<<"$out")
+  echo "| cluster | fault-free ${fault_free_s} s, 3 nodes (lease ${lease_s} s), 300 sessions at 1 Hz: sessions taken over / fence refusals (${acked:-no result}) | $moved / $refused | 0 / 0 |"
+else
+  echo "| cluster | fault-free run | the cluster did not start | 0 / 0 |"
+fi
+stop_cluster
 
 for signal in KILL STOP; do
   dir=$work/f$signal
