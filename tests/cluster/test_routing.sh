@@ -131,9 +131,15 @@ postmaster=$(head -n 1 "$dir/cluster/pg/data/postmaster.pid")
 kill -TERM "$cluster_pid"
 wait "$cluster_pid" || fail "scripts/cluster.sh did not end cleanly on SIGTERM"
 cluster_pid=
-sleep 1.5
+# Gone: no such process, or only a zombie left for its new parent to reap (the postmaster is
+# detached by pg_ctl; the machine's init may reap late). Up to 10 s on a loaded machine.
+gone() { ! kill -0 "$1" 2>/dev/null || [ "$(awk '{ print $3 }' "/proc/$1/stat" 2>/dev/null)" = Z ]; }
 for pid in $pids $postmaster; do
-  kill -0 "$pid" 2>/dev/null && fail "process $pid outlived scripts/cluster.sh"
+  for _ in $(seq 1 100); do
+    gone "$pid" && break
+    sleep 0.1
+  done
+  gone "$pid" || fail "process $pid ($(tr '\0' ' ' <"/proc/$pid/cmdline" 2>/dev/null)) outlived scripts/cluster.sh"
 done
 if pgrep -f -- "$dir/cluster" >/dev/null; then
   pgrep -af -- "$dir/cluster" >&2
