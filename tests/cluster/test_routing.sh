@@ -141,6 +141,12 @@ for pid in $pids $postmaster; do
   done
   gone "$pid" || fail "process $pid ($(tr '\0' ' ' <"/proc/$pid/cmdline" 2>/dev/null)) outlived scripts/cluster.sh"
 done
+# PostgreSQL's own watcher (scripts/pg_local.sh --owner-pid) notices its owner's end within 1 s
+# and then stops the server: up to 10 s here too.
+for _ in $(seq 1 100); do
+  pgrep -f -- "$dir/cluster" >/dev/null || break
+  sleep 0.1
+done
 if pgrep -f -- "$dir/cluster" >/dev/null; then
   pgrep -af -- "$dir/cluster" >&2
   fail "processes naming the cluster's directory outlived it"
