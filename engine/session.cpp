@@ -373,8 +373,10 @@ Estimate Session::process(const Epoch& epoch) {
   est.reasons = pass.verdicts.reasons;
   hint_wrong_units(frame_, know_, epoch, est);
 
-  const bool was_initialised = ekf_.initialised();
   finalise_prediction(pass, est);
+  // Whether the filter runs on from before this epoch: not when the prediction reset it (a failed
+  // predict) and it starts again below, in this same epoch, which then is its first.
+  const bool was_initialised = ekf_.initialised();
   if (!ekf_.initialised() && frame_) initialise(epoch, pass.fixes, pass.verdicts, est);
   pass.fresh = ekf_.initialised() && !was_initialised;
   if (ekf_.initialised()) {
