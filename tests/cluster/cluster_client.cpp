@@ -12,14 +12,16 @@
 //   once (the session's stored seqs are 0..n-1, each once) with the acknowledged estimate; the
 //   acknowledged estimates equal those of the same stored epochs run through the single node; the
 //   smoothed tracks (GET .../track?smoothed=true) equal the single node's; with --min-moved N, at
-//   least N sessions were acknowledged by more than one node (moved). Estimates are compared
-//   as parsed JSON dumped again, which keeps every number's bits.
+//   least N sessions were acknowledged by more than one node (moved); with --min-returned N, at
+//   least N sessions whose acknowledgements, in seq order, went from one node to another and later
+//   back to the first (returned: a restarted or resumed node's sessions handed back to it).
+//   Estimates are compared as parsed JSON dumped again, which keeps every number's bits.
 // Exit status 0 only without a violation; 2 on a usage error.
 //
 // Usage: wikaf_cluster_client stream --url URL --admin-key K --out DIR [--sessions 300] [--seconds 60]
 //          [--rate-hz 1] [--batch 5] [--keys-per 10] [--min-acked 1] [--ca PEM]
 //        wikaf_cluster_client check --url URL --admin-key K --out DIR --single-url URL
-//          --single-admin-key K [--ca PEM] [--threads 4] [--min-moved 0]
+//          --single-admin-key K [--ca PEM] [--threads 4] [--min-moved 0] [--min-returned 0]
 // URL: http://HOST:PORT or https://HOST:PORT (with --ca, the certificate to trust).
 #include <algorithm>
 #include <atomic>
@@ -84,6 +86,7 @@ struct Options {
   int sessions = 300, batch = 5, keys_per = 10, threads = 4;
   long long min_acked = 1;
   long long min_moved = 0;             ///< check: at least this many sessions acknowledged by more than one node
+  long long min_returned = 0;          ///< check: at least this many sessions that went back to a node (returned)
   double seconds = 60, rate_hz = 1.0;  ///< rate_hz 0: at speed
 };
 
@@ -316,6 +319,17 @@ struct Ack {
   std::string node, transport, estimate;
 };
 
+/// Whether a session's acknowledgements, in seq order, went from a node to another and later back
+/// to the first (acknowledgements without a node, "-", are left out).
+bool returned_to_a_node(const std::map<long long, Ack>& acks) {
+  std::vector<std::string> runs;  // the answering nodes in seq order, consecutive repeats folded
+  for (const auto& [seq, ack] : acks)
+    if (ack.node != "-" && (runs.empty() || runs.back() != ack.node)) runs.push_back(ack.node);
+  for (std::size_t i = 0; i < runs.size(); ++i)
+    if (std::find(runs.begin() + static_cast<std::ptrdiff_t>(i) + 2, runs.end(), runs[i]) != runs.end()) return true;
+  return false;
+}
+
 struct Violations {
   std::mutex mutex;
   long long count = 0;
@@ -465,6 +479,11 @@ int run_check(const Options& o, const Endpoint& ep, const Endpoint& single) {
   for (const auto& [id, nodes] : nodes_of) moved += nodes.size() > 1;
   if (moved < o.min_moved)
     v.add(std::to_string(moved) + " sessions continued on another node, fewer than " + std::to_string(o.min_moved));
+  long long returned = 0;
+  for (const auto& [id, by_seq] : acks) returned += returned_to_a_node(by_seq);
+  if (returned < o.min_returned)
+    v.add(std::to_string(returned) + " sessions went back to a node they had left, fewer than " +
+          std::to_string(o.min_returned));
   // A single-node key for each user of the run (the single node has its own admin).
   std::map<std::string, std::string> single_keys;
   for (const auto& s : sessions) {
@@ -494,8 +513,10 @@ int run_check(const Options& o, const Endpoint& ep, const Endpoint& single) {
   std::printf("cluster check: %zu sessions, %lld acknowledgements, %lld epochs stored; by node:", sessions.size(),
               ack_lines, stored_total.load());
   for (const auto& [node, n] : by_node) std::printf(" %s %lld", node.c_str(), n);
-  std::printf("; %lld sessions acknowledged by more than one node\n  %s (%lld violations)\n", moved,
-              v.count == 0 ? "PASS" : "FAIL", v.count);
+  std::printf(
+      "; %lld sessions acknowledged by more than one node, %lld went back to a node they had left\n  %s (%lld "
+      "violations)\n",
+      moved, returned, v.count == 0 ? "PASS" : "FAIL", v.count);
   return v.count == 0 ? 0 : 1;
 }
 
@@ -504,7 +525,7 @@ int usage(const char* argv0) {
                "usage: %s stream --url URL --admin-key K --out DIR [--sessions 300] [--seconds 60] [--rate-hz 1]\n"
                "          [--batch 5] [--keys-per 10] [--min-acked 1] [--ca PEM]\n"
                "       %s check --url URL --admin-key K --out DIR --single-url URL --single-admin-key K\n"
-               "          [--ca PEM] [--threads 4] [--min-moved 0]\n",
+               "          [--ca PEM] [--threads 4] [--min-moved 0] [--min-returned 0]\n",
                argv0, argv0);
   return 2;
 }
@@ -546,6 +567,8 @@ int main(int argc, char** argv) {
       o.threads = std::atoi(v.c_str());
     else if (a == "--min-moved")
       o.min_moved = std::atoll(v.c_str());
+    else if (a == "--min-returned")
+      o.min_returned = std::atoll(v.c_str());
     else
       return std::fprintf(stderr, "cluster: unknown option %s\n", a.c_str()), usage(argv[0]);
   }

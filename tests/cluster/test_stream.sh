@@ -79,11 +79,15 @@ if [ "$scenario" = failover ]; then
   echo "failover: SIGCONT node3"
 fi
 wait "$client_pid" || fail "the stream failed"
-# After the failover, the killed and the paused node's sessions continued elsewhere.
+# After the failover, the killed and the paused node's sessions continued elsewhere, and some went
+# back to their node once it was up again (node2 started again 20 s after the kill, node3 continued
+# 20 s before the end; the sessions move back after handback_delay_s, 3 s).
 moved=0
-[ "$scenario" = failover ] && moved=10
+returned=0
+[ "$scenario" = failover ] && moved=10 && returned=5
 "$client" check --url "$WIKAF_CLUSTER_HTTP_URL" --admin-key "$WIKAF_CLUSTER_ADMIN_KEY" --out "$dir/run" \
-  --single-url "$single_url" --single-admin-key "$single_key" --min-moved "$moved" || fail "the checker found violations"
+  --single-url "$single_url" --single-admin-key "$single_key" --min-moved "$moved" \
+  --min-returned "$returned" || fail "the checker found violations"
 if [ "$scenario" = fault_free ]; then
   # Every node answered: the sessions were spread (a node that answers nothing fails this). No
   # session was taken over from another node, and no commit was refused by a fence: without a
