@@ -30,7 +30,7 @@ paths:
   /readyz:
     get:
       operationId: getReadiness
-      summary: Ready to serve (database reachable, prefilter loaded; rules.status fallback when the activated rule base failed its check at start)
+      summary: Ready to serve (database reachable, a cluster node's liveness held, prefilter loaded; rules.status fallback when the activated rule base failed its check at start)
       security: []
       responses:
         "200": {description: ready, content: {application/json: {schema: {$ref: "#/components/schemas/Readiness"}}}}

@@ -250,6 +250,9 @@ HttpResponse RestApi::livez(const HttpRequest&, const Principal*) { return json_
 
 HttpResponse RestApi::readyz(const HttpRequest&, const Principal*) {
   const bool db = storage_.ping();
+  // A cluster's node whose liveness in the store is lost (reconnecting) is not ready: the other
+  // nodes may take its sessions, and HAProxy's health check moves its traffic to them meanwhile.
+  const bool alive = storage_.node_liveness().held;
   const std::string prefilter = sessions_.rules().active().prefilter->name();
   // Public: the reason itself (rule names, versions) is for the log (rules_restore_failed,
   // rules_reverted) only.
@@ -259,11 +262,12 @@ HttpResponse RestApi::readyz(const HttpRequest&, const Principal*) {
                                       "{\"status\":\"fallback\",\"reason\":\"the activated rule base failed "
                                       "its check at start or at run time; the configured one runs (see the "
                                       "log)\"}");
-  const std::string body = std::string("{\"status\":\"") + (db ? "ready" : "not_ready") + "\",\"database\":\"" +
-                           (db ? "ok" : "unreachable") +
+  const bool ready = db && alive;
+  const std::string body = std::string("{\"status\":\"") + (ready ? "ready" : "not_ready") + "\",\"database\":\"" +
+                           (db ? "ok" : "unreachable") + "\",\"node_liveness\":\"" + (alive ? "held" : "reconnecting") +
                            "\",\"schema_version\":" + std::to_string(db ? storage_.schema_version() : 0) +
                            ",\"prefilter\":\"" + prefilter + "\",\"rules\":" + rules + "}";
-  if (!db) return HttpResponse{503, "application/json", body, {}};
+  if (!ready) return HttpResponse{503, "application/json", body, {}};
   return json_response(200, body);
 }
 

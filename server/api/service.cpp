@@ -196,6 +196,12 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
     impl->metrics.set_gauge(name, help,
                             [sessions, f = field] { return static_cast<double>(sessions->ownership_stats().*f); });
   Storage* storage = impl->storage.get();
+  impl->metrics.set_gauge("wikaf_node_liveness_held",
+                          "A cluster: 1 while this node's liveness in the store (its advisory lock) is held, else 0.",
+                          [storage] { return storage->node_liveness().held ? 1.0 : 0.0; });
+  impl->metrics.set_gauge("wikaf_node_liveness_reconnects_total",
+                          "A cluster: times this node's liveness connection to the store was lost and taken again.",
+                          [storage] { return static_cast<double>(storage->node_liveness().reconnects); });
   const auto writer_histogram = [storage](LatencyHistogram WriterStats::*which) {
     return [storage, which] { return storage->writer_stats().*which; };
   };

@@ -30,6 +30,10 @@
 // rebuilt from storage. A node that comes back (started, or its leases found lost after a pause)
 // announces itself (wikaf_nodes "up NODE"); the nodes that took sessions from it give them up after
 // handback_delay_s, so that their streams reconnect to it (the hash sends them there again).
+// While the node's liveness in the store is lost (Storage::node_liveness: its connection dropped,
+// being taken again), other nodes may take its sessions at once: it takes no session then (not_owner),
+// renews no lease, and answers the sessions in memory only while their fences hold; once the
+// liveness is back it renews, gives up the sessions taken meanwhile and announces itself.
 // Sessions are opened without a lease: the first request takes it where the hash points.
 #include <atomic>
 #include <cstdint>
@@ -182,7 +186,9 @@ class SessionManager {
   void give_up(const std::string& id, bool release);
   void drop(const std::string& id, const std::shared_ptr<Live>& live, bool release);
   void lease_loop();
-  /// Renews this node's leases; drops the sessions whose lease another node took. true if any.
+  /// Renews this node's leases; drops the sessions whose lease another node took. true if any, or
+  /// if the node's liveness in the store was lost since the last renewal and is held again (then
+  /// the node announces itself). Renews nothing while the liveness is lost.
   bool renew_and_check();
   void on_handoff(const std::string& payload);
   void on_node_up(const std::string& payload);
@@ -222,6 +228,7 @@ class SessionManager {
   std::condition_variable cluster_cv_;
   std::vector<Deferred> deferred_;
   bool cluster_stopping_ = false;
+  bool liveness_lost_ = false;  ///< the cluster worker's: seen lost at a renewal, not yet renewed again
   std::thread cluster_worker_;
   std::atomic<std::uint64_t> taken_{0}, taken_from_other_{0}, given_up_{0}, fence_lost_{0};
 };

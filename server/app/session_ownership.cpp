@@ -2,6 +2,7 @@
 // Ownership paragraph of session_manager.hpp).
 #include <algorithm>
 #include <thread>
+#include <utility>
 
 #include "server/app/cluster_bus.hpp"
 #include "server/app/session_live.hpp"
@@ -30,6 +31,11 @@ std::shared_ptr<SessionManager::Live> SessionManager::live_or_take(const std::st
     return nullptr;
   };
   if (!clustered()) return not_open(storage_.session(id));
+  if (!storage_.node_liveness().held) {  // other nodes see this one as gone: a lease here would not hold
+    res.error = SubmitError::not_owner;
+    res.detail = "session " + id + " cannot be taken while this node reconnects to the store; retry";
+    return nullptr;
+  }
   // One takeover of a session at a time in this process; other sessions' takeovers run beside it.
   std::lock_guard take_lock(take_mutexes_[std::hash<std::string>{}(id) % kTakeStripes]);
   if (auto live = find(id); live && !live->moved) return live;
@@ -165,8 +171,15 @@ void SessionManager::defer(double delay_s, std::function<void()> fn) {
 }
 
 bool SessionManager::renew_and_check() {
+  // Without its liveness this node claims nothing (others may take its sessions at once); once it is
+  // taken again, the leases are renewed, the lost ones found, and the node announces itself.
+  if (!storage_.node_liveness().held) {
+    liveness_lost_ = true;
+    return false;
+  }
+  const bool back = std::exchange(liveness_lost_, false);
   const std::int64_t held = storage_.renew_leases(options_.node_id, options_.lease_s);
-  if (held < 0 || static_cast<std::size_t>(held) >= open_count()) return false;
+  if (held < 0 || static_cast<std::size_t>(held) >= open_count()) return back;
   // Fewer leases than sessions in memory: some were taken while this node could not renew (a
   // pause, a lost connection). Those are another node's now.
   std::vector<std::pair<std::string, std::int64_t>> mine;
@@ -174,7 +187,7 @@ bool SessionManager::renew_and_check() {
     std::shared_lock lock(map_mutex_);
     for (const auto& [id, live] : live_) mine.emplace_back(id, live->token);
   }
-  bool lost = false;
+  bool lost = back;
   for (const auto& [id, token] : mine) {
     const auto lease = storage_.lease(id);
     if (lease && lease->node_id == options_.node_id && lease->token == token) continue;

@@ -4,7 +4,10 @@
 // savepoint), a pool of readers (reads come concurrently from many handler threads), one connection
 // that holds the registered nodes' advisory locks, and one that LISTENs for notifications. A lost
 // connection is re-established at its next use (a write in flight fails with an error, a read is
-// retried once); connecting, statements and silent peers are bounded by the timeouts below.
+// retried once); connecting, statements and silent peers are bounded by the timeouts below. The
+// node locks' connection has a watcher thread of its own: it sees that connection end (its socket
+// readable at end of file, or an error), marks the liveness lost and connects again with backoff
+// until every lock is taken again (node_liveness).
 //
 // Values: doubles travel as text with 17 significant digits and come back in PostgreSQL's shortest
 // exact form, so a stored double reads back bit for bit; the compressed texts and checkpoint states
@@ -22,6 +25,7 @@
 #include <cstring>
 #include <thread>
 
+#include "server/obs/log.hpp"
 #include "server/store/storage.hpp"
 #include "server/store/storage_common.hpp"
 #include "server/store/text_compression.hpp"
@@ -35,6 +39,10 @@ constexpr int kTcpUserTimeout_ms = 20000;  ///< a peer that stops acknowledging 
 constexpr int kClientTimeoutMargin_ms = 5000;
 constexpr int kReaderConnections = 8;
 constexpr int kListenPoll_ms = 200;
+/// How long the node locks' watcher waits on that connection's socket at a time.
+constexpr int kNodeWatchPoll_ms = 100;
+/// The first wait before taking a lost node liveness again, s (doubling up to kNodeReconnectMax_s).
+constexpr double kNodeReconnectFirst_s = 0.1;
 /// The database's clock, seconds since 1970 (the leases' clock).
 constexpr const char* kNow = "extract(epoch from clock_timestamp())::float8";
 /// The advisory-lock key of a node id.
@@ -367,6 +375,7 @@ class PostgresStorage final : public Storage {
     queue_.stop();
     listen_stopping_ = true;
     if (listener_.joinable()) listener_.join();
+    if (node_watcher_.joinable()) node_watcher_.join();  // listen_stopping_ ends it too
     PQfinish(listen_conn_);
     PQfinish(node_conn_);
     PQfinish(writer_);
@@ -531,6 +540,7 @@ class PostgresStorage final : public Storage {
     return read_lease(r, 0);
   }
   bool register_node(const std::string& node_id, std::string& error) override;
+  NodeLiveness node_liveness() override { return {node_held_.load(), node_reconnects_.load()}; }
   void set_notification_handler(std::vector<std::string> channels, NotificationHandler handler) override;
 
  private:
@@ -584,6 +594,15 @@ class PostgresStorage final : public Storage {
   std::string apply_rule_bases_and_checkpoints(const WriteBatch& b);
 
   void listen_loop();
+  /// The node locks' watcher (started by the first register_node): waits on that connection's
+  /// socket; once it ended, takes the locks again on a new one (node_retake).
+  void node_watch_loop();
+  /// Under node_mutex_: whether the node locks' connection is gone (its socket at end of file or in error).
+  bool node_conn_lost();
+  /// Under node_mutex_: a new connection with every registered node's lock and row; "" or why not.
+  std::string node_retake();
+  /// Under node_mutex_ on node_conn_: takes node_id's lock and stamps its row; "" or why not.
+  std::string node_lock(const std::string& node_id);
   /// (Re)connects the listening connection and LISTENs on the channels; "" or the error.
   std::string listen_connect();
 
@@ -599,7 +618,11 @@ class PostgresStorage final : public Storage {
   GroupCommitQueue queue_;
 
   std::mutex node_mutex_;
-  PGconn* node_conn_ = nullptr;  ///< holds the registered nodes' advisory locks
+  PGconn* node_conn_ = nullptr;        ///< holds the registered nodes' advisory locks
+  std::vector<std::string> node_ids_;  ///< the registered nodes (under node_mutex_)
+  std::atomic<bool> node_held_{true};  ///< every registered node's lock is held
+  std::atomic<std::uint64_t> node_reconnects_{0};
+  std::thread node_watcher_;
 
   std::vector<std::string> listen_channels_;
   NotificationHandler handler_;
@@ -696,32 +719,100 @@ bool PostgresStorage::register_node(const std::string& node_id, std::string& err
     return false;
   }
   std::lock_guard lock(node_mutex_);
-  if (node_conn_ && PQstatus(node_conn_) != CONNECTION_OK) {
+  if (!node_held_ || (node_conn_ && PQstatus(node_conn_) != CONNECTION_OK)) {
     error = "the connection that holds this storage's node locks was lost";
     return false;
   }
   if (!node_conn_ && !(node_conn_ = connect(url_, statement_timeout_ms_, error))) return false;
+  if (std::string e = node_lock(node_id); !e.empty()) {
+    error = e;
+    return false;
+  }
+  node_ids_.push_back(node_id);
+  if (!node_watcher_.joinable()) node_watcher_ = std::thread([this] { node_watch_loop(); });
+  return true;
+}
+
+std::string PostgresStorage::node_lock(const std::string& node_id) {
   Result locked =
       call(node_conn_, std::string("SELECT pg_try_advisory_lock(") + kNodeLockKey + ")", Params().text(node_id));
-  if (!locked.ok()) {
-    error = "register node: " + locked.error();
-    return false;
-  }
-  if (!locked.boolean(0, 0)) {
-    error = "node id '" + node_id + "' is held by a live node";
-    return false;
-  }
+  if (!locked.ok()) return "register node: " + locked.error();
+  if (!locked.boolean(0, 0)) return "node id '" + node_id + "' is held by a live node";
   Result row =
       call(node_conn_,
            std::string("INSERT INTO nodes (node_id, started_unix_s, seen_unix_s) VALUES ($1, ") + kNow + ", " + kNow +
                ") ON CONFLICT (node_id) DO UPDATE SET started_unix_s = EXCLUDED.started_unix_s, "
                "seen_unix_s = EXCLUDED.seen_unix_s",
            Params().text(node_id));
-  if (!row.ok()) {
-    error = "register node: " + row.error();
-    return false;
+  return row.ok() ? "" : "register node: " + row.error();
+}
+
+bool PostgresStorage::node_conn_lost() {
+  if (!node_conn_ || PQstatus(node_conn_) != CONNECTION_OK || PQsocket(node_conn_) < 0) return true;
+  pollfd pfd{PQsocket(node_conn_), POLLIN, 0};
+  const int ready = ::poll(&pfd, 1, kNodeWatchPoll_ms);
+  if (ready < 0) return errno != EINTR;
+  if (ready == 0) return false;
+  // Readable while idle: the server's last words (an error, "terminating connection") or the end
+  // of the connection. A notice alone leaves it open.
+  if (!PQconsumeInput(node_conn_) || PQstatus(node_conn_) != CONNECTION_OK) return true;
+  while (PGresult* r = PQgetResult(node_conn_)) {
+    const bool fatal = PQresultStatus(r) == PGRES_FATAL_ERROR;
+    PQclear(r);
+    if (fatal) return true;
   }
-  return true;
+  return false;
+}
+
+std::string PostgresStorage::node_retake() {
+  PQfinish(node_conn_);
+  std::string error;
+  node_conn_ = connect(url_, statement_timeout_ms_, error);
+  if (!node_conn_) return error;
+  for (const std::string& id : node_ids_)
+    if (std::string e = node_lock(id); !e.empty()) {
+      PQfinish(node_conn_);  // the locks taken so far end with it: all or none
+      node_conn_ = nullptr;
+      return e;
+    }
+  return "";
+}
+
+void PostgresStorage::node_watch_loop() {
+  double wait_s = kNodeReconnectFirst_s;
+  double lost_at_s = 0.0;
+  const auto now_s = [] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  };
+  while (!listen_stopping_) {
+    std::unique_lock lock(node_mutex_);
+    if (node_held_) {
+      if (!node_conn_lost()) {
+        lock.unlock();  // a moment for register_node between two waits
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        continue;
+      }
+      node_held_ = false;
+      lost_at_s = now_s();
+      wait_s = kNodeReconnectFirst_s;
+      log_event("warn", "node_liveness_lost",
+                {LogField::str("reason", node_conn_ ? connection_error(node_conn_) : "no connection")});
+    }
+    lock.unlock();
+    for (double slept_s = 0; slept_s < wait_s && !listen_stopping_; slept_s += 0.05)
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    if (listen_stopping_) break;
+    lock.lock();
+    if (std::string e = node_retake(); !e.empty()) {
+      wait_s = std::min(2 * wait_s, kNodeReconnectMax_s);
+      log_event("warn", "node_liveness_retake_failed",
+                {LogField::str("error", e), LogField::num("next_try_s", wait_s)});
+      continue;
+    }
+    node_held_ = true;
+    ++node_reconnects_;
+    log_event("info", "node_liveness_retaken", {LogField::num("lost_ms", (now_s() - lost_at_s) * 1e3)});
+  }
 }
 
 std::string PostgresStorage::listen_connect() {

@@ -733,6 +733,7 @@ class SqliteStorage final : public Storage {
   void release_lease(const std::string& session_id, const std::string& node_id, std::int64_t token) override;
   std::optional<LeaseRecord> lease(const std::string& session_id) override;
   bool register_node(const std::string& node_id, std::string& error) override;
+  NodeLiveness node_liveness() override { return {}; }  // its row lives as long as this Storage
   void set_notification_handler(std::vector<std::string> channels, NotificationHandler handler) override;
 
  private:

@@ -284,6 +284,14 @@ struct SpaceReport {
   std::int64_t estimate_json_bytes = 0;  ///< sum over stored epochs, as stored (compressed)
 };
 
+/// Storage::node_liveness.
+struct NodeLiveness {
+  bool held = true;              ///< every registered node's liveness stands
+  std::uint64_t reconnects = 0;  ///< times it was lost and taken again
+};
+/// The longest wait between two attempts to take a lost node liveness again, s.
+inline constexpr double kNodeReconnectMax_s = 2.0;
+
 struct WriterStats {
   std::uint64_t commits = 0;
   std::uint64_t batches = 0;
@@ -371,6 +379,12 @@ class Storage {
   /// (PostgreSQL: also when a live node holds node_id). PostgreSQL frees the lock once its server
   /// process has ended the closed (or broken) connection: soon after, not at the same instant.
   virtual bool register_node(const std::string& node_id, std::string& error) = 0;
+  /// Whether the liveness of the nodes registered here stands now, and how often it was taken
+  /// again. PostgreSQL: the advisory locks on their connection; when that connection drops (its
+  /// server process ended, a server restart), held is false until a new connection (tried again
+  /// after 0.1 s, doubling up to kNodeReconnectMax_s) has taken every lock again. SQLite, or no
+  /// node registered: always held.
+  virtual NodeLiveness node_liveness() = 0;
   /// Receives the notify messages of every node (this one's included) on the given channels, on a
   /// thread of the storage's own; after a lost and re-established listening connection it gets
   /// ("", "reconnected") so that caches can be flushed. Set once, before the first write.

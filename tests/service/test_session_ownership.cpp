@@ -6,8 +6,10 @@
 // gets its sessions handed back. Also the live relay's batches.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <mutex>
 #include <deque>
 #include <thread>
 
@@ -199,6 +201,49 @@ TEST_F(SessionOwnership, ANodeThatComesBackGetsItsSessionsHandedBack) {
   EXPECT_EQ(lease->node_id, "");  // released: the next request takes it where the hash sends it
   ASSERT_EQ(a.submit(id, texts_, 20, 30).error, SubmitError::none);
   EXPECT_EQ(a.storage->lease(id)->node_id, "node-a");
+}
+
+/// Waits up to limit for pred; whether it held.
+template <class Pred>
+bool wait_for(Pred pred, std::chrono::milliseconds limit) {
+  const auto until = std::chrono::steady_clock::now() + limit;
+  while (!pred()) {
+    if (std::chrono::steady_clock::now() >= until) return false;
+    std::this_thread::sleep_for(10ms);
+  }
+  return true;
+}
+
+TEST_F(SessionOwnership, ANodeTakesItsLivenessAgainWhenItsConnectionIsEnded) {
+  // a answers no handoff and its 60 s lease does not expire: only a's liveness decides whether b
+  // may take the session.
+  Node a(url_, "node-a", 60.0, false), b(url_, "node-b", 60.0, true, 0.3);
+  const std::string id = open_on(a);
+  ASSERT_EQ(a.submit(id, texts_, 0, 10).error, SubmitError::none);
+  ASSERT_TRUE(a.storage->node_liveness().held);
+  ASSERT_EQ(a.storage->node_liveness().reconnects, 0u);
+  // End the server process of the connection that holds a's advisory lock (as a server restart or
+  // an operator's pg_terminate_backend would).
+  ASSERT_EQ(test_psql(url_,
+                      "SELECT pg_terminate_backend(pid) FROM pg_locks WHERE locktype = 'advisory' AND objsubid = 1 "
+                      "AND database = (SELECT oid FROM pg_database WHERE datname = current_database()) AND "
+                      "((classid::bigint << 32) | objid::bigint) = hashtextextended('wikaf-node:node-a', 0)"),
+            "");
+  const auto ended = std::chrono::steady_clock::now();
+  EXPECT_TRUE(wait_for([&] { return a.storage->node_liveness().reconnects == 1; }, 10s)) << "not taken again";
+  EXPECT_LT(std::chrono::steady_clock::now() - ended, 5s);
+  EXPECT_TRUE(a.storage->node_liveness().held);
+  // The lock is a's again: no other process may register node-a, and b cannot take a's session.
+  std::string error;
+  auto other = Storage::open({url_, false, 8}, error);
+  ASSERT_TRUE(other) << error;
+  EXPECT_FALSE(other->register_node("node-a", error));
+  EXPECT_NE(error.find("held by a live node"), std::string::npos) << error;
+  SubmitResult r = b.submit(id, texts_, 10, 20);
+  EXPECT_EQ(r.error, SubmitError::not_owner) << r.detail;
+  EXPECT_EQ(b.storage->lease(id)->node_id, "node-a");
+  // a goes on serving its session.
+  EXPECT_EQ(a.submit(id, texts_, 10, 20).error, SubmitError::none);
 }
 
 TEST(LiveRelayBatch, RoundTripsAndSplitsAtThePayloadLimit) {
