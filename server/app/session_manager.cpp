@@ -536,6 +536,7 @@ bool SessionManager::close(const std::string& session_id, const std::string& rea
     return false;
   }
   live->closed = true;
+  if (clustered()) storage_.release_lease(session_id, options_.node_id, live->token);
   std::unique_lock map_lock(map_mutex_);
   live_.erase(session_id);
   return true;
@@ -588,6 +589,7 @@ int SessionManager::expire_idle() {
   int n = 0;
   std::string error;
   for (const auto& id : idle) n += close(id, "idle", error);
+  if (clustered()) n += expire_unheld_idle();
   return n;
 }
 

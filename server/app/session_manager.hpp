@@ -129,7 +129,8 @@ class SessionManager {
   /// truth. An epoch in flight on the old copy finishes first; later ones run on the new copy.
   /// false with error if the session is not stored, is closed, or cannot be rebuilt.
   bool rebuild(const std::string& session_id, std::string& error, std::int64_t* epochs_replayed = nullptr);
-  /// Closes sessions idle for longer than the timeout; returns how many.
+  /// Closes sessions idle for longer than the timeout; returns how many. In a cluster also those in
+  /// no node's memory (expire_unheld_idle). A closed session's lease is released.
   int expire_idle();
   std::size_t open_count() const;
   /// The user and organisation of an open session in memory (nullopt if it is not open here).
@@ -186,6 +187,11 @@ class SessionManager {
   void give_up(const std::string& id, bool release);
   void drop(const std::string& id, const std::shared_ptr<Live>& live, bool release);
   void lease_loop();
+  /// A cluster: closes open sessions that no node runs and that have not changed for the idle
+  /// timeout (opened and never streamed, or given up and not taken again), each under a lease taken
+  /// for the close and released after it, at most kReapBatch per call; returns how many.
+  int expire_unheld_idle();
+  static constexpr int kReapBatch = 100;
   /// Renews this node's leases; drops the sessions whose lease another node took. true if any, or
   /// if the node's liveness in the store was lost since the last renewal and is held again (then
   /// the node announces itself). Renews nothing while the liveness is lost.

@@ -124,6 +124,34 @@ void SessionManager::drop(const std::string& id, const std::shared_ptr<Live>& li
   if (told) told(id);
 }
 
+int SessionManager::expire_unheld_idle() {
+  if (!storage_.node_liveness().held) return 0;
+  const double cutoff_unix_s = unix_now_s() - options_.idle_timeout_s;
+  int n = 0;
+  for (const std::string& id : storage_.unheld_open_sessions_changed_before(cutoff_unix_s, kReapBatch)) {
+    // Apart from a takeover of the same session here; one in memory here is the reaper's above.
+    std::lock_guard take_lock(take_mutexes_[std::hash<std::string>{}(id) % kTakeStripes]);
+    if (find(id)) continue;
+    const LeaseResult lease = storage_.acquire_lease(id, options_.node_id, options_.lease_s);
+    if (!lease.acquired) continue;  // another node runs it now
+    // Read again under the lease: no node commits to it meanwhile, so it is still idle or it is not.
+    const std::optional<SessionRecord> stored = storage_.session(id);
+    std::string error = "changed since";
+    if (stored && stored->state == "open" && stored->updated_unix_s < cutoff_unix_s) {
+      WriteBatch b;
+      b.close_sessions.push_back({id, "idle", unix_now_s()});
+      b.fences.push_back({id, options_.node_id, lease.lease.token});
+      error = storage_.write(std::move(b));
+    }
+    storage_.release_lease(id, options_.node_id, lease.lease.token);
+    if (!error.empty()) continue;
+    ++n;
+    log_event("info", "session_expired_unheld",
+              {LogField::str("session_id", id), LogField::num("epochs", static_cast<double>(stored->epochs))});
+  }
+  return n;
+}
+
 SessionManager::OwnershipStats SessionManager::ownership_stats() const {
   return {taken_.load(), taken_from_other_.load(), given_up_.load(), fence_lost_.load()};
 }

@@ -415,6 +415,16 @@ class PostgresStorage final : public Storage {
     for (int i = 0; r.ok() && i < r.rows(); ++i) out.push_back(r.text(i, 0));
     return out;
   }
+  std::vector<std::string> unheld_open_sessions_changed_before(double cutoff_unix_s, int limit) override {
+    Result r = query(std::string("SELECT s.id FROM sessions s LEFT JOIN leases l ON l.session_id = s.id WHERE "
+                                 "s.state = 'open' AND s.updated_unix_s < $1 AND (l.session_id IS NULL OR "
+                                 "l.node_id = '' OR l.expires_unix_s <= ") +
+                         kNow + ") ORDER BY s.updated_unix_s, s.id LIMIT $2",
+                     Params().real(cutoff_unix_s).limit(limit));
+    std::vector<std::string> out;
+    for (int i = 0; r.ok() && i < r.rows(); ++i) out.push_back(r.text(i, 0));
+    return out;
+  }
   std::vector<SessionRecord> open_sessions() override {
     return session_rows(std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE state = 'open' ORDER BY id",
                         Params());

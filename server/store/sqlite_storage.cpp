@@ -709,6 +709,7 @@ class SqliteStorage final : public Storage {
   std::vector<SessionRecord> sessions(const std::string& user, const std::string& state, const std::string& after_id,
                                       int limit, const std::string& org) override;
   std::vector<std::string> sessions_changed_before(double cutoff_unix_s, int limit) override;
+  std::vector<std::string> unheld_open_sessions_changed_before(double cutoff_unix_s, int limit) override;
   std::vector<SessionRecord> open_sessions() override;
   std::vector<EpochRecord> epochs(const std::string& session_id, std::int64_t after_n, std::optional<double> from_t_s,
                                   std::optional<double> to_t_s, std::int64_t limit) override;
@@ -832,6 +833,20 @@ std::vector<std::string> SqliteStorage::sessions_changed_before(double cutoff_un
   std::lock_guard lock(impl_->reader_mutex);
   Statement s(impl_->reader_db,
               "SELECT id FROM sessions WHERE updated_unix_s < ?1 ORDER BY updated_unix_s, id LIMIT ?2");
+  s.bind(1, cutoff_unix_s).bind(2, limit);
+  std::vector<std::string> out;
+  while (s.step() == SQLITE_ROW) out.push_back(s.text(0));
+  return out;
+}
+
+std::vector<std::string> SqliteStorage::unheld_open_sessions_changed_before(double cutoff_unix_s, int limit) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db,
+              (std::string("SELECT s.id FROM sessions s LEFT JOIN leases l ON l.session_id = s.id WHERE "
+                           "s.state = 'open' AND s.updated_unix_s < ?1 AND (l.session_id IS NULL OR l.node_id = '' OR "
+                           "l.expires_unix_s <= ") +
+               kNowSql + ") ORDER BY s.updated_unix_s, s.id LIMIT ?2")
+                  .c_str());
   s.bind(1, cutoff_unix_s).bind(2, limit);
   std::vector<std::string> out;
   while (s.step() == SQLITE_ROW) out.push_back(s.text(0));

@@ -327,6 +327,9 @@ class Storage {
                                               const std::string& after_id, int limit, const std::string& org = "") = 0;
   /// Ids of sessions last changed (closed, or updated while open) before cutoff_unix_s, oldest first.
   virtual std::vector<std::string> sessions_changed_before(double cutoff_unix_s, int limit) = 0;
+  /// A cluster's idle reaper: ids of open sessions last changed before cutoff_unix_s that no node
+  /// runs (no lease, a released one, or an expired one), oldest first, at most limit.
+  virtual std::vector<std::string> unheld_open_sessions_changed_before(double cutoff_unix_s, int limit) = 0;
   virtual std::vector<SessionRecord> open_sessions() = 0;
 
   /// A session's epochs with n > after_n and t_s in [from, to], by n.

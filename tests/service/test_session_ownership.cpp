@@ -46,7 +46,8 @@ struct Node {
 
   /// join: with a bus (handoffs, renewal); a node without one neither renews its leases nor
   /// answers handoff requests: a paused node, as seen from the others.
-  Node(const std::string& url, const std::string& node_id, double lease_s, bool join, double handoff_wait_s = 2.0) {
+  Node(const std::string& url, const std::string& node_id, double lease_s, bool join, double handoff_wait_s = 2.0,
+       double idle_timeout_s = 3600.0) {
     std::string error;
     storage = Storage::open({url, false, 64}, error);
     EXPECT_TRUE(storage) << error;
@@ -60,6 +61,8 @@ struct Node {
     o.lease_s = lease_s;
     o.handoff_wait_s = handoff_wait_s;
     o.handback_delay_s = 0.2;
+    o.idle_timeout_s = idle_timeout_s;
+    o.reap_interval_s = std::min(1.0, idle_timeout_s / 4);
     sessions = std::make_unique<SessionManager>(*storage, *rules, o);
     sessions->set_moved_listener([this](const std::string&) { ++moved; });
     if (join && !node_id.empty()) {
@@ -244,6 +247,32 @@ TEST_F(SessionOwnership, ANodeTakesItsLivenessAgainWhenItsConnectionIsEnded) {
   EXPECT_EQ(b.storage->lease(id)->node_id, "node-a");
   // a goes on serving its session.
   EXPECT_EQ(a.submit(id, texts_, 10, 20).error, SubmitError::none);
+}
+
+TEST_F(SessionOwnership, IdleSessionsAreClosedAndTheirLeasesReleasedInACluster) {
+  Node a(url_, "node-a", 10.0, true, 2.0, 1.5), b(url_, "node-b", 10.0, true, 2.0, 1.5);
+  const std::string never = open_on(a);  // no epoch: in no node's memory, no lease
+  const std::string streamed = open_on(a);
+  ASSERT_EQ(b.submit(streamed, texts_, 0, 5).error, SubmitError::none);  // in b's memory, b's lease
+  const std::string busy = open_on(a);
+  const auto closed = [&](const std::string& id) {
+    const auto rec = a.storage->session(id);
+    return rec && rec->state == "closed";
+  };
+  // busy gets an epoch every 0.2 s for 3 s, twice the idle timeout: it stays open.
+  for (std::size_t i = 0; i < 15; ++i) {
+    ASSERT_EQ(a.submit(busy, texts_, i, i + 1).error, SubmitError::none);
+    std::this_thread::sleep_for(200ms);
+  }
+  EXPECT_FALSE(closed(busy));
+  EXPECT_TRUE(wait_for([&] { return closed(never) && closed(streamed); }, 5s));
+  for (const std::string& id : {never, streamed}) {
+    const auto rec = a.storage->session(id);
+    ASSERT_TRUE(rec);
+    EXPECT_EQ(rec->close_reason, "idle");
+    const auto lease = a.storage->lease(id);
+    EXPECT_TRUE(!lease || lease->node_id.empty()) << id << " still held by " << lease->node_id;
+  }
 }
 
 TEST(LiveRelayBatch, RoundTripsAndSplitsAtThePayloadLimit) {
