@@ -20,7 +20,9 @@ info:
     stays open. Close codes: 1008 "authentication timeout"; 1008 "too slow" when the messages not
     yet sent exceed `--ws-queue-max-bytes` (1 MiB); 1011 "internal error"; 1012 "session moved to
     another node; reconnect" (a cluster: the session's stream now belongs to another node, where
-    HAProxy routes the reconnect). In a cluster an epoch may also be answered with an `error` of
+    HAProxy routes the reconnect); 4410 "session deleted" (the open session's data was deleted:
+    DELETE of its data, the erasure of its user, the retention; in a cluster on whichever node the
+    session ran; do not reconnect). In a cluster an epoch may also be answered with an `error` of
     status 503, code session_moving and `retry_after_s`: resend the same epoch (same `seq`) then.
     A connection without traffic (pings included) for 300 s is dropped. Messages are at most 1 MiB
     and nest at most 64 levels. A connection reads its next message only after answering the

@@ -379,6 +379,7 @@ HttpResponse RestApi::delete_session_data(const HttpRequest& req, const Principa
   sessions_.forget(rec->id, "deleted");
   WriteBatch b;
   b.delete_sessions.push_back(rec->id);
+  sessions_.notify_session_deleted(b, rec->id, "deleted");  // a cluster: its node forgets it at once
   if (std::string e = storage_.write(std::move(b)); !e.empty()) return problem(503, "storage_unavailable", e);
   log_event("info", "session_delete", {LogField::str("session_id", rec->id), LogField::str("key_id", p->key_id)});
   return HttpResponse{204, "", "", {}};
@@ -540,6 +541,7 @@ HttpResponse RestApi::erase_user(const HttpRequest& req, const Principal* p) {
   WriteBatch b;
   auto counts = std::make_shared<EraseCounts>();
   b.erase_users.push_back({user, counts});
+  sessions_.notify_user_erased(b, user);  // a cluster: every node forgets the user's open sessions at once
   if (std::string e = storage_.write(std::move(b)); !e.empty()) return problem(503, "storage_unavailable", e);
   open_closed += sessions_.forget_user(user, "erased").size();
   // The log keeps the counts, not the erased user's name.

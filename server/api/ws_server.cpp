@@ -72,6 +72,9 @@ HttpResponse problem_response(const ApiProblem& p) {
 
 /// The close code of a stream whose session moved to another node (RFC 6455's 1012, service restart).
 constexpr int kCloseServiceRestart = 1012;
+/// The close code of a stream whose open session's data was deleted (DELETE of its data, the
+/// erasure of its user, the retention), on whichever node it ran: 4410, like HTTP's 410 Gone.
+constexpr int kCloseSessionDeleted = 4410;
 
 std::string ready_message(const Principal& p) { return "{\"type\":\"ready\",\"role\":" + json_quote(p.role) + "}"; }
 
@@ -108,6 +111,8 @@ struct WsServer::Impl {
   void unsubscribe(const Handler* h);
   void add_stream(const std::string& session_id, const std::shared_ptr<Handler>& h);
   void remove_stream(const std::string& session_id, const Handler* h);
+  /// Closes the connections attached to the session with the code and reason.
+  void close_streams(const std::string& session_id, int code, const char* reason);
 };
 
 namespace {
@@ -131,9 +136,9 @@ class Handler : public WsHandler, public std::enable_shared_from_this<Handler> {
     server_.unsubscribe(this);
     detach();
   }
-  /// Closes the connection: its session moved to another node, where a reconnect gets it.
-  void close_moved() {
-    if (auto c = connection_.lock()) c->close(kCloseServiceRestart, "session moved to another node; reconnect");
+  /// Closes the connection with the code and reason (its session moved, or its data was deleted).
+  void close_with(int code, const char* reason) {
+    if (auto c = connection_.lock()) c->close(code, reason);
   }
   void push(const std::string& message) {
     if (auto c = connection_.lock()) c->send(message);
@@ -335,15 +340,19 @@ void WsServer::Impl::remove_stream(const std::string& session_id, const Handler*
   }
 }
 
-void WsServer::session_moved(const std::string& session_id) {
+void WsServer::Impl::close_streams(const std::string& session_id, int code, const char* reason) {
   std::vector<std::shared_ptr<Handler>> attached;
   {
-    std::lock_guard lock(impl_->streams_mutex);
-    const auto [first, last] = impl_->streams.equal_range(session_id);
+    std::lock_guard lock(streams_mutex);
+    const auto [first, last] = streams.equal_range(session_id);
     for (auto it = first; it != last; ++it)
       if (auto h = it->second.lock()) attached.push_back(h);
   }
-  for (const auto& h : attached) h->close_moved();
+  for (const auto& h : attached) h->close_with(code, reason);
+}
+
+void WsServer::session_moved(const std::string& session_id) {
+  impl_->close_streams(session_id, kCloseServiceRestart, "session moved to another node; reconnect");
 }
 
 std::size_t WsServer::subscriber_count() const {
@@ -407,6 +416,7 @@ void WsServer::publish(const std::string& session_id, const std::string& user, c
 void WsServer::session_ended(const std::string& session_id, const std::string& org, const std::string& reason) {
   impl_->push_to_subscribers(
       org, "{\"type\":\"ended\",\"session_id\":" + json_quote(session_id) + ",\"reason\":" + json_quote(reason) + "}");
+  impl_->close_streams(session_id, kCloseSessionDeleted, "session deleted");
 }
 
 }  // namespace wikaf::app

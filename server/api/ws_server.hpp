@@ -31,6 +31,9 @@
 //   retry_after_s (resend it then); when the session moves away from this node (a handoff, a node
 //   coming back), the connections attached to it are closed with 1012: reconnect, and HAProxy
 //   routes the new connection to the session's node.
+//   An open session whose data is deleted (on any node of a cluster: the deleting node tells the
+//   session's node on the bus) has its connections closed with 4410 "session deleted": do not
+//   reconnect.
 //   Each message of an authenticated connection takes a token from its key's bucket, the one its
 //   REST requests use (--rate-per-s, --rate-burst): when it is empty the message is not handled and
 //   the answer is {"type":"error","status":429,"code":"rate_limited",...,"retry_after_s":0.01}.
@@ -59,7 +62,8 @@ class WsServer {
   /// and to admins (thread-safe, does not block).
   void publish(const std::string& session_id, const std::string& user, const std::string& org,
                const std::string& estimate_json);
-  /// Tells the same subscribers that an open session ended without a close (deleted, erased, expired).
+  /// Tells the same subscribers that an open session ended without a close (deleted, erased,
+  /// expired), and closes the connections attached to it with 4410 ("session deleted").
   void session_ended(const std::string& session_id, const std::string& org, const std::string& reason);
   /// Closes the connections attached to the session with 1012 (service restart): it moved to
   /// another node of the cluster, where the client's reconnect is routed.

@@ -11,6 +11,10 @@
 //                  "subs NODE"       NODE has operators' live feeds (repeated every kSubsRepeat_s)
 //   wikaf_rules    "VERSION"         a rule base was activated (the newest stored activation rules)
 //   wikaf_live     a JSON array of live estimates for the operators' feeds on other nodes
+//   wikaf_erased   "session ID REASON"  the session's data was deleted (REASON "deleted" or
+//                                       "expired"); the node that runs it forgets it
+//                  "user NAME"          the user was erased; the nodes forget the user's sessions
+//                  sent in the deleting write itself, so it is heard only once the data is gone
 #include <functional>
 #include <map>
 #include <mutex>
@@ -26,6 +30,7 @@ inline constexpr const char* kChannelHandoff = "wikaf_handoff";
 inline constexpr const char* kChannelNodes = "wikaf_nodes";
 inline constexpr const char* kChannelRules = "wikaf_rules";
 inline constexpr const char* kChannelLive = "wikaf_live";
+inline constexpr const char* kChannelErased = "wikaf_erased";
 // A payload is at most kMaxNotifyPayloadBytes (storage.hpp).
 
 class ClusterBus {

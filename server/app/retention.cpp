@@ -47,6 +47,7 @@ int Retention::delete_session(const std::string& id) {
   }
   WriteBatch b;
   b.delete_sessions.push_back(id);  // with any epochs left (none, unless stored meanwhile)
+  sessions_.notify_session_deleted(b, id, "expired");
   if (!storage_.write(std::move(b)).empty()) return -1;
   ++sessions_deleted_;
   return 1;

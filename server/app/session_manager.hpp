@@ -116,6 +116,12 @@ class SessionManager {
   void forget(const std::string& session_id, const std::string& reason);
   /// Forgets every open session of the user in memory (before an erasure); returns their ids.
   std::vector<std::string> forget_user(const std::string& user, const std::string& reason);
+  /// A cluster: adds to the write that deletes a session's data (reason "deleted" or "expired") the
+  /// message that tells the node running the session to forget it at once (wikaf_erased), which
+  /// closes its streams there; nothing on a single node.
+  void notify_session_deleted(WriteBatch& batch, const std::string& session_id, const std::string& reason) const;
+  /// The same for the write that erases a user: every node forgets the user's open sessions.
+  void notify_user_erased(WriteBatch& batch, const std::string& user) const;
   /// The session's track smoothed with the RTS smoother: its stored epochs replayed through a
   /// fresh engine session (deterministic) with history kept, smoothed, and returned as the stored
   /// records with estimate_json holding the smoothed estimate (without explanation). Open or closed
@@ -198,6 +204,7 @@ class SessionManager {
   bool renew_and_check();
   void on_handoff(const std::string& payload);
   void on_node_up(const std::string& payload);
+  void on_erased(const std::string& payload);
   /// Runs fn on the cluster worker thread after delay_s (handoffs, hand-backs: never on the bus's thread).
   void defer(double delay_s, std::function<void()> fn);
   /// Runs a batch's new epochs (those without a stored answer) on a copy of the session's engine

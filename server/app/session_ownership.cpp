@@ -161,6 +161,7 @@ void SessionManager::join_cluster(ClusterBus& bus) {
   bus_ = &bus;
   bus.on(kChannelHandoff, [this](const std::string& p) { on_handoff(p); });
   bus.on(kChannelNodes, [this](const std::string& p) { on_node_up(p); });
+  bus.on(kChannelErased, [this](const std::string& p) { on_erased(p); });
   cluster_worker_ = std::thread([this] { lease_loop(); });
 }
 
@@ -170,6 +171,32 @@ void SessionManager::on_handoff(const std::string& payload) {
   std::string id = payload.substr(0, space);
   if (payload.substr(space + 1) == options_.node_id || !find(id)) return;
   defer(0.0, [this, id] { give_up(id, true); });
+}
+
+void SessionManager::notify_session_deleted(WriteBatch& batch, const std::string& session_id,
+                                            const std::string& reason) const {
+  if (clustered()) batch.notify.emplace_back(kChannelErased, "session " + session_id + " " + reason);
+}
+
+void SessionManager::notify_user_erased(WriteBatch& batch, const std::string& user) const {
+  if (clustered()) batch.notify.emplace_back(kChannelErased, "user " + user);
+}
+
+void SessionManager::on_erased(const std::string& payload) {
+  // The deleting node forgot the session before its write; this one forgets it (after an epoch in
+  // flight, whose commit the deletion's fence refuses anyway) and tells its streams.
+  if (payload.starts_with("user ")) {
+    std::string user = payload.substr(5);
+    defer(0.0, [this, user] { forget_user(user, "erased"); });
+    return;
+  }
+  if (!payload.starts_with("session ")) return;
+  const auto space = payload.find(' ', 8);
+  if (space == std::string::npos) return;
+  std::string id = payload.substr(8, space - 8), reason = payload.substr(space + 1);
+  if (reason != "deleted" && reason != "expired") return;
+  if (!find(id)) return;
+  defer(0.0, [this, id, reason] { forget(id, reason); });
 }
 
 void SessionManager::on_node_up(const std::string& payload) {

@@ -92,11 +92,11 @@ class SessionOwnership : public ::testing::Test {
     ASSERT_GE(texts_.size(), 120u);
   }
   /// Opens a session on node n (no lease is taken at open in a cluster).
-  std::string open_on(Node& n) {
+  std::string open_on(Node& n, const std::string& user = "walker") {
     SessionSetup setup;
     setup.origin = small_walk_scenario().origin;
     std::string error;
-    auto rec = n.sessions->open(setup, "walker", "k_test", error);
+    auto rec = n.sessions->open(setup, user, "k_test", error);
     EXPECT_TRUE(rec) << error;
     return rec ? rec->id : "";
   }
@@ -273,6 +273,41 @@ TEST_F(SessionOwnership, IdleSessionsAreClosedAndTheirLeasesReleasedInACluster) 
     const auto lease = a.storage->lease(id);
     EXPECT_TRUE(!lease || lease->node_id.empty()) << id << " still held by " << lease->node_id;
   }
+}
+
+TEST_F(SessionOwnership, AnErasureOnAnotherNodeEndsTheSessionOnItsNodeAtOnce) {
+  Node a(url_, "node-a", 60.0, true), b(url_, "node-b", 60.0, true);
+  std::mutex mutex;
+  std::vector<std::string> ended;  // "id reason", as a's streams and feeds are told
+  a.sessions->set_end_listener([&](const std::string& id, const std::string&, const std::string& reason) {
+    std::lock_guard lock(mutex);
+    ended.push_back(id + " " + reason);
+  });
+  const auto told = [&](const std::string& what) {
+    std::lock_guard lock(mutex);
+    return std::find(ended.begin(), ended.end(), what) != ended.end();
+  };
+  const std::string one = open_on(a), two = open_on(a, "runner");
+  ASSERT_EQ(a.submit(one, texts_, 0, 10).error, SubmitError::none);
+  ASSERT_EQ(a.submit(two, texts_, 0, 10).error, SubmitError::none);
+  ASSERT_EQ(a.sessions->open_count(), 2u);
+  // b deletes one's data as DELETE /v1/sessions/{id}/data does, and erases runner as DELETE
+  // /v1/users/{user} does; a hears it from the bus, without a request of its own.
+  b.sessions->forget(one, "deleted");
+  WriteBatch del;
+  del.delete_sessions.push_back(one);
+  b.sessions->notify_session_deleted(del, one, "deleted");
+  ASSERT_EQ(b.storage->write(std::move(del)), "");
+  EXPECT_TRUE(wait_for([&] { return told(one + " deleted"); }, 2s));
+  EXPECT_FALSE(a.sessions->open_session_owner(one));
+  WriteBatch erase;
+  erase.erase_users.push_back({"runner", nullptr});
+  b.sessions->notify_user_erased(erase, "runner");
+  ASSERT_EQ(b.storage->write(std::move(erase)), "");
+  EXPECT_TRUE(wait_for([&] { return told(two + " erased"); }, 2s));
+  EXPECT_EQ(a.sessions->open_count(), 0u);
+  EXPECT_EQ(a.submit(one, texts_, 10, 11).error, SubmitError::not_found);
+  EXPECT_EQ(a.submit(two, texts_, 10, 11).error, SubmitError::not_found);
 }
 
 TEST(LiveRelayBatch, RoundTripsAndSplitsAtThePayloadLimit) {

@@ -243,6 +243,22 @@ TEST_F(WebSocketTest, ADeviceStreamsTheSessionInItsUrl) {
   EXPECT_EQ(closed.status(), 409);
 }
 
+TEST_F(WebSocketTest, AStreamWhoseSessionsDataIsDeletedIsClosedWith4410) {
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  std::string error;
+  WsClient device;
+  ASSERT_TRUE(device.connect("127.0.0.1", service_->http_port(), "/v1/sessions/" + id + "/ws", alice, error)) << error;
+  EXPECT_EQ(receive(device).value("type", ""), "ready");
+  EXPECT_EQ(receive(device).value("type", ""), "attached");
+  EXPECT_TRUE(exchange(device, epochs[0]).contains("estimate"));
+  ASSERT_EQ(api_.call("DELETE", "/v1/sessions/" + id + "/data", alice).status, 204);
+  std::string text;
+  EXPECT_FALSE(device.receive(text, 5.0, error)) << text;
+  EXPECT_EQ(device.close_code(), 4410) << error;
+}
+
 TEST_F(WebSocketTest, TheWsPortAliasAndTheMetricsListener) {
   ServiceConfig c = test_config(dir_);
   c.ws_enabled = true;  // --ws-port 0: a second port with the same routes
