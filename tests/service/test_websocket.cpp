@@ -253,7 +253,7 @@ TEST_F(WebSocketTest, AStreamWhoseSessionsDataIsDeletedIsClosedWith4410) {
   EXPECT_EQ(receive(device).value("type", ""), "ready");
   EXPECT_EQ(receive(device).value("type", ""), "attached");
   EXPECT_TRUE(exchange(device, epochs[0]).contains("estimate"));
-  ASSERT_EQ(api_.call("DELETE", "/v1/sessions/" + id + "/data", alice).status, 204);
+  ASSERT_EQ(api_.call("DELETE", "/v1/sessions/" + id + "/data", kTestAdminKey).status, 204);
   std::string text;
   EXPECT_FALSE(device.receive(text, 5.0, error)) << text;
   EXPECT_EQ(device.close_code(), 4410) << error;
