@@ -129,7 +129,7 @@ int SessionManager::expire_unheld_idle() {
   const double cutoff_unix_s = unix_now_s() - options_.idle_timeout_s;
   int n = 0;
   for (const std::string& id : storage_.unheld_open_sessions_changed_before(cutoff_unix_s, kReapBatch)) {
-    // Apart from a takeover of the same session here; one in memory here is the reaper's above.
+    // Apart from a takeover of the same session here; one in memory here is closed by expire_idle.
     std::lock_guard take_lock(take_mutexes_[std::hash<std::string>{}(id) % kTakeStripes]);
     if (find(id)) continue;
     const LeaseResult lease = storage_.acquire_lease(id, options_.node_id, options_.lease_s);
