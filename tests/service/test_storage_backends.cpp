@@ -409,6 +409,34 @@ TEST_P(StorageBackend, LeasesGrantExtendExpireAndRelease) {
   EXPECT_FALSE(storage_->lease("no-such-session"));
 }
 
+TEST_P(StorageBackend, UnheldOpenSessionsChangedBeforeACutoffForTheIdleReaper) {
+  // All changed at 1766541234.125 (session()), but "recent"; each lease in another state.
+  for (const char* id : {"none", "released", "expired", "held", "closed", "recent"}) {
+    WriteBatch b;
+    SessionRecord r = session(id);
+    if (std::string(id) == "recent") r.updated_unix_s += 1000.0;
+    b.insert_sessions.push_back(r);
+    ASSERT_EQ(storage_->write(std::move(b)), "");
+  }
+  std::string error;
+  ASSERT_TRUE(storage_->register_node("a", error)) << error;
+  const LeaseResult released = storage_->acquire_lease("released", "a", 30.0);
+  ASSERT_TRUE(released.acquired);
+  storage_->release_lease("released", "a", released.lease.token);
+  ASSERT_TRUE(storage_->acquire_lease("expired", "a", 0.2).acquired);
+  ASSERT_TRUE(storage_->acquire_lease("held", "a", 60.0).acquired);
+  WriteBatch close;
+  close.close_sessions.push_back({"closed", "client", 1766541234.25});
+  ASSERT_EQ(storage_->write(std::move(close)), "");
+  std::this_thread::sleep_for(400ms);  // "expired" has expired
+  const double cutoff_unix_s = 1766541234.125 + 500.0;
+  auto found = storage_->unheld_open_sessions_changed_before(cutoff_unix_s, 10);
+  std::sort(found.begin(), found.end());
+  EXPECT_EQ(found, (std::vector<std::string>{"expired", "none", "released"}));
+  EXPECT_EQ(storage_->unheld_open_sessions_changed_before(cutoff_unix_s, 2).size(), 2u);
+  EXPECT_TRUE(storage_->unheld_open_sessions_changed_before(1766541234.0, 10).empty());  // none changed before
+}
+
 TEST_P(StorageBackend, AGoneHolderNodeFreesItsLeases) {
   ASSERT_EQ(write_session("s"), "");
   auto other = open();
