@@ -130,5 +130,14 @@ for signal in KILL STOP; do
     --victim node2 --victim-pid "$WIKAF_CLUSTER_NODE2_PID" --sessions "$failover_sessions" \
     --epochs "$failover_epochs" --signal "$signal" 2>>"$dir.err" |
     sed -E "s/\| ([^|]*) \|\$/| \1 | $([ "$signal" = KILL ] && echo 'p99 <= 2 s' || echo "p99 <= lease ($lease_s s) + 2 s") |/" || true
+  if [ "$signal" = KILL ]; then
+    # The write volume's basis: PostgreSQL's bytes per stored epoch after the fill (heap with its
+    # TOAST, indexes), and the checkpoints' bytes per session.
+    psql -qAtX -F ' ' "$WIKAF_CLUSTER_DB" -c "VACUUM ANALYZE epochs" -c "SELECT count(*),
+        pg_table_size('epochs'), pg_indexes_size('epochs'),
+        (SELECT count(*) FROM checkpoints), pg_total_relation_size('checkpoints') FROM epochs" 2>>"$dir.err" |
+      awk '$1 > 0 { printf "| cluster | PostgreSQL bytes per stored epoch (%d epochs): table with TOAST / indexes / in all | %.0f / %.0f / %.0f B |  - |\n", $1, $2 / $1, $3 / $1, ($2 + $3) / $1
+                    if ($4 > 0) printf "| cluster | PostgreSQL checkpoint bytes per session (%d checkpoints) | %.0f B | - |\n", $4, $5 / $4 }' || true
+  fi
   stop_cluster
 done

@@ -106,14 +106,22 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
   live->checkpoint_after_n = after_n;
   live->checkpoint_at_s = live->last_activity_s;
   std::vector<RuleSwitchRecord> switches;
+  std::int64_t n = 0;
   const bool ok = replay_stored(
       record, live->setup, *live->engine, error,
       [&](const EpochRecord&, const engine::Epoch& epoch) {
         live->engine->process(epoch);
-        if (replayed) ++*replayed;
+        ++n;
       },
       &switches, after_n);
   if (!ok) return nullptr;
+  if (replayed) *replayed += n;
+  // A read that failed part-way reads as the end of the epochs: the record's count tells.
+  if (after_n + n != record.epochs) {
+    error = "session " + record.id + ": " + std::to_string(after_n + n) + " of its " + std::to_string(record.epochs) +
+            " stored epochs could be read";
+    return nullptr;
+  }
   if (!switches.empty()) {
     live->rule_switch_stored = true;
     live->rule_version = switches.back().version;  // where the session stands now
@@ -156,9 +164,9 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
       }
       session.set_prefilter(*prefilter);  // kept alive by the rule bases' cache
     }
+  constexpr std::int64_t kPage = 2000;
   for (std::int64_t after = after_n;;) {
-    const auto page = storage_.epochs(record.id, after, std::nullopt, std::nullopt, 2000);
-    if (page.empty()) return true;
+    const auto page = storage_.epoch_inputs(record.id, after, kPage);
     for (const EpochRecord& e : page) {
       std::vector<engine::Epoch> decoded;
       if (auto err = decode_epochs(e.raw_json, decoded, nullptr, SeqRule::optional); err || decoded.size() != 1) {
@@ -177,6 +185,7 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
       each(e, decoded[0]);
       after = e.n;
     }
+    if (static_cast<std::int64_t>(page.size()) < kPage) return true;  // the last page
   }
 }
 

@@ -43,20 +43,16 @@ std::shared_ptr<SessionManager::Live> SessionManager::live_or_take(const std::st
   double asked_s = -1e300;
   std::string holder;  // the node that held the session before: a released lease no longer names it
   for (;;) {
-    auto stored = storage_.session(id);
-    if (!stored || stored->state != "open") return not_open(stored);
-    if (const auto before = storage_.lease(id); before && !before->node_id.empty()) holder = before->node_id;
     const LeaseResult lease = storage_.acquire_lease(id, options_.node_id, options_.lease_s);
-    if (lease.acquired) {
-      // The record again, read after the lease: no other node commits to it from now on.
-      stored = storage_.session(id);
-      if (!stored || stored->state != "open") {
-        storage_.release_lease(id, options_.node_id, lease.lease.token);
-        return not_open(stored);
-      }
-      return take(*stored, lease, holder == options_.node_id ? "" : holder, res);
+    if (!lease.previous_node_id.empty()) holder = lease.previous_node_id;
+    // The record, read after the lease: once the lease is ours no other node commits to it. An
+    // unknown session gets no lease (its row refers to the session) and no record.
+    auto stored = storage_.session(id);
+    if (!stored || stored->state != "open") {
+      if (lease.acquired) storage_.release_lease(id, options_.node_id, lease.lease.token);
+      return not_open(stored);
     }
-    if (!lease.lease.node_id.empty()) holder = lease.lease.node_id;
+    if (lease.acquired) return take(*stored, lease, holder == options_.node_id ? "" : holder, res);
     if (steady_now_s() - asked_s >= kAskAgain_s) {  // asked again: a message can be missed
       if (bus_) bus_->send(kChannelHandoff, id + " " + options_.node_id);
       asked_s = steady_now_s();

@@ -289,6 +289,8 @@ SessionRecord read_session(const Result& r, int i) {
 }
 
 constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256";
+/// The same without the estimate (read as ""), for a replay.
+constexpr const char* kEpochInputColumns = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256";
 
 /// A stored (compressed) text; one that does not decompress reads as `damaged`, as in SQLite.
 std::string stored_text(const Result& r, int i, int col, const char* damaged) {
@@ -303,7 +305,7 @@ EpochRecord read_epoch(const Result& r, int i) {
   e.seq = r.null(i, 1) ? -1 : r.integer(i, 1);
   e.t_s = r.real(i, 2);
   e.raw_json = stored_text(r, i, 3, "");
-  e.estimate_json = stored_text(r, i, 4, "null");
+  e.estimate_json = r.null(i, 4) ? std::string() : stored_text(r, i, 4, "null");
   e.received_unix_s = r.real(i, 5);
   e.content_sha256_hex = r.null(i, 6) ? std::string() : r.text(i, 6);
   return e;
@@ -344,7 +346,11 @@ CharacteristicRecord read_characteristic(const Result& r, int i) {
   return c;
 }
 
-constexpr const char* kLeaseColumns = "session_id, node_id, token, expires_unix_s";
+/// A lease with its holder's expiry (0 when released or the node is unknown): a lease lives as
+/// long as its node (0011_node_expiry).
+constexpr const char* kLeaseSelect =
+    "SELECT l.session_id, l.node_id, l.token, COALESCE(n.expires_unix_s, 0) FROM leases l "
+    "LEFT JOIN nodes n ON n.node_id = l.node_id AND l.node_id <> ''";
 
 LeaseRecord read_lease(const Result& r, int i) {
   return LeaseRecord{r.text(i, 0), r.text(i, 1), r.integer(i, 2), r.real(i, 3)};
@@ -416,11 +422,13 @@ class PostgresStorage final : public Storage {
     return out;
   }
   std::vector<std::string> unheld_open_sessions_changed_before(double cutoff_unix_s, int limit) override {
-    Result r = query(std::string("SELECT s.id FROM sessions s LEFT JOIN leases l ON l.session_id = s.id WHERE "
-                                 "s.state = 'open' AND s.updated_unix_s < $1 AND (l.session_id IS NULL OR "
-                                 "l.node_id = '' OR l.expires_unix_s <= ") +
-                         kNow + ") ORDER BY s.updated_unix_s, s.id LIMIT $2",
-                     Params().real(cutoff_unix_s).limit(limit));
+    Result r = query(
+        std::string(
+            "SELECT s.id FROM sessions s LEFT JOIN leases l ON l.session_id = s.id WHERE "
+            "s.state = 'open' AND s.updated_unix_s < $1 AND (l.session_id IS NULL OR "
+            "l.node_id = '' OR NOT EXISTS (SELECT 1 FROM nodes n WHERE n.node_id = l.node_id AND n.expires_unix_s > ") +
+            kNow + ")) ORDER BY s.updated_unix_s, s.id LIMIT $2",
+        Params().real(cutoff_unix_s).limit(limit));
     std::vector<std::string> out;
     for (int i = 0; r.ok() && i < r.rows(); ++i) out.push_back(r.text(i, 0));
     return out;
@@ -436,6 +444,15 @@ class PostgresStorage final : public Storage {
                          " FROM epochs WHERE session_id = $1 AND n > $2 AND ($3::float8 IS NULL OR t_s >= $3::float8) "
                          "AND ($4::float8 IS NULL OR t_s <= $4::float8) ORDER BY n LIMIT $5",
                      Params().text(session_id).integer(after_n).opt_real(from_t_s).opt_real(to_t_s).limit(limit));
+    std::vector<EpochRecord> out;
+    for (int i = 0; r.ok() && i < r.rows(); ++i) out.push_back(read_epoch(r, i));
+    return out;
+  }
+  std::vector<EpochRecord> epoch_inputs(const std::string& session_id, std::int64_t after_n,
+                                        std::int64_t limit) override {
+    Result r = query(std::string("SELECT ") + kEpochInputColumns +
+                         " FROM epochs WHERE session_id = $1 AND n > $2 ORDER BY n LIMIT $3",
+                     Params().text(session_id).integer(after_n).limit(limit));
     std::vector<EpochRecord> out;
     for (int i = 0; r.ok() && i < r.rows(); ++i) out.push_back(read_epoch(r, i));
     return out;
@@ -534,18 +551,19 @@ class PostgresStorage final : public Storage {
 
   LeaseResult acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) override;
   std::int64_t renew_leases(const std::string& node_id, double lease_s) override {
-    Result r = query(std::string("WITH seen AS (UPDATE nodes SET seen_unix_s = ") + kNow +
-                         " WHERE node_id = $1) UPDATE leases SET expires_unix_s = " + kNow + " + $2 WHERE node_id = $1",
-                     Params().text(node_id).real(lease_s), false);
-    return r.ok() ? r.affected() : 0;
+    // One row, the node's own: every lease naming it lives on with it.
+    Result r =
+        query(std::string("WITH seen AS (UPDATE nodes SET seen_unix_s = ") + kNow + ", expires_unix_s = " + kNow +
+                  " + $2 WHERE node_id = $1) SELECT COUNT(*) FROM leases WHERE node_id = $1",
+              Params().text(node_id).real(lease_s), false);
+    return r.ok() && r.rows() == 1 ? r.integer(0, 0) : 0;
   }
   void release_lease(const std::string& session_id, const std::string& node_id, std::int64_t token) override {
     query("UPDATE leases SET node_id = '', expires_unix_s = 0 WHERE session_id = $1 AND node_id = $2 AND token = $3",
           Params().text(session_id).text(node_id).integer(token), false);
   }
   std::optional<LeaseRecord> lease(const std::string& session_id) override {
-    Result r =
-        query(std::string("SELECT ") + kLeaseColumns + " FROM leases WHERE session_id = $1", Params().text(session_id));
+    Result r = query(std::string(kLeaseSelect) + " WHERE l.session_id = $1", Params().text(session_id));
     if (!r.ok() || r.rows() == 0) return std::nullopt;
     return read_lease(r, 0);
   }
@@ -698,28 +716,40 @@ std::vector<BuildingRecord> PostgresStorage::building_rows(const std::string& wh
 }
 
 LeaseResult PostgresStorage::acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) {
-  // Taken when free, ours, expired, or when its holder's advisory lock is free (the holder's
-  // process or connection has ended); a change of holder increments the token. The conflicting
-  // row is locked by the statement, so a fenced commit and a takeover are ordered.
+  // Taken when free (released), ours, or when its holder's node has expired or its advisory lock
+  // is free (the holder's process or connection has ended); a change of holder increments the
+  // token. The conflicting row is locked by the statement, so a fenced commit and a takeover are
+  // ordered. A node that takes leases is alive: its own expiry is moved to lease_s ahead when
+  // less than half of that is left (normally its renewals keep it further ahead, and the node's
+  // row is not written). The holder before is read in the same statement (its snapshot: before
+  // the upsert).
   LeaseResult out;
-  Result r =
-      query(std::string("INSERT INTO leases (session_id, node_id, token, expires_unix_s) VALUES ($1, $2, 1, ") + kNow +
-                " + $3) ON CONFLICT (session_id) DO UPDATE SET node_id = EXCLUDED.node_id, token = CASE WHEN "
-                "leases.node_id = EXCLUDED.node_id THEN leases.token ELSE leases.token + 1 END, "
-                "expires_unix_s = EXCLUDED.expires_unix_s WHERE leases.node_id = EXCLUDED.node_id OR "
-                "leases.expires_unix_s <= " +
-                kNow +
-                " OR pg_try_advisory_xact_lock(hashtextextended('wikaf-node:' || leases.node_id, 0)) "
-                "RETURNING " +
-                kLeaseColumns,
-            Params().text(session_id).text(node_id).real(lease_s), false);
+  Result r = query(
+      std::string("WITH before AS (SELECT node_id FROM leases WHERE session_id = $1), alive AS (UPDATE nodes SET "
+                  "seen_unix_s = ") +
+          kNow + ", expires_unix_s = " + kNow + " + $3::float8 WHERE node_id = $2 AND expires_unix_s < " + kNow +
+          " + $3::float8 / 2 RETURNING expires_unix_s) "
+          "INSERT INTO leases (session_id, node_id, token, expires_unix_s) VALUES ($1, $2, 1, 0) "
+          "ON CONFLICT (session_id) DO UPDATE SET node_id = EXCLUDED.node_id, token = CASE WHEN "
+          "leases.node_id = EXCLUDED.node_id THEN leases.token ELSE leases.token + 1 END "
+          "WHERE leases.node_id = EXCLUDED.node_id OR NOT EXISTS (SELECT 1 FROM nodes WHERE nodes.node_id = "
+          "leases.node_id AND nodes.expires_unix_s > " +
+          kNow +
+          ") OR pg_try_advisory_xact_lock(hashtextextended('wikaf-node:' || leases.node_id, 0)) "
+          "RETURNING session_id, node_id, token, COALESCE((SELECT expires_unix_s FROM alive), (SELECT expires_unix_s "
+          "FROM nodes WHERE node_id = $2), 0), COALESCE((SELECT node_id FROM before), '')",
+      Params().text(session_id).text(node_id).real(lease_s), false);
   if (!r.ok()) return out;
   if (r.rows() == 1) {
     out.acquired = true;
     out.lease = read_lease(r, 0);
+    out.previous_node_id = r.text(0, 4);
     return out;
   }
-  if (auto holder = lease(session_id)) out.lease = *holder;
+  if (auto holder = lease(session_id)) {
+    out.lease = *holder;
+    out.previous_node_id = holder->node_id;
+  }
   return out;
 }
 
@@ -918,9 +948,9 @@ std::vector<std::string> PostgresStorage::commit_group(const std::vector<GroupCo
 std::string PostgresStorage::apply(const WriteBatch& b) {
   for (const auto& f : b.fences) {
     Result r = call(writer_,
-                    std::string("SELECT 1 FROM leases WHERE session_id = $1 AND node_id = $2 AND token = $3 AND "
-                                "expires_unix_s > ") +
-                        kNow + " FOR UPDATE",
+                    std::string("SELECT 1 FROM leases l JOIN nodes n ON n.node_id = l.node_id WHERE l.session_id = "
+                                "$1 AND l.node_id = $2 AND l.token = $3 AND n.expires_unix_s > ") +
+                        kNow + " FOR UPDATE OF l",
                     Params().text(f.session_id).text(f.node_id).integer(f.token));
     if (!r.ok()) return "fence: " + r.error();
     if (r.rows() == 0) return kFenceLost;

@@ -217,6 +217,8 @@ SessionRecord read_session(const Statement& s) {
 }
 
 constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256";
+/// The same without the estimate (read as ""), for a replay.
+constexpr const char* kEpochInputColumns = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256";
 
 /// A stored text: a blob is compressed (text_compression), a text is as written before compression.
 /// A blob that does not decompress (a damaged database) reads as `damaged`: the raw epoch then no
@@ -234,7 +236,7 @@ EpochRecord read_epoch(const Statement& s) {
   e.seq = s.null(1) ? -1 : s.integer(1);
   e.t_s = s.real(2);
   e.raw_json = stored_text(s, 3, "");
-  e.estimate_json = stored_text(s, 4, "null");
+  e.estimate_json = s.null(4) ? std::string() : stored_text(s, 4, "null");
   e.received_unix_s = s.real(5);
   e.content_sha256_hex = s.null(6) ? std::string() : s.text(6);
   return e;
@@ -469,10 +471,11 @@ struct SqliteImpl {
   /// Applies one batch inside the current transaction; "" or the error.
   std::string apply(const WriteBatch& b) {
     for (const auto& f : b.fences) {
-      Statement s(writer_db, (std::string("SELECT 1 FROM leases WHERE session_id = ? AND node_id = ? AND token = ? "
-                                          "AND expires_unix_s > ") +
-                              kNowSql)
-                                 .c_str());
+      Statement s(writer_db,
+                  (std::string("SELECT 1 FROM leases l JOIN nodes n ON n.node_id = l.node_id WHERE "
+                               "l.session_id = ? AND l.node_id = ? AND l.token = ? AND n.expires_unix_s > ") +
+                   kNowSql)
+                      .c_str());
       s.bind(1, f.session_id).bind(2, f.node_id).bind(3, f.token);
       const int rc = s.step();
       if (rc == SQLITE_DONE) return kFenceLost;
@@ -713,6 +716,8 @@ class SqliteStorage final : public Storage {
   std::vector<SessionRecord> open_sessions() override;
   std::vector<EpochRecord> epochs(const std::string& session_id, std::int64_t after_n, std::optional<double> from_t_s,
                                   std::optional<double> to_t_s, std::int64_t limit) override;
+  std::vector<EpochRecord> epoch_inputs(const std::string& session_id, std::int64_t after_n,
+                                        std::int64_t limit) override;
   std::optional<EpochRecord> epoch_by_seq(const std::string& session_id, std::int64_t seq) override;
   std::optional<KeyRecord> key_by_hash(const std::string& hash_hex) override;
   std::optional<KeyRecord> key_by_id(const std::string& id) override;
@@ -844,8 +849,8 @@ std::vector<std::string> SqliteStorage::unheld_open_sessions_changed_before(doub
   Statement s(impl_->reader_db,
               (std::string("SELECT s.id FROM sessions s LEFT JOIN leases l ON l.session_id = s.id WHERE "
                            "s.state = 'open' AND s.updated_unix_s < ?1 AND (l.session_id IS NULL OR l.node_id = '' OR "
-                           "l.expires_unix_s <= ") +
-               kNowSql + ") ORDER BY s.updated_unix_s, s.id LIMIT ?2")
+                           "NOT EXISTS (SELECT 1 FROM nodes n WHERE n.node_id = l.node_id AND n.expires_unix_s > ") +
+               kNowSql + ")) ORDER BY s.updated_unix_s, s.id LIMIT ?2")
                   .c_str());
   s.bind(1, cutoff_unix_s).bind(2, limit);
   std::vector<std::string> out;
@@ -873,6 +878,18 @@ std::vector<EpochRecord> SqliteStorage::epochs(const std::string& session_id, st
        "ORDER BY n LIMIT ?5")
           .c_str());
   s.bind(1, session_id).bind(2, after_n).bind(3, from_t_s).bind(4, to_t_s).bind(5, limit);
+  std::vector<EpochRecord> out;
+  while (s.step() == SQLITE_ROW) out.push_back(read_epoch(s));
+  return out;
+}
+
+std::vector<EpochRecord> SqliteStorage::epoch_inputs(const std::string& session_id, std::int64_t after_n,
+                                                     std::int64_t limit) {
+  std::lock_guard lock(impl_->reader_mutex);
+  Statement s(impl_->reader_db, (std::string("SELECT ") + kEpochInputColumns +
+                                 " FROM epochs WHERE session_id = ?1 AND n > ?2 ORDER BY n LIMIT ?3")
+                                    .c_str());
+  s.bind(1, session_id).bind(2, after_n).bind(3, limit);
   std::vector<EpochRecord> out;
   while (s.step() == SQLITE_ROW) out.push_back(read_epoch(s));
   return out;
@@ -1045,6 +1062,12 @@ namespace {
 
 LeaseRecord read_lease(const Statement& s) { return LeaseRecord{s.text(0), s.text(1), s.integer(2), s.real(3)}; }
 
+/// A lease with its holder's expiry (0 when released or the node is unknown): a lease lives as
+/// long as its node (0011_node_expiry).
+constexpr const char* kLeaseSelect =
+    "SELECT l.session_id, l.node_id, l.token, COALESCE(n.expires_unix_s, 0) FROM leases l "
+    "LEFT JOIN nodes n ON n.node_id = l.node_id AND l.node_id <> '' WHERE l.session_id = ?";
+
 }  // namespace
 
 LeaseResult SqliteStorage::acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) {
@@ -1052,29 +1075,32 @@ LeaseResult SqliteStorage::acquire_lease(const std::string& session_id, const st
   const std::string error = impl_->queue.submit(
       {{}, [&]() -> std::string {
          sqlite3* db = impl_->writer_db;
-         // Taken when free, ours, expired, or when its holder's node row is gone; a change of holder
-         // increments the token.
-         Statement up(
-             db, (std::string("INSERT INTO leases (session_id, node_id, token, expires_unix_s) VALUES (?1, ?2, 1, ") +
-                  kNowSql +
-                  " + ?3) ON CONFLICT (session_id) DO UPDATE SET node_id = excluded.node_id, "
-                  "token = CASE WHEN leases.node_id = excluded.node_id THEN leases.token ELSE leases.token + 1 END, "
-                  "expires_unix_s = excluded.expires_unix_s WHERE leases.node_id = excluded.node_id OR "
-                  "leases.expires_unix_s <= " +
-                  kNowSql +
-                  " OR NOT EXISTS (SELECT 1 FROM nodes WHERE nodes.node_id = leases.node_id) "
-                  "RETURNING session_id, node_id, token, expires_unix_s")
-                     .c_str());
-         up.bind(1, session_id).bind(2, node_id).bind(3, lease_s);
-         int rc = up.step();
-         if (rc == SQLITE_ROW) {
-           result.acquired = true;
-           result.lease = read_lease(up);
-           while (rc == SQLITE_ROW) rc = up.step();
-           return rc == SQLITE_DONE ? "" : std::string("acquire lease: ") + up.error();
+         {  // the holder before (this writer runs one statement at a time: nothing changes between)
+           Statement before(db, "SELECT node_id FROM leases WHERE session_id = ?");
+           before.bind(1, session_id);
+           if (before.step() == SQLITE_ROW) result.previous_node_id = before.text(0);
          }
-         if (rc != SQLITE_DONE) return std::string("acquire lease: ") + up.error();
-         Statement s(db, "SELECT session_id, node_id, token, expires_unix_s FROM leases WHERE session_id = ?");
+         // A node that takes leases is alive: its own expiry is moved to lease_s ahead when less
+         // than half of that is left (its renewals normally keep it further ahead).
+         Statement alive(db, (std::string("UPDATE nodes SET seen_unix_s = ") + kNowSql + ", expires_unix_s = " +
+                              kNowSql + " + ?2 WHERE node_id = ?1 AND expires_unix_s < " + kNowSql + " + ?2 / 2.0")
+                                 .c_str());
+         alive.bind(1, node_id).bind(2, lease_s);
+         if (alive.step() != SQLITE_DONE) return std::string("acquire lease: ") + alive.error();
+         // Taken when free (released), ours, or when its holder's node has expired or has no row
+         // (its Storage closed); a change of holder increments the token.
+         Statement up(
+             db, (std::string("INSERT INTO leases (session_id, node_id, token, expires_unix_s) VALUES (?1, ?2, 1, 0) "
+                              "ON CONFLICT (session_id) DO UPDATE SET node_id = excluded.node_id, "
+                              "token = CASE WHEN leases.node_id = excluded.node_id THEN leases.token ELSE "
+                              "leases.token + 1 END WHERE leases.node_id = excluded.node_id OR NOT EXISTS (SELECT 1 "
+                              "FROM nodes WHERE nodes.node_id = leases.node_id AND nodes.expires_unix_s > ") +
+                  kNowSql + ")")
+                     .c_str());
+         up.bind(1, session_id).bind(2, node_id);
+         if (up.step() != SQLITE_DONE) return std::string("acquire lease: ") + up.error();
+         result.acquired = sqlite3_changes(db) == 1;
+         Statement s(db, kLeaseSelect);
          s.bind(1, session_id);
          if (s.step() == SQLITE_ROW) result.lease = read_lease(s);
          return "";
@@ -1085,16 +1111,19 @@ LeaseResult SqliteStorage::acquire_lease(const std::string& session_id, const st
 
 std::int64_t SqliteStorage::renew_leases(const std::string& node_id, double lease_s) {
   std::int64_t held = 0;
-  impl_->queue.submit(
-      {{}, [&]() -> std::string {
-         Statement s(
-             impl_->writer_db,
-             (std::string("UPDATE leases SET expires_unix_s = ") + kNowSql + " + ?2 WHERE node_id = ?1").c_str());
-         s.bind(1, node_id).bind(2, lease_s);
-         if (s.step() != SQLITE_DONE) return std::string("renew leases: ") + s.error();
-         held = sqlite3_changes(impl_->writer_db);
-         return "";
-       }});
+  impl_->queue.submit({{}, [&]() -> std::string {
+                         // One row, the node's own: every lease naming it lives on with it.
+                         Statement s(impl_->writer_db, (std::string("UPDATE nodes SET seen_unix_s = ") + kNowSql +
+                                                        ", expires_unix_s = " + kNowSql + " + ?2 WHERE node_id = ?1")
+                                                           .c_str());
+                         s.bind(1, node_id).bind(2, lease_s);
+                         if (s.step() != SQLITE_DONE) return std::string("renew leases: ") + s.error();
+                         Statement count(impl_->writer_db, "SELECT COUNT(*) FROM leases WHERE node_id = ?");
+                         count.bind(1, node_id);
+                         if (count.step() != SQLITE_ROW) return std::string("renew leases: ") + count.error();
+                         held = count.integer(0);
+                         return "";
+                       }});
   return held;
 }
 
@@ -1111,7 +1140,7 @@ void SqliteStorage::release_lease(const std::string& session_id, const std::stri
 
 std::optional<LeaseRecord> SqliteStorage::lease(const std::string& session_id) {
   std::lock_guard lock(impl_->reader_mutex);
-  Statement s(impl_->reader_db, "SELECT session_id, node_id, token, expires_unix_s FROM leases WHERE session_id = ?");
+  Statement s(impl_->reader_db, kLeaseSelect);
   s.bind(1, session_id);
   if (s.step() != SQLITE_ROW) return std::nullopt;
   return read_lease(s);

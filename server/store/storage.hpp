@@ -190,7 +190,8 @@ struct LeaseRecord {
 
 struct LeaseResult {
   bool acquired = false;
-  LeaseRecord lease;  ///< ours when acquired, else the current holder's (empty when the session is unknown)
+  LeaseRecord lease;             ///< ours when acquired, else the current holder's (empty when the session is unknown)
+  std::string previous_node_id;  ///< who held it just before this call ("" = nobody, or released)
 };
 
 /// One atomic unit of writes.
@@ -336,6 +337,10 @@ class Storage {
   virtual std::vector<EpochRecord> epochs(const std::string& session_id, std::int64_t after_n,
                                           std::optional<double> from_t_s, std::optional<double> to_t_s,
                                           std::int64_t limit) = 0;
+  /// A session's epochs with n > after_n, by n, up to limit, without their estimates (estimate_json
+  /// empty): what a replay reads (a takeover, a resume, the smoothed track), and cheaper to read.
+  virtual std::vector<EpochRecord> epoch_inputs(const std::string& session_id, std::int64_t after_n,
+                                                std::int64_t limit) = 0;
   virtual std::optional<EpochRecord> epoch_by_seq(const std::string& session_id, std::int64_t seq) = 0;
 
   /// A key by the SHA-256 of its text (64 hex digits) or by its id; both cached for kKeyCacheTtl_s.

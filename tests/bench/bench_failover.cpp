@@ -9,6 +9,7 @@
 // through HAProxy until `sessions` of them answer from the victim; the others are closed. Each is
 // filled with `epochs` epochs at speed (batches of 200), then all stream one epoch a second; after
 // 10 s the victim gets the signal (SIGSTOP: SIGCONT once every session has moved or at the timeout).
+// Each session streams from its own thread (--threads is the fill's parallelism).
 // An epoch that fails (a closed connection, a 5xx, a 503 session_moving) is sent again, same seq,
 // 0.1 s later (or after its Retry-After).
 #include <signal.h>
@@ -131,6 +132,16 @@ void print_distribution(const std::vector<Walker>& walkers, const Options& o) {
       "%.2f / %.2f / %.2f / %.2f s |\n",
       o.signal.c_str(), percentile(moved, 0.5), percentile(moved, 0.9), percentile(moved, 0.99),
       moved.empty() ? 0.0 : *std::max_element(moved.begin(), moved.end()));
+  // The distribution: how many had moved by each time since the signal.
+  std::string within;
+  for (const double limit_s : {0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 12.0, 15.0, 20.0}) {
+    const auto n = std::count_if(moved.begin(), moved.end(), [&](double t_s) { return t_s <= limit_s; });
+    char part[48];
+    std::snprintf(part, sizeof part, "%s%td by %.1f s", within.empty() ? "" : ", ", n, limit_s);
+    within += part;
+  }
+  std::printf("| cluster | failover (SIG%s): sessions moved by a time after the signal | %s |\n", o.signal.c_str(),
+              within.c_str());
 }
 
 }  // namespace
@@ -158,7 +169,7 @@ int main(int argc, char** argv) {
     }
   });
   // Stream at 1 Hz; the signal after 10 s.
-  const std::atomic<bool> stop{false};
+  std::fprintf(stderr, "filled; streaming at 1 Hz, SIG%s to %s in 10 s\n", o.signal.c_str(), o.victim.c_str());
   std::mutex mutex;
   Clock::time_point signalled{};
   bool sent = false;
@@ -169,33 +180,36 @@ int main(int argc, char** argv) {
     signalled = Clock::now();
     sent = true;
   });
-  const auto deadline = Clock::now() + std::chrono::duration<double>(10 + o.timeout_s);
-  in_parallel(o.threads, static_cast<std::size_t>(o.threads), [&](std::size_t t) {
-    std::vector<Clock::time_point> due;
-    for (std::size_t i = t; i < walkers.size(); i += static_cast<std::size_t>(o.threads)) due.push_back(Clock::now());
-    while (!stop && Clock::now() < deadline) {
-      bool all_moved = true;
-      for (std::size_t j = 0, i = t; i < walkers.size(); ++j, i += static_cast<std::size_t>(o.threads)) {
-        Walker& w = walkers[i];
-        if (Clock::now() >= due[j]) {
-          auto r = call(o, key, "POST", "/v1/sessions/" + w.id + "/epochs", batch(w.k, w.next_seq, w.next_seq + 1));
-          if (r.status == 200) {
-            ++w.next_seq;
-            due[j] += std::chrono::seconds(1);
-            std::lock_guard lock(mutex);
-            if (sent && w.first_moved_s < 0 && r.header("Wikaf-Node") != o.victim)
-              w.first_moved_s = std::chrono::duration<double>(Clock::now() - signalled).count();
-          } else {  // resent, same seq: after its Retry-After or 0.1 s
-            const double wait_s = r.header("Retry-After").empty() ? 0.1 : std::atof(r.header("Retry-After").c_str());
-            due[j] = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(wait_s));
+  // One thread a walker, so that one session's slow answer (a takeover, a request to the paused
+  // node) delays no other; their epochs spread evenly over the second. A walker stops once another
+  // node has answered it.
+  const auto start = Clock::now();
+  const auto deadline = start + std::chrono::duration<double>(10 + o.timeout_s);
+  std::vector<std::thread> streams;
+  streams.reserve(walkers.size());
+  for (std::size_t i = 0; i < walkers.size(); ++i)
+    streams.emplace_back([&, i] {
+      Walker& w = walkers[i];
+      auto due = start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
+                             static_cast<double>(i) / static_cast<double>(walkers.size())));
+      while (due < deadline) {
+        std::this_thread::sleep_until(due);
+        auto r = call(o, key, "POST", "/v1/sessions/" + w.id + "/epochs", batch(w.k, w.next_seq, w.next_seq + 1));
+        if (r.status == 200) {
+          ++w.next_seq;
+          due += std::chrono::seconds(1);
+          std::lock_guard lock(mutex);
+          if (sent && r.header("Wikaf-Node") != o.victim) {
+            w.first_moved_s = std::chrono::duration<double>(Clock::now() - signalled).count();
+            return;
           }
+        } else {  // resent, same seq: after its Retry-After or 0.1 s
+          const double wait_s = r.header("Retry-After").empty() ? 0.1 : std::atof(r.header("Retry-After").c_str());
+          due = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(wait_s));
         }
-        all_moved = all_moved && w.first_moved_s >= 0;
       }
-      if (all_moved) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-  });
+    });
+  for (auto& th : streams) th.join();
   killer.join();
   if (o.signal == "STOP") ::kill(o.victim_pid, SIGCONT);
   print_distribution(walkers, o);

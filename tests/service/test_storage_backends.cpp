@@ -142,6 +142,20 @@ TEST_P(StorageBackend, SessionsAndEpochsRoundTrip) {
   EXPECT_EQ(storage_->epochs("s1", 2, std::nullopt, std::nullopt, 2).front().n, 3);
   EXPECT_EQ(storage_->epochs("s1", 0, 0.2, 0.35, 100).size(), 2u);  // t_s 0.2, 0.3
   EXPECT_EQ(storage_->epochs("s1", 0, std::nullopt, std::nullopt, 2).size(), 2u);
+  // What a replay reads: the same epochs without their estimates.
+  const auto inputs = storage_->epoch_inputs("s1", 1, 3);
+  ASSERT_EQ(inputs.size(), 3u);
+  for (std::size_t i = 0; i < inputs.size(); ++i) {
+    EXPECT_EQ(inputs[i].n, all[i + 1].n);
+    EXPECT_EQ(inputs[i].seq, all[i + 1].seq);
+    EXPECT_EQ(inputs[i].t_s, all[i + 1].t_s);
+    EXPECT_EQ(inputs[i].raw_json, all[i + 1].raw_json);
+    EXPECT_EQ(inputs[i].received_unix_s, all[i + 1].received_unix_s);
+    EXPECT_EQ(inputs[i].content_sha256_hex, all[i + 1].content_sha256_hex);
+    EXPECT_EQ(inputs[i].estimate_json, "");
+  }
+  EXPECT_EQ(storage_->epoch_inputs("s1", 4, 100).size(), 1u);
+  EXPECT_TRUE(storage_->epoch_inputs("s1", 5, 100).empty());
   auto by_seq = storage_->epoch_by_seq("s1", 2);
   ASSERT_TRUE(by_seq);
   EXPECT_EQ(by_seq->n, 3);
@@ -377,16 +391,21 @@ TEST_P(StorageBackend, LeasesGrantExtendExpireAndRelease) {
   LeaseResult a = storage_->acquire_lease("s", "a", 30.0);
   ASSERT_TRUE(a.acquired);
   EXPECT_EQ(a.lease.node_id, "a");
+  EXPECT_EQ(a.previous_node_id, "");
   const std::int64_t token = a.lease.token;
   const double now_unix_s = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
   EXPECT_NEAR(a.lease.expires_unix_s, now_unix_s + 30.0, 5.0);  // the database's clock is this machine's
-  LeaseResult again = storage_->acquire_lease("s", "a", 60.0);  // ours: extended, the same token
+  // Ours: the same token. Less than half of 100 s is left of the node's expiry, so taking a lease
+  // moves it (a lease lives as long as its node).
+  LeaseResult again = storage_->acquire_lease("s", "a", 100.0);
   ASSERT_TRUE(again.acquired);
   EXPECT_EQ(again.lease.token, token);
   EXPECT_GT(again.lease.expires_unix_s, a.lease.expires_unix_s);
+  EXPECT_EQ(again.previous_node_id, "a");
   LeaseResult b = storage_->acquire_lease("s", "b", 30.0);  // held and alive: not taken
   EXPECT_FALSE(b.acquired);
   EXPECT_EQ(b.lease.node_id, "a");
+  EXPECT_EQ(b.previous_node_id, "a");
   EXPECT_EQ(b.lease.token, token);
 
   ASSERT_EQ(write_session("s2"), "");
@@ -397,6 +416,7 @@ TEST_P(StorageBackend, LeasesGrantExtendExpireAndRelease) {
   LeaseResult taken = storage_->acquire_lease("s", "b", 30.0);
   ASSERT_TRUE(taken.acquired);
   EXPECT_EQ(taken.lease.token, token + 1);
+  EXPECT_EQ(taken.previous_node_id, "a");  // the holder it was taken from
   EXPECT_EQ(storage_->lease("s")->node_id, "b");
 
   storage_->release_lease("s", "b", token);  // a stale token releases nothing
@@ -405,6 +425,7 @@ TEST_P(StorageBackend, LeasesGrantExtendExpireAndRelease) {
   EXPECT_EQ(storage_->lease("s")->node_id, "");
   LeaseResult back = storage_->acquire_lease("s", "b", 30.0);  // after a release the token still grows
   ASSERT_TRUE(back.acquired);
+  EXPECT_EQ(back.previous_node_id, "");  // released: nobody held it
   EXPECT_EQ(back.lease.token, token + 2);
   EXPECT_FALSE(storage_->lease("no-such-session"));
 }
@@ -420,10 +441,11 @@ TEST_P(StorageBackend, UnheldOpenSessionsChangedBeforeACutoffForTheIdleReaper) {
   }
   std::string error;
   ASSERT_TRUE(storage_->register_node("a", error)) << error;
+  ASSERT_TRUE(storage_->register_node("b", error)) << error;
   const LeaseResult released = storage_->acquire_lease("released", "a", 30.0);
   ASSERT_TRUE(released.acquired);
   storage_->release_lease("released", "a", released.lease.token);
-  ASSERT_TRUE(storage_->acquire_lease("expired", "a", 0.2).acquired);
+  ASSERT_TRUE(storage_->acquire_lease("expired", "b", 0.2).acquired);  // a lease lives as long as its node
   ASSERT_TRUE(storage_->acquire_lease("held", "a", 60.0).acquired);
   WriteBatch close;
   close.close_sessions.push_back({"closed", "client", 1766541234.25});
@@ -435,6 +457,31 @@ TEST_P(StorageBackend, UnheldOpenSessionsChangedBeforeACutoffForTheIdleReaper) {
   EXPECT_EQ(found, (std::vector<std::string>{"expired", "none", "released"}));
   EXPECT_EQ(storage_->unheld_open_sessions_changed_before(cutoff_unix_s, 2).size(), 2u);
   EXPECT_TRUE(storage_->unheld_open_sessions_changed_before(1766541234.0, 10).empty());  // none changed before
+}
+
+TEST_P(StorageBackend, ALeaseLivesAsLongAsItsNode) {
+  // A node renews one row, its own: every lease naming it expires and lives on with it.
+  ASSERT_EQ(write_session("s1"), "");
+  ASSERT_EQ(write_session("s2"), "");
+  std::string error;
+  ASSERT_TRUE(storage_->register_node("a", error)) << error;
+  ASSERT_TRUE(storage_->register_node("b", error)) << error;
+  ASSERT_TRUE(storage_->acquire_lease("s1", "a", 0.3).acquired);
+  ASSERT_TRUE(storage_->acquire_lease("s2", "a", 0.3).acquired);
+  std::this_thread::sleep_for(400ms);  // the node's expiry has passed: both leases with it
+  EXPECT_LT(storage_->lease("s1")->expires_unix_s, storage_->lease("s2")->expires_unix_s + 0.01);
+  EXPECT_EQ(storage_->renew_leases("a", 30.0), 2);  // both live again: nobody took them
+  const double now_unix_s = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  EXPECT_NEAR(storage_->lease("s1")->expires_unix_s, now_unix_s + 30.0, 5.0);
+  EXPECT_NEAR(storage_->lease("s2")->expires_unix_s, now_unix_s + 30.0, 5.0);
+  EXPECT_FALSE(storage_->acquire_lease("s1", "b", 30.0).acquired);
+  EXPECT_FALSE(storage_->acquire_lease("s2", "b", 30.0).acquired);
+  EXPECT_EQ(storage_->renew_leases("a", 0.2), 2);
+  std::this_thread::sleep_for(300ms);
+  EXPECT_TRUE(storage_->acquire_lease("s1", "b", 30.0).acquired);  // expired with its node
+  EXPECT_EQ(storage_->renew_leases("a", 30.0), 1);                 // s2 only
+  EXPECT_EQ(storage_->lease("s1")->node_id, "b");
+  EXPECT_FALSE(storage_->acquire_lease("s2", "b", 30.0).acquired);
 }
 
 TEST_P(StorageBackend, AGoneHolderNodeFreesItsLeases) {
