@@ -7,6 +7,9 @@
 #     batches and WebSocket sessions, half each); PostgreSQL's commits per second over the same
 #     window; CPU per epoch on each side as epochs per node CPU-second and per PostgreSQL
 #     CPU-second (on shared cores the nodes share the CPU: not a speed-up).
+#   idle phones: tests/cluster/idle_phones.py, WIKAF_BENCH_IDLE_PHONES (5000) keep-alive connections
+#     through HAProxy, one request each every 20 s, for WIKAF_BENCH_IDLE_S (60) s: connections held,
+#     the nodes' connections meanwhile, HAProxy's memory, the latency of a request on an idle one.
 #   fault-free: 3 nodes, 300 sessions at 1 Hz for FAULT_FREE_S seconds: sessions taken over from
 #     another node and commits refused by a fence, summed over the nodes (no false takeovers).
 #   failover: wikaf_bench_failover, sessions of one node with a long history streaming at 1 Hz when
@@ -15,6 +18,7 @@
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=$1 seconds=$2 failover_sessions=$3 failover_epochs=$4 fault_free_s=${5:-600}
+idle_connections=${WIKAF_BENCH_IDLE_PHONES:-5000} idle_s=${WIKAF_BENCH_IDLE_S:-60}
 work=$(mktemp -d "${TMPDIR:-/tmp}/wikaf-bench-cluster-XXXXXX")
 chmod 0711 "$work"
 cluster_pid=
@@ -92,11 +96,28 @@ for nodes in 1 2 3; do
       -v pc="$(awk -v x="$pg_cpu0" -v y="$pg_cpu1" 'BEGIN { print y - x }')" 'BEGIN {
         printf "| cluster | %d node(s) through HAProxy, 64 sessions at speed (HTTP batches of 100, WebSocket), knowledge base | %.0f epochs/s acknowledged | - |\n", n, a / e
         printf "| cluster | %d node(s): PostgreSQL commits | %.0f /s | - |\n", n, (c1 - c0) / e
-        printf "| cluster | %d node(s): epochs per node CPU-second / per PostgreSQL CPU-second | %.0f / %.0f | - |\n", n, nc > 0 ? a / nc : 0, pc > 0 ? a / pc : 0
+        printf "| cluster | %d node(s): epochs per node CPU-second / per PostgreSQL CPU-second | %.0f / %.0f | - |\n", n, (nc > 0 ? a / nc : 0), (pc > 0 ? a / pc : 0)
       }'
   fi
   stop_cluster
 done
+
+# Idle phones: keep-alive connections through HAProxy that send a request now and then; HAProxy
+# holds them, the nodes hold only the connections of requests in flight and a few idle ones.
+dir=$work/idle
+if start_cluster 3 "$dir"; then
+  metrics=
+  for k in 1 2 3; do
+    metrics_var="WIKAF_CLUSTER_NODE${k}_METRICS_URL"
+    metrics="$metrics${metrics:+,}${!metrics_var}"
+  done
+  python3 "$here/tests/cluster/idle_phones.py" --url "$WIKAF_CLUSTER_HTTP_URL" --metrics "$metrics" \
+    --haproxy-pid "$WIKAF_CLUSTER_HAPROXY_PID" --connections "$idle_connections" --seconds "$idle_s" \
+    2>>"$dir.err" || echo "| cluster | idle phones | no result (see $dir.err) | - |"
+else
+  echo "| cluster | idle phones | the cluster did not start | - |"
+fi
+stop_cluster
 
 # Fault-free: no session may move.
 dir=$work/ff
