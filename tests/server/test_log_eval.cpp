@@ -98,6 +98,29 @@ TEST_F(LogEvalTest, IsDeterministic) {
   }
 }
 
+TEST_F(LogEvalTest, TraceCarriesTheGyroscopesRateBias) {
+  // The phone stands on a straight walk; its gyroscope says 2 deg/s clockwise. The trace shows the
+  // learned bias (the filter's state), and 0 for a log without a gyroscope (no rate-bias state).
+  test::SyntheticWalk w;
+  w.gyro_bias_dps = 2.0;
+  std::string error;
+  auto biased = app::evaluate_log(write("biased.txt", test::make_log(w)), pass_through_, {}, error);
+  ASSERT_TRUE(biased) << error;
+  ASSERT_FALSE(biased->trace.empty());
+  EXPECT_GT(biased->trace.back().rate_bias_dps, 1.0);
+  EXPECT_LT(biased->trace.back().rate_bias_dps, 3.0);
+  w.write_gyro = false;
+  auto none = app::evaluate_log(write("nogyro.txt", test::make_log(w)), pass_through_, {}, error);
+  ASSERT_TRUE(none) << error;
+  for (const app::TraceRow& row : none->trace) EXPECT_EQ(row.rate_bias_dps, 0.0);
+  const fs::path csv = dir_ / "biased.trace.csv";
+  ASSERT_TRUE(app::write_trace_csv(csv, biased->trace, error)) << error;
+  std::ifstream in(csv);
+  std::string header;
+  std::getline(in, header);
+  EXPECT_NE(header.find(",offset1_deg,rate_bias_dps,bias_e_m,"), std::string::npos) << header;
+}
+
 TEST_F(LogEvalTest, EstimatesCsvReadsBackWithTheScorersReader) {
   std::string error;
   auto r = app::evaluate_log(synthetic_log(), pass_through_, {}, error);

@@ -135,6 +135,7 @@ void trace_filter_state(const engine::Session& session, const engine::Epoch& epo
   tr.heading_sigma_deg = to_deg(std::sqrt(P(L.alpha, L.alpha)));
   tr.step_scale = x(L.scale);
   for (int c = 0; c < 2; ++c) tr.offset_deg[c] = to_deg(x(L.offset[c]));
+  if (L.rate_bias >= 0) tr.rate_bias_dps = to_deg(x(L.rate_bias));
   tr.bias_e_m = x(L.bias_e[0]);
   tr.bias_n_m = x(L.bias_n[0]);
   tr.bias_sigma_m = std::sqrt(P(L.bias_e[0], L.bias_e[0]));
@@ -325,7 +326,8 @@ bool write_trace_csv(const std::filesystem::path& path, const std::vector<TraceR
   }
   std::fputs(
       "t,east_m,north_m,sigma_m,v_mps,v_sigma_mps,heading_deg,heading_sigma_deg,step_scale,offset0_deg,"
-      "offset1_deg,bias_e_m,bias_n_m,bias_sigma_pred_m,bias_sigma_m,compass0_deg,compass1_deg,steps,step_length_m,"
+      "offset1_deg,rate_bias_dps,bias_e_m,bias_n_m,bias_sigma_pred_m,bias_sigma_m,compass0_deg,compass1_deg,steps,step_"
+      "length_m,"
       "standstill,steps_status,"
       "gnss_status,gnss_accuracy_m,gnss_innov_e_m,gnss_innov_n_m,gnss_error_m,est_error_m,mode\n",
       f);
@@ -335,16 +337,16 @@ bool write_trace_csv(const std::filesystem::path& path, const std::vector<TraceR
     return std::string(b);
   };
   for (const TraceRow& r : rows) {
-    std::fprintf(f,
-                 "%.3f,%.2f,%.2f,%.2f,%.3f,%.3f,%.1f,%.1f,%.3f,%.1f,%.1f,%.2f,%.2f,%.2f,%.2f,%s,%s,%lld,%s,%d,%s,%s,%."
-                 "1f,%.2f,%.2f,"
-                 "%.2f,%.2f,%s\n",
-                 r.t_s, r.east_m, r.north_m, r.sigma_m, r.speed_mps, r.speed_sigma_mps, r.heading_deg,
-                 r.heading_sigma_deg, r.step_scale, r.offset_deg[0], r.offset_deg[1], r.bias_e_m, r.bias_n_m,
-                 r.bias_sigma_pred_m, r.bias_sigma_m, opt(r.compass_deg[0]).c_str(), opt(r.compass_deg[1]).c_str(),
-                 r.steps_in_epoch, opt(r.step_length_m).c_str(), r.standstill ? 1 : 0, r.steps_status.c_str(),
-                 r.gnss_status.c_str(), r.gnss_accuracy_m, r.gnss_innovation_e_m, r.gnss_innovation_n_m, r.gnss_error_m,
-                 r.est_error_m, r.mode.c_str());
+    std::fprintf(
+        f,
+        "%.3f,%.2f,%.2f,%.2f,%.3f,%.3f,%.1f,%.1f,%.3f,%.1f,%.1f,%.3f,%.2f,%.2f,%.2f,%.2f,%s,%s,%lld,%s,%d,%s,%s,%."
+        "1f,%.2f,%.2f,"
+        "%.2f,%.2f,%s\n",
+        r.t_s, r.east_m, r.north_m, r.sigma_m, r.speed_mps, r.speed_sigma_mps, r.heading_deg, r.heading_sigma_deg,
+        r.step_scale, r.offset_deg[0], r.offset_deg[1], r.rate_bias_dps, r.bias_e_m, r.bias_n_m, r.bias_sigma_pred_m,
+        r.bias_sigma_m, opt(r.compass_deg[0]).c_str(), opt(r.compass_deg[1]).c_str(), r.steps_in_epoch,
+        opt(r.step_length_m).c_str(), r.standstill ? 1 : 0, r.steps_status.c_str(), r.gnss_status.c_str(),
+        r.gnss_accuracy_m, r.gnss_innovation_e_m, r.gnss_innovation_n_m, r.gnss_error_m, r.est_error_m, r.mode.c_str());
   }
   const bool ok = std::fclose(f) == 0;
   if (!ok) error = "cannot write " + path.string();

@@ -79,6 +79,7 @@ struct TraceRow {
   double heading_deg = 0.0, heading_sigma_deg = 0.0;
   double step_scale = 1.0;
   double offset_deg[2] = {0.0, 0.0};
+  double rate_bias_dps = 0.0;  ///< the control gyroscope's rate bias state, deg/s (0 without one)
   double bias_e_m = 0.0, bias_n_m = 0.0;
   double bias_sigma_pred_m = 0.0, bias_sigma_m = 0.0;  ///< east bias 1-sigma before / after the epoch's updates
   std::optional<double> compass_deg[2];
