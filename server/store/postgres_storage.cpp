@@ -23,7 +23,9 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <mutex>
 #include <thread>
+#include <unordered_map>
 
 #include "server/obs/log.hpp"
 #include "server/store/storage.hpp"
@@ -148,19 +150,59 @@ std::string connection_error(PGconn* conn) {
   return e.empty() ? "connection lost" : e;
 }
 
-/// Runs the statement (several, without parameters) and returns its last result. Waits at most
-/// timeout_ms, also for a server that is paused or unreachable without closing the
-/// connection (the server's statement_timeout cannot fire then); the connection is then shut down,
-/// so that it is not used again.
-Result exec(PGconn* conn, int timeout_ms, const std::string& sql, const Params& params = Params()) {
-  std::vector<const char*> values;
-  std::vector<int> lengths, formats;
-  params.arrays(values, lengths, formats);
-  const int sent = params.size() == 0 ? PQsendQuery(conn, sql.c_str())
-                                      : PQsendQueryParams(conn, sql.c_str(), params.size(), nullptr, values.data(),
-                                                          lengths.data(), formats.data(), 0);
-  if (!sent) return Result(nullptr, connection_error(conn));
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+/// Statements prepared on each connection, by their text: a statement with parameters is parsed
+/// and analysed once per connection, then executed by name (measured on the failover bench,
+/// PostgreSQL spent more CPU than the nodes, most of it per statement). At most
+/// kMaxPreparedPerConnection a connection: texts that vary (a multi-row INSERT of each size)
+/// beyond that run unprepared. A connection's entries go with it (finish()).
+constexpr std::size_t kMaxPreparedPerConnection = 256;
+
+class PreparedStatements {
+ public:
+  /// The statement's name on conn; `fresh` when it is yet to be prepared; "" when there is no room.
+  std::string name(const PGconn* conn, const std::string& sql, bool& fresh) {
+    std::lock_guard lock(mutex_);
+    auto& names = by_connection_[conn];
+    if (auto it = names.find(sql); it != names.end()) {
+      fresh = false;
+      return it->second;
+    }
+    if (names.size() >= kMaxPreparedPerConnection) return "";
+    fresh = true;
+    return names.emplace(sql, "w" + std::to_string(names.size())).first->second;
+  }
+  /// A statement whose preparation failed is prepared again at its next use.
+  void forget(const PGconn* conn, const std::string& sql) {
+    std::lock_guard lock(mutex_);
+    if (auto it = by_connection_.find(conn); it != by_connection_.end()) it->second.erase(sql);
+  }
+  void forget(const PGconn* conn) {
+    std::lock_guard lock(mutex_);
+    by_connection_.erase(conn);
+  }
+
+ private:
+  std::mutex mutex_;
+  std::unordered_map<const PGconn*, std::unordered_map<std::string, std::string>> by_connection_;
+};
+
+PreparedStatements& prepared() {
+  static PreparedStatements instance;
+  return instance;
+}
+
+/// Closes a connection and forgets what was prepared on it (a new connection may get its address).
+void finish(PGconn* conn) {
+  if (!conn) return;
+  prepared().forget(conn);
+  PQfinish(conn);
+}
+
+/// The results of what was sent on conn, the last one returned; waits until deadline, also for a
+/// server that is paused or unreachable without closing the connection (the server's
+/// statement_timeout cannot fire then): the connection is then shut down, so that it is not used
+/// again.
+Result wait_result(PGconn* conn, std::chrono::steady_clock::time_point deadline, int timeout_ms) {
   PGresult* last = nullptr;
   for (;;) {
     while (!PQisBusy(conn)) {
@@ -183,6 +225,39 @@ Result exec(PGconn* conn, int timeout_ms, const std::string& sql, const Params& 
       return Result(nullptr, connection_error(conn));
     }
   }
+}
+
+/// Runs the statement (several, without parameters) and returns its last result, within
+/// timeout_ms (see wait_result). A statement with parameters is prepared on the connection at its
+/// first use there.
+Result exec(PGconn* conn, int timeout_ms, const std::string& sql, const Params& params = Params()) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  if (params.size() == 0) {
+    if (!PQsendQuery(conn, sql.c_str())) return Result(nullptr, connection_error(conn));
+    return wait_result(conn, deadline, timeout_ms);
+  }
+  bool fresh = false;
+  const std::string name = prepared().name(conn, sql, fresh);
+  if (fresh) {
+    if (!PQsendPrepare(conn, name.c_str(), sql.c_str(), params.size(), nullptr)) {
+      prepared().forget(conn, sql);
+      return Result(nullptr, connection_error(conn));
+    }
+    Result p = wait_result(conn, deadline, timeout_ms);
+    if (!p.ok()) {
+      prepared().forget(conn, sql);
+      return p;
+    }
+  }
+  std::vector<const char*> values;
+  std::vector<int> lengths, formats;
+  params.arrays(values, lengths, formats);
+  const int sent = name.empty() ? PQsendQueryParams(conn, sql.c_str(), params.size(), nullptr, values.data(),
+                                                    lengths.data(), formats.data(), 0)
+                                : PQsendQueryPrepared(conn, name.c_str(), params.size(), values.data(), lengths.data(),
+                                                      formats.data(), 0);
+  if (!sent) return Result(nullptr, connection_error(conn));
+  return wait_result(conn, deadline, timeout_ms);
 }
 
 /// A connection to the URL with the service's timeouts; null with error.
@@ -208,7 +283,7 @@ PGconn* connect(const std::string& url, int statement_timeout_ms, std::string& e
                                          (PQport(conn) ? PQport(conn) : "") + "/" + (PQdb(conn) ? PQdb(conn) : "")
                                    : std::string("?");
     error = "cannot connect to PostgreSQL at " + where + ": " + e;
-    PQfinish(conn);
+    finish(conn);
     return nullptr;
   }
   PQsetNoticeProcessor(
@@ -222,7 +297,7 @@ class ConnectionPool {
   ConnectionPool(std::string url, int statement_timeout_ms, int max)
       : url_(std::move(url)), statement_timeout_ms_(statement_timeout_ms), max_(max) {}
   ~ConnectionPool() {
-    for (PGconn* c : idle_) PQfinish(c);
+    for (PGconn* c : idle_) finish(c);
   }
   PGconn* take(std::string& error) {
     {
@@ -248,7 +323,7 @@ class ConnectionPool {
     if (PQstatus(c) == CONNECTION_OK && PQtransactionStatus(c) == PQTRANS_IDLE) {
       idle_.push_back(c);
     } else {
-      PQfinish(c);
+      finish(c);
       --open_;
     }
     cv_.notify_one();
@@ -382,9 +457,9 @@ class PostgresStorage final : public Storage {
     listen_stopping_ = true;
     if (listener_.joinable()) listener_.join();
     if (node_watcher_.joinable()) node_watcher_.join();  // listen_stopping_ ends it too
-    PQfinish(listen_conn_);
-    PQfinish(node_conn_);
-    PQfinish(writer_);
+    finish(listen_conn_);
+    finish(node_conn_);
+    finish(writer_);
   }
 
   std::string backend() const override { return "postgresql"; }
@@ -805,13 +880,13 @@ bool PostgresStorage::node_conn_lost() {
 }
 
 std::string PostgresStorage::node_retake() {
-  PQfinish(node_conn_);
+  finish(node_conn_);
   std::string error;
   node_conn_ = connect(url_, statement_timeout_ms_, error);
   if (!node_conn_) return error;
   for (const std::string& id : node_ids_)
     if (std::string e = node_lock(id); !e.empty()) {
-      PQfinish(node_conn_);  // the locks taken so far end with it: all or none
+      finish(node_conn_);  // the locks taken so far end with it: all or none
       node_conn_ = nullptr;
       return e;
     }
@@ -856,7 +931,7 @@ void PostgresStorage::node_watch_loop() {
 }
 
 std::string PostgresStorage::listen_connect() {
-  PQfinish(listen_conn_);
+  finish(listen_conn_);
   std::string error;
   listen_conn_ = connect(url_, statement_timeout_ms_, error);
   if (!listen_conn_) return error;
@@ -921,7 +996,7 @@ std::vector<std::string> PostgresStorage::commit_group(const std::vector<GroupCo
       for (auto& r : results) r = error;
       return results;
     }
-    PQfinish(writer_);
+    finish(writer_);
     writer_ = fresh;
   }
   if (std::string error = run("BEGIN"); !error.empty()) {
@@ -1253,7 +1328,7 @@ std::unique_ptr<Storage> open_postgres_storage(const StorageOptions& options, st
       !e.empty()) {
     error = std::string("PostgreSQL at ") + (PQhost(writer) ? PQhost(writer) : "") + "/" +
             (PQdb(writer) ? PQdb(writer) : "") + ": " + e;
-    PQfinish(writer);
+    finish(writer);
     return nullptr;
   }
   return std::make_unique<PostgresStorage>(options, writer);
