@@ -1003,14 +1003,22 @@ std::vector<std::string> PostgresStorage::commit_group(const std::vector<GroupCo
     for (auto& r : results) r = "begin: " + error;
     return results;
   }
+  // Each batch under a savepoint, so that a failing one leaves the others; a batch alone needs
+  // none (two round trips fewer): its failure rolls the transaction back.
+  const bool alone = group.size() == 1;
   for (std::size_t i = 0; i < group.size(); ++i) {
-    if (std::string error = run("SAVEPOINT batch"); !error.empty()) {
+    if (std::string error = alone ? "" : run("SAVEPOINT batch"); !error.empty()) {
       results[i] = "savepoint: " + error;
       continue;
     }
     results[i] = group[i]->op ? group[i]->op() : apply(group[i]->batch);
+    if (alone) break;
     if (!results[i].empty()) run("ROLLBACK TO SAVEPOINT batch");
     run("RELEASE SAVEPOINT batch");
+  }
+  if (alone && !results[0].empty()) {
+    run("ROLLBACK");
+    return results;
   }
   if (std::string error = run("COMMIT"); !error.empty() || PQtransactionStatus(writer_) != PQTRANS_IDLE) {
     run("ROLLBACK");
