@@ -79,7 +79,7 @@ struct SessionManagerOptions {
   double idle_timeout_s = 3600.0;  ///< open sessions with no activity for this long are closed
   double reap_interval_s = 1.0;    ///< how often idle sessions are looked for
   /// A checkpoint after this many epochs since the session's last one (0: not by count).
-  std::int64_t checkpoint_every_epochs = 300;
+  std::int64_t checkpoint_every_epochs = 100;
   /// A checkpoint when this long has passed since the session's last one (or its start here), at
   /// its next epoch, s (0: not by time).
   double checkpoint_interval_s = 60.0;

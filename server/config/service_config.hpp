@@ -43,7 +43,7 @@ struct ServiceConfig {
   double idle_timeout_s = 3600.0;  ///< open sessions with no epoch for this long are closed
   double lease_s = 10.0;           ///< a cluster's session lease, s (a node paused longer loses its sessions)
   /// A session stores a checkpoint of its state after this many epochs since its last one (0: not by count)...
-  std::int64_t checkpoint_every_epochs = 300;
+  std::int64_t checkpoint_every_epochs = 100;
   double checkpoint_interval_s = 60.0;  ///< ...or at its first epoch this long after it, s (0: not by time)
   /// Sessions closed (or last updated) more than this many days ago are deleted with their epochs,
   /// in the background (swept at start and hourly); 0 = off, kept for ever.

@@ -69,7 +69,7 @@ TEST(ServiceConfig, FileThenEnvironmentThenSettings) {
 TEST(ServiceConfig, CheckpointSettings) {
   ServiceConfig c;
   std::string error;
-  EXPECT_EQ(c.checkpoint_every_epochs, 300);
+  EXPECT_EQ(c.checkpoint_every_epochs, 100);
   EXPECT_EQ(c.checkpoint_interval_s, 60.0);
   ASSERT_TRUE(apply_config_file(c, R"({"checkpoint_every_epochs": 50, "checkpoint_interval_s": 0})", error)) << error;
   EXPECT_EQ(c.checkpoint_every_epochs, 50);
