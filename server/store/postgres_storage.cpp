@@ -39,6 +39,12 @@ constexpr int kConnectTimeout_s = 10;
 constexpr int kTcpUserTimeout_ms = 20000;  ///< a peer that stops acknowledging fails the connection
 /// A statement's answer at the latest, after the server's statement_timeout.
 constexpr int kClientTimeoutMargin_ms = 5000;
+/// How long PostgreSQL lets one of our transactions wait for our next statement before it ends the
+/// connection. A transaction of ours never waits that long (a group commit sends its statements
+/// back to back), but a node paused in the middle of one (SIGSTOP) would otherwise keep the lease
+/// rows its fences locked, and a takeover of those sessions would wait for it: measured on the
+/// failover bench with the former 60 s, 1 % of a paused node's sessions moved only after 30-60 s.
+constexpr int kIdleInTransactionTimeout_ms = 3000;
 constexpr int kReaderConnections = 8;
 constexpr int kListenPoll_ms = 200;
 /// How long the node locks' watcher waits on that connection's socket at a time.
@@ -265,7 +271,7 @@ PGconn* connect(const std::string& url, int statement_timeout_ms, std::string& e
   const std::string connect_timeout = std::to_string(kConnectTimeout_s);
   const std::string tcp_user_timeout = std::to_string(kTcpUserTimeout_ms);
   const std::string options = "-c statement_timeout=" + std::to_string(statement_timeout_ms) +
-                              " -c idle_in_transaction_session_timeout=" + std::to_string(2 * statement_timeout_ms);
+                              " -c idle_in_transaction_session_timeout=" + std::to_string(kIdleInTransactionTimeout_ms);
   const char* keys[] = {"dbname",           "connect_timeout",
                         "tcp_user_timeout", "keepalives",
                         "keepalives_idle",  "keepalives_interval",
