@@ -469,7 +469,10 @@ TEST_P(StorageBackend, ALeaseLivesAsLongAsItsNode) {
   ASSERT_TRUE(storage_->acquire_lease("s1", "a", 0.3).acquired);
   ASSERT_TRUE(storage_->acquire_lease("s2", "a", 0.3).acquired);
   std::this_thread::sleep_for(400ms);  // the node's expiry has passed: both leases with it
-  EXPECT_LT(storage_->lease("s1")->expires_unix_s, storage_->lease("s2")->expires_unix_s + 0.01);
+  const double passed_unix_s =
+      std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  EXPECT_EQ(storage_->lease("s1")->expires_unix_s, storage_->lease("s2")->expires_unix_s);  // one expiry, the node's
+  EXPECT_LT(storage_->lease("s1")->expires_unix_s, passed_unix_s);
   EXPECT_EQ(storage_->renew_leases("a", 30.0), 2);  // both live again: nobody took them
   const double now_unix_s = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
   EXPECT_NEAR(storage_->lease("s1")->expires_unix_s, now_unix_s + 30.0, 5.0);
