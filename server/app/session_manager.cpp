@@ -92,7 +92,7 @@ std::size_t SessionManager::open_count() const {
 }
 
 std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord& record, std::string& error,
-                                                            std::int64_t* replayed) {
+                                                            std::int64_t* replayed, const SessionRebuildReads* read) {
   auto live = std::make_shared<Live>(record.user, record.org);
   live->record = record;
   engine::SessionOptions options;
@@ -102,7 +102,7 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
   live->rule_version = active.version;
   live->last_activity_s = steady_now_s();
   // The checkpoint, if there is a usable one, then the stored epochs after it in processing order.
-  const std::int64_t after_n = record.epochs > 0 ? restore_checkpoint(record, *live->engine) : 0;
+  const std::int64_t after_n = record.epochs > 0 ? restore_checkpoint(record, *live->engine, read) : 0;
   live->checkpoint_after_n = after_n;
   live->checkpoint_at_s = live->last_activity_s;
   std::vector<RuleSwitchRecord> switches;
@@ -113,7 +113,7 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
         live->engine->process(epoch);
         ++n;
       },
-      &switches, after_n);
+      &switches, after_n, read);
   if (!ok) return nullptr;
   if (replayed) *replayed += n;
   // A read that failed part-way reads as the end of the epochs: the record's count tells.
@@ -129,8 +129,9 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
   return live;
 }
 
-std::int64_t SessionManager::restore_checkpoint(const SessionRecord& record, engine::Session& engine) const {
-  const std::optional<CheckpointRecord> cp = storage_.checkpoint(record.id);
+std::int64_t SessionManager::restore_checkpoint(const SessionRecord& record, engine::Session& engine,
+                                                const SessionRebuildReads* read) const {
+  const std::optional<CheckpointRecord> cp = read ? read->checkpoint : storage_.checkpoint(record.id);
   if (!cp) return 0;
   std::string why;
   if (cp->format_version != engine::kSessionStateFormatVersion)
@@ -150,8 +151,9 @@ std::int64_t SessionManager::restore_checkpoint(const SessionRecord& record, eng
 bool SessionManager::replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
                                    std::string& error,
                                    const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
-                                   std::vector<RuleSwitchRecord>* switches_out, std::int64_t after_n) const {
-  const std::vector<RuleSwitchRecord> switches = storage_.rule_switches(record.id);
+                                   std::vector<RuleSwitchRecord>* switches_out, std::int64_t after_n,
+                                   const SessionRebuildReads* read) const {
+  const std::vector<RuleSwitchRecord> switches = read ? read->switches : storage_.rule_switches(record.id);
   if (switches_out) *switches_out = switches;
   std::size_t next_switch = 0;
   // From a checkpoint: the rule base in force after epoch after_n is the last switch up to it.
@@ -164,9 +166,11 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
       }
       session.set_prefilter(*prefilter);  // kept alive by the rule bases' cache
     }
-  constexpr std::int64_t kPage = 2000;
+  // The first page as read with the checkpoint, when the replay starts where that checkpoint stands.
+  const bool first_read = read && after_n == (read->checkpoint ? read->checkpoint->after_n : 0);
   for (std::int64_t after = after_n;;) {
-    const auto page = storage_.epoch_inputs(record.id, after, kPage);
+    const auto page =
+        first_read && after == after_n ? read->epochs : storage_.epoch_inputs(record.id, after, kReplayPage);
     for (const EpochRecord& e : page) {
       std::vector<engine::Epoch> decoded;
       if (auto err = decode_epochs(e.raw_json, decoded, nullptr, SeqRule::optional); err || decoded.size() != 1) {
@@ -185,7 +189,7 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
       each(e, decoded[0]);
       after = e.n;
     }
-    if (static_cast<std::int64_t>(page.size()) < kPage) return true;  // the last page
+    if (static_cast<std::int64_t>(page.size()) < kReplayPage) return true;  // the last page
   }
 }
 

@@ -41,6 +41,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <semaphore>
 #include <shared_mutex>
 #include <string>
 #include <thread>
@@ -168,26 +169,34 @@ class SessionManager {
  private:
   struct Live;
   std::shared_ptr<Live> find(const std::string& id) const;
-  std::shared_ptr<Live> build(const SessionRecord& record, std::string& error, std::int64_t* replayed);
+  /// The session rebuilt from storage: its checkpoint, then its epochs after it. `read`, when given,
+  /// holds what rebuild_reads read for it (a takeover): used instead of reading them again.
+  std::shared_ptr<Live> build(const SessionRecord& record, std::string& error, std::int64_t* replayed,
+                              const SessionRebuildReads* read = nullptr);
+  /// Stored epochs a replay reads at a time.
+  static constexpr std::int64_t kReplayPage = 2000;
   /// Decodes the session's stored epochs in processing order and hands each to `each` (the
   /// setup's anchor goes into the first); false with error if one does not decode.
   /// Before each epoch, `session` is switched to the rule base the epoch was judged by (from the
   /// stored switches; epochs before the first switch use the active rule base).
   /// The stored switches go to `switches` when given. after_n > 0: `session` stands after epoch
   /// after_n (a checkpoint); it is switched to the rule base in force there, and only the later
-  /// epochs are replayed.
+  /// epochs are replayed. `read` (see build): its switches, and its epochs as the first page when
+  /// they follow after_n.
   bool replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
                      std::string& error, const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
-                     std::vector<RuleSwitchRecord>* switches = nullptr, std::int64_t after_n = 0) const;
-  /// Restores the session's stored checkpoint into `engine`; returns the epoch it stands after, or
-  /// 0 (engine unchanged, a log line says why) when there is none or it is ignored.
-  std::int64_t restore_checkpoint(const SessionRecord& record, engine::Session& engine) const;
+                     std::vector<RuleSwitchRecord>* switches = nullptr, std::int64_t after_n = 0,
+                     const SessionRebuildReads* read = nullptr) const;
+  /// Restores the session's stored checkpoint (read's, when given) into `engine`; returns the epoch
+  /// it stands after, or 0 (engine unchanged, a log line says why) when there is none or it is ignored.
+  std::int64_t restore_checkpoint(const SessionRecord& record, engine::Session& engine,
+                                  const SessionRebuildReads* read = nullptr) const;
   void reaper_loop();
   /// The session in memory, or in a cluster taken over from storage: its lease acquired (asking its
   /// holder to give it up, for up to handoff_wait_s) and its state rebuilt. Null with res's error.
   std::shared_ptr<Live> live_or_take(const std::string& id, SubmitResult& res);
   std::shared_ptr<Live> take(const SessionRecord& record, const LeaseResult& lease, const std::string& previous_holder,
-                             SubmitResult& res);
+                             SubmitResult& res, const SessionRebuildReads* read);
   /// Drops a session from memory after an epoch in flight, gives its lease up (when it still
   /// holds it) and tells the moved listener.
   void give_up(const std::string& id, bool release);
@@ -233,6 +242,11 @@ class SessionManager {
   ClusterBus* bus_ = nullptr;
   static constexpr std::size_t kTakeStripes = 64;
   std::mutex take_mutexes_[kTakeStripes];
+  /// Takeovers running at once in this process (the others wait their turn): after a node's death
+  /// every handler thread takes a session at once, and on shared cores that herd finishes later
+  /// than a few at a time.
+  static constexpr std::ptrdiff_t kConcurrentTakeovers = 4;
+  std::counting_semaphore<kConcurrentTakeovers> takeovers_{kConcurrentTakeovers};
   struct Deferred {
     double at_s;
     std::function<void()> fn;

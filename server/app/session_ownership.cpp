@@ -36,23 +36,47 @@ std::shared_ptr<SessionManager::Live> SessionManager::live_or_take(const std::st
     res.detail = "session " + id + " cannot be taken while this node reconnects to the store; retry";
     return nullptr;
   }
-  // One takeover of a session at a time in this process; other sessions' takeovers run beside it.
+  // One takeover of a session at a time in this process; other sessions' takeovers run beside it,
+  // kConcurrentTakeovers at a time (a turn lasts one attempt: a wait for the holder gives it up).
   std::lock_guard take_lock(take_mutexes_[std::hash<std::string>{}(id) % kTakeStripes]);
   if (auto live = find(id); live && !live->moved) return live;
+  struct Turn {
+    explicit Turn(std::counting_semaphore<kConcurrentTakeovers>& s) : s_(s) { s_.acquire(); }
+    ~Turn() { s_.release(); }
+    Turn(const Turn&) = delete;
+    Turn& operator=(const Turn&) = delete;
+    std::counting_semaphore<kConcurrentTakeovers>& s_;
+  };
   const double deadline_s = steady_now_s() + options_.handoff_wait_s;
   double asked_s = -1e300;
   std::string holder;  // the node that held the session before: a released lease no longer names it
   for (;;) {
-    const LeaseResult lease = storage_.acquire_lease(id, options_.node_id, options_.lease_s);
-    if (!lease.previous_node_id.empty()) holder = lease.previous_node_id;
-    // The record, read after the lease: once the lease is ours no other node commits to it. An
-    // unknown session gets no lease (its row refers to the session) and no record.
-    auto stored = storage_.session(id);
-    if (!stored || stored->state != "open") {
-      if (lease.acquired) storage_.release_lease(id, options_.node_id, lease.lease.token);
-      return not_open(stored);
+    {
+      Turn turn(takeovers_);
+      const LeaseResult lease = storage_.acquire_lease(id, options_.node_id, options_.lease_s);
+      if (!lease.previous_node_id.empty()) holder = lease.previous_node_id;
+      // The record (with the lease: what a rebuild reads, at once), read after the lease: once the
+      // lease is ours no other node commits to it. An unknown session gets no lease (its row
+      // refers to the session) and no record.
+      SessionRebuildReads read;
+      if (lease.acquired) {
+        read = storage_.rebuild_reads(id, kReplayPage);
+        if (!read.ok) {
+          storage_.release_lease(id, options_.node_id, lease.lease.token);
+          res.error = SubmitError::storage;
+          res.detail = "session " + id + " could not be read to take it over; retry";
+          return nullptr;
+        }
+      } else {
+        read.record = storage_.session(id);
+      }
+      const std::optional<SessionRecord>& stored = read.record;
+      if (!stored || stored->state != "open") {
+        if (lease.acquired) storage_.release_lease(id, options_.node_id, lease.lease.token);
+        return not_open(stored);
+      }
+      if (lease.acquired) return take(*stored, lease, holder == options_.node_id ? "" : holder, res, &read);
     }
-    if (lease.acquired) return take(*stored, lease, holder == options_.node_id ? "" : holder, res);
     if (steady_now_s() - asked_s >= kAskAgain_s) {  // asked again: a message can be missed
       if (bus_) bus_->send(kChannelHandoff, id + " " + options_.node_id);
       asked_s = steady_now_s();
@@ -67,11 +91,12 @@ std::shared_ptr<SessionManager::Live> SessionManager::live_or_take(const std::st
 }
 
 std::shared_ptr<SessionManager::Live> SessionManager::take(const SessionRecord& record, const LeaseResult& lease,
-                                                           const std::string& previous_holder, SubmitResult& res) {
+                                                           const std::string& previous_holder, SubmitResult& res,
+                                                           const SessionRebuildReads* read) {
   std::string error;
   std::int64_t replayed = 0;
   const double started_s = steady_now_s();
-  auto live = build(record, error, &replayed);
+  auto live = build(record, error, &replayed, read);
   if (!live) {
     storage_.release_lease(record.id, options_.node_id, lease.lease.token);
     res.error = SubmitError::storage;

@@ -53,6 +53,9 @@ constexpr int kNodeWatchPoll_ms = 100;
 constexpr double kNodeReconnectFirst_s = 0.1;
 /// The database's clock, seconds since 1970 (the leases' clock).
 constexpr const char* kNow = "extract(epoch from clock_timestamp())::float8";
+/// How often, and how far apart, a node's lock is tried before its id counts as taken.
+constexpr int kNodeLockTries = 10;
+constexpr int kNodeLockRetry_ms = 50;
 /// The advisory-lock key of a node id.
 constexpr const char* kNodeLockKey = "hashtextextended('wikaf-node:' || $1, 0)";
 
@@ -233,6 +236,25 @@ Result wait_result(PGconn* conn, std::chrono::steady_clock::time_point deadline,
   }
 }
 
+/// Prepares the statement (n_params parameters) on conn unless it is already; name is its name
+/// there ("": no room, it runs unprepared). False with the preparation's result in failed.
+bool prepare(PGconn* conn, int timeout_ms, const std::string& sql, int n_params, std::string& name, Result& failed) {
+  bool fresh = false;
+  name = prepared().name(conn, sql, fresh);
+  if (!fresh) return true;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  if (!PQsendPrepare(conn, name.c_str(), sql.c_str(), n_params, nullptr)) {
+    prepared().forget(conn, sql);
+    failed = Result(nullptr, connection_error(conn));
+    return false;
+  }
+  Result p = wait_result(conn, deadline, timeout_ms);
+  if (p.ok()) return true;
+  prepared().forget(conn, sql);
+  failed = std::move(p);
+  return false;
+}
+
 /// Runs the statement (several, without parameters) and returns its last result, within
 /// timeout_ms (see wait_result). A statement with parameters is prepared on the connection at its
 /// first use there.
@@ -242,19 +264,8 @@ Result exec(PGconn* conn, int timeout_ms, const std::string& sql, const Params& 
     if (!PQsendQuery(conn, sql.c_str())) return Result(nullptr, connection_error(conn));
     return wait_result(conn, deadline, timeout_ms);
   }
-  bool fresh = false;
-  const std::string name = prepared().name(conn, sql, fresh);
-  if (fresh) {
-    if (!PQsendPrepare(conn, name.c_str(), sql.c_str(), params.size(), nullptr)) {
-      prepared().forget(conn, sql);
-      return Result(nullptr, connection_error(conn));
-    }
-    Result p = wait_result(conn, deadline, timeout_ms);
-    if (!p.ok()) {
-      prepared().forget(conn, sql);
-      return p;
-    }
-  }
+  std::string name;
+  if (Result failed; !prepare(conn, timeout_ms, sql, params.size(), name, failed)) return failed;
   std::vector<const char*> values;
   std::vector<int> lengths, formats;
   params.arrays(values, lengths, formats);
@@ -264,6 +275,104 @@ Result exec(PGconn* conn, int timeout_ms, const std::string& sql, const Params& 
                                                       formats.data(), 0);
   if (!sent) return Result(nullptr, connection_error(conn));
   return wait_result(conn, deadline, timeout_ms);
+}
+
+/// The next result of a pipeline (null between commands), waiting until deadline as wait_result
+/// does; timed_out when it did not come (the connection is then shut down).
+PGresult* next_pipeline_result(PGconn* conn, std::chrono::steady_clock::time_point deadline, bool& failed) {
+  while (PQisBusy(conn)) {
+    const auto left =
+        std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    pollfd pfd{PQsocket(conn), POLLIN, 0};
+    if (left.count() <= 0 || ::poll(&pfd, 1, static_cast<int>(left.count())) == 0) {
+      ::shutdown(PQsocket(conn), SHUT_RDWR);
+      PQconsumeInput(conn);
+      failed = true;
+      return nullptr;
+    }
+    if (!PQconsumeInput(conn)) {
+      failed = true;
+      return nullptr;
+    }
+  }
+  return PQgetResult(conn);
+}
+
+/// Runs the statements (each with parameters) in one pipeline, one round trip: their results in
+/// order, or empty with error when any failed (the ones after a failure are not run). Each is
+/// prepared on the connection at its first use there, within the same round trip.
+std::vector<Result> exec_pipeline(PGconn* conn, int timeout_ms,
+                                  const std::vector<std::pair<std::string, Params>>& statements, std::string& error) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  if (!PQenterPipelineMode(conn)) {
+    error = connection_error(conn);
+    return {};
+  }
+  std::vector<bool> fresh(statements.size(), false);
+  bool sent = true;
+  for (std::size_t i = 0; i < statements.size() && sent; ++i) {
+    const auto& [sql, params] = statements[i];
+    bool is_fresh = false;
+    const std::string name = prepared().name(conn, sql, is_fresh);
+    fresh[i] = is_fresh;
+    std::vector<const char*> values;
+    std::vector<int> lengths, formats;
+    params.arrays(values, lengths, formats);
+    if (is_fresh) sent = PQsendPrepare(conn, name.c_str(), sql.c_str(), params.size(), nullptr) == 1;
+    if (sent)
+      sent = (name.empty() ? PQsendQueryParams(conn, sql.c_str(), params.size(), nullptr, values.data(), lengths.data(),
+                                               formats.data(), 0)
+                           : PQsendQueryPrepared(conn, name.c_str(), params.size(), values.data(), lengths.data(),
+                                                 formats.data(), 0)) == 1;
+  }
+  sent = sent && PQpipelineSync(conn) == 1;
+  if (!sent) {  // a broken connection: shut down, so that it is not used again
+    error = connection_error(conn);
+    ::shutdown(PQsocket(conn), SHUT_RDWR);
+    PQconsumeInput(conn);
+    for (std::size_t i = 0; i < statements.size(); ++i)
+      if (fresh[i]) prepared().forget(conn, statements[i].first);
+    return {};
+  }
+  std::vector<Result> out;
+  bool failed = false;
+  // Per statement: the preparation's result (a fresh one), then the statement's; each followed
+  // by null. Then the sync. After a failure the server skips to the sync (PGRES_PIPELINE_ABORTED).
+  for (std::size_t i = 0; i < statements.size() && !failed; ++i) {
+    for (int part = fresh[i] ? 0 : 1; part < 2 && !failed; ++part) {
+      Result r(next_pipeline_result(conn, deadline, failed));
+      if (failed) break;
+      if (!r.ok()) {
+        error = r.error();
+        failed = true;
+        break;
+      }
+      if (PGresult* extra = next_pipeline_result(conn, deadline, failed)) {  // one result a command
+        PQclear(extra);
+        error = "more than one result for one statement";
+        failed = true;
+      }
+      if (part == 1) out.push_back(std::move(r));
+    }
+  }
+  // The rest up to the sync (after a failure), then out of pipeline mode.
+  for (bool done = false; !done;) {
+    bool lost = false;
+    PGresult* r = next_pipeline_result(conn, deadline, lost);
+    if (lost) {
+      failed = true;
+      break;
+    }
+    if (r && PQresultStatus(r) == PGRES_PIPELINE_SYNC) done = true;
+    PQclear(r);
+    if (!r && PQstatus(conn) != CONNECTION_OK) break;
+  }
+  if (!PQexitPipelineMode(conn)) failed = true;
+  if (!failed) return out;
+  if (error.empty()) error = connection_error(conn);
+  for (std::size_t i = 0; i < statements.size(); ++i)
+    if (fresh[i]) prepared().forget(conn, statements[i].first);  // prepared again at their next use
+  return {};
 }
 
 /// A connection to the URL with the service's timeouts; null with error.
@@ -324,6 +433,34 @@ class ConnectionPool {
     }
     return c;
   }
+  /// Opens connections until the pool holds its maximum (a node's, at registration: a takeover
+  /// burst after another node's death then finds them open, instead of opening them at about
+  /// 20 ms each, most of it the SCRAM exchange, while the burst's requests wait); "" or the error.
+  std::string fill() {
+    for (;;) {
+      {
+        std::lock_guard lock(mutex_);
+        if (open_ >= max_) return "";
+        ++open_;
+      }
+      std::string error;
+      PGconn* c = connect(url_, statement_timeout_ms_, error);
+      std::lock_guard lock(mutex_);
+      if (!c) {
+        --open_;
+        cv_.notify_one();
+        return error;
+      }
+      idle_.push_back(c);
+      cv_.notify_one();
+    }
+  }
+  /// Calls fn on each idle connection, none of them taken meanwhile (fn must not use the pool).
+  template <class Fn>
+  void each_idle(Fn fn) {
+    std::lock_guard lock(mutex_);
+    for (PGconn* c : idle_) fn(c);
+  }
   void give_back(PGconn* c) {
     std::lock_guard lock(mutex_);
     if (PQstatus(c) == CONNECTION_OK && PQtransactionStatus(c) == PQTRANS_IDLE) {
@@ -372,6 +509,45 @@ SessionRecord read_session(const Result& r, int i) {
 constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256";
 /// The same without the estimate (read as ""), for a replay.
 constexpr const char* kEpochInputColumns = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256";
+
+// The statements of a takeover (SessionManager::live_or_take and build), named: the node's readers
+// prepare them when it registers (PostgresStorage::warm_readers).
+const std::string kSqlSessionById = std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE id = $1";
+const std::string kSqlCheckpoint =
+    "SELECT session_id, after_n, format_version, state, created_unix_s FROM checkpoints WHERE session_id = $1";
+const std::string kSqlRuleSwitches =
+    "SELECT session_id, from_n, version FROM rule_switches WHERE session_id = $1 ORDER BY from_n";
+const std::string kSqlEpochInputs =
+    std::string("SELECT ") + kEpochInputColumns + " FROM epochs WHERE session_id = $1 AND n > $2 ORDER BY n LIMIT $3";
+const std::string kSqlEpochInputsAfterCheckpoint =
+    std::string("SELECT ") + kEpochInputColumns +
+    " FROM epochs WHERE session_id = $1 AND n > COALESCE((SELECT after_n FROM checkpoints WHERE session_id = $1), 0) "
+    "ORDER BY n LIMIT $2";
+// Taken when free (released), ours, or when its holder's node has expired or its advisory lock is
+// free (the holder's process or connection has ended); a change of holder increments the token.
+// The probe of the holder's lock is a shared one: takeovers of one dead node's sessions run side
+// by side (an exclusive probe, held to the commit, failed the takeovers beside it: 8 connections
+// taking a dead node's sessions at once got 109 of 551, not 551), and a shared lock is refused
+// exactly while a live node holds its own, exclusive, lock. The conflicting row is locked by the
+// statement, so a fenced commit and a takeover are ordered. A node that takes leases is alive: its
+// own expiry is moved to lease_s ahead when less than half of that is left (normally its renewals
+// keep it further ahead, and the node's row is not written). The holder before is read in the same
+// statement (its snapshot: before the upsert).
+const std::string kSqlAcquireLease =
+    std::string(
+        "WITH before AS (SELECT node_id FROM leases WHERE session_id = $1), alive AS (UPDATE nodes SET "
+        "seen_unix_s = ") +
+    kNow + ", expires_unix_s = " + kNow + " + $3::float8 WHERE node_id = $2 AND expires_unix_s < " + kNow +
+    " + $3::float8 / 2 RETURNING expires_unix_s) "
+    "INSERT INTO leases (session_id, node_id, token, expires_unix_s) VALUES ($1, $2, 1, 0) "
+    "ON CONFLICT (session_id) DO UPDATE SET node_id = EXCLUDED.node_id, token = CASE WHEN "
+    "leases.node_id = EXCLUDED.node_id THEN leases.token ELSE leases.token + 1 END "
+    "WHERE leases.node_id = EXCLUDED.node_id OR NOT EXISTS (SELECT 1 FROM nodes WHERE nodes.node_id = "
+    "leases.node_id AND nodes.expires_unix_s > " +
+    kNow +
+    ") OR pg_try_advisory_xact_lock_shared(hashtextextended('wikaf-node:' || leases.node_id, 0)) "
+    "RETURNING session_id, node_id, token, COALESCE((SELECT expires_unix_s FROM alive), (SELECT expires_unix_s "
+    "FROM nodes WHERE node_id = $2), 0), COALESCE((SELECT node_id FROM before), '')";
 
 /// A stored (compressed) text; one that does not decompress reads as `damaged`, as in SQLite.
 std::string stored_text(const Result& r, int i, int col, const char* damaged) {
@@ -437,6 +613,15 @@ LeaseRecord read_lease(const Result& r, int i) {
   return LeaseRecord{r.text(i, 0), r.text(i, 1), r.integer(i, 2), r.real(i, 3)};
 }
 
+RuleSwitchRecord read_rule_switch(const Result& r, int i) {  // kSqlRuleSwitches' columns
+  return RuleSwitchRecord{r.text(i, 0), r.integer(i, 1), r.text(i, 2)};
+}
+
+CheckpointRecord read_checkpoint(const Result& r, int i) {  // kSqlCheckpoint's columns
+  return CheckpointRecord{r.text(i, 0), r.integer(i, 1), static_cast<int>(r.integer(i, 2)), r.bytea(i, 3),
+                          r.real(i, 4)};
+}
+
 int statement_timeout_ms(const StorageOptions& options) {
   return std::max(1, static_cast<int>(options.statement_timeout_s * 1000.0));
 }
@@ -484,7 +669,7 @@ class PostgresStorage final : public Storage {
   SpaceReport space_report() override;
 
   std::optional<SessionRecord> session(const std::string& id) override {
-    Result r = query(std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE id = $1", Params().text(id));
+    Result r = query(kSqlSessionById, Params().text(id));
     if (!r.ok() || r.rows() == 0) return std::nullopt;
     return read_session(r, 0);
   }
@@ -531,9 +716,7 @@ class PostgresStorage final : public Storage {
   }
   std::vector<EpochRecord> epoch_inputs(const std::string& session_id, std::int64_t after_n,
                                         std::int64_t limit) override {
-    Result r = query(std::string("SELECT ") + kEpochInputColumns +
-                         " FROM epochs WHERE session_id = $1 AND n > $2 ORDER BY n LIMIT $3",
-                     Params().text(session_id).integer(after_n).limit(limit));
+    Result r = query(kSqlEpochInputs, Params().text(session_id).integer(after_n).limit(limit));
     std::vector<EpochRecord> out;
     for (int i = 0; r.ok() && i < r.rows(); ++i) out.push_back(read_epoch(r, i));
     return out;
@@ -613,23 +796,44 @@ class PostgresStorage final : public Storage {
     return out;
   }
   std::vector<RuleSwitchRecord> rule_switches(const std::string& session_id) override {
-    Result r = query("SELECT session_id, from_n, version FROM rule_switches WHERE session_id = $1 ORDER BY from_n",
-                     Params().text(session_id));
+    Result r = query(kSqlRuleSwitches, Params().text(session_id));
     std::vector<RuleSwitchRecord> out;
-    for (int i = 0; r.ok() && i < r.rows(); ++i)
-      out.push_back(RuleSwitchRecord{r.text(i, 0), r.integer(i, 1), r.text(i, 2)});
+    for (int i = 0; r.ok() && i < r.rows(); ++i) out.push_back(read_rule_switch(r, i));
     return out;
   }
 
   std::optional<CheckpointRecord> checkpoint(const std::string& session_id) override {
-    Result r = query(
-        "SELECT session_id, after_n, format_version, state, created_unix_s FROM checkpoints WHERE session_id = $1",
-        Params().text(session_id));
+    Result r = query(kSqlCheckpoint, Params().text(session_id));
     if (!r.ok() || r.rows() == 0) return std::nullopt;
-    return CheckpointRecord{r.text(0, 0), r.integer(0, 1), static_cast<int>(r.integer(0, 2)), r.bytea(0, 3),
-                            r.real(0, 4)};
+    return read_checkpoint(r, 0);
   }
 
+  SessionRebuildReads rebuild_reads(const std::string& session_id, std::int64_t page) override {
+    SessionRebuildReads out;
+    std::vector<std::pair<std::string, Params>> statements;
+    statements.emplace_back(kSqlSessionById, Params().text(session_id));
+    statements.emplace_back(kSqlCheckpoint, Params().text(session_id));
+    statements.emplace_back(kSqlRuleSwitches, Params().text(session_id));
+    statements.emplace_back(kSqlEpochInputsAfterCheckpoint, Params().text(session_id).limit(page));
+    std::vector<Result> r;
+    for (int attempt = 0; attempt < 2 && r.empty(); ++attempt) {  // again once on a new connection, as query()
+      std::string error;
+      PGconn* conn = readers_.take(error);
+      if (!conn) return out;
+      r = exec_pipeline(conn, statement_timeout_ms_ + kClientTimeoutMargin_ms, statements, error);
+      const bool broken = PQstatus(conn) != CONNECTION_OK;
+      readers_.give_back(conn);
+      if (!broken) break;
+    }
+    if (r.size() != statements.size()) return out;
+    out.ok = true;
+    if (r[0].rows() == 0) return out;  // no such session: nothing else is
+    out.record = read_session(r[0], 0);
+    if (r[1].rows() > 0) out.checkpoint = read_checkpoint(r[1], 0);
+    for (int i = 0; i < r[2].rows(); ++i) out.switches.push_back(read_rule_switch(r[2], i));
+    for (int i = 0; i < r[3].rows(); ++i) out.epochs.push_back(read_epoch(r[3], i));
+    return out;
+  }
   LeaseResult acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) override;
   std::int64_t renew_leases(const std::string& node_id, double lease_s) override {
     // One row, the node's own: every lease naming it lives on with it.
@@ -710,6 +914,8 @@ class PostgresStorage final : public Storage {
   bool node_conn_lost();
   /// Under node_mutex_: a new connection with every registered node's lock and row; "" or why not.
   std::string node_retake();
+  /// Prepares a takeover's statements on an idle reader (register_node).
+  void warm_reader(PGconn* conn);
   /// Under node_mutex_ on node_conn_: takes node_id's lock and stamps its row; "" or why not.
   std::string node_lock(const std::string& node_id);
   /// (Re)connects the listening connection and LISTENs on the channels; "" or the error.
@@ -797,29 +1003,8 @@ std::vector<BuildingRecord> PostgresStorage::building_rows(const std::string& wh
 }
 
 LeaseResult PostgresStorage::acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) {
-  // Taken when free (released), ours, or when its holder's node has expired or its advisory lock
-  // is free (the holder's process or connection has ended); a change of holder increments the
-  // token. The conflicting row is locked by the statement, so a fenced commit and a takeover are
-  // ordered. A node that takes leases is alive: its own expiry is moved to lease_s ahead when
-  // less than half of that is left (normally its renewals keep it further ahead, and the node's
-  // row is not written). The holder before is read in the same statement (its snapshot: before
-  // the upsert).
-  LeaseResult out;
-  Result r = query(
-      std::string("WITH before AS (SELECT node_id FROM leases WHERE session_id = $1), alive AS (UPDATE nodes SET "
-                  "seen_unix_s = ") +
-          kNow + ", expires_unix_s = " + kNow + " + $3::float8 WHERE node_id = $2 AND expires_unix_s < " + kNow +
-          " + $3::float8 / 2 RETURNING expires_unix_s) "
-          "INSERT INTO leases (session_id, node_id, token, expires_unix_s) VALUES ($1, $2, 1, 0) "
-          "ON CONFLICT (session_id) DO UPDATE SET node_id = EXCLUDED.node_id, token = CASE WHEN "
-          "leases.node_id = EXCLUDED.node_id THEN leases.token ELSE leases.token + 1 END "
-          "WHERE leases.node_id = EXCLUDED.node_id OR NOT EXISTS (SELECT 1 FROM nodes WHERE nodes.node_id = "
-          "leases.node_id AND nodes.expires_unix_s > " +
-          kNow +
-          ") OR pg_try_advisory_xact_lock(hashtextextended('wikaf-node:' || leases.node_id, 0)) "
-          "RETURNING session_id, node_id, token, COALESCE((SELECT expires_unix_s FROM alive), (SELECT expires_unix_s "
-          "FROM nodes WHERE node_id = $2), 0), COALESCE((SELECT node_id FROM before), '')",
-      Params().text(session_id).text(node_id).real(lease_s), false);
+  LeaseResult out;  // kSqlAcquireLease says when
+  Result r = query(kSqlAcquireLease, Params().text(session_id).text(node_id).real(lease_s), false);
   if (!r.ok()) return out;
   if (r.rows() == 1) {
     out.acquired = true;
@@ -851,14 +1036,40 @@ bool PostgresStorage::register_node(const std::string& node_id, std::string& err
   }
   node_ids_.push_back(node_id);
   if (!node_watcher_.joinable()) node_watcher_ = std::thread([this] { node_watch_loop(); });
+  // A node takes sessions: its readers are opened now (a failure here is not fatal; the pool opens
+  // them on demand later).
+  if (std::string e = readers_.fill(); !e.empty())
+    log_event("warn", "storage_readers_not_opened", {LogField::str("error", e)});
+  else
+    readers_.each_idle([&](PGconn* c) { warm_reader(c); });
   return true;
 }
 
+void PostgresStorage::warm_reader(PGconn* conn) {
+  // A new server process reads the catalogs for its first statement on each table: on the
+  // failover bench, the first takeovers of 16 fresh readers took 20-65 ms a statement. Reads of
+  // a session that cannot exist (ids are never empty) and the lease's statement, prepared only.
+  call(conn, kSqlSessionById, Params().text(""));
+  call(conn, kSqlCheckpoint, Params().text(""));
+  call(conn, kSqlRuleSwitches, Params().text(""));
+  call(conn, kSqlEpochInputs, Params().text("").integer(0).limit(1));
+  call(conn, kSqlEpochInputsAfterCheckpoint, Params().text("").limit(1));
+  std::string name;
+  Result failed;
+  prepare(conn, statement_timeout_ms_ + kClientTimeoutMargin_ms, kSqlAcquireLease, 3, name, failed);
+}
+
 std::string PostgresStorage::node_lock(const std::string& node_id) {
-  Result locked =
-      call(node_conn_, std::string("SELECT pg_try_advisory_lock(") + kNodeLockKey + ")", Params().text(node_id));
-  if (!locked.ok()) return "register node: " + locked.error();
-  if (!locked.boolean(0, 0)) return "node id '" + node_id + "' is held by a live node";
+  // A takeover's probe of this node's lock (shared, to its commit) refuses it for a moment: tried
+  // again for up to kNodeLockTries x kNodeLockRetry_ms before the id counts as a live node's.
+  for (int attempt = 1;; ++attempt) {
+    Result locked =
+        call(node_conn_, std::string("SELECT pg_try_advisory_lock(") + kNodeLockKey + ")", Params().text(node_id));
+    if (!locked.ok()) return "register node: " + locked.error();
+    if (locked.boolean(0, 0)) break;
+    if (attempt == kNodeLockTries) return "node id '" + node_id + "' is held by a live node";
+    std::this_thread::sleep_for(std::chrono::milliseconds(kNodeLockRetry_ms));
+  }
   Result row =
       call(node_conn_,
            std::string("INSERT INTO nodes (node_id, started_unix_s, seen_unix_s) VALUES ($1, ") + kNow + ", " + kNow +
@@ -1091,7 +1302,11 @@ std::string PostgresStorage::apply_sessions_and_epochs(const WriteBatch& b) {
       const auto& [id, e] = b.insert_epochs[i];
       const std::size_t k = 8 * i;
       sql += (i ? ",(" : "(");
-      for (std::size_t j = 1; j <= 8; ++j) sql += "$" + std::to_string(k + j) + (j < 8 ? "," : ")");
+      for (std::size_t j = 1; j <= 8; ++j) {  // appended piece by piece (GCC 12 misreads "$" + ... as overlapping)
+        sql += '$';
+        sql += std::to_string(k + j);
+        sql += j < 8 ? ',' : ')';
+      }
       p.text(id).integer(e.n);
       if (e.seq >= 0)
         p.integer(e.seq);

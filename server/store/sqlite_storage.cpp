@@ -734,6 +734,18 @@ class SqliteStorage final : public Storage {
   std::vector<RuleActivationRecord> rule_activations(int limit) override;
   std::vector<RuleSwitchRecord> rule_switches(const std::string& session_id) override;
   std::optional<CheckpointRecord> checkpoint(const std::string& session_id) override;
+  SessionRebuildReads rebuild_reads(const std::string& session_id, std::int64_t page) override {
+    // One read after another (a local file: no round trips to save); a failed SQLite read answers
+    // "none", as each of these methods does, so ok is always true.
+    SessionRebuildReads out;
+    out.ok = true;
+    out.record = session(session_id);
+    if (!out.record) return out;
+    out.checkpoint = checkpoint(session_id);
+    out.switches = rule_switches(session_id);
+    out.epochs = epoch_inputs(session_id, out.checkpoint ? out.checkpoint->after_n : 0, page);
+    return out;
+  }
   LeaseResult acquire_lease(const std::string& session_id, const std::string& node_id, double lease_s) override;
   std::int64_t renew_leases(const std::string& node_id, double lease_s) override;
   void release_lease(const std::string& session_id, const std::string& node_id, std::int64_t token) override;

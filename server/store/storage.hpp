@@ -180,6 +180,17 @@ struct CheckpointRecord {
   double created_unix_s = 0.0;
 };
 
+/// What rebuilding a session reads (a takeover, once its lease is held): its record, checkpoint and
+/// rule switches, and the first page of its stored epochs after the checkpoint (after epoch 0
+/// without one), as epoch_inputs reads them.
+struct SessionRebuildReads {
+  bool ok = false;  ///< every read answered (false: a read failed; the rest is then empty)
+  std::optional<SessionRecord> record;
+  std::optional<CheckpointRecord> checkpoint;
+  std::vector<RuleSwitchRecord> switches;
+  std::vector<EpochRecord> epochs;
+};
+
 /// Which node runs a session (session ownership): one lease per session.
 struct LeaseRecord {
   std::string session_id;
@@ -368,6 +379,10 @@ class Storage {
 
   /// A session's checkpoint (the latest), if it has one.
   virtual std::optional<CheckpointRecord> checkpoint(const std::string& session_id) = 0;
+  /// session, checkpoint, rule_switches and epoch_inputs (page of them) of one session, read at once:
+  /// PostgreSQL sends the four in one pipeline (one round trip, not four), SQLite reads them one
+  /// after another.
+  virtual SessionRebuildReads rebuild_reads(const std::string& session_id, std::int64_t page) = 0;
 
   /// Takes the session's lease for node_id for lease_s: granted when the session has no lease,
   /// when node_id holds it already (extended, token unchanged), when it has expired, or when its

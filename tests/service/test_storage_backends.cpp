@@ -506,6 +506,44 @@ TEST_P(StorageBackend, AGoneHolderNodeFreesItsLeases) {
   EXPECT_EQ(r.lease.token, 2);
 }
 
+TEST_P(StorageBackend, TakeoversOfAGoneNodesSessionsRunSideBySide) {
+  // After a node dies, the survivors take its sessions from many threads at once; each first try
+  // succeeds (PostgreSQL: one takeover's probe of the dead node's lock does not refuse another's).
+  constexpr int kSessions = 240, kThreads = 8;
+  WriteBatch b;
+  for (int i = 0; i <= kSessions; ++i) b.insert_sessions.push_back(session("s" + std::to_string(i)));
+  ASSERT_EQ(storage_->write(std::move(b)), "");
+  auto other = open();
+  ASSERT_TRUE(other);
+  std::string error;
+  ASSERT_TRUE(other->register_node("first", error)) << error;
+  ASSERT_TRUE(storage_->register_node("second", error)) << error;
+  for (int i = 0; i <= kSessions; ++i)
+    ASSERT_TRUE(other->acquire_lease("s" + std::to_string(i), "first", 300.0).acquired);
+  other.reset();
+  bool gone = false;  // s0: once the server has ended the first node's connection
+  for (int i = 0; i < 100 && !gone; ++i) {
+    gone = storage_->acquire_lease("s0", "second", 300.0).acquired;
+    if (!gone) std::this_thread::sleep_for(100ms);
+  }
+  ASSERT_TRUE(gone);
+  std::atomic<int> next{1}, refused{0};
+  std::vector<std::thread> takers;
+  for (int t = 0; t < kThreads; ++t)
+    takers.emplace_back([&] {
+      for (int i; (i = next++) <= kSessions;)
+        if (!storage_->acquire_lease("s" + std::to_string(i), "second", 300.0).acquired) ++refused;
+    });
+  for (auto& t : takers) t.join();
+  EXPECT_EQ(refused.load(), 0) << "of " << kSessions << " takeovers from " << kThreads << " threads";
+  for (int i = 1; i <= kSessions; ++i) {
+    const auto lease = storage_->lease("s" + std::to_string(i));
+    ASSERT_TRUE(lease);
+    EXPECT_EQ(lease->node_id, "second");
+    EXPECT_EQ(lease->token, 2);
+  }
+}
+
 TEST_P(StorageBackend, FencesRefuseStaleTokensAndExpiredLeases) {
   ASSERT_EQ(write_session("s"), "");
   std::string error;
@@ -651,6 +689,48 @@ TEST_P(StorageBackend, CheckpointsReplaceTheSessionsLast) {
   EXPECT_EQ(storage_->checkpoint("s")->after_n, 20);
   EXPECT_EQ(storage_->checkpoint("s")->state, "later");
   EXPECT_FALSE(storage_->checkpoint("other"));
+}
+
+TEST_P(StorageBackend, RebuildReadsAreTheFourReadsAtOnce) {
+  // What a takeover reads: the record, the checkpoint, the rule switches and the epochs after the
+  // checkpoint (a page of them), equal to the four reads one by one.
+  ASSERT_EQ(write_session("s"), "");
+  ASSERT_EQ(write_session("plain"), "");
+  WriteBatch b;
+  for (int n = 1; n <= 7; ++n) b.insert_epochs.emplace_back("s", epoch(n, n - 1));
+  for (int n = 1; n <= 3; ++n) b.insert_epochs.emplace_back("plain", epoch(n, n - 1));
+  b.insert_rule_bases.push_back(RuleBaseRecord{"v1", "clips", "[]", "[]", "config", "/rules", 1.0});
+  b.insert_rule_switches.push_back(RuleSwitchRecord{"s", 1, "v1"});
+  b.insert_rule_switches.push_back(RuleSwitchRecord{"s", 6, "v1"});
+  b.put_checkpoints.push_back({"s", 4, 3, std::string("state\0bytes", 11), 1766541234.125});
+  ASSERT_EQ(storage_->write(std::move(b)), "");
+  for (int round = 0; round < 2; ++round) {  // PostgreSQL: prepared on the connection, then by name
+    const SessionRebuildReads r = storage_->rebuild_reads("s", 2);
+    ASSERT_TRUE(r.ok);
+    ASSERT_TRUE(r.record);
+    EXPECT_EQ(r.record->epochs, storage_->session("s")->epochs);
+    EXPECT_EQ(r.record->setup_json, "{\"origin\":{}}");
+    ASSERT_TRUE(r.checkpoint);
+    EXPECT_EQ(r.checkpoint->after_n, 4);
+    EXPECT_EQ(r.checkpoint->state, std::string("state\0bytes", 11));
+    ASSERT_EQ(r.switches.size(), 2u);
+    EXPECT_EQ(r.switches[1].from_n, 6);
+    ASSERT_EQ(r.epochs.size(), 2u);  // after the checkpoint, a page of 2
+    EXPECT_EQ(r.epochs[0].n, 5);
+    EXPECT_EQ(r.epochs[1].n, 6);
+    EXPECT_EQ(r.epochs[1].raw_json, storage_->epoch_inputs("s", 5, 1)[0].raw_json);
+    EXPECT_EQ(r.epochs[1].seq, 5);
+  }
+  const SessionRebuildReads plain = storage_->rebuild_reads("plain", 100);  // no checkpoint: from the start
+  ASSERT_TRUE(plain.ok && plain.record);
+  EXPECT_FALSE(plain.checkpoint);
+  EXPECT_TRUE(plain.switches.empty());
+  ASSERT_EQ(plain.epochs.size(), 3u);
+  EXPECT_EQ(plain.epochs[0].n, 1);
+  const SessionRebuildReads none = storage_->rebuild_reads("unknown", 100);
+  EXPECT_TRUE(none.ok);
+  EXPECT_FALSE(none.record);
+  EXPECT_TRUE(none.epochs.empty());
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, StorageBackend, ::testing::Values("sqlite", "postgresql"),
