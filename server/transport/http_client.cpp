@@ -67,6 +67,22 @@ HttpClientResponse http_call(const std::string& host, int port, const std::strin
   return send_with(client, method, path, body, content_type, headers, timeout_s);
 }
 
+struct KeepAliveHttpClient::Impl {
+  Impl(const std::string& host, int port) : client(host, port) { client.set_keep_alive(true); }
+  httplib::ClientImpl client;
+};
+
+KeepAliveHttpClient::KeepAliveHttpClient(const std::string& host, int port, double timeout_s)
+    : impl_(std::make_unique<Impl>(host, port)), timeout_s_(timeout_s) {}
+
+KeepAliveHttpClient::~KeepAliveHttpClient() = default;
+
+HttpClientResponse KeepAliveHttpClient::call(const std::string& method, const std::string& path,
+                                             const std::string& body, const std::string& content_type,
+                                             const std::vector<std::pair<std::string, std::string>>& headers) {
+  return send_with(impl_->client, method, path, body, content_type, headers, timeout_s_);
+}
+
 HttpClientResponse https_call(const std::string& host, int port, const std::string& ca_file, const std::string& method,
                               const std::string& path, const std::string& body, const std::string& content_type,
                               const std::vector<std::pair<std::string, std::string>>& headers, double timeout_s) {

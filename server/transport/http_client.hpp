@@ -2,6 +2,7 @@
 // A small blocking HTTP client for the tests and tools (`wikaf replay`), with cpp-httplib behind it
 // (http_client.cpp is the only file that includes httplib.h).
 #include <map>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -31,5 +32,24 @@ HttpClientResponse https_call(const std::string& host, int port, const std::stri
                               const std::string& content_type = "application/json",
                               const std::vector<std::pair<std::string, std::string>>& headers = {},
                               double timeout_s = 10.0);
+
+/// One keep-alive connection to http://host:port, as a phone keeps one: requests go one after
+/// another on it, and a connection the server (or a proxy) has closed is opened again at the next
+/// request. Not thread-safe: one per thread.
+class KeepAliveHttpClient {
+ public:
+  KeepAliveHttpClient(const std::string& host, int port, double timeout_s = 10.0);
+  ~KeepAliveHttpClient();
+  KeepAliveHttpClient(const KeepAliveHttpClient&) = delete;
+  KeepAliveHttpClient& operator=(const KeepAliveHttpClient&) = delete;
+  HttpClientResponse call(const std::string& method, const std::string& path, const std::string& body = "",
+                          const std::string& content_type = "application/json",
+                          const std::vector<std::pair<std::string, std::string>>& headers = {});
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  double timeout_s_;
+};
 
 }  // namespace wikaf::app

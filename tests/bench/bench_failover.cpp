@@ -9,7 +9,8 @@
 // through HAProxy until `sessions` of them answer from the victim; the others are closed. Each is
 // filled with `epochs` epochs at speed (batches of 200), then all stream one epoch a second; after
 // 10 s the victim gets the signal (SIGSTOP: SIGCONT once every session has moved or at the timeout).
-// Each session streams from its own thread (--threads is the fill's parallelism).
+// Each session streams from its own thread on its own keep-alive connection, as a phone does
+// (--threads is the fill's parallelism).
 // An epoch that fails (a closed connection, a 5xx, a 503 session_moving) is sent again, same seq,
 // 0.1 s later (or after its Retry-After).
 #include <signal.h>
@@ -57,7 +58,10 @@ wikaf::app::HttpClientResponse call(const Options& o, const std::string& key, co
 
 std::string batch(int k, long long from, long long to) {
   std::string s = "[";
-  for (long long n = from; n < to; ++n) s += (n > from ? "," : "") + wikaf::load::epoch_json(k, n);
+  for (long long n = from; n < to; ++n) {
+    if (n > from) s += ',';
+    s += wikaf::load::epoch_json(k, n);
+  }
   return s + "]";
 }
 
@@ -190,11 +194,13 @@ int main(int argc, char** argv) {
   for (std::size_t i = 0; i < walkers.size(); ++i)
     streams.emplace_back([&, i] {
       Walker& w = walkers[i];
+      wikaf::app::KeepAliveHttpClient conn(o.host, o.port, 10.0);  // a phone's one keep-alive connection
       auto due = start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
                              static_cast<double>(i) / static_cast<double>(walkers.size())));
       while (due < deadline) {
         std::this_thread::sleep_until(due);
-        auto r = call(o, key, "POST", "/v1/sessions/" + w.id + "/epochs", batch(w.k, w.next_seq, w.next_seq + 1));
+        auto r = conn.call("POST", "/v1/sessions/" + w.id + "/epochs", batch(w.k, w.next_seq, w.next_seq + 1),
+                           "application/json", {{"Authorization", "Bearer " + key}});
         if (r.status == 200) {
           ++w.next_seq;
           due += std::chrono::seconds(1);
