@@ -41,7 +41,6 @@
 #include <memory>
 #include <mutex>
 #include <optional>
-#include <semaphore>
 #include <shared_mutex>
 #include <string>
 #include <thread>
@@ -242,11 +241,12 @@ class SessionManager {
   ClusterBus* bus_ = nullptr;
   static constexpr std::size_t kTakeStripes = 64;
   std::mutex take_mutexes_[kTakeStripes];
-  /// Takeovers running at once in this process (the others wait their turn): after a node's death
-  /// every handler thread takes a session at once, and on shared cores that herd finishes later
-  /// than a few at a time.
-  static constexpr std::ptrdiff_t kConcurrentTakeovers = 4;
-  std::counting_semaphore<kConcurrentTakeovers> takeovers_{kConcurrentTakeovers};
+  /// Requests that wait here for a live holder to give its session up (live_or_take), at most
+  /// kMaxHandoffWaiters at once: the others are answered not_owner (retry) at once. A paused
+  /// holder never answers, and a thousand of its walkers each waiting handoff_wait_s held every
+  /// handler thread, so that /readyz went unanswered and HAProxy took the healthy nodes out.
+  static constexpr int kMaxHandoffWaiters = 8;
+  std::atomic<int> handoff_waiters_{0};
   struct Deferred {
     double at_s;
     std::function<void()> fn;

@@ -36,46 +36,52 @@ std::shared_ptr<SessionManager::Live> SessionManager::live_or_take(const std::st
     res.detail = "session " + id + " cannot be taken while this node reconnects to the store; retry";
     return nullptr;
   }
-  // One takeover of a session at a time in this process; other sessions' takeovers run beside it,
-  // kConcurrentTakeovers at a time (a turn lasts one attempt: a wait for the holder gives it up).
+  // One takeover of a session at a time in this process; other sessions' takeovers run beside it.
   std::lock_guard take_lock(take_mutexes_[std::hash<std::string>{}(id) % kTakeStripes]);
   if (auto live = find(id); live && !live->moved) return live;
-  struct Turn {
-    explicit Turn(std::counting_semaphore<kConcurrentTakeovers>& s) : s_(s) { s_.acquire(); }
-    ~Turn() { s_.release(); }
-    Turn(const Turn&) = delete;
-    Turn& operator=(const Turn&) = delete;
-    std::counting_semaphore<kConcurrentTakeovers>& s_;
-  };
   const double deadline_s = steady_now_s() + options_.handoff_wait_s;
   double asked_s = -1e300;
-  std::string holder;  // the node that held the session before: a released lease no longer names it
+  std::string holder;    // the node that held the session before: a released lease no longer names it
+  bool waiting = false;  // counted in handoff_waiters_
+  struct Uncount {
+    std::atomic<int>& n;
+    const bool& counted;
+    ~Uncount() {
+      if (counted) --n;
+    }
+  } uncount{handoff_waiters_, waiting};
   for (;;) {
-    {
-      Turn turn(takeovers_);
-      const LeaseResult lease = storage_.acquire_lease(id, options_.node_id, options_.lease_s);
-      if (!lease.previous_node_id.empty()) holder = lease.previous_node_id;
-      // The record (with the lease: what a rebuild reads, at once), read after the lease: once the
-      // lease is ours no other node commits to it. An unknown session gets no lease (its row
-      // refers to the session) and no record.
-      SessionRebuildReads read;
-      if (lease.acquired) {
-        read = storage_.rebuild_reads(id, kReplayPage);
-        if (!read.ok) {
-          storage_.release_lease(id, options_.node_id, lease.lease.token);
-          res.error = SubmitError::storage;
-          res.detail = "session " + id + " could not be read to take it over; retry";
-          return nullptr;
-        }
-      } else {
-        read.record = storage_.session(id);
+    const LeaseResult lease = storage_.acquire_lease(id, options_.node_id, options_.lease_s);
+    if (!lease.previous_node_id.empty()) holder = lease.previous_node_id;
+    // The record (with the lease: what a rebuild reads, at once), read after the lease: once the
+    // lease is ours no other node commits to it. An unknown session gets no lease (its row
+    // refers to the session) and no record.
+    SessionRebuildReads read;
+    if (lease.acquired) {
+      read = storage_.rebuild_reads(id, kReplayPage);
+      if (!read.ok) {
+        storage_.release_lease(id, options_.node_id, lease.lease.token);
+        res.error = SubmitError::storage;
+        res.detail = "session " + id + " could not be read to take it over; retry";
+        return nullptr;
       }
-      const std::optional<SessionRecord>& stored = read.record;
-      if (!stored || stored->state != "open") {
-        if (lease.acquired) storage_.release_lease(id, options_.node_id, lease.lease.token);
-        return not_open(stored);
+    } else {
+      read.record = storage_.session(id);
+    }
+    const std::optional<SessionRecord>& stored = read.record;
+    if (!stored || stored->state != "open") {
+      if (lease.acquired) storage_.release_lease(id, options_.node_id, lease.lease.token);
+      return not_open(stored);
+    }
+    if (lease.acquired) return take(*stored, lease, holder == options_.node_id ? "" : holder, res, &read);
+    if (!waiting) {  // the first wait: kMaxHandoffWaiters at once
+      if (++handoff_waiters_ > kMaxHandoffWaiters) {
+        --handoff_waiters_;
+        res.error = SubmitError::not_owner;
+        res.detail = "session " + id + " is being moved between nodes; retry";
+        return nullptr;
       }
-      if (lease.acquired) return take(*stored, lease, holder == options_.node_id ? "" : holder, res, &read);
+      waiting = true;
     }
     if (steady_now_s() - asked_s >= kAskAgain_s) {  // asked again: a message can be missed
       if (bus_) bus_->send(kChannelHandoff, id + " " + options_.node_id);

@@ -45,6 +45,12 @@ constexpr int kClientTimeoutMargin_ms = 5000;
 /// rows its fences locked, and a takeover of those sessions would wait for it: measured on the
 /// failover bench with the former 60 s, 1 % of a paused node's sessions moved only after 30-60 s.
 constexpr int kIdleInTransactionTimeout_ms = 3000;
+/// A reader connection waits at most this long for a row lock (lock_timeout): its one statement
+/// that locks rows, a takeover's acquire_lease, then counts as not acquired and is tried again.
+/// A paused node's fences keep its sessions' lease rows locked until the server ends that
+/// transaction (kIdleInTransactionTimeout_ms); a reader waiting all that time was one reader (of
+/// kReaderConnections) fewer for every other read, /readyz's included.
+constexpr int kReaderLockTimeout_ms = 200;
 constexpr int kReaderConnections = 8;
 constexpr int kListenPoll_ms = 200;
 /// How long the node locks' watcher waits on that connection's socket at a time.
@@ -376,11 +382,12 @@ std::vector<Result> exec_pipeline(PGconn* conn, int timeout_ms,
 }
 
 /// A connection to the URL with the service's timeouts; null with error.
-PGconn* connect(const std::string& url, int statement_timeout_ms, std::string& error) {
+PGconn* connect(const std::string& url, int statement_timeout_ms, std::string& error, int lock_timeout_ms = 0) {
   const std::string connect_timeout = std::to_string(kConnectTimeout_s);
   const std::string tcp_user_timeout = std::to_string(kTcpUserTimeout_ms);
-  const std::string options = "-c statement_timeout=" + std::to_string(statement_timeout_ms) +
-                              " -c idle_in_transaction_session_timeout=" + std::to_string(kIdleInTransactionTimeout_ms);
+  std::string options = "-c statement_timeout=" + std::to_string(statement_timeout_ms) +
+                        " -c idle_in_transaction_session_timeout=" + std::to_string(kIdleInTransactionTimeout_ms);
+  if (lock_timeout_ms > 0) options += " -c lock_timeout=" + std::to_string(lock_timeout_ms);
   const char* keys[] = {"dbname",           "connect_timeout",
                         "tcp_user_timeout", "keepalives",
                         "keepalives_idle",  "keepalives_interval",
@@ -425,7 +432,7 @@ class ConnectionPool {
       }
       ++open_;
     }
-    PGconn* c = connect(url_, statement_timeout_ms_, error);
+    PGconn* c = connect(url_, statement_timeout_ms_, error, kReaderLockTimeout_ms);
     if (!c) {
       std::lock_guard lock(mutex_);
       --open_;
@@ -444,7 +451,7 @@ class ConnectionPool {
         ++open_;
       }
       std::string error;
-      PGconn* c = connect(url_, statement_timeout_ms_, error);
+      PGconn* c = connect(url_, statement_timeout_ms_, error, kReaderLockTimeout_ms);
       std::lock_guard lock(mutex_);
       if (!c) {
         --open_;

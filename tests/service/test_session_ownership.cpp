@@ -190,6 +190,37 @@ TEST_F(SessionOwnership, AHolderThatKeepsTheSessionGetsARetryableAnswer) {
   EXPECT_TRUE(moving) << error;
 }
 
+TEST_F(SessionOwnership, FewRequestsWaitForAHolderThatDoesNotAnswer) {
+  // 20 requests at once for sessions of a paused holder: at most 8 wait the 2 s handoff wait,
+  // the others are answered "retry" at once (their handler threads free for other work).
+  Node a(url_, "node-a", 60.0, false), b(url_, "node-b", 60.0, true, 2.0);
+  constexpr int kRequests = 20;
+  std::vector<std::string> ids;
+  for (int i = 0; i < kRequests; ++i) {
+    ids.push_back(open_on(a));
+    ASSERT_EQ(a.submit(ids.back(), texts_, 0, 1).error, SubmitError::none);
+  }
+  std::vector<double> took_s(kRequests, 0.0);
+  std::vector<SubmitError> errors(kRequests, SubmitError::none);
+  std::vector<std::thread> requests;
+  for (int i = 0; i < kRequests; ++i)
+    requests.emplace_back([&, i] {
+      const auto start = std::chrono::steady_clock::now();
+      errors[i] = b.submit(ids[i], texts_, 1, 2).error;
+      took_s[i] = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    });
+  for (auto& t : requests) t.join();
+  int at_once = 0, waited = 0;
+  for (int i = 0; i < kRequests; ++i) {
+    EXPECT_EQ(errors[i], SubmitError::not_owner);
+    if (took_s[i] < 1.0) ++at_once;
+    if (took_s[i] >= 1.5) ++waited;
+  }
+  // Two sessions in one take stripe wait one after the other: a few of the 12 may come late.
+  EXPECT_GE(at_once, 8);
+  EXPECT_GE(waited, 1);  // and some did wait, as a handoff from a live holder needs
+}
+
 TEST_F(SessionOwnership, ANodeThatComesBackGetsItsSessionsHandedBack) {
   Node a(url_, "node-a", 10, true), b(url_, "node-b", 10, true);
   const std::string id = open_on(a);
