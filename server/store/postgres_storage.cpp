@@ -518,7 +518,7 @@ constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, rec
 constexpr const char* kEpochInputColumns = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256";
 
 // The statements of a takeover (SessionManager::live_or_take and build), named: the node's readers
-// prepare them when it registers (PostgresStorage::warm_readers).
+// prepare them when it registers (PostgresStorage::warm_reader).
 const std::string kSqlSessionById = std::string("SELECT ") + kSessionColumns + " FROM sessions WHERE id = $1";
 const std::string kSqlCheckpoint =
     "SELECT session_id, after_n, format_version, state, created_unix_s FROM checkpoints WHERE session_id = $1";
