@@ -167,10 +167,11 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
       session.set_prefilter(*prefilter);  // kept alive by the rule bases' cache
     }
   // The first page as read with the checkpoint, when the replay starts where that checkpoint stands.
-  const bool first_read = read && after_n == (read->checkpoint ? read->checkpoint->after_n : 0);
-  for (std::int64_t after = after_n;;) {
-    const auto page =
-        first_read && after == after_n ? read->epochs : storage_.epoch_inputs(record.id, after, kReplayPage);
+  bool prefetched = read && after_n == (read->checkpoint ? read->checkpoint->after_n : 0);
+  std::vector<EpochRecord> fetched;
+  for (std::int64_t after = after_n;; prefetched = false) {
+    if (!prefetched) fetched = storage_.epoch_inputs(record.id, after, kReplayPage);
+    const std::vector<EpochRecord>& page = prefetched ? read->epochs : fetched;
     for (const EpochRecord& e : page) {
       std::vector<engine::Epoch> decoded;
       if (auto err = decode_epochs(e.raw_json, decoded, nullptr, SeqRule::optional); err || decoded.size() != 1) {

@@ -217,29 +217,50 @@ void finish(PGconn* conn) {
 /// server that is paused or unreachable without closing the connection (the server's
 /// statement_timeout cannot fire then): the connection is then shut down, so that it is not used
 /// again.
-Result wait_result(PGconn* conn, std::chrono::steady_clock::time_point deadline, int timeout_ms) {
-  PGresult* last = nullptr;
-  for (;;) {
-    while (!PQisBusy(conn)) {
-      PGresult* r = PQgetResult(conn);
-      if (!r) return Result(last, last ? "" : connection_error(conn));
-      PQclear(last);
-      last = r;
-    }
+enum class InputWait { ready, timed_out, lost };
+
+/// Reads from the server until a result can be taken without blocking (PQisBusy false), up to
+/// deadline; on a timeout the connection is shut down, so that it is not used again.
+InputWait await_input(PGconn* conn, std::chrono::steady_clock::time_point deadline) {
+  while (PQisBusy(conn)) {
     const auto left =
         std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
     pollfd pfd{PQsocket(conn), POLLIN, 0};
     if (left.count() <= 0 || ::poll(&pfd, 1, static_cast<int>(left.count())) == 0) {
       ::shutdown(PQsocket(conn), SHUT_RDWR);
       PQconsumeInput(conn);  // sees the shut-down socket: the connection is bad from now on
-      PQclear(last);
-      return Result(nullptr, "no answer from PostgreSQL within " + std::to_string(timeout_ms) + " ms");
+      return InputWait::timed_out;
     }
-    if (!PQconsumeInput(conn)) {
-      PQclear(last);
-      return Result(nullptr, connection_error(conn));
-    }
+    if (!PQconsumeInput(conn)) return InputWait::lost;
   }
+  return InputWait::ready;
+}
+
+Result wait_result(PGconn* conn, std::chrono::steady_clock::time_point deadline, int timeout_ms) {
+  PGresult* last = nullptr;
+  for (;;) {
+    if (const InputWait w = await_input(conn, deadline); w != InputWait::ready) {
+      PQclear(last);
+      return Result(nullptr, w == InputWait::timed_out
+                                 ? "no answer from PostgreSQL within " + std::to_string(timeout_ms) + " ms"
+                                 : connection_error(conn));
+    }
+    PGresult* r = PQgetResult(conn);
+    if (!r) return Result(last, last ? "" : connection_error(conn));
+    PQclear(last);
+    last = r;
+  }
+}
+
+/// Sends one statement with parameters: by its prepared name, or unprepared when name is "".
+bool send_statement(PGconn* conn, const std::string& name, const std::string& sql, const Params& params) {
+  std::vector<const char*> values;
+  std::vector<int> lengths, formats;
+  params.arrays(values, lengths, formats);
+  return (name.empty() ? PQsendQueryParams(conn, sql.c_str(), params.size(), nullptr, values.data(), lengths.data(),
+                                           formats.data(), 0)
+                       : PQsendQueryPrepared(conn, name.c_str(), params.size(), values.data(), lengths.data(),
+                                             formats.data(), 0)) == 1;
 }
 
 /// Prepares the statement (n_params parameters) on conn unless it is already; name is its name
@@ -272,34 +293,16 @@ Result exec(PGconn* conn, int timeout_ms, const std::string& sql, const Params& 
   }
   std::string name;
   if (Result failed; !prepare(conn, timeout_ms, sql, params.size(), name, failed)) return failed;
-  std::vector<const char*> values;
-  std::vector<int> lengths, formats;
-  params.arrays(values, lengths, formats);
-  const int sent = name.empty() ? PQsendQueryParams(conn, sql.c_str(), params.size(), nullptr, values.data(),
-                                                    lengths.data(), formats.data(), 0)
-                                : PQsendQueryPrepared(conn, name.c_str(), params.size(), values.data(), lengths.data(),
-                                                      formats.data(), 0);
-  if (!sent) return Result(nullptr, connection_error(conn));
+  if (!send_statement(conn, name, sql, params)) return Result(nullptr, connection_error(conn));
   return wait_result(conn, deadline, timeout_ms);
 }
 
-/// The next result of a pipeline (null between commands), waiting until deadline as wait_result
-/// does; timed_out when it did not come (the connection is then shut down).
+/// The next result of a pipeline (null between commands), waiting as wait_result does; failed
+/// (and null) when it did not come.
 PGresult* next_pipeline_result(PGconn* conn, std::chrono::steady_clock::time_point deadline, bool& failed) {
-  while (PQisBusy(conn)) {
-    const auto left =
-        std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
-    pollfd pfd{PQsocket(conn), POLLIN, 0};
-    if (left.count() <= 0 || ::poll(&pfd, 1, static_cast<int>(left.count())) == 0) {
-      ::shutdown(PQsocket(conn), SHUT_RDWR);
-      PQconsumeInput(conn);
-      failed = true;
-      return nullptr;
-    }
-    if (!PQconsumeInput(conn)) {
-      failed = true;
-      return nullptr;
-    }
+  if (await_input(conn, deadline) != InputWait::ready) {
+    failed = true;
+    return nullptr;
   }
   return PQgetResult(conn);
 }
@@ -315,29 +318,25 @@ std::vector<Result> exec_pipeline(PGconn* conn, int timeout_ms,
     return {};
   }
   std::vector<bool> fresh(statements.size(), false);
+  const auto forget_fresh = [&] {  // prepared again at their next use
+    for (std::size_t i = 0; i < statements.size(); ++i)
+      if (fresh[i]) prepared().forget(conn, statements[i].first);
+  };
   bool sent = true;
   for (std::size_t i = 0; i < statements.size() && sent; ++i) {
     const auto& [sql, params] = statements[i];
     bool is_fresh = false;
     const std::string name = prepared().name(conn, sql, is_fresh);
     fresh[i] = is_fresh;
-    std::vector<const char*> values;
-    std::vector<int> lengths, formats;
-    params.arrays(values, lengths, formats);
     if (is_fresh) sent = PQsendPrepare(conn, name.c_str(), sql.c_str(), params.size(), nullptr) == 1;
-    if (sent)
-      sent = (name.empty() ? PQsendQueryParams(conn, sql.c_str(), params.size(), nullptr, values.data(), lengths.data(),
-                                               formats.data(), 0)
-                           : PQsendQueryPrepared(conn, name.c_str(), params.size(), values.data(), lengths.data(),
-                                                 formats.data(), 0)) == 1;
+    sent = sent && send_statement(conn, name, sql, params);
   }
   sent = sent && PQpipelineSync(conn) == 1;
   if (!sent) {  // a broken connection: shut down, so that it is not used again
     error = connection_error(conn);
     ::shutdown(PQsocket(conn), SHUT_RDWR);
     PQconsumeInput(conn);
-    for (std::size_t i = 0; i < statements.size(); ++i)
-      if (fresh[i]) prepared().forget(conn, statements[i].first);
+    forget_fresh();
     return {};
   }
   std::vector<Result> out;
@@ -376,8 +375,7 @@ std::vector<Result> exec_pipeline(PGconn* conn, int timeout_ms,
   if (!PQexitPipelineMode(conn)) failed = true;
   if (!failed) return out;
   if (error.empty()) error = connection_error(conn);
-  for (std::size_t i = 0; i < statements.size(); ++i)
-    if (fresh[i]) prepared().forget(conn, statements[i].first);  // prepared again at their next use
+  forget_fresh();
   return {};
 }
 
