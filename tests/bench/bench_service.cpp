@@ -593,22 +593,23 @@ void ws_benchmark(const Options& o, const std::vector<std::string>& epochs, int 
                    : "-");
   // The storage writer's own histograms (GET /metrics, the server's whole run): how long commits
   // took and how long each message's write waited for its commit.
-  if (auto m = client(server.port())->Get("/metrics"); m && m->status == 200) {
+  if (auto m = client(server.port())->Get("/metrics", bearer(kAdminKey)); m && m->status == 200) {
+    auto value_of = [&](const std::string& line_start) -> double {
+      const auto at = m->body.find("\n" + line_start);
+      return at == std::string::npos ? -1 : std::atof(m->body.c_str() + at + 1 + line_start.size());
+    };
     auto share_at_most = [&](const std::string& name, const char* le) {
-      auto value_of = [&](const std::string& line_start) -> double {
-        const auto at = m->body.find("\n" + line_start);
-        return at == std::string::npos ? -1 : std::atof(m->body.c_str() + at + 1 + line_start.size());
-      };
       const double count = value_of(name + "_count ");
       const double le_n = value_of(name + "_bucket{le=\"" + le + "\"} ");
       return count > 0 && le_n >= 0 ? 100.0 * le_n / count : -1.0;
     };
     const std::string c = "wikaf_storage_commit_duration_seconds", w = "wikaf_storage_write_wait_seconds";
+    const double commits = value_of(c + "_count "), writes = value_of(w + "_count ");
     row(area, "storage writer (the server's /metrics): group commits and each write's wait for its commit",
-        fmt("commits within 5 / 25 / 100 ms: %.2f / %.2f / %.2f %%; writes committed within 5 / 25 / 100 ms: "
-            "%.2f / %.2f / %.2f %%",
-            share_at_most(c, "0.005"), share_at_most(c, "0.025"), share_at_most(c, "0.1"), share_at_most(w, "0.005"),
-            share_at_most(w, "0.025"), share_at_most(w, "0.1")),
+        fmt("%.0f commits of %.0f writes (%.1f a commit); commits within 5 / 25 / 100 ms: %.2f / %.2f / %.2f %%; "
+            "writes committed within 5 / 25 / 100 ms: %.2f / %.2f / %.2f %%",
+            commits, writes, commits > 0 ? writes / commits : 0.0, share_at_most(c, "0.005"), share_at_most(c, "0.025"),
+            share_at_most(c, "0.1"), share_at_most(w, "0.005"), share_at_most(w, "0.025"), share_at_most(w, "0.1")),
         "-");
   }
 }
