@@ -1,4 +1,6 @@
 // The CLIPS bridge: the only file that includes clips.h (see clips_prefilter.hpp).
+#include <sched.h>
+
 #include "engine/clips/clips_prefilter.hpp"
 
 #include <algorithm>
@@ -9,6 +11,8 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <mutex>
+#include <thread>
 #include <optional>
 #include <sstream>
 #include <set>
@@ -155,6 +159,10 @@ std::vector<std::filesystem::path> rule_files(const std::filesystem::path& dir) 
 
 // ---- the rule base (shared by all threads) ----------------------------------------------------
 
+namespace {
+class Env;
+}  // namespace
+
 struct ClipsPrefilter::Impl {
   std::vector<std::filesystem::path> files;
   std::vector<std::pair<std::string, std::string>> sources;  // path as loaded, text
@@ -164,6 +172,21 @@ struct ClipsPrefilter::Impl {
   mutable std::atomic<std::uint64_t> runtime_errors{0};
   mutable std::atomic<std::uint64_t> environments{0};
   std::vector<std::string> unfilled_input_slots;
+  /// The environments not in use, on one shelf per CPU, the one given back last at the back: an
+  /// epoch takes the one given back last on its CPU (its rule network most likely still in that
+  /// CPU's caches), else one from another CPU's shelf, else a new one. Shared by every thread: as
+  /// many exist as epochs were ever judged at once, not one per thread that judged one.
+  struct Shelf {
+    std::mutex mutex;
+    std::vector<std::unique_ptr<Env>> idle;
+  };
+  mutable std::vector<Shelf> shelves = std::vector<Shelf>(shelf_count());
+  static std::size_t shelf_count() { return std::max(1u, std::thread::hardware_concurrency()); }
+  /// The shelf of the CPU the calling thread runs on.
+  Shelf& shelf() const {
+    const int cpu = sched_getcpu();
+    return shelves[cpu < 0 ? 0 : static_cast<std::size_t>(cpu) % shelves.size()];
+  }
 };
 
 namespace {
@@ -1195,47 +1218,47 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
   return ok;
 }
 
-// ---- the per-thread pool ----------------------------------------------------------------------
+// ---- the shared pool ---------------------------------------------------------------------------
 
-struct CacheEntry {
-  std::uint64_t generation = 0;
-  std::weak_ptr<const ClipsPrefilter::Impl> owner;
-  std::unique_ptr<Env> env;
-};
-
-thread_local std::vector<CacheEntry> t_environments;
-
-Env* cached_environment(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
-  // Drop the environments of rule bases that no longer exist (swapped out): a few atomic loads.
-  if (t_environments.size() > 1) std::erase_if(t_environments, [](const CacheEntry& e) { return e.owner.expired(); });
-  for (CacheEntry& e : t_environments) {
-    if (e.generation == rb->generation) return e.env.get();
+/// An environment of `rb` taken from its pool for one epoch (one built when none is idle), given
+/// back at the end unless the sandbox's watch stopped it (broken: then it goes, and a later epoch
+/// builds a new one).
+class Lease {
+ public:
+  explicit Lease(const ClipsPrefilter::Impl& rb) : rb_(rb) {
+    // This CPU's shelf first (the environment given back last on this CPU), then the others'.
+    auto& own = rb_.shelf();
+    if (take(own)) return;
+    for (auto& other : rb_.shelves)
+      if (&other != &own && take(other)) return;
+    std::vector<LoadError> errors;
+    env_ = Env::create(rb_, errors);
+    // The same texts loaded once already; failing now means the process is out of memory.
+    if (!env_) throw RuleBaseError(errors);
+    ++rb_.environments;
   }
-  return nullptr;
-}
+  ~Lease() {
+    if (!env_ || env_->broken()) return;
+    auto& own = rb_.shelf();
+    std::lock_guard lock(own.mutex);
+    own.idle.push_back(std::move(env_));
+  }
+  Lease(const Lease&) = delete;
+  Lease& operator=(const Lease&) = delete;
+  Env& operator*() const { return *env_; }
+  Env* operator->() const { return env_.get(); }
 
-void cache_environment(const std::shared_ptr<const ClipsPrefilter::Impl>& rb, std::unique_ptr<Env> env) {
-  // Drop the environments of rule bases that no longer exist (swapped out) before adding one.
-  std::erase_if(t_environments, [](const CacheEntry& e) { return e.owner.expired(); });
-  t_environments.push_back({rb->generation, rb, std::move(env)});
-  ++rb->environments;
-}
-
-/// Drops this thread's environment of `rb` (after the watch stopped it): the next epoch builds a new one.
-void discard_environment(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
-  std::erase_if(t_environments, [&rb](const CacheEntry& e) { return e.generation == rb->generation; });
-}
-
-Env& environment_for(const std::shared_ptr<const ClipsPrefilter::Impl>& rb) {
-  if (Env* e = cached_environment(rb)) return *e;
-  std::vector<LoadError> errors;
-  std::unique_ptr<Env> env = Env::create(*rb, errors);
-  // The same texts loaded once already; failing now means the process is out of memory.
-  if (!env) throw RuleBaseError(errors);
-  Env* raw = env.get();
-  cache_environment(rb, std::move(env));
-  return *raw;
-}
+ private:
+  bool take(ClipsPrefilter::Impl::Shelf& shelf) {
+    std::lock_guard lock(shelf.mutex);
+    if (shelf.idle.empty()) return false;
+    env_ = std::move(shelf.idle.back());
+    shelf.idle.pop_back();
+    return true;
+  }
+  const ClipsPrefilter::Impl& rb_;
+  std::unique_ptr<Env> env_;
+};
 
 }  // namespace
 
@@ -1257,7 +1280,8 @@ ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir, Options options
   std::unique_ptr<Env> env = Env::create(*impl_, errors);
   if (!env) throw RuleBaseError(errors);
   impl_->unfilled_input_slots = env->unfilled_input_slots();
-  cache_environment(impl_, std::move(env));  // the loading thread keeps the checked environment
+  ++impl_->environments;
+  impl_->shelf().idle.push_back(std::move(env));  // the checked environment is the pool's first
 }
 
 ClipsPrefilter::~ClipsPrefilter() = default;
@@ -1276,10 +1300,9 @@ engine::PrefilterOutput ClipsPrefilter::assess(const engine::PrefilterInput& in)
   PrefilterOutput out = engine::default_decisions(in);
   const PrefilterOutput apriori = out;
   std::string error;
-  Env& env = environment_for(impl_);
-  if (!env.run(in, out, impl_->options, error)) {
+  const Lease env(*impl_);
+  if (!env->run(in, out, impl_->options, error)) {
     ++impl_->runtime_errors;
-    if (env.broken()) discard_environment(impl_);
     out = apriori;
     out.flags.push_back("RULE_ERROR");
     out.reasons.push_back({"RULE_ERROR", "clips-bridge", "epoch",
@@ -1301,7 +1324,7 @@ const std::vector<std::pair<std::string, std::string>>& ClipsPrefilter::sources(
 const ClipsPrefilter::Options& ClipsPrefilter::options() const { return impl_->options; }
 std::uint64_t ClipsPrefilter::runtime_error_count() const { return impl_->runtime_errors.load(); }
 std::uint64_t ClipsPrefilter::environments_created() const { return impl_->environments.load(); }
-std::size_t ClipsPrefilter::hashed_facts() const { return environment_for(impl_).hashed_facts(); }
+std::size_t ClipsPrefilter::hashed_facts() const { return Lease(*impl_)->hashed_facts(); }
 std::uint64_t ClipsPrefilter::live_environments() { return g_live_environments.load(); }
 
 }  // namespace wikaf::clips

@@ -3,11 +3,13 @@
 //
 // A rule base is a directory of .clp files, read into memory once at load (so every thread builds
 // its environment from the same text, whatever happens to the files later) and identified by a
-// process-unique generation and a content hash (its version). CLIPS environments are pooled per
-// worker thread: each thread keeps one environment per live rule base in a thread_local cache keyed
-// by the generation; an environment is never created per session. Everything a rule needs about
-// a session arrives in PrefilterInput and is asserted as facts for each epoch, so one ClipsPrefilter
-// serves any number of sessions from any number of threads.
+// process-unique generation and a content hash (its version). Each rule base keeps a pool of CLIPS
+// environments shared by all threads, a shelf per CPU: an epoch takes the one given back last on
+// its CPU (the one most likely still in that CPU's caches) and gives it back after, so the pool
+// holds as many environments as epochs were ever judged at once, not one per thread, and never
+// one per session. Everything a rule needs about a session arrives in PrefilterInput and is
+// asserted as facts for each epoch, so one ClipsPrefilter serves any number of sessions from any
+// number of threads.
 //
 // No CLIPS header is included here (pimpl): clips.h defines about 980 macros that clash with C++.
 #include <cstddef>
@@ -117,14 +119,15 @@ class ClipsPrefilter final : public engine::Prefilter {
 
   /// Runtime errors seen by assess() on any thread since load.
   std::uint64_t runtime_error_count() const;
-  /// Environments created for this rule base so far (one per thread that used it).
+  /// Environments created for this rule base so far (the pool's size at its largest, plus any
+  /// replaced after the sandbox's watch stopped one).
   std::uint64_t environments_created() const;
-  /// Entries in CLIPS's fact hash table of this thread's environment (for the tests: 0, since the
+  /// Entries in CLIPS's fact hash table of a pooled environment (for the tests: 0, since the
   /// bridge skips that table, which only finds duplicate facts, and every environment allows them).
   std::size_t hashed_facts() const;
   /// CLIPS environments alive in this process (all rule bases, all threads), about 1.7 MB each.
-  /// A swapped-out rule base's environments go when each thread first uses another rule base or
-  /// exits.
+  /// A swapped-out rule base's environments go with its last reference (an epoch still judged by
+  /// it holds one).
   static std::uint64_t live_environments();
 
   struct Impl;

@@ -183,6 +183,9 @@ std::unique_ptr<Service> Service::start(const ServiceConfig& config, std::string
   SessionManager* sessions = impl->sessions.get();
   impl->metrics.set_gauge("wikaf_sessions_open", "Sessions open (in memory).",
                           [sessions] { return static_cast<double>(sessions->open_count()); });
+  impl->metrics.set_gauge("wikaf_knowledge_base_environments",
+                          "CLIPS environments alive (the rule bases' pools: as many as epochs were judged at once).",
+                          [] { return static_cast<double>(knowledge_base_environments()); });
   using Stat = std::uint64_t SessionManager::OwnershipStats::*;
   for (const auto& [name, help, field] : std::vector<std::tuple<const char*, const char*, Stat>>{
            {"wikaf_sessions_taken_total", "A cluster: sessions taken by this node (leases acquired).",

@@ -52,6 +52,14 @@ std::shared_ptr<const engine::Prefilter> make_prefilter(const std::string& name,
   return nullptr;
 }
 
+std::uint64_t knowledge_base_environments() {
+#ifdef WIKAF_HAVE_CLIPS
+  return clips::ClipsPrefilter::live_environments();
+#else
+  return 0;
+#endif
+}
+
 bool parse_motion_model(const std::string& text, engine::MotionModelKind& out, std::string& error) {
   if (text == "causal" || text == "b") return out = engine::MotionModelKind::causal, true;
   if (text == "circular" || text == "a") return out = engine::MotionModelKind::circular, true;

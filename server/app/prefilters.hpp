@@ -1,6 +1,7 @@
 #pragma once
 // Choosing a prefilter by name at the boundary: "pass-through" or "clips" (the knowledge base in a
 // rules directory; default: the built-in rules).
+#include <cstdint>
 #include <memory>
 #include <string>
 
@@ -19,6 +20,9 @@ std::string default_rules_dir();
 /// error with file and line).
 std::shared_ptr<const engine::Prefilter> make_prefilter(const std::string& name, const std::string& rules_dir,
                                                         std::string& error);
+
+/// CLIPS environments alive in this process, all rule bases (0 without the knowledge base).
+std::uint64_t knowledge_base_environments();
 
 /// "causal" / "b" or "circular" / "a".
 bool parse_motion_model(const std::string& text, engine::MotionModelKind& out, std::string& error);

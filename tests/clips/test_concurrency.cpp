@@ -1,5 +1,5 @@
 // Many sessions on several threads give exactly the results of the same sessions run one by one;
-// environments are pooled per thread, not created per session.
+// environments are pooled per rule base and shared by the threads, never created per session.
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -35,7 +35,8 @@ TEST(ClipsConcurrency, ThreadsGiveTheResultsOfRunningOneByOne) {
     }
   }
   EXPECT_GT(flagged, 100u);  // the sessions do exercise the rules
-  // One environment for this thread plus at most one per worker thread, never one per session.
+  // At most one per epoch judged at once (the loading thread's checked one among them), never one
+  // per session.
   EXPECT_LE(pf.environments_created(), static_cast<std::uint64_t>(kThreads + 1));
   EXPECT_EQ(pf.runtime_error_count(), 0u);
 }
@@ -52,7 +53,7 @@ TEST(ClipsConcurrency, TwoRuleBasesOnOneThreadKeepTheirOwnEnvironments) {
 }
 
 TEST(ClipsConcurrency, ASwappedOutRuleBaseFreesItsEnvironments) {
-  testing::source_prefilter();  // this thread's environment of the shared rule base exists already
+  testing::source_prefilter();  // the shared rule base and its environment exist already
   const std::uint64_t live_before = ClipsPrefilter::live_environments();
   std::uint64_t created = 0;
   std::shared_ptr<const ClipsPrefilter> current;
@@ -60,12 +61,14 @@ TEST(ClipsConcurrency, ASwappedOutRuleBaseFreesItsEnvironments) {
     current = std::make_shared<const ClipsPrefilter>(testing::rules_dir());  // a swap
     std::thread([&] { testing::SimulatedSession(3, 5).run(*current); }).join();
     created += current->environments_created();
-    // This thread's environment of the swapped-out rule base went at the first use of the new
-    // one; the worker's when the worker ended: never more than the current one's.
+    // The swapped-out rule base's environment went with it; the current one's serves this
+    // thread too.
     testing::SimulatedSession(3, 2).run(*current);
     EXPECT_EQ(ClipsPrefilter::live_environments(), live_before + 1);
   }
-  EXPECT_EQ(created, 10u);  // the loading thread and one worker, each time
+  // The environment checked at load served the worker and then this thread: one per rule base, not
+  // one per thread that used it.
+  EXPECT_EQ(created, 5u);
   current.reset();
 }
 
