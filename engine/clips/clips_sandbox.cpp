@@ -92,6 +92,36 @@ double thread_cpu_s() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
+/// The monotonic clock, s (CLOCK_MONOTONIC: read in user space, through the vDSO).
+double monotonic_s() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+/// This thread's CPU time now or a little more (never less): the CPU clock read at most once a
+/// millisecond, plus the wall-clock time since, which the thread cannot have outrun. An epoch
+/// judged in microseconds then costs no system call for its watch's start.
+constexpr double kCpuSampleMaxAge_s = 1e-3;
+struct CpuSample {
+  double wall_s = -1e300, cpu_s = 0.0;
+};
+thread_local CpuSample t_cpu_sample;
+double thread_cpu_at_most_s_ahead() {
+  const double wall = monotonic_s();
+  if (wall - t_cpu_sample.wall_s > kCpuSampleMaxAge_s) {
+    t_cpu_sample = {wall, thread_cpu_s()};
+    return t_cpu_sample.cpu_s;
+  }
+  return t_cpu_sample.cpu_s + (wall - t_cpu_sample.wall_s);
+}
+
+/// True once the watch's thread has run for its deadline in CPU time. A thread's CPU time grows no
+/// faster than the wall clock, so before the wall-clock deadline the CPU deadline cannot have
+/// passed: the CPU clock, a system call (about 2 µs in this VM, and an epoch checks a few times),
+/// is read only after the wall clock, which the vDSO reads in user space, says it could have.
+bool past_deadline(const Watch& w) { return monotonic_s() > w.deadline_wall_s_ && thread_cpu_s() > w.deadline_cpu_s_; }
+
 /// CLIPS calls this in its loops, between rule firings and at every deffunction call.
 void periodic_check(void* env) {
   Watch* w = t_watch;
@@ -100,7 +130,7 @@ void periodic_check(void* env) {
     trip(*w, "the calls nested deeper than " + std::to_string(kMaxCallDepth));
   } else if (EnvMemUsed(env) > w->memory_soft_) {
     trip(*w, "the rules used more than " + std::to_string(w->memory_soft_ >> 20) + " MiB");
-  } else if ((++w->calls_ & 15u) == 0 && thread_cpu_s() > w->deadline_cpu_s_) {
+  } else if ((++w->calls_ & 15u) == 0 && past_deadline(*w)) {
     char buf[64];
     std::snprintf(buf, sizeof buf, "the rules ran longer than %g s", w->deadline_s_);
     trip(*w, buf);
@@ -251,7 +281,8 @@ std::vector<std::string> check_constructs(void* env) {
 
 Watch::Watch(void* env, double deadline_s, std::size_t memory_bytes)
     : env_(env),
-      deadline_cpu_s_(thread_cpu_s() + deadline_s),
+      deadline_cpu_s_(thread_cpu_at_most_s_ahead() + deadline_s),
+      deadline_wall_s_(monotonic_s() + deadline_s),
       deadline_s_(deadline_s),
       memory_soft_(static_cast<long>(memory_bytes)),
       memory_hard_(2 * static_cast<long>(memory_bytes)),

@@ -42,7 +42,9 @@ class Watch {
  public:
   /// `deadline_s` seconds of this thread's CPU time from now (not wall time: a thread that waits
   /// for a core on a loaded machine does not run out of time, so the same rules on the same epoch
-  /// give the same verdict however busy the machine is, and a replay agrees with the live run);
+  /// give the same verdict however busy the machine is, and a replay agrees with the live run;
+  /// never less CPU time than that, at most 1 ms more, since the start is read from a sample of
+  /// the CPU clock at most 1 ms old);
   /// `memory_bytes` of CLIPS memory in the environment (EnvMemUsed) halts the evaluation at the
   /// next periodic check; twice that is refused at the allocation.
   Watch(void* env, double deadline_s, std::size_t memory_bytes);
@@ -61,7 +63,8 @@ class Watch {
 
   // internal, for the callbacks in clips_sandbox.cpp
   void* env_;
-  double deadline_cpu_s_;  ///< this thread's CPU time when the watch runs out, s
+  double deadline_cpu_s_;   ///< this thread's CPU time when the watch runs out, s
+  double deadline_wall_s_;  ///< the monotonic clock when the CPU deadline could be reached first, s
   double deadline_s_;
   long memory_soft_, memory_hard_;
   unsigned calls_ = 0;
