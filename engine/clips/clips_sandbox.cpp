@@ -118,7 +118,7 @@ double thread_cpu_at_most_s_ahead() {
 
 /// True once the watch's thread has run for its deadline in CPU time. A thread's CPU time grows no
 /// faster than the wall clock, so before the wall-clock deadline the CPU deadline cannot have
-/// passed: the CPU clock, a system call (about 2 µs in this VM, and an epoch checks a few times),
+/// passed: the CPU clock, a system call (1.2 µs in this VM, where an epoch checks a few times),
 /// is read only after the wall clock, which the vDSO reads in user space, says it could have.
 bool past_deadline(const Watch& w) { return monotonic_s() > w.deadline_wall_s_ && thread_cpu_s() > w.deadline_cpu_s_; }
 
