@@ -5,6 +5,7 @@
 // Each sensor's update is its own updater (update_anchor, update_gnss, update_compass,
 // update_steps, update_floor); Ekf is the only code that changes x and P.
 // Pure computation: no I/O, no clocks, no threads; time comes in the epochs.
+#include <cstddef>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -79,6 +80,11 @@ class Session {
   const SessionKnowledge& knowledge() const { return know_; }
   const std::optional<LocalFrame>& frame() const { return frame_; }
   const std::vector<FilterStep>& history() const { return history_; }
+  /// Room for `epochs` more smoother steps (keep_history), so that a replay of a known length
+  /// grows the history once instead of copying it at every doubling (a step is about 5.6 KB).
+  void reserve_history(std::size_t epochs) {
+    if (opt_.keep_history) history_.reserve(history_.size() + epochs);
+  }
   const FloorTracker& floor_tracker() const { return floor_tracker_; }
   int resets() const { return resets_; }
   /// Physical bounds of the states (radial acceleration, speed, step scale).

@@ -6,6 +6,7 @@
 #include "engine/session_state.hpp"
 #include "engine/smoother.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 
@@ -203,6 +204,10 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
   engine::Session session(options, *rules_.active().prefilter);
   std::vector<EpochRecord> records;
   std::vector<engine::Estimate> estimates;
+  const auto stored = static_cast<std::size_t>(std::max<std::int64_t>(0, record.epochs));
+  session.reserve_history(stored);
+  records.reserve(stored);
+  estimates.reserve(stored);
   const bool ok = replay_stored(record, setup, session, error, [&](const EpochRecord& e, const engine::Epoch& epoch) {
     estimates.push_back(session.process(epoch));
     records.push_back(e);
