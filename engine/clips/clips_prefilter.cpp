@@ -12,11 +12,11 @@
 #include <cstring>
 #include <fstream>
 #include <mutex>
-#include <thread>
 #include <optional>
 #include <sstream>
 #include <set>
 #include <string>
+#include <thread>
 #include <unordered_map>
 #include <utility>
 #include <vector>

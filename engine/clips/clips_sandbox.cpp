@@ -99,16 +99,16 @@ double monotonic_s() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-/// This thread's CPU time now or a little more (never less): the CPU clock read at most once a
-/// millisecond, plus the wall-clock time since, which the thread cannot have outrun. An epoch
+/// This thread's CPU time at `wall` (the monotonic clock, read just now) or a little more (never
+/// less): the CPU clock read at most once a millisecond, plus the wall-clock time since, which the
+/// thread cannot have outrun. An epoch
 /// judged in microseconds then costs no system call for its watch's start.
 constexpr double kCpuSampleMaxAge_s = 1e-3;
 struct CpuSample {
   double wall_s = -1e300, cpu_s = 0.0;
 };
 thread_local CpuSample t_cpu_sample;
-double thread_cpu_at_most_s_ahead() {
-  const double wall = monotonic_s();
+double thread_cpu_at_most_s_ahead(double wall) {
   if (wall - t_cpu_sample.wall_s > kCpuSampleMaxAge_s) {
     t_cpu_sample = {wall, thread_cpu_s()};
     return t_cpu_sample.cpu_s;
@@ -281,8 +281,8 @@ std::vector<std::string> check_constructs(void* env) {
 
 Watch::Watch(void* env, double deadline_s, std::size_t memory_bytes)
     : env_(env),
-      deadline_cpu_s_(thread_cpu_at_most_s_ahead() + deadline_s),
       deadline_wall_s_(monotonic_s() + deadline_s),
+      deadline_cpu_s_(thread_cpu_at_most_s_ahead(deadline_wall_s_ - deadline_s) + deadline_s),
       deadline_s_(deadline_s),
       memory_soft_(static_cast<long>(memory_bytes)),
       memory_hard_(2 * static_cast<long>(memory_bytes)),

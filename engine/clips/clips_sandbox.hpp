@@ -63,8 +63,10 @@ class Watch {
 
   // internal, for the callbacks in clips_sandbox.cpp
   void* env_;
-  double deadline_cpu_s_;   ///< this thread's CPU time when the watch runs out, s
-  double deadline_wall_s_;  ///< the monotonic clock when the CPU deadline could be reached first, s
+  /// The monotonic clock when the CPU deadline could be reached first, s (declared first: the CPU
+  /// deadline's start is taken at the same reading of that clock).
+  double deadline_wall_s_;
+  double deadline_cpu_s_;  ///< this thread's CPU time when the watch runs out, s
   double deadline_s_;
   long memory_soft_, memory_hard_;
   unsigned calls_ = 0;

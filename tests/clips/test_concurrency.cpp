@@ -60,10 +60,10 @@ TEST(ClipsConcurrency, ASwappedOutRuleBaseFreesItsEnvironments) {
   for (int i = 0; i < 5; ++i) {
     current = std::make_shared<const ClipsPrefilter>(testing::rules_dir());  // a swap
     std::thread([&] { testing::SimulatedSession(3, 5).run(*current); }).join();
-    created += current->environments_created();
     // The swapped-out rule base's environment went with it; the current one's serves this
     // thread too.
     testing::SimulatedSession(3, 2).run(*current);
+    created += current->environments_created();
     EXPECT_EQ(ClipsPrefilter::live_environments(), live_before + 1);
   }
   // The environment checked at load served the worker and then this thread: one per rule base, not
