@@ -1,5 +1,6 @@
-// Boost.Beast/Asio (and OpenSSL through asio::ssl) behind HttpServer: with ws_client.cpp, the only
-// files that include them. See http_server.hpp for the threading model.
+// Boost.Beast/Asio behind HttpServer, TLS through tls_stream.hpp (OpenSSL on the socket; asio::ssl
+// only for the context's set-up): with ws_client.cpp and tls_stream.cpp the only files that include
+// them. See http_server.hpp for the threading model.
 #include "server/transport/http_server.hpp"
 
 #include <openssl/ssl.h>
@@ -14,9 +15,7 @@
 #include <boost/asio/thread_pool.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
-#include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket.hpp>
-#include <boost/beast/websocket/ssl.hpp>
 
 #include <algorithm>
 #include <atomic>
@@ -34,6 +33,7 @@
 
 #include "server/transport/proxy_protocol.hpp"
 #include "server/transport/static_files.hpp"
+#include "server/transport/tls_stream.hpp"
 
 namespace wikaf::app {
 namespace {
@@ -112,7 +112,7 @@ const std::string& overload_answer() {
 }
 
 template <bool Tls>
-using StreamOf = std::conditional_t<Tls, beast::ssl_stream<beast::tcp_stream>, beast::tcp_stream>;
+using StreamOf = std::conditional_t<Tls, tls::TlsStream, beast::tcp_stream>;
 
 }  // namespace
 
@@ -445,7 +445,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Tls>> 
  private:
   static Stream make_stream(tcp::socket socket, Impl& core) {
     if constexpr (Tls)
-      return Stream(std::move(socket), *core.tls);
+      return Stream(std::move(socket), core.tls->native_handle());
     else
       return Stream(std::move(socket));
   }
@@ -501,7 +501,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Tls>> 
       return cut();
     }
     if constexpr (Tls) {
-      stream_.async_handshake(ssl::stream_base::server, [s = self()](beast::error_code ec) {
+      stream_.async_handshake([s = self()](beast::error_code ec) {
         if (ec) {
           ++s->core_.counters.tls_failures;
           s->count_timeout(ec, s->core_.counters.head_timeouts);
@@ -808,8 +808,11 @@ std::string HttpServer::Impl::setup_tls() {
                      ssl::context::no_tlsv1 | ssl::context::no_tlsv1_1 | ssl::context::single_dh_use);
     SSL_CTX* ctx = tls->native_handle();
     SSL_CTX_set_min_proto_version(ctx, TLS1_2_VERSION);
-    // Without it OpenSSL keeps about 2 x 17 KB of buffers per idle connection.
+    // Without it OpenSSL keeps about 2 x 17 KB of record buffers per idle connection.
     SSL_CTX_set_mode(ctx, SSL_MODE_RELEASE_BUFFERS);
+    // A renegotiation would have a read answer the peer before reading on (tls_stream.hpp sends
+    // from writes and handshakes only): TLS 1.2 clients may not renegotiate; TLS 1.3 has none.
+    SSL_CTX_set_options(ctx, SSL_OP_NO_RENEGOTIATION);
     tls->use_certificate_chain_file(options.tls_cert_file);
     tls->use_private_key_file(options.tls_key_file, ssl::context::pem);
     if (SSL_CTX_check_private_key(ctx) != 1) throw std::runtime_error("the key does not match the certificate");

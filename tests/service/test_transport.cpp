@@ -362,12 +362,30 @@ TEST(Transport, TlsServesHttpsAndWssAndRefusesPlaintext) {
   EXPECT_EQ(r.body, "127.0.0.1");
   const HttpClientResponse posted = https_call("127.0.0.1", t.port, cert, "POST", "/ping", "{\"a\":1}");
   EXPECT_EQ(posted.body, "{\"a\":1}");
+  // Many records each way: a body and an answer of 3 MB (the server encrypts 64 KB a write and
+  // sends what the socket takes, the rest under the write deadline), each byte in its place.
+  std::string big(3u << 20, ' ');
+  for (std::size_t i = 0; i < big.size(); ++i) big[i] = static_cast<char>('a' + (i * 7 + i / 4096) % 26);
+  const HttpClientResponse echoed = https_call("127.0.0.1", t.port, cert, "POST", "/ping", big);
+  EXPECT_EQ(echoed.status, 200) << echoed.error;
+  EXPECT_TRUE(echoed.body == big) << "a " << echoed.body.size() << "-byte answer to a " << big.size() << "-byte body";
   WsClient c;
   std::string error, text;
   ASSERT_TRUE(c.connect("127.0.0.1", t.port, "/ws", "", error, cert)) << error;
   ASSERT_TRUE(c.send("hello", error)) << error;
   ASSERT_TRUE(c.receive(text, 3.0, error)) << error;
   EXPECT_EQ(text, "echo:hello");
+  // A message larger than a record, then small ones in a row: frames split over records and
+  // records holding several frames.
+  const std::string large = big.substr(0, 200000);
+  ASSERT_TRUE(c.send(large, error)) << error;
+  ASSERT_TRUE(c.receive(text, 5.0, error)) << error;
+  EXPECT_TRUE(text == "echo:" + large) << text.size();
+  for (int i = 0; i < 20; ++i) ASSERT_TRUE(c.send("m" + std::to_string(i), error)) << error;
+  for (int i = 0; i < 20; ++i) {
+    ASSERT_TRUE(c.receive(text, 3.0, error)) << error;
+    EXPECT_EQ(text, "echo:m" + std::to_string(i));
+  }
   // Plaintext to the TLS port: no HTTP answer, the connection is closed.
   const HttpClientResponse plain = http_call("127.0.0.1", t.port, "GET", "/ping", "", "", {}, 3.0);
   EXPECT_EQ(plain.status, 0);
