@@ -21,7 +21,7 @@
 #include <atomic>
 #include <cctype>
 #include <chrono>
-#include <deque>
+#include <list>
 #include <limits>
 #include <mutex>
 #include <optional>
@@ -338,6 +338,8 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
   }
 
   void on_accept(beast::error_code ec) {
+    // The upgrade request is not read again: its fields go now, not with the connection.
+    request_ = {};
     if (ec) return end();
     accepted_ = true;
     if (!authenticated_) {
@@ -356,7 +358,9 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
     ws_.async_read(buffer_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       if (ec) return self->end();
       std::string text = beast::buffers_to_string(self->buffer_.data());
-      self->buffer_.consume(self->buffer_.size());
+      // An idle connection keeps no message buffer (a message's worth, 1-2 KB, per session).
+      self->buffer_.clear();
+      self->buffer_.shrink_to_fit();
       // Handled on a handler thread; the next message is read only after it returns, so a
       // connection's messages keep their order.
       net::post(*self->core_.pool, [self, text = std::move(text)] {
@@ -416,7 +420,7 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
   net::steady_timer auth_timer_, kill_timer_;
   std::shared_ptr<WsHandler> handler_;
   beast::flat_buffer buffer_;
-  std::deque<std::string> queue_;
+  std::list<std::string> queue_;  ///< not a deque: an empty deque holds a 512-byte block
   std::size_t queued_bytes_ = 0;
   bool writing_ = false, accepted_ = false, closing_ = false, ended_ = false;
   std::atomic<bool> authenticated_{false};
