@@ -7,6 +7,7 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <condition_variable>
 #include <csetjmp>
 #include <cstdio>
 #include <cstring>
@@ -182,6 +183,26 @@ struct ClipsPrefilter::Impl {
   };
   mutable std::vector<Shelf> shelves = std::vector<Shelf>(shelf_count());
   static std::size_t shelf_count() { return std::max(1u, std::thread::hardware_concurrency()); }
+  /// At most two environments per CPU exist at once (each holds about 2 MB, most of it CLIPS's
+  /// hash tables): an epoch that finds none idle and the pool full waits until one is given back.
+  /// More could not run at once anyway; without the bound, handler threads preempted inside CLIPS
+  /// made a new one each (12 under 10,000 WebSocket sessions).
+  std::size_t max_environments = 2 * shelf_count();
+  mutable std::atomic<std::size_t> alive{0};  ///< this rule base's environments, leased or idle
+  mutable std::atomic<int> waiting{0};        ///< epochs waiting for one
+  mutable std::mutex wait_mutex;
+  mutable std::condition_variable given_back;
+  mutable std::uint64_t given_back_count = 0;  ///< under wait_mutex
+  /// After an environment was given back (or dropped): wakes one waiting epoch, if any. An epoch
+  /// counts itself waiting before it looks at the shelves a last time, so none is missed.
+  void wake_one() const {
+    if (waiting.load() == 0) return;
+    {
+      std::lock_guard lock(wait_mutex);
+      ++given_back_count;
+    }
+    given_back.notify_one();
+  }
   /// The shelf of the CPU the calling thread runs on.
   Shelf& shelf() const {
     const int cpu = sched_getcpu();
@@ -1226,22 +1247,36 @@ bool Env::run(const PrefilterInput& in, PrefilterOutput& out, const ClipsPrefilt
 class Lease {
  public:
   explicit Lease(const ClipsPrefilter::Impl& rb) : rb_(rb) {
-    // This CPU's shelf first (the environment given back last on this CPU), then the others'.
-    auto& own = rb_.shelf();
-    if (take(own)) return;
-    for (auto& other : rb_.shelves)
-      if (&other != &own && take(other)) return;
-    std::vector<LoadError> errors;
-    env_ = Env::create(rb_, errors);
-    // The same texts loaded once already; failing now means the process is out of memory.
-    if (!env_) throw RuleBaseError(errors);
-    ++rb_.environments;
+    if (take_any() || make_new()) return;
+    // The pool is full and every environment leased: wait for one to be given back.
+    std::unique_lock lock(rb_.wait_mutex);
+    ++rb_.waiting;
+    for (;;) {
+      const std::uint64_t seen = rb_.given_back_count;
+      if (take_any()) break;
+      if (rb_.alive.load() < rb_.max_environments) {  // one was dropped (stopped by the watch)
+        lock.unlock();
+        --rb_.waiting;
+        if (make_new()) return;
+        lock.lock();
+        ++rb_.waiting;
+        continue;
+      }
+      rb_.given_back.wait(lock, [&] { return rb_.given_back_count != seen; });
+    }
+    --rb_.waiting;
   }
   ~Lease() {
-    if (!env_ || env_->broken()) return;
-    auto& own = rb_.shelf();
-    std::lock_guard lock(own.mutex);
-    own.idle.push_back(std::move(env_));
+    if (!env_) return;
+    if (env_->broken()) {
+      env_.reset();
+      --rb_.alive;
+    } else {
+      auto& own = rb_.shelf();
+      std::lock_guard lock(own.mutex);
+      own.idle.push_back(std::move(env_));
+    }
+    rb_.wake_one();
   }
   Lease(const Lease&) = delete;
   Lease& operator=(const Lease&) = delete;
@@ -1249,6 +1284,31 @@ class Lease {
   Env* operator->() const { return env_.get(); }
 
  private:
+  /// This CPU's shelf first (the environment given back last on this CPU), then the others'.
+  bool take_any() {
+    auto& own = rb_.shelf();
+    if (take(own)) return true;
+    for (auto& other : rb_.shelves)
+      if (&other != &own && take(other)) return true;
+    return false;
+  }
+  /// A new environment if the pool has room.
+  bool make_new() {
+    for (std::size_t n = rb_.alive.load(); n < rb_.max_environments;) {
+      if (!rb_.alive.compare_exchange_weak(n, n + 1)) continue;
+      std::vector<LoadError> errors;
+      env_ = Env::create(rb_, errors);
+      if (!env_) {
+        // The same texts loaded once already; failing now means the process is out of memory.
+        --rb_.alive;
+        rb_.wake_one();
+        throw RuleBaseError(errors);
+      }
+      ++rb_.environments;
+      return true;
+    }
+    return false;
+  }
   bool take(ClipsPrefilter::Impl::Shelf& shelf) {
     std::lock_guard lock(shelf.mutex);
     if (shelf.idle.empty()) return false;
@@ -1281,6 +1341,7 @@ ClipsPrefilter::ClipsPrefilter(const std::filesystem::path& dir, Options options
   if (!env) throw RuleBaseError(errors);
   impl_->unfilled_input_slots = env->unfilled_input_slots();
   ++impl_->environments;
+  ++impl_->alive;
   impl_->shelf().idle.push_back(std::move(env));  // the checked environment is the pool's first
 }
 

@@ -2,6 +2,7 @@
 // environments are pooled per rule base and shared by the threads, never created per session.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <thread>
 
@@ -38,6 +39,28 @@ TEST(ClipsConcurrency, ThreadsGiveTheResultsOfRunningOneByOne) {
   // At most one per epoch judged at once (the loading thread's checked one among them), never one
   // per session.
   EXPECT_LE(pf.environments_created(), static_cast<std::uint64_t>(kThreads + 1));
+  EXPECT_EQ(pf.runtime_error_count(), 0u);
+}
+
+TEST(ClipsConcurrency, ThePoolHoldsAtMostTwoEnvironmentsPerCpu) {
+  // Many more threads than CPUs judge at once: threads preempted inside CLIPS hold theirs, and the
+  // others wait for one instead of building more (each holds about 2 MB).
+  const unsigned cpus = std::max(1u, std::thread::hardware_concurrency());
+  const int threads_n = static_cast<int>(8 * cpus);
+  const ClipsPrefilter pf(testing::rules_dir());
+  std::atomic<int> ready{0};
+  std::vector<std::thread> threads;
+  std::vector<std::vector<std::string>> results(static_cast<std::size_t>(threads_n));
+  for (int t = 0; t < threads_n; ++t)
+    threads.emplace_back([&, t] {
+      ++ready;
+      while (ready.load() < threads_n) std::this_thread::yield();
+      results[static_cast<std::size_t>(t)] = testing::SimulatedSession(2000 + t, 300).run(pf);
+    });
+  for (auto& t : threads) t.join();
+  for (int t = 0; t < threads_n; ++t)
+    EXPECT_EQ(results[static_cast<std::size_t>(t)], testing::SimulatedSession(2000 + t, 300).run(pf)) << t;
+  EXPECT_LE(pf.environments_created(), 2u * cpus);
   EXPECT_EQ(pf.runtime_error_count(), 0u);
 }
 
