@@ -103,6 +103,18 @@ awk -F'|' 'FILENAME == ARGV[1] { if (NF == 6) pass[$2 "|" $3] = $4; next }
 if command -v python3 >/dev/null 2>&1 && command -v openssl >/dev/null 2>&1; then
   python3 "$here/scripts/tls_memory.py" "$build/server/wikaf" 1000 2>>"$notes"
 fi
+# The largest WebSocket count again over TLS (wss, an ECDSA P-256 certificate made here): memory
+# per session with TLS, the capacity issue's figure.
+if command -v openssl >/dev/null 2>&1; then
+  tls_dir=$(mktemp -d)
+  if openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -days 1 -subj /CN=127.0.0.1 \
+       -keyout "$tls_dir/key.pem" -out "$tls_dir/cert.pem" >/dev/null 2>&1; then
+    "$build/tests/bench/wikaf_bench_service" --skip-http --skip-storage --ws "${ws_counts##*,}" --ws-seconds "$ws_s" \
+      --synchronous "$synchronous" --tls-cert "$tls_dir/cert.pem" --tls-key "$tls_dir/key.pem" 2>>"$notes" |
+      grep -v 'storage writer'
+  fi
+  rm -rf "$tls_dir"
+fi
 if [ "${WIKAF_BENCH_CLUSTER:-1}" = 1 ]; then
   bash "$here/scripts/bench_cluster.sh" "$build" "$cluster_s" "${failover%,*}" "${failover#*,}" "$fault_free_s" \
     2>>"$notes"

@@ -20,7 +20,9 @@ target_link_libraries(wikaf_bench_echo_server PRIVATE PkgConfig::WIKAF_BENCH_HTT
 
 # The load client: HTTP batches, WebSocket sessions, storage, start-up, against `wikaf serve`.
 add_executable(wikaf_bench_service bench_service.cpp)
-target_link_libraries(wikaf_bench_service PRIVATE wikaf_cli PkgConfig::WIKAF_BENCH_HTTPLIB Boost::system Threads::Threads)
+find_package(OpenSSL REQUIRED)
+target_link_libraries(wikaf_bench_service PRIVATE wikaf_cli PkgConfig::WIKAF_BENCH_HTTPLIB Boost::system OpenSSL::SSL
+                                          OpenSSL::Crypto Threads::Threads)
 target_compile_definitions(wikaf_bench_service PRIVATE WIKAF_BINARY="$<TARGET_FILE:wikaf>"
                            WIKAF_ECHO_BINARY="$<TARGET_FILE:wikaf_bench_echo_server>")
 add_dependencies(wikaf_bench_service wikaf wikaf_bench_echo_server)

@@ -11,6 +11,9 @@
 // Usage: wikaf_bench_service [--seconds S] [--ws N1,N2,...] [--ws-seconds S] [--prefilter NAME]
 //                            [--synchronous full|normal] [--http-threads N] [--batches B,...]
 //                            [--connections C,...] [--skip-http] [--skip-ws] [--skip-storage]
+//                            [--tls-cert PEM --tls-key PEM]
+// With --tls-cert and --tls-key the WebSocket rows run over TLS (wss, and https for the sessions'
+// set-up): the server is started with them and the clients do not verify the certificate.
 // The project's headers (Eigen) come before httplib.h, whose <resolv.h> defines the macro _res.
 #include "bench_walk.hpp"
 #include "server/codec/json_codec.hpp"
@@ -23,12 +26,16 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/ssl.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <boost/beast/core.hpp>
+#include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket.hpp>
+#include <boost/beast/websocket/ssl.hpp>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -68,6 +75,7 @@ class Child {
  public:
   Child(const std::vector<std::string>& args, const std::string& log, bool wait_ws) {
     started_ = Clock::now();
+    tls_ = std::find(args.begin(), args.end(), "--tls-cert") != args.end();
     int out[2];
     if (pipe(out) != 0) return;
     posix_spawn_file_actions_t fa;
@@ -91,8 +99,8 @@ class Child {
     out_ = out[0];
     const auto deadline = Clock::now() + std::chrono::seconds(120);
     std::string text;
-    const char* kHttp = "listening on http://127.0.0.1:";
-    const char* kWs = "websocket on ws://127.0.0.1:";
+    const std::string kHttp = std::string("listening on ") + (tls_ ? "https" : "http") + "://127.0.0.1:";
+    const std::string kWs = std::string("websocket on ") + (tls_ ? "wss" : "ws") + "://127.0.0.1:";
     while (pid_ > 0 && Clock::now() < deadline) {
       pollfd p{out_, POLLIN, 0};
       if (poll(&p, 1, 100) <= 0) continue;
@@ -102,11 +110,11 @@ class Child {
       text.append(buf, static_cast<std::size_t>(n));
       const auto at = text.find(kHttp);
       if (at == std::string::npos || text.find('\n', at) == std::string::npos) continue;
-      port_ = std::atoi(text.c_str() + at + std::strlen(kHttp));
+      port_ = std::atoi(text.c_str() + at + kHttp.size());
       if (wait_ws) {
         const auto ws = text.find(kWs);
         if (ws == std::string::npos || text.find('\n', ws) == std::string::npos) continue;
-        ws_port_ = std::atoi(text.c_str() + ws + std::strlen(kWs));
+        ws_port_ = std::atoi(text.c_str() + ws + kWs.size());
       }
       listening_s_ = seconds_since(started_);
       break;
@@ -150,6 +158,7 @@ class Child {
   pid_t pid_ = -1;
   int out_ = -1;
   int port_ = 0, ws_port_ = 0;
+  bool tls_ = false;
   double listening_s_ = -1;
   Clock::time_point started_;
 };
@@ -163,7 +172,7 @@ struct Options {
   int http_threads = 0;  ///< 0: the service's default
   bool http = true, ws = true, storage = true;
   std::vector<int> batches = {1, 10, 100}, connections = {1, 64};
-  std::string dir;
+  std::string dir, tls_cert, tls_key;
 };
 
 std::vector<std::string> serve_args(const Options& o, const std::string& db, bool ws) {
@@ -190,6 +199,7 @@ std::vector<std::string> serve_args(const Options& o, const std::string& db, boo
                                    "warn"};
   if (!o.prefilter.empty()) args.insert(args.end(), {"--prefilter", o.prefilter});
   if (o.http_threads > 0) args.insert(args.end(), {"--http-threads", std::to_string(o.http_threads)});
+  if (ws && !o.tls_cert.empty()) args.insert(args.end(), {"--tls-cert", o.tls_cert, "--tls-key", o.tls_key});
   return args;
 }
 
@@ -199,8 +209,9 @@ httplib::Headers bearer(const std::string& key) { return {{"Authorization", "Bea
 
 /// A keep-alive client of 127.0.0.1:port with TCP_NODELAY: cpp-httplib writes a request's headers
 /// and body separately, and without it Nagle holds the body until the server's delayed ACK (40 ms).
-std::unique_ptr<httplib::Client> client(int port) {
-  auto c = std::make_unique<httplib::Client>("127.0.0.1", port);
+std::unique_ptr<httplib::Client> client(int port, bool tls = false) {
+  auto c = std::make_unique<httplib::Client>((tls ? "https://127.0.0.1:" : "http://127.0.0.1:") + std::to_string(port));
+  c->enable_server_certificate_verification(false);
   c->set_keep_alive(true);
   c->set_tcp_nodelay(true);
   c->set_read_timeout(120, 0);
@@ -209,8 +220,9 @@ std::unique_ptr<httplib::Client> client(int port) {
   return c;
 }
 
-std::string make_device_key(int port) {
-  auto r = client(port)->Post("/v1/keys", bearer(kAdminKey), R"({"role":"device","user":"bench"})", "application/json");
+std::string make_device_key(int port, bool tls = false) {
+  auto r =
+      client(port, tls)->Post("/v1/keys", bearer(kAdminKey), R"({"role":"device","user":"bench"})", "application/json");
   if (!r || r->status != 201) return "";
   const auto at = r->body.find("\"key\":\"");
   if (at == std::string::npos) return "";
@@ -354,6 +366,7 @@ using tcp = net::ip::tcp;
 
 struct WsRun {
   net::io_context& io;
+  net::ssl::context* tls;  ///< the clients' context when the server speaks TLS
   tcp::endpoint endpoint;
   std::string key;
   const std::vector<std::string>& epochs;
@@ -363,11 +376,22 @@ struct WsRun {
   bool stopping = false;
 };
 
-class WsConn : public std::enable_shared_from_this<WsConn> {
+template <bool Tls>
+class WsConn : public std::enable_shared_from_this<WsConn<Tls>> {
+  using Stream = std::conditional_t<Tls, beast::ssl_stream<beast::tcp_stream>, beast::tcp_stream>;
+  using std::enable_shared_from_this<WsConn<Tls>>::shared_from_this;
+
+  static websocket::stream<Stream> make_ws(WsRun& run) {
+    if constexpr (Tls)
+      return websocket::stream<Stream>(run.io, *run.tls);
+    else
+      return websocket::stream<Stream>(run.io);
+  }
+
  public:
   WsConn(WsRun& run, std::string session_id, Clock::time_point start_at, Clock::time_point first_tick)
       : run_(run),
-        ws_(run.io),
+        ws_(make_ws(run)),
         timer_(run.io),
         session_(std::move(session_id)),
         start_at_(start_at),
@@ -390,6 +414,16 @@ class WsConn : public std::enable_shared_from_this<WsConn> {
     if (ec) return fail_connect();
     beast::error_code ignored;
     beast::get_lowest_layer(ws_).socket().set_option(tcp::no_delay(true), ignored);
+    if constexpr (Tls) {
+      ws_.next_layer().async_handshake(net::ssl::stream_base::client, [self = shared_from_this()](beast::error_code e) {
+        if (e) return self->fail_connect();
+        self->ws_handshake();
+      });
+    } else {
+      ws_handshake();
+    }
+  }
+  void ws_handshake() {
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
     ws_.async_handshake("127.0.0.1", "/v1/ws", [self = shared_from_this()](beast::error_code ec2) {
       if (ec2) return self->fail_connect();
@@ -470,7 +504,7 @@ class WsConn : public std::enable_shared_from_this<WsConn> {
   }
 
   WsRun& run_;
-  websocket::stream<beast::tcp_stream> ws_;
+  websocket::stream<Stream> ws_;
   net::steady_timer timer_;
   beast::flat_buffer buffer_;
   std::string session_, out_;
@@ -480,48 +514,52 @@ class WsConn : public std::enable_shared_from_this<WsConn> {
 };
 
 /// Opens n sessions over HTTP with 8 connections; the ids in order.
-std::vector<std::string> open_sessions(int port, const std::string& key, int n) {
+std::vector<std::string> open_sessions(int port, const std::string& key, int n, bool tls) {
   std::vector<std::string> ids(static_cast<std::size_t>(n));
   std::atomic<int> next{0};
   std::vector<std::thread> threads;
   for (int t = 0; t < 8; ++t)
     threads.emplace_back([&] {
-      auto c = client(port);
+      auto c = client(port, tls);
       for (int i; (i = next++) < n;) ids[static_cast<std::size_t>(i)] = open_session(*c, key);
     });
   for (auto& t : threads) t.join();
   return ids;
 }
 
+template <bool Tls>
 void ws_benchmark(const Options& o, const std::vector<std::string>& epochs, int n) {
   const std::string db = o.dir + "/ws" + std::to_string(n) + ".db";
   Child server(serve_args(o, db, true), o.dir + "/ws.log", true);
-  const std::string area = fmt("WebSocket, %d sessions at 1 Hz", n);
+  const std::string area = fmt(Tls ? "WebSocket over TLS, %d sessions at 1 Hz" : "WebSocket, %d sessions at 1 Hz", n);
   if (server.port() <= 0 || server.ws_port() <= 0) {
     row(area, "server", "did not start", "-");
     return;
   }
-  const std::string key = make_device_key(server.port());
+  const std::string key = make_device_key(server.port(), Tls);
   // Warm the server (one session, a few epochs over HTTP) so that the fixed cost is in "before".
   {
-    auto c = client(server.port());
+    auto c = client(server.port(), Tls);
     const std::string id = open_session(*c, key);
     c->Post(("/v1/sessions/" + id + "/epochs").c_str(), bearer(key), json_array(epochs, 0, 20), "application/json");
   }
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
   const long rss_before = server.rss_kb();
   const auto open_t0 = Clock::now();
-  const std::vector<std::string> ids = open_sessions(server.port(), key, n);
+  const std::vector<std::string> ids = open_sessions(server.port(), key, n, Tls);
   const double open_s = seconds_since(open_t0);
   std::size_t opened = 0;
   for (const auto& id : ids) opened += !id.empty();
   const long rss_opened = server.rss_kb();
 
   net::io_context io(1);
+  net::ssl::context tls_context(net::ssl::context::tls_client);
+  tls_context.set_verify_mode(net::ssl::verify_none);
   const double ramp_s = std::max(2.0, n / 1000.0);
   const auto t0 = Clock::now() + std::chrono::milliseconds(100);
   const auto ticks_from = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(ramp_s + 1.0));
   WsRun run{io,
+            &tls_context,
             tcp::endpoint(net::ip::make_address("127.0.0.1"), static_cast<unsigned short>(server.ws_port())),
             key,
             epochs,
@@ -537,14 +575,14 @@ void ws_benchmark(const Options& o, const std::vector<std::string>& epochs, int 
             0,
             false};
   run.latency_ms.reserve(static_cast<std::size_t>(n * (o.ws_seconds + 5)));
-  std::vector<std::shared_ptr<WsConn>> conns;
+  std::vector<std::shared_ptr<WsConn<Tls>>> conns;
   for (int i = 0; i < n; ++i) {
     if (ids[static_cast<std::size_t>(i)].empty()) continue;
     const auto start = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(ramp_s * i / n));
     // Spread the ticks evenly over each second.
     const auto first =
         ticks_from + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(double(i) / n));
-    conns.push_back(std::make_shared<WsConn>(run, ids[static_cast<std::size_t>(i)], start, first));
+    conns.push_back(std::make_shared<WsConn<Tls>>(run, ids[static_cast<std::size_t>(i)], start, first));
     conns.back()->start();
   }
   long rss_after = -1;
@@ -593,7 +631,7 @@ void ws_benchmark(const Options& o, const std::vector<std::string>& epochs, int 
                    : "-");
   // The storage writer's own histograms (GET /metrics, the server's whole run): how long commits
   // took and how long each message's write waited for its commit.
-  if (auto m = client(server.port())->Get("/metrics", bearer(kAdminKey)); m && m->status == 200) {
+  if (auto m = client(server.port(), Tls)->Get("/metrics", bearer(kAdminKey)); m && m->status == 200) {
     auto value_of = [&](const std::string& line_start) -> double {
       const auto at = m->body.find("\n" + line_start);
       return at == std::string::npos ? -1 : std::atof(m->body.c_str() + at + 1 + line_start.size());
@@ -727,6 +765,10 @@ int main(int argc, char** argv) {
       o.ws = false;
     else if (a == "--skip-storage")
       o.storage = false;
+    else if (a == "--tls-cert")
+      o.tls_cert = next();
+    else if (a == "--tls-key")
+      o.tls_key = next();
     else if (a == "--batches" || a == "--connections") {
       std::vector<int>& v = a == "--batches" ? o.batches : o.connections;
       v.clear();
@@ -738,9 +780,13 @@ int main(int argc, char** argv) {
           stderr,
           "usage: wikaf_bench_service [--seconds S] [--ws N,...] [--ws-seconds S] [--prefilter NAME] "
           "[--synchronous full|normal] [--http-threads N] [--batches B,...] [--connections C,...] [--skip-http] "
-          "[--skip-ws] [--skip-storage]\n");
+          "[--skip-ws] [--skip-storage] [--tls-cert PEM --tls-key PEM]\n");
       return 2;
     }
+  }
+  if (o.tls_cert.empty() != o.tls_key.empty()) {
+    std::fprintf(stderr, "wikaf_bench_service: --tls-cert and --tls-key go together\n");
+    return 2;
   }
   o.seconds = std::clamp(o.seconds, 0.5, 60.0);
   o.ws_seconds = std::clamp(o.ws_seconds, 1.0, 120.0);
@@ -771,7 +817,10 @@ int main(int argc, char** argv) {
         row(fmt("WebSocket, %d sessions at 1 Hz", n), "-", fmt("skipped: open-file limit %llu", open_files), "-");
         continue;
       }
-      ws_benchmark(o, epochs, n);
+      if (o.tls_cert.empty())
+        ws_benchmark<false>(o, epochs, n);
+      else
+        ws_benchmark<true>(o, epochs, n);
     }
   std::error_code ec;
   std::filesystem::remove_all(o.dir, ec);
