@@ -35,8 +35,8 @@ struct BioAccess {
       n = 1;
       if (size == 1) return 1;
     }
-    const ssize_t got = ::recv(c.tcp.socket().native_handle(), into + n, static_cast<std::size_t>(size - n),
-                               MSG_DONTWAIT);
+    const ssize_t got =
+        ::recv(c.tcp.socket().native_handle(), into + n, static_cast<std::size_t>(size - n), MSG_DONTWAIT);
     if (got > 0) return n + static_cast<int>(got);
     if (got == 0) {
       c.eof_ = true;
@@ -52,6 +52,15 @@ struct BioAccess {
   }
 
   static long ctrl(BIO*, int cmd, long, void*) { return cmd == BIO_CTRL_FLUSH ? 1 : 0; }
+
+  /// OpenSSL's message callback: counts the peer's handshake messages after the handshake; past the
+  /// bound the step reads nothing more and the read fails.
+  static void message(int write_p, int, int content_type, const void*, std::size_t, SSL*, void* arg) {
+    TlsCore& c = *static_cast<TlsCore*>(arg);
+    if (write_p || content_type != SSL3_RT_HANDSHAKE || !c.handshake_done_) return;
+    if (++c.peer_messages_after_handshake_ > kMaxPeerMessagesAfterHandshake) c.read_budget_ = 0;
+  }
+  static constexpr int kMaxPeerMessagesAfterHandshake = 64;
 
   static int create(BIO* bio) {
     BIO_set_init(bio, 1);
@@ -75,7 +84,9 @@ BIO_METHOD* bio_method() {
   return method;
 }
 
-constexpr std::size_t kMaxWriteBytes = 65536;  ///< plaintext encrypted by one write step
+constexpr std::size_t kMaxWriteBytes = 65536;    ///< plaintext encrypted by one write step
+constexpr std::size_t kReadBudgetBytes = 65536;  ///< ciphertext one step takes from the socket
+constexpr std::size_t kMaxUnsentBytes = 65536;   ///< what reads produced and the peer did not take
 
 }  // namespace
 
@@ -93,6 +104,8 @@ TlsCore::TlsCore(net::ip::tcp::socket socket, SSL_CTX* ctx) : tcp(std::move(sock
   BIO_set_data(bio, this);
   SSL_set_bio(ssl_, bio, bio);  // one BIO for both directions; the SSL object owns it
   SSL_set_accept_state(ssl_);
+  SSL_set_msg_callback(ssl_, &BioAccess::message);
+  SSL_set_msg_callback_arg(ssl_, this);
   // OpenSSL then reads all that has arrived (up to its record buffer) in one call, not a record's
   // header and body in two.
   SSL_set_read_ahead(ssl_, 1);
@@ -104,6 +117,11 @@ TlsCore::~TlsCore() {
 
 TlsCore::Step TlsCore::result(int ret, std::size_t bytes) {
   Step s;
+  if (peer_messages_after_handshake_ > BioAccess::kMaxPeerMessagesAfterHandshake) {
+    failed_ = true;
+    ERR_clear_error();
+    return Step{Next::done, net::error::connection_aborted, 0};
+  }
   if (ret == 1) {
     s.bytes = bytes;
     return s;
@@ -112,7 +130,11 @@ TlsCore::Step TlsCore::result(int ret, std::size_t bytes) {
   if (e == SSL_ERROR_WANT_READ && !eof_ && socket_errno_ == 0) {
     s.next = Next::want_read;
   } else if (e == SSL_ERROR_ZERO_RETURN) {
-    s.ec = net::error::eof;  // the peer's close_notify
+    s.ec = net::error::eof;  // the peer's close_notify: ours answers it (sent after the read)
+    if (!said_goodbye_) {
+      said_goodbye_ = true;
+      SSL_shutdown(ssl_);
+    }
   } else {
     failed_ = true;
     if (eof_)
@@ -130,17 +152,34 @@ TlsCore::Step TlsCore::result(int ret, std::size_t bytes) {
 
 TlsCore::Step TlsCore::handshake() {
   if (!ssl_) return Step{Next::done, net::error::no_memory, 0};
+  read_budget_ = kReadBudgetBytes;
   ERR_clear_error();
-  return result(SSL_do_handshake(ssl_), 0);
+  Step s = result(SSL_do_handshake(ssl_), 0);
+  if (!s.ec && s.next == Next::done) handshake_done_ = true;
+  return s;
 }
 
 TlsCore::Step TlsCore::read(net::mutable_buffer into) {
   if (!ssl_) return Step{Next::done, net::error::no_memory, 0};
   if (into.size() == 0) return Step{};
+  if (peer_messages_after_handshake_ > BioAccess::kMaxPeerMessagesAfterHandshake)
+    return Step{Next::done, net::error::connection_aborted, 0};
+  read_budget_ = kReadBudgetBytes;
   ERR_clear_error();
   std::size_t n = 0;
   const int ret = SSL_read_ex(ssl_, into.data(), into.size(), &n);
-  return result(ret, n);
+  Step s = result(ret, n);
+  // A KeyUpdate that asked for ours leaves OpenSSL one to send with its next write: send it now
+  // (send_after_read does), not with the next answer, which may be long in coming.
+  if (!s.ec && SSL_get_key_update_type(ssl_) != SSL_KEY_UPDATE_NONE) {
+    ERR_clear_error();
+    if (SSL_key_update(ssl_, SSL_KEY_UPDATE_NOT_REQUESTED) != 1 || SSL_do_handshake(ssl_) != 1) {
+      failed_ = true;
+      ERR_clear_error();
+      return Step{Next::done, net::error::connection_aborted, 0};
+    }
+  }
+  return s;
 }
 
 TlsCore::Step TlsCore::write_plain(const void* data, std::size_t size) {
@@ -154,7 +193,8 @@ TlsCore::Step TlsCore::write_plain(const void* data, std::size_t size) {
 
 TlsCore::Step TlsCore::shutdown() {
   // Not after a fatal error (OpenSSL's rule) and not before the handshake: nothing to say then.
-  if (!ssl_ || failed_ || !SSL_is_init_finished(ssl_)) return Step{};
+  if (!ssl_ || failed_ || said_goodbye_ || !SSL_is_init_finished(ssl_)) return Step{};
+  said_goodbye_ = true;
   ERR_clear_error();
   const int ret = SSL_shutdown(ssl_);  // 0: our close_notify is out, the peer's not read; enough
   if (ret >= 0) {
@@ -165,7 +205,7 @@ TlsCore::Step TlsCore::shutdown() {
 }
 
 bool TlsCore::send_now(error_code& ec) {
-  if (out_.empty()) return false;
+  if (out_.empty() || flushing_) return false;
   const ssize_t n = ::send(tcp.socket().native_handle(), out_.data(), out_.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
   if (n == static_cast<ssize_t>(out_.size())) {
     std::string().swap(out_);
@@ -181,13 +221,24 @@ bool TlsCore::send_now(error_code& ec) {
   return true;
 }
 
+error_code TlsCore::send_after_read() {
+  error_code ec;
+  send_now(ec);
+  if (!ec && out_.size() > kMaxUnsentBytes) ec = net::error::no_buffer_space;
+  return ec;
+}
+
 const std::string& TlsCore::start_flush() {
+  flushing_ = true;
   sending_ = std::move(out_);
   out_ = std::string();
   return sending_;
 }
 
-void TlsCore::flushed() { std::string().swap(sending_); }
+void TlsCore::flushed() {
+  flushing_ = false;
+  std::string().swap(sending_);
+}
 
 void TlsCore::waited(const error_code& ec) {
   if (!ec) have_byte_ = true;

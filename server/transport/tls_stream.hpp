@@ -11,6 +11,12 @@
 // - writes: the records of one operation are gathered and sent with one non-blocking send; what
 //   the socket does not take is written through the tcp_stream (under its deadline).
 // An idle connection then holds OpenSSL's own state (about 14 KB with TLS 1.3) and nothing else.
+// What OpenSSL writes while reading (a KeyUpdate's answer, alerts, the close_notify answering the
+// peer's) is sent by the read itself, and its backlog is bounded. One step reads at most 64 KB from
+// the socket, so a peer that streams records without application data (KeyUpdates) cannot keep an
+// I/O thread inside one SSL_read: the read then waits through the reactor like any other. A peer
+// may send 64 handshake messages after the handshake (KeyUpdates; each costs a key derivation);
+// the next fails the connection.
 //
 // The rules are asio::ssl::stream's: at most one read and one write (or handshake, or shutdown) in
 // flight at a time, all on the connection's strand.
@@ -60,6 +66,11 @@ class TlsCore {
 
   /// Sends what is pending without blocking; true if something stays for an asynchronous write.
   bool send_now(error_code& ec);
+  /// After a read's step: what OpenSSL wrote while reading (a KeyUpdate's answer, an alert, a
+  /// close_notify) goes out without blocking, unless a write's asynchronous flush is under way
+  /// (it takes it along). An error if it cannot go and more than kMaxUnsentBytes wait: a peer that
+  /// provokes answers and reads none is cut.
+  error_code send_after_read();
   /// The pending ciphertext, to be written asynchronously; flushed() when that write is done.
   const std::string& start_flush();
   void flushed();
@@ -76,9 +87,12 @@ class TlsCore {
   Step result(int ret, std::size_t bytes);
 
   SSL* ssl_ = nullptr;
-  std::string out_;      ///< ciphertext produced and not yet sent
-  std::string sending_;  ///< ciphertext in an asynchronous write
-  bool have_byte_ = false, eof_ = false, failed_ = false;
+  std::string out_;                        ///< ciphertext produced and not yet sent
+  std::string sending_;                    ///< ciphertext in an asynchronous write
+  std::size_t read_budget_ = 0;            ///< bytes the BIO may still take from the socket in this step
+  int peer_messages_after_handshake_ = 0;  ///< KeyUpdates, refused renegotiations
+  bool handshake_done_ = false;
+  bool have_byte_ = false, eof_ = false, failed_ = false, flushing_ = false, said_goodbye_ = false;
   int socket_errno_ = 0;
 };
 
@@ -98,8 +112,7 @@ TlsCore::Step TlsCore::write(const ConstBufferSequence& buffers) {
   if (count <= 1 || first.size() >= kGatherBytes) return write_plain(first.data(), first.size());
   char gathered[kGatherBytes];
   std::size_t n = 0;
-  for (auto it = net::buffer_sequence_begin(buffers); it != net::buffer_sequence_end(buffers) && n < kGatherBytes;
-       ++it)
+  for (auto it = net::buffer_sequence_begin(buffers); it != net::buffer_sequence_end(buffers) && n < kGatherBytes; ++it)
     n += net::buffer_copy(net::buffer(gathered + n, kGatherBytes - n), net::const_buffer(*it));
   return write_plain(gathered, n);
 }
@@ -126,9 +139,7 @@ class WriterOp {
   template <typename Self>
   void operator()(Self& self, error_code ec = {}, std::size_t = 0) {
     switch (state_) {
-      case State::start:
-        result_ = step_(core_);
-        break;
+      case State::start: result_ = step_(core_); break;
       case State::flushing:
         core_.flushed();
         if (ec) return done(self, ec);
@@ -138,8 +149,7 @@ class WriterOp {
         if (ec) return done(self, core_.wait_error(ec));
         result_ = step_(core_);
         break;
-      case State::posted:
-        return complete<kBytes>(self, result_.ec, result_.bytes);
+      case State::posted: return complete<kBytes>(self, result_.ec, result_.bytes);
     }
     error_code send_ec;
     if (core_.send_now(send_ec)) {
@@ -186,16 +196,15 @@ class ReadOp {
   template <typename Self>
   void operator()(Self& self, error_code ec = {}, std::size_t = 0) {
     switch (state_) {
-      case State::start:
-        break;
+      case State::start: break;
       case State::waiting:
         core_.waited(ec);
         if (ec) return self.complete(core_.wait_error(ec), 0);
         break;
-      case State::posted:
-        return self.complete(result_.ec, result_.bytes);
+      case State::posted: return self.complete(result_.ec, result_.bytes);
     }
     result_ = core_.read(into_);
+    if (const error_code sent = core_.send_after_read(); sent && !result_.ec) result_ = {TlsCore::Next::done, sent, 0};
     if (result_.next == TlsCore::Next::want_read && !result_.ec) {
       state_ = State::waiting;
       return core_.tcp.async_read_some(net::buffer(&core_.waited_byte, 1), std::move(self));
@@ -232,14 +241,14 @@ class TlsStream {
 
   template <typename Handler>
   auto async_handshake(Handler&& handler) {
-    return net::async_compose<Handler, void(error_code)>(
-        writer<false>([](TlsCore& c) { return c.handshake(); }), handler, core_->tcp);
+    return net::async_compose<Handler, void(error_code)>(writer<false>([](TlsCore& c) { return c.handshake(); }),
+                                                         handler, core_->tcp);
   }
 
   template <typename Handler>
   auto async_shutdown(Handler&& handler) {
-    return net::async_compose<Handler, void(error_code)>(
-        writer<false>([](TlsCore& c) { return c.shutdown(); }), handler, core_->tcp);
+    return net::async_compose<Handler, void(error_code)>(writer<false>([](TlsCore& c) { return c.shutdown(); }),
+                                                         handler, core_->tcp);
   }
 
   template <typename MutableBufferSequence, typename Handler>
@@ -251,7 +260,7 @@ class TlsStream {
         break;
       }
     return net::async_compose<Handler, void(error_code, std::size_t)>(detail::ReadOp(*core_, first), handler,
-                                                                       core_->tcp);
+                                                                      core_->tcp);
   }
 
   template <typename ConstBufferSequence, typename Handler>

@@ -50,6 +50,7 @@ class Peer {
   Peer& operator=(const Peer&) = delete;
   bool ok() const { return fd_ >= 0; }
   int fd() const { return fd_; }
+  SSL* ssl() const { return ssl_; }  ///< after start_tls
   void close_now() {
     if (fd_ >= 0) ::close(fd_);
     fd_ = -1;

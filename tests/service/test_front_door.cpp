@@ -466,6 +466,42 @@ TEST_F(FrontDoorTest, TlsServesHttpsAndWssAndPlaintextGetsNoHttpAnswer) {
     p.closed_within(2.0);
     EXPECT_NE(p.buffer().rfind("HTTP/1.", 0), 0u) << "plaintext HTTP on the TLS port was answered: " << p.buffer();
   }
+  // What OpenSSL writes while the server reads goes out from the read: a KeyUpdate that asks for
+  // the server's is answered with no request in between, and a peer's close_notify with the
+  // server's.
+  const auto readable_within = [](int fd, int ms) {
+    pollfd pfd{fd, POLLIN, 0};
+    return ::poll(&pfd, 1, ms) == 1;
+  };
+  {
+    Peer p(attacker(1), tls.port());
+    ASSERT_EQ(p.start_tls(cert, 3.0), "");
+    ASSERT_TRUE(p.send_all(http_request("GET", "/livez")));
+    ASSERT_EQ(p.http_response(2.0).status, 200);
+    ASSERT_EQ(SSL_key_update(p.ssl(), SSL_KEY_UPDATE_REQUESTED), 1);
+    ASSERT_EQ(SSL_do_handshake(p.ssl()), 1);  // sends the KeyUpdate
+    EXPECT_TRUE(readable_within(p.fd(), 2000)) << "the server's KeyUpdate did not come";
+    ASSERT_TRUE(p.send_all(http_request("GET", "/livez")));
+    EXPECT_EQ(p.http_response(2.0).status, 200) << "a request after the KeyUpdates";
+    EXPECT_EQ(SSL_shutdown(p.ssl()), 0);  // ours out; the server's not read yet
+    ASSERT_TRUE(readable_within(p.fd(), 2000)) << "no close_notify in answer";
+    EXPECT_EQ(SSL_shutdown(p.ssl()), 1) << "the server closed without its close_notify";
+  }
+  // A peer that keeps asking for KeyUpdates (each a key derivation on an I/O thread) is cut after
+  // 64; the server serves the others meanwhile. (OpenSSL writes to the socket the server closed:
+  // no SIGPIPE.)
+  signal(SIGPIPE, SIG_IGN);
+  {
+    Peer p(attacker(2), tls.port());
+    ASSERT_EQ(p.start_tls(cert, 3.0), "");
+    for (int i = 0; i < 100 && SSL_key_update(p.ssl(), SSL_KEY_UPDATE_REQUESTED) == 1; ++i)
+      if (SSL_do_handshake(p.ssl()) != 1) break;
+    EXPECT_TRUE(p.closed_within(3.0)) << "100 KeyUpdates and the connection is still open";
+    Peer q("127.0.0.1", tls.port());
+    ASSERT_EQ(q.start_tls(cert, 3.0), "");
+    ASSERT_TRUE(q.send_all(http_request("GET", "/livez")));
+    EXPECT_EQ(q.http_response(2.0).status, 200);
+  }
 }
 
 }  // namespace
