@@ -402,7 +402,13 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
     });
     if (!accepted_) return;
     ws_.async_close(websocket::close_reason(static_cast<websocket::close_code>(code), reason),
-                    [self = this->shared_from_this()](beast::error_code) {});
+                    [self = this->shared_from_this()](beast::error_code) {
+                      // Closed both ways (with TLS, close_notify sent): the socket goes now, not
+                      // at the grace's end.
+                      self->kill_timer_.cancel();
+                      beast::error_code ignored;
+                      beast::get_lowest_layer(self->ws_).socket().close(ignored);
+                    });
   }
 
   void end() {

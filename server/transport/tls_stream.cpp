@@ -20,7 +20,11 @@ struct BioAccess {
   static int write(BIO* bio, const char* data, int size) {
     BIO_clear_retry_flags(bio);
     if (size <= 0) return 0;
-    core(bio).out_.append(data, static_cast<std::size_t>(size));
+    try {  // no exception through OpenSSL's C frames
+      core(bio).out_.append(data, static_cast<std::size_t>(size));
+    } catch (const std::bad_alloc&) {
+      return -1;
+    }
     return size;
   }
 
@@ -137,16 +141,26 @@ TlsCore::Step TlsCore::result(int ret, std::size_t bytes) {
     }
   } else {
     failed_ = true;
-    if (eof_)
-      s.ec = net::ssl::error::stream_truncated;  // the peer closed without close_notify
-    else if (socket_errno_ != 0)
+    if (socket_errno_ != 0)
       s.ec = error_code(socket_errno_, boost::system::system_category());
+    else if (eof_)
+      s.ec = net::ssl::error::stream_truncated;  // the peer closed without close_notify
     else if (const unsigned long err = ERR_get_error(); err != 0)
       s.ec = error_code(static_cast<int>(err), net::error::get_ssl_category());
     else
       s.ec = net::error::connection_aborted;
   }
   ERR_clear_error();
+  return s;
+}
+
+TlsCore::Step TlsCore::no_wait(Step s) {
+  // Only a read (and the handshake) waits for the peer's records: a write or a shutdown that
+  // wanted them (a renegotiation, which is off) would be a second wait beside a read's.
+  if (s.next == Next::want_read && !s.ec) {
+    failed_ = true;
+    return Step{Next::done, net::error::operation_not_supported, 0};
+  }
   return s;
 }
 
@@ -188,7 +202,7 @@ TlsCore::Step TlsCore::write_plain(const void* data, std::size_t size) {
   ERR_clear_error();
   std::size_t n = 0;
   const int ret = SSL_write_ex(ssl_, data, std::min(size, kMaxWriteBytes), &n);
-  return result(ret, n);
+  return no_wait(result(ret, n));
 }
 
 TlsCore::Step TlsCore::shutdown() {
@@ -201,7 +215,7 @@ TlsCore::Step TlsCore::shutdown() {
     ERR_clear_error();
     return Step{};
   }
-  return result(ret, 0);
+  return no_wait(result(ret, 0));
 }
 
 bool TlsCore::send_now(error_code& ec) {
@@ -235,8 +249,9 @@ const std::string& TlsCore::start_flush() {
   return sending_;
 }
 
-void TlsCore::flushed() {
+void TlsCore::flushed(const error_code& ec) {
   flushing_ = false;
+  if (ec) failed_ = true;
   std::string().swap(sending_);
 }
 

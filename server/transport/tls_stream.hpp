@@ -71,9 +71,10 @@ class TlsCore {
   /// (it takes it along). An error if it cannot go and more than kMaxUnsentBytes wait: a peer that
   /// provokes answers and reads none is cut.
   error_code send_after_read();
-  /// The pending ciphertext, to be written asynchronously; flushed() when that write is done.
+  /// The pending ciphertext, to be written asynchronously; flushed() when that write is done (a
+  /// failed one leaves a gap in the records: nothing is sent after it).
   const std::string& start_flush();
-  void flushed();
+  void flushed(const error_code& ec);
   /// The one byte a read waited for, or why the wait ended.
   void waited(const error_code& ec);
   error_code wait_error(const error_code& ec) const;
@@ -85,6 +86,7 @@ class TlsCore {
   friend struct BioAccess;
   Step write_plain(const void* data, std::size_t size);
   Step result(int ret, std::size_t bytes);
+  Step no_wait(Step s);
 
   SSL* ssl_ = nullptr;
   std::string out_;                        ///< ciphertext produced and not yet sent
@@ -101,13 +103,12 @@ TlsCore::Step TlsCore::write(const ConstBufferSequence& buffers) {
   // Small buffers (a WebSocket frame's header and payload, an HTTP head and body) go out as one
   // record, not a record and a send each.
   constexpr std::size_t kGatherBytes = 16384;
-  std::size_t total = 0, count = 0;
+  std::size_t count = 0;
   net::const_buffer first;
   for (auto it = net::buffer_sequence_begin(buffers); it != net::buffer_sequence_end(buffers); ++it) {
     const net::const_buffer b(*it);
     if (b.size() == 0) continue;
     if (count++ == 0) first = b;
-    total += b.size();
   }
   if (count <= 1 || first.size() >= kGatherBytes) return write_plain(first.data(), first.size());
   char gathered[kGatherBytes];
@@ -141,7 +142,7 @@ class WriterOp {
     switch (state_) {
       case State::start: result_ = step_(core_); break;
       case State::flushing:
-        core_.flushed();
+        core_.flushed(ec);
         if (ec) return done(self, ec);
         break;
       case State::waiting:
@@ -278,7 +279,8 @@ class TlsStream {
   std::unique_ptr<TlsCore> core_;
 };
 
-/// WebSocket teardown (found by argument-dependent lookup): close_notify, then the socket closes.
+/// WebSocket teardown (found by argument-dependent lookup): close_notify. The connection closes the
+/// socket when its close completes (http_server.cpp), as with asio's SSL stream.
 template <typename TeardownHandler>
 void async_teardown(beast::role_type, TlsStream& stream, TeardownHandler&& handler) {
   stream.async_shutdown(std::forward<TeardownHandler>(handler));

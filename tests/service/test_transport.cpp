@@ -362,8 +362,8 @@ TEST(Transport, TlsServesHttpsAndWssAndRefusesPlaintext) {
   EXPECT_EQ(r.body, "127.0.0.1");
   const HttpClientResponse posted = https_call("127.0.0.1", t.port, cert, "POST", "/ping", "{\"a\":1}");
   EXPECT_EQ(posted.body, "{\"a\":1}");
-  // Many records each way: a body and an answer of 3 MB (the server encrypts 64 KB a write and
-  // sends what the socket takes, the rest under the write deadline), each byte in its place.
+  // Many records each way: a body and an answer of 3 MB (the server encrypts a 16 KB record a write
+  // and sends what the socket takes, the rest under the write deadline), each byte in its place.
   std::string big(3u << 20, ' ');
   for (std::size_t i = 0; i < big.size(); ++i) big[i] = static_cast<char>('a' + (i * 7 + i / 4096) % 26);
   const HttpClientResponse echoed = https_call("127.0.0.1", t.port, cert, "POST", "/ping", big);
