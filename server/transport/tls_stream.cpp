@@ -39,9 +39,17 @@ struct BioAccess {
       n = 1;
       if (size == 1) return 1;
     }
-    const ssize_t got =
-        ::recv(c.tcp.socket().native_handle(), into + n, static_cast<std::size_t>(size - n), MSG_DONTWAIT);
-    if (got > 0) return n + static_cast<int>(got);
+    if (c.read_budget_ == 0) {  // this step has read enough: the rest after a wait in the reactor
+      if (n > 0) return n;
+      BIO_set_retry_read(bio);
+      return -1;
+    }
+    const std::size_t want = std::min(static_cast<std::size_t>(size - n), c.read_budget_);
+    const ssize_t got = ::recv(c.tcp.socket().native_handle(), into + n, want, MSG_DONTWAIT);
+    if (got > 0) {
+      c.read_budget_ -= static_cast<std::size_t>(got);
+      return n + static_cast<int>(got);
+    }
     if (got == 0) {
       c.eof_ = true;
       return n;
