@@ -820,8 +820,8 @@ std::string HttpServer::Impl::setup_tls() {
     SSL_CTX_set_min_proto_version(ctx, TLS1_2_VERSION);
     // Without it OpenSSL keeps about 2 x 17 KB of record buffers per idle connection.
     SSL_CTX_set_mode(ctx, SSL_MODE_RELEASE_BUFFERS);
-    // A renegotiation would have a read answer the peer before reading on (tls_stream.hpp sends
-    // from writes and handshakes only): TLS 1.2 clients may not renegotiate; TLS 1.3 has none.
+    // No renegotiation (TLS 1.2; TLS 1.3 has none): tls_stream.hpp waits for the peer's records
+    // in reads and handshakes only, and a peer asking for one gets OpenSSL's refusal.
     SSL_CTX_set_options(ctx, SSL_OP_NO_RENEGOTIATION);
     tls->use_certificate_chain_file(options.tls_cert_file);
     tls->use_private_key_file(options.tls_key_file, ssl::context::pem);
