@@ -96,7 +96,7 @@ BIO_METHOD* bio_method() {
   return method;
 }
 
-constexpr std::size_t kMaxWriteBytes = 65536;    ///< plaintext encrypted by one write step
+constexpr std::size_t kMaxWriteBytes = 16384;    ///< plaintext encrypted by one write step (a record)
 constexpr std::size_t kReadBudgetBytes = 65536;  ///< ciphertext one step takes from the socket
 constexpr std::size_t kMaxUnsentBytes = 65536;   ///< what reads produced and the peer did not take
 
