@@ -1,5 +1,7 @@
 #include "engine/session.hpp"
 
+#include "engine/prefilter_record.hpp"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -342,6 +344,7 @@ void Session::initialise(const Epoch& epoch, const std::vector<LocalFix>& fixes,
 }
 
 Estimate Session::process(const Epoch& epoch) {
+  last_decisions_.clear();
   Estimate est;
   est.t_s = epoch.t_s;
   est.seq = epoch.seq;
@@ -368,6 +371,7 @@ Estimate Session::process(const Epoch& epoch) {
   const Prediction prediction = predict_tentatively(epoch, pass);
   const PrefilterInput in{epoch, pass.fixes, prediction, know_, opt_.stochastic, pass.dt_s};
   pass.verdicts = prefilter_->assess(in);
+  if (record_decisions_) last_decisions_ = encode_prefilter_record(pass.verdicts);
   est.situation = pass.verdicts.situation;
   est.flags = pass.verdicts.flags;
   est.reasons = pass.verdicts.reasons;

@@ -72,6 +72,12 @@ class Session {
   /// Judges the following epochs with another prefilter (a rule-base swap at an epoch boundary).
   /// The prefilter must outlive its use by this session; the filter state is kept.
   void set_prefilter(const Prefilter& prefilter) { prefilter_ = &prefilter; }
+  /// With `on`, each process() keeps its prefilter decisions as bytes (prefilter_record) for
+  /// last_decisions(). Not an option and not in a checkpoint: it changes no estimate.
+  void record_decisions(bool on) { record_decisions_ = on; }
+  /// The last process()'s decisions (record_decisions on); empty where that epoch asked the
+  /// prefilter nothing (a time that goes backwards or is not a number).
+  const std::string& last_decisions() const { return last_decisions_; }
   const Prefilter& prefilter() const { return *prefilter_; }
 
   const SessionOptions& options() const { return opt_; }
@@ -150,6 +156,8 @@ class Session {
   std::vector<FilterStep> history_;
   int segment_ = 0;
   int resets_ = 0;
+  bool record_decisions_ = false;
+  std::string last_decisions_;
 };
 
 }  // namespace wikaf::engine

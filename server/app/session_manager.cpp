@@ -3,6 +3,7 @@
 
 #include <cmath>
 
+#include "engine/prefilter_record.hpp"
 #include "engine/session_state.hpp"
 #include "engine/smoother.hpp"
 
@@ -116,6 +117,7 @@ std::shared_ptr<SessionManager::Live> SessionManager::build(const SessionRecord&
       },
       &switches, after_n, read);
   if (!ok) return nullptr;
+  live->engine->record_decisions(true);  // from here on each epoch's decisions are stored with it
   if (replayed) *replayed += n;
   // A read that failed part-way reads as the end of the epochs: the record's count tells.
   if (after_n + n != record.epochs) {
@@ -157,6 +159,11 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
   const std::vector<RuleSwitchRecord> switches = read ? read->switches : storage_.rule_switches(record.id);
   if (switches_out) *switches_out = switches;
   std::size_t next_switch = 0;
+  // An epoch stored with its prefilter decisions is replayed on them (played back by `recorded`);
+  // one stored without (before migration 0012) is judged again by the rule base in force then.
+  const engine::Prefilter* in_force = &session.prefilter();
+  engine::RecordedPrefilter recorded;
+  bool warned = false;
   // From a checkpoint: the rule base in force after epoch after_n is the last switch up to it.
   for (; next_switch < switches.size() && switches[next_switch].from_n <= after_n; ++next_switch)
     if (next_switch + 1 == switches.size() || switches[next_switch + 1].from_n > after_n) {
@@ -165,7 +172,8 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
         error = "session " + record.id + " after its checkpoint at epoch " + std::to_string(after_n) + ": " + error;
         return false;
       }
-      session.set_prefilter(*prefilter);  // kept alive by the rule bases' cache
+      in_force = &*prefilter;  // kept alive by the rule bases' cache
+      session.set_prefilter(*in_force);
     }
   // The first page as read with the checkpoint, when the replay starts where that checkpoint stands.
   bool prefetched = read && after_n == (read->checkpoint ? read->checkpoint->after_n : 0);
@@ -186,12 +194,34 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
           error = "session " + record.id + " epoch " + std::to_string(e.n) + ": " + error;
           return false;
         }
-        session.set_prefilter(*prefilter);  // kept alive by the rule bases' cache
+        in_force = &*prefilter;  // kept alive by the rule bases' cache
       }
+      engine::PrefilterOutput played;
+      std::string why;
+      const bool play = !e.decisions.empty() && engine::decode_prefilter_record(e.decisions, played, why);
+      if (!e.decisions.empty() && !play && !warned) {  // a damaged row: its rule base judges it again
+        log_event("warn", "stored_decisions_ignored",
+                  {LogField::str("session_id", record.id), LogField::num("n", static_cast<double>(e.n)),
+                   LogField::str("reason", why + "; judged again by its rule base")});
+        warned = true;
+      }
+      if (play) recorded.play(std::move(played));
+      session.set_prefilter(play ? static_cast<const engine::Prefilter&>(recorded) : *in_force);
       each(e, decoded[0]);
+      recorded.drop();
+      if (recorded.unplayed() > 0 || recorded.unused() > 0) {
+        session.set_prefilter(*in_force);
+        error = "session " + record.id + " epoch " + std::to_string(e.n) +
+                ": the replay did not ask the prefilter what the live run asked it (stored decisions " +
+                (recorded.unused() > 0 ? "unused" : "missing") + ")";
+        return false;
+      }
       after = e.n;
     }
-    if (static_cast<std::int64_t>(page.size()) < kReplayPage) return true;  // the last page
+    if (static_cast<std::int64_t>(page.size()) < kReplayPage) {  // the last page
+      session.set_prefilter(*in_force);
+      return true;
+    }
   }
 }
 
@@ -476,6 +506,7 @@ bool SessionManager::process_new_epochs(Live& live, const std::string& session_i
     rec.estimate_json = std::move(encoded.with_explanation);
     rec.received_unix_s = now;
     rec.content_sha256_hex = content_sha256_hex[i];
+    rec.decisions = work->last_decisions();
     fresh[i] = explain ? rec.estimate_json : encoded.plain;
     if (listener_) plain.push_back(std::move(encoded.plain));
     if (in.seq >= 0) progress.last_seq = in.seq;

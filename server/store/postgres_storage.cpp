@@ -511,9 +511,9 @@ SessionRecord read_session(const Result& r, int i) {
   return s;
 }
 
-constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256";
+constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256, NULL";
 /// The same without the estimate (read as ""), for a replay.
-constexpr const char* kEpochInputColumns = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256";
+constexpr const char* kEpochInputColumns = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256, decisions";
 
 // The statements of a takeover (SessionManager::live_or_take and build), named: the node's readers
 // prepare them when it registers (PostgresStorage::warm_reader).
@@ -570,6 +570,7 @@ EpochRecord read_epoch(const Result& r, int i) {
   e.estimate_json = r.null(i, 4) ? std::string() : stored_text(r, i, 4, "null");
   e.received_unix_s = r.real(i, 5);
   e.content_sha256_hex = r.null(i, 6) ? std::string() : r.text(i, 6);
+  if (!r.null(i, 7)) e.decisions = r.bytea(i, 7);
   return e;
 }
 
@@ -962,12 +963,13 @@ SpaceReport PostgresStorage::space_report() {
   Result file = query("SELECT pg_database_size(current_database())");
   if (file.ok() && file.rows() == 1) out.file_bytes = file.integer(0, 0);
   Result epochs = query(
-      "SELECT COUNT(*), COALESCE(SUM(octet_length(raw_json)), 0), COALESCE(SUM(octet_length(estimate_json)), 0) "
-      "FROM epochs");
+      "SELECT COUNT(*), COALESCE(SUM(octet_length(raw_json)), 0), COALESCE(SUM(octet_length(estimate_json)), 0), "
+      "COALESCE(SUM(octet_length(decisions)), 0) FROM epochs");
   if (epochs.ok() && epochs.rows() == 1) {
     out.epochs = epochs.integer(0, 0);
     out.raw_json_bytes = epochs.integer(0, 1);
     out.estimate_json_bytes = epochs.integer(0, 2);
+    out.decisions_bytes = epochs.integer(0, 3);
   }
   return out;
 }
@@ -1300,17 +1302,17 @@ std::string PostgresStorage::apply_sessions_and_epochs(const WriteBatch& b) {
   if (!b.insert_epochs.empty()) {
     // One multi-row INSERT for the batch's epochs (texts compressed by write(), sent binary).
     std::string sql =
-        "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256) "
-        "VALUES ";
+        "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256, "
+        "decisions) VALUES ";
     Params p;
     for (std::size_t i = 0; i < b.insert_epochs.size(); ++i) {
       const auto& [id, e] = b.insert_epochs[i];
-      const std::size_t k = 8 * i;
+      const std::size_t k = 9 * i;
       sql += (i ? ",(" : "(");
-      for (std::size_t j = 1; j <= 8; ++j) {  // appended piece by piece (GCC 12 misreads "$" + ... as overlapping)
+      for (std::size_t j = 1; j <= 9; ++j) {  // appended piece by piece (GCC 12 misreads "$" + ... as overlapping)
         sql += '$';
         sql += std::to_string(k + j);
-        sql += j < 8 ? ',' : ')';
+        sql += j < 9 ? ',' : ')';
       }
       p.text(id).integer(e.n);
       if (e.seq >= 0)
@@ -1318,6 +1320,10 @@ std::string PostgresStorage::apply_sessions_and_epochs(const WriteBatch& b) {
       else
         p.null();
       p.real(e.t_s).bytes(e.raw_json).bytes(e.estimate_json).real(e.received_unix_s).opt_text(e.content_sha256_hex);
+      if (e.decisions.empty())
+        p.null();
+      else
+        p.bytes(e.decisions);
     }
     Result q = call(writer_, sql, p);
     if (!q.ok()) return "insert epoch: " + q.error();

@@ -216,9 +216,13 @@ SessionRecord read_session(const Statement& s) {
   return r;
 }
 
-constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256";
-/// The same without the estimate (read as ""), for a replay.
-constexpr const char* kEpochInputColumns = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256";
+constexpr const char* kEpochColumns = "n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256, NULL";
+/// For a replay: without the estimate (read as ""), with the prefilter's decisions.
+constexpr const char* kEpochInputColumns = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256, decisions";
+/// The same for a database kept before migration 0012 (the tests of earlier migrations).
+constexpr const char* kEpochInputColumnsBefore12 = "n, seq, t_s, raw_json, NULL, received_unix_s, content_sha256, NULL";
+/// The migration that gives epochs their prefilter decisions (column decisions).
+constexpr int kDecisionsMigration = 12;
 
 /// A stored text: a blob is compressed (text_compression), a text is as written before compression.
 /// A blob that does not decompress (a damaged database) reads as `damaged`: the raw epoch then no
@@ -239,6 +243,7 @@ EpochRecord read_epoch(const Statement& s) {
   e.estimate_json = s.null(4) ? std::string() : stored_text(s, 4, "null");
   e.received_unix_s = s.real(5);
   e.content_sha256_hex = s.null(6) ? std::string() : s.text(6);
+  if (s.is_blob(7)) e.decisions = s.blob(7);
   return e;
 }
 
@@ -308,6 +313,7 @@ struct SqliteImpl {
   bool org_columns = true;
   bool pairing_codes_table = true;  ///< false only in tests stopped before migration 0007
   bool checkpoints_table = true;    ///< false only in tests stopped before migration 0008
+  bool decisions_column = true;     ///< false only in tests stopped before migration 0012
   sqlite3* writer_db = nullptr;
   sqlite3* reader_db = nullptr;
   std::mutex reader_mutex;
@@ -498,9 +504,11 @@ struct SqliteImpl {
       if (s.step() != SQLITE_DONE) return std::string("insert session: ") + s.error();
     }
     if (!b.insert_epochs.empty()) {
-      Statement st(writer_db,
-                   "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s, "
-                   "content_sha256) VALUES (?,?,?,?,?,?,?,?)");
+      Statement st(writer_db, decisions_column
+                                  ? "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, "
+                                    "received_unix_s, content_sha256, decisions) VALUES (?,?,?,?,?,?,?,?,?)"
+                                  : "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, "
+                                    "received_unix_s, content_sha256) VALUES (?,?,?,?,?,?,?,?)");
       Statement* s = &st;
       if (!s->ok()) return std::string("insert epoch: ") + sqlite3_errmsg(writer_db);
       for (const auto& [id, e] : b.insert_epochs) {
@@ -515,6 +523,12 @@ struct SqliteImpl {
           s->bind_null(8);
         else
           s->bind(8, e.content_sha256_hex);
+        if (decisions_column) {
+          if (e.decisions.empty())
+            s->bind_null(9);
+          else
+            s->bind_blob(9, e.decisions);
+        }
         const int rc = s->step();
         s->reset();
         if (rc != SQLITE_DONE) return std::string("insert epoch: ") + sqlite3_errmsg(writer_db);
@@ -770,6 +784,7 @@ std::unique_ptr<Storage> open_sqlite_storage(const StorageOptions& options, std:
   impl->org_columns = options.migrate_to_version == 0 || options.migrate_to_version >= kOrgMigration;
   impl->pairing_codes_table = options.migrate_to_version == 0 || options.migrate_to_version >= 7;
   impl->checkpoints_table = options.migrate_to_version == 0 || options.migrate_to_version >= 8;
+  impl->decisions_column = options.migrate_to_version == 0 || options.migrate_to_version >= kDecisionsMigration;
   impl->reader_db = open_connection(options.path, options.synchronous_full, error);
   if (!impl->reader_db) return nullptr;
   impl->checkpoint_db = open_connection(options.path, options.synchronous_full, error);
@@ -814,12 +829,15 @@ SpaceReport SqliteStorage::space_report() {
   Statement file(impl_->reader_db, "SELECT page_count * page_size FROM pragma_page_count(), pragma_page_size()");
   if (file.step() == SQLITE_ROW) r.file_bytes = file.integer(0);
   Statement epochs(impl_->reader_db,
-                   "SELECT COUNT(*), COALESCE(SUM(LENGTH(CAST(raw_json AS BLOB))), 0), "
-                   "COALESCE(SUM(LENGTH(CAST(estimate_json AS BLOB))), 0) FROM epochs");
+                   (std::string("SELECT COUNT(*), COALESCE(SUM(LENGTH(CAST(raw_json AS BLOB))), 0), "
+                                "COALESCE(SUM(LENGTH(CAST(estimate_json AS BLOB))), 0), ") +
+                    (impl_->decisions_column ? "COALESCE(SUM(LENGTH(decisions)), 0)" : "0") + " FROM epochs")
+                       .c_str());
   if (epochs.step() == SQLITE_ROW) {
     r.epochs = epochs.integer(0);
     r.raw_json_bytes = epochs.integer(1);
     r.estimate_json_bytes = epochs.integer(2);
+    r.decisions_bytes = epochs.integer(3);
   }
   return r;
 }
@@ -898,9 +916,10 @@ std::vector<EpochRecord> SqliteStorage::epochs(const std::string& session_id, st
 std::vector<EpochRecord> SqliteStorage::epoch_inputs(const std::string& session_id, std::int64_t after_n,
                                                      std::int64_t limit) {
   std::lock_guard lock(impl_->reader_mutex);
-  Statement s(impl_->reader_db, (std::string("SELECT ") + kEpochInputColumns +
-                                 " FROM epochs WHERE session_id = ?1 AND n > ?2 ORDER BY n LIMIT ?3")
-                                    .c_str());
+  Statement s(impl_->reader_db,
+              (std::string("SELECT ") + (impl_->decisions_column ? kEpochInputColumns : kEpochInputColumnsBefore12) +
+               " FROM epochs WHERE session_id = ?1 AND n > ?2 ORDER BY n LIMIT ?3")
+                  .c_str());
   s.bind(1, session_id).bind(2, after_n).bind(3, limit);
   std::vector<EpochRecord> out;
   while (s.step() == SQLITE_ROW) out.push_back(read_epoch(s));

@@ -59,6 +59,10 @@ struct EpochRecord {
   std::string estimate_json;  ///< with the explanation
   double received_unix_s = 0.0;
   std::string content_sha256_hex;  ///< SHA-256 of the canonical epoch text; empty for rows stored before 0005
+  /// The prefilter's decisions on the epoch (engine/prefilter_record), which a replay plays back;
+  /// read by epoch_inputs only. Empty: the epoch asked the prefilter nothing, or the row was stored
+  /// before 0012 (a replay then runs its rule base again).
+  std::string decisions;
 };
 
 struct KeyRecord {
@@ -294,6 +298,7 @@ struct SpaceReport {
   std::int64_t epochs = 0;
   std::int64_t raw_json_bytes = 0;       ///< sum over stored epochs, as stored (compressed)
   std::int64_t estimate_json_bytes = 0;  ///< sum over stored epochs, as stored (compressed)
+  std::int64_t decisions_bytes = 0;      ///< sum over stored epochs: their prefilter decisions
 };
 
 /// Storage::node_liveness.

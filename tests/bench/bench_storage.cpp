@@ -93,6 +93,7 @@ void stored_bytes_rows(const std::string& dir, const engine::Prefilter& prefilte
   opt.track_floor = true;
   opt.keep_history = false;
   engine::Session session(opt, prefilter);
+  session.record_decisions(true);  // stored with each epoch, as the session manager does
   app::StorageOptions o;
   o.path = dir + "/stored-bytes.db";
   std::string error;
@@ -118,6 +119,7 @@ void stored_bytes_rows(const std::string& dir, const engine::Prefilter& prefilte
     raw_text_bytes += static_cast<std::int64_t>(r.raw_json.size());
     estimate_text_bytes += static_cast<std::int64_t>(both.with_explanation.size());
     r.estimate_json = std::move(both.with_explanation);
+    r.decisions = session.last_decisions();
     r.received_unix_s = app::unix_now_s();
     b.insert_epochs.emplace_back(s.id, std::move(r));
     if (b.insert_epochs.size() == 100) {
@@ -140,6 +142,8 @@ void stored_bytes_rows(const std::string& dir, const engine::Prefilter& prefilte
   row("storage", "  estimate: its text (of which the explanation in words) / as stored (zstd with its dictionary)",
       fmt("%.0f B (%.0f B) / %.0f B", per(estimate_text_bytes), per(explanation_bytes), per(rep.estimate_json_bytes)),
       "-");
+  row("storage", "  the prefilter's decisions, which a replay plays back (engine/prefilter_record, as stored)",
+      fmt("%.0f B", per(rep.decisions_bytes)), "-");
   std::string pages;
   for (const auto& obj : rep.objects)
     if (obj.bytes * 100 >= rep.file_bytes)  // 1 % of the file or more

@@ -23,8 +23,8 @@ target_compile_definitions(wikaf_front_door_tests PRIVATE WIKAF_BINARY="$<TARGET
 add_dependencies(wikaf_front_door_tests wikaf)
 gtest_discover_tests(wikaf_front_door_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
-# (less the one that edits the SQLite file directly)
-set(WIKAF_SERVICE_PG_FILTER "RestApiTest.*:EndToEnd.*:WebSocketTest.*:OrganisationsTest.*:PairingInProcess.*:AccessControlTest.*:-RestApiTest.ARowStoredWithoutAHashIsComparedByItsStoredText")
+# (less the ones that edit the SQLite file directly)
+set(WIKAF_SERVICE_PG_FILTER "RestApiTest.*:EndToEnd.*:WebSocketTest.*:OrganisationsTest.*:PairingInProcess.*:AccessControlTest.*:-RestApiTest.ARowStoredWithoutAHashIsComparedByItsStoredText:RestApiTest.ReplaysPlayBackTheStoredDecisions")
 # The storage interface against both backends (issue 19). The PostgreSQL cases use one private
 # server per ctest run (fixture wikaf_pg: scripts/pg_local.sh into the build directory), a fresh
 # database per test; its URL is in the file WIKAF_TEST_PG_URL_FILE names.

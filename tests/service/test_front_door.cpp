@@ -270,7 +270,9 @@ TEST_F(FrontDoorTest, ConnectionsOverThePerAddressLimitAreClosedAtOnce) {
   // Refused without being served: closed at once, or with a 503 that says when to come back.
   const auto refused = parse_http_response(sixth.buffer());
   EXPECT_TRUE(refused.status == 0 || refused.status == 503) << "the 6th connection was served: " << sixth.buffer();
-  if (refused.status == 503) EXPECT_NE(sixth.buffer().find("Retry-After"), std::string::npos) << sixth.buffer();
+  if (refused.status == 503) {
+    EXPECT_NE(sixth.buffer().find("Retry-After"), std::string::npos) << sixth.buffer();
+  }
   EXPECT_EQ(livez(server_->port(), "127.0.0.3", 1.0), 200) << "another address is served";
   // The 5 held ones are served, and a freed place can be taken again.
   ASSERT_TRUE(held[0]->send_all(http_request("GET", "/livez")));

@@ -8,6 +8,7 @@
 #include <sstream>
 #include <thread>
 
+#include "engine/prefilter_record.hpp"
 #include "server/api/rest_api.hpp"
 #include "service_test_util.hpp"
 
@@ -712,6 +713,93 @@ TEST_F(RestApiTest, SmoothedTrackOnRequest) {
   r = api_.call("GET", "/v1/sessions/" + id + "/track?format=csv&smoothed=true", alice);
   ASSERT_EQ(r.status, 200);
   EXPECT_NE(r.body.find("SMOOTHED"), std::string::npos);
+}
+
+/// Each stored epoch's prefilter decisions (n, bytes), read from the SQLite file directly.
+std::vector<std::pair<std::int64_t, std::string>> stored_decisions(const std::string& db_path) {
+  std::vector<std::pair<std::int64_t, std::string>> out;
+  sqlite3* db = nullptr;
+  EXPECT_EQ(sqlite3_open(db_path.c_str(), &db), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  EXPECT_EQ(sqlite3_prepare_v2(db, "SELECT n, decisions FROM epochs ORDER BY n", -1, &st, nullptr), SQLITE_OK);
+  while (st && sqlite3_step(st) == SQLITE_ROW) {
+    const auto* p = static_cast<const char*>(sqlite3_column_blob(st, 1));
+    out.emplace_back(sqlite3_column_int64(st, 0), p ? std::string(p, sqlite3_column_bytes(st, 1)) : std::string());
+  }
+  sqlite3_finalize(st);
+  sqlite3_close(db);
+  return out;
+}
+
+void store_decisions(const std::string& db_path, std::int64_t n, const std::string* bytes) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(db_path.c_str(), &db), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  ASSERT_EQ(sqlite3_prepare_v2(db, "UPDATE epochs SET decisions = ?1 WHERE n = ?2", -1, &st, nullptr), SQLITE_OK);
+  if (bytes)
+    sqlite3_bind_blob(st, 1, bytes->data(), static_cast<int>(bytes->size()), SQLITE_TRANSIENT);
+  else
+    sqlite3_bind_null(st, 1);
+  sqlite3_bind_int64(st, 2, n);
+  EXPECT_EQ(sqlite3_step(st), SQLITE_DONE);
+  sqlite3_finalize(st);
+  sqlite3_close(db);
+}
+
+// A replay (the smoothed track here; a restart's or a takeover's rebuild alike) plays back the
+// decisions the prefilter made live, stored with each epoch; a row without them (stored before
+// migration 0012) is judged again by its rule base, which reaches the same track.
+TEST_F(RestApiTest, ReplaysPlayBackTheStoredDecisions) {
+  ServiceConfig c = test_config(dir_);
+#ifdef WIKAF_HAVE_CLIPS
+  c.prefilter = "clips";  // the knowledge base: decisions of its own, not only the a priori ones
+#endif
+  restart(c);
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  const auto epochs = walk_epochs_json();
+  ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, 0, 120)).status, 200);
+  const std::string smoothed = "/v1/sessions/" + id + "/track?limit=10000&smoothed=true";
+  const auto track = [&] {
+    auto r = api_.call("GET", smoothed, alice);
+    EXPECT_EQ(r.status, 200) << r.body;
+    return r.body;
+  };
+  const std::string played = track();
+  service_.reset();
+  const auto stored = stored_decisions(c.db_path);
+  ASSERT_EQ(stored.size(), 120u);
+  for (const auto& [n, bytes] : stored) {
+    engine::PrefilterOutput d;
+    std::string error;
+    EXPECT_TRUE(engine::decode_prefilter_record(bytes, d, error)) << "epoch " << n << ": " << error;
+  }
+  // Without them: judged again, the same track byte for byte.
+  for (const auto& [n, bytes] : stored) store_decisions(c.db_path, n, nullptr);
+  start(c);
+  EXPECT_EQ(track(), played);
+  // With other decisions (every fix rejected from epoch 40 on) the replay follows those.
+  service_.reset();
+  for (const auto& [n, bytes] : stored) {
+    engine::PrefilterOutput d;
+    std::string error;
+    ASSERT_TRUE(engine::decode_prefilter_record(bytes, d, error)) << error;
+    if (n >= 40)
+      for (engine::ReadingDecision& g : d.gnss) g.verdict = engine::Verdict::reject;
+    const std::string changed = engine::encode_prefilter_record(d);
+    store_decisions(c.db_path, n, &changed);
+  }
+  start(c);
+  const json a = json::parse(played), b = json::parse(track());
+  ASSERT_EQ(a["items"].size(), b["items"].size());
+  EXPECT_NE(a["items"].back().value("lat_deg", 0.0), b["items"].back().value("lat_deg", 0.0));
+  // A damaged record is judged again by the rule base (and logged), not a failed replay.
+  service_.reset();
+  for (const auto& [n, bytes] : stored) store_decisions(c.db_path, n, &bytes);
+  const std::string damaged = "\x09";
+  store_decisions(c.db_path, 60, &damaged);
+  start(c);
+  EXPECT_EQ(track(), played);
 }
 
 }  // namespace

@@ -112,7 +112,14 @@ TEST_P(StorageBackend, SessionsAndEpochsRoundTrip) {
   ASSERT_EQ(write_session("s1"), "");
   ASSERT_EQ(write_session("s2", "other"), "");
   WriteBatch b;
-  for (int n = 1; n <= 5; ++n) b.insert_epochs.emplace_back("s1", epoch(n, n == 5 ? -1 : n - 1));
+  // The prefilter's decisions are bytes (zeros among them); epoch 4 has none.
+  const auto decisions = [](int n) {
+    return n == 4 ? std::string() : std::string("\x01\x02\x00\xff", 4) + char('0' + n);
+  };
+  for (int n = 1; n <= 5; ++n) {
+    b.insert_epochs.emplace_back("s1", epoch(n, n == 5 ? -1 : n - 1));
+    b.insert_epochs.back().second.decisions = decisions(n);
+  }
   SessionRecord progress = session("s1");
   progress.epochs = 5;
   progress.last_seq = 3;
@@ -138,6 +145,7 @@ TEST_P(StorageBackend, SessionsAndEpochsRoundTrip) {
     EXPECT_EQ(all[i].raw_json, want.raw_json);
     EXPECT_EQ(all[i].estimate_json, want.estimate_json);
     EXPECT_EQ(all[i].content_sha256_hex, want.content_sha256_hex);
+    EXPECT_EQ(all[i].decisions, "") << "read by epoch_inputs only";
   }
   EXPECT_EQ(storage_->epochs("s1", 2, std::nullopt, std::nullopt, 2).front().n, 3);
   EXPECT_EQ(storage_->epochs("s1", 0, 0.2, 0.35, 100).size(), 2u);  // t_s 0.2, 0.3
@@ -153,6 +161,7 @@ TEST_P(StorageBackend, SessionsAndEpochsRoundTrip) {
     EXPECT_EQ(inputs[i].received_unix_s, all[i + 1].received_unix_s);
     EXPECT_EQ(inputs[i].content_sha256_hex, all[i + 1].content_sha256_hex);
     EXPECT_EQ(inputs[i].estimate_json, "");
+    EXPECT_EQ(inputs[i].decisions, decisions(static_cast<int>(inputs[i].n)));
   }
   EXPECT_EQ(storage_->epoch_inputs("s1", 4, 100).size(), 1u);
   EXPECT_TRUE(storage_->epoch_inputs("s1", 5, 100).empty());
@@ -190,6 +199,7 @@ TEST_P(StorageBackend, SessionsAndEpochsRoundTrip) {
   const SpaceReport space = storage_->space_report();
   EXPECT_EQ(space.epochs, 3);
   EXPECT_GT(space.raw_json_bytes, 0);
+  EXPECT_EQ(space.decisions_bytes, 5 + 0 + 5);  // epochs 3, 4 (none) and 5
   EXPECT_FALSE(space.objects.empty());
 }
 
