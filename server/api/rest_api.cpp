@@ -439,9 +439,12 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
   for (auto [name, flag] : {std::pair{"explain", &explain}, {"raw", &raw}, {"smoothed", &smooth}})
     if (!query_boolean(req, name, *flag)) return boolean_problem(name);
   raw = raw && format == "json";  // + the stored epoch as "epoch"
-  auto to_items = [&](const std::vector<EpochRecord>& epochs, std::vector<TrackItem>& items) {
-    for (const auto& e : epochs) {
-      std::string estimate = explain ? e.estimate_json : strip_explanation(e.estimate_json);
+  // The smoothed estimates are written without an explanation: nothing to cut, and taken over.
+  auto to_items = [&](std::vector<EpochRecord>& epochs, std::vector<TrackItem>& items) {
+    for (auto& e : epochs) {
+      std::string estimate = smooth    ? std::move(e.estimate_json)
+                             : explain ? e.estimate_json
+                                       : strip_explanation(e.estimate_json);
       if (raw && estimate.size() > 2 && estimate.front() == '{' && json_is_object(e.raw_json))
         estimate = "{\"epoch\":" + e.raw_json + "," + estimate.substr(1);
       items.push_back(TrackItem{e.n, e.seq, std::move(estimate)});
@@ -460,9 +463,9 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
   auto stored = [&](std::int64_t after, std::int64_t max) {
     if (!smoothed) return storage_.epochs(rec->id, after, from, to, max);
     std::vector<EpochRecord> page;
-    for (const EpochRecord& e : *smoothed) {
+    for (EpochRecord& e : *smoothed) {  // each in one page at most (n > after): taken over
       if (e.n <= after || (from && e.t_s < *from) || (to && e.t_s > *to)) continue;
-      page.push_back(e);
+      page.push_back(std::move(e));
       if (static_cast<std::int64_t>(page.size()) == max) break;
     }
     return page;

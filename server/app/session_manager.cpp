@@ -240,7 +240,8 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
   estimates.reserve(stored);
   const bool ok = replay_stored(record, setup, session, error, [&](const EpochRecord& e, const engine::Epoch& epoch) {
     estimates.push_back(session.process(epoch));
-    records.push_back(e);
+    EpochRecord& r = records.emplace_back();  // what a track item reads: the estimate is set below
+    r.n = e.n, r.seq = e.seq, r.t_s = e.t_s, r.raw_json = e.raw_json, r.received_unix_s = e.received_unix_s;
   });
   if (!ok) return std::nullopt;
   const engine::SmoothedTrack track = engine::smoothed_estimates(session, std::move(estimates));

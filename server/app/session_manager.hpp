@@ -124,8 +124,9 @@ class SessionManager {
   void notify_user_erased(WriteBatch& batch, const std::string& user) const;
   /// The session's track smoothed with the RTS smoother: its stored epochs replayed through a
   /// fresh engine session (deterministic) with history kept, smoothed, and returned as the stored
-  /// records with estimate_json holding the smoothed estimate (without explanation). Open or closed
-  /// sessions alike; nullopt with error if a stored epoch does not decode.
+  /// records (number, seq, times and raw epoch) with estimate_json holding the smoothed estimate
+  /// (without explanation). Open or closed sessions alike; nullopt with error if a stored epoch
+  /// does not decode.
   std::optional<std::vector<EpochRecord>> smoothed_track(const SessionRecord& record, std::string& error) const;
   /// Rebuilds every open session from its checkpoint and the epochs stored after it; returns how
   /// many, or -1 with error. epochs_replayed counts the epochs run through the engines.
