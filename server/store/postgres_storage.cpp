@@ -1299,14 +1299,17 @@ std::string PostgresStorage::apply_sessions_and_epochs(const WriteBatch& b) {
                         .text(r.org));
     if (!q.ok()) return "insert session: " + q.error();
   }
-  if (!b.insert_epochs.empty()) {
-    // One multi-row INSERT for the batch's epochs (texts compressed by write(), sent binary).
+  // Multi-row INSERTs for the batch's epochs (texts compressed by write(), sent binary), at most
+  // kEpochsPerInsert rows each: a statement takes at most 65,535 parameters, 9 a row.
+  constexpr std::size_t kEpochsPerInsert = 1000;
+  for (std::size_t first = 0; first < b.insert_epochs.size(); first += kEpochsPerInsert) {
+    const std::size_t rows = std::min(kEpochsPerInsert, b.insert_epochs.size() - first);
     std::string sql =
         "INSERT INTO epochs (session_id, n, seq, t_s, raw_json, estimate_json, received_unix_s, content_sha256, "
         "decisions) VALUES ";
     Params p;
-    for (std::size_t i = 0; i < b.insert_epochs.size(); ++i) {
-      const auto& [id, e] = b.insert_epochs[i];
+    for (std::size_t i = 0; i < rows; ++i) {
+      const auto& [id, e] = b.insert_epochs[first + i];
       const std::size_t k = 9 * i;
       sql += (i ? ",(" : "(");
       for (std::size_t j = 1; j <= 9; ++j) {  // appended piece by piece (GCC 12 misreads "$" + ... as overlapping)

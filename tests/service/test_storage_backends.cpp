@@ -341,6 +341,24 @@ TEST_P(StorageBackend, AFailingBatchInAGroupLeavesTheOthers) {
   EXPECT_FALSE(storage_->session("half"));
 }
 
+TEST_P(StorageBackend, ABatchOfManyEpochsIsStoredWhole) {
+  // More rows than one PostgreSQL statement takes parameters for (65,535; 9 a row).
+  ASSERT_EQ(write_session("big"), "");
+  constexpr int kEpochs = 8000;
+  WriteBatch b;
+  for (int n = 1; n <= kEpochs; ++n) {
+    b.insert_epochs.emplace_back("big", epoch(n, n - 1));
+    b.insert_epochs.back().second.decisions = std::to_string(n);
+  }
+  ASSERT_EQ(storage_->write(std::move(b)), "");
+  const auto inputs = storage_->epoch_inputs("big", 0, kEpochs + 1);
+  ASSERT_EQ(inputs.size(), static_cast<std::size_t>(kEpochs));
+  for (int i : {0, 999, 1000, kEpochs - 1}) {
+    EXPECT_EQ(inputs[i].n, i + 1);
+    EXPECT_EQ(inputs[i].decisions, std::to_string(i + 1));
+  }
+}
+
 TEST_P(StorageBackend, TextsAndDoublesRoundTripExactly) {
   // Every double bit for bit (SQLite keeps -0.0 as 0: not a time stamp, not tested).
   const double values[] = {1766541234.123456789,
