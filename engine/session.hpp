@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "engine/ekf.hpp"
@@ -78,6 +79,8 @@ class Session {
   /// The last process()'s decisions (record_decisions on); empty where that epoch asked the
   /// prefilter nothing (a time that goes backwards or is not a number).
   const std::string& last_decisions() const { return last_decisions_; }
+  /// last_decisions() handed over: a live session holds no record between its epochs.
+  std::string take_last_decisions() { return std::exchange(last_decisions_, std::string()); }
   const Prefilter& prefilter() const { return *prefilter_; }
 
   const SessionOptions& options() const { return opt_; }

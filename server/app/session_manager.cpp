@@ -507,7 +507,7 @@ bool SessionManager::process_new_epochs(Live& live, const std::string& session_i
     rec.estimate_json = std::move(encoded.with_explanation);
     rec.received_unix_s = now;
     rec.content_sha256_hex = content_sha256_hex[i];
-    rec.decisions = work->last_decisions();
+    rec.decisions = work->take_last_decisions();
     fresh[i] = explain ? rec.estimate_json : encoded.plain;
     if (listener_) plain.push_back(std::move(encoded.plain));
     if (in.seq >= 0) progress.last_seq = in.seq;
