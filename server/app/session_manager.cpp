@@ -163,6 +163,13 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
   // one stored without (before migration 0012) is judged again by the rule base in force then.
   const engine::Prefilter* in_force = &session.prefilter();
   engine::RecordedPrefilter recorded;
+  // However the replay ends, the session is left with the rule base in force, never with
+  // `recorded`, which ends with this call.
+  struct LeaveInForce {
+    engine::Session& session;
+    const engine::Prefilter*& in_force;
+    ~LeaveInForce() { session.set_prefilter(*in_force); }
+  } leave{session, in_force};
   bool warned = false;
   // From a checkpoint: the rule base in force after epoch after_n is the last switch up to it.
   for (; next_switch < switches.size() && switches[next_switch].from_n <= after_n; ++next_switch)
@@ -210,7 +217,6 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
       each(e, decoded[0]);
       recorded.drop();
       if (recorded.unplayed() > 0 || recorded.unused() > 0) {
-        session.set_prefilter(*in_force);
         error = "session " + record.id + " epoch " + std::to_string(e.n) +
                 ": the replay did not ask the prefilter what the live run asked it (stored decisions " +
                 (recorded.unused() > 0 ? "unused" : "missing") + ")";
@@ -218,10 +224,7 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
       }
       after = e.n;
     }
-    if (static_cast<std::int64_t>(page.size()) < kReplayPage) {  // the last page
-      session.set_prefilter(*in_force);
-      return true;
-    }
+    if (static_cast<std::int64_t>(page.size()) < kReplayPage) return true;  // the last page
   }
 }
 

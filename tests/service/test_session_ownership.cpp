@@ -11,6 +11,7 @@
 #include <chrono>
 #include <mutex>
 #include <deque>
+#include <set>
 #include <thread>
 
 #include "server/api/live_relay.hpp"
@@ -195,9 +196,16 @@ TEST_F(SessionOwnership, FewRequestsWaitForAHolderThatDoesNotAnswer) {
   // the others are answered "retry" at once (their handler threads free for other work).
   Node a(url_, "node-a", 60.0, false), b(url_, "node-b", 60.0, true, 2.0);
   constexpr int kRequests = 20;
+  // Sessions in 20 different take stripes (session_ownership.cpp: std::hash of the id modulo its
+  // 64): a request whose session shares a waiter's stripe waits for that stripe, which random ids
+  // do about 5 times in 20, and the count below would be chance.
+  constexpr std::size_t kTakeStripes = 64;
   std::vector<std::string> ids;
-  for (int i = 0; i < kRequests; ++i) {
-    ids.push_back(open_on(a));
+  std::set<std::size_t> stripes;
+  while (static_cast<int>(ids.size()) < kRequests) {
+    const std::string id = open_on(a);
+    if (!stripes.insert(std::hash<std::string>{}(id) % kTakeStripes).second) continue;
+    ids.push_back(id);
     ASSERT_EQ(a.submit(ids.back(), texts_, 0, 1).error, SubmitError::none);
   }
   std::vector<double> took_s(kRequests, 0.0);
@@ -216,9 +224,8 @@ TEST_F(SessionOwnership, FewRequestsWaitForAHolderThatDoesNotAnswer) {
     if (took_s[i] < 1.0) ++at_once;
     if (took_s[i] >= 1.5) ++waited;
   }
-  // Two sessions in one take stripe wait one after the other: a few of the 12 may come late.
-  EXPECT_GE(at_once, 8);
-  EXPECT_GE(waited, 1);  // and some did wait, as a handoff from a live holder needs
+  EXPECT_GE(at_once, kRequests - 8 - 1);  // one to spare for a waiter counted late
+  EXPECT_GE(waited, 1);                   // and some did wait, as a handoff from a live holder needs
 }
 
 TEST_F(SessionOwnership, ANodeThatComesBackGetsItsSessionsHandedBack) {
