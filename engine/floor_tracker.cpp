@@ -157,6 +157,9 @@ FloorEstimate FloorTracker::estimate() const {
   e.height_m = h_m_;
   e.height_sigma_m = std::sqrt(std::max(p_hh_, 0.0));
   e.vertical_speed_mps = v_mps_;
+  if (initialised_ && t_s_ - started_t_s_ >= 2.0 * options_.vertical_speed_average_tau_s)
+    e.vertical_speed_average_mps = v_average_mps_;
+  e.vertical_speed_sigma_mps = std::sqrt(std::max(p_vv_, 0.0));
   e.floor = floor_;
   if (floor_ && initialised_) e.probability = floor_probability(*floor_);
   return e;
@@ -186,6 +189,8 @@ std::optional<FloorTransition> FloorTracker::start(const FloorTrackerInput& inpu
   const std::optional<int> start_floor = known ? known : options_.initial_floor;
   h_m_ = start_floor ? level_height_m(*start_floor) : 0.0;
   v_mps_ = 0.0;
+  v_average_mps_ = 0.0;
+  started_t_s_ = t_s;
   p_hh_ = options_.initial_height_sigma_m * options_.initial_height_sigma_m;
   p_hv_ = 0.0;
   p_vv_ = options_.initial_speed_sigma_mps * options_.initial_speed_sigma_mps;
@@ -295,6 +300,7 @@ FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
   const double dt_s = initialised_ ? t_s - previous_t_s_ : 0.0;
 
   std::optional<FloorTransition> transition;
+  double average_dt_s = 0.0;  // 0 at the start: the average starts at the speed
   if (!initialised_) {
     if (n_accepted == 0) {
       if (input.known_floor) pending_floor_ = input.known_floor;
@@ -302,9 +308,13 @@ FloorEstimate FloorTracker::update(const FloorTrackerInput& input) {
     }
     transition = start(input);
   } else {
+    average_dt_s = std::max(t_s - t_s_, 0.0);
     predict(t_s);
   }
   fuse(std::span<const Accepted>(accepted.data(), n_accepted), t_s, dt_s);
+  const double tau_s = options_.vertical_speed_average_tau_s;
+  const double alpha = tau_s > 0.0 ? -std::expm1(-average_dt_s / tau_s) : 1.0;
+  v_average_mps_ += alpha * (v_mps_ - v_average_mps_);
 
   if (input.known_floor && initialised_ && !transition) {
     const std::optional<int> before = floor_;

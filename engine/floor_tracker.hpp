@@ -75,6 +75,13 @@ struct FloorTrackerOptions {
   double initial_height_sigma_m = 0.3;     ///< height sigma at the first reading / an anchor, m
   double initial_speed_sigma_mps = 0.3;    ///< vertical speed sigma at the start, m/s
   double max_gap_s = 60.0;                 ///< longer gaps restart the speed estimate, s
+  /// Time constant of the vertical speed's average (FloorEstimate::vertical_speed_average_mps), s.
+  /// The filter's own speed follows the pressure's ripple: on flat walks it reads up to 0.23 m/s
+  /// in single epochs (a phone, IPIN 2023 dev walks) and 0.49 m/s (the simulated PTB 220 and
+  /// DRM III, vienna-tg2). Averaged over 2 s, once 4 s have passed since the start, it stays
+  /// below 0.13 and 0.18 m/s, while stairs keep 0.2-0.4 m/s (a longer average lags a flight of
+  /// 10-20 s by too much: it still reads stairs at the landing).
+  double vertical_speed_average_tau_s = 2.0;
 
   double rezero_gate_m = 1.0;           ///< re-zero only within this of the level height, m
   double rezero_max_speed_mps = 0.15;   ///< ... and below this vertical speed, m/s
@@ -112,12 +119,16 @@ struct FloorTrackerInput {
 };
 
 struct FloorEstimate {
-  bool valid = false;                         ///< false until a barometer reading has been fused
-  std::optional<int> floor;                   ///< nullopt while no floor is known
-  double probability = 0.0;                   ///< probability of being on `floor` (0 if unknown)
-  double height_m = 0.0;                      ///< fused height (see the header comment for the datum), m
-  double height_sigma_m = 0.0;                ///< its 1-sigma (filter only, without the model part), m
-  double vertical_speed_mps = 0.0;            ///< fused vertical speed, m/s
+  bool valid = false;               ///< false until a barometer reading has been fused
+  std::optional<int> floor;         ///< nullopt while no floor is known
+  double probability = 0.0;         ///< probability of being on `floor` (0 if unknown)
+  double height_m = 0.0;            ///< fused height (see the header comment for the datum), m
+  double height_sigma_m = 0.0;      ///< its 1-sigma (filter only, without the model part), m
+  double vertical_speed_mps = 0.0;  ///< fused vertical speed, m/s
+  /// Its first-order average over vertical_speed_average_tau_s, m/s; unset for twice that time
+  /// after the start (while the average still holds the start's transient).
+  std::optional<double> vertical_speed_average_mps;
+  double vertical_speed_sigma_mps = 0.0;      ///< the fused vertical speed's 1-sigma (filter only), m/s
   std::optional<FloorTransition> transition;  ///< a floor change in this update
 };
 
@@ -186,6 +197,8 @@ class FloorTracker {
   bool initialised_ = false;
   double t_s_ = 0.0;
   double h_m_ = 0.0, v_mps_ = 0.0;
+  double v_average_mps_ = 0.0;  ///< vertical_speed_average_mps, as of t_s_
+  double started_t_s_ = 0.0;    ///< the start's time (the first reading's), s
   double p_hh_ = 0.0, p_hv_ = 0.0, p_vv_ = 0.0;
 
   std::optional<int> floor_;

@@ -51,6 +51,18 @@ MeasurementJacobian StepSpeedMeasurement::jacobian(const StateVector&) const {
   return H;
 }
 
+MeasurementVector WalkedSpeedMeasurement::h(const StateVector& x) const {
+  MeasurementVector z(1);
+  z << (s_.scale >= 0 ? x(s_.scale) * x(s_.v) : x(s_.v));
+  return z;
+}
+MeasurementJacobian WalkedSpeedMeasurement::jacobian(const StateVector& x) const {
+  MeasurementJacobian H = zero_jacobian(1, s_.size);
+  // The scale is held (its column stays zero): on stairs nothing observes the walker's own.
+  H(0, s_.v) = s_.scale >= 0 ? x(s_.scale) : 1.0;
+  return H;
+}
+
 MeasurementVector StandstillMeasurement::h(const StateVector& x) const {
   MeasurementVector z(dim());
   z(0) = x(s_.v);

@@ -87,6 +87,22 @@ class StepSpeedMeasurement final : public MeasurementModel {
   StateLayout s_;
 };
 
+/// The walked speed itself, scale x v_t (v_t without a scale state): on stairs, where a step's
+/// horizontal length is the stair's going, not the walker's step length times the scale. The
+/// scale is held: the Jacobian has no column for it (nothing on stairs observes the walker's own
+/// step length, and the prediction holds it there too).
+class WalkedSpeedMeasurement final : public MeasurementModel {
+ public:
+  explicit WalkedSpeedMeasurement(const StateLayout& s) : s_(s) {}
+  int dim() const override { return 1; }
+  MeasurementVector h(const StateVector& x) const override;
+  MeasurementJacobian jacobian(const StateVector& x) const override;
+  const char* name() const override { return "walked_speed"; }
+
+ private:
+  StateLayout s_;
+};
+
 /// Standing still (no steps): v = 0 and, in model (a), a_r = 0.
 class StandstillMeasurement final : public MeasurementModel {
  public:

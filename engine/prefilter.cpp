@@ -33,6 +33,16 @@ const char* to_string(Gait g) {
   return "?";
 }
 
+const char* to_string(Vertical v) {
+  switch (v) {
+    case Vertical::level: return "level";
+    case Vertical::stairs: return "stairs";
+    case Vertical::elevator: return "elevator";
+    case Vertical::escalator: return "escalator";
+  }
+  return "?";
+}
+
 PrefilterOutput default_decisions(const PrefilterInput& in) {
   PrefilterOutput out;
   const StochasticModel& m = in.model;

@@ -29,12 +29,17 @@ enum class GnssClass { very_good, good, little, none };
 const char* to_string(GnssClass c);
 enum class Gait { standing, walking, running };
 const char* to_string(Gait g);
+/// How the height changes: on a level, on stairs (steps while the barometric height changes), in an
+/// elevator (no steps, fast) or on an escalator (no steps, at walking-stairs speed).
+enum class Vertical { level, stairs, elevator, escalator };
+const char* to_string(Vertical v);
 
 struct Situation {
   GnssClass gnss_class = GnssClass::none;
   bool magnetic_disturbance = false;
   bool standstill = false;
   Gait gait = Gait::walking;
+  Vertical vertical = Vertical::level;
 };
 
 /// Why a reading was judged as it was: a stable code, the rule that decided, words for a person.
@@ -97,6 +102,13 @@ struct SessionKnowledge {
   /// for the current epoch before the prefilter runs.
   std::array<double, kSensorSlots> compass_lag_error_rad{};
   std::optional<double> reference_pressure_hpa;  ///< floor tracker's reference
+  /// The floor tracker's vertical speed averaged over about 2 s (FloorEstimate::
+  /// vertical_speed_average_mps) after the previous epoch, m/s, up positive; unset before a
+  /// barometer reading was fused.
+  std::optional<double> vertical_speed_mps;
+  /// The previous epoch's vertical situation was stairs: the prediction holds the step-length
+  /// scale (a step's length there is the stair's going, which says nothing of the walker's).
+  bool on_stairs = false;
   std::optional<std::int64_t> last_step_count;
   double last_step_t_s = 0.0;
   /// Time of the last epoch that carried a step count (unset: taken as the previous epoch).

@@ -40,6 +40,7 @@ std::string encode_prefilter_record(const PrefilterOutput& d) {
   w.flag(d.situation.magnetic_disturbance);
   w.flag(d.situation.standstill);
   w.u8(static_cast<std::uint8_t>(d.situation.gait));
+  w.u8(static_cast<std::uint8_t>(d.situation.vertical));
   const std::size_t flags = std::min(d.flags.size(), kMaxFlags);
   w.u8(static_cast<std::uint8_t>(flags));
   for (std::size_t i = 0; i < flags; ++i) {
@@ -53,8 +54,9 @@ std::string encode_prefilter_record(const PrefilterOutput& d) {
 bool decode_prefilter_record(std::string_view in, PrefilterOutput& out, std::string& error) {
   bytes::Reader r(in);
   PrefilterOutput d;
-  if (const int version = r.u8(); r.ok() && version != kPrefilterRecordFormatVersion)
-    r.fail("format version " + std::to_string(version) + ", this engine reads version " +
+  const int version = r.u8();
+  if (r.ok() && version != 1 && version != kPrefilterRecordFormatVersion)
+    r.fail("format version " + std::to_string(version) + ", this engine reads versions 1 to " +
            std::to_string(kPrefilterRecordFormatVersion));
   if (const int slots = r.u8(); r.ok() && slots != kSensorSlots)
     r.fail(std::to_string(slots) + " sensor slots, this engine has " + std::to_string(kSensorSlots));
@@ -70,6 +72,10 @@ bool decode_prefilter_record(std::string_view in, PrefilterOutput& out, std::str
   const std::uint8_t gait = r.u8();
   if (r.ok() && gait > static_cast<std::uint8_t>(Gait::running)) r.fail("a gait out of range");
   d.situation.gait = r.ok() ? static_cast<Gait>(gait) : Gait::walking;
+  // Format 1 has no vertical situation: its rule bases knew none (level).
+  const std::uint8_t vertical = version == 1 ? 0 : r.u8();
+  if (r.ok() && vertical > static_cast<std::uint8_t>(Vertical::escalator)) r.fail("a vertical situation out of range");
+  d.situation.vertical = r.ok() ? static_cast<Vertical>(vertical) : Vertical::level;
   const std::uint8_t flags = r.u8();
   for (std::uint8_t i = 0; r.ok() && i < flags; ++i) {
     const std::uint8_t n = r.u8();

@@ -13,7 +13,8 @@
 // Layout (engine/byte_codec.hpp): u8 format version | u8 sensor slots | per slot the GNSS
 // decision, per slot the compass decision, per slot the pressure decision, the steps decision,
 // each as u8 verdict and f64 sigma | u8 GNSS class | flag magnetic disturbance | flag standstill |
-// u8 gait | u8 number of flags, each as u8 length and its bytes.
+// u8 gait | u8 vertical situation (format 2; format 1, without it, reads as level) | u8 number of
+// flags, each as u8 length and its bytes.
 #include <cstdint>
 #include <string>
 #include <string_view>
@@ -23,7 +24,7 @@
 namespace wikaf::engine {
 
 /// The format of encode_prefilter_record's bytes; a change of the layout increments it.
-inline constexpr int kPrefilterRecordFormatVersion = 1;
+inline constexpr int kPrefilterRecordFormatVersion = 2;
 
 /// The decisions as bytes. A flag longer than 255 bytes, or more than 255 flags, is cut there (the
 /// prefilters' flags are short codes, a handful an epoch).

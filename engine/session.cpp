@@ -448,7 +448,8 @@ Prediction Session::predict_tentatively(const Epoch& epoch, EpochPass& pass) con
     pass.u_rad = wrap_angle_rad(pass.control->azimuth_rad - *last_control_azimuth_rad_);
   pass.u_known = pass.control && last_control_azimuth_rad_;
   // The step speed can be measured in this epoch: the scale is coupled to the walked speed.
-  pass.steps_measured = epoch.steps.has_value() && know_.last_step_count.has_value();
+  // On stairs (as of the previous epoch) a step's length is the stair's going, so the scale is held.
+  pass.steps_measured = epoch.steps.has_value() && know_.last_step_count.has_value() && !know_.on_stairs;
   Prediction prediction;
   if (ekf_.initialised() && pass.dt_s > 0) {
     pass.step = predict_step(pass.dt_s, pass.u_rad, pass.u_known ? pass.u_sigma_rad : opt_.unknown_turn_sigma_rad,
@@ -527,9 +528,10 @@ void Session::apply_updates(const Epoch& epoch, EpochPass& pass, Estimate& est) 
   if (epoch.steps && know_.last_step_count && pass.dt_s > 0) {
     const StepsReading reading{epoch.steps->count - *know_.last_step_count,
                                step_count_span_s(epoch.t_s, pass.dt_s, know_), epoch.steps->step_length_m};
-    const StepsUpdateOptions o{opt_.stochastic.steps.step_length_m, opt_.standstill_speed_sigma_mps,
-                               opt_.gate_probability};
-    est.readings.push_back(update_steps(ekf_, layout_, reading, verdicts.steps, verdicts.situation.standstill, o));
+    const StepProfile& sp = opt_.stochastic.steps;
+    const StepsUpdateOptions o{sp.step_length_m, opt_.standstill_speed_sigma_mps, opt_.gate_probability,
+                               sp.stair_going_m, sp.stair_going_sigma_m};
+    est.readings.push_back(update_steps(ekf_, layout_, reading, verdicts.steps, verdicts.situation, o));
   }
 }
 
@@ -578,6 +580,7 @@ void Session::remember(const Epoch& epoch, const EpochPass& pass) {
     if (c.sensor >= 0 && c.sensor < kSensorSlots) know_.last_compass_rad[c.sensor] = c.azimuth_rad;
   for (const PressureReading& p : epoch.pressure)
     if (p.sensor >= 0 && p.sensor < kSensorSlots) know_.last_pressure_hpa[p.sensor] = p.pressure_hpa;
+  know_.on_stairs = pass.verdicts.situation.vertical == Vertical::stairs;
   if (epoch.steps) {
     if (!know_.last_step_count || epoch.steps->count != *know_.last_step_count) know_.last_step_t_s = epoch.t_s;
     know_.last_step_count = epoch.steps->count;

@@ -50,7 +50,8 @@ void put(Writer& w, const StochasticModel& m) {
   for (const auto& g : m.gnss) put(w, g);
   for (const auto& c : m.compass) put(w, c);
   for (const auto& b : m.barometer) w.f64(b.sigma_m);
-  for (double v : {m.steps.step_length_m, m.steps.step_length_sigma_m, m.steps.scale_sigma, m.steps.standstill_after_s})
+  for (double v : {m.steps.step_length_m, m.steps.step_length_sigma_m, m.steps.scale_sigma, m.steps.standstill_after_s,
+                   m.steps.stair_going_m, m.steps.stair_going_sigma_m})
     w.f64(v);
   w.f64(m.magnetic.sigma_rad);
   w.f64(m.magnetic.tau_s);
@@ -78,9 +79,10 @@ void put(Writer& w, const FloorTrackerOptions& f) {
   w.flag(f.use_reading_temperature);
   for (double v : {f.hysteresis_m, f.min_dwell_s, f.max_transition_sigma_m, f.capable_timeout_s}) w.f64(v);
   for (double v : f.default_sigma_m) w.f64(v);
-  for (double v : {f.vertical_accel_psd_m2ps3, f.initial_height_sigma_m, f.initial_speed_sigma_mps, f.max_gap_s,
-                   f.rezero_gate_m, f.rezero_max_speed_mps, f.rezero_settle_s, f.rezero_tau_standing_s,
-                   f.rezero_tau_walking_s, f.align_tau_s, f.drift_sigma_mps, f.default_level_sigma_m})
+  for (double v :
+       {f.vertical_accel_psd_m2ps3, f.initial_height_sigma_m, f.initial_speed_sigma_mps, f.max_gap_s, f.rezero_gate_m,
+        f.rezero_max_speed_mps, f.rezero_settle_s, f.rezero_tau_standing_s, f.rezero_tau_walking_s, f.align_tau_s,
+        f.drift_sigma_mps, f.default_level_sigma_m, f.vertical_speed_average_tau_s})
     w.f64(v);
   w.opt_int(f.initial_floor ? std::optional<std::int64_t>(*f.initial_floor) : std::nullopt);
 }
@@ -204,6 +206,8 @@ void SessionStateCodec::put_knowledge(const SessionKnowledge& k, Writer& w) {
   for (const auto& v : k.last_pressure_hpa) w.opt(v);
   for (double v : k.compass_lag_error_rad) w.f64(v);
   w.opt(k.reference_pressure_hpa);
+  w.opt(k.vertical_speed_mps);
+  w.flag(k.on_stairs);
   w.opt_int(k.last_step_count);
   w.f64(k.last_step_t_s);
   w.opt(k.last_step_count_t_s);
@@ -219,6 +223,8 @@ void SessionStateCodec::get_knowledge(Reader& r, SessionKnowledge& k) {
   for (auto& v : k.last_pressure_hpa) v = r.opt();
   for (double& v : k.compass_lag_error_rad) v = r.f64();
   k.reference_pressure_hpa = r.opt();
+  k.vertical_speed_mps = r.opt();
+  k.on_stairs = r.flag();
   k.last_step_count = r.opt_int(-kMaxStepCount, kMaxStepCount, "step count");
   k.last_step_t_s = r.f64();
   k.last_step_count_t_s = r.opt();
@@ -232,7 +238,7 @@ void SessionStateCodec::put_floor(const FloorTracker& f, Writer& w) {
     for (double v : {s.reference_pressure_hpa, s.reference_height_m, s.offset_m}) w.f64(v);
   }
   w.flag(f.initialised_);
-  for (double v : {f.t_s_, f.h_m_, f.v_mps_, f.p_hh_, f.p_hv_, f.p_vv_}) w.f64(v);
+  for (double v : {f.t_s_, f.h_m_, f.v_mps_, f.v_average_mps_, f.started_t_s_, f.p_hh_, f.p_hv_, f.p_vv_}) w.f64(v);
   w.opt_int(to_i64_opt(f.floor_));
   w.opt_int(to_i64_opt(f.pending_floor_));
   w.i64(f.anchor_floor_);
@@ -253,7 +259,8 @@ void SessionStateCodec::get_floor(Reader& r, FloorTracker& f) {
     s.offset_m = r.f64();
   }
   f.initialised_ = r.flag();
-  for (double* v : {&f.t_s_, &f.h_m_, &f.v_mps_, &f.p_hh_, &f.p_hv_, &f.p_vv_}) *v = r.f64();
+  for (double* v : {&f.t_s_, &f.h_m_, &f.v_mps_, &f.v_average_mps_, &f.started_t_s_, &f.p_hh_, &f.p_hv_, &f.p_vv_})
+    *v = r.f64();
   f.floor_ = to_int_opt(r.opt_int(-kMaxFloor, kMaxFloor, "floor"));
   f.pending_floor_ = to_int_opt(r.opt_int(-kMaxFloor, kMaxFloor, "pending floor"));
   f.anchor_floor_ = r.small(-kMaxFloor, kMaxFloor, "anchor floor");

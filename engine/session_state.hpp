@@ -25,7 +25,7 @@
 namespace wikaf::engine {
 
 /// The format of encode_session_state's bytes; a change of the bytes' layout increments it.
-inline constexpr int kSessionStateFormatVersion = 1;
+inline constexpr int kSessionStateFormatVersion = 2;
 
 /// A hash (FNV-1a, 64 bits) of every field of the options, the same on every run and build.
 std::uint64_t session_options_hash(const SessionOptions& options);

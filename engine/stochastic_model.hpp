@@ -59,6 +59,11 @@ struct StepProfile {
   double step_length_sigma_m = 0.05;  ///< 1-sigma of a single step's length, m
   double scale_sigma = 0.10;          ///< a priori 1-sigma of the step-length scale factor
   double standstill_after_s = 1.5;    ///< no step for this long means standing still, s
+  /// The going of a stair step (its horizontal depth), the horizontal distance of a step on stairs
+  /// whatever the walker's step length, m: the step rule of building codes (two risers and one
+  /// going make 0.59-0.65 m, with risers of 0.16-0.19 m) gives 0.25-0.31 m.
+  double stair_going_m = 0.28;
+  double stair_going_sigma_m = 0.03;  ///< its spread between stairways, m
 };
 
 struct StochasticModel {

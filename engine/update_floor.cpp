@@ -24,6 +24,7 @@ FloorEstimate update_floor(FloorTracker& tracker, const Epoch& epoch, const Pref
                            "the barometric height crossed to floor " + std::to_string(fe.transition->to_floor)});
   }
   know.reference_pressure_hpa = tracker.reference_pressure_hpa(0);
+  know.vertical_speed_mps = fe.vertical_speed_average_mps;
   return fe;
 }
 

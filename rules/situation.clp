@@ -1,13 +1,23 @@
 ;;; situation.clp - the situation of the epoch: GNSS availability class (very_good / good / little /
-;;; none), magnetic disturbance, standstill and gait. The bridge asserts the a priori situation
-;;; (class from the best reported accuracy, standstill from an unchanged step count, running from a
-;;; cadence over 2.6 steps/s); these rules correct it with what the other rules found.
+;;; none), magnetic disturbance, standstill, gait and the vertical situation (level, stairs,
+;;; elevator, escalator). The bridge asserts the a priori situation (class from the best reported
+;;; accuracy, standstill from an unchanged step count, running from a cadence over 2.6 steps/s,
+;;; level); these rules correct it with what the other rules found.
 
 (defglobal
   ?*situation-very-good-m* = 1.8      ; best usable accuracy for "very good", m
   ?*situation-good-m* = 3.5           ; for "good", m
   ?*situation-run-mps* = 2.8          ; GNSS speed that means running
-  ?*situation-run-acc-m* = 5.0)
+  ?*situation-run-acc-m* = 5.0
+  ;; the barometric vertical speed (averaged over 2 s) of climbing or descending. Stairs: a cadence
+  ;; of 1.2-1.8 steps/s on risers of 0.16-0.18 m makes 0.19-0.32 m/s; an escalator 0.25 m/s (0.5 m/s
+  ;; at 30 degrees), an elevator 0.6-2.5 m/s. On the flat the average stays below 0.13 m/s on a
+  ;; phone (IPIN 2023 dev walks); with the simulated barometers (vienna-tg2, 20 seeds) it reached
+  ;; 0.18 m/s in one epoch of 18,000
+  ?*situation-vertical-mps* = 0.18
+  ?*situation-lift-mps* = 0.5)         ; without steps: faster is an elevator, slower an escalator
+
+(deffunction up-or-down (?v) (if (> ?v 0.0) then "up" else "down"))
 
 (deffunction gnss-fix-usable (?r)
   "TRUE if receiver ?r's fix is not rejected (or its rejection was escaped)"
@@ -84,3 +94,38 @@
   =>
   (assert (flag (code STANDSTILL) (rule situation-standstill) (reading "steps")
                 (text "No steps were counted: you are standing still."))))
+
+(defrule situation-stairs
+  "steps while the height changes: stairs, where each step covers one going, not the step length"
+  (declare (salience 30))
+  (epoch (v-speed ?v&~nil&:(>= (abs ?v) ?*situation-vertical-mps*)))
+  ?s <- (situation (standstill no) (vertical level))
+  =>
+  (modify ?s (vertical stairs))
+  (assert (flag (code STAIRS) (rule situation-stairs) (reading "pressure")
+                (text (str-cat "You are walking " (up-or-down ?v) " stairs (the height changes by "
+                               (f2 (abs ?v)) " m/s): a step covers one stair's going, not your step "
+                               "length.")))))
+
+(defrule situation-lift
+  "no steps while the height changes: an elevator (fast) or an escalator (slow, and moving on)"
+  ;; before situation-standstill: an escalator is no standstill
+  (declare (salience 45))
+  (epoch (v-speed ?v&~nil&:(>= (abs ?v) ?*situation-vertical-mps*)))
+  ?s <- (situation (standstill yes) (vertical level))
+  =>
+  (if (>= (abs ?v) ?*situation-lift-mps*) then
+    (modify ?s (vertical elevator))
+    (assert (flag (code ELEVATOR) (rule situation-lift) (reading "pressure")
+                  (text (str-cat "You are in an elevator going " (up-or-down ?v) " (no steps, the height "
+                                 "changes by " (f2 (abs ?v)) " m/s): you stay where you are on the "
+                                 "map."))))
+   else
+    (modify ?s (vertical escalator) (standstill no))
+    (assert (verdict (sensor steps) (verdict reject) (code STEPS_ESCALATOR) (rule situation-lift)
+                     (text (str-cat "No steps on the escalator, yet it carries you: the step counter "
+                                    "says nothing about your speed here, so it is not used.")))
+            (flag (code ESCALATOR) (rule situation-lift) (reading "pressure")
+                  (text (str-cat "You are on an escalator going " (up-or-down ?v) " (no steps, the "
+                                 "height changes by " (f2 (abs ?v)) " m/s): you move on without "
+                                 "walking."))))))

@@ -48,6 +48,9 @@
   ;; change since the last pressure the session saw (hPa, nil: none)
   (slot b0 (default no)) (slot b0-p (default 0.0)) (slot b0-sigma (default 0.0)) (slot b0-change (default nil))
   (slot b1 (default no)) (slot b1-p (default 0.0)) (slot b1-sigma (default 0.0)) (slot b1-change (default nil))
+  ;; the barometric vertical speed averaged over about 2 s, after the previous epoch (m/s, up
+  ;; positive; nil: no barometer reading fused yet)
+  (slot v-speed (default nil))
   ;; step counter: steps since the last epoch that carried a count, normally the previous one
   ;; (nil: unknown), cadence over that span (steps/s, nil: unknown), step length (m), a priori
   ;; sigma of the speed from steps over that span (m/s)
@@ -96,7 +99,8 @@
   (slot gnss-class (default none))            ; very_good / good / little / none
   (slot magnetic (default no))                ; magnetic disturbance: yes / no
   (slot standstill (default no))              ; yes / no
-  (slot gait (default walking)))              ; standing / walking / running
+  (slot gait (default walking))               ; standing / walking / running
+  (slot vertical (default level)))            ; level / stairs / elevator / escalator
 
 ;;; Rule order (salience): 90-50 refine the a priori situation; 0 checks that assert verdicts;
 ;;; -10 checks that use other sensors' verdicts; -30 time-gap escapes of rejections; -40 the

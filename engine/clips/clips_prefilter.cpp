@@ -436,9 +436,10 @@ class Env {
   std::unordered_map<std::string, void*> symbols_;
   std::string profile_name_;
   void* profile_symbol_ = nullptr;
-  std::string base_profile_;              ///< the epoch template's default profile ("" if it has none)
-  std::array<void*, 4> class_symbols_{};  // engine::GnssClass
-  std::array<void*, 3> gait_symbols_{};   // engine::Gait
+  std::string base_profile_;                 ///< the epoch template's default profile ("" if it has none)
+  std::array<void*, 4> class_symbols_{};     // engine::GnssClass
+  std::array<void*, 3> gait_symbols_{};      // engine::Gait
+  std::array<void*, 4> vertical_symbols_{};  // engine::Vertical
 
   // epoch slots
   int e_id_ = 0, e_t_ = 0, e_dt_ = 0;
@@ -446,7 +447,7 @@ class Env {
   std::array<std::array<int, 2>, kSlots> e_c_{};  // present az
   std::array<std::array<int, 4>, kSlots> e_b_{};  // present p sigma change
   int e_steps_ = 0, e_steps_count_ = 0, e_steps_delta_ = 0, e_cadence_ = 0, e_step_length_ = 0, e_steps_sigma_ = 0,
-      e_step_d_ = 0;
+      e_step_d_ = 0, e_v_speed_ = 0;
   // gnss-fix
   int gf_r_ = 0, gf_acc_ = 0, gf_sigma_ = 0, gf_sats_ = 0, gf_hdop_ = 0, gf_speed_ = 0, gf_course_ = 0, gf_rej_ = 0,
       gf_la_ = 0, gf_la_prev_ = 0, gf_steps_diff_ = 0, gf_la_age_ = 0, gf_la_d_ = 0, gf_rel_sigma_ = 0, gf_lf_d_ = 0,
@@ -463,6 +464,7 @@ class Env {
       p_speed_ = 0, p_speed_sigma_ = 0;
   // situation slots
   int s_class_ = 0, s_magnetic_ = 0, s_standstill_ = 0, s_gait_ = 0;
+  int s_vertical_ = -1;  // optional: a rule base written before it has no vertical situation
   // verdict, flag, reason slots
   int v_sensor_ = 0, v_slot_ = 0, v_verdict_ = 0, v_sigma_ = 0, v_escape_ = 0, v_code_ = 0, v_rule_ = 0, v_text_ = 0;
   int f_code_ = 0, f_rule_ = 0, f_reading_ = 0, f_text_ = 0;
@@ -706,6 +708,7 @@ bool Env::resolve(std::vector<LoadError>& errors) {
   e_step_length_ = input_slot(epoch_, "step-length");
   e_steps_sigma_ = input_slot(epoch_, "steps-sigma");
   e_step_d_ = input_slot(epoch_, "step-d");
+  e_v_speed_ = input_slot(epoch_, "v-speed");
 
   gf_r_ = input_slot(gnss_fix_, "r");
   gf_acc_ = input_slot(gnss_fix_, "acc");
@@ -765,6 +768,7 @@ bool Env::resolve(std::vector<LoadError>& errors) {
   s_magnetic_ = slot(situation_, "magnetic", errors);
   s_standstill_ = slot(situation_, "standstill", errors);
   s_gait_ = slot(situation_, "gait", errors);
+  if (const auto it = situation_.index.find("vertical"); it != situation_.index.end()) s_vertical_ = it->second;
   v_sensor_ = slot(verdict_, "sensor", errors);
   v_slot_ = slot(verdict_, "slot", errors);
   v_verdict_ = slot(verdict_, "verdict", errors);
@@ -981,6 +985,7 @@ const char* Env::assert_epoch(const PrefilterInput& in, const PrefilterOutput& a
   }
   put_number(f, e_step_length_, ft.steps.step_length_m);
   put_number(f, e_steps_sigma_, apriori.steps.sigma);
+  put_optional(f, e_v_speed_, in.context.vertical_speed_mps);
   if (ft.gnss_pair) {
     put_number(f, e_gp_d_, ft.gnss_pair->distance_m);
     put_number(f, e_gp_t_, ft.gnss_pair->t);
@@ -1092,6 +1097,7 @@ const char* Env::assert_situation(const engine::Situation& s) {
   put_bool(f, s_magnetic_, s.magnetic_disturbance);
   put_bool(f, s_standstill_, s.standstill);
   put_symbol(f, s_gait_, enum_symbol(gait_symbols_, s.gait));
+  put_symbol(f, s_vertical_, enum_symbol(vertical_symbols_, s.vertical));
   return assert_fact(f, situation_) ? nullptr : "could not assert the situation fact";
 }
 
@@ -1178,6 +1184,11 @@ void Env::read_situation(struct fact* f, engine::Situation& s) const {
     s.gait = engine::Gait::walking;
   else if (g == "running")
     s.gait = engine::Gait::running;
+  if (s_vertical_ < 0) return;
+  const std::string v = symbol_slot(f, s_vertical_);
+  for (engine::Vertical e :
+       {engine::Vertical::level, engine::Vertical::stairs, engine::Vertical::elevator, engine::Vertical::escalator})
+    if (v == engine::to_string(e)) s.vertical = e;
 }
 
 bool Env::read_answer(const PrefilterInput& in, const engine::PrefilterFeatures& ft, PrefilterOutput& out,

@@ -183,6 +183,7 @@ ScenarioInput parse_scenario_input(const json& sc) {
            [&](int s, const json& j) { in.context.compass_lag_error_rad[s] = engine::gon_to_rad(j.get<double>()); });
   per_slot(cx, "last_pressure_hpa", [&](int s, const json& j) { in.context.last_pressure_hpa[s] = j.get<double>(); });
   in.context.reference_pressure_hpa = optional_number(cx, "reference_pressure_hpa");
+  in.context.vertical_speed_mps = optional_number(cx, "vertical_speed_mps");
   if (auto n = optional_number(cx, "last_step_count")) in.context.last_step_count = static_cast<std::int64_t>(*n);
   in.context.last_step_t_s = number(cx, "last_step_t_s", 0.0);
   in.context.last_epoch_t_s = number(cx, "last_epoch_t_s", in.epoch.t_s - in.dt_s);
@@ -283,6 +284,9 @@ std::vector<std::string> check_expectations(const json& expect, const engine::Pr
     if (auto g = s.find("gait"); g != s.end() && g->get<std::string>() != engine::to_string(out.situation.gait))
       failures.push_back("situation: expected gait " + g->get<std::string>() + ", got " +
                          engine::to_string(out.situation.gait));
+    if (auto v = s.find("vertical"); v != s.end() && v->get<std::string>() != engine::to_string(out.situation.vertical))
+      failures.push_back("situation: expected vertical " + v->get<std::string>() + ", got " +
+                         engine::to_string(out.situation.vertical));
   }
   const auto has_flag = [&out](const std::string& code) {
     return std::find(out.flags.begin(), out.flags.end(), code) != out.flags.end();

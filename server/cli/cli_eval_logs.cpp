@@ -201,18 +201,23 @@ void print_comparison(const std::vector<LogEvalResult>& results, const std::vect
 /// The situations the prefilter reported per walk, in epochs.
 void print_situations(const std::vector<LogEvalResult>& results, const std::string& prefilter) {
   std::printf("\nsituations (%s), epochs from the first landmark on\n", prefilter.c_str());
-  std::printf("%-10s %7s %10s %10s %11s %9s %8s\n", "walk", "epochs", "standstill", "no GNSS", "little GNSS",
-              "magnetic", "running");
+  std::printf("%-10s %7s %10s %10s %11s %9s %8s %7s %5s %14s %13s\n", "walk", "epochs", "standstill", "no GNSS",
+              "little GNSS", "magnetic", "running", "stairs", "lift", "between floors", "floor changes");
   SituationCounts all;
   auto row = [](const char* walk, const SituationCounts& c) {
-    std::printf("%-10s %7zu %10zu %10zu %11zu %9zu %8zu\n", walk, c.epochs, c.standstill, c.gnss_none, c.gnss_little,
-                c.magnetic, c.running);
+    const std::string changes = std::to_string(c.floor_changes_seen) + " of " + std::to_string(c.floor_changes);
+    std::printf("%-10s %7zu %10zu %10zu %11zu %9zu %8zu %7zu %5zu %14zu %13s\n", walk, c.epochs, c.standstill,
+                c.gnss_none, c.gnss_little, c.magnetic, c.running, c.stairs, c.lift, c.vertical_between_floors,
+                changes.c_str());
   };
   for (const LogEvalResult& r : results) {
     row(short_name(r.name).c_str(), r.situations);
     all += r.situations;
   }
   row("all", all);
+  std::printf(
+      "lift: elevator or escalator; between floors: the stairs and lift epochs that lie between two consecutive\n"
+      "landmarks on different floors; floor changes: such landmark pairs with a stairs or lift epoch between them\n");
 }
 
 /// Writes the HTML report, one plot per walk; false with error on failure.

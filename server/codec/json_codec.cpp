@@ -978,7 +978,8 @@ EncodedEstimate encode_estimate_both(const eng::Estimate& e, bool with_explanati
   if (e.floor) w.member("floor", *e.floor).member("floor_probability", e.floor_probability);
   w.key("situation").open_object().member("gnss_class", eng::to_string(e.situation.gnss_class));
   w.member("magnetic_disturbance", e.situation.magnetic_disturbance).member("standstill", e.situation.standstill);
-  w.member("gait", eng::to_string(e.situation.gait)).close_object();
+  w.member("gait", eng::to_string(e.situation.gait)).member("vertical", eng::to_string(e.situation.vertical));
+  w.close_object();
   w.key("flags").open_array();
   for (const std::string& f : e.flags) w.value(f);
   w.close_array().close_object();

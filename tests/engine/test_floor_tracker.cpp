@@ -347,3 +347,31 @@ TEST(FloorTracker, DefaultFloorHeightCopesWithOtherBuildings) {
     EXPECT_EQ(run.transitions.front().from_floor, 0);
   }
 }
+
+TEST(FloorTracker, TheAveragedVerticalSpeedWaitsOutTheStartAndFollowsAClimb) {
+  // Level for 60 s, then stairs up at 0.25 m/s for 12 s, then level again (PTB-like barometer).
+  Walk w;
+  w.height_m = [](double t) { return ramp(t, 60.0, 0.0, 3.0, 0.25); };
+  w.duration_s = 120.0;
+  w.rate_hz = 2.0;
+  w.sigma_b_m = 0.0;
+  FloorTracker tracker;
+  const SimRun run = simulate(w, tracker);
+  const double tau_s = FloorTrackerOptions{}.vertical_speed_average_tau_s;
+  double flat_max = 0.0, climb_min = 1e9, after = 1e9;
+  for (std::size_t i = 0; i < run.t_s.size(); ++i) {
+    const double t = run.t_s[i];
+    const std::optional<double>& v = run.estimates[i].vertical_speed_average_mps;
+    if (t < 2.0 * tau_s) {
+      EXPECT_FALSE(v) << "t " << t;  // the start's transient is not handed on
+      continue;
+    }
+    ASSERT_TRUE(v) << "t " << t;
+    if (t < 60.0) flat_max = std::max(flat_max, std::abs(*v));
+    if (t >= 64.0 && t <= 72.0) climb_min = std::min(climb_min, *v);
+    if (t >= 80.0) after = std::min(after, -std::abs(*v));
+  }
+  EXPECT_LT(flat_max, 0.12);
+  EXPECT_GT(climb_min, 0.18);  // the knowledge base's stairs threshold
+  EXPECT_GT(after, -0.12);     // and back to level within 8 s of the landing
+}

@@ -26,7 +26,7 @@ PrefilterOutput unusual_decisions() {
   d.pressure[0] = {Verdict::reject, 1e300};
   d.pressure[1] = {Verdict::accept, std::numeric_limits<double>::quiet_NaN()};
   d.steps = {Verdict::downweight, 0.35};
-  d.situation = {GnssClass::little, true, true, Gait::running};
+  d.situation = {GnssClass::little, true, true, Gait::running, Vertical::escalator};
   d.flags = {"GNSS_JUMP", "", std::string(3, '\0'), "STANDSTILL"};
   d.reasons.push_back({"GNSS_JUMP", "gnss-jump", "gnss[0]", "words are not recorded"});
   return d;
@@ -47,6 +47,7 @@ void expect_same(const PrefilterOutput& a, const PrefilterOutput& b) {
   EXPECT_EQ(a.situation.magnetic_disturbance, b.situation.magnetic_disturbance);
   EXPECT_EQ(a.situation.standstill, b.situation.standstill);
   EXPECT_EQ(a.situation.gait, b.situation.gait);
+  EXPECT_EQ(a.situation.vertical, b.situation.vertical);
   EXPECT_EQ(a.flags, b.flags);
 }
 
@@ -79,8 +80,8 @@ TEST(PrefilterRecord, DamagedBytesAreRefusedAndLeaveTheOutputAlone) {
   for (std::size_t n = 0; n < good.size(); ++n) refused(good.substr(0, n), "truncated");
   refused(good + "x", "bytes after the record");
   std::string b = good;
-  b[0] = 2;
-  refused(b, "format version 2");
+  b[0] = 3;
+  refused(b, "format version 3");
   b = good;
   b[1] = 3;
   refused(b, "3 sensor slots");
@@ -96,6 +97,27 @@ TEST(PrefilterRecord, DamagedBytesAreRefusedAndLeaveTheOutputAlone) {
   b = good;
   b[2 + 7 * 9 + 3] = 3;  // the gait
   refused(b, "gait out of range");
+  b = good;
+  b[2 + 7 * 9 + 4] = 4;  // the vertical situation
+  refused(b, "vertical situation out of range");
+}
+
+TEST(PrefilterRecord, AFormat1RecordReadsAsLevel) {
+  // Format 1 (stored before the vertical situation) is format 2 without its byte.
+  const std::string v2 = encode_prefilter_record(unusual_decisions());
+  ASSERT_EQ(v2[0], 2);
+  std::string v1 = v2.substr(0, 2 + 7 * 9 + 4) + v2.substr(2 + 7 * 9 + 5);
+  v1[0] = 1;
+  PrefilterOutput back;
+  std::string error;
+  ASSERT_TRUE(decode_prefilter_record(v1, back, error)) << error;
+  PrefilterOutput want = unusual_decisions();
+  want.situation.vertical = Vertical::level;
+  expect_same(want, back);
+  // A format-2 record without its vertical byte is refused, not read as format 1.
+  std::string cut = v1;
+  cut[0] = 2;
+  EXPECT_FALSE(decode_prefilter_record(cut, back, error));
 }
 
 TEST(RecordedPrefilter, PlaysBackWhatItWasGivenAndCountsWhatDidNotMatch) {

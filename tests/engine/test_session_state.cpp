@@ -200,8 +200,8 @@ TEST(SessionState, RefusesAnotherVersionOtherOptionsAndCorruptBytes) {
     EXPECT_TRUE(encode_session_state(fresh) == before) << "a refused blob changed the session";
   };
   std::string other_version = c.bytes;
-  other_version[4] = 2;
-  refused(other_version, c.options, "format version 2");
+  other_version[4] = 3;
+  refused(other_version, c.options, "format version 3");
   SessionOptions other = c.options;
   other.gate_probability = 0.99;
   refused(c.bytes, other, "other session options");

@@ -280,7 +280,7 @@ TEST(UpdateSteps, AStepCountMeasuresTheStepSpeed) {
   const StepsUpdateOptions o{0.72, 0.02, 0.999};
   // 4 steps of 0.5 m over 2 s: 1 m/s.
   const ReadingOutcome out =
-      update_steps(f, kCausal, StepsReading{4, 2.0, 0.5}, ReadingDecision{Verdict::accept, 0.01}, false, o);
+      update_steps(f, kCausal, StepsReading{4, 2.0, 0.5}, ReadingDecision{Verdict::accept, 0.01}, Situation{}, o);
   EXPECT_EQ(out.reading, "steps");
   EXPECT_EQ(out.update, UpdateStatus::applied);
   EXPECT_TRUE(out.used);
@@ -288,14 +288,36 @@ TEST(UpdateSteps, AStepCountMeasuresTheStepSpeed) {
   // Without the device's step length the profile's is used: 0.72 m x 4 / 2 s.
   Ekf g = make_filter(kCausal);
   g.inflate(kCausal.v, 0.99);
-  update_steps(g, kCausal, StepsReading{4, 2.0, std::nullopt}, ReadingDecision{Verdict::accept, 0.01}, false, o);
+  update_steps(g, kCausal, StepsReading{4, 2.0, std::nullopt}, ReadingDecision{Verdict::accept, 0.01}, Situation{}, o);
   EXPECT_NEAR(g.x()(kCausal.v), 1.44 / 1.0001, 1e-9);
   // A speed the filter cannot believe is gated: 10 m/s against a prior of 0.1 m/s.
   Ekf h = make_filter(kCausal);
   const ReadingOutcome gated =
-      update_steps(h, kCausal, StepsReading{20, 1.0, 0.5}, ReadingDecision{Verdict::accept, 0.01}, false, o);
+      update_steps(h, kCausal, StepsReading{20, 1.0, 0.5}, ReadingDecision{Verdict::accept, 0.01}, Situation{}, o);
   EXPECT_EQ(gated.update, UpdateStatus::gated);
   EXPECT_EQ(h.x()(kCausal.v), 0.0);
+}
+
+TEST(UpdateSteps, OnStairsAStepIsOneGoingAndTheScaleIsHeld) {
+  Ekf f = make_filter(kCausal);
+  f.inflate(kCausal.v, 0.99);  // step speed prior 1 (m/s)^2
+  StateVector x = f.x();
+  x(kCausal.scale) = 0.9;
+  f.reset(kCausal, x, f.P());
+  const StepsUpdateOptions o{0.72, 0.02, 0.999, 0.28, 0.03};
+  Situation stairs;
+  stairs.vertical = Vertical::stairs;
+  // 4 steps over 2 s on stairs: 4 x 0.28 m / 2 s = 0.56 m/s walked, whatever the 0.7 m step length.
+  const ReadingOutcome out =
+      update_steps(f, kCausal, StepsReading{4, 2.0, 0.7}, ReadingDecision{Verdict::accept, 0.01}, stairs, o);
+  EXPECT_EQ(out.update, UpdateStatus::applied);
+  EXPECT_NEAR(f.x()(kCausal.scale) * f.x()(kCausal.v), 0.56, 0.01);
+  EXPECT_EQ(f.x()(kCausal.scale), 0.9);  // no column for the scale, and no correlation with it here
+  // The same count on the level measures the step speed with the step length: 1.4 m/s.
+  Ekf g = make_filter(kCausal);
+  g.inflate(kCausal.v, 0.99);
+  update_steps(g, kCausal, StepsReading{4, 2.0, 0.7}, ReadingDecision{Verdict::accept, 0.01}, Situation{}, o);
+  EXPECT_NEAR(g.x()(kCausal.v), 1.4, 0.01);
 }
 
 TEST(UpdateSteps, StandingStillHoldsTheSpeedAndTheTurnRate) {
@@ -307,8 +329,9 @@ TEST(UpdateSteps, StandingStillHoldsTheSpeedAndTheTurnRate) {
   Ekf f;
   f.reset(circular, x, StateMatrix::Identity(circular.size, circular.size) * 0.01);
   // Standing still, the prefilter's sigma does not matter: v = 0 (and a_r = 0), no gate.
-  const ReadingOutcome out = update_steps(f, circular, StepsReading{0, 1.0, std::nullopt},
-                                          ReadingDecision{Verdict::accept, 0.0}, true, StepsUpdateOptions{});
+  const ReadingOutcome out =
+      update_steps(f, circular, StepsReading{0, 1.0, std::nullopt}, ReadingDecision{Verdict::accept, 0.0},
+                   Situation{.standstill = true}, StepsUpdateOptions{});
   EXPECT_EQ(out.update, UpdateStatus::applied);
   EXPECT_NEAR(f.x()(circular.v), 0.0, 0.8 * 0.05);
   EXPECT_NEAR(f.x()(circular.ar), 0.3 * 0.0025 / 0.0125, 1e-9);  // R 0.05^2 against a prior of 0.01
@@ -317,12 +340,12 @@ TEST(UpdateSteps, StandingStillHoldsTheSpeedAndTheTurnRate) {
 TEST(UpdateSteps, ARejectedCountOrOneWithoutASigmaChangesNothing) {
   Ekf f = make_filter(kCausal);
   const StateVector x0 = f.x();
-  const ReadingOutcome rejected = update_steps(f, kCausal, StepsReading{4, 2.0, 0.5},
-                                               ReadingDecision{Verdict::reject, 0.01}, false, StepsUpdateOptions{});
+  const ReadingOutcome rejected = update_steps(
+      f, kCausal, StepsReading{4, 2.0, 0.5}, ReadingDecision{Verdict::reject, 0.01}, Situation{}, StepsUpdateOptions{});
   EXPECT_FALSE(rejected.update);
   EXPECT_FALSE(rejected.used);
-  const ReadingOutcome no_sigma = update_steps(f, kCausal, StepsReading{4, 2.0, 0.5},
-                                               ReadingDecision{Verdict::accept, 0.0}, false, StepsUpdateOptions{});
+  const ReadingOutcome no_sigma = update_steps(
+      f, kCausal, StepsReading{4, 2.0, 0.5}, ReadingDecision{Verdict::accept, 0.0}, Situation{}, StepsUpdateOptions{});
   EXPECT_FALSE(no_sigma.used);
   EXPECT_NE(no_sigma.update, UpdateStatus::applied);
   EXPECT_EQ(f.x(), x0);

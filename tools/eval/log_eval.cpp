@@ -31,6 +31,11 @@ SituationCounts& SituationCounts::operator+=(const SituationCounts& o) {
   gnss_little += o.gnss_little;
   magnetic += o.magnetic;
   running += o.running;
+  stairs += o.stairs;
+  lift += o.lift;
+  vertical_between_floors += o.vertical_between_floors;
+  floor_changes += o.floor_changes;
+  floor_changes_seen += o.floor_changes_seen;
   return *this;
 }
 
@@ -183,8 +188,28 @@ TraceRow trace_row(const engine::Session& session, const engine::Epoch& epoch, c
   return tr;
 }
 
-/// Counts the epoch's situation.
-void count_situation(const engine::Estimate& est, SituationCounts& c) {
+/// The landmark interval [landmarks[i].t_s, landmarks[i + 1].t_s) that holds t_s, if any (the
+/// landmarks in time order).
+std::optional<std::size_t> landmark_interval(const std::vector<import::Landmark>& landmarks, double t_s) {
+  for (std::size_t i = 0; i + 1 < landmarks.size(); ++i)
+    if (t_s >= landmarks[i].t_s && t_s < landmarks[i + 1].t_s) return i;
+  return std::nullopt;
+}
+
+/// Counts the epoch's situation; `vertical_seen` marks the landmark intervals with a stairs or
+/// lift epoch.
+void count_situation(const engine::Estimate& est, const std::vector<import::Landmark>& landmarks,
+                     std::vector<bool>& vertical_seen, SituationCounts& c) {
+  if (est.situation.vertical != engine::Vertical::level) {
+    if (est.situation.vertical == engine::Vertical::stairs)
+      ++c.stairs;
+    else
+      ++c.lift;
+    if (const std::optional<std::size_t> i = landmark_interval(landmarks, est.t_s)) {
+      vertical_seen[*i] = true;
+      if (landmarks[*i].floor != landmarks[*i + 1].floor) ++c.vertical_between_floors;
+    }
+  }
   ++c.epochs;
   if (est.situation.standstill) ++c.standstill;
   if (est.situation.gnss_class == engine::GnssClass::none) ++c.gnss_none;
@@ -274,6 +299,10 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
   engine::Session session(so, prefilter);
   FixMatcher fixes(log->gnss);
 
+  std::vector<import::Landmark> landmarks_by_time = log->landmarks;
+  std::stable_sort(landmarks_by_time.begin(), landmarks_by_time.end(),
+                   [](const import::Landmark& a, const import::Landmark& b) { return a.t_s < b.t_s; });
+  std::vector<bool> vertical_seen(landmarks_by_time.size(), false);
   std::vector<engine::Estimate> estimates;
   estimates.reserve(adapted.epochs.size());
   std::vector<int> row_floor;
@@ -286,11 +315,16 @@ std::optional<LogEvalResult> evaluate_log(const std::filesystem::path& log_path,
     row_floor.push_back(est.floor ? *est.floor : start.floor);
     const std::optional<std::size_t> fix_index = fixes.next(epoch, t_prev);
     res.trace.push_back(trace_row(session, epoch, est, truth, fix_index, previous_count, res));
-    count_situation(est, res.situations);
+    count_situation(est, landmarks_by_time, vertical_seen, res.situations);
     estimates.push_back(est);
     t_prev = epoch.t_s;
   }
   res.resets = session.resets();
+  for (std::size_t i = 0; i + 1 < landmarks_by_time.size(); ++i) {
+    if (landmarks_by_time[i].floor == landmarks_by_time[i + 1].floor) continue;
+    ++res.situations.floor_changes;
+    if (vertical_seen[i]) ++res.situations.floor_changes_seen;
+  }
   track_rows(session, estimates, row_floor, last_landmark_t_s, res);
 
   res.gnss_baseline = import::raw_gnss_baseline(*log);

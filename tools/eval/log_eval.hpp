@@ -68,6 +68,15 @@ struct SituationCounts {
   std::size_t gnss_little = 0;
   std::size_t magnetic = 0;  ///< magnetic disturbance
   std::size_t running = 0;
+  std::size_t stairs = 0;  ///< Vertical::stairs
+  std::size_t lift = 0;    ///< Vertical::elevator or Vertical::escalator
+  /// Of the stairs and lift epochs, those between two consecutive landmarks on different floors
+  /// (where the walker must have changed floors; the rest lie between landmarks on one floor).
+  std::size_t vertical_between_floors = 0;
+  /// Consecutive landmark pairs on different floors, and those of them with a stairs or lift epoch
+  /// in between: a floor change the situations saw.
+  std::size_t floor_changes = 0;
+  std::size_t floor_changes_seen = 0;
   SituationCounts& operator+=(const SituationCounts& o);
 };
 

@@ -541,6 +541,7 @@ function sessionView(id) {
       ['floor', e.floor !== undefined ? `${e.floor}${e.floor_probability !== undefined ? ` (p ${fmt(e.floor_probability, 2)})` : ''}` : '–'],
       ['GNSS class', (e.situation?.gnss_class || '–').replace('_', ' ')],
       ['gait', e.situation?.gait || '–'],
+      ['vertical', e.situation?.vertical || '–'],
       ['heading', e.valid ? `${fmt(e.heading_deg, 1)}° ± ${fmt(e.heading_sigma_deg, 1)}°` : '–'],
       ['magnetic dist.', e.situation?.magnetic_disturbance ? 'yes' : 'no'],
       ['flags', (e.flags || []).join(', ') || '–'],
