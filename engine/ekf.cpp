@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include <Eigen/Cholesky>
+
 #include "engine/units.hpp"
 
 namespace wikaf::engine {
@@ -374,32 +376,25 @@ bool form_candidate(const StateVector& x_in, const StateMatrix& P_in, const Meas
 
 }  // namespace
 
-UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector& z, const MeasurementMatrix& R_in,
-                         double gate_chi2) {
-  UpdateResult res;
+bool Ekf::prepare_update(const MeasurementModel& model, const MeasurementVector& z, const MeasurementMatrix& R_in,
+                         MeasurementMatrix& R, MeasurementJacobian& H, MeasurementVector& d, UpdateResult& res) const {
   const int m = model.dim();
-  if (z.size() != m || R_in.rows() != m || R_in.cols() != m || !z.allFinite() || !R_in.allFinite()) return res;
-  MeasurementMatrix R = 0.5 * (R_in + R_in.transpose());
+  if (z.size() != m || R_in.rows() != m || R_in.cols() != m || !z.allFinite() || !R_in.allFinite()) return false;
+  R = 0.5 * (R_in + R_in.transpose());
   for (int i = 0; i < m; ++i) {
-    if (R(i, i) < 0.0) return res;
+    if (R(i, i) < 0.0) return false;
     if (R(i, i) < opt_.min_variance) R(i, i) = opt_.min_variance;
   }
-  const MeasurementJacobian H = model.jacobian(x_);
-  MeasurementVector d = z - model.h(x_);
+  H = model.jacobian(x_);
+  d = z - model.h(x_);
   for (int i = 0; i < m; ++i) {
     if (model.is_angle(i)) d(i) = wrap_angle_rad(d(i));
   }
   res.innovation = d;
-  StateVector x;
-  StateMatrix P;
-  bool formed = false;
-  switch (m) {
-    case 1: formed = form_candidate<1>(x_, P_, H, d, R, gate_chi2, res, x, P); break;
-    case 2: formed = form_candidate<2>(x_, P_, H, d, R, gate_chi2, res, x, P); break;
-    case 3: formed = form_candidate<3>(x_, P_, H, d, R, gate_chi2, res, x, P); break;
-    default: return res;  // no model has another dimension (z is at most 3 long)
-  }
-  if (!formed) return res;
+  return true;
+}
+
+UpdateResult Ekf::commit_update(StateVector& x, StateMatrix& P, UpdateResult res) {
   layout_.wrap_angles(x);
   if (!check(x, P)) {
     res.status = UpdateStatus::unhealthy;
@@ -410,6 +405,62 @@ UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector&
   covariance_checked_ = true;
   res.status = UpdateStatus::applied;
   return res;
+}
+
+UpdateResult Ekf::update(const MeasurementModel& model, const MeasurementVector& z, const MeasurementMatrix& R_in,
+                         double gate_chi2) {
+  UpdateResult res;
+  MeasurementMatrix R;
+  MeasurementJacobian H;
+  MeasurementVector d;
+  if (!prepare_update(model, z, R_in, R, H, d, res)) return res;
+  StateVector x;
+  StateMatrix P;
+  bool formed = false;
+  switch (model.dim()) {
+    case 1: formed = form_candidate<1>(x_, P_, H, d, R, gate_chi2, res, x, P); break;
+    case 2: formed = form_candidate<2>(x_, P_, H, d, R, gate_chi2, res, x, P); break;
+    case 3: formed = form_candidate<3>(x_, P_, H, d, R, gate_chi2, res, x, P); break;
+    default: return res;  // no model has another dimension (z is at most 3 long)
+  }
+  if (!formed) return res;
+  return commit_update(x, P, res);
+}
+
+UpdateResult Ekf::update_holding(const MeasurementModel& model, const MeasurementVector& z,
+                                 const MeasurementMatrix& R_in, double gate_chi2, int held) {
+  if (held < 0 || held >= x_.size()) return update(model, z, R_in, gate_chi2);
+  UpdateResult res;
+  MeasurementMatrix R;
+  MeasurementJacobian H;
+  MeasurementVector d;
+  if (!prepare_update(model, z, R_in, R, H, d, res)) return res;
+  using Gain = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxMeasurementDim>;
+  const Gain PHt = P_ * H.transpose();
+  const MeasurementMatrix S = H * PHt + R;
+  const Eigen::LLT<MeasurementMatrix> llt(S);
+  if (llt.info() != Eigen::Success) {
+    res.status = UpdateStatus::unhealthy;
+    return res;
+  }
+  res.test_statistic = d.dot(llt.solve(d));
+  res.gate = gate_chi2;
+  if (!std::isfinite(res.test_statistic)) {
+    res.status = UpdateStatus::unhealthy;
+    return res;
+  }
+  if (gate_chi2 > 0.0 && res.test_statistic > gate_chi2) {
+    res.status = UpdateStatus::gated;
+    return res;
+  }
+  Gain K = llt.solve(PHt.transpose()).transpose();
+  K.row(held).setZero();
+  StateVector x = x_ + K * d;
+  const int n = static_cast<int>(x_.size());
+  const StateMatrix A = StateMatrix::Identity(n, n) - K * H;
+  StateMatrix P = A * P_ * A.transpose() + K * R * K.transpose();
+  P = 0.5 * (P + P.transpose()).eval();
+  return commit_update(x, P, res);
 }
 
 bool Ekf::constrain(const StateBound& bound) { return bound.apply(x_); }

@@ -51,6 +51,13 @@ class Ekf {
   UpdateResult update(const MeasurementModel& model, const MeasurementVector& z, const MeasurementMatrix& R,
                       double gate_chi2);
 
+  /// Measurement update that holds the state at `held` (a Schmidt "consider" update): that state's
+  /// gain is zero, so neither it nor its variance changes, while its uncertainty enters the
+  /// innovation covariance and its covariances with the updated states follow (Joseph form).
+  /// With held outside the state, the same as update().
+  UpdateResult update_holding(const MeasurementModel& model, const MeasurementVector& z, const MeasurementMatrix& R,
+                              double gate_chi2, int held);
+
   /// Innovation and its covariance without updating.
   void innovation(const MeasurementModel& model, const MeasurementVector& z, const MeasurementMatrix& R,
                   MeasurementVector& d, MeasurementMatrix& S) const;
@@ -68,6 +75,12 @@ class Ekf {
  private:
   friend class SessionStateCodec;  ///< engine/session_state.cpp reads and restores every member
   bool check(const StateVector& x, const StateMatrix& P) const;
+  /// An update's common start: R symmetrised and floored, H and the innovation d (angles wrapped);
+  /// false for inputs of the wrong size or not finite.
+  bool prepare_update(const MeasurementModel& model, const MeasurementVector& z, const MeasurementMatrix& R_in,
+                      MeasurementMatrix& R, MeasurementJacobian& H, MeasurementVector& d, UpdateResult& res) const;
+  /// An update's common end: the candidate x, P taken if healthy.
+  UpdateResult commit_update(StateVector& x, StateMatrix& P, UpdateResult res);
 
   EkfOptions opt_;
   StateLayout layout_;

@@ -98,6 +98,7 @@ void FloorTracker::predict(double t_s) {
   if (!(dt > 0.0)) return;
   if (dt > options_.max_gap_s) {
     v_mps_ = 0.0;
+    started_t_s_ = t_s;  // the speed starts again: so does the average's settling
     p_hv_ = 0.0;
     p_vv_ = options_.initial_speed_sigma_mps * options_.initial_speed_sigma_mps;
   }
@@ -157,7 +158,9 @@ FloorEstimate FloorTracker::estimate() const {
   e.height_m = h_m_;
   e.height_sigma_m = std::sqrt(std::max(p_hh_, 0.0));
   e.vertical_speed_mps = v_mps_;
-  if (initialised_ && t_s_ - started_t_s_ >= 2.0 * options_.vertical_speed_average_tau_s)
+  // After the start's transient, and while readings come (without them the speed only runs on).
+  const double settle_s = 2.0 * options_.vertical_speed_average_tau_s;
+  if (initialised_ && t_s_ - started_t_s_ >= settle_s && t_s_ - previous_t_s_ <= settle_s)
     e.vertical_speed_average_mps = v_average_mps_;
   e.vertical_speed_sigma_mps = std::sqrt(std::max(p_vv_, 0.0));
   e.floor = floor_;

@@ -126,7 +126,8 @@ struct FloorEstimate {
   double height_sigma_m = 0.0;      ///< its 1-sigma (filter only, without the model part), m
   double vertical_speed_mps = 0.0;  ///< fused vertical speed, m/s
   /// Its first-order average over vertical_speed_average_tau_s, m/s; unset for twice that time
-  /// after the start (while the average still holds the start's transient).
+  /// after the start or a gap (while the average still holds the start's transient), and when no
+  /// reading was fused for twice that time.
   std::optional<double> vertical_speed_average_mps;
   double vertical_speed_sigma_mps = 0.0;      ///< the fused vertical speed's 1-sigma (filter only), m/s
   std::optional<FloorTransition> transition;  ///< a floor change in this update
@@ -198,7 +199,7 @@ class FloorTracker {
   double t_s_ = 0.0;
   double h_m_ = 0.0, v_mps_ = 0.0;
   double v_average_mps_ = 0.0;  ///< vertical_speed_average_mps, as of t_s_
-  double started_t_s_ = 0.0;    ///< the start's time (the first reading's), s
+  double started_t_s_ = 0.0;    ///< the start's (or a gap's restart's) time, s
   double p_hh_ = 0.0, p_hv_ = 0.0, p_vv_ = 0.0;
 
   std::optional<int> floor_;

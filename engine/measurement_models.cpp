@@ -58,8 +58,8 @@ MeasurementVector WalkedSpeedMeasurement::h(const StateVector& x) const {
 }
 MeasurementJacobian WalkedSpeedMeasurement::jacobian(const StateVector& x) const {
   MeasurementJacobian H = zero_jacobian(1, s_.size);
-  // The scale is held (its column stays zero): on stairs nothing observes the walker's own.
   H(0, s_.v) = s_.scale >= 0 ? x(s_.scale) : 1.0;
+  if (s_.scale >= 0) H(0, s_.scale) = x(s_.v);
   return H;
 }
 

@@ -88,9 +88,8 @@ class StepSpeedMeasurement final : public MeasurementModel {
 };
 
 /// The walked speed itself, scale x v_t (v_t without a scale state): on stairs, where a step's
-/// horizontal length is the stair's going, not the walker's step length times the scale. The
-/// scale is held: the Jacobian has no column for it (nothing on stairs observes the walker's own
-/// step length, and the prediction holds it there too).
+/// horizontal length is the stair's going, not the walker's step length times the scale (the
+/// steps updater holds the scale in this update: Ekf::update_holding).
 class WalkedSpeedMeasurement final : public MeasurementModel {
  public:
   explicit WalkedSpeedMeasurement(const StateLayout& s) : s_(s) {}

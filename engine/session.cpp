@@ -448,8 +448,10 @@ Prediction Session::predict_tentatively(const Epoch& epoch, EpochPass& pass) con
     pass.u_rad = wrap_angle_rad(pass.control->azimuth_rad - *last_control_azimuth_rad_);
   pass.u_known = pass.control && last_control_azimuth_rad_;
   // The step speed can be measured in this epoch: the scale is coupled to the walked speed.
-  // On stairs (as of the previous epoch) a step's length is the stair's going, so the scale is held.
-  pass.steps_measured = epoch.steps.has_value() && know_.last_step_count.has_value() && !know_.on_stairs;
+  // On stairs a step's length is the stair's going, so the scale is held. The tentative prediction
+  // takes the previous epoch's situation; finalise_prediction follows this epoch's.
+  pass.steps_counted = epoch.steps.has_value() && know_.last_step_count.has_value();
+  pass.steps_measured = pass.steps_counted && !know_.on_stairs;
   Prediction prediction;
   if (ekf_.initialised() && pass.dt_s > 0) {
     pass.step = predict_step(pass.dt_s, pass.u_rad, pass.u_known ? pass.u_sigma_rad : opt_.unknown_turn_sigma_rad,
@@ -469,12 +471,18 @@ void Session::finalise_prediction(EpochPass& pass, Estimate& est) {
   if (ekf_.initialised() && dt > 0) {
     const ReadingDecision& cd = pass.verdicts.compass[opt_.control_compass];
     const bool control_ok = pass.control && cd.verdict != Verdict::reject;
+    const bool coupled = pass.steps_counted && pass.verdicts.situation.vertical != Vertical::stairs;
+    const bool recoupled = coupled != pass.steps_measured;
+    pass.steps_measured = coupled;
     if (causal && (!control_ok || !pass.u_known)) {
       pass.step = predict_step(dt, 0.0, opt_.unknown_turn_sigma_rad, false, pass.steps_measured);
     } else if (causal && cd.sigma > 0 && std::abs(std::sqrt(2.0) * cd.sigma - pass.u_sigma_rad) > 1e-12) {
       // The prefilter chose this reading's sigma (down-weighted, or standing still): the turn,
       // a difference of two readings, carries about sqrt(2) times it.
       pass.step = predict_step(dt, pass.u_rad, std::sqrt(2.0) * cd.sigma, true, pass.steps_measured);
+    } else if (recoupled) {  // stairs began or ended in this epoch
+      pass.step = predict_step(dt, pass.u_rad, pass.u_known ? pass.u_sigma_rad : opt_.unknown_turn_sigma_rad,
+                               pass.u_known, pass.steps_measured);
     }
     if (!ekf_.predict(pass.step->x, pass.step->F, pass.step->Q)) {
       ekf_.clear();

@@ -118,7 +118,8 @@ class Session {
     double u_rad = 0.0;                       ///< its turn since the previous epoch, rad
     double u_sigma_rad = 0.0;                 ///< the turn's sigma from the profile, rad
     bool u_known = false;                     ///< a previous control reading to form the turn
-    bool steps_measured = false;              ///< a step count difference in this epoch
+    bool steps_counted = false;               ///< a step count difference in this epoch
+    bool steps_measured = false;              ///< ... and not on stairs: the scale is coupled
     std::optional<PredictionStep> step;
     PrefilterOutput verdicts;
     bool fresh = false;  ///< the filter was initialised in this epoch

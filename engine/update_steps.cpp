@@ -28,13 +28,14 @@ ReadingOutcome update_steps(Ekf& ekf, const StateLayout& layout, const StepsRead
     const double gate = o.gate_probability > 0 ? chi2_quantile(1, o.gate_probability) : 0.0;
     if (situation.vertical == Vertical::stairs && len > 0) {
       // On stairs a step covers one going, whatever the walker's step length: the count measures
-      // the walked speed (the scale, the walker's own, is not seen). The prefilter's sigma is
-      // for the step length; scaled to the going, with the goings' spread between stairways.
+      // the walked speed, and the scale (the walker's own, which nothing observes on stairs) is
+      // held, its uncertainty considered. The prefilter's sigma is for the step length; scaled
+      // to the going, with the goings' spread between stairways.
       const double going_m = o.stair_going_m;
       const double v_mps = n * going_m / reading.span_s;
       const double sigma = std::hypot(d.sigma * going_m / len, n * o.stair_going_sigma_m / reading.span_s);
-      r = ekf.update(WalkedSpeedMeasurement(layout), measurement_vector({v_mps}), diagonal_noise({sigma * sigma}),
-                     gate);
+      r = ekf.update_holding(WalkedSpeedMeasurement(layout), measurement_vector({v_mps}),
+                             diagonal_noise({sigma * sigma}), gate, layout.scale);
     } else {
       r = ekf.update(StepSpeedMeasurement(layout), measurement_vector({n * len / reading.span_s}),
                      diagonal_noise({d.sigma * d.sigma}), gate);

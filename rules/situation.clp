@@ -98,8 +98,9 @@
 (defrule situation-stairs
   "steps while the height changes: stairs, where each step covers one going, not the step length"
   (declare (salience 30))
-  (epoch (v-speed ?v&~nil&:(>= (abs ?v) ?*situation-vertical-mps*)))
+  (epoch (steps yes) (v-speed ?v&~nil&:(>= (abs ?v) ?*situation-vertical-mps*)))
   ?s <- (situation (standstill no) (vertical level))
+  (not (verdict (sensor steps) (code STEPS_MISSED)))
   =>
   (modify ?s (vertical stairs))
   (assert (flag (code STAIRS) (rule situation-stairs) (reading "pressure")

@@ -116,3 +116,42 @@ TEST(SandwichProduct, EqualsTheDenseProduct) {
   const StateMatrix dense = F * P * F.transpose();
   EXPECT_LT((sandwich_product(F, P) - dense).cwiseAbs().maxCoeff(), 1e-12 * dense.cwiseAbs().maxCoeff());
 }
+
+TEST(Ekf, UpdateHoldingLeavesTheHeldStateAndConsidersItsUncertainty) {
+  // The walked speed k v measured, k held. P couples v and k; the Schmidt update by hand.
+  const StateLayout s = StateLayout::for_model(MotionModelKind::causal);
+  StateVector x = StateVector::Zero(s.size);
+  x(s.v) = 1.2;
+  x(s.scale) = 0.9;
+  StateMatrix P = StateMatrix::Identity(s.size, s.size) * 0.5;
+  P(s.v, s.v) = 0.09;
+  P(s.scale, s.scale) = 0.01;
+  P(s.v, s.scale) = P(s.scale, s.v) = -0.02;
+  P(s.y, s.v) = P(s.v, s.y) = 0.1;
+  Ekf f;
+  f.reset(s, x, P);
+  const WalkedSpeedMeasurement m(s);
+  MeasurementVector z(1);
+  z << 0.7;
+  const MeasurementMatrix R = MeasurementMatrix::Identity(1, 1) * 0.0025;
+  const UpdateResult r = f.update_holding(m, z, R, 0.0, s.scale);
+  ASSERT_EQ(r.status, UpdateStatus::applied);
+  // h = k v, H = [k on v, v on k]: S counts the scale's variance too.
+  const double hv = 0.9, hk = 1.2;
+  const double S = hv * hv * 0.09 + hk * hk * 0.01 + 2.0 * hv * hk * -0.02 + 0.0025;
+  const double d = 0.7 - 0.9 * 1.2;
+  EXPECT_NEAR(r.test_statistic, d * d / S, 1e-12);
+  // The scale and its variance stay; the speed and the position move by their gains.
+  EXPECT_EQ(f.x()(s.scale), 0.9);
+  EXPECT_NEAR(f.P()(s.scale, s.scale), 0.01, 1e-15);
+  const double kv = (0.09 * hv + -0.02 * hk) / S, ky = (0.1 * hv) / S;
+  EXPECT_NEAR(f.x()(s.v), 1.2 + kv * d, 1e-12);
+  EXPECT_NEAR(f.x()(s.y), ky * d, 1e-12);
+  // The covariance of v and k follows: P(v,k) - kv (H P)(k) with (H P)(k) = hv P(v,k) + hk P(k,k).
+  EXPECT_NEAR(f.P()(s.v, s.scale), -0.02 - kv * (hv * -0.02 + hk * 0.01), 1e-12);
+  // A plain update would have moved the scale.
+  Ekf g;
+  g.reset(s, x, P);
+  ASSERT_EQ(g.update(m, z, R, 0.0).status, UpdateStatus::applied);
+  EXPECT_GT(std::abs(g.x()(s.scale) - 0.9), 1e-3);
+}

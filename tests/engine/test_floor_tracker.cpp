@@ -375,3 +375,28 @@ TEST(FloorTracker, TheAveragedVerticalSpeedWaitsOutTheStartAndFollowsAClimb) {
   EXPECT_GT(climb_min, 0.18);  // the knowledge base's stairs threshold
   EXPECT_GT(after, -0.12);     // and back to level within 8 s of the landing
 }
+
+TEST(FloorTracker, NoAveragedVerticalSpeedOnceTheReadingsStop) {
+  // A climb at 0.25 m/s whose barometer stops mid-flight: the speed would run on unseen.
+  FloorTracker tracker;
+  FloorEstimate e;
+  for (int i = 0; i <= 40; ++i) {
+    const double t = 0.5 * i;
+    const std::vector<PressureReading> readings{{0, pressure_at_hpa(980.0, ramp(t, 10.0, 0.0, 3.0, 0.25)), {}}};
+    FloorTrackerInput in;
+    in.t_s = t;
+    in.pressure = readings;
+    in.decisions[0] = {Verdict::accept, 0.2};
+    if (i == 0) in.known_floor = 0;
+    e = tracker.update(in);
+  }
+  ASSERT_TRUE(e.vertical_speed_average_mps);
+  EXPECT_GT(*e.vertical_speed_average_mps, 0.1);
+  const double settle_s = 2.0 * FloorTrackerOptions{}.vertical_speed_average_tau_s;
+  for (int i = 1; i <= 20; ++i) {
+    FloorTrackerInput in;
+    in.t_s = 20.0 + 0.5 * i;
+    e = tracker.update(in);  // an epoch without a reading
+    EXPECT_EQ(e.vertical_speed_average_mps.has_value(), 0.5 * i <= settle_s) << "t " << in.t_s;
+  }
+}

@@ -303,7 +303,10 @@ TEST(UpdateSteps, OnStairsAStepIsOneGoingAndTheScaleIsHeld) {
   f.inflate(kCausal.v, 0.99);  // step speed prior 1 (m/s)^2
   StateVector x = f.x();
   x(kCausal.scale) = 0.9;
-  f.reset(kCausal, x, f.P());
+  StateMatrix P = f.P();
+  P(kCausal.scale, kCausal.scale) = 0.01;
+  P(kCausal.v, kCausal.scale) = P(kCausal.scale, kCausal.v) = -0.02;  // as GNSS updates leave it
+  f.reset(kCausal, x, P);
   const StepsUpdateOptions o{0.72, 0.02, 0.999, 0.28, 0.03};
   Situation stairs;
   stairs.vertical = Vertical::stairs;
@@ -312,7 +315,8 @@ TEST(UpdateSteps, OnStairsAStepIsOneGoingAndTheScaleIsHeld) {
       update_steps(f, kCausal, StepsReading{4, 2.0, 0.7}, ReadingDecision{Verdict::accept, 0.01}, stairs, o);
   EXPECT_EQ(out.update, UpdateStatus::applied);
   EXPECT_NEAR(f.x()(kCausal.scale) * f.x()(kCausal.v), 0.56, 0.01);
-  EXPECT_EQ(f.x()(kCausal.scale), 0.9);  // no column for the scale, and no correlation with it here
+  EXPECT_EQ(f.x()(kCausal.scale), 0.9);  // held, although it is correlated with the speed
+  EXPECT_EQ(f.P()(kCausal.scale, kCausal.scale), 0.01);
   // The same count on the level measures the step speed with the step length: 1.4 m/s.
   Ekf g = make_filter(kCausal);
   g.inflate(kCausal.v, 0.99);
