@@ -166,6 +166,30 @@ TEST(SessionState, IpinWalksResumeBitForBit) {
   }
 }
 
+TEST(SessionState, ResumesBitForBitOnStairs) {
+  // Walk 52 goes down and up two floors four times: checkpoints in the middle of three flights
+  // carry the floor tracker's averaged vertical speed and the stairs situation.
+  const std::filesystem::path path = kSharedData / "ipin2023" / "dev" / "IPIN2023_T3_TrainingTrial52_repetition01.txt";
+  std::string error;
+  const auto log = import::load_getsensordata(path, {}, &error);
+  ASSERT_TRUE(log) << path << ": " << error;
+  const import::AdaptedLog adapted = import::adapt_phone_log(*log);
+  ASSERT_TRUE(adapted.start_landmark);
+  SessionOptions o = session_options_for(DeviceProfile::phone, MotionModelKind::causal);
+  o.origin = GeoPoint{adapted.start_landmark->lat_deg, adapted.start_landmark->lon_deg, 0.0};
+  Session probe(o, clips());
+  std::vector<std::size_t> ks;
+  std::size_t run = 0;  // stairs epochs in a row
+  for (std::size_t i = 0; i < adapted.epochs.size(); ++i) {
+    const Estimate e = probe.process(adapted.epochs[i]);
+    // After the tenth stairs epoch of a flight (the previous checkpoint 60 epochs back at least).
+    run = e.situation.vertical == Vertical::stairs ? run + 1 : 0;
+    if (run == 10 && ks.size() < 3 && (ks.empty() || i > ks.back() + 60)) ks.push_back(i + 1);
+  }
+  ASSERT_EQ(ks.size(), 3u) << "walk 52 has fewer stairs flights than expected";
+  expect_resumes_identically(o, clips(), adapted.epochs, ks, "walk 52 on stairs");
+}
+
 /// A session some way into the vienna walk, and its bytes.
 struct Checkpointed {
   SessionOptions options;
