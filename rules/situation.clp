@@ -128,5 +128,5 @@
                                     "says nothing about your speed here, so it is not used.")))
             (flag (code ESCALATOR) (rule situation-lift) (reading "pressure")
                   (text (str-cat "You are on an escalator going " (up-or-down ?v) " (no steps, the "
-                                 "height changes by " (f2 (abs ?v)) " m/s): you move on without "
-                                 "walking."))))))
+                                 "height changes by " (f2 (abs ?v)) " m/s): you are not taken as "
+                                 "standing still."))))))
