@@ -162,7 +162,6 @@ FloorEstimate FloorTracker::estimate() const {
   const double settle_s = 2.0 * options_.vertical_speed_average_tau_s;
   if (initialised_ && t_s_ - started_t_s_ >= settle_s && t_s_ - previous_t_s_ <= settle_s)
     e.vertical_speed_average_mps = v_average_mps_;
-  e.vertical_speed_sigma_mps = std::sqrt(std::max(p_vv_, 0.0));
   e.floor = floor_;
   if (floor_ && initialised_) e.probability = floor_probability(*floor_);
   return e;

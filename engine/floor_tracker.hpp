@@ -129,7 +129,6 @@ struct FloorEstimate {
   /// after the start or a gap (while the average still holds the start's transient), and when no
   /// reading was fused for twice that time.
   std::optional<double> vertical_speed_average_mps;
-  double vertical_speed_sigma_mps = 0.0;      ///< the fused vertical speed's 1-sigma (filter only), m/s
   std::optional<FloorTransition> transition;  ///< a floor change in this update
 };
 
