@@ -23,6 +23,8 @@ namespace {
 /// The phone profile's compass offset random walk per metre walked: the offset may wander by its
 /// own prior (20 degrees) over about 100 m of a building's field, (0.35 rad)^2 / 100 m.
 constexpr double kPhoneOffsetDriftRad2PerM = 1e-3;
+/// The correlation length of the building's field in the phone's rotation vector, m (above).
+constexpr double kPhoneFieldCorrelationLengthM = 4.0;
 }  // namespace
 
 SessionOptions session_options_for(DeviceProfile profile, MotionModelKind model) {
@@ -68,10 +70,15 @@ SessionOptions session_options_for(DeviceProfile profile, MotionModelKind model)
   // Steps: the adapter's Weinberg lengths (K = 0.5 gives 0.55-0.7 m); a single step's length
   // varies by about 8 cm; the scale (10 % a priori) is learned against GNSS.
   m.steps = {.step_length_m = 0.65, .step_length_sigma_m = 0.08, .scale_sigma = 0.10};
-  // Magnetic disturbances bend both headings alike (the rotation vector is magnetometer-referenced
-  // too): the same street statistics as the paper model (one 15-60 gon event per 100 m lasting
-  // 2-8 s, i.e. 7.2 gon r.m.s. with tau 2.3 s), not fitted to these walks.
-  m.magnetic = paper_table1_model().magnetic;
+  // The building's field bends the rotation vector (magnetometer-referenced) from place to place,
+  // and the gyroscope's turns do not see it: a disturbance that belongs to the place, so it
+  // decorrelates with the distance walked (and stays while the walker stands), not with time. Its
+  // size and length are those of the rotation vector against the gyroscope's heading on the IPIN
+  // 2023 development walks 01, 03, 24 and 52 (walking epochs; docs/results.md): their structure
+  // functions reach 4-12 degrees at 1.5 m and 11-17 degrees at 8.5 m, and a Gauss-Markov angle of
+  // 13 degrees r.m.s. over 4 m lies within them (7 and 12 degrees). (The paper model's street
+  // disturbances, 7.2 gon with tau 2.3 s, come to 3 m at their 1.3 m/s.)
+  m.magnetic = {.sigma_rad = deg_to_rad(13.0), .tau_s = 0.0, .correlation_length_m = kPhoneFieldCorrelationLengthM};
   o.initial_heading_sigma_rad = deg_to_rad(30.0);
   return o;
 }

@@ -116,13 +116,14 @@ bool drop_non_finite(const Epoch& in, Epoch& out) {
 Session::Session(SessionOptions options, const Prefilter& prefilter)
     : opt_(std::move(options)),
       prefilter_(&prefilter),
-      layout_(StateLayout::for_model(opt_.motion_model,
-                                     {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
-                                      opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag},
-                                     opt_.model_magnetic_disturbance && opt_.stochastic.magnetic.sigma_rad > 0 &&
-                                         opt_.stochastic.magnetic.tau_s > 0,
-                                     opt_.stochastic.compass[opt_.control_compass].gyroscope &&
-                                         opt_.stochastic.compass[opt_.control_compass].rate_bias_sigma_radps > 0)),
+      layout_(StateLayout::for_model(
+          opt_.motion_model,
+          {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
+           opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag},
+          opt_.model_magnetic_disturbance && opt_.stochastic.magnetic.sigma_rad > 0 &&
+              (opt_.stochastic.magnetic.tau_s > 0 || opt_.stochastic.magnetic.correlation_length_m > 0),
+          opt_.stochastic.compass[opt_.control_compass].gyroscope &&
+              opt_.stochastic.compass[opt_.control_compass].rate_bias_sigma_radps > 0)),
       ekf_(opt_.ekf),
       gnss_(opt_.gap_escape_rejections),
       floor_tracker_(opt_.floor) {
@@ -150,11 +151,14 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
   // updated with every epoch's noisy step count, biased the learned scale upward by about 3 %
   // over the Vienna walk, which put the position ahead in every GNSS gap.)
   const StateVector x = to_walked_speed(layout_, ekf_.x());
-  // The magnetic disturbance: d+ = phi d + w, w ~ N(0, (1 - phi^2) sigma^2).
+  // The magnetic disturbance: d+ = phi d + w, w ~ N(0, (1 - phi^2) sigma^2), phi = exp(-dt / tau),
+  // or exp(-walked / length) for a field that belongs to the place (the walked distance from the
+  // estimated speed, taken as known in F, as the motion models take dt).
   const int d = layout_.disturbance;
-  const double phi = d >= 0 ? std::exp(-dt / opt_.stochastic.magnetic.tau_s) : 1.0;
-  const double q_w =
-      d >= 0 ? (1.0 - phi * phi) * opt_.stochastic.magnetic.sigma_rad * opt_.stochastic.magnetic.sigma_rad : 0.0;
+  const MagneticDisturbanceProfile& mag = opt_.stochastic.magnetic;
+  const double walked_m = std::abs(x(layout_.v)) * dt;
+  const double phi = d >= 0 ? disturbance_persistence(mag, dt, walked_m) : 1.0;
+  const double q_w = d >= 0 ? (1.0 - phi * phi) * mag.sigma_rad * mag.sigma_rad : 0.0;
   bool disturbance_done = false;
   if (opt_.motion_model == MotionModelKind::circular) {
     const CircularMotionModel m(layout_, opt_.motion_noise);
@@ -193,7 +197,6 @@ Session::PredictionStep Session::predict_step(double dt, double u, double u_sigm
                      step.Q);
   augmented_transition(layout_, aug_noise_, dt, step.x, step.F, step.Q);
   // The compass offsets that change with the place (a building's field): per metre walked.
-  const double walked_m = std::abs(x(layout_.v)) * dt;
   for (int c = 0; c < kSensorSlots; ++c)
     step.Q(layout_.offset[c], layout_.offset[c]) += opt_.stochastic.compass[c].offset_drift_rad2_per_m * walked_m;
   if (layout_.rate_bias >= 0) step.Q(layout_.rate_bias, layout_.rate_bias) += kRateBiasDriftRad2PerS3 * dt;

@@ -55,6 +55,7 @@ void put(Writer& w, const StochasticModel& m) {
     w.f64(v);
   w.f64(m.magnetic.sigma_rad);
   w.f64(m.magnetic.tau_s);
+  w.f64(m.magnetic.correlation_length_m);
 }
 void put(Writer& w, const Characteristic& c) {
   w.i64(static_cast<std::int64_t>(c.model));

@@ -6,6 +6,11 @@
 
 namespace wikaf::engine {
 
+double disturbance_persistence(const MagneticDisturbanceProfile& p, double dt_s, double walked_m) {
+  return p.correlation_length_m > 0 ? std::exp(-std::abs(walked_m) / p.correlation_length_m)
+                                    : std::exp(-dt_s / p.tau_s);
+}
+
 MagneticDisturbanceProfile half_sine_disturbances(double rate_per_m, double speed_mps, double amp_min_rad,
                                                   double amp_max_rad, double d_min_s, double d_max_s) {
   // A pulse A sin(pi t / D) on [0, D]: energy A^2 D / 2, area 2 A D / pi. Events per second: r.

@@ -36,13 +36,20 @@ struct CompassProfile {
   double rate_bias_sigma_radps = 0.0;
 };
 
-/// External magnetic disturbances (cars, lamp posts, street cabinets) bend both compasses alike.
-/// Modelled as one first-order Gauss-Markov angle: its r.m.s. and correlation time follow from
-/// how often, how strong and how long the disturbances are (sigma 0 = not modelled).
+/// External magnetic disturbances (cars, lamp posts, street cabinets; a building's steel) bend both
+/// compasses alike. Modelled as one first-order Gauss-Markov angle: its r.m.s. and correlation
+/// time follow from how often, how strong and how long the disturbances are (sigma 0 = not
+/// modelled). With a correlation length it decorrelates with the distance walked instead of with
+/// time: the field belongs to the place, so it stays while the walker stands.
 struct MagneticDisturbanceProfile {
-  double sigma_rad = 0.0;  ///< r.m.s. over the walk, rad
-  double tau_s = 0.0;      ///< correlation time, s
+  double sigma_rad = 0.0;             ///< r.m.s. over the walk, rad
+  double tau_s = 0.0;                 ///< correlation time, s (used without a correlation length)
+  double correlation_length_m = 0.0;  ///< > 0: correlation length in distance walked, m (tau_s unused)
 };
+
+/// The disturbance's persistence over one step, phi in d+ = phi d + w: exp(-walked_m / length)
+/// with a correlation length, else exp(-dt_s / tau_s).
+double disturbance_persistence(const MagneticDisturbanceProfile& p, double dt_s, double walked_m);
 
 /// sigma and tau of the Gauss-Markov process with the same variance and the same integral of the
 /// autocorrelation as a train of half-sine disturbances: rate_per_m events per metre walked at

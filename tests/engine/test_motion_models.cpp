@@ -3,6 +3,7 @@
 #include <Eigen/Eigenvalues>
 
 #include "engine/measurement_models.hpp"
+#include "engine/device_profile.hpp"
 #include "engine/motion_models.hpp"
 #include "engine/stochastic_model.hpp"
 #include "test_support.hpp"
@@ -253,6 +254,23 @@ TEST(MagneticDisturbance, GaussMarkovEquivalentOfHalfSineEvents) {
   const MagneticDisturbanceProfile v = paper_table1_model().magnetic;
   EXPECT_NEAR(v.sigma_rad / kRadPerGon, std::sqrt(0.013 * 1575.0 * 5.0 / 2.0), 1e-6);
   EXPECT_NEAR(v.tau_s, 4.0 * 28.0 / (kPi * kPi * 5.0), 1e-9);
+}
+
+TEST(MagneticDisturbance, AFieldOfThePlaceDecorrelatesWithTheDistanceWalkedNotWithTime) {
+  const MagneticDisturbanceProfile street = paper_table1_model().magnetic;
+  ASSERT_GT(street.tau_s, 0.0);
+  ASSERT_EQ(street.correlation_length_m, 0.0);
+  EXPECT_NEAR(disturbance_persistence(street, street.tau_s, 0.0), std::exp(-1.0), 1e-15);
+  EXPECT_NEAR(disturbance_persistence(street, street.tau_s, 100.0), std::exp(-1.0), 1e-15);
+  MagneticDisturbanceProfile building{.sigma_rad = 0.2, .tau_s = 0.0, .correlation_length_m = 4.0};
+  EXPECT_EQ(disturbance_persistence(building, 600.0, 0.0), 1.0);  // standing: the field stays
+  EXPECT_NEAR(disturbance_persistence(building, 0.5, 4.0), std::exp(-1.0), 1e-15);
+  EXPECT_NEAR(disturbance_persistence(building, 0.5, -2.0), std::exp(-0.5), 1e-15);  // walking backwards
+  // The phone profile's: 13 degrees over 4 m.
+  const MagneticDisturbanceProfile phone =
+      session_options_for(DeviceProfile::phone, MotionModelKind::causal).stochastic.magnetic;
+  EXPECT_NEAR(phone.sigma_rad, deg_to_rad(13.0), 1e-15);
+  EXPECT_EQ(phone.correlation_length_m, 4.0);
 }
 
 TEST(MagneticDisturbance, BothCompassesSeeItTheSluggishOneThroughItsLowpass) {

@@ -6,6 +6,7 @@
 #include <set>
 
 #include "sim/evaluation.hpp"
+#include "engine/device_profile.hpp"
 #include "engine/session.hpp"
 #include "engine/smoother.hpp"
 #include "sim/random.hpp"
@@ -165,6 +166,48 @@ TEST(Session, StandingStillHoldsPositionAndSaysSo) {
     EXPECT_NEAR(est.speed_mps, 0.0, 0.05);
     EXPECT_LT(std::hypot(est.y_east_m, est.x_north_m), 1.0) << to_string(k);
   }
+}
+
+TEST(Session, APhoneStandingStillKeepsWhatItLearnedOfTheBuildingsField) {
+  // The phone's field disturbance belongs to the place: standing, its variance stays where the
+  // fused orientation put it; walking on without that compass, it returns to the prior.
+  PassThroughPrefilter pf;
+  SessionOptions o = session_options_for(DeviceProfile::phone, MotionModelKind::causal);
+  o.origin = kOrigin;
+  Session s(o, pf);
+  const int d = s.layout().disturbance;
+  ASSERT_GE(d, 0);
+  const double prior = o.stochastic.magnetic.sigma_rad * o.stochastic.magnetic.sigma_rad;
+  const LocalFrame& frame = test_frame();
+  std::int64_t steps = 0;
+  double t = 0.0, north = 0.0;
+  const auto epoch = [&](bool walking, bool orientation, bool fix) {
+    Epoch e;
+    e.t_s = t;
+    if (fix) {
+      const GeoPoint g = frame.to_geo(0.0, north);
+      GnssFix f;
+      f.lat_deg = g.lat_deg, f.lon_deg = g.lon_deg, f.accuracy_m = 3.0;
+      e.gnss.push_back(f);
+    }
+    e.compass.push_back({0, 0.0, {}});                   // the gyroscope: no turn
+    if (orientation) e.compass.push_back({1, 0.0, {}});  // the fused orientation
+    if (walking) steps += 1, north += 0.65;
+    e.steps = StepReading{steps, std::nullopt};
+    const Estimate est = s.process(e);
+    t += 0.5;
+    return est;
+  };
+  for (int i = 0; i < 60; ++i) epoch(true, true, true);    // 39 m north, heading and field seen
+  for (int i = 0; i < 4; ++i) epoch(false, false, false);  // stopping (standstill after 1.5 s)
+  const double learned = s.filter().P()(d, d);
+  ASSERT_LT(learned, 0.9 * prior);
+  Estimate est;
+  for (int i = 0; i < 60; ++i) est = epoch(false, false, false);  // 30 s standing
+  EXPECT_EQ(est.mode, EstimateMode::standstill);
+  EXPECT_NEAR(s.filter().P()(d, d), learned, 0.01 * learned);
+  for (int i = 0; i < 60; ++i) epoch(true, false, true);  // 39 m on without the fused orientation
+  EXPECT_GT(s.filter().P()(d, d), 0.95 * prior);
 }
 
 TEST(Session, DeadReckoningThroughAGapAndBackToFused) {
