@@ -23,7 +23,8 @@ namespace {
 /// The phone profile's compass offset random walk per metre walked: the offset may wander by its
 /// own prior (20 degrees) over about 100 m of a building's field, (0.35 rad)^2 / 100 m.
 constexpr double kPhoneOffsetDriftRad2PerM = 1e-3;
-/// The correlation length of the building's field in the phone's rotation vector, m (above).
+/// The correlation length of the building's field in the phone's rotation vector, m (see
+/// session_options_for).
 constexpr double kPhoneFieldCorrelationLengthM = 4.0;
 }  // namespace
 
@@ -32,7 +33,8 @@ SessionOptions session_options_for(DeviceProfile profile, MotionModelKind model)
   o.motion_model = model;
   if (profile == DeviceProfile::paper_table1) return o;
   // A handheld smartphone (GetSensorData through the phone adapter); every value is a property of
-  // the device class, none is fitted to a walk.
+  // the device class, or, for the building's field, measured on the development walks' sensor data;
+  // none is fitted to a walk's score.
   // Slot 0 is the gyroscope's integrated heading (the adapter's default): the control input of the
   // causal model, whose turns indoors are free of the building's field. 1 degree per reading covers
   // a phone gyroscope's noise and the tilt of its vertical over an epoch; its rate bias (a priori
@@ -47,7 +49,8 @@ SessionOptions session_options_for(DeviceProfile profile, MotionModelKind model)
   // place (on the IPIN 2023 dev walks the rotation vector's error against the walked direction
   // changes by 10-40 degrees from one corridor to the next and repeats where a walk comes back,
   // while the phone's tilt stays within a few degrees), so slot 1's offset random-walks with the
-  // distance walked (kPhoneOffsetDriftRad2PerM), not with time.
+  // distance walked (kPhoneOffsetDriftRad2PerM), not with time: the field's slow part, over about
+  // 100 m; its local part, over a few metres, is the disturbance state (below).
   StochasticModel& m = o.stochastic;
   m.profile = to_string(DeviceProfile::phone);
   m.compass[0] = {.sigma_walking_rad = deg_to_rad(1.0),
@@ -76,8 +79,9 @@ SessionOptions session_options_for(DeviceProfile profile, MotionModelKind model)
   // size and length are those of the rotation vector against the gyroscope's heading on the IPIN
   // 2023 development walks 01, 03, 24 and 52 (walking epochs; docs/results.md): their structure
   // functions reach 4-12 degrees at 1.5 m and 11-17 degrees at 8.5 m, and a Gauss-Markov angle of
-  // 13 degrees r.m.s. over 4 m lies within them (7 and 12 degrees). (The paper model's street
-  // disturbances, 7.2 gon with tau 2.3 s, come to 3 m at their 1.3 m/s.)
+  // 13 degrees r.m.s. over 4 m gives 7 and 12 degrees there (9 and 14 with the 6 degrees per
+  // reading): one choice inside what the four walks allow, as no one walk pins both constants.
+  // (The paper model's street disturbances, 7.2 gon with tau 2.3 s, come to 3 m at their 1.3 m/s.)
   m.magnetic = {.sigma_rad = deg_to_rad(13.0), .tau_s = 0.0, .correlation_length_m = kPhoneFieldCorrelationLengthM};
   o.initial_heading_sigma_rad = deg_to_rad(30.0);
   return o;

@@ -13,8 +13,9 @@
 // GNSS error of receiver 0/1 (m); off_* the compass mounting offsets (rad); scale the step-length
 // scale factor (true step length / nominal); lp_c the output of compass c's low-pass filter
 // (the heading it currently shows, before its mounting offset), rad; d the external magnetic
-// disturbance (cars, lamp posts, street cabinets; a building's steel), a first-order Gauss-Markov
-// angle, in time or in distance walked, added to the heading both compasses measure, rad; b_g the rate bias of the gyroscope whose turns are the
+// disturbance (cars, lamp posts, street cabinets; a building's steel), a first-order
+// Gauss-Markov angle, in time or in distance walked, added to the heading both compasses
+// measure, rad; b_g the rate bias of the gyroscope whose turns are the
 // control input (rad/s, the turn measured over dt is the walked turn plus b_g dt).
 #include <Eigen/Core>
 #include <array>

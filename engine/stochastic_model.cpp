@@ -7,8 +7,9 @@
 namespace wikaf::engine {
 
 double disturbance_persistence(const MagneticDisturbanceProfile& p, double dt_s, double walked_m) {
-  return p.correlation_length_m > 0 ? std::exp(-std::abs(walked_m) / p.correlation_length_m)
-                                    : std::exp(-dt_s / p.tau_s);
+  if (p.correlation_length_m > 0) return std::exp(-std::abs(walked_m) / p.correlation_length_m);
+  if (p.tau_s > 0) return std::exp(-dt_s / p.tau_s);
+  return 0.0;  // no correlation at all: a fresh draw every step
 }
 
 MagneticDisturbanceProfile half_sine_disturbances(double rate_per_m, double speed_mps, double amp_min_rad,

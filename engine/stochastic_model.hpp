@@ -37,18 +37,19 @@ struct CompassProfile {
 };
 
 /// External magnetic disturbances (cars, lamp posts, street cabinets; a building's steel) bend both
-/// compasses alike. Modelled as one first-order Gauss-Markov angle: its r.m.s. and correlation
-/// time follow from how often, how strong and how long the disturbances are (sigma 0 = not
-/// modelled). With a correlation length it decorrelates with the distance walked instead of with
-/// time: the field belongs to the place, so it stays while the walker stands.
+/// compasses alike. Modelled as one first-order Gauss-Markov angle (sigma 0 = not modelled): for
+/// the street, its r.m.s. and correlation time follow from how often, how strong and how long the
+/// disturbances are (half_sine_disturbances); for a building's field (the phone profile, measured)
+/// it decorrelates with the distance walked instead of with time: the field belongs to the place,
+/// so it stays while the walker stands.
 struct MagneticDisturbanceProfile {
   double sigma_rad = 0.0;             ///< r.m.s. over the walk, rad
   double tau_s = 0.0;                 ///< correlation time, s (used without a correlation length)
   double correlation_length_m = 0.0;  ///< > 0: correlation length in distance walked, m (tau_s unused)
 };
 
-/// The disturbance's persistence over one step, phi in d+ = phi d + w: exp(-walked_m / length)
-/// with a correlation length, else exp(-dt_s / tau_s).
+/// The disturbance's persistence over one step, phi in d+ = phi d + w: exp(-|walked_m| / length)
+/// with a correlation length, else exp(-dt_s / tau_s) with a correlation time, else 0.
 double disturbance_persistence(const MagneticDisturbanceProfile& p, double dt_s, double walked_m);
 
 /// sigma and tau of the Gauss-Markov process with the same variance and the same integral of the

@@ -2,8 +2,8 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "engine/measurement_models.hpp"
 #include "engine/device_profile.hpp"
+#include "engine/measurement_models.hpp"
 #include "engine/motion_models.hpp"
 #include "engine/stochastic_model.hpp"
 #include "test_support.hpp"

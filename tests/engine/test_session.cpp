@@ -174,6 +174,7 @@ TEST(Session, APhoneStandingStillKeepsWhatItLearnedOfTheBuildingsField) {
   PassThroughPrefilter pf;
   SessionOptions o = session_options_for(DeviceProfile::phone, MotionModelKind::causal);
   o.origin = kOrigin;
+  o.keep_history = true;
   Session s(o, pf);
   const int d = s.layout().disturbance;
   ASSERT_GE(d, 0);
@@ -198,7 +199,22 @@ TEST(Session, APhoneStandingStillKeepsWhatItLearnedOfTheBuildingsField) {
     t += 0.5;
     return est;
   };
-  for (int i = 0; i < 60; ++i) epoch(true, true, true);    // 39 m north, heading and field seen
+  for (int i = 0; i < 60; ++i) epoch(true, true, true);  // 39 m north, heading and field seen
+  {
+    // Its persistence over a step is exp(-walked / L), the walked distance being scale x step
+    // speed x dt from the state the step starts from (the scale learned away from 1 tells it from
+    // the step distance).
+    const std::vector<FilterStep>& h = s.history();
+    ASSERT_GE(h.size(), 2u);
+    const FilterStep& before = h[h.size() - 2];
+    const FilterStep& last = h.back();
+    const StateLayout& L = s.layout();
+    const double k = before.x_filt(L.scale), w = before.x_filt(L.v);
+    ASSERT_GT(std::abs(k - 1.0), 1e-4);
+    const double walked = std::abs(k * w) * (last.t_s - before.t_s);
+    EXPECT_NEAR(last.F(d, d), std::exp(-walked / o.stochastic.magnetic.correlation_length_m), 1e-12);
+    EXPECT_LT(last.F(d, d), 0.95);
+  }
   for (int i = 0; i < 4; ++i) epoch(false, false, false);  // stopping (standstill after 1.5 s)
   const double learned = s.filter().P()(d, d);
   ASSERT_LT(learned, 0.9 * prior);
@@ -206,6 +222,7 @@ TEST(Session, APhoneStandingStillKeepsWhatItLearnedOfTheBuildingsField) {
   for (int i = 0; i < 60; ++i) est = epoch(false, false, false);  // 30 s standing
   EXPECT_EQ(est.mode, EstimateMode::standstill);
   EXPECT_NEAR(s.filter().P()(d, d), learned, 0.01 * learned);
+  EXPECT_GT(s.history().back().F(d, d), 0.999);           // standing: the field stays
   for (int i = 0; i < 60; ++i) epoch(true, false, true);  // 39 m on without the fused orientation
   EXPECT_GT(s.filter().P()(d, d), 0.95 * prior);
 }

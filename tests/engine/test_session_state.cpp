@@ -232,6 +232,9 @@ TEST(SessionState, RefusesAnotherVersionOtherOptionsAndCorruptBytes) {
   other = c.options;
   other.floor.levels.push_back({1, 3.5});
   refused(c.bytes, other, "other session options");
+  other = c.options;
+  other.stochastic.magnetic.correlation_length_m += 1.0;
+  refused(c.bytes, other, "other session options");
   refused(c.bytes.substr(0, c.bytes.size() - 1), c.options, "body length");
   refused(c.bytes + "x", c.options, "body length");
   refused(c.bytes.substr(0, 10), c.options, "truncated");
