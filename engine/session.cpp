@@ -116,14 +116,12 @@ bool drop_non_finite(const Epoch& in, Epoch& out) {
 Session::Session(SessionOptions options, const Prefilter& prefilter)
     : opt_(std::move(options)),
       prefilter_(&prefilter),
-      layout_(StateLayout::for_model(
-          opt_.motion_model,
-          {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
-           opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag},
-          opt_.model_magnetic_disturbance && opt_.stochastic.magnetic.sigma_rad > 0 &&
-              (opt_.stochastic.magnetic.tau_s > 0 || opt_.stochastic.magnetic.correlation_length_m > 0),
-          opt_.stochastic.compass[opt_.control_compass].gyroscope &&
-              opt_.stochastic.compass[opt_.control_compass].rate_bias_sigma_radps > 0)),
+      layout_(StateLayout::for_model(opt_.motion_model,
+                                     {opt_.stochastic.compass[0].lag_s > 0 && opt_.model_compass_lag,
+                                      opt_.stochastic.compass[1].lag_s > 0 && opt_.model_compass_lag},
+                                     opt_.model_magnetic_disturbance && opt_.stochastic.magnetic.modelled(),
+                                     opt_.stochastic.compass[opt_.control_compass].gyroscope &&
+                                         opt_.stochastic.compass[opt_.control_compass].rate_bias_sigma_radps > 0)),
       ekf_(opt_.ekf),
       gnss_(opt_.gap_escape_rejections),
       floor_tracker_(opt_.floor) {

@@ -46,7 +46,7 @@ struct SessionOptions {
   double standstill_speed_sigma_mps = 0.02;
   bool estimate_step_scale = true;         ///< learn the step-length scale (else held at 1)
   bool model_compass_lag = true;           ///< a low-pass state for each compass with lag_s > 0
-  bool model_magnetic_disturbance = true;  ///< a disturbance state when stochastic.magnetic.sigma_rad > 0
+  bool model_magnetic_disturbance = true;  ///< a disturbance state when stochastic.magnetic.modelled()
   bool keep_history = false;               ///< keep what the RTS smoother needs
   std::optional<GeoPoint> origin;          ///< local frame origin (default: first anchor or fix)
   bool track_floor = true;                 ///< run the barometric floor tracker

@@ -46,10 +46,14 @@ struct MagneticDisturbanceProfile {
   double sigma_rad = 0.0;             ///< r.m.s. over the walk, rad
   double tau_s = 0.0;                 ///< correlation time, s (used without a correlation length)
   double correlation_length_m = 0.0;  ///< > 0: correlation length in distance walked, m (tau_s unused)
+  /// Whether there is a disturbance to model: an r.m.s. and a correlation length or time. A session
+  /// gives the disturbance a state only then (and only then asks disturbance_persistence).
+  bool modelled() const { return sigma_rad > 0 && (correlation_length_m > 0 || tau_s > 0); }
 };
 
 /// The disturbance's persistence over one step, phi in d+ = phi d + w: exp(-|walked_m| / length)
-/// with a correlation length, else exp(-dt_s / tau_s) with a correlation time, else 0.
+/// with a correlation length, else exp(-dt_s / tau_s) with a correlation time, else 0 (a profile
+/// that is not modelled(): a fresh draw every step).
 double disturbance_persistence(const MagneticDisturbanceProfile& p, double dt_s, double walked_m);
 
 /// sigma and tau of the Gauss-Markov process with the same variance and the same integral of the

@@ -227,6 +227,30 @@ TEST(Session, APhoneStandingStillKeepsWhatItLearnedOfTheBuildingsField) {
   EXPECT_GT(s.filter().P()(d, d), 0.95 * prior);
 }
 
+TEST(Session, AFieldDisturbanceGetsAStateOnlyWithASizeAndACorrelation) {
+  // A size and a correlation in time (the street) or in the distance walked (a building's field):
+  // a state; without either, none, whichever the other is.
+  PassThroughPrefilter pf;
+  struct Case {
+    MagneticDisturbanceProfile profile;
+    bool state;
+  };
+  const Case cases[] = {{{.sigma_rad = 0.0, .tau_s = 2.3, .correlation_length_m = 0.0}, false},
+                        {{.sigma_rad = 0.0, .tau_s = 0.0, .correlation_length_m = 4.0}, false},
+                        {{.sigma_rad = 0.2, .tau_s = 0.0, .correlation_length_m = 0.0}, false},
+                        {{.sigma_rad = 0.2, .tau_s = 2.3, .correlation_length_m = 0.0}, true},
+                        {{.sigma_rad = 0.2, .tau_s = 0.0, .correlation_length_m = 4.0}, true}};
+  for (const Case& c : cases) {
+    EXPECT_EQ(c.profile.modelled(), c.state);
+    SessionOptions o;
+    o.stochastic.magnetic = c.profile;
+    EXPECT_EQ(Session(o, pf).layout().disturbance >= 0, c.state)
+        << c.profile.sigma_rad << " rad, " << c.profile.tau_s << " s, " << c.profile.correlation_length_m << " m";
+    o.model_magnetic_disturbance = false;  // the option turns it off
+    EXPECT_LT(Session(o, pf).layout().disturbance, 0);
+  }
+}
+
 TEST(Session, DeadReckoningThroughAGapAndBackToFused) {
   const Scenario sc = l_walk();
   SimulationOptions so;
