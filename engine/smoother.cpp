@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 #include <type_traits>
+#include <utility>
 
 namespace wikaf::engine {
 
@@ -264,24 +265,24 @@ bool beyond_reach(const StateLayout& s, const StateMatrix& P_pred, const StateVe
   return !(q <= limit[m]);
 }
 
-/// Starts a new backward run at a step: its smoothed state is the filtered one.
-template <class V, class M>
-void start_run(const FilterStep& step, SmoothedState& out, V& xs, M& Ps) {
-  out = {step.t_s, step.x_filt, step.P_filt};
+/// Starts a new backward run at step k: its smoothed state is the filtered one.
+template <class Emit, class V, class M>
+void start_run(const FilterStep& step, int k, Emit& emit, V& xs, M& Ps) {
+  emit(k, step.t_s, step.x_filt, step.P_filt);
   xs = step.x_filt;
   Ps = step.P_filt;
 }
 
 // The backward pass in Eigen expressions, for any number of states (Eigen::Dynamic).
-template <int N>
+template <int N, class Emit>
 void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
-                  std::vector<SmoothedState>& out) {
+                  Emit& emit) {
   using Vec = Eigen::Matrix<double, N, 1>;
   using Mat = Eigen::Matrix<double, N, N>;
   const int n = static_cast<int>(h.size());
   Vec xs;
   Mat Ps;
-  start_run(h[n - 1], out[n - 1], xs, Ps);
+  start_run(h[n - 1], n - 1, emit, xs, Ps);
   // Products of these small matrices are coefficient-based (lazyProduct): Eigen's default for
   // sizes above 20 (rows + cols + depth) is its blocked GEMM, whose packing dominates at 10..14.
   // Storage orders are chosen so that every product runs on contiguous packets.
@@ -293,7 +294,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     const FilterStep& next = h[k + 1];
     if (next.segment != cur.segment) {
       // Re-initialised in between: this step starts a new backward run.
-      start_run(cur, out[k], xs, Ps);
+      start_run(cur, k, emit, xs, Ps);
       continue;
     }
     // The history's matrices (bounded dynamic, column-major, stride = rows) are read in place.
@@ -301,7 +302,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     const Eigen::LLT<Mat> llt(P_pred);
     if (llt.info() != Eigen::Success) {
       // A broken prediction: this step starts a new backward run too.
-      start_run(cur, out[k], xs, Ps);
+      start_run(cur, k, emit, xs, Ps);
       continue;
     }
     const Eigen::Map<const Mat> Pf(cur.P_filt.data(), cur.P_filt.rows(), cur.P_filt.cols());
@@ -324,7 +325,7 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     s.wrap_angles(dx);
     if (beyond_reach(s, next.P_pred, dx)) {
       // The smoothed next state is out of this step's reach: a new backward run starts here.
-      start_run(cur, out[k], xs, Ps);
+      start_run(cur, k, emit, xs, Ps);
       continue;
     }
     StateVector x = cur.x_filt;
@@ -337,24 +338,21 @@ void smooth_eigen(const std::vector<FilterStep>& h, const StateLayout& s, const 
     P = Pf + G.transpose().lazyProduct(E);
     xs = x;
     Ps = 0.5 * (P + P.transpose());
-    SmoothedState& o = out[k];
-    o.t_s = cur.t_s;
-    o.x = x;
-    o.P = Ps;
+    emit(k, cur.t_s, x, Ps);
   }
 }
 
 // The backward pass with compile-time sizes (the filter's state has 11 to 14 entries): fixed-size
 // Eigen matrices are unrolled and vectorised, several times faster than bounded dynamic ones.
-template <int N>
+template <int N, class Emit>
 void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
-                  std::vector<SmoothedState>& out) {
+                  Emit& emit) {
   using Vec = Eigen::Matrix<double, N, 1>;
   using Mat = Eigen::Matrix<double, N, N>;
   const int n = static_cast<int>(h.size());
   Vec xs;
   Mat Ps;
-  start_run(h[n - 1], out[n - 1], xs, Ps);
+  start_run(h[n - 1], n - 1, emit, xs, Ps);
   // The products, the Cholesky factor and the substitutions are written out on the plain arrays
   // (helpers above), each entry the same operations in the same order as the Eigen expressions of
   // smooth_eigen (lazyProduct; LLT).
@@ -369,7 +367,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     if (k > 1) prefetch_step<N>(h[k - 2]);
     if (next.segment != cur.segment) {
       // Re-initialised in between: this step starts a new backward run.
-      start_run(cur, out[k], xs, Ps);
+      start_run(cur, k, emit, xs, Ps);
       continue;
     }
     // The history's matrices (bounded dynamic, column-major, stride = rows) are read in place.
@@ -377,7 +375,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     Mat L = P_pred;  // the Cholesky factor in the lower triangle
     if (!cholesky_lower<N>(L.data())) {
       // A broken prediction: this step starts a new backward run too.
-      start_run(cur, out[k], xs, Ps);
+      start_run(cur, k, emit, xs, Ps);
       continue;
     }
     const Eigen::Map<const Mat> Pf(cur.P_filt.data(), cur.P_filt.rows(), cur.P_filt.cols());
@@ -421,7 +419,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     s.wrap_angles(dx);
     if (beyond_reach(s, next.P_pred, dx)) {
       // The smoothed next state is out of this step's reach: a new backward run starts here.
-      start_run(cur, out[k], xs, Ps);
+      start_run(cur, k, emit, xs, Ps);
       continue;
     }
     StateVector x = cur.x_filt;
@@ -433,10 +431,7 @@ void smooth_fixed(const std::vector<FilterStep>& h, const StateLayout& s, const 
     covariance_update<N>(Pf.data(), G.data(), E.data(), P.data());
     xs = x;
     Ps = 0.5 * (P + P.transpose());
-    SmoothedState& o = out[k];
-    o.t_s = cur.t_s;
-    o.x = x;
-    o.P = Ps;
+    emit(k, cur.t_s, x, Ps);
   }
 }
 
@@ -454,56 +449,89 @@ void with_state_size(int size, Run&& run) {
   }
 }
 
-}  // namespace
-
-std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const StateLayout& s,
-                                      const std::vector<StateBound>& bounds) {
-  std::vector<SmoothedState> out(h.size());
-  if (h.empty()) return out;
+/// Runs the backward pass over h and hands each step's smoothed state to
+/// emit(k, t_s, x, P), k from the last step down to 0, each k once (P a bounded dynamic or a
+/// fixed-size matrix). reference: the Eigen expressions for every size.
+template <class Emit>
+void smooth_each(const std::vector<FilterStep>& h, const StateLayout& s, const std::vector<StateBound>& bounds,
+                 bool reference, Emit&& emit) {
+  if (h.empty()) return;
   with_state_size(s.size, [&](auto n) {
     constexpr int N = decltype(n)::value;
     if constexpr (N == Eigen::Dynamic)
-      smooth_eigen<N>(h, s, bounds, out);
+      smooth_eigen<N>(h, s, bounds, emit);
+    else if (reference)
+      smooth_eigen<N>(h, s, bounds, emit);
     else
-      smooth_fixed<N>(h, s, bounds, out);
+      smooth_fixed<N>(h, s, bounds, emit);
+  });
+}
+
+std::vector<SmoothedState> collect(const std::vector<FilterStep>& h, const StateLayout& s,
+                                   const std::vector<StateBound>& bounds, bool reference) {
+  std::vector<SmoothedState> out(h.size());
+  smooth_each(h, s, bounds, reference, [&](int k, double t_s, const StateVector& x, const auto& P) {
+    SmoothedState& o = out[k];
+    o.t_s = t_s;
+    o.x = x;
+    o.P = P;
   });
   return out;
 }
 
+}  // namespace
+
+std::vector<SmoothedState> rts_smooth(const std::vector<FilterStep>& h, const StateLayout& s,
+                                      const std::vector<StateBound>& bounds) {
+  return collect(h, s, bounds, false);
+}
+
 std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& h, const StateLayout& s,
                                                 const std::vector<StateBound>& bounds) {
-  std::vector<SmoothedState> out(h.size());
-  if (h.empty()) return out;
-  with_state_size(s.size, [&](auto n) { smooth_eigen<decltype(n)::value>(h, s, bounds, out); });
-  return out;
+  return collect(h, s, bounds, true);
 }
 
 SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live) {
   SmoothedTrack out;
   out.smoothed.assign(live.size(), false);
-  const std::vector<SmoothedState> smooth = rts_smooth(session.history(), session.layout(), session.state_bounds());
+  const std::vector<FilterStep>& history = session.history();
   const StateLayout& L = session.layout();
-  std::size_t h = 0;
-  for (std::size_t i = 0; i < live.size(); ++i) {
-    Estimate& est = live[i];
-    while (h < smooth.size() && smooth[h].t_s < est.t_s) ++h;
-    if (!est.valid || h >= smooth.size() || smooth[h].t_s != est.t_s || !session.frame()) continue;
-    const SmoothedState& s = smooth[h];
-    est.y_east_m = s.x(L.y);
-    est.x_north_m = s.x(L.x);
-    const GeoPoint g = session.frame()->to_geo(est.y_east_m, est.x_north_m);
-    est.lat_deg = g.lat_deg;
-    est.lon_deg = g.lon_deg;
-    est.cov_yy_m2 = s.P(L.y, L.y);
-    est.cov_yx_m2 = s.P(L.y, L.x);
-    est.cov_xx_m2 = s.P(L.x, L.x);
-    est.sigma_m = std::sqrt(est.cov_yy_m2 + est.cov_xx_m2);
-    est.heading_rad = s.x(L.alpha);
-    est.heading_sigma_rad = std::sqrt(s.P(L.alpha, L.alpha));
-    est.speed_mps = walked_speed_mps(s.x, L);
-    est.speed_sigma_mps = walked_speed_sigma_mps(s.x, s.P, L);
-    out.smoothed[i] = true;
+  // Each valid estimate's history step (the one at its time), found forwards; the backward pass
+  // then writes its smoothed state straight into those estimates, without a copy of every step's
+  // state and covariance (about 1.9 KB a step, 7 MB an hour).
+  std::vector<std::pair<std::size_t, std::size_t>> taken;  // (history step, estimate), both ascending
+  if (session.frame()) {
+    std::size_t h = 0;
+    for (std::size_t i = 0; i < live.size(); ++i) {
+      const Estimate& est = live[i];
+      while (h < history.size() && history[h].t_s < est.t_s) ++h;
+      if (est.valid && h < history.size() && history[h].t_s == est.t_s) taken.emplace_back(h, i);
+    }
   }
+  std::size_t next = taken.size();  // the pairs not yet written are taken[0, next)
+  StateMatrix P_step;
+  smooth_each(history, L, session.state_bounds(), false, [&](int k, double, const StateVector& x, const auto& P) {
+    const auto step = static_cast<std::size_t>(k);
+    if (next == 0 || taken[next - 1].first != step) return;
+    P_step = P;
+    for (; next > 0 && taken[next - 1].first == step; --next) {
+      Estimate& est = live[taken[next - 1].second];
+      est.y_east_m = x(L.y);
+      est.x_north_m = x(L.x);
+      const GeoPoint g = session.frame()->to_geo(est.y_east_m, est.x_north_m);
+      est.lat_deg = g.lat_deg;
+      est.lon_deg = g.lon_deg;
+      est.cov_yy_m2 = P_step(L.y, L.y);
+      est.cov_yx_m2 = P_step(L.y, L.x);
+      est.cov_xx_m2 = P_step(L.x, L.x);
+      est.sigma_m = std::sqrt(est.cov_yy_m2 + est.cov_xx_m2);
+      est.heading_rad = x(L.alpha);
+      est.heading_sigma_rad = std::sqrt(P_step(L.alpha, L.alpha));
+      est.speed_mps = walked_speed_mps(x, L);
+      est.speed_sigma_mps = walked_speed_sigma_mps(x, P_step, L);
+      out.smoothed[taken[next - 1].second] = true;
+    }
+  });
   out.estimates = std::move(live);
   return out;
 }

@@ -247,9 +247,9 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
     r.n = e.n, r.seq = e.seq, r.t_s = e.t_s, r.raw_json = e.raw_json, r.received_unix_s = e.received_unix_s;
   });
   if (!ok) return std::nullopt;
-  const engine::SmoothedTrack track = engine::smoothed_estimates(session, std::move(estimates));
+  engine::SmoothedTrack track = engine::smoothed_estimates(session, std::move(estimates));
   for (std::size_t i = 0; i < records.size(); ++i) {
-    engine::Estimate est = track.estimates[i];
+    engine::Estimate& est = track.estimates[i];  // written once: no copy needed
     est.flags.push_back("SMOOTHED");
     records[i].estimate_json = encode_estimate(est, false);
   }
