@@ -1,5 +1,6 @@
 #include "server/app/session_manager.hpp"
 #include "server/app/session_live.hpp"
+#include "server/app/stored_epoch_reader.hpp"
 
 #include <cmath>
 
@@ -183,49 +184,43 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
       session.set_prefilter(*in_force);
     }
   // The first page as read with the checkpoint, when the replay starts where that checkpoint stands.
-  bool prefetched = read && after_n == (read->checkpoint ? read->checkpoint->after_n : 0);
-  std::vector<EpochRecord> fetched;
-  for (std::int64_t after = after_n;; prefetched = false) {
-    if (!prefetched) fetched = storage_.epoch_inputs(record.id, after, kReplayPage);
-    const std::vector<EpochRecord>& page = prefetched ? read->epochs : fetched;
-    for (const EpochRecord& e : page) {
-      std::vector<engine::Epoch> decoded;
-      if (auto err = decode_epochs(e.raw_json, decoded, nullptr, SeqRule::optional); err || decoded.size() != 1) {
-        error = "session " + record.id + " epoch " + std::to_string(e.n) + ": stored epoch does not decode";
-        return false;
-      }
-      if (e.n == 1 && setup.anchor && !decoded[0].anchor) decoded[0].anchor = setup.anchor;
-      for (; next_switch < switches.size() && switches[next_switch].from_n <= e.n; ++next_switch) {
-        auto prefilter = rules_.by_version(switches[next_switch].version, error);
-        if (!prefilter) {
-          error = "session " + record.id + " epoch " + std::to_string(e.n) + ": " + error;
-          return false;
-        }
-        in_force = &*prefilter;  // kept alive by the rule bases' cache
-      }
-      engine::PrefilterOutput played;
-      std::string why;
-      const bool play = !e.decisions.empty() && engine::decode_prefilter_record(e.decisions, played, why);
-      if (!e.decisions.empty() && !play && !warned) {  // a damaged row: its rule base judges it again
-        log_event("warn", "stored_decisions_ignored",
-                  {LogField::str("session_id", record.id), LogField::num("n", static_cast<double>(e.n)),
-                   LogField::str("reason", why + "; judged again by its rule base")});
-        warned = true;
-      }
-      if (play) recorded.play(std::move(played));
-      session.set_prefilter(play ? static_cast<const engine::Prefilter&>(recorded) : *in_force);
-      each(e, decoded[0]);
-      recorded.drop();
-      if (recorded.unplayed() > 0 || recorded.unused() > 0) {
-        error = "session " + record.id + " epoch " + std::to_string(e.n) +
-                ": the replay did not ask the prefilter what the live run asked it (stored decisions " +
-                (recorded.unused() > 0 ? "unused" : "missing") + ")";
-        return false;
-      }
-      after = e.n;
+  const bool prefetched = read && after_n == (read->checkpoint ? read->checkpoint->after_n : 0);
+  // A long replay reads and decodes ahead in a thread of its own, beside the engine.
+  StoredEpochReader reader(storage_, record.id, after_n, kReplayPage, prefetched ? &read->epochs : nullptr,
+                           record.epochs - after_n >= kReadAheadEpochs);
+  while (ReadEpoch* r = reader.next()) {
+    const EpochRecord& e = r->record;
+    if (!r->decodes) {
+      error = "session " + record.id + " epoch " + std::to_string(e.n) + ": stored epoch does not decode";
+      return false;
     }
-    if (static_cast<std::int64_t>(page.size()) < kReplayPage) return true;  // the last page
+    if (e.n == 1 && setup.anchor && !r->epoch.anchor) r->epoch.anchor = setup.anchor;
+    for (; next_switch < switches.size() && switches[next_switch].from_n <= e.n; ++next_switch) {
+      auto prefilter = rules_.by_version(switches[next_switch].version, error);
+      if (!prefilter) {
+        error = "session " + record.id + " epoch " + std::to_string(e.n) + ": " + error;
+        return false;
+      }
+      in_force = &*prefilter;  // kept alive by the rule bases' cache
+    }
+    if (!e.decisions.empty() && !r->decisions_play && !warned) {  // a damaged row: its rule base judges it again
+      log_event("warn", "stored_decisions_ignored",
+                {LogField::str("session_id", record.id), LogField::num("n", static_cast<double>(e.n)),
+                 LogField::str("reason", r->why + "; judged again by its rule base")});
+      warned = true;
+    }
+    if (r->decisions_play) recorded.play(std::move(r->played));
+    session.set_prefilter(r->decisions_play ? static_cast<const engine::Prefilter&>(recorded) : *in_force);
+    each(e, r->epoch);
+    recorded.drop();
+    if (recorded.unplayed() > 0 || recorded.unused() > 0) {
+      error = "session " + record.id + " epoch " + std::to_string(e.n) +
+              ": the replay did not ask the prefilter what the live run asked it (stored decisions " +
+              (recorded.unused() > 0 ? "unused" : "missing") + ")";
+      return false;
+    }
   }
+  return true;
 }
 
 std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const SessionRecord& record,
@@ -247,6 +242,13 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
     r.n = e.n, r.seq = e.seq, r.t_s = e.t_s, r.raw_json = e.raw_json, r.received_unix_s = e.received_unix_s;
   });
   if (!ok) return std::nullopt;
+  // A read that failed part-way reads as the end of the epochs (epoch_inputs): a shorter track is
+  // an error, not an answer. More than the record counts: epochs stored since it was read.
+  if (static_cast<std::int64_t>(records.size()) < record.epochs) {
+    error = "session " + record.id + ": " + std::to_string(records.size()) + " of its " +
+            std::to_string(record.epochs) + " stored epochs could be read";
+    return std::nullopt;
+  }
   engine::SmoothedTrack track = engine::smoothed_estimates(session, std::move(estimates));
   for (std::size_t i = 0; i < records.size(); ++i) {
     engine::Estimate& est = track.estimates[i];  // written once: no copy needed

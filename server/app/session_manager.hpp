@@ -175,6 +175,8 @@ class SessionManager {
                               const SessionRebuildReads* read = nullptr);
   /// Stored epochs a replay reads at a time.
   static constexpr std::int64_t kReplayPage = 2000;
+  /// A replay of this many stored epochs or more reads and decodes them in a thread of its own.
+  static constexpr std::int64_t kReadAheadEpochs = 512;
   /// Decodes the session's stored epochs in processing order and hands each to `each` (the
   /// setup's anchor goes into the first); false with error if one does not decode.
   /// Before each epoch, `session` is switched to the rule base the epoch was judged by (from the

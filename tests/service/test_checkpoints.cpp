@@ -3,11 +3,13 @@
 // restore it and replay only the later epochs, bit for bit what a run that never stopped answers;
 // a checkpoint of another format version or a corrupt one is ignored (replayed from the start);
 // deleting a session or erasing its user deletes its checkpoint. The real binary is SIGKILLed
-// mid-walk and restarted on its checkpoint. Prints the resume time of a 1,800-epoch session with
-// and without a checkpoint.
+// mid-walk and restarted on its checkpoint. A replay's reader (server/app/stored_epoch_reader)
+// hands out the same epochs whether it reads ahead in its own thread or not. Prints the resume
+// time of a 1,800-epoch session with and without a checkpoint.
 #include <signal.h>
 #include <sqlite3.h>
 
+#include <algorithm>
 #include <chrono>
 #include <thread>
 #include <cstdio>
@@ -15,6 +17,7 @@
 
 #include "engine/session_state.hpp"
 #include "server/app/rule_bases.hpp"
+#include "server/app/stored_epoch_reader.hpp"
 #include "server/app/session_manager.hpp"
 #include "service_process.hpp"
 #include "service_test_util.hpp"
@@ -154,6 +157,56 @@ TEST(Checkpoints, ResumeAndRebuildFromACheckpointEqualARunThatNeverStopped) {
   got.insert(got.end(), more.begin(), more.end());
   ASSERT_EQ(got.size(), expected.size());
   for (std::size_t i = 0; i < got.size(); ++i) ASSERT_EQ(got[i], expected[i]) << "epoch " << i;
+}
+
+/// What a reader hands out, in order: each epoch's number, stored text, decisions and decoding.
+std::vector<std::string> read_all(Storage& storage, const std::string& id, std::int64_t after_n, std::int64_t page_size,
+                                  const std::vector<EpochRecord>* first_page, bool ahead) {
+  StoredEpochReader reader(storage, id, after_n, page_size, first_page, ahead);
+  std::vector<std::string> out;
+  while (ReadEpoch* r = reader.next())
+    out.push_back(std::to_string(r->record.n) + " " + r->record.raw_json + " " + r->record.decisions + " " +
+                  (r->decodes ? encode_epoch(r->epoch) : "no") + " " + (r->decisions_play ? "plays" : "-"));
+  return out;
+}
+
+TEST(StoredEpochReader, ReadingAheadHandsOutTheSameEpochsInTheSameOrder) {
+  const auto walk = synthetic_walk(300);
+  Node node(0, "clips");  // the decisions of the knowledge base stored with each epoch
+  const std::string id = node.open();
+  node.submit(id, walk, 0, 300, 100);
+  const std::vector<std::string> all = read_all(*node.storage, id, 0, 1000, nullptr, false);
+  ASSERT_EQ(all.size(), 300u);
+  ASSERT_EQ(all[0].rfind("1 ", 0), 0u);
+  EXPECT_GT(std::count_if(all.begin(), all.end(), [](const std::string& e) { return e.ends_with(" plays"); }), 250)
+      << "the stored decisions decode";
+  for (std::int64_t after : {0, 37, 299, 300})
+    for (std::int64_t page : {1, 63, 64, 65, 100, 300, 1000}) {
+      const std::vector<std::string> expected(all.begin() + after, all.end());
+      EXPECT_EQ(read_all(*node.storage, id, after, page, nullptr, false), expected) << after << ", " << page;
+      EXPECT_EQ(read_all(*node.storage, id, after, page, nullptr, true), expected) << after << ", " << page;
+      // The first page already read (a rebuild's reads): the same again.
+      const std::vector<EpochRecord> first = node.storage->epoch_inputs(id, after, page);
+      EXPECT_EQ(read_all(*node.storage, id, after, page, &first, true), expected) << after << ", " << page;
+    }
+}
+
+TEST(StoredEpochReader, ACallerThatStopsEarlyStopsItsThread) {
+  // The thread waits while its chunks are not taken: destroying the reader wakes it and waits for
+  // it, whether nothing, a few or most of the epochs were taken.
+  const auto walk = synthetic_walk(1200);
+  Node node(0);
+  const std::string id = node.open();
+  node.submit(id, walk, 0, 1200, 100);
+  for (int taken : {0, 1, 3, 700, 1199}) {
+    StoredEpochReader reader(*node.storage, id, 0, 10, nullptr, true);
+    for (int i = 0; i < taken; ++i) {
+      ReadEpoch* r = reader.next();
+      ASSERT_TRUE(r);
+      EXPECT_EQ(r->record.n, i + 1);
+    }
+    if (taken == 0) std::this_thread::sleep_for(std::chrono::milliseconds(50));  // the queue full, waiting
+  }
 }
 
 /// Replaces the session's stored checkpoint.
