@@ -617,13 +617,15 @@ void Session::fill_estimate(Estimate& est) const {
     est.mode = EstimateMode::uninitialised;
     return;
   }
-  const StateVector& x = ekf_.x();
-  const StateMatrix& P = ekf_.P();
-  const StateLayout& s = layout_;
   est.valid = true;
+  set_estimate_state(est, ekf_.x(), ekf_.P(), layout_, *frame_);
+}
+
+void set_estimate_state(Estimate& est, const StateVector& x, const StateMatrix& P, const StateLayout& s,
+                        const LocalFrame& frame) {
   est.y_east_m = x(s.y);
   est.x_north_m = x(s.x);
-  const GeoPoint g = frame_->to_geo(est.y_east_m, est.x_north_m);
+  const GeoPoint g = frame.to_geo(est.y_east_m, est.x_north_m);
   est.lat_deg = g.lat_deg;
   est.lon_deg = g.lon_deg;
   est.cov_yy_m2 = P(s.y, s.y);

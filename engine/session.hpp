@@ -62,6 +62,12 @@ struct FilterStep {
   StateMatrix F;  ///< transition Jacobian from the previous step
 };
 
+/// Writes state x with covariance P into est: its position (local, and geographic in `frame`), the
+/// position's covariance and 1-sigma radius, heading and walked speed with their sigmas. Every
+/// other member stays as it was. The live estimate and the smoothed one alike.
+void set_estimate_state(Estimate& est, const StateVector& x, const StateMatrix& P, const StateLayout& s,
+                        const LocalFrame& frame);
+
 class Session {
  public:
   Session(SessionOptions options, const Prefilter& prefilter);

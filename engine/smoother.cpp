@@ -508,6 +508,10 @@ SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> l
       if (est.valid && h < history.size() && history[h].t_s == est.t_s) taken.emplace_back(h, i);
     }
   }
+  if (taken.empty()) {  // nothing to write: no backward pass
+    out.estimates = std::move(live);
+    return out;
+  }
   std::size_t next = taken.size();  // the pairs not yet written are taken[0, next)
   StateMatrix P_step;
   smooth_each(history, L, session.state_bounds(), false, [&](int k, double, const StateVector& x, const auto& P) {
@@ -515,20 +519,7 @@ SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> l
     if (next == 0 || taken[next - 1].first != step) return;
     P_step = P;
     for (; next > 0 && taken[next - 1].first == step; --next) {
-      Estimate& est = live[taken[next - 1].second];
-      est.y_east_m = x(L.y);
-      est.x_north_m = x(L.x);
-      const GeoPoint g = session.frame()->to_geo(est.y_east_m, est.x_north_m);
-      est.lat_deg = g.lat_deg;
-      est.lon_deg = g.lon_deg;
-      est.cov_yy_m2 = P_step(L.y, L.y);
-      est.cov_yx_m2 = P_step(L.y, L.x);
-      est.cov_xx_m2 = P_step(L.x, L.x);
-      est.sigma_m = std::sqrt(est.cov_yy_m2 + est.cov_xx_m2);
-      est.heading_rad = x(L.alpha);
-      est.heading_sigma_rad = std::sqrt(P_step(L.alpha, L.alpha));
-      est.speed_mps = walked_speed_mps(x, L);
-      est.speed_sigma_mps = walked_speed_sigma_mps(x, P_step, L);
+      set_estimate_state(live[taken[next - 1].second], x, P_step, L, *session.frame());
       out.smoothed[taken[next - 1].second] = true;
     }
   });

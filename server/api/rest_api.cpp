@@ -455,7 +455,11 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
   if (smooth) {
     std::string error;
     smoothed = sessions_.smoothed_track(*rec, error);
-    if (!smoothed) return problem(500, "internal", error);
+    if (!smoothed) {
+      HttpResponse gone;  // deleted while its epochs were read: the answer a later request gets
+      if (!visible_session(req, *p, false, gone)) return gone;
+      return problem(500, "internal", error);
+    }
     // The whole session ran through the engine again: the key pays for it (its bucket may go into
     // debt, and its next requests wait), beside the pages or export read below.
     policy_.charge(*p, static_cast<double>(smoothed->size()) / kReplayedEpochsPerToken);

@@ -242,8 +242,9 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
     r.n = e.n, r.seq = e.seq, r.t_s = e.t_s, r.raw_json = e.raw_json, r.received_unix_s = e.received_unix_s;
   });
   if (!ok) return std::nullopt;
-  // A read that failed part-way reads as the end of the epochs (epoch_inputs): a shorter track is
-  // an error, not an answer. More than the record counts: epochs stored since it was read.
+  // A read that failed part-way reads as the end of the epochs (epoch_inputs), and so do epochs
+  // deleted while they were read: a shorter track is an error, not an answer. More than the record
+  // counts: epochs stored since it was read.
   if (static_cast<std::int64_t>(records.size()) < record.epochs) {
     error = "session " + record.id + ": " + std::to_string(records.size()) + " of its " +
             std::to_string(record.epochs) + " stored epochs could be read";

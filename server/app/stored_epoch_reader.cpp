@@ -1,5 +1,6 @@
 #include "server/app/stored_epoch_reader.hpp"
 
+#include <system_error>
 #include <utility>
 
 #include "engine/prefilter_record.hpp"
@@ -21,7 +22,11 @@ StoredEpochReader::StoredEpochReader(Storage& storage, std::string session_id, s
       page_size_(page_size),
       first_page_(first_page),
       after_(after_n) {
-  if (read_ahead) ahead_ = std::thread([this] { run_ahead(); });
+  if (!read_ahead) return;
+  try {
+    ahead_ = std::thread([this] { run_ahead(); });
+  } catch (const std::system_error&) {  // no thread to be had: next() reads, as without read_ahead
+  }
 }
 
 StoredEpochReader::~StoredEpochReader() {
@@ -36,7 +41,7 @@ StoredEpochReader::~StoredEpochReader() {
 
 void StoredEpochReader::read_chunk(std::vector<ReadEpoch>& out) {
   out.clear();
-  while (out.size() < kChunkEpochs) {
+  while (out.size() < kChunkEpochs && !stopping_) {
     if (in_page_ == page_.size()) {  // the next page, if there is one
       if (last_page_read_) return;
       if (first_page_) {
@@ -85,7 +90,10 @@ ReadEpoch* StoredEpochReader::next() {
   if (in_current_ < current_.size()) return &current_[in_current_++];
   if (ended_) return nullptr;
   if (!ahead_.joinable()) {
-    read_chunk(current_);
+    current_.clear();  // a read that throws leaves nothing half-read to hand out
+    std::vector<ReadEpoch> chunk;
+    read_chunk(chunk);
+    current_ = std::move(chunk);
   } else {
     std::unique_lock lock(mutex_);
     changed_.wait(lock, [&] { return !ready_.empty() || failure_; });

@@ -1,6 +1,7 @@
 #pragma once
 // The stored epochs of one session as a replay reads them: in processing order, a page at a time
 // from the storage, each decoded (the epoch's text, its stored prefilter decisions).
+#include <atomic>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
@@ -20,8 +21,8 @@ namespace wikaf::app {
 struct ReadEpoch {
   EpochRecord record;
   engine::Epoch epoch;
-  bool decodes = false;             ///< the stored text decodes to exactly one epoch
-  bool decisions_play = false;      ///< record.decisions decode (`played`); else `why` says why
+  bool decodes = false;         ///< the stored text decodes to exactly one epoch
+  bool decisions_play = false;  ///< record.decisions decode (`played`); else `why` says why
   engine::PrefilterOutput played;
   std::string why;
 };
@@ -29,13 +30,14 @@ struct ReadEpoch {
 /// Reads a session's stored epochs after epoch after_n in processing order (pages of page_size
 /// from the storage; first_page, when given, is the first of them, already read) and decodes each.
 ///
-/// With read_ahead, a thread of its own reads and decodes up to a few hundred epochs ahead of the
-/// caller: in a long replay the storage's reads and the decoding cost about as much as the engine
+/// With read_ahead, a thread of its own reads and decodes ahead of the caller (up to about 600
+/// epochs decoded, and the page they come from read): in a long replay the storage's reads and the decoding cost about as much as the engine
 /// (docs/benchmarks.md, the smoothed track), and the two then run side by side. Without it, all of
 /// it happens in next(). The epochs, their order and their decoding are the same either way.
 ///
 /// A read that fails reads as the end of the epochs, as Storage::epoch_inputs answers it: the
-/// caller compares the count with the session's record where that matters.
+/// caller compares the count with the session's record where that matters. A thread that cannot be
+/// started (the process's limit) leaves the reading to next().
 class StoredEpochReader {
  public:
   StoredEpochReader(Storage& storage, std::string session_id, std::int64_t after_n, std::int64_t page_size,
@@ -70,8 +72,8 @@ class StoredEpochReader {
   std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<std::vector<ReadEpoch>> ready_;
-  bool stopping_ = false;
-  std::exception_ptr failure_;  ///< what the reader's thread threw: next() throws it
+  std::atomic<bool> stopping_ = false;  ///< also read between the epochs the thread decodes
+  std::exception_ptr failure_;          ///< what the reader's thread threw: next() throws it
   std::thread ahead_;
 };
 

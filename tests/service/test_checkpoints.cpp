@@ -187,13 +187,15 @@ TEST(StoredEpochReader, ReadingAheadHandsOutTheSameEpochsInTheSameOrder) {
       EXPECT_EQ(read_all(*node.storage, id, after, page, nullptr, true), expected) << after << ", " << page;
       // The first page already read (a rebuild's reads): the same again.
       const std::vector<EpochRecord> first = node.storage->epoch_inputs(id, after, page);
+      EXPECT_EQ(read_all(*node.storage, id, after, page, &first, false), expected) << after << ", " << page;
       EXPECT_EQ(read_all(*node.storage, id, after, page, &first, true), expected) << after << ", " << page;
     }
 }
 
 TEST(StoredEpochReader, ACallerThatStopsEarlyStopsItsThread) {
   // The thread waits while its chunks are not taken: destroying the reader wakes it and waits for
-  // it, whether nothing, a few or most of the epochs were taken.
+  // it, whether nothing, a few or most of the epochs were taken. A reader that did not stop its
+  // thread hangs here (the test's time limit) or ends the process (a joinable std::thread).
   const auto walk = synthetic_walk(1200);
   Node node(0);
   const std::string id = node.open();
