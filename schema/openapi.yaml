@@ -202,6 +202,7 @@ paths:
         "404": {$ref: "#/components/responses/Problem"}
         "422": {$ref: "#/components/responses/Problem"}
         "429": {$ref: "#/components/responses/RateLimited"}
+        "503": {$ref: "#/components/responses/Unavailable"}
   /v1/keys:
     post:
       operationId: createKey
@@ -448,7 +449,7 @@ components:
       description: RFC 9457 problem details
       content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
     Unavailable:
-      description: "try again later: storage_unavailable, overloaded (the service's request queue is full), or session_moving (a cluster: another node serves the session, or it is moving between nodes; with Retry-After)"
+      description: "try again later: storage_unavailable, overloaded (the service's request queue is full), session_moving (a cluster: another node serves the session, or it is moving between nodes; with Retry-After), or busy (a smoothed track: as many are being computed as the service computes at once; with Retry-After)"
       headers: {Retry-After: {schema: {type: integer}, description: seconds, required: false}}
       content: {application/problem+json: {schema: {$ref: "#/components/schemas/Problem"}}}
     RateLimited:

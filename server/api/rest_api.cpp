@@ -454,7 +454,13 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
   std::optional<std::vector<EpochRecord>> smoothed;
   if (smooth) {
     std::string error;
-    smoothed = sessions_.smoothed_track(*rec, error);
+    bool busy = false;
+    smoothed = sessions_.smoothed_track(*rec, error, busy);
+    if (busy) {  // the request costs nothing: no replay ran
+      HttpResponse res = problem(503, "busy", error);
+      res.headers.emplace_back("Retry-After", "1");
+      return res;
+    }
     if (!smoothed) {
       HttpResponse gone;  // deleted while its epochs were read: the answer a later request gets
       if (!visible_session(req, *p, false, gone)) return gone;

@@ -223,8 +223,21 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
   return true;
 }
 
-std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const SessionRecord& record,
-                                                                       std::string& error) const {
+std::optional<SessionManager::SmoothingPlace> SessionManager::take_smoothing_place() const {
+  for (int now = smoothing_.load(); now < kSmoothedTracksAtOnce;)
+    if (smoothing_.compare_exchange_weak(now, now + 1)) return SmoothingPlace(smoothing_);
+  return std::nullopt;
+}
+
+std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const SessionRecord& record, std::string& error,
+                                                                       bool& busy) const {
+  const std::optional<SmoothingPlace> place = take_smoothing_place();
+  busy = !place;
+  if (busy) {
+    error = std::to_string(kSmoothedTracksAtOnce) +
+            " smoothed tracks are being computed; retry after the Retry-After seconds";
+    return std::nullopt;
+  }
   SessionSetup setup;
   engine::SessionOptions options;
   if (!session_options_from(record, setup, options, error)) return std::nullopt;

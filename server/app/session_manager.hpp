@@ -36,6 +36,7 @@
 // liveness is back it renews, gives up the sessions taken meanwhile and announces itself.
 // Sessions are opened without a lease: the first request takes it where the hash points.
 #include <atomic>
+#include <utility>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -126,8 +127,29 @@ class SessionManager {
   /// fresh engine session (deterministic) with history kept, smoothed, and returned as the stored
   /// records (number, seq, times and raw epoch) with estimate_json holding the smoothed estimate
   /// (without explanation). Open or closed sessions alike; nullopt with error if a stored epoch
-  /// does not decode.
-  std::optional<std::vector<EpochRecord>> smoothed_track(const SessionRecord& record, std::string& error) const;
+  /// does not decode, and with `busy` when kSmoothedTracksAtOnce are being computed already.
+  std::optional<std::vector<EpochRecord>> smoothed_track(const SessionRecord& record, std::string& error,
+                                                         bool& busy) const;
+  /// Smoothed tracks computed at once at most. Each holds its session's whole history in memory
+  /// while it runs (about 8.5 KB a stored epoch at its peak: 31 MB for an hour at 1 Hz, 0.7 GB for
+  /// a day) and a core: without a bound, a few requests for a long session's smoothed track would
+  /// take the machine's memory.
+  static constexpr int kSmoothedTracksAtOnce = 2;
+  /// One of the kSmoothedTracksAtOnce places, held while it lives (smoothed_track takes one).
+  class SmoothingPlace {
+   public:
+    explicit SmoothingPlace(std::atomic<int>& taken) : taken_(&taken) {}
+    SmoothingPlace(SmoothingPlace&& o) noexcept : taken_(std::exchange(o.taken_, nullptr)) {}
+    SmoothingPlace& operator=(SmoothingPlace&&) = delete;
+    ~SmoothingPlace() {
+      if (taken_) taken_->fetch_sub(1);
+    }
+
+   private:
+    std::atomic<int>* taken_;
+  };
+  /// A place, or nullopt when all are taken.
+  std::optional<SmoothingPlace> take_smoothing_place() const;
   /// Rebuilds every open session from its checkpoint and the epochs stored after it; returns how
   /// many, or -1 with error. epochs_replayed counts the epochs run through the engines.
   int resume(std::string& error, std::int64_t* epochs_replayed = nullptr);
@@ -174,6 +196,7 @@ class SessionManager {
   std::shared_ptr<Live> build(const SessionRecord& record, std::string& error, std::int64_t* replayed,
                               const SessionRebuildReads* read = nullptr);
   /// Stored epochs a replay reads at a time.
+  mutable std::atomic<int> smoothing_ = 0;  ///< places taken (take_smoothing_place)
   static constexpr std::int64_t kReplayPage = 2000;
   /// A replay of this many stored epochs or more reads and decodes them in a thread of its own.
   static constexpr std::int64_t kReadAheadEpochs = 512;

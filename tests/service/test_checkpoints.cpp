@@ -211,6 +211,32 @@ TEST(StoredEpochReader, ACallerThatStopsEarlyStopsItsThread) {
   }
 }
 
+TEST(SmoothedTrack, OnlySoManyAreComputedAtOnceTheOthersAreToldToRetry) {
+  const auto walk = synthetic_walk(60);
+  Node node(0);
+  const std::string id = node.open();
+  node.submit(id, walk, 0, 60);
+  const std::optional<SessionRecord> record = node.storage->session(id);
+  ASSERT_TRUE(record);
+  std::vector<SessionManager::SmoothingPlace> taken;
+  for (int i = 0; i < SessionManager::kSmoothedTracksAtOnce; ++i) {
+    auto place = node.sessions->take_smoothing_place();
+    ASSERT_TRUE(place) << i;
+    taken.push_back(std::move(*place));
+  }
+  EXPECT_FALSE(node.sessions->take_smoothing_place());
+  std::string error;
+  bool busy = false;
+  EXPECT_FALSE(node.sessions->smoothed_track(*record, error, busy));
+  EXPECT_TRUE(busy) << error;
+  taken.pop_back();  // one given back: a track is computed, and gives its place back when done
+  const auto track = node.sessions->smoothed_track(*record, error, busy);
+  ASSERT_TRUE(track) << error;
+  EXPECT_FALSE(busy);
+  EXPECT_EQ(track->size(), 60u);
+  EXPECT_TRUE(node.sessions->take_smoothing_place());
+}
+
 /// Replaces the session's stored checkpoint.
 void put_checkpoint(Storage& storage, const CheckpointRecord& c) {
   WriteBatch b;
