@@ -85,6 +85,8 @@ constexpr double kReplayedEpochsPerToken = 10;
 
 /// The wait a session_moving answer (503) asks for, s: a takeover or handoff takes well under it.
 inline constexpr double kNotOwnerRetryAfter_s = 1.0;
+/// Retry-After of a smoothed track answered busy (SessionManager::kSmoothedTracksAtOnce taken).
+inline constexpr double kSmoothedTrackRetryAfter_s = 1.0;
 /// The problem of a failed submit (SubmitResult::error), the same over both transports: 404
 /// session_not_found, 409 session_closed / time_backwards / seq_out_of_order / seq_reused, 503
 /// storage_unavailable, 503 session_moving with Retry-After (a cluster: another node serves the

@@ -450,20 +450,27 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
       items.push_back(TrackItem{e.n, e.seq, std::move(estimate)});
     }
   };
+  if (format != "json" && format != "geojson" && format != "gpx" && format != "csv")
+    return problem(422, "out_of_range", "format must be json, geojson, gpx or csv", {{"format", "unknown format"}});
   // ?smoothed=true: the RTS-smoothed track, recomputed from the stored epochs.
   std::optional<std::vector<EpochRecord>> smoothed;
+  // Held until the answer is written: the smoothed records and the answer made of them.
+  std::optional<SessionManager::SmoothingPlace> place;
   if (smooth) {
+    std::optional<SessionManager::SmoothingPlace> taken = sessions_.take_smoothing_place();
+    if (!taken)  // no replay ran: only the request's own token is spent
+      return problem(ApiProblem{503, "busy",
+                                std::to_string(SessionManager::kSmoothedTracksAtOnce) +
+                                    " smoothed tracks are being computed; try again in a second",
+                                "", kSmoothedTrackRetryAfter_s});
+    place.emplace(std::move(*taken));
     std::string error;
-    bool busy = false;
-    smoothed = sessions_.smoothed_track(*rec, error, busy);
-    if (busy) {  // the request costs nothing: no replay ran
-      HttpResponse res = problem(503, "busy", error);
-      res.headers.emplace_back("Retry-After", "1");
-      return res;
-    }
+    smoothed = sessions_.smoothed_track(*rec, *place, error);
     if (!smoothed) {
-      HttpResponse gone;  // deleted while its epochs were read: the answer a later request gets
-      if (!visible_session(req, *p, false, gone)) return gone;
+      // Deleted while its epochs were read (a storage that answers, and no such session): the
+      // answer a later request gets.
+      HttpResponse gone;
+      if (storage_.ping() && !visible_session(req, *p, false, gone)) return gone;
       return problem(500, "internal", error);
     }
     // The whole session ran through the engine again: the key pays for it (its bucket may go into
@@ -492,8 +499,6 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
         static_cast<long long>(epochs.size()) == limit ? std::to_string(epochs.back().n) : std::string();
     return json_response(200, encode_track_page(rec->id, items, next));
   }
-  if (format != "geojson" && format != "gpx" && format != "csv")
-    return problem(422, "out_of_range", "format must be json, geojson, gpx or csv", {{"format", "unknown format"}});
   std::vector<TrackItem> items;  // exports: the whole range
   for (std::int64_t after = cursor;;) {
     auto page = stored(after, 5000);

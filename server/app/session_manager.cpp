@@ -229,15 +229,9 @@ std::optional<SessionManager::SmoothingPlace> SessionManager::take_smoothing_pla
   return std::nullopt;
 }
 
-std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const SessionRecord& record, std::string& error,
-                                                                       bool& busy) const {
-  const std::optional<SmoothingPlace> place = take_smoothing_place();
-  busy = !place;
-  if (busy) {
-    error = std::to_string(kSmoothedTracksAtOnce) +
-            " smoothed tracks are being computed; retry after the Retry-After seconds";
-    return std::nullopt;
-  }
+std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const SessionRecord& record,
+                                                                       const SmoothingPlace&,
+                                                                       std::string& error) const {
   SessionSetup setup;
   engine::SessionOptions options;
   if (!session_options_from(record, setup, options, error)) return std::nullopt;

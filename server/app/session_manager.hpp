@@ -123,22 +123,15 @@ class SessionManager {
   void notify_session_deleted(WriteBatch& batch, const std::string& session_id, const std::string& reason) const;
   /// The same for the write that erases a user: every node forgets the user's open sessions.
   void notify_user_erased(WriteBatch& batch, const std::string& user) const;
-  /// The session's track smoothed with the RTS smoother: its stored epochs replayed through a
-  /// fresh engine session (deterministic) with history kept, smoothed, and returned as the stored
-  /// records (number, seq, times and raw epoch) with estimate_json holding the smoothed estimate
-  /// (without explanation). Open or closed sessions alike; nullopt with error if a stored epoch
-  /// does not decode, and with `busy` when kSmoothedTracksAtOnce are being computed already.
-  std::optional<std::vector<EpochRecord>> smoothed_track(const SessionRecord& record, std::string& error,
-                                                         bool& busy) const;
   /// Smoothed tracks computed at once at most. Each holds its session's whole history in memory
   /// while it runs (about 8.5 KB a stored epoch at its peak: 31 MB for an hour at 1 Hz, 0.7 GB for
   /// a day) and a core: without a bound, a few requests for a long session's smoothed track would
   /// take the machine's memory.
   static constexpr int kSmoothedTracksAtOnce = 2;
-  /// One of the kSmoothedTracksAtOnce places, held while it lives (smoothed_track takes one).
+  /// One of the kSmoothedTracksAtOnce places, held while it lives: a smoothed track is computed
+  /// only with one, and its caller holds it until the answer is written.
   class SmoothingPlace {
    public:
-    explicit SmoothingPlace(std::atomic<int>& taken) : taken_(&taken) {}
     SmoothingPlace(SmoothingPlace&& o) noexcept : taken_(std::exchange(o.taken_, nullptr)) {}
     SmoothingPlace& operator=(SmoothingPlace&&) = delete;
     ~SmoothingPlace() {
@@ -146,10 +139,19 @@ class SessionManager {
     }
 
    private:
+    friend class SessionManager;
+    explicit SmoothingPlace(std::atomic<int>& taken) : taken_(&taken) {}
     std::atomic<int>* taken_;
   };
-  /// A place, or nullopt when all are taken.
+  /// A place, or nullopt when all are taken (the caller answers busy: waiting would hold a thread).
   std::optional<SmoothingPlace> take_smoothing_place() const;
+  /// The session's track smoothed with the RTS smoother: its stored epochs replayed through a
+  /// fresh engine session (deterministic) with history kept, smoothed, and returned as the stored
+  /// records (number, seq, times and raw epoch) with estimate_json holding the smoothed estimate
+  /// (without explanation). Open or closed sessions alike; nullopt with error if a stored epoch
+  /// does not decode or fewer epochs could be read than the record counts. `place`: see above.
+  std::optional<std::vector<EpochRecord>> smoothed_track(const SessionRecord& record, const SmoothingPlace& place,
+                                                         std::string& error) const;
   /// Rebuilds every open session from its checkpoint and the epochs stored after it; returns how
   /// many, or -1 with error. epochs_replayed counts the epochs run through the engines.
   int resume(std::string& error, std::int64_t* epochs_replayed = nullptr);
@@ -195,8 +197,8 @@ class SessionManager {
   /// holds what rebuild_reads read for it (a takeover): used instead of reading them again.
   std::shared_ptr<Live> build(const SessionRecord& record, std::string& error, std::int64_t* replayed,
                               const SessionRebuildReads* read = nullptr);
-  /// Stored epochs a replay reads at a time.
   mutable std::atomic<int> smoothing_ = 0;  ///< places taken (take_smoothing_place)
+  /// Stored epochs a replay reads at a time.
   static constexpr std::int64_t kReplayPage = 2000;
   /// A replay of this many stored epochs or more reads and decodes them in a thread of its own.
   static constexpr std::int64_t kReadAheadEpochs = 512;

@@ -211,7 +211,7 @@ TEST(StoredEpochReader, ACallerThatStopsEarlyStopsItsThread) {
   }
 }
 
-TEST(SmoothedTrack, OnlySoManyAreComputedAtOnceTheOthersAreToldToRetry) {
+TEST(SmoothedTrack, OnlySoManyPlacesAreGivenAndEachIsGivenBack) {
   const auto walk = synthetic_walk(60);
   Node node(0);
   const std::string id = node.open();
@@ -222,19 +222,20 @@ TEST(SmoothedTrack, OnlySoManyAreComputedAtOnceTheOthersAreToldToRetry) {
   for (int i = 0; i < SessionManager::kSmoothedTracksAtOnce; ++i) {
     auto place = node.sessions->take_smoothing_place();
     ASSERT_TRUE(place) << i;
-    taken.push_back(std::move(*place));
+    taken.push_back(std::move(*place));  // a moved place is given back once, by its new holder
   }
   EXPECT_FALSE(node.sessions->take_smoothing_place());
   std::string error;
-  bool busy = false;
-  EXPECT_FALSE(node.sessions->smoothed_track(*record, error, busy));
-  EXPECT_TRUE(busy) << error;
-  taken.pop_back();  // one given back: a track is computed, and gives its place back when done
-  const auto track = node.sessions->smoothed_track(*record, error, busy);
+  const auto track = node.sessions->smoothed_track(*record, taken.back(), error);
   ASSERT_TRUE(track) << error;
-  EXPECT_FALSE(busy);
   EXPECT_EQ(track->size(), 60u);
+  EXPECT_FALSE(node.sessions->take_smoothing_place()) << "the caller holds its place until it lets go";
+  taken.pop_back();
   EXPECT_TRUE(node.sessions->take_smoothing_place());
+  taken.clear();
+  for (int i = 0; i < SessionManager::kSmoothedTracksAtOnce; ++i)
+    taken.push_back(*node.sessions->take_smoothing_place());
+  EXPECT_FALSE(node.sessions->take_smoothing_place());
 }
 
 /// Replaces the session's stored checkpoint.
