@@ -454,7 +454,7 @@ HttpResponse RestApi::get_track(const HttpRequest& req, const Principal* p) {
     return problem(422, "out_of_range", "format must be json, geojson, gpx or csv", {{"format", "unknown format"}});
   // ?smoothed=true: the RTS-smoothed track, recomputed from the stored epochs.
   std::optional<std::vector<EpochRecord>> smoothed;
-  // Held until the answer is written: the smoothed records and the answer made of them.
+  // Held until the answer is made: the smoothed records and the answer made of them.
   std::optional<SessionManager::SmoothingPlace> place;
   if (smooth) {
     std::optional<SessionManager::SmoothingPlace> taken = sessions_.take_smoothing_place();

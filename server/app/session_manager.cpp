@@ -154,7 +154,7 @@ std::int64_t SessionManager::restore_checkpoint(const SessionRecord& record, eng
 
 bool SessionManager::replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
                                    std::string& error,
-                                   const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
+                                   const std::function<void(EpochRecord&, const engine::Epoch&)>& each,
                                    std::vector<RuleSwitchRecord>* switches_out, std::int64_t after_n,
                                    const SessionRebuildReads* read) const {
   const std::vector<RuleSwitchRecord> switches = read ? read->switches : storage_.rule_switches(record.id);
@@ -189,7 +189,7 @@ bool SessionManager::replay_stored(const SessionRecord& record, const SessionSet
   StoredEpochReader reader(storage_, record.id, after_n, kReplayPage, prefetched ? &read->epochs : nullptr,
                            record.epochs - after_n >= kReadAheadEpochs);
   while (ReadEpoch* r = reader.next()) {
-    const EpochRecord& e = r->record;
+    EpochRecord& e = r->record;  // `each` may take its texts over; its number stays
     if (!r->decodes) {
       error = "session " + record.id + " epoch " + std::to_string(e.n) + ": stored epoch does not decode";
       return false;
@@ -243,10 +243,10 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
   session.reserve_history(stored);
   records.reserve(stored);
   estimates.reserve(stored);
-  const bool ok = replay_stored(record, setup, session, error, [&](const EpochRecord& e, const engine::Epoch& epoch) {
+  const bool ok = replay_stored(record, setup, session, error, [&](EpochRecord& e, const engine::Epoch& epoch) {
     estimates.push_back(session.process(epoch));
     EpochRecord& r = records.emplace_back();  // what a track item reads: the estimate is set below
-    r.n = e.n, r.seq = e.seq, r.t_s = e.t_s, r.raw_json = e.raw_json, r.received_unix_s = e.received_unix_s;
+    r.n = e.n, r.seq = e.seq, r.t_s = e.t_s, r.raw_json = std::move(e.raw_json), r.received_unix_s = e.received_unix_s;
   });
   if (!ok) return std::nullopt;
   // A read that failed part-way reads as the end of the epochs (epoch_inputs), and so do epochs

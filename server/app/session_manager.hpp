@@ -129,7 +129,8 @@ class SessionManager {
   /// take the machine's memory.
   static constexpr int kSmoothedTracksAtOnce = 2;
   /// One of the kSmoothedTracksAtOnce places, held while it lives: a smoothed track is computed
-  /// only with one, and its caller holds it until the answer is written.
+  /// only with one, and its caller holds it until the answer is made (the transport writes it
+  /// afterwards: a client that reads slowly holds no place).
   class SmoothingPlace {
    public:
     SmoothingPlace(SmoothingPlace&& o) noexcept : taken_(std::exchange(o.taken_, nullptr)) {}
@@ -203,7 +204,8 @@ class SessionManager {
   /// A replay of this many stored epochs or more reads and decodes them in a thread of its own.
   static constexpr std::int64_t kReadAheadEpochs = 512;
   /// Decodes the session's stored epochs in processing order and hands each to `each` (the
-  /// setup's anchor goes into the first); false with error if one does not decode.
+  /// setup's anchor goes into the first; `each` may take the record's texts over); false with
+  /// error if one does not decode.
   /// Before each epoch, `session` is switched to the rule base the epoch was judged by (from the
   /// stored switches; epochs before the first switch use the active rule base).
   /// The stored switches go to `switches` when given. after_n > 0: `session` stands after epoch
@@ -211,7 +213,7 @@ class SessionManager {
   /// epochs are replayed. `read` (see build): its switches, and its epochs as the first page when
   /// they follow after_n.
   bool replay_stored(const SessionRecord& record, const SessionSetup& setup, engine::Session& session,
-                     std::string& error, const std::function<void(const EpochRecord&, const engine::Epoch&)>& each,
+                     std::string& error, const std::function<void(EpochRecord&, const engine::Epoch&)>& each,
                      std::vector<RuleSwitchRecord>* switches = nullptr, std::int64_t after_n = 0,
                      const SessionRebuildReads* read = nullptr) const;
   /// Restores the session's stored checkpoint (read's, when given) into `engine`; returns the epoch
