@@ -20,9 +20,10 @@ cmake -S "$here" -B "$bdir" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER
   -DCMAKE_CXX_COMPILER=clang++ -DWIKAF_FUZZ=ON -DWIKAF_WITH_CLIPS=OFF \
   -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -gline-tables-only" >/dev/null  # quicker to build; stacks keep lines
 mkdir -p "$bdir/crashes"
+# All targets in one build, so that both cores stay busy until the last object.
+cmake --build "$bdir" -j"$(nproc)" --target "${targets[@]/#/fuzz_}" >/dev/null
 status=0
 for t in "${targets[@]}"; do
-  cmake --build "$bdir" --target "fuzz_$t" -j"$(nproc)" >/dev/null
   corpus="$bdir/corpus/$t"
   mkdir -p "$corpus"
   cp -n "$here/tests/fuzz/corpus/$t/"* "$corpus/" 2>/dev/null || true

@@ -20,6 +20,7 @@ add_executable(wikaf_bench_prefilter bench_prefilter.cpp)
 target_link_libraries(wikaf_bench_prefilter PRIVATE wikaf_clips)
 target_compile_definitions(wikaf_bench_prefilter PRIVATE WIKAF_SOURCE_RULES_DIR="${WIKAF_SOURCE_RULES_DIR}")
 set_target_properties(wikaf_bench_prefilter PROPERTIES EXCLUDE_FROM_ALL TRUE)  # built by scripts/bench.sh
+target_compile_options(wikaf_bench_prefilter PRIVATE $<$<CONFIG:RelWithDebInfo>:-O2>)  # not the tests' -O1
 
 # Not a test: every epoch's fingerprint (verdicts, sigmas, flags, reasons in order) of simulated
 # sessions under three profiles, for a byte-for-byte comparison of two rule bases or two builds.

@@ -8,7 +8,7 @@ set_tests_properties(cluster.pg_local PROPERTIES TIMEOUT 180 LABELS cluster)
 # The cluster client and checker (cluster_client.cpp): streams sessions through HAProxy, then checks.
 find_package(nlohmann_json REQUIRED)
 add_executable(wikaf_cluster_client cluster_client.cpp)
-target_link_libraries(wikaf_cluster_client PRIVATE wikaf_transport nlohmann_json::nlohmann_json)
+target_link_libraries(wikaf_cluster_client PRIVATE wikaf_transport wikaf_ws_client nlohmann_json::nlohmann_json)
 add_dependencies(wikaf_cluster_client wikaf)
 
 # Routing: the same session id reaches the same node over REST and WebSocket; the nodes see the
