@@ -564,7 +564,7 @@ void Session::record_history(const Epoch& epoch, const EpochPass& pass) {
     history_.back().P_filt = ekf_.P();
   }
   if (pass.fresh || !(pass.dt_s > 0)) return;
-  FilterStep st;
+  FilterStep& st = history_.emplace_back();  // written in place: a step is about 5.6 KB
   st.t_s = epoch.t_s;
   st.segment = segment_;
   st.x_pred = pass.x_pred;
@@ -574,7 +574,6 @@ void Session::record_history(const Epoch& epoch, const EpochPass& pass) {
   st.F = pass.F_total;
   st.x_filt = ekf_.x();
   st.P_filt = ekf_.P();
-  history_.push_back(std::move(st));
 }
 
 void Session::remember(const Epoch& epoch, const EpochPass& pass) {

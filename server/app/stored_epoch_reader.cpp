@@ -1,5 +1,7 @@
 #include "server/app/stored_epoch_reader.hpp"
 
+#include <algorithm>
+
 #include <system_error>
 #include <utility>
 
@@ -20,12 +22,15 @@ StoredEpochReader::StoredEpochReader(Storage& storage, std::string session_id, s
     : storage_(storage),
       session_id_(std::move(session_id)),
       page_size_(page_size),
+      read_size_(page_size),
       first_page_(first_page),
       after_(after_n) {
   if (!read_ahead) return;
+  read_size_ = std::min(page_size_, kAheadPageEpochs);
   try {
     ahead_ = std::thread([this] { run_ahead(); });
   } catch (const std::system_error&) {  // no thread to be had: next() reads, as without read_ahead
+    read_size_ = page_size_;
   }
 }
 
@@ -44,14 +49,16 @@ void StoredEpochReader::read_chunk(std::vector<ReadEpoch>& out) {
   while (out.size() < kChunkEpochs && !stopping_) {
     if (in_page_ == page_.size()) {  // the next page, if there is one
       if (last_page_read_) return;
-      if (first_page_) {
+      std::int64_t asked = read_size_;
+      if (first_page_) {  // read as a page of page_size_
         page_ = *first_page_;
         first_page_ = nullptr;
+        asked = page_size_;
       } else {
-        page_ = storage_.epoch_inputs(session_id_, after_, page_size_);
+        page_ = storage_.epoch_inputs(session_id_, after_, read_size_);
       }
       in_page_ = 0;
-      last_page_read_ = static_cast<std::int64_t>(page_.size()) < page_size_;
+      last_page_read_ = static_cast<std::int64_t>(page_.size()) < asked;
       if (page_.empty()) return;
       after_ = page_.back().n;
     }

@@ -31,9 +31,12 @@ struct ReadEpoch {
 /// from the storage; first_page, when given, is the first of them, already read) and decodes each.
 ///
 /// With read_ahead, a thread of its own reads and decodes ahead of the caller (up to about 600
-/// epochs decoded, and the page they come from read): in a long replay the storage's reads and the decoding cost about as much as the engine
-/// (docs/benchmarks.md, the smoothed track), and the two then run side by side. Without it, all of
-/// it happens in next(). The epochs, their order and their decoding are the same either way.
+/// epochs decoded, and the page they come from read): in a long replay the storage's reads and the
+/// decoding cost about as much as the engine (docs/benchmarks.md, the smoothed track), and the two
+/// then run side by side. That thread reads pages of at most kAheadPageEpochs: the caller's first
+/// epoch is ready after a short read, and each later read takes less time than the caller takes
+/// for the epochs decoded ahead of it. Without read_ahead, all of it happens in next(), a page of
+/// page_size at a time. The epochs, their order and their decoding are the same either way.
 ///
 /// A read that fails reads as the end of the epochs, as Storage::epoch_inputs answers it: the
 /// caller compares the count with the session's record where that matters. A thread that cannot be
@@ -43,6 +46,8 @@ class StoredEpochReader {
   StoredEpochReader(Storage& storage, std::string session_id, std::int64_t after_n, std::int64_t page_size,
                     const std::vector<EpochRecord>* first_page, bool read_ahead);
   ~StoredEpochReader();  ///< stops the thread (if any) and waits for it
+  /// The largest page that the read-ahead thread asks the storage for.
+  static constexpr std::int64_t kAheadPageEpochs = 256;
   StoredEpochReader(const StoredEpochReader&) = delete;
   StoredEpochReader& operator=(const StoredEpochReader&) = delete;
 
@@ -58,6 +63,7 @@ class StoredEpochReader {
   Storage& storage_;
   const std::string session_id_;
   const std::int64_t page_size_;
+  std::int64_t read_size_;  ///< the pages read from the storage: page_size_, or less when reading ahead
   const std::vector<EpochRecord>* first_page_;
   // The page being read (read_chunk's state).
   std::vector<EpochRecord> page_;
