@@ -491,7 +491,8 @@ std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& h
   return collect(h, s, bounds, true);
 }
 
-SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live) {
+SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live,
+                                 const SmoothingProgress& progress) {
   SmoothedTrack out;
   out.smoothed.assign(live.size(), false);
   const std::vector<FilterStep>& history = session.history();
@@ -508,11 +509,15 @@ SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> l
       if (est.valid && h < history.size() && history[h].t_s == est.t_s) taken.emplace_back(h, i);
     }
   }
+  // Estimates from index `first` on are final: after the last one to be written, every one.
+  const auto final_from = [&](std::size_t next) { return next == 0 ? 0 : taken[next - 1].second + 1; };
   if (taken.empty()) {  // nothing to write: no backward pass
+    if (progress) progress(0, live);
     out.estimates = std::move(live);
     return out;
   }
   std::size_t next = taken.size();  // the pairs not yet written are taken[0, next)
+  if (progress) progress(final_from(next), live);
   StateMatrix P_step;
   smooth_each(history, L, session.state_bounds(), false, [&](int k, double, const StateVector& x, const auto& P) {
     const auto step = static_cast<std::size_t>(k);
@@ -522,8 +527,10 @@ SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> l
       set_estimate_state(live[taken[next - 1].second], x, P_step, L, *session.frame());
       out.smoothed[taken[next - 1].second] = true;
     }
+    if (progress) progress(final_from(next), live);
   });
-  out.estimates = std::move(live);
+  if (progress && next > 0) progress(0, live);  // steps the pass did not reach (none in practice)
+  out.estimates = std::move(live);              // the same storage: the vector's buffer moves with it
   return out;
 }
 

@@ -1,6 +1,9 @@
 #pragma once
 // Rauch-Tung-Striebel smoother over a stored walk (Session history with keep_history = true).
 // Segments (between filter re-initialisations) are smoothed independently.
+#include <cstddef>
+#include <functional>
+#include <span>
 #include <vector>
 
 #include "engine/session.hpp"
@@ -27,7 +30,13 @@ struct SmoothedTrack {
   std::vector<Estimate> estimates;
   std::vector<bool> smoothed;
 };
-SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live);
+/// progress(first, estimates), when given, is called during the backward pass each time more
+/// estimates are final, last with first = 0: estimates[first..] are written and the pass touches
+/// them no more (a caller may encode them meanwhile, in a thread of its own). `estimates` is the
+/// storage that SmoothedTrack::estimates holds afterwards.
+using SmoothingProgress = std::function<void(std::size_t first, std::span<Estimate> estimates)>;
+SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live,
+                                 const SmoothingProgress& progress = {});
 
 /// The same backward pass written in Eigen expressions, for any number of states: the reference
 /// that rts_smooth's fixed-size passes (11 to 14 states) reproduce bit for bit. For tests.

@@ -10,7 +10,7 @@ endif()
 # bases and their swap, keys and hashing, the prefilter by name, the retention of old sessions.
 # Hashing, randomness and the constant-time comparison come from OpenSSL's libcrypto (crypto.cpp).
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
-add_library(wikaf_service_app STATIC session_manager.cpp stored_epoch_reader.cpp session_ownership.cpp cluster_bus.cpp rule_bases.cpp keys.cpp crypto.cpp prefilters.cpp
+add_library(wikaf_service_app STATIC session_manager.cpp stored_epoch_reader.cpp smoothed_encoder.cpp session_ownership.cpp cluster_bus.cpp rule_bases.cpp keys.cpp crypto.cpp prefilters.cpp
                                      retention.cpp)
 target_link_libraries(wikaf_service_app PUBLIC wikaf_codec wikaf_store wikaf_config wikaf_obs wikaf_engine
                                                nlohmann_json::nlohmann_json PRIVATE OpenSSL::Crypto)

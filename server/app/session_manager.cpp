@@ -1,6 +1,7 @@
 #include "server/app/session_manager.hpp"
 #include "server/app/session_live.hpp"
 #include "server/app/stored_epoch_reader.hpp"
+#include "server/app/smoothed_encoder.hpp"
 
 #include <cmath>
 
@@ -257,12 +258,12 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
             std::to_string(record.epochs) + " stored epochs could be read";
     return std::nullopt;
   }
-  engine::SmoothedTrack track = engine::smoothed_estimates(session, std::move(estimates));
-  for (std::size_t i = 0; i < records.size(); ++i) {
-    engine::Estimate& est = track.estimates[i];  // written once: no copy needed
-    est.flags.push_back("SMOOTHED");
-    records[i].estimate_json = encode_estimate(est, false);
-  }
+  // The estimates are encoded beside the backward pass, as they become final.
+  SmoothedEncoder encoder(records);
+  engine::SmoothedTrack track = engine::smoothed_estimates(
+      session, std::move(estimates),
+      [&](std::size_t first, std::span<engine::Estimate> all) { encoder.progress(first, all); });
+  encoder.finish(track.estimates);
   return records;
 }
 

@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <optional>
 #include <set>
+#include <span>
 
 #include "sim/evaluation.hpp"
 #include "engine/device_profile.hpp"
@@ -670,6 +672,51 @@ TEST(Session, IntermittentStepCountsMeasureTheSpeedOverTheirOwnSpan) {
   // doubled the speed, and the scale ran to its 0.5 bound.
   for (const MotionModelKind model : {MotionModelKind::causal, MotionModelKind::circular})
     EXPECT_NEAR(mean_final_scale_bias(l_walk(), model, 6, true), 0.0, 0.03) << to_string(model);
+}
+
+TEST(Smoother, ProgressTellsEachEstimateFinalOnceAndNeverTouchesItAgain) {
+  // smoothed_estimates's progress: `first` never grows and ends at 0; the estimates that became
+  // final at a call are, at that moment, what the track returns (the pass writes them no more),
+  // in the storage that the track holds. A progress that claimed estimates before the pass wrote
+  // them, or a pass that wrote one after claiming it, fails here.
+  const Scenario sc = l_walk();
+  SimulationOptions so;
+  so.seed = 3;
+  const auto walk = simulate(sc, so);
+  const PassThroughPrefilter pass;
+  SessionOptions o;
+  o.origin = sc.origin;
+  o.keep_history = true;
+  Session s(o, pass);
+  std::vector<Estimate> live;
+  for (const SimEpoch& se : walk) live.push_back(s.process(se.epoch));
+  const std::size_t n = live.size();
+  std::vector<std::optional<Estimate>> seen(n);  // each estimate as it was when it became final
+  std::size_t last_first = n, calls = 0;
+  const Estimate* storage = nullptr;
+  const SmoothedTrack track = smoothed_estimates(s, live, [&](std::size_t first, std::span<Estimate> all) {
+    ASSERT_EQ(all.size(), n);
+    ASSERT_LE(first, last_first) << "first grew at call " << calls;
+    storage = all.data();
+    for (std::size_t i = first; i < last_first; ++i) seen[i] = all[i];
+    last_first = first;
+    ++calls;
+  });
+  EXPECT_EQ(last_first, 0u) << "the last call says every estimate is final";
+  EXPECT_GT(calls, n / 2) << "the pass tells its progress as it goes, not once at the end";
+  EXPECT_EQ(storage, track.estimates.data());
+  int smoothed = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    ASSERT_TRUE(seen[i]) << i;
+    EXPECT_EQ(seen[i]->y_east_m, track.estimates[i].y_east_m) << i;
+    EXPECT_EQ(seen[i]->x_north_m, track.estimates[i].x_north_m) << i;
+    EXPECT_EQ(seen[i]->sigma_m, track.estimates[i].sigma_m) << i;
+    smoothed += track.smoothed[i] && track.estimates[i].x_north_m != live[i].x_north_m;
+  }
+  EXPECT_GT(smoothed, static_cast<int>(n / 2)) << "the pass changed the estimates it smoothed";
+  // The same track without a progress.
+  const SmoothedTrack quiet = smoothed_estimates(s, live);
+  for (std::size_t i = 0; i < n; ++i) EXPECT_EQ(quiet.estimates[i].x_north_m, track.estimates[i].x_north_m) << i;
 }
 
 TEST(Smoother, AnAnchorsLargeCorrectionIsCarriedBackIntoTheGap) {

@@ -18,6 +18,8 @@
 #include "engine/session_state.hpp"
 #include "server/app/rule_bases.hpp"
 #include "server/app/stored_epoch_reader.hpp"
+#include "server/app/smoothed_encoder.hpp"
+#include "server/codec/json_codec.hpp"
 #include "server/app/session_manager.hpp"
 #include "service_process.hpp"
 #include "service_test_util.hpp"
@@ -180,7 +182,7 @@ TEST(StoredEpochReader, ReadingAheadHandsOutTheSameEpochsInTheSameOrder) {
   ASSERT_EQ(all[0].rfind("1 ", 0), 0u);
   EXPECT_GT(std::count_if(all.begin(), all.end(), [](const std::string& e) { return e.ends_with(" plays"); }), 250)
       << "the stored decisions decode";
-  for (std::int64_t after : {0, 37, 299, 300})
+  for (std::int64_t after : {0, 37, 44, 299, 300})  // 44: 256 epochs left, the read-ahead's page
     for (std::int64_t page : {1, 63, 64, 65, 100, 300, 1000}) {
       const std::vector<std::string> expected(all.begin() + after, all.end());
       EXPECT_EQ(read_all(*node.storage, id, after, page, nullptr, false), expected) << after << ", " << page;
@@ -236,6 +238,52 @@ TEST(SmoothedTrack, OnlySoManyPlacesAreGivenAndEachIsGivenBack) {
   for (int i = 0; i < SessionManager::kSmoothedTracksAtOnce; ++i)
     taken.push_back(*node.sessions->take_smoothing_place());
   EXPECT_FALSE(node.sessions->take_smoothing_place());
+}
+
+TEST(SmoothedEncoder, EncodesEveryEstimateOnceWhateverTheProgressSays) {
+  // The records come out as the estimates encoded one after the other, flagged SMOOTHED and
+  // without explanation: progress one estimate at a time (as the backward pass tells it), in
+  // large steps, only once at the end, or never (finish alone).
+  constexpr std::size_t n = 300;
+  std::vector<engine::Estimate> made(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    made[i].t_s = static_cast<double>(i);
+    made[i].valid = true;
+    made[i].x_north_m = 0.25 * static_cast<double>(i);
+    made[i].flags = {"GNSS_OUTLIER"};
+    made[i].reasons.push_back({"GNSS_OUTLIER", "test", "gnss[0]", "explained"});
+  }
+  std::vector<std::string> expected(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    engine::Estimate e = made[i];
+    e.flags.push_back("SMOOTHED");
+    expected[i] = encode_estimate(e, false);
+  }
+  ASSERT_NE(expected[1], expected[2]);
+  for (std::size_t step : {std::size_t{1}, std::size_t{7}, std::size_t{200}, n, std::size_t{0}}) {
+    std::vector<engine::Estimate> estimates = made;
+    std::vector<EpochRecord> records(n);
+    SmoothedEncoder encoder(records);
+    if (step > 0)
+      for (std::size_t first = n; first > 0;) {
+        first -= std::min(step, first);
+        encoder.progress(first, estimates);
+      }
+    encoder.finish(estimates);
+    for (std::size_t i = 0; i < n; ++i)
+      ASSERT_EQ(records[i].estimate_json, expected[i]) << "step " << step << ", " << i;
+  }
+}
+
+TEST(SmoothedEncoder, ABackwardPassThatEndsEarlyStopsItsThread) {
+  // A pass that throws leaves the encoder without finish(): destroying it wakes its thread and
+  // waits for it. An encoder that did not hangs here or ends the process (a joinable std::thread).
+  for (std::size_t told : {std::size_t{300}, std::size_t{299}, std::size_t{100}}) {
+    std::vector<engine::Estimate> estimates(300);
+    std::vector<EpochRecord> records(300);
+    SmoothedEncoder encoder(records);
+    encoder.progress(told, estimates);
+  }
 }
 
 /// Replaces the session's stored checkpoint.
