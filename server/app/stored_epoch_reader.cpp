@@ -74,7 +74,9 @@ void StoredEpochReader::read_chunk(std::vector<ReadEpoch>& out) {
 
 void StoredEpochReader::run_ahead() {
   try {
+    std::vector<std::vector<ReadEpoch>> spent;
     for (;;) {
+      spent.clear();
       std::vector<ReadEpoch> chunk;
       read_chunk(chunk);
       const bool end = chunk.empty();
@@ -82,6 +84,7 @@ void StoredEpochReader::run_ahead() {
       changed_.wait(lock, [&] { return stopping_ || ready_.size() < kChunksAhead; });
       if (stopping_) return;
       ready_.push_back(std::move(chunk));
+      spent.swap(spent_);
       lock.unlock();
       changed_.notify_all();
       if (end) return;
@@ -105,6 +108,7 @@ ReadEpoch* StoredEpochReader::next() {
     std::unique_lock lock(mutex_);
     changed_.wait(lock, [&] { return !ready_.empty() || failure_; });
     if (ready_.empty()) std::rethrow_exception(failure_);
+    if (!current_.empty()) spent_.push_back(std::move(current_));  // freed by the reading thread
     current_ = std::move(ready_.front());
     ready_.pop_front();
     lock.unlock();

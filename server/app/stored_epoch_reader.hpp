@@ -78,6 +78,9 @@ class StoredEpochReader {
   std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<std::vector<ReadEpoch>> ready_;
+  /// Chunks the caller is done with, freed by the thread that allocated them (a free in another
+  /// thread's malloc arena takes that arena's lock, which the reading thread holds as it decodes).
+  std::vector<std::vector<ReadEpoch>> spent_;
   std::atomic<bool> stopping_ = false;  ///< also read between the epochs the thread decodes
   std::exception_ptr failure_;          ///< what the reader's thread threw: next() throws it
   std::thread ahead_;
