@@ -491,10 +491,16 @@ std::vector<SmoothedState> rts_smooth_reference(const std::vector<FilterStep>& h
   return collect(h, s, bounds, true);
 }
 
-SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live,
-                                 const SmoothingProgress& progress) {
+SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live) {
   SmoothedTrack out;
-  out.smoothed.assign(live.size(), false);
+  out.smoothed = smooth_in_place(session, live);
+  out.estimates = std::move(live);
+  return out;
+}
+
+std::vector<bool> smooth_in_place(const Session& session, std::vector<Estimate>& live,
+                                  const SmoothingProgress& progress) {
+  std::vector<bool> smoothed(live.size(), false);
   const std::vector<FilterStep>& history = session.history();
   const StateLayout& L = session.layout();
   // Each valid estimate's history step (the one at its time), found forwards; the backward pass
@@ -513,8 +519,7 @@ SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> l
   const auto final_from = [&](std::size_t next) { return next == 0 ? 0 : taken[next - 1].second + 1; };
   if (taken.empty()) {  // nothing to write: no backward pass
     if (progress) progress(0, live);
-    out.estimates = std::move(live);
-    return out;
+    return smoothed;
   }
   std::size_t next = taken.size();  // the pairs not yet written are taken[0, next)
   if (progress) progress(final_from(next), live);
@@ -525,13 +530,12 @@ SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> l
     P_step = P;
     for (; next > 0 && taken[next - 1].first == step; --next) {
       set_estimate_state(live[taken[next - 1].second], x, P_step, L, *session.frame());
-      out.smoothed[taken[next - 1].second] = true;
+      smoothed[taken[next - 1].second] = true;
     }
     if (progress) progress(final_from(next), live);
   });
   if (progress && next > 0) progress(0, live);  // steps the pass did not reach (none in practice)
-  out.estimates = std::move(live);              // the same storage: the vector's buffer moves with it
-  return out;
+  return smoothed;
 }
 
 }  // namespace wikaf::engine

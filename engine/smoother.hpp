@@ -30,13 +30,16 @@ struct SmoothedTrack {
   std::vector<Estimate> estimates;
   std::vector<bool> smoothed;
 };
-/// progress(first, estimates), when given, is called during the backward pass each time more
-/// estimates are final, last with first = 0: estimates[first..] are written and the pass touches
-/// them no more (a caller may encode them meanwhile, in a thread of its own). `estimates` is the
-/// storage that SmoothedTrack::estimates holds afterwards.
+SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live);
+
+/// The same in place: `estimates` (what session.process() returned, in order) take their smoothed
+/// states; returns `smoothed`. progress(first, estimates), when given, is called during the
+/// backward pass each time more estimates are final, last with first = 0: estimates[first..] are
+/// written and the pass touches them no more (a caller may encode them meanwhile, in a thread of
+/// its own, which it stops before the vector goes, also when this throws).
 using SmoothingProgress = std::function<void(std::size_t first, std::span<Estimate> estimates)>;
-SmoothedTrack smoothed_estimates(const Session& session, std::vector<Estimate> live,
-                                 const SmoothingProgress& progress = {});
+std::vector<bool> smooth_in_place(const Session& session, std::vector<Estimate>& estimates,
+                                  const SmoothingProgress& progress = {});
 
 /// The same backward pass written in Eigen expressions, for any number of states: the reference
 /// that rts_smooth's fixed-size passes (11 to 14 states) reproduce bit for bit. For tests.

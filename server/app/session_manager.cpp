@@ -258,12 +258,13 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
             std::to_string(record.epochs) + " stored epochs could be read";
     return std::nullopt;
   }
-  // The estimates are encoded beside the backward pass, as they become final.
+  // The estimates are encoded beside the backward pass, as they become final. The encoder goes
+  // before `estimates` and `records` (declared after them): its thread stops before they do, also
+  // when the pass throws.
   SmoothedEncoder encoder(records);
-  engine::SmoothedTrack track = engine::smoothed_estimates(
-      session, std::move(estimates),
-      [&](std::size_t first, std::span<engine::Estimate> all) { encoder.progress(first, all); });
-  encoder.finish(track.estimates);
+  engine::smooth_in_place(session, estimates,
+                          [&](std::size_t first, std::span<engine::Estimate> all) { encoder.progress(first, all); });
+  encoder.finish(estimates);
   return records;
 }
 

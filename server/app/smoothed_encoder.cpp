@@ -1,6 +1,8 @@
 #include "server/app/smoothed_encoder.hpp"
 
 #include <algorithm>
+#include <stdexcept>
+#include <string>
 #include <system_error>
 
 #include "server/codec/json_codec.hpp"
@@ -25,12 +27,23 @@ SmoothedEncoder::~SmoothedEncoder() {
   thread_.join();
 }
 
+namespace {
+
+void check_sizes(std::size_t records, std::size_t estimates) {
+  if (records != estimates)
+    throw std::invalid_argument("SmoothedEncoder: " + std::to_string(estimates) + " estimates for " +
+                                std::to_string(records) + " records");
+}
+
+}  // namespace
+
 void SmoothedEncoder::progress(std::size_t first, std::span<engine::Estimate> estimates) {
+  check_sizes(records_.size(), estimates.size());
   if (!thread_.joinable()) return;
   bool wake = false;
   {
     std::lock_guard lock(mutex_);
-    first = std::min({first, final_from_, estimates.size()});
+    first = std::min(first, final_from_);
     estimates_ = estimates;
     final_from_ = first;
     if (first == 0 || woken_at_ - first >= kWakeEvery) {
@@ -42,7 +55,8 @@ void SmoothedEncoder::progress(std::size_t first, std::span<engine::Estimate> es
 }
 
 void SmoothedEncoder::finish(std::span<engine::Estimate> estimates) {
-  std::size_t to = std::min(records_.size(), estimates.size());
+  check_sizes(records_.size(), estimates.size());
+  std::size_t to = records_.size();
   if (thread_.joinable()) {
     progress(0, estimates);
     std::unique_lock lock(mutex_);
@@ -78,7 +92,7 @@ void SmoothedEncoder::run() {
 }
 
 void SmoothedEncoder::encode(std::span<engine::Estimate> estimates, std::size_t from, std::size_t to) {
-  for (std::size_t i = to; i-- > from;) {
+  for (std::size_t i = to; i-- > from && !stopping_;) {
     engine::Estimate& est = estimates[i];  // final: the backward pass writes it no more
     est.flags.push_back("SMOOTHED");
     records_[i].estimate_json = encode_estimate(est, false);

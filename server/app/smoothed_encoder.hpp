@@ -1,5 +1,6 @@
 #pragma once
 // The encoding of a smoothed track's estimates beside the backward pass that writes them.
+#include <atomic>
 #include <condition_variable>
 #include <cstddef>
 #include <exception>
@@ -26,7 +27,7 @@ class SmoothedEncoder {
   SmoothedEncoder(const SmoothedEncoder&) = delete;
   SmoothedEncoder& operator=(const SmoothedEncoder&) = delete;
 
-  /// estimates[first..] are final (at most records.size() estimates).
+  /// estimates[first..] are final. `estimates` has one estimate per record (else invalid_argument).
   void progress(std::size_t first, std::span<engine::Estimate> estimates);
   /// After the backward pass: every record has its estimate (rethrows what the thread threw).
   void finish(std::span<engine::Estimate> estimates);
@@ -44,8 +45,8 @@ class SmoothedEncoder {
   std::span<engine::Estimate> estimates_;  // guarded by mutex_, as are the three below
   std::size_t final_from_;                 ///< estimates_[final_from_..] are final
   std::size_t encoded_from_;               ///< records_[encoded_from_..] are encoded (by the thread)
-  bool stopping_ = false;
-  std::size_t woken_at_;  ///< final_from_ at the last wake (progress's own)
+  std::atomic<bool> stopping_ = false;     ///< also read between two estimates, without the lock
+  std::size_t woken_at_;                   ///< final_from_ at the last wake (progress's own)
   std::exception_ptr failure_;
   std::thread thread_;
 };

@@ -45,12 +45,17 @@ Epoch fix_epoch(double t, const LocalFrame& frame, double y, double x, std::int6
   return e;
 }
 
-/// A pass-through session with these options over a simulated walk, keeping the smoother's history.
-std::unique_ptr<Session> run_with_history(const std::vector<SimEpoch>& walk, SessionOptions o) {
+/// A pass-through session with these options over a simulated walk, keeping the smoother's history
+/// (and its live estimates in `live`, when given).
+std::unique_ptr<Session> run_with_history(const std::vector<SimEpoch>& walk, SessionOptions o,
+                                          std::vector<Estimate>* live = nullptr) {
   static const PassThroughPrefilter pass;
   o.keep_history = true;
   auto s = std::make_unique<Session>(o, pass);
-  for (const SimEpoch& se : walk) s->process(se.epoch);
+  for (const SimEpoch& se : walk) {
+    Estimate e = s->process(se.epoch);
+    if (live) live->push_back(std::move(e));
+  }
   return s;
 }
 
@@ -675,26 +680,25 @@ TEST(Session, IntermittentStepCountsMeasureTheSpeedOverTheirOwnSpan) {
 }
 
 TEST(Smoother, ProgressTellsEachEstimateFinalOnceAndNeverTouchesItAgain) {
-  // smoothed_estimates's progress: `first` never grows and ends at 0; the estimates that became
+  // smooth_in_place's progress: `first` never grows and ends at 0; the estimates that became
   // final at a call are, at that moment, what the track returns (the pass writes them no more),
   // in the storage that the track holds. A progress that claimed estimates before the pass wrote
   // them, or a pass that wrote one after claiming it, fails here.
   const Scenario sc = l_walk();
   SimulationOptions so;
   so.seed = 3;
-  const auto walk = simulate(sc, so);
-  const PassThroughPrefilter pass;
   SessionOptions o;
   o.origin = sc.origin;
-  o.keep_history = true;
-  Session s(o, pass);
   std::vector<Estimate> live;
-  for (const SimEpoch& se : walk) live.push_back(s.process(se.epoch));
+  const auto session = run_with_history(simulate(sc, so), o, &live);
+  const Session& s = *session;
   const std::size_t n = live.size();
   std::vector<std::optional<Estimate>> seen(n);  // each estimate as it was when it became final
   std::size_t last_first = n, calls = 0;
   const Estimate* storage = nullptr;
-  const SmoothedTrack track = smoothed_estimates(s, live, [&](std::size_t first, std::span<Estimate> all) {
+  SmoothedTrack track;
+  track.estimates = live;
+  track.smoothed = smooth_in_place(s, track.estimates, [&](std::size_t first, std::span<Estimate> all) {
     ASSERT_EQ(all.size(), n);
     ASSERT_LE(first, last_first) << "first grew at call " << calls;
     storage = all.data();
@@ -714,8 +718,9 @@ TEST(Smoother, ProgressTellsEachEstimateFinalOnceAndNeverTouchesItAgain) {
     smoothed += track.smoothed[i] && track.estimates[i].x_north_m != live[i].x_north_m;
   }
   EXPECT_GT(smoothed, static_cast<int>(n / 2)) << "the pass changed the estimates it smoothed";
-  // The same track without a progress.
+  // The same track without a progress, and from smoothed_estimates.
   const SmoothedTrack quiet = smoothed_estimates(s, live);
+  EXPECT_EQ(quiet.smoothed, track.smoothed);
   for (std::size_t i = 0; i < n; ++i) EXPECT_EQ(quiet.estimates[i].x_north_m, track.estimates[i].x_north_m) << i;
 }
 

@@ -241,38 +241,50 @@ TEST(SmoothedTrack, OnlySoManyPlacesAreGivenAndEachIsGivenBack) {
 }
 
 TEST(SmoothedEncoder, EncodesEveryEstimateOnceWhateverTheProgressSays) {
-  // The records come out as the estimates encoded one after the other, flagged SMOOTHED and
-  // without explanation: progress one estimate at a time (as the backward pass tells it), in
-  // large steps, only once at the end, or never (finish alone).
+  // The records come out as the final estimates encoded one after the other, flagged SMOOTHED
+  // and without explanation: progress one estimate at a time (as the backward pass tells it), in
+  // large steps, only once at the end, or never (finish alone). Each estimate is written, as the
+  // pass writes it, just before the progress that says it is final: an encoder that encoded one
+  // earlier would encode its unwritten value (most surely in steps of 100, where the test gives the
+  // thread time after each progress before it writes more).
   constexpr std::size_t n = 300;
-  std::vector<engine::Estimate> made(n);
+  std::vector<engine::Estimate> smoothed(n);
   for (std::size_t i = 0; i < n; ++i) {
-    made[i].t_s = static_cast<double>(i);
-    made[i].valid = true;
-    made[i].x_north_m = 0.25 * static_cast<double>(i);
-    made[i].flags = {"GNSS_OUTLIER"};
-    made[i].reasons.push_back({"GNSS_OUTLIER", "test", "gnss[0]", "explained"});
+    smoothed[i].t_s = static_cast<double>(i);
+    smoothed[i].valid = true;
+    smoothed[i].x_north_m = 0.25 * static_cast<double>(i);
+    smoothed[i].flags = {"GNSS_OUTLIER"};
+    smoothed[i].reasons.push_back({"GNSS_OUTLIER", "test", "gnss[0]", "explained"});
   }
   std::vector<std::string> expected(n);
   for (std::size_t i = 0; i < n; ++i) {
-    engine::Estimate e = made[i];
+    engine::Estimate e = smoothed[i];
     e.flags.push_back("SMOOTHED");
     expected[i] = encode_estimate(e, false);
   }
   ASSERT_NE(expected[1], expected[2]);
-  for (std::size_t step : {std::size_t{1}, std::size_t{7}, std::size_t{200}, n, std::size_t{0}}) {
-    std::vector<engine::Estimate> estimates = made;
+  for (std::size_t step : {std::size_t{1}, std::size_t{7}, std::size_t{100}, std::size_t{200}, n, std::size_t{0}}) {
+    std::vector<engine::Estimate> estimates(n);  // not yet written by the pass
     std::vector<EpochRecord> records(n);
     SmoothedEncoder encoder(records);
+    std::size_t first = n;
     if (step > 0)
-      for (std::size_t first = n; first > 0;) {
+      while (first > 0) {
+        const std::size_t was = first;
         first -= std::min(step, first);
+        for (std::size_t i = first; i < was; ++i) estimates[i] = smoothed[i];
         encoder.progress(first, estimates);
+        if (step == 100) std::this_thread::sleep_for(std::chrono::milliseconds(20));
       }
+    for (std::size_t i = 0; i < first; ++i) estimates[i] = smoothed[i];  // the pass's end
     encoder.finish(estimates);
     for (std::size_t i = 0; i < n; ++i)
       ASSERT_EQ(records[i].estimate_json, expected[i]) << "step " << step << ", " << i;
   }
+  std::vector<EpochRecord> records(n);
+  std::vector<engine::Estimate> fewer(n - 1);
+  SmoothedEncoder encoder(records);
+  EXPECT_THROW(encoder.progress(0, fewer), std::invalid_argument);
 }
 
 TEST(SmoothedEncoder, ABackwardPassThatEndsEarlyStopsItsThread) {
