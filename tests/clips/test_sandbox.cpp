@@ -189,7 +189,8 @@ TEST(SandboxedCheck, ACheckOutOfCpuTimeIsRefused) {
   app::RuleCheckSandbox limits;
   limits.cpu_s = 1;
   limits.in_child = [] {
-    for (volatile unsigned long i = 0;; i += 1) {}
+    volatile unsigned long spins = 0;
+    for (;;) spins = spins + 1;  // C++20 deprecates compound assignment to a volatile
   };
   const app::RuleCheckReport r = app::check_rule_base_sandboxed(testing::rules_dir(), {}, limits);
   ASSERT_EQ(r.load_errors.size(), 1u);
