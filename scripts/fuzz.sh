@@ -1,14 +1,22 @@
 #!/usr/bin/env bash
 # Fuzzing: builds the fuzz targets with clang, libFuzzer, AddressSanitizer and UBSan (build-fuzz/)
 # and runs each for SECONDS (default 60) on a copy of its seed corpus. Prints executions and any
-# crash (the reproducer is left in build-fuzz/crashes/). Usage: scripts/fuzz.sh [SECONDS] [TARGET...]
+# crash (the reproducer is left in build-fuzz/crashes/). Usage: scripts/fuzz.sh [SECONDS] [TARGET...];
+# scripts/fuzz.sh --build [TARGET...] builds them and runs none (scripts/test.sh, beside the tests).
 # Environment: WIKAF_FUZZ_BUILD_DIR (default build-fuzz), WIKAF_FUZZ_SKIP_SETUP=1 (the project's
 # dependencies are known to be installed, as in scripts/test.sh: scripts/setup.sh is not run again).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bdir=${WIKAF_FUZZ_BUILD_DIR:-$here/build-fuzz}
-seconds=${1:-60}
-shift || true
+build_only=0
+seconds=60
+if [ "${1:-}" = --build ]; then
+  build_only=1
+  shift
+elif [ $# -gt 0 ]; then
+  seconds=$1
+  shift
+fi
 targets=("$@")
 [ ${#targets[@]} -gt 0 ] || targets=(epoch_json scenario_json getsensordata calibration_json query_params rule_upload session_state)
 if ! command -v clang++ >/dev/null || ! dpkg-query -W -f='${Status}' libclang-rt-14-dev 2>/dev/null | grep -q "install ok"; then
@@ -22,6 +30,7 @@ cmake -S "$here" -B "$bdir" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER
 mkdir -p "$bdir/crashes"
 # All targets in one build, so that both cores stay busy until the last object.
 cmake --build "$bdir" -j"$(nproc)" --target "${targets[@]/#/fuzz_}" >/dev/null
+[ $build_only = 0 ] || exit 0
 status=0
 for t in "${targets[@]}"; do
   corpus="$bdir/corpus/$t"

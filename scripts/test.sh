@@ -6,7 +6,19 @@ here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 # The C++ style: every file as .clang-format says (scripts/format.sh rewrites them).
 "$here/scripts/format.sh" --check
 jobs=$(nproc 2>/dev/null || echo 2)
+# A short fuzz run of every fuzz target follows the tests (10 s each, libFuzzer under ASan and UBSan,
+# built with clang in build-fuzz/): the test command fails on a crash. Its build runs beside the
+# tests at the lowest priority: the tests mostly wait on their servers (ctest keeps about 40 % of
+# two cores busy), so the build takes the idle time, not theirs. The dependencies are installed above.
+fuzz_log="$here/build/fuzz-build.log"
+WIKAF_FUZZ_SKIP_SETUP=1 setsid nice -n 19 "$here/scripts/fuzz.sh" --build >"$fuzz_log" 2>&1 &
+fuzz_build=$!
+trap 'kill -- -"$fuzz_build" 2>/dev/null || true' EXIT
 ctest --test-dir "$here/build" --output-on-failure -j"$jobs" --timeout 600
-# A short fuzz run of every fuzz target (10 s each, libFuzzer under ASan and UBSan, built with clang
-# in build-fuzz/): the test command fails on a crash. The dependencies are installed above.
+if ! wait "$fuzz_build"; then
+  echo "test: the fuzz build failed ($fuzz_log):" >&2
+  tail -n 40 "$fuzz_log" >&2
+  exit 1
+fi
+trap - EXIT
 WIKAF_FUZZ_SKIP_SETUP=1 "$here/scripts/fuzz.sh" 10
