@@ -258,10 +258,10 @@ std::optional<std::vector<EpochRecord>> SessionManager::smoothed_track(const Ses
             std::to_string(record.epochs) + " stored epochs could be read";
     return std::nullopt;
   }
-  // The estimates are encoded beside the backward pass, as they become final. The encoder goes
-  // before `estimates` and `records` (declared after them): its thread stops before they do, also
-  // when the pass throws.
-  SmoothedEncoder encoder(records);
+  // A long track's estimates are encoded beside the backward pass, as they become final (a short
+  // one's after it, as its replay reads without a thread). The encoder goes before `estimates` and
+  // `records` (declared after them): its thread stops before they do, also when the pass throws.
+  SmoothedEncoder encoder(records, static_cast<std::int64_t>(records.size()) >= kReadAheadEpochs);
   engine::smooth_in_place(session, estimates,
                           [&](std::size_t first, std::span<engine::Estimate> all) { encoder.progress(first, all); });
   encoder.finish(estimates);

@@ -9,8 +9,9 @@
 
 namespace wikaf::app {
 
-SmoothedEncoder::SmoothedEncoder(std::vector<EpochRecord>& records)
+SmoothedEncoder::SmoothedEncoder(std::vector<EpochRecord>& records, bool in_thread)
     : records_(records), final_from_(records.size()), encoded_from_(records.size()), woken_at_(records.size()) {
+  if (!in_thread) return;
   try {
     thread_ = std::thread([this] { run(); });
   } catch (const std::system_error&) {  // no thread to be had: finish() encodes them all

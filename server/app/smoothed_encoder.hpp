@@ -18,11 +18,11 @@ namespace wikaf::app {
 /// estimate_json of the record with the same index. progress() is engine::smoothed_estimates's
 /// SmoothingProgress: a thread of its own encodes the estimates as they become final, from the
 /// last one down, while the backward pass writes the earlier ones; finish() waits for it. Without a
-/// thread (the process's limit), finish() encodes them all. The records come out the same either
-/// way.
+/// thread (in_thread false, for a short track where starting one costs more than it saves, or the
+/// process's limit), finish() encodes them all. The records come out the same either way.
 class SmoothedEncoder {
  public:
-  explicit SmoothedEncoder(std::vector<EpochRecord>& records);
+  SmoothedEncoder(std::vector<EpochRecord>& records, bool in_thread);
   ~SmoothedEncoder();  ///< stops the thread (if any) and waits for it
   SmoothedEncoder(const SmoothedEncoder&) = delete;
   SmoothedEncoder& operator=(const SmoothedEncoder&) = delete;

@@ -263,28 +263,33 @@ TEST(SmoothedEncoder, EncodesEveryEstimateOnceWhateverTheProgressSays) {
     expected[i] = encode_estimate(e, false);
   }
   ASSERT_NE(expected[1], expected[2]);
-  for (std::size_t step : {std::size_t{1}, std::size_t{7}, std::size_t{100}, std::size_t{200}, n, std::size_t{0}}) {
-    std::vector<engine::Estimate> estimates(n);  // not yet written by the pass
+  // With its thread, and without one (a short track's encoder), where finish() encodes them all.
+  for (bool in_thread : {true, false})
+    for (std::size_t step : {std::size_t{1}, std::size_t{7}, std::size_t{100}, std::size_t{200}, n, std::size_t{0}}) {
+      std::vector<engine::Estimate> estimates(n);  // not yet written by the pass
+      std::vector<EpochRecord> records(n);
+      SmoothedEncoder encoder(records, in_thread);
+      std::size_t first = n;
+      if (step > 0)
+        while (first > 0) {
+          const std::size_t was = first;
+          first -= std::min(step, first);
+          for (std::size_t i = first; i < was; ++i) estimates[i] = smoothed[i];
+          encoder.progress(first, estimates);
+          if (step == 100) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+      for (std::size_t i = 0; i < first; ++i) estimates[i] = smoothed[i];  // the pass's end
+      encoder.finish(estimates);
+      for (std::size_t i = 0; i < n; ++i)
+        ASSERT_EQ(records[i].estimate_json, expected[i]) << "step " << step << ", " << i << ", thread " << in_thread;
+    }
+  for (bool in_thread : {true, false}) {
     std::vector<EpochRecord> records(n);
-    SmoothedEncoder encoder(records);
-    std::size_t first = n;
-    if (step > 0)
-      while (first > 0) {
-        const std::size_t was = first;
-        first -= std::min(step, first);
-        for (std::size_t i = first; i < was; ++i) estimates[i] = smoothed[i];
-        encoder.progress(first, estimates);
-        if (step == 100) std::this_thread::sleep_for(std::chrono::milliseconds(20));
-      }
-    for (std::size_t i = 0; i < first; ++i) estimates[i] = smoothed[i];  // the pass's end
-    encoder.finish(estimates);
-    for (std::size_t i = 0; i < n; ++i)
-      ASSERT_EQ(records[i].estimate_json, expected[i]) << "step " << step << ", " << i;
+    std::vector<engine::Estimate> fewer(n - 1);
+    SmoothedEncoder encoder(records, in_thread);
+    EXPECT_THROW(encoder.progress(0, fewer), std::invalid_argument);
+    EXPECT_THROW(encoder.finish(fewer), std::invalid_argument);
   }
-  std::vector<EpochRecord> records(n);
-  std::vector<engine::Estimate> fewer(n - 1);
-  SmoothedEncoder encoder(records);
-  EXPECT_THROW(encoder.progress(0, fewer), std::invalid_argument);
 }
 
 TEST(SmoothedEncoder, ABackwardPassThatEndsEarlyStopsItsThread) {
@@ -293,7 +298,7 @@ TEST(SmoothedEncoder, ABackwardPassThatEndsEarlyStopsItsThread) {
   for (std::size_t told : {std::size_t{300}, std::size_t{299}, std::size_t{100}}) {
     std::vector<engine::Estimate> estimates(300);
     std::vector<EpochRecord> records(300);
-    SmoothedEncoder encoder(records);
+    SmoothedEncoder encoder(records, true);
     encoder.progress(told, estimates);
   }
 }
