@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "engine/prefilter_record.hpp"
+#include "engine/smoother.hpp"
 #include "server/api/rest_api.hpp"
 #include "service_test_util.hpp"
 
@@ -713,6 +714,55 @@ TEST_F(RestApiTest, SmoothedTrackOnRequest) {
   r = api_.call("GET", "/v1/sessions/" + id + "/track?format=csv&smoothed=true", alice);
   ASSERT_EQ(r.status, 200);
   EXPECT_NE(r.body.find("SMOOTHED"), std::string::npos);
+}
+
+// A long smoothed track (more stored epochs than the 512 from which the replay reads ahead in a
+// thread of its own, in pages of 256, and the estimates are encoded beside the backward pass):
+// each item carries what the in-process smoother, with no thread, gives for the same epochs.
+// Also on PostgreSQL (service.on_postgresql), whose reads are pages of their own.
+TEST_F(RestApiTest, ALongSmoothedTrackEqualsTheInProcessSmoother) {
+  engine::Scenario walk = small_walk_scenario();
+  const auto legs = walk.route;
+  for (int i = 0; i < 4; ++i) walk.route.insert(walk.route.end(), legs.begin(), legs.end());
+  engine::SimulationOptions so;
+  so.seed = 11;
+  std::vector<std::string> epochs;
+  for (auto& se : engine::simulate(walk, so)) {
+    se.epoch.seq = static_cast<std::int64_t>(epochs.size());
+    epochs.push_back(encode_epoch(se.epoch));
+  }
+  ASSERT_GT(epochs.size(), 600u);
+  static const engine::PassThroughPrefilter prefilter;
+  engine::SessionOptions options;
+  options.origin = walk.origin;
+  options.keep_history = true;
+  engine::Session session(options, prefilter);
+  std::vector<engine::Estimate> live;
+  for (const std::string& text : epochs) {
+    std::vector<engine::Epoch> e;
+    ASSERT_FALSE(decode_epochs(text, e));
+    live.push_back(session.process(e.at(0)));
+  }
+  engine::SmoothedTrack reference = engine::smoothed_estimates(session, live);
+
+  const std::string alice = api_.make_key("device", "alice");
+  const std::string id = api_.open_session(alice);
+  for (std::size_t i = 0; i < epochs.size(); i += 100)
+    ASSERT_EQ(api_.call("POST", "/v1/sessions/" + id + "/epochs", alice, json_array(epochs, i, i + 100)).status, 200);
+  const auto r = api_.call("GET", "/v1/sessions/" + id + "/track?limit=10000&smoothed=true", alice);
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json items = body_json(r)["items"];
+  ASSERT_EQ(items.size(), epochs.size());
+  int smoothed = 0;
+  for (std::size_t i = 0; i < epochs.size(); ++i) {
+    engine::Estimate& e = reference.estimates[i];
+    e.flags.push_back("SMOOTHED");
+    smoothed += reference.smoothed[i];
+    const json expected = json::parse(encode_estimate(e, false));
+    for (const auto& [key, value] : expected.items())
+      ASSERT_EQ(items[i].value(key, json()), value) << "epoch " << i << ", " << key;
+  }
+  EXPECT_GT(smoothed, 600);
 }
 
 /// Each stored epoch's prefilter decisions (n, bytes), read from the SQLite file directly.
