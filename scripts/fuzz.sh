@@ -4,7 +4,9 @@
 # crash (the reproducer is left in build-fuzz/crashes/). Usage: scripts/fuzz.sh [SECONDS] [TARGET...];
 # scripts/fuzz.sh --build [TARGET...] builds them and runs none (scripts/test.sh, beside the tests).
 # Environment: WIKAF_FUZZ_BUILD_DIR (default build-fuzz), WIKAF_FUZZ_SKIP_SETUP=1 (the project's
-# dependencies are known to be installed, as in scripts/test.sh: scripts/setup.sh is not run again).
+# dependencies are known to be installed, as in scripts/test.sh: scripts/setup.sh is not run again),
+# WIKAF_FUZZ_OWNER_PID (with --build, run as a process group's leader: the build stops when that
+# process is gone).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bdir=${WIKAF_FUZZ_BUILD_DIR:-$here/build-fuzz}
@@ -18,6 +20,15 @@ elif [ $# -gt 0 ]; then
   shift
 fi
 targets=("$@")
+if [ $build_only = 1 ] && [ -n "${WIKAF_FUZZ_OWNER_PID:-}" ]; then
+  # Stops this group (the build with it) once the owner is gone, say killed without its traps.
+  (
+    while kill -0 "$WIKAF_FUZZ_OWNER_PID" 2>/dev/null; do sleep 2; done
+    kill -- -$$ 2>/dev/null
+  ) &
+  owner_watch=$!
+  trap 'kill "$owner_watch" 2>/dev/null || true' EXIT
+fi
 [ ${#targets[@]} -gt 0 ] || targets=(epoch_json scenario_json getsensordata calibration_json query_params rule_upload session_state)
 if ! command -v clang++ >/dev/null || ! dpkg-query -W -f='${Status}' libclang-rt-14-dev 2>/dev/null | grep -q "install ok"; then
   [ "$(id -u)" -eq 0 ] || { echo "fuzz: need root to install clang" >&2; exit 1; }

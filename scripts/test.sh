@@ -10,9 +10,13 @@ jobs=$(nproc 2>/dev/null || echo 2)
 # built with clang in build-fuzz/): the test command fails on a crash. Its build runs beside the
 # tests at the lowest priority: the tests mostly wait on their servers (ctest keeps about 40 % of
 # two cores busy), so the build takes the idle time, not theirs. The dependencies are installed above.
+# It runs as a process group of its own in this session (set -m), stopped as one when this script
+# ends early; if this script is killed outright, the build stops itself (WIKAF_FUZZ_OWNER_PID).
 fuzz_log="$here/build/fuzz-build.log"
-WIKAF_FUZZ_SKIP_SETUP=1 setsid nice -n 19 "$here/scripts/fuzz.sh" --build >"$fuzz_log" 2>&1 &
+set -m
+WIKAF_FUZZ_SKIP_SETUP=1 WIKAF_FUZZ_OWNER_PID=$$ nice -n 19 "$here/scripts/fuzz.sh" --build >"$fuzz_log" 2>&1 </dev/null &
 fuzz_build=$!
+set +m
 trap 'kill -- -"$fuzz_build" 2>/dev/null || true' EXIT
 ctest --test-dir "$here/build" --output-on-failure -j"$jobs" --timeout 600
 if ! wait "$fuzz_build"; then
