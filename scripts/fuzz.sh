@@ -19,6 +19,10 @@ elif [ $# -gt 0 ]; then
   seconds=$1
   shift
 fi
+if ! [[ "$seconds" =~ ^[1-9][0-9]*$ ]]; then
+  echo "fuzz: SECONDS must be a whole number of seconds, not '$seconds' (usage: scripts/fuzz.sh [SECONDS] [TARGET...])" >&2
+  exit 2
+fi
 targets=("$@")
 if [ $build_only = 1 ] && [ -n "${WIKAF_FUZZ_OWNER_PID:-}" ]; then
   # Stops this group (the build with it) once the owner is gone, say killed without its traps.
@@ -29,7 +33,11 @@ if [ $build_only = 1 ] && [ -n "${WIKAF_FUZZ_OWNER_PID:-}" ]; then
   owner_watch=$!
   trap 'kill "$owner_watch" 2>/dev/null || true' EXIT
 fi
-[ ${#targets[@]} -gt 0 ] || targets=(epoch_json scenario_json getsensordata calibration_json query_params rule_upload session_state)
+all_targets=(epoch_json scenario_json getsensordata calibration_json query_params rule_upload session_state)
+[ ${#targets[@]} -gt 0 ] || targets=("${all_targets[@]}")
+for t in "${targets[@]}"; do
+  [[ " ${all_targets[*]} " == *" $t "* ]] || { echo "fuzz: no fuzz target '$t' (targets: ${all_targets[*]})" >&2; exit 2; }
+done
 if ! command -v clang++ >/dev/null || ! dpkg-query -W -f='${Status}' libclang-rt-14-dev 2>/dev/null | grep -q "install ok"; then
   [ "$(id -u)" -eq 0 ] || { echo "fuzz: need root to install clang" >&2; exit 1; }
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends clang libclang-rt-14-dev >/dev/null

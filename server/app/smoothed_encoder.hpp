@@ -31,6 +31,8 @@ class SmoothedEncoder {
   void progress(std::size_t first, std::span<engine::Estimate> estimates);
   /// After the backward pass: every record has its estimate (rethrows what the thread threw).
   void finish(std::span<engine::Estimate> estimates);
+  /// Whether a thread of its own encodes (in_thread, and one could be started).
+  bool threaded() const { return thread_.joinable(); }
 
   /// Final estimates the thread is woken for at once: fewer wait for more, or for the end.
   static constexpr std::size_t kWakeEvery = 64;

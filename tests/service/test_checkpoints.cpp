@@ -269,6 +269,7 @@ TEST(SmoothedEncoder, EncodesEveryEstimateOnceWhateverTheProgressSays) {
       std::vector<engine::Estimate> estimates(n);  // not yet written by the pass
       std::vector<EpochRecord> records(n);
       SmoothedEncoder encoder(records, in_thread);
+      ASSERT_EQ(encoder.threaded(), in_thread);
       std::size_t first = n;
       if (step > 0)
         while (first > 0) {
